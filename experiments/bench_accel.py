@@ -1,0 +1,204 @@
+"""Benchmark of jaxpt.accel (grid build on the host, closest-hit throughput on the device).
+
+Run from the repository root::
+
+    .venv/bin/python experiments/bench_accel.py            # default (modest) sizes
+    .venv/bin/python experiments/bench_accel.py --quick    # smaller, for a smoke run
+    .venv/bin/python experiments/bench_accel.py --sweep    # density / chunk / crossover sweeps
+
+Prints: build time of a ~1.3M-triangle mesh (icosphere, subdivisions=8), then for the
+36-triangle Cornell box and a >=100k-triangle torus: compile time and closest-hit rays/s for
+coherent (pinhole camera) and incoherent (random origins inside the bounds, random directions)
+rays, brute force vs grid where sensible, and the peak RSS. Timings are the best of
+``--repeat`` runs after a warm-up; rays/s counts rays, not ray-triangle tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import os
+import resource
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import trimesh  # noqa: E402
+
+from jaxpt.accel import any_hit, build_accel, closest_hit  # noqa: E402
+from jaxpt.accel import traverse as _traverse  # noqa: E402
+from jaxpt.accel.grid_build import build_grid  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def cornell_triangles() -> np.ndarray:
+    files = sorted(glob.glob(os.path.join(ROOT, "data", "cornell", "*.obj")))
+    tris = [trimesh.load(f, force="mesh").triangles for f in files]
+    return np.concatenate(tris).astype(np.float32)
+
+
+def torus_triangles(major: int, minor: int) -> np.ndarray:
+    m = trimesh.creation.torus(major_radius=1.0, minor_radius=0.35,
+                               major_sections=major, minor_sections=minor)
+    return m.triangles.astype(np.float32)
+
+
+def camera_rays(tris: np.ndarray, w: int, h: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pinhole rays (w*h, 3) looking at the scene centre from outside its bounds."""
+    lo, hi = tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)
+    c, diag = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
+    eye = c + np.array([0.0, 0.15, 1.0]) * 1.4 * diag
+    fwd = (c - eye) / np.linalg.norm(c - eye)
+    right = np.cross(fwd, [0.0, 1.0, 0.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    t = np.tan(np.radians(20.0))
+    u, v = np.meshgrid((np.arange(w) + 0.5) / w, (np.arange(h) + 0.5) / h)
+    d = fwd + ((2 * u - 1) * t)[..., None] * right + ((1 - 2 * v) * t * h / w)[..., None] * up
+    d = d.reshape(-1, 3)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return np.broadcast_to(eye, d.shape).astype(np.float32), d.astype(np.float32)
+
+
+def cornell_camera_rays(w: int, h: int) -> tuple[np.ndarray, np.ndarray]:
+    """The reference Cornell camera (eye (0,0,3.9), fov 39.3077 deg along x)."""
+    t = np.tan(np.radians(39.3077) / 2)
+    u, v = np.meshgrid((np.arange(w) + 0.5) / w, (np.arange(h) + 0.5) / h)
+    d = np.stack([(2 * u - 1) * t, (1 - 2 * v) * t * h / w, -np.ones_like(u)], -1).reshape(-1, 3)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return np.broadcast_to([0.0, 0.0, 3.9], d.shape).astype(np.float32), d.astype(np.float32)
+
+
+def random_rays(tris: np.ndarray, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    lo, hi = tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)
+    o = rng.uniform(lo, hi, (n, 3))
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return o.astype(np.float32), d.astype(np.float32)
+
+
+def time_query(accel, o, d, repeat: int, fn=closest_hit) -> tuple[float, float, float]:
+    """(compile_s, best_run_s, hit_fraction) for one jitted call on R rays."""
+    o = jnp.asarray(o)
+    d = jnp.asarray(d)
+    r = o.shape[0]
+    tm = jnp.full((r,), jnp.inf, jnp.float32)
+    sk = jnp.full((r,), -1, jnp.int32)
+    jax.clear_caches()
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(accel, o, d, tm, sk))
+    first = time.perf_counter() - t0
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn(accel, o, d, tm, sk))
+        best = min(best, time.perf_counter() - t0)
+    hits = out.tri >= 0 if hasattr(out, "tri") else out
+    return max(first - best, 0.0), best, float(jnp.mean(hits))
+
+
+def report(name: str, accel, o, d, repeat: int, fn=closest_hit) -> float:
+    comp, run, hitf = time_query(accel, o, d, repeat, fn)
+    r = len(o)
+    extra = f"res={accel.res} K={accel.num_entries}" if accel.kind == "grid" else ""
+    print(f"  {name:<34} {accel.kind:<10} R={r:>8}  compile {comp:6.2f} s  "
+          f"{r / run / 1e6:7.3f} Mrays/s  hit {hitf:5.3f}  {extra}", flush=True)
+    return r / run
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--sweep", action="store_true", help="density / chunk / crossover sweeps")
+    ap.add_argument("--build-subdiv", type=int, default=8, help="icosphere subdivisions (8: 1.3M)")
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    q = args.quick
+    n_inc = 65536 if q else 262144
+    cam = (128, 128) if q else (256, 256)
+    torus = (256, 128) if q else (512, 128)  # 65k / 131k triangles
+    print(f"jax {jax.__version__} on {jax.devices()[0].platform}, {os.cpu_count()} cpu(s)")
+
+    # ---- host build of a ~1M-triangle mesh
+    sub = args.build_subdiv - (1 if q else 0)
+    big = trimesh.creation.icosphere(subdivisions=sub).triangles.astype(np.float32)
+    t0 = time.perf_counter()
+    g = build_grid(big)
+    tb = time.perf_counter() - t0
+    print(f"grid build: icosphere({sub}) N={len(big)}: {tb:.2f} s  res={g.res} "
+          f"K={len(g.cell_tris)} ({len(g.cell_tris) / len(big):.2f} refs/tri)  "
+          f"peak RSS {peak_rss_mb():.0f} MB", flush=True)
+    t0 = time.perf_counter()
+    acc_big = build_accel(big, kind="grid")
+    print(f"build_accel (incl. transfer): {time.perf_counter() - t0:.2f} s", flush=True)
+    o, d = random_rays(big, n_inc // 4)
+    report("icosphere big, incoherent", acc_big, o, d, 1)
+    del acc_big, big, g
+
+    # ---- Cornell box (36 triangles)
+    cb = cornell_triangles()
+    print(f"Cornell box: N={len(cb)}")
+    oc, dc = cornell_camera_rays(*cam)
+    oi, di = random_rays(cb, n_inc)
+    for kind in ("bruteforce", "grid"):
+        acc = build_accel(cb, kind=kind)
+        report("cornell, coherent (camera)", acc, oc, dc, args.repeat)
+        report("cornell, incoherent", acc, oi, di, args.repeat)
+    report("cornell, incoherent any_hit", build_accel(cb), oi, di, args.repeat, any_hit)
+
+    # ---- >= 100k triangles
+    tt = torus_triangles(*torus)
+    print(f"torus: N={len(tt)}")
+    acc = build_accel(tt, kind="grid")
+    oc, dc = camera_rays(tt, *cam)
+    oi, di = random_rays(tt, n_inc)
+    report("torus, coherent (camera)", acc, oc, dc, args.repeat)
+    report("torus, incoherent", acc, oi, di, args.repeat)
+    report("torus, incoherent any_hit", acc, oi, di, args.repeat, any_hit)
+
+    if args.sweep:
+        sweep(tt, cb, n_inc, cam, args.repeat)
+    print(f"peak RSS {peak_rss_mb():.0f} MB")
+
+
+def sweep(tt, cb, n_inc, cam, repeat) -> None:
+    print("sweep: grid density (torus, Cornell)")
+    oi, di = random_rays(tt, n_inc // 2)
+    oc, dc = camera_rays(tt, *cam)
+    for dens in (0.25, 0.5, 1.0, 2.0, 4.0, 8.0):
+        acc = build_accel(tt, kind="grid", density=dens)
+        report(f"torus incoherent density={dens}", acc, oi, di, repeat)
+        report(f"torus coherent density={dens}", acc, oc, dc, repeat)
+    oci, dci = random_rays(cb, n_inc // 2)
+    for dens in (0.25, 1.0, 4.0, 16.0):
+        report(f"cornell incoherent density={dens}", build_accel(cb, kind="grid", density=dens),
+               oci, dci, repeat)
+    print("sweep: ray chunk (torus incoherent)")
+    acc = build_accel(tt, kind="grid")
+    saved = _traverse.RAY_CHUNK
+    for chunk in (1024, 2048, 4096, 8192, 16384):
+        _traverse.RAY_CHUNK = chunk
+        report(f"torus incoherent chunk={chunk}", acc, oi, di, repeat)
+        report(f"torus coherent chunk={chunk}", acc, oc, dc, repeat)
+    _traverse.RAY_CHUNK = saved
+    print("sweep: brute force vs grid crossover (icospheres, incoherent from inside)")
+    for sub in (0, 1, 2, 3):
+        m = trimesh.creation.icosphere(subdivisions=sub).triangles.astype(np.float32)
+        o, d = random_rays(m * 0.5, n_inc // 2)  # origins inside the sphere
+        for kind in ("bruteforce", "grid"):
+            report(f"icosphere({sub}) N={len(m)}", build_accel(m, kind=kind), o, d, repeat)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,10 @@
+"""Acceleration structure and ray–triangle queries.
+
+HOST (numpy): `build_accel` (via `grid_build`). DEVICE (jax): `closest_hit`, `any_hit`
+(via `traverse` and the SoA Möller–Trumbore in `triangle`).
+"""
+
+from .structure import BRUTEFORCE_MAX_TRIANGLES, Accel, Hit, build_accel
+from .traverse import any_hit, closest_hit
+
+__all__ = ["BRUTEFORCE_MAX_TRIANGLES", "Accel", "Hit", "any_hit", "build_accel", "closest_hit"]

@@ -1,0 +1,234 @@
+"""HOST (numpy only): uniform-grid construction over a triangle soup.
+
+Conventions
+-----------
+* Triangles are ``(N, 3, 3)`` world-space vertices ``[tri, vertex, xyz]``.
+* The grid covers the (padded) bounds of the non-degenerate triangles with ``res = (nx, ny, nz)``
+  cells; cell ``(ix, iy, iz)`` spans ``lo + [i, i+1) * cell_size`` per axis and has the flat
+  index ``ix + nx * (iy + ny * iz)``.
+* Output is CSR: triangles of cell ``c`` are ``cell_tris[cell_start[c]:cell_start[c + 1]]``
+  (original triangle indices, ascending within a cell).
+* Binning is conservative: every triangle is listed in every cell it overlaps (separating-axis
+  test in float64 against the cell box grown by a small pad that covers float32 round-off of the
+  device traversal and the barycentric tolerance of the intersector).
+
+Everything is vectorised; candidates (triangle, cell) pairs are generated from each triangle's
+bounding box and tested in chunks of ``chunk`` pairs to bound memory.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .triangle import BARY_EPS
+
+#: Default target number of cells per (non-degenerate) triangle. Tuned by
+#: ``experiments/bench_accel.py`` on XLA:CPU (see its docstring for the figures).
+DEFAULT_DENSITY = 1.0
+#: Default per-axis resolution clamp.
+MAX_RES = 256
+#: Candidate (triangle, cell) pairs tested per chunk (bounds peak memory to ~100s of MB).
+DEFAULT_CHUNK = 1 << 20
+
+_F32_EPS = float(np.finfo(np.float32).eps)
+
+
+class GridData(NamedTuple):
+    """Host-side grid: bounds (3,) float64, ``res`` (nx, ny, nz), CSR arrays int32."""
+
+    lo: np.ndarray  # (3,) float64, padded grid minimum corner
+    hi: np.ndarray  # (3,) float64, padded grid maximum corner
+    res: tuple[int, int, int]
+    cell_start: np.ndarray  # (C + 1,) int32
+    cell_tris: np.ndarray  # (K,) int32
+
+    @property
+    def cell_size(self) -> np.ndarray:
+        """(3,) float64 world-space cell extent per axis."""
+        return (self.hi - self.lo) / np.asarray(self.res, dtype=np.float64)
+
+
+def degenerate_mask(triangles: np.ndarray) -> np.ndarray:
+    """(N,) bool: True for (numerically) zero-area triangles, which must never be hit.
+
+    A triangle is degenerate when ``|e1 x e2| <= 1e-6 |e1| |e2|`` (angle below ~1e-6 rad, or a
+    zero-length edge), evaluated in float64 on the float32-rounded vertices the device uses.
+    """
+    tri = np.asarray(triangles, dtype=np.float32).astype(np.float64)
+    e1 = tri[:, 1] - tri[:, 0]
+    e2 = tri[:, 2] - tri[:, 0]
+    cr = np.linalg.norm(np.cross(e1, e2), axis=1)
+    scale = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
+    return ~(cr > 1e-6 * scale) | ~np.isfinite(tri).all(axis=(1, 2))
+
+
+def grid_bounds(triangles: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Padded grid box ``(lo, hi)`` (3,) float64 enclosing all valid triangles strictly.
+
+    Pad per side: ``1e-3 * diagonal + 64 * eps32 * max|coord|`` (and never zero, so flat
+    scenes get a finite thickness).
+    """
+    tri = np.asarray(triangles, dtype=np.float64)
+    pts = tri[valid].reshape(-1, 3) if valid.any() else tri.reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if len(pts) == 0:
+        pts = np.zeros((1, 3))
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    diag = float(np.linalg.norm(hi - lo))
+    maxabs = float(np.abs(pts).max())
+    pad = 1e-3 * diag + 64.0 * _F32_EPS * maxabs
+    if pad == 0.0:
+        pad = 1e-3
+    return lo - pad, hi + pad
+
+
+def grid_resolution(
+    lo: np.ndarray, hi: np.ndarray, num_triangles: int, density: float = DEFAULT_DENSITY,
+    max_res: int = MAX_RES,
+) -> tuple[int, int, int]:
+    """Cubic-ish cells, about ``density * num_triangles`` in total, each axis in ``[1, max_res]``.
+
+    Axes too thin for one cube-shaped cell get 1 cell and the cell side is re-solved over the
+    remaining axes (so flat scenes get 2D grids rather than collapsing).
+    """
+    ext = np.maximum(np.asarray(hi, np.float64) - np.asarray(lo, np.float64), 1e-300)
+    target = max(1.0, float(density) * max(int(num_triangles), 1))
+    active = np.ones(3, dtype=bool)
+    side = 1.0
+    for _ in range(3):
+        side = (np.prod(ext[active]) / target) ** (1.0 / active.sum())
+        thin = active & (ext < side)
+        if not thin.any():
+            break
+        active &= ~thin
+        if not active.any():
+            break
+    n = np.where(active, np.rint(ext / side), 1.0)
+    n = np.clip(n, 1, max_res).astype(np.int64)
+    return int(n[0]), int(n[1]), int(n[2])
+
+
+def _tri_box_overlap(
+    a: np.ndarray, b: np.ndarray, c: np.ndarray, half: np.ndarray
+) -> np.ndarray:
+    """Separating-axis test, triangle (a, b, c) (m, 3) relative to the box centre vs half-size
+    (m, 3) or (3,). Returns (m,) bool (True = overlap). The 3 box-normal axes are NOT tested
+    (the caller's candidates come from bounding-box overlap)."""
+    sep = np.zeros(len(a), dtype=bool)
+    hx, hy, hz = (half[..., i] for i in range(3))
+    edges = (b - a, c - b, a - c)
+    for f in edges:
+        fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
+        # axes x^ f = (0, -fz, fy), y^ f = (fz, 0, -fx), z^ f = (-fy, fx, 0)
+        for ax, ay, az in ((0.0, -fz, fy), (fz, 0.0, -fx), (-fy, fx, 0.0)):
+            pa = ax * a[:, 0] + ay * a[:, 1] + az * a[:, 2]
+            pb = ax * b[:, 0] + ay * b[:, 1] + az * b[:, 2]
+            pc = ax * c[:, 0] + ay * c[:, 1] + az * c[:, 2]
+            r = hx * np.abs(ax) + hy * np.abs(ay) + hz * np.abs(az)
+            sep |= (np.minimum(np.minimum(pa, pb), pc) > r) | (np.maximum(np.maximum(pa, pb), pc) < -r)
+    n = np.cross(edges[0], -edges[2])
+    r = hx * np.abs(n[:, 0]) + hy * np.abs(n[:, 1]) + hz * np.abs(n[:, 2])
+    sep |= np.abs(np.einsum("ij,ij->i", n, a)) > r
+    return ~sep
+
+
+def binning_pad(triangles: np.ndarray, cell_size: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(N,) float64 world-space pad added to each cell box when binning triangle i.
+
+    ``1e-3 * min(cell_size)`` + the barycentric tolerance ``4 * BARY_EPS * longest edge`` +
+    ``64 * eps32 * (max|coord| + diagonal)`` (float32 round-off of positions along rays).
+    """
+    tri = np.asarray(triangles, dtype=np.float64)
+    edge = np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), axis=1)
+    maxabs = float(np.max(np.abs(np.stack([lo, hi]))))
+    diag = float(np.linalg.norm(hi - lo))
+    return 1e-3 * float(np.min(cell_size)) + 4.0 * BARY_EPS * edge + 64.0 * _F32_EPS * (maxabs + diag)
+
+
+def build_grid(
+    triangles: np.ndarray,
+    *,
+    resolution: tuple[int, int, int] | None = None,
+    density: float = DEFAULT_DENSITY,
+    valid: np.ndarray | None = None,
+    max_res: int = MAX_RES,
+    chunk: int = DEFAULT_CHUNK,
+) -> GridData:
+    """Bin ``triangles`` (N, 3, 3) into a uniform grid (see module docstring).
+
+    ``valid`` (N,) bool selects the triangles to bin (default: the non-degenerate ones);
+    ``resolution`` overrides the automatic ``density``-based resolution.
+    """
+    tri = np.asarray(triangles, dtype=np.float64)
+    if tri.ndim != 3 or tri.shape[1:] != (3, 3) or len(tri) < 1:
+        raise ValueError(f"triangles must be (N>=1, 3, 3), got {tri.shape}")
+    if valid is None:
+        valid = ~degenerate_mask(tri)
+    valid = np.asarray(valid, dtype=bool)
+    lo, hi = grid_bounds(tri, valid)
+    if resolution is None:
+        res = grid_resolution(lo, hi, int(valid.sum()), density, max_res)
+    else:
+        res = tuple(int(r) for r in resolution)
+        if len(res) != 3 or min(res) < 1:
+            raise ValueError(f"resolution must be 3 positive ints, got {resolution}")
+    n = np.asarray(res, dtype=np.int64)
+    ncell = int(np.prod(n))
+    cs = (hi - lo) / n
+
+    ids = np.nonzero(valid)[0].astype(np.int64)
+    vt = tri[ids]
+    pad = binning_pad(vt, cs, lo, hi)
+    bmin = vt.min(axis=1) - pad[:, None]
+    bmax = vt.max(axis=1) + pad[:, None]
+    i0 = np.clip(np.floor((bmin - lo) / cs), 0, n - 1).astype(np.int64)
+    i1 = np.clip(np.floor((bmax - lo) / cs), 0, n - 1).astype(np.int64)
+    span = i1 - i0 + 1  # (M, 3)
+    counts = span.prod(axis=1)
+    # A triangle whose candidate cells form a single row along one axis overlaps all of them
+    # (it is connected and reaches both ends of its bbox), so the SAT is only needed otherwise.
+    need_sat = (span > 1).sum(axis=1) >= 2
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    total = int(offsets[-1])
+
+    out_cells = []
+    out_tris = []
+    for a in range(0, total, chunk):
+        b = min(a + chunk, total)
+        t_first = int(np.searchsorted(offsets, a, side="right") - 1)
+        t_last = int(np.searchsorted(offsets, b - 1, side="right") - 1)
+        tr = np.arange(t_first, t_last + 1)
+        cnt = np.minimum(offsets[tr + 1], b) - np.maximum(offsets[tr], a)
+        m = np.repeat(tr, cnt)  # local triangle index per candidate
+        local = np.arange(a, b, dtype=np.int64) - offsets[m]
+        sx, sy = span[m, 0], span[m, 1]
+        cx = i0[m, 0] + local % sx
+        rem = local // sx
+        cy = i0[m, 1] + rem % sy
+        cz = i0[m, 2] + rem // sy
+        keep = np.ones(len(m), dtype=bool)
+        sel = np.nonzero(need_sat[m])[0]
+        if len(sel):
+            ms = m[sel]
+            centre = lo + (np.stack([cx[sel], cy[sel], cz[sel]], axis=1) + 0.5) * cs
+            half = 0.5 * cs[None, :] + pad[ms, None]
+            keep[sel] = _tri_box_overlap(
+                vt[ms, 0] - centre, vt[ms, 1] - centre, vt[ms, 2] - centre, half
+            )
+        out_cells.append((cx + n[0] * (cy + n[1] * cz))[keep])
+        out_tris.append(ids[m[keep]])
+
+    if out_cells:
+        cells = np.concatenate(out_cells)
+        tris = np.concatenate(out_tris)
+    else:
+        cells = np.zeros(0, np.int64)
+        tris = np.zeros(0, np.int64)
+    # candidates were generated in triangle order, so a stable sort by cell keeps ids ascending
+    order = np.argsort(cells, kind="stable")
+    cell_tris = tris[order].astype(np.int32)
+    cell_start = np.zeros(ncell + 1, dtype=np.int64)
+    np.cumsum(np.bincount(cells, minlength=ncell), out=cell_start[1:])
+    return GridData(lo, hi, res, cell_start.astype(np.int32), cell_tris)

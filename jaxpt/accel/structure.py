@@ -1,0 +1,113 @@
+"""The device-side acceleration structure (`Accel`), the hit record (`Hit`) and the HOST
+builder `build_accel` (numpy work in `grid_build`, then a single transfer to jnp arrays)."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from .grid_build import DEFAULT_DENSITY, build_grid, degenerate_mask
+
+#: ``kind="auto"`` uses brute force for at most this many triangles, the grid above.
+#: Measured crossover on XLA:CPU (experiments/bench_accel.py): see its docstring.
+BRUTEFORCE_MAX_TRIANGLES = 64
+
+
+class Accel(eqx.Module):
+    """Device pytree for ray queries over N triangles (world space, float32).
+
+    ``tris`` (9, N) float32 structure of arrays, rows ``v0x v0y v0z e1x e1y e1z e2x e2y e2z``
+    with ``e1 = v1 - v0``, ``e2 = v2 - v0``, columns in the ORIGINAL triangle order
+    (degenerate triangles have ``e1 = e2 = 0`` and are never hit). The geometric normal is
+    ``normalize(cross(e1, e2))``.
+    Grid fields are ``None`` for ``kind == "bruteforce"``; otherwise the grid box
+    ``[grid_lo, grid_hi]`` (3,) has ``res`` cells, flat cell index ``x + nx*(y + ny*z)``, and
+    CSR ``cell_start`` (C+1,) int32 / ``cell_tris`` (K,) int32 (K >= 1; padded when empty).
+    """
+
+    tris: Array
+    grid_lo: Array | None
+    grid_hi: Array | None
+    cell_size: Array | None
+    inv_cell_size: Array | None
+    cell_start: Array | None
+    cell_tris: Array | None
+    kind: str = eqx.field(static=True)
+    num_triangles: int = eqx.field(static=True)
+    scene_scale: float = eqx.field(static=True)  # bbox diagonal of the triangles, world units
+    res: tuple[int, int, int] = eqx.field(static=True)
+    num_entries: int = eqx.field(static=True)  # true K (number of (cell, triangle) pairs)
+
+
+class Hit(eqx.Module):
+    """Closest-hit record, all (R,).
+
+    ``t`` float32 distance along the given direction (in units of ``|direction|``), +inf on
+    miss; ``tri`` int32 original triangle index, -1 on miss; ``u``, ``v`` float32 barycentrics
+    of v1 and v2 (point = (1-u-v) v0 + u v1 + v v2), 0 on miss.
+    """
+
+    t: Array
+    tri: Array
+    u: Array
+    v: Array
+
+
+def build_accel(
+    triangles: np.ndarray,
+    *,
+    kind: str = "auto",
+    resolution: tuple[int, int, int] | None = None,
+    density: float = DEFAULT_DENSITY,
+) -> Accel:
+    """HOST. Build an `Accel` from ``triangles`` (N, 3, 3) float world-space vertices
+    ``[tri, vertex, xyz]``, N >= 1.
+
+    ``kind``: ``"bruteforce"``, ``"grid"`` or ``"auto"`` (brute force for
+    N <= ``BRUTEFORCE_MAX_TRIANGLES``). ``resolution`` (nx, ny, nz) overrides the automatic grid
+    resolution of about ``density`` cells per triangle (cubic-ish cells, axes in [1, 256]).
+    """
+    tri = np.asarray(triangles, dtype=np.float64)
+    if tri.ndim != 3 or tri.shape[1:] != (3, 3) or len(tri) < 1:
+        raise ValueError(f"triangles must be (N>=1, 3, 3), got {tri.shape}")
+    n = len(tri)
+    if kind == "auto":
+        kind = "bruteforce" if n <= BRUTEFORCE_MAX_TRIANGLES else "grid"
+    if kind not in ("bruteforce", "grid"):
+        raise ValueError(f"unknown accel kind {kind!r}")
+
+    degen = degenerate_mask(tri)
+    t32 = tri.astype(np.float32).astype(np.float64)
+    v0 = t32[:, 0]
+    e1 = t32[:, 1] - v0
+    e2 = t32[:, 2] - v0
+    packed = np.concatenate([v0, e1, e2], axis=1)
+    packed[degen] = 0.0
+    pts = t32[~degen].reshape(-1, 3) if (~degen).any() else np.zeros((1, 3))
+    scale = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+
+    fields: dict = dict(grid_lo=None, grid_hi=None, cell_size=None, inv_cell_size=None,
+                        cell_start=None, cell_tris=None, res=(1, 1, 1), num_entries=0)
+    if kind == "grid":
+        g = build_grid(t32, resolution=resolution, density=density, valid=~degen)
+        cs = g.cell_size
+        ct = g.cell_tris if len(g.cell_tris) else np.zeros(1, np.int32)
+        fields = dict(
+            grid_lo=jnp.asarray(g.lo, jnp.float32),
+            grid_hi=jnp.asarray(g.hi, jnp.float32),
+            cell_size=jnp.asarray(cs, jnp.float32),
+            inv_cell_size=jnp.asarray(1.0 / cs, jnp.float32),
+            cell_start=jnp.asarray(g.cell_start, jnp.int32),
+            cell_tris=jnp.asarray(ct, jnp.int32),
+            res=g.res,
+            num_entries=len(g.cell_tris),
+        )
+    return Accel(
+        tris=jnp.asarray(packed.T, jnp.float32),
+        kind=kind,
+        num_triangles=n,
+        scene_scale=scale,
+        **fields,
+    )

@@ -1,0 +1,345 @@
+"""DEVICE: batched closest-hit / any-hit ray queries over an `Accel`.
+
+* ``bruteforce``: every ray against every triangle, SoA components broadcast (rays, 1) x (1, N).
+* ``grid``: Amanatides–Woo 3D-DDA. One flattened ``lax.while_loop`` per ray (vmapped); each
+  iteration tests one triangle of the current cell and, once the cell is exhausted, either
+  stops (closest hit so far lies before the cell's exit) or steps to the next cell. Cell
+  boundaries are recomputed from the cell index and the ray origin every step (no tDelta
+  accumulation; axes with a zero direction component never step).
+
+Rays are processed in chunks of ``RAY_CHUNK`` (grid) / about ``BRUTE_ELEMS`` ray-triangle
+pairs (brute force) with ``lax.map``: a vmapped while_loop runs until its slowest lane ends,
+so smaller chunks waste less work.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import Array, lax
+
+from .structure import Accel, Hit
+from .triangle import intersect
+
+#: Grid: rays in flight (lanes of the persistent-lane loop, or chunk size for "chunked").
+RAY_CHUNK = 4096
+#: Grid: traversal steps between two refills of finished lanes ("stream" schedule).
+STREAM_STEPS = 8
+#: Grid schedule: "stream" (persistent lanes with refill) or "chunked" (lax.map over chunks).
+GRID_SCHEDULE = "stream"
+#: Ray-triangle pairs per ``lax.map`` step for brute force.
+BRUTE_ELEMS = 1 << 18
+
+_INF = float("inf")
+
+
+def _chunked(fn: Callable, chunk: int, *args: Array):
+    """Apply ``fn`` (batched over axis 0) in ``lax.map`` chunks of ``chunk`` rows; pads the
+    tail with zeros (zero direction -> no hit)."""
+    r = args[0].shape[0]
+    if r <= chunk:
+        return fn(*args)
+    nc = math.ceil(r / chunk)
+    pad = nc * chunk - r
+    xs = tuple(
+        jnp.pad(a, [(0, pad)] + [(0, 0)] * (a.ndim - 1)).reshape((nc, chunk) + a.shape[1:])
+        for a in args
+    )
+    out = lax.map(lambda x: fn(*x), xs)
+    return jax.tree.map(lambda y: y.reshape((nc * chunk,) + y.shape[2:])[:r], out)
+
+
+def _prep(origins, directions, tmax, skip_tri):
+    o = lax.stop_gradient(jnp.asarray(origins, jnp.float32))
+    d = lax.stop_gradient(jnp.asarray(directions, jnp.float32))
+    tm = lax.stop_gradient(jnp.asarray(tmax, jnp.float32))
+    tm = jnp.broadcast_to(tm, o.shape[:1])
+    sk = jnp.broadcast_to(jnp.asarray(skip_tri, jnp.int32), o.shape[:1])
+    return o, d, tm, sk
+
+
+# ---------------------------------------------------------------------------------------------
+# brute force
+
+
+def _mt_one(acc: Accel, o: Array, d: Array, tid: Array):
+    """Möller–Trumbore of rays o, d (..., 3) against triangle ids tid (...) (gathered)."""
+    cols = [jnp.take(acc.tris[j], tid, mode="clip") for j in range(9)]
+    return intersect(o[..., 0], o[..., 1], o[..., 2], d[..., 0], d[..., 1], d[..., 2], *cols)
+
+
+def _finish_hit(acc: Accel, o, d, best_t, best_id) -> Hit:
+    """Recompute (u, v) for the chosen triangle (keeps u, v out of the hot loops)."""
+    hit = best_id >= 0
+    _, u, v, _ = _mt_one(acc, o, d, jnp.maximum(best_id, 0))
+    return Hit(
+        t=jnp.where(hit, best_t, _INF),
+        tri=jnp.where(hit, best_id, -1).astype(jnp.int32),
+        u=jnp.where(hit, u, 0.0),
+        v=jnp.where(hit, v, 0.0),
+    )
+
+
+def _brute(acc: Accel, o, d, tmax, skip, any_mode: bool):
+    cols = [acc.tris[j][None, :] for j in range(9)]
+    t, _, _, ok = intersect(o[:, 0:1], o[:, 1:2], o[:, 2:3], d[:, 0:1], d[:, 1:2], d[:, 2:3], *cols)
+    ids = jnp.arange(acc.num_triangles, dtype=jnp.int32)[None, :]
+    valid = ok & (t > 0.0) & (t < tmax[:, None]) & (ids != skip[:, None])
+    if any_mode:
+        return jnp.any(valid, axis=1)
+    tt = jnp.where(valid, t, _INF)
+    j = jnp.argmin(tt, axis=1).astype(jnp.int32)
+    tb = jnp.min(tt, axis=1)
+    return _finish_hit(acc, o, d, tb, jnp.where(tb < _INF, j, -1))
+
+
+# ---------------------------------------------------------------------------------------------
+# grid: elementwise per-lane setup / step on (W,) arrays
+
+
+class _Ray(NamedTuple):
+    """Per-lane ray constants, each (W,): origin, direction, 1/direction (0 on axes that never
+    move), tmax, skip id."""
+
+    ox: Array
+    oy: Array
+    oz: Array
+    dx: Array
+    dy: Array
+    dz: Array
+    ivx: Array
+    ivy: Array
+    ivz: Array
+    tmax: Array
+    skip: Array
+
+
+class _Walk(NamedTuple):
+    """Per-lane traversal state, each (W,): cell, t of the next cell boundary per axis,
+    triangle cursor [k, kend) into cell_tris, done flag, best hit so far and the pending
+    candidate tested by the previous step (folded into best at the start of the next one)."""
+
+    ix: Array
+    iy: Array
+    iz: Array
+    tmx: Array
+    tmy: Array
+    tmz: Array
+    k: Array
+    kend: Array
+    done: Array
+    best_t: Array
+    best_id: Array
+    cand_t: Array
+    cand_id: Array
+
+
+def _make_rays(o: Array, d: Array, tmax: Array, skip: Array) -> _Ray:
+    """(R,) ray table. Direction components below 1e-12 max|d| count as exactly zero for the
+    DDA (the ray never leaves its slab on that axis); rays with max|d| < 1e-20 miss."""
+    dmax = jnp.max(jnp.abs(d), axis=-1, keepdims=True)
+    zero = jnp.abs(d) <= 1e-12 * dmax
+    iv = jnp.where(zero, 0.0, 1.0 / jnp.where(zero, 1.0, d))
+    bad = ~(jnp.all(jnp.isfinite(o), -1) & jnp.all(jnp.isfinite(d), -1) & (dmax[..., 0] >= 1e-20))
+    return _Ray(o[..., 0], o[..., 1], o[..., 2], d[..., 0], d[..., 1], d[..., 2],
+                iv[..., 0], iv[..., 1], iv[..., 2], jnp.where(bad, -1.0, tmax), skip)
+
+
+def _bound(acc: Accel, a: int, i: Array, o: Array, iv: Array) -> Array:
+    """t at which the ray leaves cell index i along axis a (inf on axes that never move)."""
+    edge = acc.grid_lo[a] + (i + (iv > 0).astype(jnp.int32)).astype(jnp.float32) * acc.cell_size[a]
+    return jnp.where(iv == 0.0, _INF, (edge - o) * iv)
+
+
+def _cell_range(acc: Accel, ix: Array, iy: Array, iz: Array) -> tuple[Array, Array]:
+    nx, ny, nz = acc.res
+    c = jnp.clip(ix + nx * (iy + ny * iz), 0, nx * ny * nz - 1)
+    return (jnp.take(acc.cell_start, c, mode="clip"), jnp.take(acc.cell_start, c + 1, mode="clip"))
+
+
+def _setup(acc: Accel, r: _Ray) -> _Walk:
+    """Clip each ray to the grid box and locate its first cell (rays starting inside start
+    at t = 0). Rays that miss the box, start beyond tmax or are invalid are done at once."""
+    os_, ivs = (r.ox, r.oy, r.oz), (r.ivx, r.ivy, r.ivz)
+    t_in = jnp.zeros_like(r.ox)
+    t_out = jnp.full_like(r.ox, _INF)
+    for a in range(3):
+        lo, hi, o, iv = acc.grid_lo[a], acc.grid_hi[a], os_[a], ivs[a]
+        t0 = (lo - o) * iv
+        t1 = (hi - o) * iv
+        inside = (o >= lo) & (o <= hi)
+        z = iv == 0.0
+        t_in = jnp.maximum(t_in, jnp.where(z, jnp.where(inside, -_INF, _INF), jnp.minimum(t0, t1)))
+        t_out = jnp.minimum(t_out, jnp.where(z, jnp.where(inside, _INF, -_INF), jnp.maximum(t0, t1)))
+    ok = (t_in <= t_out) & (t_in < r.tmax)
+    ts = jnp.where(ok, t_in, 0.0)
+    cells = []
+    for a, dd in enumerate((r.dx, r.dy, r.dz)):
+        c = jnp.floor((os_[a] + ts * dd - acc.grid_lo[a]) * acc.inv_cell_size[a])
+        c = jnp.where(ok & jnp.isfinite(c), c, 0.0)
+        cells.append(jnp.clip(c, 0, acc.res[a] - 1).astype(jnp.int32))
+    ix, iy, iz = cells
+    k, kend = _cell_range(acc, ix, iy, iz)
+    return _Walk(
+        ix, iy, iz,
+        _bound(acc, 0, ix, r.ox, r.ivx), _bound(acc, 1, iy, r.oy, r.ivy),
+        _bound(acc, 2, iz, r.oz, r.ivz),
+        k, kend, ~ok, r.tmax, jnp.full_like(ix, -1), jnp.full_like(r.ox, _INF),
+        jnp.full_like(ix, -1),
+    )
+
+
+def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
+    """One traversal step for every lane; a no-op on lanes that are done.
+
+    1. fold the previous step's candidate into the best hit; 2. if the cell is exhausted, stop
+    when the best hit lies before the cell's exit (or any hit, for any-hit), else step to the
+    next cell (leaving the grid ends the ray); 3. test one triangle of the current cell.
+    Software-pipelined (2. and 3. never see the current step's Möller–Trumbore result) so the
+    triangle arithmetic stays in ONE XLA fusion: XLA:CPU otherwise duplicates it into every
+    loop-carried output that depends on it (measured ~2x slower).
+    """
+    nx, ny, nz = acc.res
+    better = w.cand_t < w.best_t
+    best_t = jnp.where(better, w.cand_t, w.best_t)
+    best_id = jnp.where(better, w.cand_id, w.best_id)
+    done = w.done | (best_id >= 0) if any_mode else w.done
+
+    exhausted = w.k >= w.kend
+    t_exit = jnp.minimum(jnp.minimum(w.tmx, w.tmy), w.tmz)
+    finish = exhausted & (best_t <= t_exit)
+    adv = exhausted & ~finish & ~done
+    ax = (w.tmx <= w.tmy) & (w.tmx <= w.tmz)
+    ay = ~ax & (w.tmy <= w.tmz)
+    az = ~ax & ~ay
+    ix = w.ix + jnp.where(adv & ax, jnp.where(r.ivx > 0, 1, -1), 0)
+    iy = w.iy + jnp.where(adv & ay, jnp.where(r.ivy > 0, 1, -1), 0)
+    iz = w.iz + jnp.where(adv & az, jnp.where(r.ivz > 0, 1, -1), 0)
+    out = (ix < 0) | (ix >= nx) | (iy < 0) | (iy >= ny) | (iz < 0) | (iz >= nz)
+    ks, ke = _cell_range(acc, ix, iy, iz)
+    k = jnp.where(adv, ks, w.k)
+    kend = jnp.where(adv, ke, w.kend)
+    done = done | finish | (adv & out)
+
+    has = (k < kend) & ~done
+    tid = jnp.take(acc.cell_tris, jnp.minimum(k, acc.cell_tris.shape[0] - 1), mode="clip")
+    t, _, _, hit = intersect(r.ox, r.oy, r.oz, r.dx, r.dy, r.dz,
+                             *(jnp.take(acc.tris[j], tid, mode="clip") for j in range(9)))
+    valid = has & hit & (t > 0.0) & (t < best_t) & (tid != r.skip)
+    return _Walk(
+        ix, iy, iz,
+        _bound(acc, 0, ix, r.ox, r.ivx), _bound(acc, 1, iy, r.oy, r.ivy),
+        _bound(acc, 2, iz, r.oz, r.ivz),
+        k + has.astype(jnp.int32), kend, done, best_t, best_id,
+        jnp.where(valid, t, _INF), tid,
+    )
+
+
+def _result(w: _Walk) -> tuple[Array, Array]:
+    better = w.cand_t < w.best_t
+    return jnp.where(better, w.cand_t, w.best_t), jnp.where(better, w.cand_id, w.best_id)
+
+
+def _grid_simple(acc: Accel, rays: _Ray, any_mode: bool) -> tuple[Array, Array]:
+    """All rays as lanes of one while_loop (runs until the slowest lane ends)."""
+    w = lax.while_loop(lambda w: ~jnp.all(w.done), lambda w: _step(acc, rays, w, any_mode),
+                       _setup(acc, rays))
+    return _result(w)
+
+
+def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int):
+    """Persistent lanes: ``lanes`` rays in flight; every ``steps`` steps, finished lanes write
+    their result and take the next rays of the queue. Unlike fixed chunks, a slow ray only
+    holds up its own lane (chunk-max / mean iterations was 8-13x on a 65k-triangle torus)."""
+    n = rays.ox.shape[0]
+    w0 = _setup(acc, _Ray(*(jnp.zeros((lanes,), x.dtype) for x in rays)))
+    w0 = w0._replace(done=jnp.ones((lanes,), bool))
+    r0 = _Ray(*(jnp.zeros((lanes,), x.dtype) for x in rays))
+    init = (r0, w0, jnp.full((lanes,), n, jnp.int32), jnp.int32(0),
+            jnp.full((n,), _INF, jnp.float32), jnp.full((n,), -1, jnp.int32))
+
+    def refill(c):
+        r, w, rid, nxt, out_t, out_id = c
+        fin_t, fin_id = _result(w)
+        widx = jnp.where(w.done & (rid < n), rid, n)
+        out_t = out_t.at[widx].set(fin_t, mode="drop")
+        out_id = out_id.at[widx].set(fin_id, mode="drop")
+        need = w.done
+        new = nxt + jnp.cumsum(need.astype(jnp.int32)) - 1
+        got = need & (new < n)
+        gidx = jnp.where(got, new, 0)
+        r_new = _Ray(*(jnp.take(x, gidx, mode="clip") for x in rays))
+        w_new = _setup(acc, r_new)
+        w_new = w_new._replace(done=w_new.done | ~got)
+        r = jax.tree.map(lambda a, b: jnp.where(need, a, b), r_new, r)
+        w = jax.tree.map(lambda a, b: jnp.where(need, a, b), w_new, w)
+        rid = jnp.where(got, new, jnp.where(need, n, rid))
+        nxt = nxt + jnp.sum(got.astype(jnp.int32))
+        return r, w, rid, nxt, out_t, out_id
+
+    def body(c):
+        r, w, rid, nxt, out_t, out_id = refill(c)
+        w = lax.fori_loop(0, steps, lambda _, w: _step(acc, r, w, any_mode), w)
+        return r, w, rid, nxt, out_t, out_id
+
+    def cond(c):
+        return (c[3] < n) | jnp.any(c[2] < n)
+
+    c = lax.while_loop(cond, body, init)
+    return c[4], c[5]
+
+
+def _grid(acc: Accel, o, d, tmax, skip, any_mode: bool):
+    rays = _make_rays(o, d, tmax, skip)
+    r = o.shape[0]
+    if GRID_SCHEDULE == "stream" and r > RAY_CHUNK:
+        best_t, best_id = _grid_stream(acc, rays, any_mode, RAY_CHUNK, STREAM_STEPS)
+    elif r > RAY_CHUNK:
+        best_t, best_id = _chunked(
+            lambda *x: _grid_simple(acc, _Ray(*x), any_mode), RAY_CHUNK, *rays)
+    else:
+        best_t, best_id = _grid_simple(acc, rays, any_mode)
+    if any_mode:
+        return best_id >= 0
+    return _finish_hit(acc, o, d, best_t, best_id)
+
+
+# ---------------------------------------------------------------------------------------------
+# public API
+
+
+def _query(acc: Accel, origins, directions, tmax, skip_tri, any_mode: bool):
+    o, d, tm, sk = _prep(origins, directions, tmax, skip_tri)
+    if acc.kind == "bruteforce":
+        fn = functools.partial(_brute, acc, any_mode=any_mode)
+        chunk = max(64, BRUTE_ELEMS // max(acc.num_triangles, 1))
+    elif acc.kind == "grid":
+        return _grid(acc, o, d, tm, sk, any_mode)
+    else:
+        raise ValueError(f"unknown accel kind {acc.kind!r}")
+    return _chunked(fn, chunk, o, d, tm, sk)
+
+
+@jax.jit
+def closest_hit(accel: Accel, origins: Array, directions: Array, tmax: Array, skip_tri: Array) -> Hit:
+    """DEVICE, batched closest hit.
+
+    origins, directions (R, 3) float32 (directions need not be unit; t is in units of
+    |direction|), tmax (R,) float32 (``jnp.inf`` = unbounded), skip_tri (R,) int32 triangle
+    id to ignore (self-intersection) or -1. Accepts hits with ``0 < t < tmax``; triangles are
+    two-sided. Non-finite or zero-length rays miss. Inputs are wrapped in ``stop_gradient``.
+    Returns a `Hit` of (R,) arrays.
+    """
+    return _query(accel, origins, directions, tmax, skip_tri, any_mode=False)
+
+
+@jax.jit
+def any_hit(accel: Accel, origins: Array, directions: Array, tmax: Array, skip_tri: Array) -> Array:
+    """DEVICE, batched occlusion test: (R,) bool, True if any triangle other than skip_tri is
+    hit with ``0 < t < tmax``. Same inputs as `closest_hit`; each ray stops at its first hit."""
+    return _query(accel, origins, directions, tmax, skip_tri, any_mode=True)

@@ -1,0 +1,127 @@
+"""Pinhole and thin-lens cameras and primary-ray generation.
+
+Conventions (the same as ``data/cornell/README.md``):
+
+* film coordinates ``(u, v)`` in ``[0, 1]^2``, ``u`` to the right, ``v`` downwards; row 0 is the top
+  of the image, pixel ``(row r, col c)`` covers ``u in [c/W, (c+1)/W]``, ``v in [r/H, (r+1)/H]``;
+* ``fov`` is the FULL field of view in degrees along ``fov_axis`` ("x" = image width, "y" = height);
+* ray through ``(u, v)``: ``d = normalize(forward + (2u-1) tan_x right + (1-2v) tan_y up)`` with
+  ``tan_x = tan(fov/2)``, ``tan_y = tan_x H/W`` for ``fov_axis="x"`` (and symmetrically for "y");
+* box pixel filter: samples are uniform over the pixel square and carry weight 1.
+
+A thin lens (``aperture_radius > 0``) samples the ray origin uniformly on a disk of that radius
+(world units) around the eye, in the plane spanned by ``right`` and ``up``, and aims at the point the
+pinhole ray hits on the plane at ``focus_distance`` along ``forward``.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxpt.errors import SceneError
+
+
+class Camera(eqx.Module):
+    """A camera as a pytree. Vectors are world-space float32 ``(3,)``; the basis is orthonormal."""
+
+    eye: jax.Array
+    forward: jax.Array
+    right: jax.Array
+    up: jax.Array
+    tan_x: float = eqx.field(static=True)
+    tan_y: float = eqx.field(static=True)
+    aperture_radius: float = eqx.field(static=True)
+    focus_distance: float = eqx.field(static=True)
+    width: int = eqx.field(static=True)
+    height: int = eqx.field(static=True)
+
+    @property
+    def num_pixels(self) -> int:
+        return self.width * self.height
+
+    def with_resolution(self, width: int, height: int, *, keep_fov_axis: str = "x") -> Camera:
+        """The same camera at another resolution, keeping the field of view along ``keep_fov_axis``."""
+        if keep_fov_axis == "x":
+            tan_x = self.tan_x
+            tan_y = tan_x * height / width
+        else:
+            tan_y = self.tan_y
+            tan_x = tan_y * width / height
+        return Camera(self.eye, self.forward, self.right, self.up, float(tan_x), float(tan_y),
+                      self.aperture_radius, self.focus_distance, int(width), int(height))
+
+
+def make_camera(
+    eye, target, up, fov: float, width: int, height: int, *, fov_axis: str = "x",
+    aperture_radius: float = 0.0, focus_distance: float | None = None, where: str = "camera",
+) -> Camera:
+    """Build a :class:`Camera` (host side) from look-at parameters; raises :class:`SceneError`.
+
+    ``fov`` in degrees (full angle along ``fov_axis``), ``width``/``height`` in pixels.
+    ``focus_distance`` defaults to ``|target - eye|``.
+    """
+    eye = np.asarray(eye, np.float64)
+    target = np.asarray(target, np.float64)
+    up = np.asarray(up, np.float64)
+    view = target - eye
+    dist = float(np.linalg.norm(view))
+    if dist == 0.0:
+        raise SceneError(f"{where}: degenerate camera: eye == target ({eye.tolist()})")
+    forward = view / dist
+    right = np.cross(forward, up)
+    norm_right = float(np.linalg.norm(right))
+    if np.linalg.norm(up) == 0.0 or norm_right < 1e-6 * np.linalg.norm(up):
+        raise SceneError(f"{where}: degenerate camera: up {up.tolist()} is parallel to the view direction")
+    right /= norm_right
+    true_up = np.cross(right, forward)
+    if not 0.0 < fov < 180.0:
+        raise SceneError(f"{where}.fov: must be in (0, 180) degrees, got {fov}")
+    if fov_axis not in ("x", "y"):
+        raise SceneError(f"{where}.fov_axis: must be 'x' or 'y', got {fov_axis!r}")
+    for name, n in (("width", width), ("height", height)):
+        if int(n) != n or n < 1:
+            raise SceneError(f"{where}.{name}: must be a positive integer, got {n}")
+    half = np.tan(np.radians(fov) / 2.0)
+    if fov_axis == "x":
+        tan_x, tan_y = half, half * height / width
+    else:
+        tan_y, tan_x = half, half * width / height
+    if aperture_radius < 0 or not np.isfinite(aperture_radius):
+        raise SceneError(f"{where}.aperture_radius: must be finite and >= 0, got {aperture_radius}")
+    focus = dist if focus_distance is None else float(focus_distance)
+    if not (focus > 0 and np.isfinite(focus)):
+        raise SceneError(f"{where}.focus_distance: must be finite and > 0, got {focus_distance}")
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    return Camera(f32(eye), f32(forward), f32(right), f32(true_up), float(tan_x), float(tan_y),
+                  float(aperture_radius), focus, int(width), int(height))
+
+
+def generate_rays(camera: Camera, pixel: jax.Array, xi: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Primary rays for flat pixel indices ``pixel`` (R,) int32 (``row * W + col``).
+
+    ``xi`` (R, 4) uniform numbers in [0, 1): two for the position inside the pixel, two for the lens.
+    Returns origins and unit directions, each (R, 3) float32.
+    """
+    w, h = camera.width, camera.height
+    row = (pixel // w).astype(jnp.float32)
+    col = (pixel % w).astype(jnp.float32)
+    u = (col + xi[:, 0]) / w
+    v = (row + xi[:, 1]) / h
+    sx = (2.0 * u - 1.0) * camera.tan_x
+    sy = (1.0 - 2.0 * v) * camera.tan_y
+    d = camera.forward[None, :] + sx[:, None] * camera.right[None, :] + sy[:, None] * camera.up[None, :]
+    origin = jnp.broadcast_to(camera.eye, d.shape)
+    if camera.aperture_radius > 0.0:
+        # the pinhole ray reaches the focal plane (distance focus_distance along forward) at t = f,
+        # because d's forward component is 1
+        focus_point = origin + camera.focus_distance * d
+        r = camera.aperture_radius * jnp.sqrt(xi[:, 2])
+        phi = 2.0 * jnp.pi * xi[:, 3]
+        lens = (r * jnp.cos(phi))[:, None] * camera.right + (r * jnp.sin(phi))[:, None] * camera.up
+        origin = origin + lens
+        d = focus_point - origin
+    d = d / jnp.linalg.norm(d, axis=-1, keepdims=True)
+    return origin, d

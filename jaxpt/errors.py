@@ -1,0 +1,15 @@
+"""Exceptions raised for bad user input."""
+
+from __future__ import annotations
+
+
+class SceneError(ValueError):
+    """A scene file, mesh or scene value is invalid.
+
+    The message names the file and the offending field, e.g.
+    ``scene.json: materials.red.albedo[1]: must be finite, got nan``.
+    """
+
+
+class RenderSettingsError(ValueError):
+    """Render settings (spp, batches, depth, resolution ...) are invalid."""

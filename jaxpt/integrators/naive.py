@@ -1,0 +1,39 @@
+"""Plain autodiff reference: the same paths as the schedulers, unrolled with ``lax.scan``.
+
+Every sample gets ``steps`` bounces (``max_depth`` when bounded, else ``steps``); both ``jax.jvp``
+and ``jax.grad`` work, but reverse mode keeps every bounce of every sample on the tape, so memory
+grows with spp and path length. Use it to check the adjoint on small images; paths still alive
+after ``steps`` segments are truncated (compare the primal with :func:`primal_images` to see it).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxpt.integrators.path import bounce, segment_limit, start_paths
+from jaxpt.integrators.schedule import Work, _decode
+from jaxpt.sampling import sample_key
+
+
+def naive_images(scene, root: jax.Array, first_batch: jax.Array, work: Work, steps: int = 64) -> jax.Array:
+    """Per-batch images ``(G, P, 3)`` like :func:`jaxpt.integrators.schedule.primal_images`."""
+    num_pixels = scene.camera.num_pixels
+    total = work.num_batches * work.spp * num_pixels
+    chunk = min(work.lanes, total)
+    n_chunks = -(-total // chunk)
+    n_steps = min(steps, segment_limit(work.max_depth))
+
+    def one_chunk(c):
+        sid = c * chunk + jnp.arange(chunk, dtype=jnp.int32)
+        valid = sid < total
+        g, p, j = _decode(jnp.where(valid, sid, 0), work.spp, num_pixels)
+        st = start_paths(scene, sample_key(root, first_batch + g, p, j), p, valid)
+        st, _ = jax.lax.scan(lambda s, _: (bounce(scene, s, work.max_depth, work.rr_depth)[0], None),
+                             st, None, length=n_steps)
+        return g * num_pixels + p, jnp.where(valid[:, None], st.radiance, 0.0)
+
+    slots, radiance = jax.lax.map(one_chunk, jnp.arange(n_chunks))
+    acc = jnp.zeros((work.num_batches * num_pixels, 3), jnp.float32)
+    acc = acc.at[slots.reshape(-1)].add(radiance.reshape(-1, 3))
+    return acc.reshape(work.num_batches, num_pixels, 3) / work.spp

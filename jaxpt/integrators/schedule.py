@@ -1,0 +1,203 @@
+"""Lane-pool schedulers: keep ``L`` lanes busy by refilling finished paths with new samples.
+
+A vmapped loop over bounces runs until its slowest path ends; here, instead, a ``while_loop`` traces
+one segment for all ``L`` lanes per iteration and hands lanes whose path ended to the next samples of
+the work list (when at least a quarter of the lanes are free), so nearly all lanes do useful work.
+
+Work list: the samples of ``G`` consecutive batches, ``spp`` samples per pixel each. Sample id ``s``
+is batch ``s // (spp P)``, then sample ``j`` of pixel ``p`` with ``s mod (spp P) = j P + p``; its key
+is ``fold_in(fold_in(fold_in(root, batch), pixel), j)``, so results do not depend on ``L``.
+
+* :func:`primal_images` returns the per-batch images ``(G, P, 3)`` (mean over the batch's samples);
+  it is differentiable in forward mode (``jax.jvp``: the while_loop carries the tangents).
+* :func:`adjoint_gradients` is the path-replay adjoint (Vicini et al. 2021, PRB) for the albedos:
+  given the cotangent of the per-batch images it returns ``d<ct, images>/d albedo`` per batch,
+  ``(G, M, 3)``, in memory independent of the path length: each lane first traces its path to get
+  its radiance ``C``, then replays it from the same random numbers; at a scattering vertex of
+  material ``m`` the radiance still to come, ``R``, carries the factor ``albedo_m`` exactly once, so
+  ``dC/d albedo_m += R / albedo_m`` (per channel). Where an albedo channel is exactly 0 that division
+  is undefined; the lane then carries the throughput that skips that vertex's factor and adds the
+  emission it meets later directly, so the adjoint stays exact there too.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxpt.integrators.path import PathState, bounce, start_paths
+from jaxpt.sampling import sample_key
+
+
+class Work(NamedTuple):
+    """Static description of one scheduler call (hashable: used as a jit static argument)."""
+
+    num_batches: int  # G batches in this call
+    spp: int          # samples per pixel in each batch
+    lanes: int        # L lanes
+    max_depth: int
+    rr_depth: int
+
+
+def _decode(sid: jax.Array, spp: int, num_pixels: int) -> tuple[jax.Array, jax.Array, jax.Array]:
+    per_batch = spp * num_pixels
+    g = sid // per_batch
+    rem = sid - g * per_batch
+    j = rem // num_pixels
+    return g, rem - j * num_pixels, j
+
+
+def _select(mask: jax.Array, a, b):
+    """Per-lane ``where`` over two pytrees with leading axis L."""
+    def pick(x, y):
+        m = mask.reshape(mask.shape + (1,) * (x.ndim - 1))
+        return jnp.where(m, x, y)
+
+    return jax.tree_util.tree_map(pick, a, b)
+
+
+class _Refill(NamedTuple):
+    st: PathState
+    batch: jax.Array   # (L,) int32 batch within the call
+    pixel: jax.Array   # (L,) int32
+    next: jax.Array    # () int32 next sample id
+
+
+def _refill(scene, root, first_batch, work: Work, total: int, r: _Refill) -> tuple[_Refill, jax.Array]:
+    """Give free lanes (not alive) the next sample ids; returns the new state and the lanes filled."""
+    num_pixels = scene.camera.num_pixels
+    free = ~r.st.alive
+    sid = r.next + jnp.cumsum(free.astype(jnp.int32)) - 1
+    take = free & (sid < total)
+    sid = jnp.where(take, sid, 0)
+    g, p, j = _decode(sid, work.spp, num_pixels)
+    keys = sample_key(root, first_batch + g, p, j)
+    fresh = start_paths(scene, keys, p, take)
+    st = _select(take, fresh, r.st)
+    nxt = jnp.minimum(r.next + jnp.sum(free.astype(jnp.int32)), total)
+    return _Refill(st, jnp.where(take, g, r.batch), jnp.where(take, p, r.pixel), nxt), take
+
+
+def _should_refill(st: PathState, nxt: jax.Array, total: int, lanes: int) -> jax.Array:
+    n_free = jnp.sum((~st.alive).astype(jnp.int32))
+    return (nxt < total) & ((4 * n_free >= lanes) | (n_free == lanes))
+
+
+def _empty_state(lanes: int) -> PathState:
+    z3 = jnp.zeros((lanes, 3), jnp.float32)
+    zi = jnp.zeros((lanes,), jnp.int32)
+    return PathState(z3, z3, z3, z3, zi, zi - 1, jnp.zeros((lanes,), bool),
+                     jnp.zeros((lanes, 2), jnp.uint32))
+
+
+def _sizes(scene, work: Work) -> tuple[int, int, int]:
+    num_pixels = scene.camera.num_pixels
+    total = work.num_batches * work.spp * num_pixels
+    if total >= 2**31:
+        raise ValueError("too many samples in one scheduler call (>= 2^31); use more, smaller groups")
+    return num_pixels, total, min(work.lanes, total)
+
+
+def primal_images(scene, root: jax.Array, first_batch: jax.Array, work: Work) -> jax.Array:
+    """Per-batch images ``(G, P, 3)``: batch ``first_batch + g`` of ``work.spp`` samples per pixel."""
+    num_pixels, total, lanes = _sizes(scene, work)
+    init = _Refill(_empty_state(lanes), jnp.zeros((lanes,), jnp.int32), jnp.zeros((lanes,), jnp.int32),
+                   jnp.int32(0))
+    acc = jnp.zeros((work.num_batches * num_pixels, 3), jnp.float32)
+
+    def cond(carry):
+        r, _ = carry
+        return jnp.any(r.st.alive) | (r.next < total)
+
+    def body(carry):
+        r, acc = carry
+        r = jax.lax.cond(_should_refill(r.st, r.next, total, lanes),
+                         lambda r: _refill(scene, root, first_batch, work, total, r)[0], lambda r: r, r)
+        st, _ = bounce(scene, r.st, work.max_depth, work.rr_depth)
+        finished = r.st.alive & ~st.alive
+        acc = acc.at[r.batch * num_pixels + r.pixel].add(jnp.where(finished[:, None], st.radiance, 0.0))
+        return r._replace(st=st), acc
+
+    _, acc = jax.lax.while_loop(cond, body, (init, acc))
+    return acc.reshape(work.num_batches, num_pixels, 3) / work.spp
+
+
+class _Adjoint(NamedTuple):
+    r: _Refill
+    replay: jax.Array     # (L,) bool lane is in its replay pass
+    remaining: jax.Array  # (L, 3) radiance still to come on the replayed path
+    delta: jax.Array      # (L, 3) cotangent of the lane's pixel / spp
+    alt_mat: jax.Array    # (L, 3) int32 first vertex material with a 0 albedo channel (-1 none)
+    alt_tp: jax.Array     # (L, 3) throughput that skips that vertex's factor
+
+
+def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work,
+                      cotangent: jax.Array) -> jax.Array:
+    """Path-replay adjoint: ``d <cotangent, primal_images> / d albedo`` per batch, ``(G, M, 3)``.
+
+    ``cotangent`` has the shape of :func:`primal_images`' output, ``(G, P, 3)``.
+    """
+    num_pixels, total, lanes = _sizes(scene, work)
+    num_mat = scene.albedo.shape[0]
+    albedo = jax.lax.stop_gradient(scene.albedo)
+    scene = scene.with_albedo(albedo)
+    ct = jnp.reshape(cotangent, (work.num_batches * num_pixels, 3)) / work.spp
+    z3 = jnp.zeros((lanes, 3), jnp.float32)
+    init = _Adjoint(
+        _Refill(_empty_state(lanes), jnp.zeros((lanes,), jnp.int32), jnp.zeros((lanes,), jnp.int32),
+                jnp.int32(0)),
+        jnp.zeros((lanes,), bool), z3, z3, jnp.full((lanes, 3), -1, jnp.int32), z3)
+    grad = jnp.zeros((work.num_batches * num_mat * 3,), jnp.float32)
+    channel = jnp.arange(3, dtype=jnp.int32)[None, :]
+
+    def cond(carry):
+        a, _ = carry
+        return jnp.any(a.r.st.alive) | (a.r.next < total)
+
+    def refill(a: _Adjoint) -> _Adjoint:
+        r, take = _refill(scene, root, first_batch, work, total, a.r)
+        return a._replace(r=r, replay=jnp.where(take, False, a.replay))
+
+    def body(carry):
+        a, grad = carry
+        a = jax.lax.cond(_should_refill(a.r.st, a.r.next, total, lanes), refill, lambda a: a, a)
+        st, v = bounce(scene, a.r.st, work.max_depth, work.rr_depth)
+        rep = a.replay & a.r.st.alive
+        base = (a.r.batch * num_mat)[:, None]
+        # PRB term at scattering vertices: R / albedo (0 where the albedo channel is 0)
+        remaining = a.remaining - v.emitted
+        safe = jnp.where(v.albedo > 0.0, v.albedo, 1.0)
+        g_main = jnp.where((rep & v.scattered)[:, None] & (v.albedo > 0.0),
+                           a.delta * remaining / safe, 0.0)
+        idx_main = (base + v.material[:, None]) * 3 + channel
+        # zero-albedo channels: emission met after the first such vertex, without its factor
+        alt_on = (a.alt_mat >= 0) & rep[:, None]
+        g_alt = jnp.where(alt_on, a.delta * a.alt_tp * v.emission, 0.0)
+        idx_alt = (base + jnp.maximum(a.alt_mat, 0)) * 3 + channel
+        grad = grad.at[idx_main.reshape(-1)].add(g_main.reshape(-1))
+        grad = grad.at[idx_alt.reshape(-1)].add(g_alt.reshape(-1))
+        scat = (rep & v.scattered)[:, None]
+        alt_tp = jnp.where(alt_on & scat, a.alt_tp * v.albedo * v.inv_q[:, None], a.alt_tp)
+        start = scat & (a.alt_mat < 0) & (v.albedo == 0.0) & (v.throughput_in != 0.0)
+        alt_tp = jnp.where(start, v.throughput_in * v.inv_q[:, None], alt_tp)
+        alt_mat = jnp.where(start, v.material[:, None], a.alt_mat)
+
+        # lanes whose primal pass just ended start their replay from the camera
+        ended = a.r.st.alive & ~st.alive & ~a.replay
+        restart = start_paths(scene, st.key, a.r.pixel, ended)
+        st_next = _select(ended, restart, st)
+        slot = a.r.batch * num_pixels + a.r.pixel
+        a = _Adjoint(
+            a.r._replace(st=st_next),
+            replay=jnp.where(ended, True, a.replay),
+            remaining=jnp.where(ended[:, None], st.radiance, remaining),
+            delta=jnp.where(ended[:, None], ct[slot], a.delta),
+            alt_mat=jnp.where(ended[:, None], -1, alt_mat),
+            alt_tp=jnp.where(ended[:, None], 0.0, alt_tp),
+        )
+        return a, grad
+
+    _, grad = jax.lax.while_loop(cond, body, (init, grad))
+    return grad.reshape(work.num_batches, num_mat, 3)

@@ -1,0 +1,102 @@
+"""Image files: linear float ``.npy`` / ``.exr`` and sRGB ``.png``, all ``(H, W, 3)``, row 0 = top."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+IMAGE_FORMATS = (".npy", ".exr", ".png")
+
+
+class ImageFileError(ValueError):
+    """An image file is missing, unreadable or not an (H, W, 3) finite image."""
+
+
+def srgb_encode(linear: np.ndarray) -> np.ndarray:
+    """IEC 61966-2-1 sRGB transfer function of linear values clipped to [0, 1]."""
+    x = np.clip(np.asarray(linear, np.float64), 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
+
+
+def srgb_decode(encoded: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`srgb_encode` (values in [0, 1])."""
+    x = np.asarray(encoded, np.float64)
+    return np.where(x <= 0.04045, x / 12.92, np.power((x + 0.055) / 1.055, 2.4))
+
+
+def to_display(linear: np.ndarray) -> np.ndarray:
+    """8-bit sRGB preview (clipped, no exposure) of a linear image."""
+    return np.round(srgb_encode(linear) * 255.0).astype(np.uint8)
+
+
+def save_image(path: str | Path, image) -> Path:
+    """Write ``image`` (H, W, 3) linear RGB; the extension picks the format:
+    ``.npy`` float32, ``.exr`` float32 (needs the ``OpenEXR`` package), ``.png`` 8-bit sRGB (clipped)."""
+    path = Path(path)
+    img = np.asarray(image, np.float32)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ImageFileError(f"{path}: expected an (H, W, 3) image, got shape {img.shape}")
+    ext = path.suffix.lower()
+    if ext not in IMAGE_FORMATS:
+        raise ImageFileError(f"{path}: unknown image format {ext!r}; use one of {', '.join(IMAGE_FORMATS)}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if ext == ".npy":
+        np.save(path, img)
+    elif ext == ".png":
+        import matplotlib.image
+
+        matplotlib.image.imsave(path, to_display(img))
+    else:
+        exr = _openexr(path)
+        header = {"compression": exr.ZIP_COMPRESSION, "type": exr.scanlineimage}
+        with exr.File(header, {"RGB": np.ascontiguousarray(img)}) as f:
+            f.write(str(path))
+    return path
+
+
+def load_image(path: str | Path) -> np.ndarray:
+    """Read a linear ``(H, W, 3)`` float32 image from ``.npy``, ``.exr`` or ``.png`` (sRGB-decoded)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ImageFileError(f"{path}: image file not found")
+    ext = path.suffix.lower()
+    try:
+        if ext == ".npy":
+            img = np.load(path, allow_pickle=False)
+        elif ext == ".png":
+            import matplotlib.image
+
+            raw = matplotlib.image.imread(path)
+            img = srgb_decode(raw[..., :3])
+        elif ext == ".exr":
+            exr = _openexr(path)
+            with exr.File(str(path)) as f:
+                ch = f.channels()
+                if "RGB" in ch:
+                    img = ch["RGB"].pixels
+                elif all(c in ch for c in "RGB"):
+                    img = np.stack([ch[c].pixels for c in "RGB"], axis=-1)
+                else:
+                    raise ImageFileError(f"{path}: EXR has no R, G, B channels (has {sorted(ch)})")
+        else:
+            raise ImageFileError(f"{path}: unknown image format {ext!r}; use one of {', '.join(IMAGE_FORMATS)}")
+    except ImageFileError:
+        raise
+    except Exception as exc:
+        raise ImageFileError(f"{path}: cannot read image: {exc}") from exc
+    img = np.asarray(img, np.float32)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ImageFileError(f"{path}: expected an (H, W, 3) image, got shape {img.shape}")
+    if not np.all(np.isfinite(img)):
+        raise ImageFileError(f"{path}: image has non-finite values")
+    return img
+
+
+def _openexr(path: Path):
+    try:
+        import OpenEXR
+    except ImportError as exc:
+        raise ImageFileError(f"{path}: writing/reading .exr needs the OpenEXR package "
+                             "(pip install OpenEXR)") from exc
+    return OpenEXR

@@ -1,0 +1,245 @@
+"""Rendering entry points: batches, standard errors, progress, differentiation modes.
+
+``render(scene, spp, seed)`` returns the ``(H, W, 3)`` float32 linear-RGB image (row 0 = top), the
+box-filtered mean radiance of each pixel. The ``spp`` samples per pixel are split into ``batches``
+independent batches of ``spp / batches`` samples; the image is their mean and the per-pixel standard
+error is ``std(batch images, ddof=1) / sqrt(batches)``. Memory is bounded by the lane count and the
+batches rendered per call (``group``), never by spp.
+
+Differentiation w.r.t. ``scene.albedo`` (``(M, 3)``; geometry, visibility, emission and camera are
+not differentiated), chosen by ``grad_mode``:
+
+* ``"adjoint"`` (default): reverse mode (``jax.grad``, ``jax.vjp``) through a path-replay adjoint
+  (``jax.custom_vjp``): memory independent of spp and of path length. Not usable with ``jax.jvp``.
+* ``"forward"``: forward mode (``jax.jvp``, ``jax.jacfwd``) through the same scheduler (the tangents
+  ride along the loop), e.g. for Levenberg-Marquardt Jacobians. Not usable with ``jax.grad``.
+* ``"naive"``: plain autodiff through a ``lax.scan`` unrolled to ``naive_steps`` bounces; both modes,
+  memory grows with spp x depth -- a check for the other two, on small images.
+
+All three trace identical paths for the same seed, so their images agree to float precision
+(``"naive"`` up to its truncation at ``naive_steps``).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxpt.errors import RenderSettingsError
+from jaxpt.integrators.naive import naive_images
+from jaxpt.integrators.schedule import Work, adjoint_gradients, primal_images
+from jaxpt.sampling import seed_key
+from jaxpt.scene import Scene
+
+GRAD_MODES = ("adjoint", "forward", "naive")
+DEFAULT_LANES = 8192
+SAMPLES_PER_CALL = 1 << 20
+MAX_ACCUM_PIXELS = 1 << 22
+
+
+class RenderResult(NamedTuple):
+    """Image ``(H, W, 3)``, its per-pixel standard error ``(H, W, 3)`` (NaN if ``batches < 2``),
+    the spp, the number of batches and the wall time in seconds."""
+
+    image: jax.Array
+    stderr: jax.Array
+    spp: int
+    batches: int
+    seconds: float
+
+
+@partial(jax.custom_vjp, nondiff_argnums=(0,))
+def _adjoint_images(work: Work, albedo, scene, root, first_batch):
+    return primal_images(scene.with_albedo(albedo), root, first_batch, work)
+
+
+def _adjoint_fwd(work, albedo, scene, root, first_batch):
+    return primal_images(scene.with_albedo(albedo), root, first_batch, work), (albedo, scene, root, first_batch)
+
+
+def _adjoint_bwd(work, res, ct):
+    albedo, scene, root, first_batch = res
+    grad = adjoint_gradients(scene.with_albedo(albedo), root, first_batch, work, ct).sum(axis=0)
+    return grad, None, None, None
+
+
+_adjoint_images.defvjp(_adjoint_fwd, _adjoint_bwd)
+
+
+@partial(jax.jit, static_argnames=("work", "grad_mode", "naive_steps"))
+def _group_images(scene: Scene, root, first_batch, work: Work, grad_mode: str, naive_steps: int):
+    """(G, H, W, 3) images of batches ``first_batch .. first_batch + G - 1``."""
+    if grad_mode == "adjoint":
+        img = _adjoint_images(work, scene.albedo, scene, root, first_batch)
+    elif grad_mode == "forward":
+        img = primal_images(scene, root, first_batch, work)
+    else:
+        img = naive_images(scene, root, first_batch, work, naive_steps)
+    return img.reshape(work.num_batches, scene.camera.height, scene.camera.width, 3)
+
+
+@partial(jax.jit, static_argnames=("work",))
+def _group_adjoint(scene: Scene, root, first_batch, work: Work, cotangent):
+    return adjoint_gradients(scene, root, first_batch, work, cotangent)
+
+
+def default_batches(spp: int) -> int:
+    """The largest divisor of ``spp`` that is at most 16."""
+    return max(d for d in range(1, min(spp, 16) + 1) if spp % d == 0)
+
+
+class Plan(NamedTuple):
+    """How a render is cut into scheduler calls: ``calls`` calls of ``work.num_batches`` batches."""
+
+    work: Work
+    batches: int
+    calls: int
+
+
+def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth: int | None = None,
+                rr_depth: int | None = None, lanes: int | None = None, group: int | None = None) -> Plan:
+    """Validate settings and choose the batches per call (bounded memory); raises
+    :class:`RenderSettingsError`."""
+    if isinstance(spp, bool) or int(spp) != spp or spp < 1:
+        raise RenderSettingsError(f"spp must be a positive integer, got {spp!r}")
+    spp = int(spp)
+    b = default_batches(spp) if batches is None else batches
+    if isinstance(b, bool) or int(b) != b or b < 1 or spp % b:
+        raise RenderSettingsError(f"batches must be a positive divisor of spp={spp}, got {batches!r}")
+    b = int(b)
+    depth = scene.max_depth if max_depth is None else max_depth
+    rr = scene.rr_depth if rr_depth is None else rr_depth
+    if int(depth) != depth or depth < -1:
+        raise RenderSettingsError(f"max_depth must be -1 (unbounded) or >= 0, got {depth}")
+    if int(rr) != rr or rr < 1:
+        raise RenderSettingsError(f"rr_depth must be >= 1, got {rr}")
+    n_lanes = DEFAULT_LANES if lanes is None else lanes
+    if int(n_lanes) != n_lanes or n_lanes < 1:
+        raise RenderSettingsError(f"lanes must be a positive integer, got {lanes}")
+    per_batch = (spp // b) * scene.camera.num_pixels
+    if per_batch >= 2**31:
+        raise RenderSettingsError("a batch has >= 2^31 samples; use more batches")
+    if group is None:
+        fits = [g for g in range(1, b + 1) if b % g == 0 and g * per_batch <= max(SAMPLES_PER_CALL, per_batch)
+                and g * scene.camera.num_pixels <= MAX_ACCUM_PIXELS]
+        group = max(fits) if fits else 1
+    if b % group:
+        raise RenderSettingsError(f"group must divide batches={b}, got {group}")
+    work = Work(num_batches=int(group), spp=spp // b, lanes=int(n_lanes), max_depth=int(depth),
+                rr_depth=int(rr))
+    return Plan(work, b, b // group)
+
+
+def _is_tracing(*xs) -> bool:
+    return any(isinstance(leaf, jax.core.Tracer) for x in xs for leaf in jax.tree_util.tree_leaves(x))
+
+
+def _progress(total: int, enabled: bool | None, desc: str):
+    from tqdm.auto import tqdm
+
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    return tqdm(total=total, desc=desc, unit="spp", disable=not enabled, leave=False)
+
+
+def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = None,
+                   max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
+                   group: int | None = None, grad_mode: str = "adjoint", naive_steps: int = 64,
+                   progress: bool | None = None) -> jax.Array:
+    """The independent batch images ``(B, H, W, 3)``, each the mean of ``spp / B`` samples per pixel.
+
+    Batch ``b`` uses keys folded from ``PRNGKey(seed)`` and ``b``; see :func:`render`.
+    """
+    if grad_mode not in GRAD_MODES:
+        raise RenderSettingsError(f"grad_mode must be one of {GRAD_MODES}, got {grad_mode!r}")
+    plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
+                       group=group)
+    root = seed_key(seed)
+    tracing = _is_tracing(scene)
+    images = []
+    with _progress(int(spp), False if tracing else progress, "render") as bar:
+        for c in range(plan.calls):
+            img = _group_images(scene, root, jnp.int32(c * plan.work.num_batches), plan.work, grad_mode,
+                                naive_steps)
+            if not tracing:
+                img.block_until_ready()
+            images.append(img)
+            bar.update(plan.work.num_batches * plan.work.spp)
+    return jnp.concatenate(images, axis=0) if len(images) > 1 else images[0]
+
+
+def batch_stderr(images: jax.Array) -> jax.Array:
+    """Standard error of the mean over axis 0: ``std(ddof=1) / sqrt(B)``; NaN for ``B < 2``."""
+    images = jax.lax.stop_gradient(images)
+    b = images.shape[0]
+    if b < 2:
+        return jnp.full(images.shape[1:], jnp.nan, images.dtype)
+    return jnp.std(images, axis=0, ddof=1) / math.sqrt(b)
+
+
+def render(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = None,
+           max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
+           group: int | None = None, grad_mode: str = "adjoint", naive_steps: int = 64,
+           progress: bool | None = None, return_stderr: bool = False):
+    """Render ``scene``: ``(H, W, 3)`` float32 linear radiance, row 0 = top.
+
+    ``spp`` samples per pixel in ``batches`` independent batches (default: the largest divisor of spp
+    up to 16); the same (scene, spp, seed, batches) gives the same image bit for bit, different seeds
+    are independent. ``max_depth``/``rr_depth`` override the scene's integrator settings; ``lanes`` is
+    the number of paths in flight (memory ~ lanes x 200 bytes); ``group`` batches per compiled call.
+    With ``return_stderr=True`` returns a :class:`RenderResult` instead of the image.
+    Differentiable w.r.t. ``scene.albedo`` as described in the module docs (``grad_mode``).
+    """
+    start = time.perf_counter()
+    images = render_batches(scene, spp, seed, batches=batches, max_depth=max_depth, rr_depth=rr_depth,
+                            lanes=lanes, group=group, grad_mode=grad_mode, naive_steps=naive_steps,
+                            progress=progress)
+    image = jnp.mean(images, axis=0)
+    if not return_stderr:
+        return image
+    return RenderResult(image, batch_stderr(images), int(spp), int(images.shape[0]),
+                        time.perf_counter() - start)
+
+
+def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, seed: int = 0, *,
+                            batches: int | None = None, max_depth: int | None = None,
+                            rr_depth: int | None = None, lanes: int | None = None,
+                            group: int | None = None, progress: bool | None = None) -> jax.Array:
+    """Per-batch path-replay gradients ``(B, M, 3)`` of ``<cotangent, image>`` w.r.t. the albedos.
+
+    ``cotangent`` is ``(H, W, 3)`` (d loss / d image); the mean over the batches is the gradient of
+    ``<cotangent, render(scene, spp, seed, batches=B)>``, their spread gives its standard error.
+    A ``seed`` other than the primal render's gives a decorrelated gradient estimate.
+    """
+    plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
+                       group=group)
+    h, w = scene.camera.height, scene.camera.width
+    ct = jnp.asarray(cotangent, jnp.float32)
+    if ct.shape != (h, w, 3):
+        raise RenderSettingsError(f"cotangent must have shape {(h, w, 3)}, got {ct.shape}")
+    flat = jnp.broadcast_to(ct.reshape(1, h * w, 3), (plan.work.num_batches, h * w, 3))
+    root = seed_key(seed)
+    grads = []
+    with _progress(int(spp), progress, "gradient") as bar:
+        for c in range(plan.calls):
+            # d <ct, mean_b image_b> / d albedo = mean over batches of d <ct, image_b> / d albedo
+            g = _group_adjoint(scene, root, jnp.int32(c * plan.work.num_batches), plan.work, flat)
+            grads.append(np.asarray(g))
+            bar.update(plan.work.num_batches * plan.work.spp)
+    return jnp.asarray(np.concatenate(grads, axis=0))
+
+
+def samples_per_second(result: RenderResult, scene: Scene) -> float:
+    """Path samples per second of a finished render."""
+    return result.spp * scene.camera.num_pixels / max(result.seconds, 1e-12)
+
+
+__all__ = ["GRAD_MODES", "Plan", "RenderResult", "albedo_gradient_batches", "batch_stderr",
+           "default_batches", "plan_render", "render", "render_batches", "samples_per_second"]

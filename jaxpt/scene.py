@@ -1,0 +1,413 @@
+"""Scene loading: JSON + trimesh meshes -> a validated :class:`Scene` pytree.
+
+Host side (numpy): parsing, validation, mesh loading and the acceleration-structure build.
+The resulting :class:`Scene` holds device arrays only; its material albedos ``(M, 3)`` are the
+differentiable leaf. Geometry, emission and camera are not differentiated.
+
+Scene file (paths relative to the file)::
+
+    {"camera": {"eye": [0, 0, 3.9], "target": [0, 0, 0], "up": [0, 1, 0],
+                "fov": 39.3077, "fov_axis": "x", "width": 64, "height": 64},
+     "materials": {"white": {"albedo": [0.885809, 0.698859, 0.666422]}},
+     "meshes": [{"file": "light.obj", "material": "white", "emission": [18.387, 13.9873, 6.75357]}],
+     "integrator": {"type": "path", "max_depth": -1, "rr_depth": 5}}
+
+Conventions: triangles are used as given (no merging, no re-orientation); the front side of a face is
+the side of its geometric normal ``normalize(cross(v1 - v0, v2 - v0))``; surfaces are one-sided
+Lambertian reflectors; emission is radiance (linear RGB) leaving the front side only.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxpt.accel import Accel, build_accel
+from jaxpt.camera import Camera, make_camera
+from jaxpt.errors import SceneError
+
+MATERIAL_TYPES = ("lambertian",)
+INTEGRATOR_TYPES = ("path",)
+_TOP_KEYS = {"camera", "materials", "meshes", "integrator"}
+_CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
+                "aperture_radius", "focus_distance"}
+_MATERIAL_KEYS = {"type", "albedo"}
+_MESH_KEYS = {"file", "material", "emission"}
+_INTEGRATOR_KEYS = {"type", "max_depth", "rr_depth"}
+
+
+class Scene(eqx.Module):
+    """A render-ready scene (device pytree).
+
+    Fields (N triangles, M materials):
+      albedo        (M, 3) float32, linear RGB reflectance in [0, 1] -- differentiable
+      tri_material  (N,) int32 material index per triangle
+      emission      (N, 3) float32 emitted radiance of each triangle's front side
+      normals       (N, 3) float32 unit geometric normals (front side)
+      accel         ray-query structure (see :mod:`jaxpt.accel`)
+      camera        :class:`jaxpt.camera.Camera`
+    Static: ``material_names``, ``max_depth`` (-1 = unbounded), ``rr_depth``, ``integrator``,
+    ``ray_epsilon`` (world units), ``source`` (file or description), ``digest`` (content hash).
+    """
+
+    albedo: jax.Array
+    tri_material: jax.Array
+    emission: jax.Array
+    normals: jax.Array
+    accel: Accel
+    camera: Camera
+    material_names: tuple[str, ...] = eqx.field(static=True)
+    max_depth: int = eqx.field(static=True, default=-1)
+    rr_depth: int = eqx.field(static=True, default=5)
+    integrator: str = eqx.field(static=True, default="path")
+    ray_epsilon: float = eqx.field(static=True, default=1e-5)
+    source: str = eqx.field(static=True, default="<arrays>")
+    digest: str = eqx.field(static=True, default="")
+
+    @property
+    def num_triangles(self) -> int:
+        return int(self.tri_material.shape[0])
+
+    def material_index(self, name: str) -> int:
+        """Index of material ``name``; raises :class:`SceneError` listing the known names."""
+        try:
+            return self.material_names.index(name)
+        except ValueError:
+            raise SceneError(f"{self.source}: unknown material {name!r}; "
+                             f"known: {', '.join(self.material_names)}") from None
+
+    def with_albedo(self, albedo: jax.Array) -> Scene:
+        """The same scene with another ``(M, 3)`` albedo table (differentiable)."""
+        return eqx.tree_at(lambda s: s.albedo, self, jnp.asarray(albedo, jnp.float32))
+
+    def with_camera(self, camera: Camera) -> Scene:
+        return eqx.tree_at(lambda s: s.camera, self, camera)
+
+    def with_settings(self, *, width: int | None = None, height: int | None = None,
+                      max_depth: int | None = None, rr_depth: int | None = None) -> Scene:
+        """Override resolution (keeping the horizontal field of view) and depth settings."""
+        scene = self
+        if width is not None or height is not None:
+            w = self.camera.width if width is None else int(width)
+            h = self.camera.height if height is None else int(height)
+            if w < 1 or h < 1:
+                raise SceneError(f"resolution must be positive, got {w}x{h}")
+            scene = scene.with_camera(self.camera.with_resolution(w, h))
+        kw = {}
+        if max_depth is not None:
+            kw["max_depth"] = _check_depth(max_depth, "max_depth", self.source)
+        if rr_depth is not None:
+            kw["rr_depth"] = _check_rr_depth(rr_depth, self.source)
+        if kw:
+            scene = _replace_static(scene, **kw)
+        return scene
+
+    def albedo_dict(self) -> dict[str, list[float]]:
+        a = np.asarray(self.albedo)
+        return {n: a[i].tolist() for i, n in enumerate(self.material_names)}
+
+
+def _replace_static(scene: Scene, **kw: Any) -> Scene:
+    fields = {f: getattr(scene, f) for f in scene.__dataclass_fields__}
+    fields.update(kw)
+    return Scene(**fields)
+
+
+@dataclass
+class MeshSpec:
+    """One mesh of a scene built from arrays: ``vertices`` (V, 3), ``faces`` (F, 3) int."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    material: str
+    emission: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    name: str = "mesh"
+
+
+@dataclass
+class CameraSpec:
+    """Look-at camera parameters (see :func:`jaxpt.camera.make_camera`)."""
+
+    eye: tuple[float, float, float]
+    target: tuple[float, float, float]
+    up: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    fov: float = 40.0
+    width: int = 64
+    height: int = 64
+    fov_axis: str = "x"
+    aperture_radius: float = 0.0
+    focus_distance: float | None = None
+
+
+@dataclass
+class _Settings:
+    max_depth: int = -1
+    rr_depth: int = 5
+    integrator: str = "path"
+    extra: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------------------------
+# validation helpers
+
+
+def _where(src: str, path: str) -> str:
+    return f"{src}: {path}"
+
+
+def _vec(value: Any, n: int, src: str, path: str, *, lo: float | None = None,
+         hi: float | None = None) -> list[float]:
+    if not isinstance(value, (list, tuple)) or len(value) != n:
+        raise SceneError(f"{_where(src, path)}: expected a list of {n} numbers, got {value!r}")
+    out = []
+    for i, x in enumerate(value):
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise SceneError(f"{_where(src, path)}[{i}]: expected a number, got {x!r}")
+        x = float(x)
+        if not math.isfinite(x):
+            raise SceneError(f"{_where(src, path)}[{i}]: must be finite, got {x}")
+        if lo is not None and x < lo:
+            raise SceneError(f"{_where(src, path)}[{i}]: must be >= {lo}, got {x}")
+        if hi is not None and x > hi:
+            raise SceneError(f"{_where(src, path)}[{i}]: must be <= {hi}, got {x}")
+        out.append(x)
+    return out
+
+
+def _number(value: Any, src: str, path: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise SceneError(f"{_where(src, path)}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _integer(value: Any, src: str, path: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value:
+        raise SceneError(f"{_where(src, path)}: expected an integer, got {value!r}")
+    return int(value)
+
+
+def _check_keys(obj: Any, allowed: set[str], src: str, path: str, required: tuple[str, ...] = ()) -> None:
+    if not isinstance(obj, dict):
+        raise SceneError(f"{_where(src, path)}: expected an object, got {type(obj).__name__}")
+    unknown = sorted(set(obj) - allowed)
+    if unknown:
+        raise SceneError(f"{_where(src, path)}: unknown key(s) {', '.join(map(repr, unknown))}; "
+                         f"allowed: {', '.join(sorted(allowed))}")
+    for key in required:
+        if key not in obj:
+            raise SceneError(f"{_where(src, path)}: missing required key {key!r}")
+
+
+def _check_depth(value: Any, name: str, src: str) -> int:
+    d = _integer(value, src, f"integrator.{name}")
+    if d < -1:
+        raise SceneError(f"{src}: integrator.{name}: must be -1 (unbounded) or >= 0, got {d}")
+    return d
+
+
+def _check_rr_depth(value: Any, src: str) -> int:
+    d = _integer(value, src, "integrator.rr_depth")
+    if d < 1:
+        raise SceneError(f"{src}: integrator.rr_depth: must be >= 1, got {d}")
+    return d
+
+
+# ----------------------------------------------------------------------------------------------
+# loading
+
+
+def load_mesh_triangles(path: Path, src: str, where: str) -> np.ndarray:
+    """Load a mesh file with trimesh as given (no processing) -> ``(F, 3, 3)`` float64 triangles."""
+    import trimesh
+
+    if not path.is_file():
+        raise SceneError(f"{src}: {where}: mesh file not found: {path}")
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types
+        raise SceneError(f"{src}: {where}: cannot read mesh {path}: {exc}") from exc
+    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))))
+    vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), np.float64)
+    if faces.size == 0:
+        raise SceneError(f"{src}: {where}: mesh {path} has no triangles")
+    tris = vertices[faces]
+    if not np.all(np.isfinite(tris)):
+        raise SceneError(f"{src}: {where}: mesh {path} has non-finite vertex coordinates")
+    return tris
+
+
+def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec], dict, CameraSpec, _Settings]:
+    """Validate a scene dictionary; returns meshes (with loaded triangles), materials, camera, settings."""
+    _check_keys(data, _TOP_KEYS, src, "<top level>", required=("camera", "materials", "meshes"))
+    cam = data["camera"]
+    _check_keys(cam, _CAMERA_KEYS, src, "camera", required=("eye", "target", "up", "fov", "width", "height"))
+    fov_axis = cam.get("fov_axis", "x")
+    if fov_axis not in ("x", "y"):
+        raise SceneError(f"{src}: camera.fov_axis: must be 'x' or 'y', got {fov_axis!r}")
+    camera = CameraSpec(
+        eye=tuple(_vec(cam["eye"], 3, src, "camera.eye")),
+        target=tuple(_vec(cam["target"], 3, src, "camera.target")),
+        up=tuple(_vec(cam["up"], 3, src, "camera.up")),
+        fov=_number(cam["fov"], src, "camera.fov"),
+        width=_integer(cam["width"], src, "camera.width"),
+        height=_integer(cam["height"], src, "camera.height"),
+        fov_axis=fov_axis,
+        aperture_radius=_number(cam.get("aperture_radius", 0.0), src, "camera.aperture_radius"),
+        focus_distance=(None if cam.get("focus_distance") is None
+                        else _number(cam["focus_distance"], src, "camera.focus_distance")),
+    )
+
+    mats = data["materials"]
+    if not isinstance(mats, dict) or not mats:
+        raise SceneError(f"{src}: materials: expected a non-empty object of name -> material")
+    materials: dict[str, list[float]] = {}
+    for name, m in mats.items():
+        _check_keys(m, _MATERIAL_KEYS, src, f"materials.{name}", required=("albedo",))
+        mtype = m.get("type", "lambertian")
+        if mtype not in MATERIAL_TYPES:
+            raise SceneError(f"{src}: materials.{name}.type: unknown material type {mtype!r}; "
+                             f"supported: {', '.join(MATERIAL_TYPES)}")
+        materials[name] = _vec(m["albedo"], 3, src, f"materials.{name}.albedo", lo=0.0, hi=1.0)
+
+    meshes_in = data["meshes"]
+    if not isinstance(meshes_in, list):
+        raise SceneError(f"{src}: meshes: expected a list")
+    if not meshes_in:
+        raise SceneError(f"{src}: meshes: the scene is empty (no meshes)")
+    meshes: list[MeshSpec] = []
+    for i, m in enumerate(meshes_in):
+        where = f"meshes[{i}]"
+        _check_keys(m, _MESH_KEYS, src, where, required=("file", "material"))
+        if not isinstance(m["file"], str):
+            raise SceneError(f"{src}: {where}.file: expected a path string, got {m['file']!r}")
+        if m["material"] not in materials:
+            raise SceneError(f"{src}: {where}.material: unknown material {m['material']!r}; "
+                             f"defined: {', '.join(materials)}")
+        emission = _vec(m.get("emission", [0.0, 0.0, 0.0]), 3, src, f"{where}.emission", lo=0.0)
+        tris = load_mesh_triangles(base_dir / m["file"], src, f"{where}.file")
+        n = tris.shape[0]
+        meshes.append(MeshSpec(vertices=tris.reshape(-1, 3), faces=np.arange(3 * n).reshape(n, 3),
+                               material=m["material"], emission=tuple(emission), name=m["file"]))
+
+    settings = _Settings()
+    if "integrator" in data:
+        integ = data["integrator"]
+        _check_keys(integ, _INTEGRATOR_KEYS, src, "integrator")
+        itype = integ.get("type", "path")
+        if itype not in INTEGRATOR_TYPES:
+            raise SceneError(f"{src}: integrator.type: unknown integrator {itype!r}; "
+                             f"supported: {', '.join(INTEGRATOR_TYPES)}")
+        settings.integrator = itype
+        if "max_depth" in integ:
+            settings.max_depth = _check_depth(integ["max_depth"], "max_depth", src)
+        if "rr_depth" in integ:
+            settings.rr_depth = _check_rr_depth(integ["rr_depth"], src)
+    return meshes, materials, camera, settings
+
+
+def load_scene(path: str | Path, *, accel_kind: str = "auto") -> Scene:
+    """Load and validate a JSON scene file; raises :class:`SceneError` naming the file and field."""
+    path = Path(path)
+    src = str(path)
+    if not path.is_file():
+        raise SceneError(f"{src}: scene file not found")
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise SceneError(f"{src}: cannot read scene file: {exc}") from exc
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise SceneError(f"{src}: malformed JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from exc
+    meshes, materials, camera, settings = parse_scene_dict(data, path.parent, src)
+    return build_scene(meshes, materials, camera, max_depth=settings.max_depth,
+                       rr_depth=settings.rr_depth, source=src, accel_kind=accel_kind)
+
+
+def build_scene(
+    meshes: list[MeshSpec], materials: dict[str, Any], camera: CameraSpec | Camera, *,
+    max_depth: int = -1, rr_depth: int = 5, source: str = "<arrays>", accel_kind: str = "auto",
+) -> Scene:
+    """Build a :class:`Scene` from in-memory meshes (host side; validates like :func:`load_scene`).
+
+    ``materials`` maps name -> albedo (3 numbers in [0, 1]); ``camera`` a :class:`CameraSpec`.
+    Zero-area triangles are dropped with a warning.
+    """
+    src = source
+    if not meshes:
+        raise SceneError(f"{src}: the scene is empty (no meshes)")
+    names = list(materials)
+    if not names:
+        raise SceneError(f"{src}: no materials defined")
+    albedo = np.array([_vec(list(materials[n]), 3, src, f"materials.{n}.albedo", lo=0.0, hi=1.0)
+                       for n in names], np.float32)
+    tris_all, mat_all, em_all = [], [], []
+    for i, m in enumerate(meshes):
+        if m.material not in materials:
+            raise SceneError(f"{src}: meshes[{i}].material: unknown material {m.material!r}; "
+                             f"defined: {', '.join(names)}")
+        em = _vec(list(m.emission), 3, src, f"meshes[{i}].emission", lo=0.0)
+        v = np.asarray(m.vertices, np.float64)
+        f = np.asarray(m.faces)
+        if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+            raise SceneError(f"{src}: meshes[{i}]: vertices must be (V, 3) and faces (F, 3)")
+        if f.size == 0:
+            raise SceneError(f"{src}: meshes[{i}] ({m.name}): no triangles")
+        if f.min() < 0 or f.max() >= len(v):
+            raise SceneError(f"{src}: meshes[{i}] ({m.name}): face index out of range")
+        tris = v[f]
+        if not np.all(np.isfinite(tris)):
+            raise SceneError(f"{src}: meshes[{i}] ({m.name}): non-finite vertex coordinates")
+        tris_all.append(tris)
+        mat_all.append(np.full(len(tris), names.index(m.material), np.int32))
+        em_all.append(np.broadcast_to(np.asarray(em, np.float32), (len(tris), 3)))
+    tris = np.concatenate(tris_all)
+    mat = np.concatenate(mat_all)
+    em = np.concatenate(em_all)
+    cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    length = np.linalg.norm(cross, axis=1)
+    extent = float(np.linalg.norm(tris.reshape(-1, 3).max(0) - tris.reshape(-1, 3).min(0)))
+    # zero area relative to the scene size (area below ~1e-12 of the bounding box's squared diagonal)
+    degenerate = ~(length > 1e-12 * max(extent, 1e-30) ** 2)
+    if degenerate.any():
+        warnings.warn(f"{src}: dropped {int(degenerate.sum())} zero-area triangle(s)", stacklevel=2)
+        keep = ~degenerate
+        tris, mat, em, cross, length = tris[keep], mat[keep], em[keep], cross[keep], length[keep]
+    if len(tris) == 0:
+        raise SceneError(f"{src}: the scene is empty (no triangles with non-zero area)")
+    normals = cross / length[:, None]
+    if isinstance(camera, Camera):
+        cam = camera
+    else:
+        cam = make_camera(camera.eye, camera.target, camera.up, camera.fov, camera.width, camera.height,
+                          fov_axis=camera.fov_axis, aperture_radius=camera.aperture_radius,
+                          focus_distance=camera.focus_distance, where=f"{src}: camera")
+    accel = build_accel(tris.astype(np.float32), kind=accel_kind)
+    scale = max(extent, float(np.abs(tris).max()))
+    digest = hashlib.sha256()
+    for arr in (tris.astype(np.float32), mat, em.astype(np.float32), albedo):
+        digest.update(np.ascontiguousarray(arr).tobytes())
+    return Scene(
+        albedo=jnp.asarray(albedo),
+        tri_material=jnp.asarray(mat),
+        emission=jnp.asarray(em, jnp.float32),
+        normals=jnp.asarray(normals, jnp.float32),
+        accel=accel,
+        camera=cam,
+        material_names=tuple(names),
+        max_depth=_check_depth(max_depth, "max_depth", src),
+        rr_depth=_check_rr_depth(rr_depth, src),
+        ray_epsilon=1e-5 * scale,
+        source=src,
+        digest=digest.hexdigest()[:16],
+    )

@@ -1,0 +1,159 @@
+"""Analytic scenes with closed-form answers, as scene builders (host side).
+
+Each builder returns ``(scene, expected)`` where ``expected`` holds the exact radiance of the pixels
+it names and, where it exists, its derivative w.r.t. the albedo of the material ``"surface"``.
+All radiance values are per RGB channel (arrays of shape (3,)).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from jaxpt.scene import CameraSpec, MeshSpec, Scene, build_scene
+
+
+@dataclass(frozen=True)
+class Expected:
+    """Exact pixel radiance ``radiance`` (3,), ``d radiance / d albedo`` (3,) (per channel, for the
+    material ``"surface"``) and the pixels it holds for: ``"all"`` or a boolean (H, W) ``mask``."""
+
+    radiance: np.ndarray
+    d_albedo: np.ndarray | None
+    mask: np.ndarray | None = None
+
+
+def _rgb(x) -> np.ndarray:
+    return np.broadcast_to(np.asarray(x, np.float64), (3,)).copy()
+
+
+def furnace_series(albedo, emission, max_depth: int = -1) -> tuple[np.ndarray, np.ndarray]:
+    """White-furnace radiance and its albedo derivative for ``max_depth`` segments (-1: unbounded).
+
+    Unbounded: ``L = Le / (1 - rho)``, ``dL/drho = Le / (1 - rho)^2``. Depth D: ``L = Le sum_{k<D} rho^k``.
+    """
+    rho, le = _rgb(albedo), _rgb(emission)
+    if max_depth < 0:
+        if np.any(rho >= 1.0):
+            raise ValueError("the unbounded furnace needs albedo < 1")
+        return le / (1.0 - rho), le / (1.0 - rho) ** 2
+    k = np.arange(max_depth)[:, None]
+    value = le * np.sum(rho[None, :] ** k, axis=0)
+    deriv = le * np.sum(np.where(k > 0, k * rho[None, :] ** np.maximum(k - 1, 0), 0.0), axis=0)
+    return value, deriv
+
+
+def _quads(quads) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles of rectangles ``(p0, p1, p2, p3, normal)``, wound so their normal is ``normal``."""
+    verts, faces = [], []
+    for q in quads:
+        p = np.asarray(q[:4], np.float64)
+        tri = [[0, 1, 2], [0, 2, 3]]
+        if np.dot(np.cross(p[1] - p[0], p[2] - p[0]), np.asarray(q[4], np.float64)) < 0:
+            tri = [[0, 2, 1], [0, 3, 2]]
+        base = len(verts) * 4
+        verts.append(p)
+        faces.extend([[base + i for i in t] for t in tri])
+    return np.concatenate(verts), np.asarray(faces)
+
+
+def _inward(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and faces of ``mesh`` with the winding flipped (outward -> inward normals)."""
+    return np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces)[:, ::-1].copy()
+
+
+def furnace_box(albedo=0.5, emission=1.0, *, resolution: int = 8, max_depth: int = -1,
+                rr_depth: int = 5) -> tuple[Scene, Expected]:
+    """Closed cube [-1, 1]^3 with inward normals, every face emitting ``emission`` with albedo
+    ``albedo``; camera at the centre (90 degree fov). Every pixel sees ``L = Le / (1 - rho)``."""
+    v, f = _inward(trimesh.creation.box(extents=(2.0, 2.0, 2.0)))
+    return _furnace(v, f, albedo, emission, resolution, max_depth, rr_depth, "furnace-box")
+
+
+def furnace_sphere(albedo=0.5, emission=1.0, *, resolution: int = 8, max_depth: int = -1,
+                   rr_depth: int = 5, subdivisions: int = 2) -> tuple[Scene, Expected]:
+    """Closed unit icosphere with inward normals (see :func:`furnace_box`)."""
+    v, f = _inward(trimesh.creation.icosphere(subdivisions=subdivisions))
+    return _furnace(v, f, albedo, emission, resolution, max_depth, rr_depth, "furnace-sphere")
+
+
+def _furnace(v, f, albedo, emission, resolution, max_depth, rr_depth, name):
+    le = _rgb(emission)
+    mesh = MeshSpec(v, f, "surface", tuple(le.tolist()), name)
+    cam = CameraSpec(eye=(0.0, 0.0, 0.0), target=(0.0, 0.0, -1.0), up=(0.0, 1.0, 0.0), fov=90.0,
+                     width=resolution, height=resolution)
+    scene = build_scene([mesh], {"surface": _rgb(albedo).tolist()}, cam, max_depth=max_depth,
+                        rr_depth=rr_depth, source=f"<{name}>")
+    value, deriv = furnace_series(albedo, emission, max_depth)
+    return scene, Expected(value, deriv)
+
+
+def dome_plane(albedo=0.5, emission=1.0, *, resolution: int = 8, radius: float = 2.0,
+               disk_radius: float = 1.0) -> tuple[Scene, Expected]:
+    """A Lambertian disk (material ``"surface"``) at y = 0 inside a closed box [-R, R]^3 whose part
+    above y = 0 emits ``emission`` and which reflects nothing: the disk sees a uniform dome, so ``L = rho Le`` on it
+    (``dL/drho = Le``), for any ``max_depth >= 2``. The camera looks straight down at the disk's
+    centre from inside the dome with a narrow field of view, so every pixel sees the disk."""
+    r = radius
+    upper = [  # inward-facing: top, then the four side walls above y = 0
+        ([-r, r, -r], [r, r, -r], [r, r, r], [-r, r, r], [0, -1, 0]),
+        ([-r, 0, -r], [-r, r, -r], [-r, r, r], [-r, 0, r], [1, 0, 0]),
+        ([r, 0, -r], [r, r, -r], [r, r, r], [r, 0, r], [-1, 0, 0]),
+        ([-r, 0, -r], [r, 0, -r], [r, r, -r], [-r, r, -r], [0, 0, 1]),
+        ([-r, 0, r], [r, 0, r], [r, r, r], [-r, r, r], [0, 0, -1]),
+    ]
+    lower = [(tuple([a[0], -a[1], a[2]] for a in q[:4])) + ([q[4][0], -q[4][1], q[4][2]],) for q in upper]
+    uv, uf = _quads(upper)
+    lv, lf = _quads(lower)
+    disk = trimesh.creation.cylinder(radius=disk_radius, height=1e-3, sections=64)
+    dv = np.asarray(disk.vertices)
+    # keep the top cap of the cylinder (faces whose normal is +z), rotate it to face +y at y = 0
+    normals = np.asarray(disk.face_normals)
+    cap = np.asarray(disk.faces)[normals[:, 2] > 0.99]
+    rot = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # +z -> +y
+    dv = (dv - np.array([0.0, 0.0, 5e-4])) @ rot.T
+    le = _rgb(emission)
+    meshes = [
+        MeshSpec(uv, uf, "dome", tuple(le.tolist()), "dome-upper"),
+        MeshSpec(lv, lf, "dome", (0.0, 0.0, 0.0), "dome-lower"),
+        MeshSpec(dv, cap, "surface", (0.0, 0.0, 0.0), "disk"),
+    ]
+    cam = CameraSpec(eye=(0.0, 0.5, 0.0), target=(0.0, 0.0, 0.0), up=(0.0, 0.0, -1.0), fov=30.0,
+                     width=resolution, height=resolution)
+    scene = build_scene(meshes, {"surface": _rgb(albedo).tolist(), "dome": [0.0, 0.0, 0.0]}, cam,
+                        max_depth=-1, source="<dome-plane>")
+    rho = _rgb(albedo)
+    return scene, Expected(rho * le, le.copy())
+
+
+def disk_light_plane(albedo=0.5, emission=1.0, *, light_radius: float = 0.3, height: float = 1.0,
+                     resolution: int = 4) -> tuple[Scene, Expected]:
+    """A large Lambertian floor (``"surface"``) at y = 0 under a downward-facing disk light of radius
+    ``light_radius`` at ``height``; nothing else. The camera looks at the point below the light's
+    centre with a 0.2 degree field of view (footprint ~3e-3, radiance varies ~1e-5 over it), where
+    the irradiance is ``pi Le r^2 / (r^2 + h^2)`` (disk form factor), so with ``max_depth = 2``
+    ``L = rho Le r^2 / (r^2 + h^2)``. Deeper paths add light bounced floor -> light -> floor
+    (the light also reflects with albedo 0 here, so there is none): exact for any depth >= 2."""
+    floor = trimesh.creation.box(extents=(40.0, 1.0, 40.0))
+    fv = np.asarray(floor.vertices) - np.array([0.0, 0.5, 0.0])
+    ff = np.asarray(floor.faces)[np.asarray(floor.face_normals)[:, 1] > 0.99]  # top face, normal +y
+    disk = trimesh.creation.cylinder(radius=light_radius, height=1e-3, sections=256)
+    normals = np.asarray(disk.face_normals)
+    cap = np.asarray(disk.faces)[normals[:, 2] < -0.99]  # bottom cap, normal -z
+    rot = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # -z -> -y
+    dv = (np.asarray(disk.vertices) + np.array([0.0, 0.0, 5e-4])) @ rot.T + np.array([0.0, height, 0.0])
+    le = _rgb(emission)
+    meshes = [MeshSpec(fv, ff, "surface", (0.0, 0.0, 0.0), "floor"),
+              MeshSpec(dv, cap, "light", tuple(le.tolist()), "disk-light")]
+    cam = CameraSpec(eye=(0.0, 0.5 * height, 0.8), target=(0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0), fov=0.2,
+                     width=resolution, height=resolution)
+    scene = build_scene(meshes, {"surface": _rgb(albedo).tolist(), "light": [0.0, 0.0, 0.0]}, cam,
+                        max_depth=-1, source="<disk-light-plane>")
+    # the polygonal disk (256 sections) has area factor sin(2pi/n) n / (2 pi) of the circle
+    n = 256
+    r2 = light_radius**2 * np.sin(2.0 * np.pi / n) * n / (2.0 * np.pi)
+    factor = r2 / (r2 + height**2)
+    rho = _rgb(albedo)
+    return scene, Expected(rho * le * factor, le * factor)

@@ -1,0 +1,135 @@
+"""Estimator tests of the path tracer: white furnace, roulette, reproducibility, batching."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import jaxpt
+from jaxpt.testing import compare_images, mean_test
+from jaxpt.testing.scenes import furnace_box, furnace_series
+
+ALBEDO = [0.3, 0.6, 0.9]
+EMISSION = [1.0, 0.5, 0.25]
+
+
+def _pixel_means(images) -> np.ndarray:
+    """Per-batch whole-image means (B, 3): i.i.d. samples of the furnace estimator."""
+    return np.asarray(images).mean(axis=(1, 2))
+
+
+def _assert_sensitive(test, rel_bias: float = 0.01, z: float = 4.0) -> None:
+    """The test would have caught a relative bias ``rel_bias`` at ``z`` standard errors."""
+    stderr = np.atleast_1d(test.stderr)
+    expected = np.atleast_1d(test.expected)
+    assert np.all(rel_bias * np.abs(expected) > z * stderr), f"test too weak: stderr {stderr}"
+
+
+@pytest.mark.parametrize("builder", [furnace_box])
+def test_white_furnace_unbounded_with_roulette(builder):
+    scene, exp = builder(ALBEDO, EMISSION, resolution=16)
+    images = jaxpt.render_batches(scene, spp=1024, seed=1, batches=16, progress=False)
+    test = mean_test(_pixel_means(images), exp.radiance, alpha=1e-3)
+    assert test.consistent, str(test)
+    _assert_sensitive(test)
+
+
+def test_white_furnace_sphere_unbounded():
+    from jaxpt.testing.scenes import furnace_sphere
+
+    scene, exp = furnace_sphere(0.7, 2.0, resolution=16)
+    images = jaxpt.render_batches(scene, spp=128, seed=2, batches=16, progress=False)
+    test = mean_test(_pixel_means(images), exp.radiance, alpha=1e-3)
+    assert test.consistent, str(test)
+    _assert_sensitive(test)
+
+
+def test_white_furnace_fixed_depth_without_roulette_is_exact():
+    # depth 4 < rr_depth 5: every path is deterministic, the image equals the truncated series
+    scene, exp = furnace_box(ALBEDO, EMISSION, resolution=8, max_depth=4)
+    image = np.asarray(jaxpt.render(scene, spp=4, seed=0, progress=False))
+    np.testing.assert_allclose(image, np.broadcast_to(exp.radiance, image.shape), rtol=2e-6)
+    value, _ = furnace_series(ALBEDO, EMISSION, 4)
+    np.testing.assert_allclose(exp.radiance, np.asarray(EMISSION) * (1 + np.asarray(ALBEDO)
+                               + np.asarray(ALBEDO) ** 2 + np.asarray(ALBEDO) ** 3))
+    assert np.allclose(value, exp.radiance)
+
+
+def test_white_furnace_fixed_depth_with_roulette():
+    scene, exp = furnace_box(ALBEDO, EMISSION, resolution=16, max_depth=12, rr_depth=2)
+    images = jaxpt.render_batches(scene, spp=256, seed=3, batches=16, progress=False)
+    test = mean_test(_pixel_means(images), exp.radiance, alpha=1e-3)
+    assert test.consistent, str(test)
+    _assert_sensitive(test)
+    # and the depth is really honoured: the unbounded value is far away
+    unbounded, _ = furnace_series(ALBEDO, EMISSION, -1)
+    assert np.all(np.abs(unbounded - test.mean)[2] > 20 * np.atleast_1d(test.stderr)[2])
+
+
+def test_max_depth_one_sees_emitters_only(cornell):
+    scene = cornell.with_settings(width=16, height=16, max_depth=1)
+    image = np.asarray(jaxpt.render(scene, spp=8, seed=0, progress=False))
+    values = np.unique(np.round(image.reshape(-1, 3), 4), axis=0)
+    # each pixel is a fraction of the light's radiance (box filter), nothing else
+    assert np.all(np.abs(values / np.array([18.387, 13.9873, 6.75357]) - values[:, :1] / 18.387) < 1e-3)
+    assert image.max() > 1.0 and (image == 0).mean() > 0.9
+
+
+def test_roulette_is_unbiased_on_the_cornell_box(cornell):
+    scene = cornell.with_settings(width=16, height=16)
+    a = jaxpt.render(scene, spp=512, seed=10, batches=16, return_stderr=True, progress=False)
+    b = jaxpt.render(scene, spp=512, seed=11, batches=16, rr_depth=10_000, return_stderr=True,
+                     progress=False)
+    report = compare_images(a.image, a.stderr, b.image, b.stderr, alpha=1e-3, a_dof=15, b_dof=15)
+    assert report.consistent, str(report)
+    # BSDF sampling alone is noisy here: this catches a ~10 % bias of a channel mean; the sharp
+    # (1 %) check of the roulette is the fixed-depth furnace above
+    assert np.all(report.channel_rel_stderr < 0.035)
+
+
+def test_same_seed_same_image_bit_for_bit_and_seeds_independent(cornell):
+    scene = cornell.with_settings(width=12, height=10)
+    a = np.asarray(jaxpt.render(scene, spp=8, seed=5, progress=False))
+    b = np.asarray(jaxpt.render(scene, spp=8, seed=5, progress=False))
+    c = np.asarray(jaxpt.render(scene, spp=8, seed=6, progress=False))
+    assert np.array_equal(a, b)
+    assert not np.allclose(a, c)
+    # independent seeds: the noise of two renders of a uniform scene is uncorrelated (|r| < 4/sqrt(n))
+    furnace, exp = furnace_box(0.5, 1.0, resolution=32, rr_depth=1)
+    x = np.asarray(jaxpt.render(furnace, spp=1, seed=1, progress=False))[..., 0].ravel()
+    y = np.asarray(jaxpt.render(furnace, spp=1, seed=2, progress=False))[..., 0].ravel()
+    z = np.asarray(jaxpt.render(furnace, spp=1, seed=1, progress=False))[..., 0].ravel()
+    assert np.std(x) > 0.1 * exp.radiance[0]
+    assert abs(np.corrcoef(x, y)[0, 1]) < 4 / np.sqrt(x.size)
+    assert np.corrcoef(x, z)[0, 1] == pytest.approx(1.0)
+
+
+def test_result_does_not_depend_on_lanes_or_grouping(cornell):
+    scene = cornell.with_settings(width=16, height=8)
+    a = np.asarray(jaxpt.render(scene, spp=16, seed=3, batches=4, lanes=4096, progress=False))
+    b = np.asarray(jaxpt.render(scene, spp=16, seed=3, batches=4, lanes=100, group=1, progress=False))
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_batches_are_independent_and_stderr_is_right():
+    # the batch stderr of the image mean agrees with the spread across independent renders
+    scene, exp = furnace_box(0.8, 1.0, resolution=4)
+    means, ses = [], []
+    for seed in range(12):
+        r = jaxpt.render(scene, spp=64, seed=seed, batches=8, return_stderr=True, progress=False)
+        means.append(np.asarray(r.image).mean())
+        ses.append(np.sqrt(np.sum(np.asarray(r.stderr) ** 2)) / r.image.size)
+    spread = np.std(means, ddof=1)
+    # ratio of a std estimated from 12 values: within a factor ~1.7 at 3 sigma
+    assert 0.5 < spread / np.mean(ses) < 2.0
+    test = mean_test(np.array(means), exp.radiance[0], alpha=1e-3)
+    assert test.consistent, str(test)
+
+
+def test_bad_render_settings(cornell):
+    with pytest.raises(jaxpt.RenderSettingsError, match="spp"):
+        jaxpt.render(cornell, spp=0)
+    with pytest.raises(jaxpt.RenderSettingsError, match="divisor"):
+        jaxpt.render(cornell, spp=10, batches=3)
+    with pytest.raises(jaxpt.RenderSettingsError, match="grad_mode"):
+        jaxpt.render(cornell, spp=4, grad_mode="magic")
