@@ -19,20 +19,16 @@ import argparse
 import glob
 import os
 import resource
-import sys
 import time
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+import trimesh
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import trimesh  # noqa: E402
-
-from jaxpt.accel import any_hit, build_accel, closest_hit  # noqa: E402
-from jaxpt.accel import traverse as _traverse  # noqa: E402
-from jaxpt.accel.grid_build import build_grid  # noqa: E402
+from jaxpt.accel import any_hit, build_accel, closest_hit
+from jaxpt.accel import traverse as _traverse
+from jaxpt.accel.grid_build import build_grid
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

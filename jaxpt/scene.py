@@ -10,7 +10,11 @@ Scene file (paths relative to the file)::
                 "fov": 39.3077, "fov_axis": "x", "width": 64, "height": 64},
      "materials": {"white": {"albedo": [0.885809, 0.698859, 0.666422]}},
      "meshes": [{"file": "light.obj", "material": "white", "emission": [18.387, 13.9873, 6.75357]}],
-     "integrator": {"type": "path", "max_depth": -1, "rr_depth": 5}}
+     "integrator": {"type": "mis", "max_depth": -1, "rr_depth": 5}}
+
+``integrator.type``: ``"mis"`` (default: light and BSDF sampling combined by the power heuristic),
+``"nee"`` (light sampling at every vertex, BSDF-sampled rays count emitters only from the camera),
+``"path"`` (BSDF sampling only).
 
 Conventions: triangles are used as given (no merging, no re-orientation); the front side of a face is
 the side of its geometric normal ``normalize(cross(v1 - v0, v2 - v0))``; surfaces are one-sided
@@ -37,13 +41,54 @@ from jaxpt.camera import Camera, make_camera
 from jaxpt.errors import SceneError
 
 MATERIAL_TYPES = ("lambertian",)
-INTEGRATOR_TYPES = ("path",)
+INTEGRATOR_TYPES = ("mis", "nee", "path")
+DEFAULT_INTEGRATOR = "mis"
 _TOP_KEYS = {"camera", "materials", "meshes", "integrator"}
 _CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
                 "aperture_radius", "focus_distance"}
 _MATERIAL_KEYS = {"type", "albedo"}
 _MESH_KEYS = {"file", "material", "emission"}
 _INTEGRATOR_KEYS = {"type", "max_depth", "rr_depth"}
+
+
+class Lights(eqx.Module):
+    """Emissive triangles for light sampling (K >= 1 entries; a scene without emitters has one
+    entry of zero weight).
+
+      tri       (K,) int32 triangle index of each emitter
+      v0, e1, e2 (K, 3) float32 its vertex 0 and edges v1 - v0, v2 - v0
+      cdf       (K,) float32 cumulative selection probability (area x mean emission), cdf[-1] = 1
+      pdf_area  (N,) float32 per triangle: selection probability / area (0 if not emissive), i.e.
+                the area density of a light sample landing on it
+    """
+
+    tri: jax.Array
+    v0: jax.Array
+    e1: jax.Array
+    e2: jax.Array
+    cdf: jax.Array
+    pdf_area: jax.Array
+    count: int = eqx.field(static=True)
+
+
+def build_lights(tris: np.ndarray, emission: np.ndarray) -> Lights:
+    """HOST: the light-sampling table of triangles ``(N, 3, 3)`` with ``emission`` ``(N, 3)``."""
+    area = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1)
+    weight = area * emission.mean(axis=1)
+    idx = np.flatnonzero(weight > 0)
+    pdf_area = np.zeros(len(tris), np.float64)
+    if idx.size == 0:
+        idx = np.array([0])
+        cdf = np.array([1.0])
+    else:
+        p = weight[idx] / weight[idx].sum()
+        cdf = np.cumsum(p)
+        cdf[-1] = 1.0
+        pdf_area[idx] = p / area[idx]
+    t = tris[idx]
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    return Lights(jnp.asarray(idx, jnp.int32), f32(t[:, 0]), f32(t[:, 1] - t[:, 0]), f32(t[:, 2] - t[:, 0]),
+                  f32(cdf), f32(pdf_area), int(idx.size if weight.max(initial=0) > 0 else 0))
 
 
 class Scene(eqx.Module):
@@ -56,6 +101,7 @@ class Scene(eqx.Module):
       normals       (N, 3) float32 unit geometric normals (front side)
       accel         ray-query structure (see :mod:`jaxpt.accel`)
       camera        :class:`jaxpt.camera.Camera`
+      lights        :class:`Lights`, the emissive triangles for next-event estimation
     Static: ``material_names``, ``max_depth`` (-1 = unbounded), ``rr_depth``, ``integrator``,
     ``ray_epsilon`` (world units), ``source`` (file or description), ``digest`` (content hash).
     """
@@ -66,10 +112,11 @@ class Scene(eqx.Module):
     normals: jax.Array
     accel: Accel
     camera: Camera
+    lights: Lights
     material_names: tuple[str, ...] = eqx.field(static=True)
     max_depth: int = eqx.field(static=True, default=-1)
     rr_depth: int = eqx.field(static=True, default=5)
-    integrator: str = eqx.field(static=True, default="path")
+    integrator: str = eqx.field(static=True, default=DEFAULT_INTEGRATOR)
     ray_epsilon: float = eqx.field(static=True, default=1e-5)
     source: str = eqx.field(static=True, default="<arrays>")
     digest: str = eqx.field(static=True, default="")
@@ -94,8 +141,9 @@ class Scene(eqx.Module):
         return eqx.tree_at(lambda s: s.camera, self, camera)
 
     def with_settings(self, *, width: int | None = None, height: int | None = None,
-                      max_depth: int | None = None, rr_depth: int | None = None) -> Scene:
-        """Override resolution (keeping the horizontal field of view) and depth settings."""
+                      max_depth: int | None = None, rr_depth: int | None = None,
+                      integrator: str | None = None) -> Scene:
+        """Override resolution (keeping the horizontal field of view), depth and integrator."""
         scene = self
         if width is not None or height is not None:
             w = self.camera.width if width is None else int(width)
@@ -108,6 +156,8 @@ class Scene(eqx.Module):
             kw["max_depth"] = _check_depth(max_depth, "max_depth", self.source)
         if rr_depth is not None:
             kw["rr_depth"] = _check_rr_depth(rr_depth, self.source)
+        if integrator is not None:
+            kw["integrator"] = _check_integrator(integrator, self.source)
         if kw:
             scene = _replace_static(scene, **kw)
         return scene
@@ -153,7 +203,7 @@ class CameraSpec:
 class _Settings:
     max_depth: int = -1
     rr_depth: int = 5
-    integrator: str = "path"
+    integrator: str = DEFAULT_INTEGRATOR
     extra: dict = field(default_factory=dict)
 
 
@@ -213,6 +263,13 @@ def _check_depth(value: Any, name: str, src: str) -> int:
     if d < -1:
         raise SceneError(f"{src}: integrator.{name}: must be -1 (unbounded) or >= 0, got {d}")
     return d
+
+
+def _check_integrator(value: Any, src: str) -> str:
+    if value not in INTEGRATOR_TYPES:
+        raise SceneError(f"{src}: integrator.type: unknown integrator {value!r}; "
+                         f"supported: {', '.join(INTEGRATOR_TYPES)}")
+    return str(value)
 
 
 def _check_rr_depth(value: Any, src: str) -> int:
@@ -303,11 +360,7 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
     if "integrator" in data:
         integ = data["integrator"]
         _check_keys(integ, _INTEGRATOR_KEYS, src, "integrator")
-        itype = integ.get("type", "path")
-        if itype not in INTEGRATOR_TYPES:
-            raise SceneError(f"{src}: integrator.type: unknown integrator {itype!r}; "
-                             f"supported: {', '.join(INTEGRATOR_TYPES)}")
-        settings.integrator = itype
+        settings.integrator = _check_integrator(integ.get("type", DEFAULT_INTEGRATOR), src)
         if "max_depth" in integ:
             settings.max_depth = _check_depth(integ["max_depth"], "max_depth", src)
         if "rr_depth" in integ:
@@ -331,12 +384,14 @@ def load_scene(path: str | Path, *, accel_kind: str = "auto") -> Scene:
         raise SceneError(f"{src}: malformed JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from exc
     meshes, materials, camera, settings = parse_scene_dict(data, path.parent, src)
     return build_scene(meshes, materials, camera, max_depth=settings.max_depth,
-                       rr_depth=settings.rr_depth, source=src, accel_kind=accel_kind)
+                       rr_depth=settings.rr_depth, integrator=settings.integrator, source=src,
+                       accel_kind=accel_kind)
 
 
 def build_scene(
     meshes: list[MeshSpec], materials: dict[str, Any], camera: CameraSpec | Camera, *,
-    max_depth: int = -1, rr_depth: int = 5, source: str = "<arrays>", accel_kind: str = "auto",
+    max_depth: int = -1, rr_depth: int = 5, integrator: str = DEFAULT_INTEGRATOR, source: str = "<arrays>",
+    accel_kind: str = "auto",
 ) -> Scene:
     """Build a :class:`Scene` from in-memory meshes (host side; validates like :func:`load_scene`).
 
@@ -404,9 +459,11 @@ def build_scene(
         normals=jnp.asarray(normals, jnp.float32),
         accel=accel,
         camera=cam,
+        lights=build_lights(tris, em.astype(np.float64)),
         material_names=tuple(names),
         max_depth=_check_depth(max_depth, "max_depth", src),
         rr_depth=_check_rr_depth(rr_depth, src),
+        integrator=_check_integrator(integrator, src),
         ray_epsilon=1e-5 * scale,
         source=src,
         digest=digest.hexdigest()[:16],

@@ -25,13 +25,18 @@ def _assert_sensitive(test, rel_bias: float = 0.01, z: float = 4.0) -> None:
     assert np.all(rel_bias * np.abs(expected) > z * stderr), f"test too weak: stderr {stderr}"
 
 
-@pytest.mark.parametrize("builder", [furnace_box])
-def test_white_furnace_unbounded_with_roulette(builder):
-    scene, exp = builder(ALBEDO, EMISSION, resolution=16)
+INTEGRATORS = ["mis", "nee", "path"]
+
+
+@pytest.mark.parametrize("integrator", INTEGRATORS)
+def test_white_furnace_unbounded_with_roulette(integrator):
+    scene, exp = furnace_box(ALBEDO, EMISSION, resolution=16)
+    scene = scene.with_settings(integrator=integrator)
     images = jaxpt.render_batches(scene, spp=1024, seed=1, batches=16, progress=False)
     test = mean_test(_pixel_means(images), exp.radiance, alpha=1e-3)
     assert test.consistent, str(test)
-    _assert_sensitive(test)
+    # light sampling only adds noise in a furnace (BSDF sampling is perfect there)
+    _assert_sensitive(test, rel_bias=0.01 if integrator == "path" else 0.02)
 
 
 def test_white_furnace_sphere_unbounded():
@@ -47,6 +52,7 @@ def test_white_furnace_sphere_unbounded():
 def test_white_furnace_fixed_depth_without_roulette_is_exact():
     # depth 4 < rr_depth 5: every path is deterministic, the image equals the truncated series
     scene, exp = furnace_box(ALBEDO, EMISSION, resolution=8, max_depth=4)
+    scene = scene.with_settings(integrator="path")
     image = np.asarray(jaxpt.render(scene, spp=4, seed=0, progress=False))
     np.testing.assert_allclose(image, np.broadcast_to(exp.radiance, image.shape), rtol=2e-6)
     value, _ = furnace_series(ALBEDO, EMISSION, 4)
@@ -55,19 +61,21 @@ def test_white_furnace_fixed_depth_without_roulette_is_exact():
     assert np.allclose(value, exp.radiance)
 
 
-def test_white_furnace_fixed_depth_with_roulette():
+@pytest.mark.parametrize("integrator", INTEGRATORS)
+def test_white_furnace_fixed_depth_with_roulette(integrator):
     scene, exp = furnace_box(ALBEDO, EMISSION, resolution=16, max_depth=12, rr_depth=2)
+    scene = scene.with_settings(integrator=integrator)
     images = jaxpt.render_batches(scene, spp=256, seed=3, batches=16, progress=False)
     test = mean_test(_pixel_means(images), exp.radiance, alpha=1e-3)
     assert test.consistent, str(test)
-    _assert_sensitive(test)
+    _assert_sensitive(test, rel_bias=0.01 if integrator == "path" else 0.04)
     # and the depth is really honoured: the unbounded value is far away
     unbounded, _ = furnace_series(ALBEDO, EMISSION, -1)
     assert np.all(np.abs(unbounded - test.mean)[2] > 20 * np.atleast_1d(test.stderr)[2])
 
 
 def test_max_depth_one_sees_emitters_only(cornell):
-    scene = cornell.with_settings(width=16, height=16, max_depth=1)
+    scene = cornell.with_settings(width=16, height=16, max_depth=1, integrator="mis")
     image = np.asarray(jaxpt.render(scene, spp=8, seed=0, progress=False))
     values = np.unique(np.round(image.reshape(-1, 3), 4), axis=0)
     # each pixel is a fraction of the light's radiance (box filter), nothing else

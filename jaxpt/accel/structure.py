@@ -88,22 +88,22 @@ def build_accel(
     pts = t32[~degen].reshape(-1, 3) if (~degen).any() else np.zeros((1, 3))
     scale = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
 
-    fields: dict = dict(grid_lo=None, grid_hi=None, cell_size=None, inv_cell_size=None,
-                        cell_start=None, cell_tris=None, res=(1, 1, 1), num_entries=0)
+    fields: dict = {"grid_lo": None, "grid_hi": None, "cell_size": None, "inv_cell_size": None,
+                    "cell_start": None, "cell_tris": None, "res": (1, 1, 1), "num_entries": 0}
     if kind == "grid":
         g = build_grid(t32, resolution=resolution, density=density, valid=~degen)
         cs = g.cell_size
         ct = g.cell_tris if len(g.cell_tris) else np.zeros(1, np.int32)
-        fields = dict(
-            grid_lo=jnp.asarray(g.lo, jnp.float32),
-            grid_hi=jnp.asarray(g.hi, jnp.float32),
-            cell_size=jnp.asarray(cs, jnp.float32),
-            inv_cell_size=jnp.asarray(1.0 / cs, jnp.float32),
-            cell_start=jnp.asarray(g.cell_start, jnp.int32),
-            cell_tris=jnp.asarray(ct, jnp.int32),
-            res=g.res,
-            num_entries=len(g.cell_tris),
-        )
+        fields = {
+            "grid_lo": jnp.asarray(g.lo, jnp.float32),
+            "grid_hi": jnp.asarray(g.hi, jnp.float32),
+            "cell_size": jnp.asarray(cs, jnp.float32),
+            "inv_cell_size": jnp.asarray(1.0 / cs, jnp.float32),
+            "cell_start": jnp.asarray(g.cell_start, jnp.int32),
+            "cell_tris": jnp.asarray(ct, jnp.int32),
+            "res": g.res,
+            "num_entries": len(g.cell_tris),
+        }
     return Accel(
         tris=jnp.asarray(packed.T, jnp.float32),
         kind=kind,

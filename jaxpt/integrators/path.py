@@ -1,4 +1,5 @@
-"""Unidirectional path tracing with BSDF sampling and Russian roulette: one bounce at a time.
+"""Unidirectional path tracing (BSDF sampling, next-event estimation, MIS) with Russian roulette,
+one bounce at a time.
 
 The integrator is written as a state machine over a batch of independent paths (``L`` lanes):
 :func:`start_paths` creates camera paths, :func:`bounce` traces one segment and scatters. The
@@ -14,6 +15,11 @@ the path continues with probability ``q = min(max-channel(throughput), 0.95)``, 
 ``stop_gradient`` throughput (after multiplying by the BSDF weight), and the throughput is divided by
 ``q``. Paths whose throughput is exactly 0 in all channels stop.
 
+Estimators (``scene.integrator``, static): ``"path"`` counts emission where BSDF-sampled rays hit
+it; ``"nee"`` samples a point on an emissive triangle (chosen with probability ~ area x mean
+emission, then uniform on it) at every vertex and casts a shadow ray, counting BSDF-hit emission only
+for camera rays; ``"mis"`` does both and weights them with the power heuristic. All are unbiased.
+
 Self-intersection: a continuation ray starts at the hit point offset by ``scene.ray_epsilon`` (1e-5 x
 the scene's size) along the geometric normal on the side it leaves, and ignores the triangle it
 leaves from.
@@ -26,7 +32,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxpt.accel import closest_hit
+from jaxpt.accel import any_hit, closest_hit
 from jaxpt.camera import generate_rays
 from jaxpt.materials import lambertian_sample
 from jaxpt.sampling import CAMERA_STREAM, stream_uniforms
@@ -44,15 +50,18 @@ class PathState(NamedTuple):
     radiance: jax.Array    # (L, 3) radiance gathered so far
     depth: jax.Array       # (L,) int32 segments traced so far
     skip: jax.Array        # (L,) int32 triangle the ray leaves from (-1: none)
+    pdf: jax.Array         # (L,) float32 solid-angle pdf the BSDF sampled the ray with (for MIS)
     alive: jax.Array       # (L,) bool the ray is still to be traced
     key: jax.Array         # (L, 2) uint32 the sample's key
 
 
 class Vertex(NamedTuple):
-    """What one bounce did, for the adjoint: per lane."""
+    """What one bounce did, for the adjoint: per lane. The radiance the bounce added is
+    ``emitted + throughput_in * albedo * light``."""
 
-    emission: jax.Array    # (L, 3) emitted radiance seen at this vertex (0 on back faces / misses)
-    emitted: jax.Array     # (L, 3) radiance added at this vertex (throughput x emission)
+    emission: jax.Array    # (L, 3) MIS-weighted emission of the hit surface (0 on back faces / misses)
+    emitted: jax.Array     # (L, 3) throughput_in x emission
+    light: jax.Array       # (L, 3) next-event estimate divided by the albedo (0 if none)
     material: jax.Array    # (L,) int32 material of the vertex
     albedo: jax.Array      # (L, 3) that material's albedo
     scattered: jax.Array   # (L,) bool the path continues from this vertex
@@ -74,29 +83,95 @@ def start_paths(scene, keys: jax.Array, pixel: jax.Array, alive: jax.Array) -> P
         origin=origin, direction=direction,
         throughput=jnp.ones((n, 3), jnp.float32), radiance=jnp.zeros((n, 3), jnp.float32),
         depth=jnp.zeros((n,), jnp.int32), skip=jnp.full((n,), -1, jnp.int32),
-        alive=alive, key=keys,
+        pdf=jnp.zeros((n,), jnp.float32), alive=alive, key=keys,
     )
 
 
+def _dot(a: jax.Array, b: jax.Array) -> jax.Array:
+    return jnp.sum(a * b, axis=-1)
+
+
+def _power_heuristic(a: jax.Array, b: jax.Array) -> jax.Array:
+    a2, b2 = a * a, b * b
+    return jnp.where(a2 + b2 > 0.0, a2 / jnp.where(a2 + b2 > 0.0, a2 + b2, 1.0), 0.0)
+
+
+def light_pdf(scene, tri: jax.Array, dist: jax.Array, cos_light: jax.Array) -> jax.Array:
+    """Solid-angle density of :func:`sample_light` choosing the point at ``dist`` on ``tri``."""
+    pa = scene.lights.pdf_area[tri]
+    ok = (cos_light > 0.0) & (pa > 0.0)
+    return jnp.where(ok, pa * dist * dist / jnp.where(ok, cos_light, 1.0), 0.0)
+
+
+def sample_light(scene, x: jax.Array, u: jax.Array):
+    """Sample a point on an emissive triangle (chosen by area x mean emission, then uniform).
+
+    ``x`` (L, 3) shading points, ``u`` (L, 3) uniforms. Returns ``(direction (L,3) unit, distance (L,),
+    pdf (L,) w.r.t. solid angle at x, emission (L,3), triangle (L,))``; pdf 0 when the sample sees
+    the back of the emitter.
+    """
+    lights = scene.lights
+    i = jnp.minimum(jnp.searchsorted(lights.cdf, u[:, 0], side="right"), lights.cdf.shape[0] - 1)
+    tri = lights.tri[i]
+    su = jnp.sqrt(u[:, 1])
+    y = lights.v0[i] + (su * (1.0 - u[:, 2]))[:, None] * lights.e1[i] + (su * u[:, 2])[:, None] * lights.e2[i]
+    dvec = y - x
+    dist = jnp.sqrt(_dot(dvec, dvec))
+    w = dvec / jnp.maximum(dist, 1e-30)[:, None]
+    cos_light = -_dot(scene.normals[tri], w)
+    return w, dist, light_pdf(scene, tri, dist, cos_light), scene.emission[tri], tri
+
+
 def bounce(scene, st: PathState, max_depth: int, rr_depth: int) -> tuple[PathState, Vertex]:
-    """Trace one segment for every alive lane, add emission, then sample the next direction."""
+    """Trace one segment for every alive lane, add (MIS-weighted) emission and the next-event
+    estimate, then sample the next direction and apply the roulette."""
     limit = segment_limit(max_depth)
+    integrator = scene.integrator
     hit = closest_hit(scene.accel, st.origin, st.direction,
                       jnp.full(st.depth.shape, jnp.inf, jnp.float32), st.skip)
     tri = jnp.maximum(hit.tri, 0)
     n = scene.normals[tri]
-    cos_in = -jnp.sum(st.direction * n, axis=-1)
+    cos_in = -_dot(st.direction, n)
     front = st.alive & (hit.tri >= 0) & (cos_in > 0.0)
+    camera_ray = st.depth == 0
     depth = st.depth + st.alive.astype(jnp.int32)
-    emission = jnp.where(front[:, None], scene.emission[tri], 0.0)
+
+    # emission found by BSDF sampling (always for camera rays)
+    if integrator == "path":
+        w_bsdf = jnp.ones_like(cos_in)
+    elif integrator == "nee":
+        w_bsdf = camera_ray.astype(jnp.float32)
+    else:
+        p_light = light_pdf(scene, tri, hit.t, cos_in)
+        w_bsdf = jnp.where(camera_ray, 1.0, _power_heuristic(st.pdf, p_light))
+    emission = jnp.where(front[:, None], scene.emission[tri] * w_bsdf[:, None], 0.0)
     emitted = st.throughput * emission
-    radiance = st.radiance + emitted
 
     material = scene.tri_material[tri]
     albedo = scene.albedo[material]
-    u = stream_uniforms(st.key, depth, 3)
+    u = stream_uniforms(st.key, depth, 6)
+    position = st.origin + hit.t[:, None] * st.direction
+    origin = position + scene.ray_epsilon * n
+    can_continue = front & (depth < limit)
+
+    # next-event estimation: one light sample, shadow ray, MIS with the BSDF pdf
+    if integrator == "path":
+        light = jnp.zeros_like(emission)
+    else:
+        wl, dist, pdf_l, le, _ = sample_light(scene, origin, u[:, 3:6])
+        cos_x = _dot(n, wl)
+        ok = can_continue & (pdf_l > 0.0) & (cos_x > 0.0)
+        blocked = any_hit(scene.accel, origin, wl, dist - 4.0 * scene.ray_epsilon,
+                          jnp.where(ok, hit.tri, -1))
+        ok = ok & ~blocked
+        pdf_b = cos_x / jnp.pi
+        w_light = 1.0 if integrator == "nee" else _power_heuristic(pdf_l, pdf_b)
+        scale = jnp.where(ok, pdf_b * w_light / jnp.where(ok, pdf_l, 1.0), 0.0)  # (cos/pi) w / pdf
+        light = le * scale[:, None]
+    radiance = st.radiance + emitted + st.throughput * albedo * light
+
     wi = -st.direction
-    wo, weight, _ = lambertian_sample(albedo, n, wi, u[:, :2])
+    wo, weight, pdf = lambertian_sample(albedo, n, wi, u[:, :2])
     throughput = st.throughput * weight
     roulette = depth >= rr_depth
     q = jnp.minimum(jnp.max(jax.lax.stop_gradient(throughput), axis=-1), RR_MAX_PROBABILITY)
@@ -104,15 +179,13 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int) -> tuple[PathSta
     inv_q = jnp.where(roulette & (q > 0.0), 1.0 / jnp.where(q > 0.0, q, 1.0), 1.0)
     throughput = throughput * inv_q[:, None]
     nonzero = jnp.max(jax.lax.stop_gradient(throughput), axis=-1) > 0.0
-    scattered = front & (depth < limit) & survive & nonzero
+    scattered = can_continue & survive & nonzero
 
-    position = st.origin + hit.t[:, None] * st.direction
-    origin = position + scene.ray_epsilon * n
     new = PathState(
         origin=jnp.where(scattered[:, None], origin, st.origin),
         direction=jnp.where(scattered[:, None], wo, st.direction),
         throughput=jnp.where(scattered[:, None], throughput, st.throughput),
         radiance=radiance, depth=depth, skip=jnp.where(scattered, hit.tri, st.skip),
-        alive=scattered, key=st.key,
+        pdf=jnp.where(scattered, pdf, st.pdf), alive=scattered, key=st.key,
     )
-    return new, Vertex(emission, emitted, material, albedo, scattered, inv_q, st.throughput)
+    return new, Vertex(emission, emitted, light, material, albedo, scattered, inv_q, st.throughput)

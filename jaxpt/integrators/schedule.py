@@ -15,7 +15,8 @@ is ``fold_in(fold_in(fold_in(root, batch), pixel), j)``, so results do not depen
   ``(G, M, 3)``, in memory independent of the path length: each lane first traces its path to get
   its radiance ``C``, then replays it from the same random numbers; at a scattering vertex of
   material ``m`` the radiance still to come, ``R``, carries the factor ``albedo_m`` exactly once, so
-  ``dC/d albedo_m += R / albedo_m`` (per channel). Where an albedo channel is exactly 0 that division
+  ``dC/d albedo_m += R / albedo_m`` (per channel), and the vertex's next-event estimate, linear in
+  ``albedo_m``, adds its own derivative directly. Where an albedo channel is exactly 0 that division
   is undefined; the lane then carries the throughput that skips that vertex's factor and adds the
   emission it meets later directly, so the adjoint stays exact there too.
 """
@@ -88,8 +89,8 @@ def _should_refill(st: PathState, nxt: jax.Array, total: int, lanes: int) -> jax
 def _empty_state(lanes: int) -> PathState:
     z3 = jnp.zeros((lanes, 3), jnp.float32)
     zi = jnp.zeros((lanes,), jnp.int32)
-    return PathState(z3, z3, z3, z3, zi, zi - 1, jnp.zeros((lanes,), bool),
-                     jnp.zeros((lanes, 2), jnp.uint32))
+    return PathState(z3, z3, z3, z3, zi, zi - 1, jnp.zeros((lanes,), jnp.float32),
+                     jnp.zeros((lanes,), bool), jnp.zeros((lanes, 2), jnp.uint32))
 
 
 def _sizes(scene, work: Work) -> tuple[int, int, int]:
@@ -166,15 +167,17 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         st, v = bounce(scene, a.r.st, work.max_depth, work.rr_depth)
         rep = a.replay & a.r.st.alive
         base = (a.r.batch * num_mat)[:, None]
-        # PRB term at scattering vertices: R / albedo (0 where the albedo channel is 0)
-        remaining = a.remaining - v.emitted
+        # the radiance this vertex added: emission + throughput_in * albedo * light; the light term is
+        # linear in this vertex's albedo, the rest to come (R) carries it once if the path scattered
+        nee = v.throughput_in * v.albedo * v.light
+        remaining = a.remaining - v.emitted - nee
         safe = jnp.where(v.albedo > 0.0, v.albedo, 1.0)
-        g_main = jnp.where((rep & v.scattered)[:, None] & (v.albedo > 0.0),
-                           a.delta * remaining / safe, 0.0)
+        g_main = jnp.where(rep[:, None], a.delta * v.throughput_in * v.light, 0.0)
+        g_main += jnp.where((rep & v.scattered)[:, None] & (v.albedo > 0.0), a.delta * remaining / safe, 0.0)
         idx_main = (base + v.material[:, None]) * 3 + channel
-        # zero-albedo channels: emission met after the first such vertex, without its factor
+        # zero-albedo channels: what the path gathers after the first such vertex, without its factor
         alt_on = (a.alt_mat >= 0) & rep[:, None]
-        g_alt = jnp.where(alt_on, a.delta * a.alt_tp * v.emission, 0.0)
+        g_alt = jnp.where(alt_on, a.delta * a.alt_tp * (v.emission + v.albedo * v.light), 0.0)
         idx_alt = (base + jnp.maximum(a.alt_mat, 0)) * 3 + channel
         grad = grad.at[idx_main.reshape(-1)].add(g_main.reshape(-1))
         grad = grad.at[idx_alt.reshape(-1)].add(g_alt.reshape(-1))

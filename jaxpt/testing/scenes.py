@@ -129,17 +129,19 @@ def dome_plane(albedo=0.5, emission=1.0, *, resolution: int = 8, radius: float =
 
 
 def disk_light_plane(albedo=0.5, emission=1.0, *, light_radius: float = 0.3, height: float = 1.0,
-                     resolution: int = 4) -> tuple[Scene, Expected]:
+                     resolution: int = 4, sections: int = 256) -> tuple[Scene, Expected]:
     """A large Lambertian floor (``"surface"``) at y = 0 under a downward-facing disk light of radius
     ``light_radius`` at ``height``; nothing else. The camera looks at the point below the light's
     centre with a 0.2 degree field of view (footprint ~3e-3, radiance varies ~1e-5 over it), where
     the irradiance is ``pi Le r^2 / (r^2 + h^2)`` (disk form factor), so with ``max_depth = 2``
     ``L = rho Le r^2 / (r^2 + h^2)``. Deeper paths add light bounced floor -> light -> floor
-    (the light also reflects with albedo 0 here, so there is none): exact for any depth >= 2."""
+    (the light also reflects with albedo 0 here, so there is none): exact for any depth >= 2.
+    The light is a regular ``sections``-gon with circumradius ``light_radius``; the expected value
+    is that polygon's exact on-axis form factor (the disk's in the limit of many sections)."""
     floor = trimesh.creation.box(extents=(40.0, 1.0, 40.0))
     fv = np.asarray(floor.vertices) - np.array([0.0, 0.5, 0.0])
     ff = np.asarray(floor.faces)[np.asarray(floor.face_normals)[:, 1] > 0.99]  # top face, normal +y
-    disk = trimesh.creation.cylinder(radius=light_radius, height=1e-3, sections=256)
+    disk = trimesh.creation.cylinder(radius=light_radius, height=1e-3, sections=sections)
     normals = np.asarray(disk.face_normals)
     cap = np.asarray(disk.faces)[normals[:, 2] < -0.99]  # bottom cap, normal -z
     rot = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # -z -> -y
@@ -151,9 +153,17 @@ def disk_light_plane(albedo=0.5, emission=1.0, *, light_radius: float = 0.3, hei
                      width=resolution, height=resolution)
     scene = build_scene(meshes, {"surface": _rgb(albedo).tolist(), "light": [0.0, 0.0, 0.0]}, cam,
                         max_depth=-1, source="<disk-light-plane>")
-    # the polygonal disk (256 sections) has area factor sin(2pi/n) n / (2 pi) of the circle
-    n = 256
-    r2 = light_radius**2 * np.sin(2.0 * np.pi / n) * n / (2.0 * np.pi)
-    factor = r2 / (r2 + height**2)
+    factor = _polygon_form_factor(light_radius, height, sections)
     rho = _rgb(albedo)
     return scene, Expected(rho * le * factor, le * factor)
+
+
+def _polygon_form_factor(radius: float, height: float, n: int) -> float:
+    """``E / (pi Le)`` below the centre of a regular n-gon (circumradius ``radius``) at ``height``.
+
+    ``(1 / 2 pi) int R(phi)^2 / (R(phi)^2 + h^2) dphi`` with the polygon's radial function
+    ``R = a / cos(psi)`` (apothem ``a``), in closed form; ``r^2 / (r^2 + h^2)`` as ``n -> inf``.
+    """
+    a = radius * np.cos(np.pi / n)
+    s = np.hypot(a, height)
+    return float(n * a / (np.pi * s) * np.arctan(a * np.tan(np.pi / n) / s))

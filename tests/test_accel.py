@@ -1,0 +1,550 @@
+"""Tests of jaxpt.accel: grid build (host), Möller–Trumbore, grid/brute-force traversal (device).
+
+Independent references used here: a float64 numpy Möller–Trumbore written below, polygon
+clipping for triangle/box overlap, and trimesh's own ray–triangle code.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import trimesh
+
+from jaxpt.accel import BRUTEFORCE_MAX_TRIANGLES, Hit, any_hit, build_accel, closest_hit
+from jaxpt.accel.grid_build import binning_pad, build_grid, grid_resolution
+from jaxpt.accel.triangle import intersect
+
+INF = np.inf
+
+
+# ------------------------------------------------------------------------------------------
+# helpers
+
+
+def unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def query(accel, o, d, tmax=None, skip=None) -> Hit:
+    o = np.asarray(o, np.float32)
+    d = np.asarray(d, np.float32)
+    r = len(o)
+    tmax = np.full(r, INF, np.float32) if tmax is None else np.asarray(tmax, np.float32)
+    skip = np.full(r, -1, np.int32) if skip is None else np.asarray(skip, np.int32)
+    h = closest_hit(accel, jnp.asarray(o), jnp.asarray(d), jnp.asarray(tmax), jnp.asarray(skip))
+    return jax.tree.map(np.asarray, h)
+
+
+def np_mt64(o, d, tris, eps=1e-9, block=512):
+    """Independent float64 closest hit. Returns (t (R,), tri (R,), margin (R,)) where margin is
+    the smallest barycentric slack of the chosen hit, and for misses minus the smallest
+    distance (in barycentric units) of any forward plane crossing from a triangle."""
+    o = np.asarray(o, np.float64)
+    d = np.asarray(d, np.float64)
+    tris = np.asarray(tris, np.float64)
+    v0, e1, e2 = tris[:, 0], tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]
+    n = len(o)
+    best_t = np.full(n, INF)
+    best_i = np.full(n, -1)
+    margin = np.full(n, -INF)
+    for a in range(0, n, block):
+        oo, dd = o[a:a + block, None, :], d[a:a + block, None, :]
+        p = np.cross(dd, e2[None])
+        det = np.einsum("rtk,tk->rt", p, e1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / det
+            s = oo - v0[None]
+            u = np.einsum("rtk,rtk->rt", s, p) * inv
+            q = np.cross(s, e1[None])
+            v = np.einsum("rtk,rtk->rt", np.broadcast_to(dd, q.shape), q) * inv
+            t = np.einsum("rtk,tk->rt", q, e2) * inv
+        slack = np.minimum(np.minimum(u, v), 1.0 - u - v)
+        ok = (det != 0) & np.isfinite(t) & (t > eps)
+        inside = ok & (slack >= -eps)
+        tt = np.where(inside, t, INF)
+        j = np.argmin(tt, axis=1)
+        rows = np.arange(len(j))
+        best_t[a:a + block] = tt[rows, j]
+        best_i[a:a + block] = np.where(np.isfinite(tt[rows, j]), j, -1)
+        near = np.where(ok, slack, -INF).max(axis=1)
+        margin[a:a + block] = np.where(best_i[a:a + block] >= 0, slack[rows, j], np.minimum(near, 0.0))
+    return best_t, best_i, margin
+
+
+def random_soup(n, seed, size=0.3):
+    rng = np.random.default_rng(seed)
+    c = rng.uniform(-1, 1, (n, 1, 3))
+    tri = c + rng.normal(scale=size, size=(n, 3, 3))
+    return tri.astype(np.float32)
+
+
+def icosphere(sub=2):
+    return trimesh.creation.icosphere(subdivisions=sub)
+
+
+def torus_mesh():
+    return trimesh.creation.torus(major_radius=1.0, minor_radius=0.3, major_sections=32,
+                                  minor_sections=16)
+
+
+def make_rays(tris: np.ndarray, accel, n_rand: int, seed: int):
+    """A mix of random rays inside/outside the grid, axis-parallel rays, rays aimed at
+    vertices / edge midpoints, and rays lying in grid planes / through grid lines."""
+    rng = np.random.default_rng(seed)
+    pts = tris.reshape(-1, 3).astype(np.float64)
+    lo, hi = pts.min(0), pts.max(0)
+    c, ext = 0.5 * (lo + hi), hi - lo
+    os_, ds = [], []
+    # random origins in a box 2x the scene (inside and outside the grid), random directions
+    os_.append(rng.uniform(c - ext, c + ext, (n_rand, 3)))
+    ds.append(rng.normal(size=(n_rand, 3)))
+    # axis-parallel rays (direction components exactly zero), both signs
+    m = n_rand // 4
+    axis = rng.integers(0, 3, m)
+    dd = np.zeros((m, 3))
+    dd[np.arange(m), axis] = rng.choice([-1.0, 1.0], m)
+    os_.append(rng.uniform(c - ext, c + ext, (m, 3)))
+    ds.append(dd)
+    # two zero components out of three, and one zero component
+    dd = rng.normal(size=(m, 3))
+    dd[np.arange(m), axis] = 0.0
+    os_.append(rng.uniform(c - ext, c + ext, (m, 3)))
+    ds.append(dd)
+    # rays aimed at vertices and edge midpoints from random points
+    sel = rng.integers(0, len(tris), m)
+    k = rng.integers(0, 3, m)
+    vert = tris[sel, k].astype(np.float64)
+    mid = 0.5 * (tris[sel, k] + tris[sel, (k + 1) % 3]).astype(np.float64)
+    for target in (vert, mid):
+        o = rng.uniform(c - ext, c + ext, (m, 3))
+        os_.append(o)
+        ds.append(target - o)
+    if accel.kind == "grid":
+        glo = np.asarray(accel.grid_lo, np.float64)
+        cs = np.asarray(accel.cell_size, np.float64)
+        res = np.asarray(accel.res)
+        # origins exactly on grid planes, direction within the plane
+        o = rng.uniform(c - ext, c + ext, (m, 3))
+        o[np.arange(m), axis] = glo[axis] + rng.integers(0, res[axis] + 1) * cs[axis]
+        dd = rng.normal(size=(m, 3))
+        dd[np.arange(m), axis] = 0.0
+        os_.append(o)
+        ds.append(dd)
+        # rays through grid lines / corners (origin on a lattice point, diagonal directions)
+        ijk = np.stack([rng.integers(0, r + 1, m) for r in res], 1)
+        os_.append(glo + ijk * cs)
+        ds.append(rng.choice([-1.0, 1.0], (m, 3)) * np.where(rng.random((m, 3)) < 0.2, 0.0, 1.0)
+                  + 1e-9)
+    o = np.concatenate(os_).astype(np.float32)
+    d = np.concatenate(ds).astype(np.float32)
+    d[np.all(d == 0, axis=1)] = [1.0, 0.0, 0.0]
+    return o, d
+
+
+# ------------------------------------------------------------------------------------------
+# host: grid build
+
+
+def clip_overlap(tri: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+    """Exact-ish triangle/box overlap by Sutherland–Hodgman clipping (float64)."""
+    poly = [p for p in tri.astype(np.float64)]
+    for a in range(3):
+        for sign, bound in ((1.0, lo[a]), (-1.0, hi[a])):
+            out = []
+            for i in range(len(poly)):
+                p, q = poly[i], poly[(i + 1) % len(poly)]
+                fp, fq = sign * (p[a] - bound), sign * (q[a] - bound)
+                if fp >= 0:
+                    out.append(p)
+                if (fp >= 0) != (fq >= 0):
+                    out.append(p + (q - p) * (fp / (fp - fq)))
+            poly = out
+            if not poly:
+                return False
+    return True
+
+
+@pytest.mark.parametrize("resolution", [(5, 4, 3), None, (1, 1, 1), (9, 1, 6)])
+def test_grid_binning_is_exact_and_conservative(resolution):
+    tris = random_soup(40, seed=1, size=0.4).astype(np.float64)
+    extra = np.array([
+        [[-1, -1, 0.0], [1, -1, 0.0], [0, 1, 0.0]],       # big, in a plane z = 0
+        [[-2, -2, -2], [2, 2, 2], [2, -2, 2]],            # huge diagonal sliver-free triangle
+        [[0.1, 0.1, 0.1], [0.2, 0.2, 0.2], [0.3, 0.3, 0.3]],  # degenerate (collinear)
+        [[0.5, 0.5, 0.5], [0.5, 0.5, 0.5], [0.7, 0.1, 0.2]],  # degenerate (repeated vertex)
+    ])
+    tris = np.concatenate([tris, extra]).astype(np.float32).astype(np.float64)
+    g = build_grid(tris, resolution=resolution, density=2.0, chunk=97)  # tiny chunks on purpose
+    nx, ny, nz = g.res
+    if resolution is not None:
+        assert g.res == resolution
+    cs = g.cell_size
+    cell_start, cell_tris = g.cell_start, g.cell_tris
+    assert cell_start.dtype == np.int32 and cell_tris.dtype == np.int32
+    assert cell_start.shape == (nx * ny * nz + 1,)
+    assert cell_start[0] == 0 and cell_start[-1] == len(cell_tris)
+    assert np.all(np.diff(cell_start) >= 0)
+    pad = binning_pad(tris, cs, g.lo, g.hi)
+    n_deg = 0
+    for cz in range(nz):
+        for cy in range(ny):
+            for cx in range(nx):
+                c = cx + nx * (cy + ny * cz)
+                listed = cell_tris[cell_start[c]:cell_start[c + 1]]
+                assert np.all(np.diff(listed) > 0), "ids ascending, no duplicates"
+                blo = g.lo + np.array([cx, cy, cz]) * cs
+                bhi = blo + cs
+                for i, tri in enumerate(tris):
+                    if i >= len(tris) - 2:
+                        assert i not in listed, "degenerate triangles are never binned"
+                        n_deg += 1
+                        continue
+                    if clip_overlap(tri, blo, bhi):
+                        assert i in listed, f"tri {i} overlaps cell {(cx, cy, cz)} but is missing"
+                    elif i in listed:
+                        # conservative only within the pad
+                        assert clip_overlap(tri, blo - 2 * pad[i], bhi + 2 * pad[i])
+    assert n_deg > 0
+    # the padded grid box encloses every valid triangle strictly
+    assert np.all(tris[:-2].reshape(-1, 3) > g.lo) and np.all(tris[:-2].reshape(-1, 3) < g.hi)
+
+
+def test_grid_resolution_rules():
+    lo, hi = np.zeros(3), np.array([2.0, 1.0, 1.0])
+    for n, dens in [(1000, 1.0), (5000, 4.0), (64, 0.5)]:
+        res = grid_resolution(lo, hi, n, dens)
+        cells = np.prod(res)
+        assert 0.5 * dens * n < cells < 2.0 * dens * n, (res, n, dens)
+        side = (hi - lo) / np.asarray(res)
+        assert side.max() / side.min() < 1.6, "cubic-ish cells"
+    assert grid_resolution(lo, hi, 10**9, 10.0) == (256, 256, 256)
+    assert grid_resolution(lo, hi, 1, 1.0) == (1, 1, 1)
+    # flat scene: a thin axis gets one cell and the others share the budget
+    res = grid_resolution(np.zeros(3), np.array([1.0, 1.0, 1e-3]), 10000, 1.0)
+    assert res[2] == 1 and 50 < res[0] < 200 and res[0] == res[1]
+    # explicit override through the public builder
+    acc = build_accel(random_soup(100, 0), kind="grid", resolution=(3, 5, 7))
+    assert acc.res == (3, 5, 7) and acc.cell_start.shape == (3 * 5 * 7 + 1,)
+
+
+def test_build_accel_kinds_and_fields():
+    small = random_soup(BRUTEFORCE_MAX_TRIANGLES, 0)
+    big = random_soup(BRUTEFORCE_MAX_TRIANGLES + 1, 0)
+    assert build_accel(small).kind == "bruteforce"
+    acc = build_accel(big)
+    assert acc.kind == "grid" and acc.num_triangles == len(big)
+    assert acc.tris.shape == (9, len(big)) and acc.tris.dtype == jnp.float32
+    pts = big.reshape(-1, 3).astype(np.float64)
+    assert acc.scene_scale == pytest.approx(np.linalg.norm(pts.max(0) - pts.min(0)), rel=1e-6)
+    with pytest.raises(ValueError):
+        build_accel(big, kind="bvh")
+    with pytest.raises(ValueError):
+        build_accel(np.zeros((0, 3, 3), np.float32))
+
+
+# ------------------------------------------------------------------------------------------
+# device: Möller–Trumbore
+
+
+def test_moller_trumbore_matches_float64():
+    rng = np.random.default_rng(3)
+    n = 50000  # jitted at a size beyond the ~32k where a broadcast-cross MT went wrong
+    tri = rng.normal(size=(n, 3, 3))
+    o = rng.normal(size=(n, 3)) * 2
+    target = (tri * rng.dirichlet([1, 1, 1], n)[:, :, None]).sum(1)
+    target[::2] += rng.normal(scale=0.5, size=(n // 2 + n % 2, 3))  # half of them miss-ish
+    d = target - o
+    v0, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    args = [o[:, 0], o[:, 1], o[:, 2], d[:, 0], d[:, 1], d[:, 2],
+            *v0.T, *e1.T, *e2.T]
+    t, u, v, ok = jax.jit(intersect)(*[jnp.asarray(a, jnp.float32) for a in args])
+    t, u, v, ok = map(np.asarray, (t, u, v, ok))
+    p = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", p, e1)
+    s = o - v0
+    u64 = np.einsum("ij,ij->i", s, p) / det
+    q = np.cross(s, e1)
+    v64 = np.einsum("ij,ij->i", d, q) / det
+    t64 = np.einsum("ij,ij->i", e2, q) / det
+    slack = np.minimum(np.minimum(u64, v64), 1 - u64 - v64)
+    cond = np.abs(det) / (np.linalg.norm(d, axis=1) * np.linalg.norm(np.cross(e1, e2), axis=1))
+    well = (np.abs(slack) > 1e-4) & (cond > 1e-2)  # away from edges and from grazing angles
+    assert np.array_equal(ok[well], (slack >= 0)[well])
+    sel = ok & well
+    assert sel.sum() > n // 4
+    np.testing.assert_allclose(t[sel], t64[sel], rtol=2e-4, atol=1e-5)
+    np.testing.assert_allclose(u[sel], u64[sel], atol=1e-4)
+    np.testing.assert_allclose(v[sel], v64[sel], atol=1e-4)
+
+
+# ------------------------------------------------------------------------------------------
+# device: grid == brute force
+
+
+def assert_same_hits(hg: Hit, hb: Hit, tris: np.ndarray, o, d):
+    miss_g, miss_b = hg.tri < 0, hb.tri < 0
+    assert np.array_equal(miss_g, miss_b), f"hit/miss differ on {np.sum(miss_g != miss_b)} rays"
+    assert np.all(np.isinf(hg.t[miss_g])) and np.all(hg.u[miss_g] == 0)
+    hit = ~miss_g
+    assert np.all(np.isfinite(hg.t[hit])) and np.all(hg.t[hit] > 0)
+    np.testing.assert_allclose(hg.t[hit], hb.t[hit], rtol=1e-6, atol=1e-7)
+    diff = hit & (hg.tri != hb.tri)
+    # different ids are only allowed for ties (shared edges / vertices / coplanar overlaps):
+    # then the grid's triangle must really be hit at the same t
+    for i in np.nonzero(diff)[0]:
+        t64, _, _ = np_mt64(o[i:i + 1], d[i:i + 1], tris[hg.tri[i]:hg.tri[i] + 1], eps=1e-5)
+        assert abs(t64[0] - hg.t[i]) <= 1e-4 * max(1.0, hg.t[i])
+    # u, v describe the reported point
+    tr = tris[hg.tri[hit]].astype(np.float64)
+    p_bary = ((1 - hg.u[hit] - hg.v[hit])[:, None] * tr[:, 0] + hg.u[hit][:, None] * tr[:, 1]
+              + hg.v[hit][:, None] * tr[:, 2])
+    p_ray = o[hit].astype(np.float64) + hg.t[hit][:, None] * d[hit].astype(np.float64)
+    scale = np.abs(tr).max() + np.abs(o).max()
+    assert np.max(np.abs(p_bary - p_ray)) < 2e-4 * scale
+
+
+SCENES = {
+    "soup": lambda: random_soup(300, seed=7),
+    "icosphere": lambda: icosphere(2).triangles.astype(np.float32),
+    "torus": lambda: torus_mesh().triangles.astype(np.float32),
+}
+
+
+@pytest.mark.parametrize("scene", list(SCENES))
+def test_grid_equals_bruteforce(scene):
+    tris = SCENES[scene]()
+    brute = build_accel(tris, kind="bruteforce")
+    for res in (None, (7, 2, 5)):
+        grid = build_accel(tris, kind="grid", resolution=res)
+        o, d = make_rays(tris, grid, 2500, seed=11)
+        hg, hb = query(grid, o, d), query(brute, o, d)
+        assert hb.tri.min() == -1 and (hb.tri >= 0).mean() > 0.2, "test rays must hit and miss"
+        assert_same_hits(hg, hb, tris, o, d)
+
+
+def test_grid_equals_bruteforce_stream_path_with_tmax_and_skip():
+    """More rays than one lane batch (persistent-lane refill path), random tmax and skip."""
+    tris = random_soup(500, seed=5, size=0.2)
+    grid = build_accel(tris, kind="grid", density=3.0)
+    brute = build_accel(tris, kind="bruteforce")
+    o, d = make_rays(tris, grid, 9000, seed=2)
+    rng = np.random.default_rng(0)
+    tmax = np.where(rng.random(len(o)) < 0.5, INF, rng.uniform(0.0, 3.0, len(o))).astype(np.float32)
+    skip = np.where(rng.random(len(o)) < 0.5, -1, rng.integers(0, len(tris), len(o)))
+    hg, hb = query(grid, o, d, tmax, skip), query(brute, o, d, tmax, skip)
+    assert len(o) > 4096
+    assert_same_hits(hg, hb, tris, o, d)
+    assert np.all(hg.t[hg.tri >= 0] < tmax[hg.tri >= 0])
+    assert not np.any(hg.tri == skip)
+
+
+# ------------------------------------------------------------------------------------------
+# device vs independent references
+
+
+class _AllTrianglesTree:
+    """Stand-in for trimesh's rtree index (rtree is not installed): every triangle is a
+    candidate, so trimesh's own plane/barycentric ray test decides the hits."""
+
+    def __init__(self, mesh):
+        self.bounds = np.asarray(mesh.bounds, np.float64).reshape(-1)
+        self.n = len(mesh.faces)
+
+    def intersection(self, bounds):
+        return range(self.n)
+
+
+@pytest.mark.parametrize("name", ["icosphere", "torus", "annulus"])
+def test_agrees_with_trimesh(name):
+    from trimesh.ray.ray_triangle import ray_triangle_id
+
+    mesh = {"icosphere": lambda: icosphere(2), "torus": torus_mesh,
+            "annulus": lambda: trimesh.creation.annulus(r_min=0.4, r_max=1.0, height=0.6,
+                                                        sections=24)}[name]()
+    tris = mesh.triangles.astype(np.float32)
+    rng = np.random.default_rng(4)
+    n = 1500
+    o = unit(rng.normal(size=(n, 3))) * 3.0
+    target = rng.uniform(mesh.bounds[0], mesh.bounds[1], (n, 3))
+    d = unit(target - o)
+    o, d = o.astype(np.float32), d.astype(np.float32)
+    _, iray, loc = ray_triangle_id(tris.astype(np.float64), o.astype(np.float64),
+                                      d.astype(np.float64), tree=_AllTrianglesTree(mesh),
+                                      multiple_hits=True)
+    dist = np.einsum("ij,ij->i", loc - o[iray], d[iray])
+    ref_t = np.full(n, INF)
+    np.minimum.at(ref_t, iray, dist)
+    _, _, margin = np_mt64(o, d, tris)
+    clear = np.abs(margin) > 1e-5  # away from silhouettes, where float32 may legally differ
+    assert clear.mean() > 0.98
+    for kind in ("grid", "bruteforce"):
+        h = query(build_accel(tris, kind=kind), o, d)
+        hit = h.tri >= 0
+        assert np.array_equal(hit[clear], np.isfinite(ref_t)[clear]), kind
+        both = hit & np.isfinite(ref_t)
+        np.testing.assert_allclose(h.t[both], ref_t[both], rtol=1e-5, atol=1e-5)
+        assert 0.2 < hit.mean() < 0.95
+
+
+def test_jitted_one_million_rays_watertight_and_against_float64():
+    """>= 1M rays through the jitted grid kernel (and brute force): every ray from inside a
+    closed icosphere hits; a random subset matches an independent float64 MT."""
+    mesh = icosphere(3)
+    tris = mesh.triangles.astype(np.float32)
+    rng = np.random.default_rng(9)
+    n = 1 << 20
+    o = (unit(rng.normal(size=(n, 3))) * rng.uniform(0, 0.9, (n, 1)) ** (1 / 3)).astype(np.float32)
+    d = rng.normal(size=(n, 3)).astype(np.float32)
+    tmax = np.full(n, INF, np.float32)
+    skip = np.full(n, -1, np.int32)
+    grid = build_accel(tris, kind="grid")
+    h = query(grid, o, d, tmax, skip)
+    assert np.all(h.tri >= 0), f"{np.sum(h.tri < 0)} rays leaked out of a closed mesh"
+    assert np.all(np.isfinite(h.t)) and not np.any(np.isnan(h.u))
+    sub = rng.choice(n, 3000, replace=False)
+    t64, i64, _ = np_mt64(o[sub], d[sub], tris)
+    assert np.all(i64 >= 0)
+    np.testing.assert_allclose(h.t[sub], t64, rtol=1e-5, atol=1e-6)
+    assert np.mean(h.tri[sub] == i64) > 0.995
+    # the hit point lies on the unit sphere's inscribed polyhedron
+    p = o + h.t[:, None] * d
+    r = np.linalg.norm(p, axis=1)
+    assert r.min() > 0.98 and r.max() < 1.0 + 1e-5
+    occ = np.asarray(any_hit(grid, jnp.asarray(o), jnp.asarray(d), jnp.asarray(tmax),
+                             jnp.asarray(skip)))
+    assert occ.all()
+    # brute force at the same size on a small closed mesh, and rays from outside to the centre
+    small = icosphere(1).triangles.astype(np.float32)
+    brute = build_accel(small, kind="bruteforce")
+    hb = query(brute, o * np.float32(0.75), d, tmax, skip)  # inside its inscribed ball
+    assert np.all(hb.tri >= 0)
+    oo = (unit(rng.normal(size=(n, 3))) * rng.uniform(1.05, 4.0, (n, 1))).astype(np.float32)
+    dd = (rng.normal(scale=0.02, size=(n, 3)) - oo).astype(np.float32)
+    for acc in (grid, brute):
+        ho = query(acc, oo, dd, tmax, skip)
+        assert np.all(ho.tri >= 0), f"{acc.kind}: {np.sum(ho.tri < 0)} rays missed"
+
+
+def test_any_hit_agrees_with_closest_hit():
+    tris = np.concatenate([random_soup(200, seed=8), icosphere(1).triangles.astype(np.float32)])
+    rng = np.random.default_rng(1)
+    for kind in ("grid", "bruteforce"):
+        acc = build_accel(tris, kind=kind)
+        o, d = make_rays(tris, acc, 2000, seed=3)
+        r = len(o)
+        tmax = rng.uniform(0.0, 2.5, r).astype(np.float32)
+        tmax[::7] = INF
+        skip = np.where(rng.random(r) < 0.3, rng.integers(0, len(tris), r), -1).astype(np.int32)
+        h = query(acc, o, d, None, skip)
+        occ = np.asarray(any_hit(acc, jnp.asarray(o), jnp.asarray(d), jnp.asarray(tmax),
+                                 jnp.asarray(skip)))
+        expect = (h.tri >= 0) & (h.t < tmax)
+        clear = np.abs(h.t - tmax) > 1e-5 * np.maximum(1, tmax)
+        assert np.array_equal(occ[clear], expect[clear]), kind
+        assert 0.1 < expect.mean() < 0.9
+
+
+# ------------------------------------------------------------------------------------------
+# device: edge cases
+
+
+@pytest.mark.parametrize("kind", ["grid", "bruteforce"])
+def test_skip_tmax_and_self_intersection(kind):
+    # two parallel quads z = 0 and z = 1 (4 triangles) plus filler to force a grid
+    quad = lambda z: [[[-1, -1, z], [1, -1, z], [1, 1, z]], [[-1, -1, z], [1, 1, z], [-1, 1, z]]]
+    tris = np.array(quad(0.0) + quad(1.0), np.float32)
+    tris = np.concatenate([tris, random_soup(100, 0, 0.05) + np.float32(5.0)])
+    acc = build_accel(tris, kind=kind)
+    o = np.array([[0.3, 0.2, 0.0]] * 4 + [[0.3, 0.2, -1.0]] * 2, np.float32)
+    d = np.array([[0, 0, 1.0]] * 4 + [[0, 0, 2.0]] * 2, np.float32)
+    tmax = np.array([INF, INF, 0.99, 1.01, INF, 0.49], np.float32)
+    skip = np.array([0, -1, 0, 0, 2, -1], np.int32)
+    h = query(acc, o, d, tmax, skip)
+    # (0.3, 0.2) lies in the first triangle of each quad: tri 0 at z = 0, tri 2 at z = 1
+    assert h.tri[0] == 2 and h.t[0] == pytest.approx(1.0)   # skips its own triangle
+    assert h.tri[1] == 2 and h.t[1] == pytest.approx(1.0)   # t = 0 is not a hit
+    assert h.tri[2] == -1                                   # beyond tmax
+    assert h.tri[3] == 2                                    # within tmax
+    assert h.tri[4] == 0 and h.t[4] == pytest.approx(0.5)   # t in units of |d|
+    assert h.tri[5] == -1
+    assert h.u[4] + h.v[4] <= 1 and min(h.u[4], h.v[4]) >= 0
+
+
+@pytest.mark.parametrize("kind", ["grid", "bruteforce"])
+def test_degenerate_triangles_and_invalid_rays(kind):
+    rng = np.random.default_rng(6)
+    good = random_soup(80, 1)
+    a = rng.normal(size=(40, 3))
+    b = rng.normal(size=(40, 3))
+    collinear = np.stack([a, b, 0.3 * a + 0.7 * b], 1)
+    point = np.repeat(a[:, None], 3, 1)
+    tris = np.concatenate([good, collinear, point]).astype(np.float32)
+    degen = np.arange(len(tris)) >= len(good)
+    acc = build_accel(tris, kind=kind)
+    # aim at points on the degenerate triangles (and at the good ones)
+    target = np.concatenate([tris[:, 0], 0.5 * (tris[:, 0] + tris[:, 1])]).astype(np.float64)
+    o = rng.normal(size=(len(target), 3)) * 3
+    d = target - o
+    h = query(acc, o, d)
+    assert not np.any(degen[h.tri[h.tri >= 0]]), "degenerate triangles must never be hit"
+    assert np.all(np.isfinite(h.u)) and np.all(np.isfinite(h.v)) and not np.any(np.isnan(h.t))
+    # all-degenerate scene: builds, never hits
+    acc0 = build_accel(np.concatenate([collinear, point]).astype(np.float32), kind=kind)
+    h0 = query(acc0, o, d)
+    assert np.all(h0.tri == -1) and np.all(np.isinf(h0.t))
+    # zero-length, NaN and inf rays miss without NaN output
+    o2 = np.array([[0, 0, 0], [np.nan, 0, 0], [0, 0, 0], [0, 0, 0]], np.float32)
+    d2 = np.array([[0, 0, 0], [1, 0, 0], [np.inf, 0, 0], [np.nan, 1, 0]], np.float32)
+    h2 = query(acc, o2, d2)
+    assert np.all(h2.tri == -1) and np.all(np.isinf(h2.t)) and not np.any(np.isnan(h2.u))
+
+
+def test_vmap_and_jit_composition():
+    tris = icosphere(1).triangles.astype(np.float32)
+    for kind in ("grid", "bruteforce"):
+        acc = build_accel(tris, kind=kind)
+        rng = np.random.default_rng(2)
+        o = jnp.asarray(rng.uniform(-0.5, 0.5, (3, 64, 3)), jnp.float32)
+        d = jnp.asarray(rng.normal(size=(3, 64, 3)), jnp.float32)
+        tm = jnp.full((3, 64), jnp.inf)
+        sk = jnp.full((3, 64), -1, jnp.int32)
+        hv = jax.jit(jax.vmap(closest_hit, in_axes=(None, 0, 0, 0, 0)))(acc, o, d, tm, sk)
+        hf = closest_hit(acc, o.reshape(-1, 3), d.reshape(-1, 3), tm.reshape(-1), sk.reshape(-1))
+        np.testing.assert_array_equal(np.asarray(hv.tri).reshape(-1), np.asarray(hf.tri))
+        np.testing.assert_allclose(np.asarray(hv.t).reshape(-1), np.asarray(hf.t), rtol=1e-6)
+        av = jax.vmap(any_hit, in_axes=(None, 0, 0, 0, 0))(acc, o, d, tm, sk)
+        assert av.shape == (3, 64) and bool(av.all())
+
+
+@pytest.mark.parametrize("kind", ["grid", "bruteforce"])
+def test_autodiff_transforms_pass_through(kind):
+    """closest_hit / any_hit inside jax.grad / jax.jvp: geometry is not differentiated, the
+    caller's arithmetic with a differentiated variable is."""
+    tris = icosphere(1).triangles.astype(np.float32)
+    acc = build_accel(tris, kind=kind)
+    rng = np.random.default_rng(0)
+    o0 = jnp.asarray(rng.uniform(-0.3, 0.3, (32, 3)), jnp.float32)
+    d = jnp.asarray(rng.normal(size=(32, 3)), jnp.float32)
+    tm = jnp.full((32,), jnp.inf)
+    sk = jnp.full((32,), -1, jnp.int32)
+
+    def f(theta):
+        o = o0 * theta  # the query inputs themselves depend on theta (gradient is stopped)
+        h = closest_hit(acc, o, d, tm, sk)
+        vis = any_hit(acc, o, d, h.t * 1.5, sk)
+        return jnp.sum(h.t * theta ** 2 + h.u * theta) + jnp.sum(jnp.where(vis, theta, 0.0))
+
+    theta = jnp.float32(1.3)
+    h = closest_hit(acc, o0 * theta, d, tm, sk)
+    vis = any_hit(acc, o0 * theta, d, h.t * 1.5, sk)
+    assert bool(vis.all())
+    expect = float(jnp.sum(2 * theta * h.t + h.u) + jnp.sum(vis))
+    g = jax.grad(f)(theta)
+    _, tangent = jax.jvp(f, (theta,), (jnp.float32(1.0),))
+    gj = jax.jit(jax.grad(f))(theta)
+    assert np.isfinite(float(g))
+    assert float(g) == pytest.approx(expect, rel=1e-5)
+    assert float(tangent) == pytest.approx(expect, rel=1e-5)
+    assert float(gj) == pytest.approx(expect, rel=1e-5)
