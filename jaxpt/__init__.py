@@ -1,11 +1,14 @@
 """jaxpt: a differentiable reference path tracer in JAX.
 
 Public API: :func:`load_scene` / :func:`build_scene` (scene loading), :func:`render` (images and
-standard errors), :func:`render_batches`, :func:`albedo_gradient_batches` (path-replay gradients).
+standard errors), :func:`render_batches`, :func:`render_and_grad` / :func:`albedo_gradient_batches`
+(path-replay gradients w.r.t. albedo), :func:`fit` (optimistix fits of albedos to target images).
 """
 
 from jaxpt.camera import Camera, make_camera
-from jaxpt.errors import RenderSettingsError, SceneError
+from jaxpt.errors import FitError, RenderSettingsError, SceneError
+from jaxpt.fit import FitResult, Target, fit
+from jaxpt.gradients import GradResult, l2_loss, render_and_grad, sum_loss
 from jaxpt.render import (
     RenderResult,
     albedo_gradient_batches,
@@ -18,7 +21,7 @@ from jaxpt.scene import CameraSpec, MeshSpec, Scene, build_scene, load_scene
 __version__ = "0.1.0"
 
 __all__ = [
-    "Camera", "CameraSpec", "MeshSpec", "RenderResult", "RenderSettingsError", "Scene", "SceneError",
+    "Camera", "CameraSpec", "FitError", "FitResult", "GradResult", "MeshSpec", "Target", "RenderResult", "RenderSettingsError", "Scene", "SceneError",
     "albedo_gradient_batches", "batch_stderr", "build_scene", "load_scene", "make_camera", "render",
-    "render_batches",
+    "render_batches", "fit", "l2_loss", "render_and_grad", "sum_loss",
 ]

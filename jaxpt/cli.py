@@ -13,6 +13,8 @@ import sys
 import time
 from pathlib import Path
 
+from jaxpt.io import ImageFileError
+
 DEFAULT_SCENE = "data/cornell/scene.json"
 
 
@@ -48,6 +50,8 @@ def _add_scene_args(p: argparse.ArgumentParser, *, spp: int) -> None:
                    help="path segments (Mitsuba convention: 1 = emitters only, 2 = direct, -1 = unbounded)")
     p.add_argument("--rr-depth", type=int, default=None, help="Russian roulette from this depth (default 5)")
     p.add_argument("--lanes", type=int, default=None, help="paths in flight (memory bound; default 8192)")
+    p.add_argument("--integrator", choices=["mis", "nee", "path"], default=None,
+                   help="estimator (default: the scene's, else mis)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -56,7 +60,7 @@ def _load(args):
 
     scene = load_scene(args.scene or _default_scene())
     return scene.with_settings(width=args.width, height=args.height, max_depth=args.max_depth,
-                               rr_depth=args.rr_depth)
+                               rr_depth=args.rr_depth, integrator=args.integrator)
 
 
 def _cmd_render(args) -> int:
@@ -82,6 +86,73 @@ def _cmd_render(args) -> int:
     return 0
 
 
+def _write_json(path: str, data: dict) -> None:
+    import json
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(data, indent=2) + "\n")
+
+
+def _cmd_grad(args) -> int:
+    from jaxpt.gradients import l2_loss, render_and_grad, sum_loss
+    from jaxpt.io import load_image
+
+    scene = _load(args)
+    loss = sum_loss
+    if args.target:
+        target = load_image(args.target)
+        want = (scene.camera.height, scene.camera.width, 3)
+        if target.shape != want:
+            raise ImageFileError(f"{args.target}: target has shape {target.shape}, the render is {want} "
+                                 "(use --width/--height)")
+        loss = l2_loss(target)
+    t0 = time.perf_counter()
+    res = render_and_grad(scene, loss, args.spp, args.seed, grad_seed=args.grad_seed, batches=args.batches,
+                          lanes=args.lanes, progress=not args.no_progress)
+    out = res.as_dict(scene.material_names)
+    out.update(spp=args.spp, batches=res.batches, seed=args.seed,
+               grad_seed=args.seed if args.grad_seed is None else args.grad_seed,
+               loss_kind="l2" if args.target else "sum", scene=scene.source)
+    _write_json(args.output, out)
+    print(f"loss {res.loss:.6g}; gradients of {len(scene.material_names)} materials from {res.batches} "
+          f"batches in {time.perf_counter() - t0:.2f} s -> {args.output}")
+    return 0
+
+
+def _cmd_fit(args) -> int:
+    import numpy as np
+
+    from jaxpt.fit import Target, fit, plot_fit
+    from jaxpt.io import load_image
+    from jaxpt.render import render
+
+    scene = _load(args)
+    targets = [Target(load_image(t)) for t in args.target]
+    if args.mask_emitters:
+        direct = np.asarray(render(scene, 16, 0, max_depth=1, progress=False)).max(-1) > 0
+        targets = [Target(t.image, weights=(~direct).astype(np.float32)) for t in targets]
+    materials = [m.strip() for m in args.materials.split(",") if m.strip()]
+    start = None if args.start is None else float(args.start)
+    res = fit(scene, targets, materials, solver=args.solver, spp=args.spp, seed=args.seed, steps=args.steps,
+              start=start, fresh_noise=args.fresh_noise, learning_rate=args.learning_rate,
+              progress=not args.no_progress)
+    _write_json(args.output, {"albedo": {m: res.albedo[m] for m in scene.material_names}, "loss": res.loss,
+                              "status": res.status, "steps": res.steps, "history": res.history,
+                              "materials": list(materials), "solver": args.solver, "spp": args.spp,
+                              "seconds": res.seconds})
+    if args.figure:
+        start_scene = scene if start is None else scene.with_albedo(
+            scene.albedo.at[np.array([scene.material_index(m) for m in materials])].set(start))
+        start_img = [np.asarray(render(start_scene, args.spp, args.seed, progress=False))]
+        fit_img = [np.asarray(render(scene.with_albedo(res.albedo_table), args.spp, args.seed, progress=False))]
+        plot_fit(res, targets[:1], start_img, fit_img, args.figure)
+    print(f"fit ({args.solver}) {res.status} after {res.steps} steps, loss {res.loss:.6g}, "
+          f"{res.seconds:.1f} s -> {args.output}")
+    for m in materials:
+        print(f"  {m}: " + ", ".join(f"{x:.4f}" for x in res.albedo[m]))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jaxpt", description="jaxpt: a differentiable reference path tracer")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -93,19 +164,51 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="output image (.exr, .npy or .png)")
     p.add_argument("--stderr-output", default=None, help="also write the per-pixel standard error (.npy/.exr)")
     p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("grad", help="gradients of an image loss w.r.t. the material albedos",
+                       description="Render, then estimate d loss / d albedo with the path-replay adjoint. "
+                                   "Loss: the sum of all pixel values (3 channels) without --target, "
+                                   "0.5 * sum (image - target)^2 with one. Writes {loss, grad: {material: "
+                                   "[dR, dG, dB]}, stderr: {...}} as JSON; stderr from the independent "
+                                   "batches.")
+    _add_scene_args(p, spp=64)
+    p.add_argument("--target", default=None, help="target image (.npy, .exr or .png) for the L2 loss")
+    p.add_argument("--grad-seed", type=int, default=None,
+                   help="seed of the adjoint pass (default: the primal's seed, i.e. correlated)")
+    p.add_argument("-o", "--output", required=True, help="output JSON file")
+    p.set_defaults(func=_cmd_grad)
+
+    p = sub.add_parser("fit", help="fit material albedos to target images (optimistix)",
+                       description="Fit the albedos of the named materials to one or more target images. "
+                                   "Materials not named keep their scene values. Albedos stay in (0, 1) "
+                                   "(logistic parametrisation).")
+    _add_scene_args(p, spp=16)
+    p.add_argument("--target", action="append", required=True, help="target image; repeat for several")
+    p.add_argument("--materials", required=True, help="comma-separated material names to fit, e.g. red,green")
+    p.add_argument("--solver", choices=["lm", "gn", "bfgs", "adam"], default="lm",
+                   help="lm/gn: least squares, forward-mode Jacobian; bfgs/adam: reverse mode (default lm)")
+    p.add_argument("--steps", type=int, default=50, help="maximum solver steps (default 50)")
+    p.add_argument("--start", type=float, default=None, help="start all fitted channels at this albedo")
+    p.add_argument("--fresh-noise", action="store_true",
+                   help="new samples every step (stochastic; adam only); default: a fixed seed")
+    p.add_argument("--learning-rate", type=float, default=0.05, help="adam learning rate (logit space)")
+    p.add_argument("--mask-emitters", action="store_true",
+                   help="give zero weight to pixels that see an emitter directly")
+    p.add_argument("--figure", default=None, help="save a figure: loss, albedos, target/start/fit/error")
+    p.add_argument("-o", "--output", required=True, help="output JSON file")
+    p.set_defaults(func=_cmd_fit)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    from jaxpt.errors import RenderSettingsError, SceneError
-    from jaxpt.io import ImageFileError
+    from jaxpt.errors import FitError, RenderSettingsError, SceneError
 
     parser = build_parser()
     args = parser.parse_args(argv)
     _enable_compile_cache()
     try:
         return int(args.func(args))
-    except (SceneError, RenderSettingsError, ImageFileError) as exc:
+    except (SceneError, RenderSettingsError, ImageFileError, FitError) as exc:
         print(f"jaxpt {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -13,3 +13,7 @@ class SceneError(ValueError):
 
 class RenderSettingsError(ValueError):
     """Render settings (spp, batches, depth, resolution ...) are invalid."""
+
+
+class FitError(ValueError):
+    """Fit inputs (targets, materials, solver) are invalid."""

@@ -26,7 +26,7 @@ from .triangle import BARY_EPS
 
 #: Default target number of cells per (non-degenerate) triangle. Tuned by
 #: ``experiments/bench_accel.py`` on XLA:CPU (see its docstring for the figures).
-DEFAULT_DENSITY = 1.0
+DEFAULT_DENSITY = 4.0
 #: Default per-axis resolution clamp.
 MAX_RES = 256
 #: Candidate (triangle, cell) pairs tested per chunk (bounds peak memory to ~100s of MB).

@@ -12,7 +12,7 @@ from .grid_build import DEFAULT_DENSITY, build_grid, degenerate_mask
 
 #: ``kind="auto"`` uses brute force for at most this many triangles, the grid above.
 #: Measured crossover on XLA:CPU (experiments/bench_accel.py): see its docstring.
-BRUTEFORCE_MAX_TRIANGLES = 64
+BRUTEFORCE_MAX_TRIANGLES = 128
 
 
 class Accel(eqx.Module):

@@ -1,15 +1,22 @@
 """DEVICE: batched closest-hit / any-hit ray queries over an `Accel`.
 
-* ``bruteforce``: every ray against every triangle, SoA components broadcast (rays, 1) x (1, N).
-* ``grid``: Amanatides–Woo 3D-DDA. One flattened ``lax.while_loop`` per ray (vmapped); each
-  iteration tests one triangle of the current cell and, once the cell is exhausted, either
-  stops (closest hit so far lies before the cell's exit) or steps to the next cell. Cell
-  boundaries are recomputed from the cell index and the ray origin every step (no tDelta
-  accumulation; axes with a zero direction component never step).
+* ``bruteforce`` (small scenes): closest hit is a ``fori_loop`` over the triangles with a
+  running (t, id) minimum, elementwise over the rays; any hit is an (N, R) SoA broadcast
+  reduced over the triangle axis.
+* ``grid``: Amanatides–Woo 3D-DDA with one flat step function per lane: each step tests one
+  triangle of the current cell; once the cell is exhausted the ray stops if its best hit lies
+  before the cell's exit t (a hit found in a cell may lie in a later cell: then traversal goes
+  on), else steps to the next cell; leaving the grid ends it. Rays starting outside are first
+  clipped to the grid box. Cell boundaries are recomputed from the cell index and the origin
+  at every step (no tDelta accumulation); axes whose direction component is (numerically)
+  zero never step and have boundary t = +inf, so there is no inf*0 NaN.
 
-Rays are processed in chunks of ``RAY_CHUNK`` (grid) / about ``BRUTE_ELEMS`` ray-triangle
-pairs (brute force) with ``lax.map``: a vmapped while_loop runs until its slowest lane ends,
-so smaller chunks waste less work.
+Scheduling (measured on XLA:CPU, see experiments/bench_accel.py): a vmapped while_loop runs
+until its slowest lane ends, and on meshes the per-ray work is heavy-tailed (on a 65k-triangle
+torus the slowest ray of a 4096-ray chunk took 8-13x the mean number of steps). So the grid
+uses persistent lanes ("stream"): ``RAY_CHUNK`` rays are in flight; every ``STREAM_STEPS``
+steps the finished lanes write their result and take the next rays of the queue (3-6x faster
+than ``lax.map`` over fixed chunks, which is kept as ``GRID_SCHEDULE = "chunked"``).
 """
 
 from __future__ import annotations
@@ -26,14 +33,17 @@ from jax import Array, lax
 from .structure import Accel, Hit
 from .triangle import intersect
 
-#: Grid: rays in flight (lanes of the persistent-lane loop, or chunk size for "chunked").
+# Tuned with experiments/bench_accel.py on a 2-core XLA:CPU machine (jax 0.10.2); the
+# differences between neighbouring values were within the (large, shared-machine) noise.
+#: Grid: rays in flight (lanes of the persistent-lane loop, or the chunk of "chunked");
+#: 2048-8192 performed alike, 1024 was ~10% slower.
 RAY_CHUNK = 4096
-#: Grid: traversal steps between two refills of finished lanes ("stream" schedule).
+#: Grid: traversal steps between refills of finished lanes (4-16 performed alike).
 STREAM_STEPS = 8
 #: Grid schedule: "stream" (persistent lanes with refill) or "chunked" (lax.map over chunks).
 GRID_SCHEDULE = "stream"
-#: Ray-triangle pairs per ``lax.map`` step for brute force.
-BRUTE_ELEMS = 1 << 18
+#: Grid: triangles tested per traversal step and lane (2, 3, 4 were 10-35% slower than 1).
+TRIS_PER_STEP = 1
 
 _INF = float("inf")
 
@@ -54,13 +64,17 @@ def _chunked(fn: Callable, chunk: int, *args: Array):
     return jax.tree.map(lambda y: y.reshape((nc * chunk,) + y.shape[2:])[:r], out)
 
 
-def _prep(origins, directions, tmax, skip_tri):
+def _prep(accel: Accel, origins, directions, tmax, skip_tri):
+    """Cast and wrap everything in stop_gradient OUTSIDE the jitted kernels: under jax.grad /
+    jax.jvp the kernels then see symbolic-zero tangents only, so they are not differentiated
+    and reuse the executable compiled for plain calls."""
+    accel = jax.tree.map(lax.stop_gradient, accel)
     o = lax.stop_gradient(jnp.asarray(origins, jnp.float32))
     d = lax.stop_gradient(jnp.asarray(directions, jnp.float32))
     tm = lax.stop_gradient(jnp.asarray(tmax, jnp.float32))
     tm = jnp.broadcast_to(tm, o.shape[:1])
     sk = jnp.broadcast_to(jnp.asarray(skip_tri, jnp.int32), o.shape[:1])
-    return o, d, tm, sk
+    return accel, o, d, tm, sk
 
 
 # ---------------------------------------------------------------------------------------------
@@ -85,17 +99,31 @@ def _finish_hit(acc: Accel, o, d, best_t, best_id) -> Hit:
     )
 
 
-def _brute(acc: Accel, o, d, tmax, skip, any_mode: bool):
-    cols = [acc.tris[j][None, :] for j in range(9)]
-    t, _, _, ok = intersect(o[:, 0:1], o[:, 1:2], o[:, 2:3], d[:, 0:1], d[:, 1:2], d[:, 2:3], *cols)
-    ids = jnp.arange(acc.num_triangles, dtype=jnp.int32)[None, :]
-    valid = ok & (t > 0.0) & (t < tmax[:, None]) & (ids != skip[:, None])
-    if any_mode:
-        return jnp.any(valid, axis=1)
-    tt = jnp.where(valid, t, _INF)
-    j = jnp.argmin(tt, axis=1).astype(jnp.int32)
-    tb = jnp.min(tt, axis=1)
-    return _finish_hit(acc, o, d, tb, jnp.where(tb < _INF, j, -1))
+def _brute_closest(acc: Accel, o, d, tmax, skip):
+    """Closest hit: a fori_loop over the triangles keeping a running (t, id) minimum, every
+    step elementwise over the rays (faster on XLA:CPU than an (R, N) array + argmin, which
+    evaluates the MT arithmetic once per reduction)."""
+    ox, oy, oz, dx, dy, dz = o[:, 0], o[:, 1], o[:, 2], d[:, 0], d[:, 1], d[:, 2]
+
+    def body(j, c):
+        bt, bi = c
+        t, _, _, ok = intersect(ox, oy, oz, dx, dy, dz, *(acc.tris[k, j] for k in range(9)))
+        valid = ok & (t > 0.0) & (t < bt) & (j != skip)
+        return jnp.where(valid, t, bt), jnp.where(valid, j, bi)
+
+    init = (tmax, jnp.full(tmax.shape, -1, jnp.int32))
+    bt, bi = lax.fori_loop(0, acc.num_triangles, body, init, unroll=4)
+    return _finish_hit(acc, o, d, jnp.where(bi >= 0, bt, _INF), bi)
+
+
+def _brute_any(acc: Accel, o, d, tmax, skip):
+    """Any hit: (N, R) SoA broadcast reduced over the leading (triangle) axis."""
+    cols = [acc.tris[k][:, None] for k in range(9)]
+    t, _, _, ok = intersect(o[None, :, 0], o[None, :, 1], o[None, :, 2],
+                            d[None, :, 0], d[None, :, 1], d[None, :, 2], *cols)
+    ids = jnp.arange(acc.num_triangles, dtype=jnp.int32)[:, None]
+    valid = ok & (t > 0.0) & (t < tmax[None, :]) & (ids != skip[None, :])
+    return jnp.any(valid, axis=0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -135,8 +163,8 @@ class _Walk(NamedTuple):
     done: Array
     best_t: Array
     best_id: Array
-    cand_t: Array
-    cand_id: Array
+    cand_t: tuple[Array, ...]  # TRIS_PER_STEP pending candidates (t, +inf if none)
+    cand_id: tuple[Array, ...]
 
 
 def _make_rays(o: Array, d: Array, tmax: Array, skip: Array) -> _Ray:
@@ -189,8 +217,8 @@ def _setup(acc: Accel, r: _Ray) -> _Walk:
         ix, iy, iz,
         _bound(acc, 0, ix, r.ox, r.ivx), _bound(acc, 1, iy, r.oy, r.ivy),
         _bound(acc, 2, iz, r.oz, r.ivz),
-        k, kend, ~ok, r.tmax, jnp.full_like(ix, -1), jnp.full_like(r.ox, _INF),
-        jnp.full_like(ix, -1),
+        k, kend, ~ok, r.tmax, jnp.full_like(ix, -1),
+        (jnp.full_like(r.ox, _INF),) * TRIS_PER_STEP, (jnp.full_like(ix, -1),) * TRIS_PER_STEP,
     )
 
 
@@ -205,9 +233,7 @@ def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
     loop-carried output that depends on it (measured ~2x slower).
     """
     nx, ny, nz = acc.res
-    better = w.cand_t < w.best_t
-    best_t = jnp.where(better, w.cand_t, w.best_t)
-    best_id = jnp.where(better, w.cand_id, w.best_id)
+    best_t, best_id = _result(w)
     done = w.done | (best_id >= 0) if any_mode else w.done
 
     exhausted = w.k >= w.kend
@@ -226,23 +252,33 @@ def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
     kend = jnp.where(adv, ke, w.kend)
     done = done | finish | (adv & out)
 
-    has = (k < kend) & ~done
-    tid = jnp.take(acc.cell_tris, jnp.minimum(k, acc.cell_tris.shape[0] - 1), mode="clip")
-    t, _, _, hit = intersect(r.ox, r.oy, r.oz, r.dx, r.dy, r.dz,
-                             *(jnp.take(acc.tris[j], tid, mode="clip") for j in range(9)))
-    valid = has & hit & (t > 0.0) & (t < best_t) & (tid != r.skip)
+    cand_t, cand_id = [], []
+    kmax = acc.cell_tris.shape[0] - 1
+    for j in range(TRIS_PER_STEP):
+        has = (k + j < kend) & ~done
+        tid = jnp.take(acc.cell_tris, jnp.minimum(k + j, kmax), mode="clip")
+        cols = [jnp.take(acc.tris[c], tid, mode="clip") for c in range(9)]
+        t, _, _, hit = intersect(r.ox, r.oy, r.oz, r.dx, r.dy, r.dz, *cols)
+        valid = has & hit & (t > 0.0) & (t < best_t) & (tid != r.skip)
+        cand_t.append(jnp.where(valid, t, _INF))
+        cand_id.append(tid)
+    k = jnp.where(done, k, jnp.minimum(k + TRIS_PER_STEP, jnp.maximum(kend, k)))
     return _Walk(
         ix, iy, iz,
         _bound(acc, 0, ix, r.ox, r.ivx), _bound(acc, 1, iy, r.oy, r.ivy),
         _bound(acc, 2, iz, r.oz, r.ivz),
-        k + has.astype(jnp.int32), kend, done, best_t, best_id,
-        jnp.where(valid, t, _INF), tid,
+        k, kend, done, best_t, best_id, tuple(cand_t), tuple(cand_id),
     )
 
 
 def _result(w: _Walk) -> tuple[Array, Array]:
-    better = w.cand_t < w.best_t
-    return jnp.where(better, w.cand_t, w.best_t), jnp.where(better, w.cand_id, w.best_id)
+    """Best hit with the pending candidates folded in: (t, triangle id)."""
+    best_t, best_id = w.best_t, w.best_id
+    for ct, ci in zip(w.cand_t, w.cand_id, strict=True):
+        better = ct < best_t
+        best_t = jnp.where(better, ct, best_t)
+        best_id = jnp.where(better, ci, best_id)
+    return best_t, best_id
 
 
 def _grid_simple(acc: Accel, rays: _Ray, any_mode: bool) -> tuple[Array, Array]:
@@ -257,8 +293,10 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int)
     their result and take the next rays of the queue. Unlike fixed chunks, a slow ray only
     holds up its own lane (chunk-max / mean iterations was 8-13x on a 65k-triangle torus)."""
     n = rays.ox.shape[0]
-    w0 = _setup(acc, _Ray(*(jnp.zeros((lanes,), x.dtype) for x in rays)))
-    w0 = w0._replace(done=jnp.ones((lanes,), bool))
+    zi = jnp.zeros((lanes,), jnp.int32)
+    zf = jnp.zeros((lanes,), jnp.float32)
+    w0 = _Walk(zi, zi, zi, zf, zf, zf, zi, zi, jnp.ones((lanes,), bool), zf, zi - 1,
+               (zf + _INF,) * TRIS_PER_STEP, (zi - 1,) * TRIS_PER_STEP)
     r0 = _Ray(*(jnp.zeros((lanes,), x.dtype) for x in rays))
     init = (r0, w0, jnp.full((lanes,), n, jnp.int32), jnp.int32(0),
             jnp.full((n,), _INF, jnp.float32), jnp.full((n,), -1, jnp.int32))
@@ -313,19 +351,17 @@ def _grid(acc: Accel, o, d, tmax, skip, any_mode: bool):
 # public API
 
 
-def _query(acc: Accel, origins, directions, tmax, skip_tri, any_mode: bool):
-    o, d, tm, sk = _prep(origins, directions, tmax, skip_tri)
+@functools.partial(jax.jit, static_argnames="any_mode")
+def _query(acc: Accel, o: Array, d: Array, tm: Array, sk: Array, any_mode: bool):
     if acc.kind == "bruteforce":
-        fn = functools.partial(_brute, acc, any_mode=any_mode)
-        chunk = max(64, BRUTE_ELEMS // max(acc.num_triangles, 1))
-    elif acc.kind == "grid":
+        # no lax.map chunking here: it made these fused loops 2-7x slower on XLA:CPU, and the
+        # (N, R) intermediates are fused away (memory stays O(R))
+        return (_brute_any if any_mode else _brute_closest)(acc, o, d, tm, sk)
+    if acc.kind == "grid":
         return _grid(acc, o, d, tm, sk, any_mode)
-    else:
-        raise ValueError(f"unknown accel kind {acc.kind!r}")
-    return _chunked(fn, chunk, o, d, tm, sk)
+    raise ValueError(f"unknown accel kind {acc.kind!r}")
 
 
-@jax.jit
 def closest_hit(accel: Accel, origins: Array, directions: Array, tmax: Array, skip_tri: Array) -> Hit:
     """DEVICE, batched closest hit.
 
@@ -335,11 +371,10 @@ def closest_hit(accel: Accel, origins: Array, directions: Array, tmax: Array, sk
     two-sided. Non-finite or zero-length rays miss. Inputs are wrapped in ``stop_gradient``.
     Returns a `Hit` of (R,) arrays.
     """
-    return _query(accel, origins, directions, tmax, skip_tri, any_mode=False)
+    return _query(*_prep(accel, origins, directions, tmax, skip_tri), any_mode=False)
 
 
-@jax.jit
 def any_hit(accel: Accel, origins: Array, directions: Array, tmax: Array, skip_tri: Array) -> Array:
     """DEVICE, batched occlusion test: (R,) bool, True if any triangle other than skip_tri is
     hit with ``0 < t < tmax``. Same inputs as `closest_hit`; each ray stops at its first hit."""
-    return _query(accel, origins, directions, tmax, skip_tri, any_mode=True)
+    return _query(*_prep(accel, origins, directions, tmax, skip_tri), any_mode=True)

@@ -130,15 +130,20 @@ def dome_plane(albedo=0.5, emission=1.0, *, resolution: int = 8, radius: float =
 
 def disk_light_plane(albedo=0.5, emission=1.0, *, light_radius: float = 0.3, height: float = 1.0,
                      resolution: int = 4, sections: int = 256) -> tuple[Scene, Expected]:
-    """A large Lambertian floor (``"surface"``) at y = 0 under a downward-facing disk light of radius
-    ``light_radius`` at ``height``; nothing else. The camera looks at the point below the light's
+    """A Lambertian floor (``"surface"``, a square of half-width ``1 + light_radius``) at y = 0 under a
+    downward-facing disk light of radius ``light_radius`` at ``height``; nothing else. The camera looks at the point below the light's
     centre with a 0.2 degree field of view (footprint ~3e-3, radiance varies ~1e-5 over it), where
     the irradiance is ``pi Le r^2 / (r^2 + h^2)`` (disk form factor), so with ``max_depth = 2``
     ``L = rho Le r^2 / (r^2 + h^2)``. Deeper paths add light bounced floor -> light -> floor
     (the light also reflects with albedo 0 here, so there is none): exact for any depth >= 2.
     The light is a regular ``sections``-gon with circumradius ``light_radius``; the expected value
-    is that polygon's exact on-axis form factor (the disk's in the limit of many sections)."""
-    floor = trimesh.creation.box(extents=(40.0, 1.0, 40.0))
+    is that polygon's exact on-axis form factor (the disk's in the limit of many sections).
+    The renderer shades at the hit point offset by ``scene.ray_epsilon`` (1e-5 x the scene size)
+    along the normal, i.e. at height ``eps`` (a relative change of ``~2 h eps / (r^2 + h^2)``, 7e-5
+    here): the expected value is taken there, at ``height - eps`` from the light. The floor is kept
+    small so that eps stays small; its size does not enter the answer."""
+    half = 1.0 + light_radius
+    floor = trimesh.creation.box(extents=(2.0 * half, 1.0, 2.0 * half))
     fv = np.asarray(floor.vertices) - np.array([0.0, 0.5, 0.0])
     ff = np.asarray(floor.faces)[np.asarray(floor.face_normals)[:, 1] > 0.99]  # top face, normal +y
     disk = trimesh.creation.cylinder(radius=light_radius, height=1e-3, sections=sections)
@@ -153,7 +158,7 @@ def disk_light_plane(albedo=0.5, emission=1.0, *, light_radius: float = 0.3, hei
                      width=resolution, height=resolution)
     scene = build_scene(meshes, {"surface": _rgb(albedo).tolist(), "light": [0.0, 0.0, 0.0]}, cam,
                         max_depth=-1, source="<disk-light-plane>")
-    factor = _polygon_form_factor(light_radius, height, sections)
+    factor = _polygon_form_factor(light_radius, height - scene.ray_epsilon, sections)
     rho = _rgb(albedo)
     return scene, Expected(rho * le * factor, le * factor)
 

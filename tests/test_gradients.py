@@ -1,0 +1,144 @@
+"""Albedo gradients: analytic furnace derivatives, finite differences, jvp/vjp duality, path replay
+against plain autodiff, and finiteness."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxpt
+from jaxpt.testing import mean_test
+from jaxpt.testing.scenes import furnace_box
+
+ALBEDO = [0.3, 0.6, 0.7]
+EMISSION = [1.0, 0.5, 0.25]
+
+
+def _mean_pixel_cotangent(scene):
+    h, w = scene.camera.height, scene.camera.width
+    return jnp.full((h, w, 3), 1.0 / (h * w), jnp.float32)
+
+
+@pytest.mark.parametrize("integrator", ["mis", "path"])
+def test_furnace_gradient_unbounded_with_roulette(integrator):
+    scene, exp = furnace_box(ALBEDO, EMISSION, resolution=8)
+    scene = scene.with_settings(integrator=integrator)
+    per_batch = jaxpt.albedo_gradient_batches(scene, _mean_pixel_cotangent(scene), spp=4096, seed=2026,
+                                              batches=64, progress=False)
+    test = mean_test(np.asarray(per_batch)[:, 0, :], exp.d_albedo, alpha=1e-3)
+    assert test.consistent, str(test)
+    # a 2 % error of the derivative would show (4 standard errors)
+    assert np.all(0.02 * exp.d_albedo > 4 * test.stderr), str(test)
+
+
+def test_furnace_gradient_fixed_depth_is_the_truncated_series():
+    # depth 4 < rr_depth: deterministic paths, dL/drho = Le (1 + 2 rho + 3 rho^2)
+    scene, exp = furnace_box(ALBEDO, EMISSION, resolution=4, max_depth=4)
+    scene = scene.with_settings(integrator="path")
+    g = jaxpt.albedo_gradient_batches(scene, _mean_pixel_cotangent(scene), spp=4, seed=0, batches=2,
+                                      progress=False)
+    rho, le = np.asarray(ALBEDO), np.asarray(EMISSION)
+    np.testing.assert_allclose(np.asarray(g)[:, 0], np.broadcast_to(le * (1 + 2 * rho + 3 * rho**2), (2, 3)),
+                               rtol=1e-5)
+    np.testing.assert_allclose(exp.d_albedo, le * (1 + 2 * rho + 3 * rho**2))
+
+
+def _cornell_small(cornell, **kw):
+    return cornell.with_settings(width=8, height=8, **kw)
+
+
+def test_finite_differences_with_common_random_numbers(cornell):
+    # no roulette (its decisions would flip between the two sides) and a bounded depth: for fixed
+    # random numbers the image is then a polynomial in the albedos, so central differences are exact
+    # up to O(h^2)
+    scene = _cornell_small(cornell, max_depth=6, rr_depth=100)
+    spp = 8
+
+    def total(albedo, mode):
+        return jnp.sum(jaxpt.render(scene.with_albedo(albedo), spp, 7, grad_mode=mode, progress=False))
+
+    u = jnp.asarray(np.random.default_rng(0).normal(size=(3, 3)), jnp.float32)
+    h = 1e-2
+    fd = (float(total(scene.albedo + h * u, "forward")) - float(total(scene.albedo - h * u, "forward"))) / (2 * h)
+    _, jvp = jax.jvp(lambda a: total(a, "forward"), (scene.albedo,), (u,))
+    grad = jax.grad(lambda a: total(a, "adjoint"))(scene.albedo)
+    assert float(jvp) == pytest.approx(fd, rel=2e-3)
+    assert float(jnp.sum(grad * u)) == pytest.approx(fd, rel=2e-3)
+
+
+def test_jvp_and_vjp_are_transposes(cornell):
+    scene = _cornell_small(cornell)
+    rng = np.random.default_rng(1)
+    u = jnp.asarray(rng.normal(size=(3, 3)), jnp.float32)
+    v = jnp.asarray(rng.normal(size=(8, 8, 3)), jnp.float32)
+
+    def img(albedo, mode):
+        return jaxpt.render(scene.with_albedo(albedo), 16, 3, grad_mode=mode, progress=False)
+
+    _, ju = jax.jvp(lambda a: img(a, "forward"), (scene.albedo,), (u,))
+    _, vjp = jax.vjp(lambda a: img(a, "adjoint"), scene.albedo)
+    (jtv,) = vjp(v)
+    lhs, rhs = float(jnp.sum(v * ju)), float(jnp.sum(jtv * u))
+    assert lhs == pytest.approx(rhs, rel=1e-4, abs=1e-4)
+    assert abs(lhs) > 1e-2  # not trivially zero
+
+
+@pytest.mark.parametrize("integrator", ["mis", "path"])
+def test_path_replay_equals_naive_autodiff(cornell, integrator):
+    scene = _cornell_small(cornell, integrator=integrator)
+    v = jnp.asarray(np.random.default_rng(2).random((8, 8, 3)), jnp.float32)
+
+    def loss(albedo, mode):
+        return jnp.sum(v * jaxpt.render(scene.with_albedo(albedo), 8, 11, grad_mode=mode, naive_steps=96,
+                                        progress=False))
+
+    p_adj, g_adj = jax.value_and_grad(lambda a: loss(a, "adjoint"))(scene.albedo)
+    p_nai, g_nai = jax.value_and_grad(lambda a: loss(a, "naive"))(scene.albedo)
+    assert float(p_adj) == pytest.approx(float(p_nai), rel=1e-6)  # same paths, none truncated
+    np.testing.assert_allclose(np.asarray(g_adj), np.asarray(g_nai), rtol=2e-5, atol=1e-6)
+
+
+def test_zero_albedo_channels_have_exact_adjoint(cornell):
+    # a channel at exactly 0 cannot be divided out of the replayed radiance; the adjoint must still
+    # match forward mode there
+    albedo = cornell.albedo.at[2].set(jnp.array([0.6, 0.0, 0.0])).at[1].set(jnp.array([0.0, 0.4, 0.0]))
+    scene = _cornell_small(cornell).with_albedo(albedo)
+
+    def total(a, mode):
+        return jnp.sum(jaxpt.render(scene.with_albedo(a), 16, 5, grad_mode=mode, progress=False))
+
+    g_adj = jax.grad(lambda a: total(a, "adjoint"))(albedo)
+    g_fwd = jax.jacfwd(lambda a: total(a, "forward"))(albedo)
+    np.testing.assert_allclose(np.asarray(g_adj), np.asarray(g_fwd), rtol=1e-4, atol=1e-5)
+    assert float(g_adj[2, 1]) > 0 and float(g_adj[1, 0]) > 0  # zero channels still get a gradient
+
+
+def test_gradients_finite_at_grazing_angles():
+    # a floor seen edge-on: rays graze it, cosines ~ 0
+    import trimesh
+
+    box = trimesh.creation.box(extents=(20.0, 0.01, 20.0))
+    light = trimesh.creation.box(extents=(1.0, 0.01, 1.0))
+    meshes = [jaxpt.MeshSpec(box.vertices, box.faces, "floor"),
+              jaxpt.MeshSpec(light.vertices + [0, 3, 0], light.faces, "floor", (5.0, 5.0, 5.0))]
+    cam = jaxpt.CameraSpec(eye=(0, 0.02, 9.0), target=(0, 0.02, 0), fov=20, width=8, height=8)
+    scene = jaxpt.build_scene(meshes, {"floor": [0.5, 0.5, 0.5]}, cam)
+    g = jax.grad(lambda a: jnp.sum(jaxpt.render(scene.with_albedo(a), 16, 0, progress=False)))(scene.albedo)
+    assert np.all(np.isfinite(np.asarray(g)))
+    res = jaxpt.render_and_grad(scene, spp=16, seed=0, progress=False)
+    assert np.all(np.isfinite(res.grad)) and np.all(np.isfinite(res.stderr))
+
+
+def test_render_and_grad_matches_jax_grad_and_decorrelates(cornell):
+    scene = _cornell_small(cornell)
+    target = jnp.full((8, 8, 3), 0.1)
+    res = jaxpt.render_and_grad(scene, jaxpt.l2_loss(target), spp=16, seed=3, batches=4, progress=False)
+    g = jax.grad(lambda a: 0.5 * jnp.sum((jaxpt.render(scene.with_albedo(a), 16, 3, batches=4, progress=False)
+                                          - target) ** 2))(scene.albedo)
+    np.testing.assert_allclose(res.grad, np.asarray(g), rtol=1e-4, atol=1e-6)
+    other = jaxpt.render_and_grad(scene, jaxpt.l2_loss(target), spp=16, seed=3, grad_seed=99, batches=4,
+                                  progress=False)
+    assert not np.allclose(other.grad, res.grad)
+    assert res.loss == pytest.approx(other.loss)  # same primal
