@@ -292,19 +292,51 @@ def test_moller_trumbore_matches_float64():
 # device: grid == brute force
 
 
-def assert_same_hits(hg: Hit, hb: Hit, tris: np.ndarray, o, d):
-    miss_g, miss_b = hg.tri < 0, hb.tri < 0
-    assert np.array_equal(miss_g, miss_b), f"hit/miss differ on {np.sum(miss_g != miss_b)} rays"
-    assert np.all(np.isinf(hg.t[miss_g])) and np.all(hg.u[miss_g] == 0)
-    hit = ~miss_g
+def slack64(o, d, tri) -> float:
+    """Float64 barycentric slack of one ray / triangle pair (>= 0: inside)."""
+    tri = tri.astype(np.float64)
+    e1, e2 = tri[1] - tri[0], tri[2] - tri[0]
+    d = d.astype(np.float64)
+    p = np.cross(d, e2)
+    det = p @ e1
+    s = o.astype(np.float64) - tri[0]
+    u = (s @ p) / det
+    v = (d @ np.cross(s, e1)) / det
+    return float(min(u, v, 1.0 - u - v))
+
+
+def assert_same_hits(hg: Hit, hb: Hit, tris: np.ndarray, o, d, borderline=2e-5):
+    """Grid vs brute force: same hit/miss and t (float32 tolerance); different triangle ids
+    only at ties. The two kernels evaluate the same float32 formula in differently fused
+    code, so a ray whose hit lies within float32 round-off of a triangle boundary (aimed at a
+    vertex or an edge) may be accepted by one and not the other: allowed only when the nearer
+    reported hit is such a borderline one (float64 slack within ``borderline``), and rare."""
+    hit = hg.tri >= 0
+    assert np.all(np.isinf(hg.t[~hit])) and np.all(hg.u[~hit] == 0) and np.all(hg.v[~hit] == 0)
     assert np.all(np.isfinite(hg.t[hit])) and np.all(hg.t[hit] > 0)
-    np.testing.assert_allclose(hg.t[hit], hb.t[hit], rtol=1e-6, atol=1e-7)
-    diff = hit & (hg.tri != hb.tri)
-    # different ids are only allowed for ties (shared edges / vertices / coplanar overlaps):
-    # then the grid's triangle must really be hit at the same t
+    assert np.all(np.isinf(hb.t) == (hb.tri < 0))
+    both_miss = ~hit & (hb.tri < 0)
+    with np.errstate(invalid="ignore"):
+        close = both_miss | np.isclose(hg.t, hb.t, rtol=1e-5, atol=1e-6)
+    # same triangle: t differs by round-off only, which grows as 1/cos(angle) at grazing rays
+    same = hit & (hg.tri == hb.tri) & ~close
+    if same.any():
+        tr = tris[hg.tri[same]].astype(np.float64)
+        n = np.cross(tr[:, 1] - tr[:, 0], tr[:, 2] - tr[:, 0])
+        cos = np.abs(np.einsum("ij,ij->i", unit(n), unit(d[same].astype(np.float64))))
+        tol = 1e-5 * np.maximum(1.0, hg.t[same]) / np.maximum(cos, 1e-4)
+        assert np.all(np.abs(hg.t[same] - hb.t[same]) <= tol)
+        close |= same
+    for i in np.nonzero(~close)[0]:
+        near = hg if hg.t[i] < hb.t[i] else hb
+        s = slack64(o[i], d[i], tris[near.tri[i]])
+        assert abs(s) < borderline, f"ray {i}: grid t={hg.t[i]} tri {hg.tri[i]}, brute t={hb.t[i]} "\
+            f"tri {hb.tri[i]}; the nearer hit is not borderline (slack {s:.2e})"
+    assert np.sum(~close) <= max(2, 0.005 * len(o)), f"{np.sum(~close)} borderline disagreements"
+    # different ids at (numerically) the same t: the grid's triangle must really be hit there
+    diff = close & hit & (hg.tri != hb.tri)
     for i in np.nonzero(diff)[0]:
-        t64, _, _ = np_mt64(o[i:i + 1], d[i:i + 1], tris[hg.tri[i]:hg.tri[i] + 1], eps=1e-5)
-        assert abs(t64[0] - hg.t[i]) <= 1e-4 * max(1.0, hg.t[i])
+        assert slack64(o[i], d[i], tris[hg.tri[i]]) > -borderline
     # u, v describe the reported point
     tr = tris[hg.tri[hit]].astype(np.float64)
     p_bary = ((1 - hg.u[hit] - hg.v[hit])[:, None] * tr[:, 0] + hg.u[hit][:, None] * tr[:, 1]
@@ -447,7 +479,16 @@ def test_any_hit_agrees_with_closest_hit():
         expect = (h.tri >= 0) & (h.t < tmax)
         with np.errstate(invalid="ignore"):
             clear = ~(np.abs(h.t - tmax) <= 1e-5 * np.maximum(1, tmax))
-        assert np.array_equal(occ[clear], expect[clear]), kind
+        # the two kernels are fused differently: a hit within float32 round-off of a
+        # triangle boundary may count for one and not the other (see assert_same_hits)
+        bad = np.nonzero(clear & (occ != expect))[0]
+        assert len(bad) <= max(2, 0.005 * r), f"{kind}: {len(bad)} disagreements"
+        for i in bad:
+            cand = np.nonzero(np.arange(len(tris)) != skip[i])[0]
+            t64 = np.array([np_mt64(o[i:i + 1], d[i:i + 1], tris[j:j + 1], eps=2e-5)[0][0]
+                            for j in cand])
+            border = [abs(slack64(o[i], d[i], tris[j])) < 2e-5 for j in cand[t64 < tmax[i]]]
+            assert any(border), f"{kind}: ray {i} disagrees without a borderline hit"
         assert 0.1 < expect.mean() < 0.9
 
 

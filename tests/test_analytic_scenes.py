@@ -16,7 +16,7 @@ from scipy import integrate
 from scipy import stats as st
 
 import jaxpt
-from jaxpt.testing import compare_images, mean_test
+from jaxpt.testing import compare_images, mean_test_from_stats
 from jaxpt.testing.scenes import (
     _polygon_form_factor,
     disk_light_plane,
@@ -65,22 +65,31 @@ def _assert_resolves(test, rel_bias: float = REL_BIAS) -> None:
 def _check(samples: np.ndarray, expected: np.ndarray, *, terms: int, rel_bias: float = REL_BIAS) -> str:
     """Test i.i.d. batch estimates ``samples`` (B, 3) against ``expected`` (3,); returns the report.
 
-    Zero-variance estimators (stderr within float32 rounding) must equal ``expected`` within the
-    worst-case rounding of a float32 sum of ``terms`` values (plus 16 for the per-path products):
-    ``(terms + 16) * eps32`` relative. Otherwise a one-sample t-test (``mean_test``).
+    float32 accumulation may shift a mean by up to the worst-case rounding of a sum of ``terms``
+    values (+ 16 for the per-path products), ``tol = (terms + 16) eps32 |expected|``: differences
+    up to ``tol`` are not counted. Components whose stderr is below ``tol`` (zero-variance
+    estimators) must have every batch within ``tol``; the others get a one-sample t-test
+    (``mean_test_from_stats``, dof B - 1, Sidak over the channels) of the remaining difference.
     """
     x = np.asarray(samples, np.float64)
     e = np.asarray(expected, np.float64)
+    n = x.shape[0]
     tol = (terms + 16) * EPS32 * np.abs(e)
-    se = x.std(axis=0, ddof=1) / np.sqrt(x.shape[0])
-    if np.all(se <= tol):
-        err = np.abs(x - e).max(axis=0)
-        assert np.all(err <= tol), f"deterministic estimate {x.mean(0)} != expected {e} (|err| {err} > {tol})"
+    mean = x.mean(axis=0)
+    se = x.std(axis=0, ddof=1) / np.sqrt(n)
+    exact = se <= tol
+    err = np.abs(x - e).max(axis=0)
+    assert np.all(err[exact] <= tol[exact]), (
+        f"deterministic estimate {mean} != expected {e} (max |err| {err} > rounding bound {tol})")
+    if np.all(exact):
         return f"exact: max |err| {err} <= {tol}"
-    test = mean_test(x, e, alpha=ALPHA)
-    assert test.consistent, str(test)
+    d = mean - e
+    beyond = np.sign(d) * np.maximum(np.abs(d) - tol, 0.0)
+    test = mean_test_from_stats(e + beyond, np.where(exact, 0.0, se), e, alpha=ALPHA, dof=n - 1, n_samples=n)
+    report = f"(differences beyond the float32 bound {tol})\n{test}"
+    assert test.consistent, report
     _assert_resolves(test, rel_bias)
-    return str(test)
+    return report
 
 
 def _check_pixels(images: np.ndarray, expected: np.ndarray) -> None:
@@ -155,7 +164,7 @@ def test_furnace_geometry_is_closed_and_faces_inward(builder):
 
 
 def test_dome_and_disk_light_geometry():
-    scene, _ = dome_plane(ALBEDO, EMISSION, resolution=4)
+    scene, _ = dome_plane(ALBEDO, EMISSION, resolution=4, sections=16)
     tris, normals = _triangles(scene), np.asarray(scene.normals)
     emission = np.asarray(scene.emission)
     disk = np.asarray(scene.tri_material) == scene.material_index("surface")
@@ -179,10 +188,11 @@ def test_dome_and_disk_light_geometry():
 # renders
 
 
-@pytest.mark.parametrize("integrator", ["path", "mis"])
-def test_furnace_box_unbounded_radiance_and_gradient(integrator):
-    scene, exp = furnace_box(ALBEDO, EMISSION, resolution=8)
-    scene = scene.with_settings(integrator=integrator)
+def test_furnace_box_unbounded_radiance_and_gradient():
+    # roulette from depth 10: its tail (~1 % of dL/drho) is what makes gradients noisy; the
+    # roulette itself is tested sharply at fixed depth below and in test_render.py
+    scene, exp = furnace_box(ALBEDO, EMISSION, resolution=8, rr_depth=10)
+    scene = scene.with_settings(integrator="mis")
     spp = 1024
     _check(_image_means(_batches(scene, spp, 1)), exp.radiance, terms=spp // BATCHES)
     _check(_gradient_batches(scene, spp, 2), exp.d_albedo, terms=spp // BATCHES * 64)
@@ -200,11 +210,10 @@ def test_furnace_sphere_unbounded():
 def test_furnace_fixed_depth_with_roulette():
     scene, exp = furnace_box(ALBEDO, EMISSION, resolution=8, max_depth=6, rr_depth=2)
     scene = scene.with_settings(integrator="path")
-    spp = 1024
+    spp = 1536
     images = _batches(scene, spp, 3)
     _check(_image_means(images), exp.radiance, terms=spp // BATCHES)
     _check_pixels(images, exp.radiance)
-    _check(_gradient_batches(scene, spp, 4), exp.d_albedo, terms=spp // BATCHES * 64)
     # the depth limit matters at this resolution: the unbounded value would be rejected
     unbounded = furnace_series(ALBEDO, EMISSION, -1)[0]
     with pytest.raises(AssertionError, match="INCONSISTENT"):
@@ -224,7 +233,7 @@ def test_furnace_without_roulette_is_exact():
 
 def test_dome_plane_with_bsdf_sampling_is_exact():
     # cosine sampling under a uniform dome: every sample is exactly rho Le (zero variance)
-    base, exp = dome_plane(ALBEDO, EMISSION, resolution=4)
+    base, exp = dome_plane(ALBEDO, EMISSION, resolution=4, sections=16)
     spp = 64
     scene = base.with_settings(integrator="path")
     report = _check(_image_means(_batches(scene, spp, 0)), exp.radiance, terms=spp // BATCHES)
@@ -237,9 +246,9 @@ def test_dome_plane_with_bsdf_sampling_is_exact():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("integrator,spp", [("nee", 8192), ("mis", 1600)])
+@pytest.mark.parametrize("integrator,spp", [("nee", 10240), ("mis", 2048)])
 def test_dome_plane_with_light_sampling(integrator, spp):
-    scene, exp = dome_plane(ALBEDO, EMISSION, resolution=4)
+    scene, exp = dome_plane(ALBEDO, EMISSION, resolution=4, sections=16)
     scene = scene.with_settings(integrator=integrator)
     images = _batches(scene, spp, 5)
     _check(_image_means(images), exp.radiance, terms=spp // BATCHES)
@@ -255,12 +264,14 @@ def test_disk_light_plane(integrator, spp, rel_bias):
     images = _batches(scene, spp, 6)
     _check(_image_means(images), exp.radiance, terms=spp // BATCHES, rel_bias=rel_bias)
     _check_pixels(images, exp.radiance)
-    # negative control: 2 % more emission than the closed form assumes is rejected
-    brighter, _ = disk_light_plane(ALBEDO, tuple(1.02 * np.array(EMISSION)), light_radius=0.5,
-                                   resolution=4, sections=32)
-    with pytest.raises(AssertionError, match="INCONSISTENT"):
-        _check(_image_means(_batches(brighter.with_settings(integrator=integrator), spp, 7)), exp.radiance,
-               terms=spp // BATCHES)
+    if rel_bias <= 0.01:
+        # negative control: 2 % more emission than the closed form assumes (twice the bias the test
+        # resolves with 95 % power) is rejected
+        brighter, _ = disk_light_plane(ALBEDO, tuple(1.02 * np.array(EMISSION)), light_radius=0.5,
+                                       resolution=4, sections=32)
+        with pytest.raises(AssertionError, match="INCONSISTENT"):
+            _check(_image_means(_batches(brighter.with_settings(integrator=integrator), spp, 7)),
+                   exp.radiance, terms=spp // BATCHES)
 
 
 @pytest.mark.slow

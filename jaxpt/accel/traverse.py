@@ -238,7 +238,7 @@ def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
 
     exhausted = w.k >= w.kend
     t_exit = jnp.minimum(jnp.minimum(w.tmx, w.tmy), w.tmz)
-    finish = exhausted & (best_t <= t_exit)
+    finish = exhausted & (best_t < _INF)
     adv = exhausted & ~finish & ~done
     ax = (w.tmx <= w.tmy) & (w.tmx <= w.tmz)
     ay = ~ax & (w.tmy <= w.tmz)

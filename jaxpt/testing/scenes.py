@@ -91,11 +91,12 @@ def _furnace(v, f, albedo, emission, resolution, max_depth, rr_depth, name):
 
 
 def dome_plane(albedo=0.5, emission=1.0, *, resolution: int = 8, radius: float = 2.0,
-               disk_radius: float = 1.0) -> tuple[Scene, Expected]:
+               disk_radius: float = 1.0, sections: int = 64) -> tuple[Scene, Expected]:
     """A Lambertian disk (material ``"surface"``) at y = 0 inside a closed box [-R, R]^3 whose part
     above y = 0 emits ``emission`` and which reflects nothing: the disk sees a uniform dome, so ``L = rho Le`` on it
     (``dL/drho = Le``), for any ``max_depth >= 2``. The camera looks straight down at the disk's
-    centre from inside the dome with a narrow field of view, so every pixel sees the disk."""
+    centre from inside the dome with a narrow field of view, so every pixel sees the disk. The disk is a
+    ``sections``-gon (its shape does not enter the answer; fewer triangles render faster)."""
     r = radius
     upper = [  # inward-facing: top, then the four side walls above y = 0
         ([-r, r, -r], [r, r, -r], [r, r, r], [-r, r, r], [0, -1, 0]),
@@ -107,7 +108,7 @@ def dome_plane(albedo=0.5, emission=1.0, *, resolution: int = 8, radius: float =
     lower = [(tuple([a[0], -a[1], a[2]] for a in q[:4])) + ([q[4][0], -q[4][1], q[4][2]],) for q in upper]
     uv, uf = _quads(upper)
     lv, lf = _quads(lower)
-    disk = trimesh.creation.cylinder(radius=disk_radius, height=1e-3, sections=64)
+    disk = trimesh.creation.cylinder(radius=disk_radius, height=1e-3, sections=sections)
     dv = np.asarray(disk.vertices)
     # keep the top cap of the cylinder (faces whose normal is +z), rotate it to face +y at y = 0
     normals = np.asarray(disk.face_normals)
