@@ -169,31 +169,41 @@ def main() -> None:
 
 
 def sweep(tt, cb, n_inc, cam, repeat) -> None:
-    print("sweep: grid density (torus, Cornell)")
     oi, di = random_rays(tt, n_inc // 2)
     oc, dc = camera_rays(tt, *cam)
-    for dens in (0.25, 0.5, 1.0, 2.0, 4.0, 8.0):
+    print("sweep: grid density (torus)")
+    for dens in (0.5, 1.0, 2.0, 4.0, 8.0):
         acc = build_accel(tt, kind="grid", density=dens)
         report(f"torus incoherent density={dens}", acc, oi, di, repeat)
         report(f"torus coherent density={dens}", acc, oc, dc, repeat)
-    oci, dci = random_rays(cb, n_inc // 2)
-    for dens in (0.25, 1.0, 4.0, 16.0):
-        report(f"cornell incoherent density={dens}", build_accel(cb, kind="grid", density=dens),
-               oci, dci, repeat)
-    print("sweep: ray chunk (torus incoherent)")
     acc = build_accel(tt, kind="grid")
-    saved = _traverse.RAY_CHUNK
-    for chunk in (1024, 2048, 4096, 8192, 16384):
-        _traverse.RAY_CHUNK = chunk
-        report(f"torus incoherent chunk={chunk}", acc, oi, di, repeat)
-        report(f"torus coherent chunk={chunk}", acc, oc, dc, repeat)
-    _traverse.RAY_CHUNK = saved
-    print("sweep: brute force vs grid crossover (icospheres, incoherent from inside)")
-    for sub in (0, 1, 2, 3):
-        m = trimesh.creation.icosphere(subdivisions=sub).triangles.astype(np.float32)
-        o, d = random_rays(m * 0.5, n_inc // 2)  # origins inside the sphere
+    saved = (_traverse.GRID_SCHEDULE, _traverse.RAY_CHUNK, _traverse.STREAM_STEPS,
+             _traverse.TRIS_PER_STEP)
+    print("sweep: grid schedule / lanes / steps between refills / triangles per step (torus)")
+    for sched, lanes, steps, per in (("chunked", 4096, 8, 1), ("stream", 1024, 8, 1),
+                                     ("stream", 2048, 8, 1), ("stream", 4096, 8, 1),
+                                     ("stream", 8192, 8, 1), ("stream", 4096, 4, 1),
+                                     ("stream", 4096, 16, 1), ("stream", 4096, 8, 2)):
+        (_traverse.GRID_SCHEDULE, _traverse.RAY_CHUNK, _traverse.STREAM_STEPS,
+         _traverse.TRIS_PER_STEP) = sched, lanes, steps, per
+        name = f"{sched} lanes={lanes} steps={steps} tris/step={per}"
+        report(f"inc {name}", acc, oi, di, repeat)
+        report(f"cam {name}", acc, oc, dc, repeat)
+    (_traverse.GRID_SCHEDULE, _traverse.RAY_CHUNK, _traverse.STREAM_STEPS,
+     _traverse.TRIS_PER_STEP) = saved
+    print("sweep: brute force vs grid crossover (incoherent rays)")
+    rng = np.random.default_rng(0)
+    scenes = [("cornell", cb)]
+    scenes += [(f"icosphere({s})", trimesh.creation.icosphere(subdivisions=s).triangles) for s in (1, 2)]
+    scenes += [(f"soup({n})", rng.uniform(-1, 1, (n, 1, 3)) + rng.normal(scale=0.3, size=(n, 3, 3)))
+               for n in (64, 128, 256)]
+    for name, m in scenes:
+        m = np.asarray(m, np.float32)
+        o, d = random_rays(m, n_inc // 2)
         for kind in ("bruteforce", "grid"):
-            report(f"icosphere({sub}) N={len(m)}", build_accel(m, kind=kind), o, d, repeat)
+            acc = build_accel(m, kind=kind)
+            report(f"{name} N={len(m)}", acc, o, d, repeat)
+            report(f"{name} N={len(m)} any_hit", acc, o, d, repeat, any_hit)
 
 
 if __name__ == "__main__":

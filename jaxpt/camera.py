@@ -94,7 +94,7 @@ def make_camera(
     focus = dist if focus_distance is None else float(focus_distance)
     if not (focus > 0 and np.isfinite(focus)):
         raise SceneError(f"{where}.focus_distance: must be finite and > 0, got {focus_distance}")
-    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    f32 = lambda a: jnp.asarray(a, jnp.float32)
     return Camera(f32(eye), f32(forward), f32(right), f32(true_up), float(tan_x), float(tan_y),
                   float(aperture_radius), focus, int(width), int(height))
 

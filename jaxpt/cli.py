@@ -197,6 +197,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--figure", default=None, help="save a figure: loss, albedos, target/start/fit/error")
     p.add_argument("-o", "--output", required=True, help="output JSON file")
     p.set_defaults(func=_cmd_fit)
+
+    from jaxpt.testing.commands import add_compare_parser, add_reference_parser
+
+    add_reference_parser(sub)
+    add_compare_parser(sub)
     return parser
 
 

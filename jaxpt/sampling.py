@@ -1,8 +1,12 @@
 """Random streams and sample warps (device side, batched over a leading axis).
 
-Random numbers come from ``jax.random`` keys derived by ``fold_in``: per batch, per pixel and per
-sample (:func:`sample_key`), then per path vertex (:func:`vertex_uniforms`), so a path's random
-numbers depend only on (seed, batch, pixel, sample, vertex) -- never on how the work is scheduled.
+Every sample has a ``jax.random`` key derived by ``fold_in``: per batch, per pixel and per sample
+(:func:`sample_key`). Inside a sample, stream ``k`` (0 = camera, k >= 1 = the k-th path vertex) gives
+its numbers by counter-based hashing of (key, stream, index) (:func:`stream_uniforms`): two rounds of
+the murmur3 finaliser per stream and one per number, about 5x cheaper on XLA:CPU than a threefry
+``fold_in`` + ``uniform`` per vertex, which dominated the cost of a bounce. A path's random numbers
+depend only on (seed, batch, pixel, sample, vertex) -- never on how the work is scheduled.
+Uniforms have 24 random bits, in [0, 1).
 """
 
 from __future__ import annotations
@@ -19,18 +23,39 @@ def seed_key(seed: int) -> jax.Array:
     return jax.random.PRNGKey(seed)
 
 
-def sample_key(root: jax.Array, batch: jax.Array, pixel: jax.Array, sample: jax.Array) -> jax.Array:
-    """Keys (R, 2) of samples ``sample`` of pixels ``pixel`` in batch ``batch`` (each (R,) int32)."""
-    def one(b, p, s):
-        return jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(root, b), p), s)
+def batch_keys(root: jax.Array, batches: jax.Array) -> jax.Array:
+    """Keys (G, 2) of batches ``batches`` (G,) int32: ``fold_in(root, batch)``."""
+    return jax.vmap(lambda b: jax.random.fold_in(root, b))(batches)
 
-    return jax.vmap(one)(batch, pixel, sample)
+
+def sample_key_in_batch(keys_of_batch: jax.Array, pixel: jax.Array, sample: jax.Array) -> jax.Array:
+    """Keys (R, 2) of samples ``sample`` of pixels ``pixel`` given their batches' keys (R, 2)."""
+    return jax.vmap(lambda k, p, s: jax.random.fold_in(jax.random.fold_in(k, p), s))(keys_of_batch, pixel, sample)
+
+
+def sample_key(root: jax.Array, batch: jax.Array, pixel: jax.Array, sample: jax.Array) -> jax.Array:
+    """Keys (R, 2) of samples ``sample`` of pixels ``pixel`` in batch ``batch`` (each (R,) int32):
+    ``fold_in(fold_in(fold_in(root, batch), pixel), sample)``."""
+    return sample_key_in_batch(batch_keys(root, batch), pixel, sample)
+
+
+def _fmix32(x: jax.Array) -> jax.Array:
+    """murmur3's 32-bit finaliser: a bijection with full avalanche."""
+    x = x ^ (x >> 16)
+    x = x * jnp.uint32(0x85EBCA6B)
+    x = x ^ (x >> 13)
+    x = x * jnp.uint32(0xC2B2AE35)
+    return x ^ (x >> 16)
 
 
 def stream_uniforms(keys: jax.Array, stream: jax.Array | int, n: int) -> jax.Array:
     """(R, n) uniforms in [0, 1) from stream ``stream`` of each sample key in ``keys`` (R, 2)."""
+    keys = jnp.asarray(keys, jnp.uint32)
     stream = jnp.broadcast_to(jnp.asarray(stream, jnp.uint32), keys.shape[:1])
-    return jax.vmap(lambda k, s: jax.random.uniform(jax.random.fold_in(k, s), (n,)))(keys, stream)
+    h = _fmix32(keys[:, 0] ^ _fmix32(keys[:, 1] ^ (stream * jnp.uint32(0x9E3779B9) + jnp.uint32(0x7F4A7C15))))
+    counters = (jnp.arange(1, n + 1, dtype=jnp.uint32) * jnp.uint32(0x632BE5AB))[None, :]
+    bits = _fmix32(h[:, None] + counters)
+    return (bits >> 8).astype(jnp.float32) * jnp.float32(2.0**-24)
 
 
 def orthonormal_basis(n: jax.Array) -> tuple[jax.Array, jax.Array]:

@@ -86,7 +86,7 @@ def build_lights(tris: np.ndarray, emission: np.ndarray) -> Lights:
         cdf[-1] = 1.0
         pdf_area[idx] = p / area[idx]
     t = tris[idx]
-    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    f32 = lambda a: jnp.asarray(a, jnp.float32)
     return Lights(jnp.asarray(idx, jnp.int32), f32(t[:, 0]), f32(t[:, 1] - t[:, 0]), f32(t[:, 2] - t[:, 0]),
                   f32(cdf), f32(pdf_area), int(idx.size if weight.max(initial=0) > 0 else 0))
 

@@ -32,6 +32,7 @@ BATCHES = 32
 ALBEDO = (0.2, 0.35, 0.5)  # <= 0.5: the roulette keeps the gradient's variance small
 EMISSION = (1.0, 0.5, 0.25)
 EPS32 = float(np.finfo(np.float32).eps)
+DISK = dict(light_radius=0.7, resolution=4, sections=32)  # a 32-gon: brute-force ray queries, fast
 
 
 # ----------------------------------------------------------------------------------------------
@@ -195,12 +196,14 @@ def test_furnace_box_unbounded_radiance_and_gradient():
     scene = scene.with_settings(integrator="mis")
     spp = 1024
     _check(_image_means(_batches(scene, spp, 1)), exp.radiance, terms=spp // BATCHES)
-    _check(_gradient_batches(scene, spp, 2), exp.d_albedo, terms=spp // BATCHES * 64)
+    # the roulette's rare survivors carry large weights in the gradient (heavy tails): resolve 2 %
+    spp = 2048
+    _check(_gradient_batches(scene, spp, 2), exp.d_albedo, terms=spp // BATCHES * 64, rel_bias=0.02)
 
 
 def test_furnace_sphere_unbounded():
     # a curved closed mesh: any leak between its 320 triangles would darken the image
-    scene, exp = furnace_sphere(ALBEDO, EMISSION, resolution=8)
+    scene, exp = furnace_sphere(ALBEDO, EMISSION, resolution=8, rr_depth=10)
     spp = 512
     _check(_image_means(_batches(scene.with_settings(integrator="path"), spp, 3)), exp.radiance,
            terms=spp // BATCHES)
@@ -210,7 +213,7 @@ def test_furnace_sphere_unbounded():
 def test_furnace_fixed_depth_with_roulette():
     scene, exp = furnace_box(ALBEDO, EMISSION, resolution=8, max_depth=6, rr_depth=2)
     scene = scene.with_settings(integrator="path")
-    spp = 1536
+    spp = 4096
     images = _batches(scene, spp, 3)
     _check(_image_means(images), exp.radiance, terms=spp // BATCHES)
     _check_pixels(images, exp.radiance)
@@ -246,20 +249,21 @@ def test_dome_plane_with_bsdf_sampling_is_exact():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("integrator,spp", [("nee", 10240), ("mis", 2048)])
-def test_dome_plane_with_light_sampling(integrator, spp):
+@pytest.mark.parametrize("integrator,spp,rel_bias", [("nee", 10240, 0.02), ("mis", 4096, REL_BIAS)])
+def test_dome_plane_with_light_sampling(integrator, spp, rel_bias):
+    # light sampling alone is noisy under a dome (each light triangle seen at a grazing angle)
     scene, exp = dome_plane(ALBEDO, EMISSION, resolution=4, sections=16)
     scene = scene.with_settings(integrator=integrator)
     images = _batches(scene, spp, 5)
-    _check(_image_means(images), exp.radiance, terms=spp // BATCHES)
+    _check(_image_means(images), exp.radiance, terms=spp // BATCHES, rel_bias=rel_bias)
     _check_pixels(images, exp.radiance)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("integrator,spp,rel_bias", [("path", 32768, 0.02), ("mis", 1536, REL_BIAS)])
+@pytest.mark.parametrize("integrator,spp,rel_bias", [("path", 49152, 0.02), ("mis", 1536, REL_BIAS)])
 def test_disk_light_plane(integrator, spp, rel_bias):
-    # BSDF sampling alone hits the light with probability 0.2 (noisy): it resolves a 2 % bias
-    base, exp = disk_light_plane(ALBEDO, EMISSION, light_radius=0.5, resolution=4, sections=32)
+    # BSDF sampling alone hits the light with probability 1/3 (noisy): it resolves a 2 % bias
+    base, exp = disk_light_plane(ALBEDO, EMISSION, **DISK)
     scene = base.with_settings(integrator=integrator)
     images = _batches(scene, spp, 6)
     _check(_image_means(images), exp.radiance, terms=spp // BATCHES, rel_bias=rel_bias)
@@ -267,8 +271,7 @@ def test_disk_light_plane(integrator, spp, rel_bias):
     if rel_bias <= 0.01:
         # negative control: 2 % more emission than the closed form assumes (twice the bias the test
         # resolves with 95 % power) is rejected
-        brighter, _ = disk_light_plane(ALBEDO, tuple(1.02 * np.array(EMISSION)), light_radius=0.5,
-                                       resolution=4, sections=32)
+        brighter, _ = disk_light_plane(ALBEDO, tuple(1.02 * np.array(EMISSION)), **DISK)
         with pytest.raises(AssertionError, match="INCONSISTENT"):
             _check(_image_means(_batches(brighter.with_settings(integrator=integrator), spp, 7)),
                    exp.radiance, terms=spp // BATCHES)
@@ -276,7 +279,7 @@ def test_disk_light_plane(integrator, spp, rel_bias):
 
 @pytest.mark.slow
 def test_disk_light_plane_gradient():
-    scene, exp = disk_light_plane(ALBEDO, EMISSION, light_radius=0.5, resolution=4, sections=32)
-    spp = 1024
+    scene, exp = disk_light_plane(ALBEDO, EMISSION, **DISK)
+    spp = 2048
     _check(_gradient_batches(scene.with_settings(integrator="mis"), spp, 8), exp.d_albedo,
            terms=spp // BATCHES * 16)

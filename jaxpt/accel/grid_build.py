@@ -24,8 +24,12 @@ import numpy as np
 
 from .triangle import BARY_EPS
 
-#: Default target number of cells per (non-degenerate) triangle. Tuned by
-#: ``experiments/bench_accel.py`` on XLA:CPU (see its docstring for the figures).
+#: Default target number of cells per (non-degenerate) triangle. Measured with
+#: ``experiments/bench_accel.py --sweep`` (XLA:CPU, 2 shared cores, persistent-lane traversal):
+#: on a 131k-triangle torus density 0.5 / 1 / 2 / 4 / 8 gave 0.40 / 0.52 / 0.62 / 0.66 / 0.61 M
+#: incoherent rays/s and 1.33 / 1.56 / 1.78 / 1.91 / 1.41 M camera rays/s (a second, separate
+#: sweep and a 1280-triangle icosphere agreed: 4 best or tied). Memory at 4: ~3 (cell,
+#: triangle) pairs per triangle on the torus, 2.1 on a 1.3M-triangle icosphere (res capped).
 DEFAULT_DENSITY = 4.0
 #: Default per-axis resolution clamp.
 MAX_RES = 256
@@ -50,18 +54,22 @@ class GridData(NamedTuple):
         return (self.hi - self.lo) / np.asarray(self.res, dtype=np.float64)
 
 
+def _norm(v: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.einsum("ij,ij->i", v, v))
+
+
 def degenerate_mask(triangles: np.ndarray) -> np.ndarray:
-    """(N,) bool: True for (numerically) zero-area triangles, which must never be hit.
+    """(N,) bool: True for (numerically) zero-area or non-finite triangles, never to be hit.
 
     A triangle is degenerate when ``|e1 x e2| <= 1e-6 |e1| |e2|`` (angle below ~1e-6 rad, or a
-    zero-length edge), evaluated in float64 on the float32-rounded vertices the device uses.
+    zero-length edge), evaluated in float64; pass the float32-rounded vertices the device uses.
     """
-    tri = np.asarray(triangles, dtype=np.float32).astype(np.float64)
+    tri = np.asarray(triangles, dtype=np.float64)
     e1 = tri[:, 1] - tri[:, 0]
     e2 = tri[:, 2] - tri[:, 0]
-    cr = np.linalg.norm(np.cross(e1, e2), axis=1)
-    scale = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
-    return ~(cr > 1e-6 * scale) | ~np.isfinite(tri).all(axis=(1, 2))
+    with np.errstate(invalid="ignore", over="ignore"):
+        ok = _norm(np.cross(e1, e2)) > 1e-6 * _norm(e1) * _norm(e2)
+    return ~ok | ~np.isfinite(tri).all(axis=(1, 2))
 
 
 def grid_bounds(triangles: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -71,10 +79,15 @@ def grid_bounds(triangles: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, n
     scenes get a finite thickness).
     """
     tri = np.asarray(triangles, dtype=np.float64)
-    pts = tri[valid].reshape(-1, 3) if valid.any() else tri.reshape(-1, 3)
-    pts = pts[np.isfinite(pts).all(axis=1)]
-    if len(pts) == 0:
-        pts = np.zeros((1, 3))
+    if valid.all():
+        pts = tri.reshape(-1, 3)  # valid triangles are finite
+    else:
+        pts = tri[valid].reshape(-1, 3)
+        if len(pts) == 0:  # nothing valid: any finite vertex, else the origin
+            pts = tri.reshape(-1, 3)
+            pts = pts[np.isfinite(pts).all(axis=1)]
+        if len(pts) == 0:
+            pts = np.zeros((1, 3))
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     diag = float(np.linalg.norm(hi - lo))
     maxabs = float(np.abs(pts).max())
@@ -141,7 +154,8 @@ def binning_pad(triangles: np.ndarray, cell_size: np.ndarray, lo: np.ndarray, hi
     ``64 * eps32 * (max|coord| + diagonal)`` (float32 round-off of positions along rays).
     """
     tri = np.asarray(triangles, dtype=np.float64)
-    edge = np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), axis=1)
+    edge = np.maximum(np.maximum(_norm(tri[:, 1] - tri[:, 0]), _norm(tri[:, 2] - tri[:, 1])),
+                      _norm(tri[:, 0] - tri[:, 2]))
     maxabs = float(np.max(np.abs(np.stack([lo, hi]))))
     diag = float(np.linalg.norm(hi - lo))
     return 1e-3 * float(np.min(cell_size)) + 4.0 * BARY_EPS * edge + 64.0 * _F32_EPS * (maxabs + diag)
@@ -179,7 +193,7 @@ def build_grid(
     cs = (hi - lo) / n
 
     ids = np.nonzero(valid)[0].astype(np.int64)
-    vt = tri[ids]
+    vt = tri if len(ids) == len(tri) else tri[ids]
     pad = binning_pad(vt, cs, lo, hi)
     bmin = vt.min(axis=1) - pad[:, None]
     bmax = vt.max(axis=1) + pad[:, None]

@@ -11,7 +11,10 @@ from jax import Array
 from .grid_build import DEFAULT_DENSITY, build_grid, degenerate_mask
 
 #: ``kind="auto"`` uses brute force for at most this many triangles, the grid above.
-#: Measured crossover on XLA:CPU (experiments/bench_accel.py): see its docstring.
+#: Measured on XLA:CPU (``experiments/bench_accel.py --sweep``, incoherent closest-hit rays,
+#: M rays/s brute / grid): 36 tris 9.6 / 3.2, 64: 4.8 / 3.5, 80: 3.5 / 3.2, 128: 3.4 / 2.9,
+#: 256: 1.7 / 2.7, 320: 1.4 / 2.3 (any hit favours brute force a little more): crossover
+#: ~150-250 triangles.
 BRUTEFORCE_MAX_TRIANGLES = 128
 
 
@@ -78,8 +81,8 @@ def build_accel(
     if kind not in ("bruteforce", "grid"):
         raise ValueError(f"unknown accel kind {kind!r}")
 
-    degen = degenerate_mask(tri)
-    t32 = tri.astype(np.float32).astype(np.float64)
+    t32 = tri.astype(np.float32).astype(np.float64)  # the vertices the device will see
+    degen = degenerate_mask(t32)
     v0 = t32[:, 0]
     e1 = t32[:, 1] - v0
     e2 = t32[:, 2] - v0

@@ -33,16 +33,19 @@ from jax import Array, lax
 from .structure import Accel, Hit
 from .triangle import intersect
 
-# Tuned with experiments/bench_accel.py on a 2-core XLA:CPU machine (jax 0.10.2); the
-# differences between neighbouring values were within the (large, shared-machine) noise.
-#: Grid: rays in flight (lanes of the persistent-lane loop, or the chunk of "chunked");
-#: 2048-8192 performed alike, 1024 was ~10% slower.
+# Tuned with ``experiments/bench_accel.py --sweep`` on a 2-core XLA:CPU machine shared with
+# other jobs (jax 0.10.2; run-to-run noise up to ~2x, so only large differences count). Torus,
+# 131k triangles, M rays/s incoherent / camera:
+#: Grid: rays in flight (lanes of the persistent-lane loop, or the chunk of "chunked"):
+#: 1024: 0.48 / 1.51, 2048: 0.55 / 1.88, 4096: 0.56 / 1.42, 8192: 0.41 / 1.14.
 RAY_CHUNK = 4096
-#: Grid: traversal steps between refills of finished lanes (4-16 performed alike).
+#: Grid: traversal steps between refills of finished lanes: 4: 0.56 / 1.66, 8: 0.56 / 1.42,
+#: 16: 0.64 / 1.40 (alike).
 STREAM_STEPS = 8
-#: Grid schedule: "stream" (persistent lanes with refill) or "chunked" (lax.map over chunks).
+#: Grid schedule: "stream" (persistent lanes with refill) or "chunked" (lax.map over chunks of
+#: RAY_CHUNK rays, 0.10 / 0.60).
 GRID_SCHEDULE = "stream"
-#: Grid: triangles tested per traversal step and lane (2, 3, 4 were 10-35% slower than 1).
+#: Grid: triangles tested per traversal step and lane (2: 0.24 / 1.31; 3 and 4 slower still).
 TRIS_PER_STEP = 1
 
 _INF = float("inf")
@@ -238,7 +241,7 @@ def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
 
     exhausted = w.k >= w.kend
     t_exit = jnp.minimum(jnp.minimum(w.tmx, w.tmy), w.tmz)
-    finish = exhausted & (best_t < _INF)
+    finish = exhausted & (best_t <= t_exit)
     adv = exhausted & ~finish & ~done
     ax = (w.tmx <= w.tmy) & (w.tmx <= w.tmz)
     ay = ~ax & (w.tmy <= w.tmz)

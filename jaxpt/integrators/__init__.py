@@ -9,7 +9,7 @@ negligible against the noise of any feasible render unless the albedo is within 
 
 from jaxpt.integrators.naive import naive_images
 from jaxpt.integrators.path import UNBOUNDED_SEGMENT_CAP, PathState, bounce, start_paths
-from jaxpt.integrators.schedule import Work, adjoint_gradients, primal_images
+from jaxpt.integrators.schedule import Work, adjoint_gradients, primal_images, primal_images_and_counts
 
 __all__ = ["UNBOUNDED_SEGMENT_CAP", "PathState", "Work", "adjoint_gradients", "bounce",
-           "naive_images", "primal_images", "start_paths"]
+           "naive_images", "primal_images", "primal_images_and_counts", "start_paths"]

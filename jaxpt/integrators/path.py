@@ -67,6 +67,7 @@ class Vertex(NamedTuple):
     scattered: jax.Array   # (L,) bool the path continues from this vertex
     inv_q: jax.Array       # (L,) 1/q of the roulette at this vertex (1 without roulette)
     throughput_in: jax.Array  # (L, 3) throughput arriving at the vertex
+    shadow_ray: jax.Array  # (L,) bool a shadow ray was cast (next-event estimation)
 
 
 def segment_limit(max_depth: int) -> int:
@@ -157,12 +158,14 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int) -> tuple[PathSta
     # next-event estimation: one light sample, shadow ray, MIS with the BSDF pdf
     if integrator == "path":
         light = jnp.zeros_like(emission)
+        shadow_ray = jnp.zeros_like(can_continue)
     else:
         wl, dist, pdf_l, le, _ = sample_light(scene, origin, u[:, 3:6])
         cos_x = _dot(n, wl)
         ok = can_continue & (pdf_l > 0.0) & (cos_x > 0.0)
         blocked = any_hit(scene.accel, origin, wl, dist - 4.0 * scene.ray_epsilon,
                           jnp.where(ok, hit.tri, -1))
+        shadow_ray = ok
         ok = ok & ~blocked
         pdf_b = cos_x / jnp.pi
         w_light = 1.0 if integrator == "nee" else _power_heuristic(pdf_l, pdf_b)
@@ -188,4 +191,4 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int) -> tuple[PathSta
         radiance=radiance, depth=depth, skip=jnp.where(scattered, hit.tri, st.skip),
         pdf=jnp.where(scattered, pdf, st.pdf), alive=scattered, key=st.key,
     )
-    return new, Vertex(emission, emitted, light, material, albedo, scattered, inv_q, st.throughput)
+    return new, Vertex(emission, emitted, light, material, albedo, scattered, inv_q, st.throughput, shadow_ray)

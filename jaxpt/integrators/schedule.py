@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxpt.integrators.path import PathState, bounce, start_paths
-from jaxpt.sampling import sample_key
+from jaxpt.sampling import batch_keys, sample_key_in_batch
 
 
 class Work(NamedTuple):
@@ -66,15 +66,16 @@ class _Refill(NamedTuple):
     next: jax.Array    # () int32 next sample id
 
 
-def _refill(scene, root, first_batch, work: Work, total: int, r: _Refill) -> tuple[_Refill, jax.Array]:
-    """Give free lanes (not alive) the next sample ids; returns the new state and the lanes filled."""
+def _refill(scene, keys_of_batches, work: Work, total: int, r: _Refill) -> tuple[_Refill, jax.Array]:
+    """Give free lanes (not alive) the next sample ids; returns the new state and the lanes filled.
+    ``keys_of_batches`` (G, 2): the keys of the call's batches."""
     num_pixels = scene.camera.num_pixels
     free = ~r.st.alive
     sid = r.next + jnp.cumsum(free.astype(jnp.int32)) - 1
     take = free & (sid < total)
     sid = jnp.where(take, sid, 0)
     g, p, j = _decode(sid, work.spp, num_pixels)
-    keys = sample_key(root, first_batch + g, p, j)
+    keys = sample_key_in_batch(jnp.take(keys_of_batches, g, axis=0), p, j)
     fresh = start_paths(scene, keys, p, take)
     st = _select(take, fresh, r.st)
     nxt = jnp.minimum(r.next + jnp.sum(free.astype(jnp.int32)), total)
@@ -103,26 +104,37 @@ def _sizes(scene, work: Work) -> tuple[int, int, int]:
 
 def primal_images(scene, root: jax.Array, first_batch: jax.Array, work: Work) -> jax.Array:
     """Per-batch images ``(G, P, 3)``: batch ``first_batch + g`` of ``work.spp`` samples per pixel."""
+    return primal_images_and_counts(scene, root, first_batch, work)[0]
+
+
+def primal_images_and_counts(scene, root: jax.Array, first_batch: jax.Array, work: Work
+                             ) -> tuple[jax.Array, jax.Array]:
+    """:func:`primal_images` and the counts ``(3,)`` int32 of loop iterations, path segments traced
+    (closest-hit rays) and shadow rays (any-hit queries of next-event estimation)."""
     num_pixels, total, lanes = _sizes(scene, work)
     init = _Refill(_empty_state(lanes), jnp.zeros((lanes,), jnp.int32), jnp.zeros((lanes,), jnp.int32),
                    jnp.int32(0))
     acc = jnp.zeros((work.num_batches * num_pixels, 3), jnp.float32)
+    bkeys = batch_keys(root, first_batch + jnp.arange(work.num_batches, dtype=jnp.int32))
 
     def cond(carry):
-        r, _ = carry
+        r, _, _ = carry
         return jnp.any(r.st.alive) | (r.next < total)
 
     def body(carry):
-        r, acc = carry
+        r, acc, counts = carry
         r = jax.lax.cond(_should_refill(r.st, r.next, total, lanes),
-                         lambda r: _refill(scene, root, first_batch, work, total, r)[0], lambda r: r, r)
-        st, _ = bounce(scene, r.st, work.max_depth, work.rr_depth)
+                         lambda r: _refill(scene, bkeys, work, total, r)[0], lambda r: r, r)
+        st, v = bounce(scene, r.st, work.max_depth, work.rr_depth)
         finished = r.st.alive & ~st.alive
         acc = acc.at[r.batch * num_pixels + r.pixel].add(jnp.where(finished[:, None], st.radiance, 0.0))
-        return r._replace(st=st), acc
+        n_rays = jnp.sum(r.st.alive.astype(jnp.int32))
+        n_shadow = jnp.sum(v.shadow_ray.astype(jnp.int32))
+        counts = counts + jnp.stack([jnp.int32(1), n_rays, n_shadow])
+        return r._replace(st=st), acc, counts
 
-    _, acc = jax.lax.while_loop(cond, body, (init, acc))
-    return acc.reshape(work.num_batches, num_pixels, 3) / work.spp
+    _, acc, counts = jax.lax.while_loop(cond, body, (init, acc, jnp.zeros((3,), jnp.int32)))
+    return acc.reshape(work.num_batches, num_pixels, 3) / work.spp, counts
 
 
 class _Adjoint(NamedTuple):
@@ -151,6 +163,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
                 jnp.int32(0)),
         jnp.zeros((lanes,), bool), z3, z3, jnp.full((lanes, 3), -1, jnp.int32), z3)
     grad = jnp.zeros((work.num_batches * num_mat * 3,), jnp.float32)
+    bkeys = batch_keys(root, first_batch + jnp.arange(work.num_batches, dtype=jnp.int32))
     channel = jnp.arange(3, dtype=jnp.int32)[None, :]
 
     def cond(carry):
@@ -158,7 +171,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         return jnp.any(a.r.st.alive) | (a.r.next < total)
 
     def refill(a: _Adjoint) -> _Adjoint:
-        r, take = _refill(scene, root, first_batch, work, total, a.r)
+        r, take = _refill(scene, bkeys, work, total, a.r)
         return a._replace(r=r, replay=jnp.where(take, False, a.replay))
 
     def body(carry):

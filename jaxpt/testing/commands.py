@@ -4,7 +4,7 @@
 set ``func``; ``args.func(args)`` runs it and returns the exit code:
 
 * ``jaxpt reference SCENE --stderr E [--max-spp N] [--batch-spp K] [--statistic mean|p90]
-  [--seed S] [--width W --height H --max-depth D --rr-depth R] -o ref.npz``: 0 when written
+  [--seed S] [--width W --height H --max-depth D --rr-depth R --integrator I] -o ref.npz``: 0 when written
   (1 with ``--require-target`` if the target was not reached), 2 on bad input.
 * ``jaxpt compare A B [--alpha 0.01] [--figure z.png] [--dof-a N --dof-b N]``: prints the report;
   0 consistent, 1 not, 2 bad input (missing/unreadable file, missing arrays, size mismatch,
@@ -27,6 +27,7 @@ __all__ = ["add_compare_parser", "add_reference_parser", "cmd_compare", "cmd_ref
 def add_reference_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``reference`` to ``subparsers`` (from ``ArgumentParser.add_subparsers``)."""
     from jaxpt.reference import DEFAULT_BATCH_SPP, MIN_BATCHES, STATISTICS
+    from jaxpt.scene import INTEGRATOR_TYPES
 
     p = subparsers.add_parser(
         "reference", help="render a reference until its standard error reaches a target",
@@ -50,6 +51,8 @@ def add_reference_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--max-depth", type=int, default=None,
                    help="path segments (1 = emitters only, 2 = direct, -1 = unbounded)")
     p.add_argument("--rr-depth", type=int, default=None, help="Russian roulette from this depth")
+    p.add_argument("--integrator", choices=INTEGRATOR_TYPES, default=None,
+                   help="estimator (default: the scene's)")
     p.add_argument("--lanes", type=int, default=None, help="paths in flight (memory bound)")
     p.add_argument("--require-target", action="store_true",
                    help="exit with status 1 if --max-spp stopped the render before the target")
@@ -83,6 +86,16 @@ def _error(command: str, message: object) -> int:
     return 2
 
 
+def _load_scene(args: argparse.Namespace):
+    """The scene of ``args.scene`` (default: the bundled Cornell box) with the overrides applied."""
+    from jaxpt.cli import _default_scene  # lazy: jaxpt.cli imports this module
+    from jaxpt.scene import load_scene
+
+    scene = load_scene(args.scene or _default_scene())
+    return scene.with_settings(width=args.width, height=args.height, max_depth=args.max_depth,
+                               rr_depth=args.rr_depth, integrator=args.integrator)
+
+
 def cmd_reference(args: argparse.Namespace) -> int:
     """Run ``jaxpt reference``; returns the exit code."""
     from pathlib import Path
@@ -94,9 +107,7 @@ def cmd_reference(args: argparse.Namespace) -> int:
     if out.suffix.lower() != ".npz":
         return _error("reference", f"{out}: the output must be an .npz file")
     try:
-        from jaxpt.cli import _load  # lazy: jaxpt.cli imports this module
-
-        scene = _load(args)
+        scene = _load_scene(args)
         ref = render_reference(scene, args.target_stderr, max_spp=args.max_spp, seed=args.seed,
                                batch_spp=args.batch_spp, statistic=args.statistic,
                                min_batches=args.min_batches, lanes=args.lanes,
