@@ -22,7 +22,7 @@ Each good component must pass; each deliberately broken variant must be rejected
   hemisphere's pdf. The radiance estimate is then 1 % low: the mean test rejects it, and so does the
   chi-square test of the sampler.
 
-Run: ``python experiments/example_estimator_test.py`` (about 20 s on a laptop CPU); prints every
+Run: ``python experiments/example_estimator_test.py`` (about 5 s on a CPU); prints every
 report and exits 1 if any verdict is not the expected one.
 """
 

@@ -52,6 +52,8 @@ def _add_scene_args(p: argparse.ArgumentParser, *, spp: int) -> None:
     p.add_argument("--lanes", type=int, default=None, help="paths in flight (memory bound; default 8192)")
     p.add_argument("--integrator", choices=["mis", "nee", "path"], default=None,
                    help="estimator (default: the scene's, else mis)")
+    p.add_argument("--sampler", choices=["stratified", "independent"], default=None,
+                   help="stratified (default) or independent film/first-bounce samples")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -60,7 +62,7 @@ def _load(args):
 
     scene = load_scene(args.scene or _default_scene())
     return scene.with_settings(width=args.width, height=args.height, max_depth=args.max_depth,
-                               rr_depth=args.rr_depth, integrator=args.integrator)
+                               rr_depth=args.rr_depth, integrator=args.integrator, sampler=args.sampler)
 
 
 def _cmd_render(args) -> int:

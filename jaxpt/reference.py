@@ -167,6 +167,7 @@ def render_reference(scene: Scene, target_stderr: float, *, max_spp: int, seed: 
         "scene_digest": scene.digest,
         "scene_source": scene.source,
         "integrator": scene.integrator,
+        "sampler": getattr(scene, "sampler", None),
         "max_depth": int(scene.max_depth),
         "rr_depth": int(scene.rr_depth),
         "width": int(scene.camera.width),
@@ -223,13 +224,13 @@ def stderr_sibling(path: str | Path) -> Path | None:
 
 def read_reference_estimate(path: str | Path, stderr_path: str | Path | None = None):
     """Read an estimate like :func:`jaxpt.testing.read_estimate`, and also an image pair:
-    ``mean.exr`` + ``stderr.exr`` (or ``A_mean.exr`` + ``A_stderr.exr``, or an explicit
-    ``stderr_path``). A mean file without a stderr file is exact (stderr 0).
+    ``mean.exr`` + ``stderr.exr`` (or ``A_mean.exr`` + ``A_stderr.exr``, the same with ``.npy``, or
+    an explicit ``stderr_path``). A mean file without a stderr file is exact (stderr 0).
     Returns an :class:`jaxpt.testing.Estimate`; raises :class:`jaxpt.testing.EstimateFileError`."""
     from jaxpt.testing.compare_io import Estimate, EstimateFileError, read_estimate
 
     path = Path(path)
-    if stderr_path is None and path.suffix.lower() == ".exr":
+    if stderr_path is None and path.suffix.lower() in (".exr", ".npy"):
         sib = stderr_sibling(path)
         if sib is not None and sib.is_file():
             stderr_path = sib
@@ -263,7 +264,7 @@ def load_reference(path: str | Path, stderr_path: str | Path | None = None) -> R
             if "batches" in data.files:
                 batches = int(data["batches"])
             elif "dof" in data.files and np.ndim(data["dof"]) == 0:
-                batches = int(round(float(data["dof"]))) + 1
+                batches = round(float(data["dof"])) + 1
             if "meta" in data.files:
                 try:
                     meta = json.loads(str(data["meta"]))

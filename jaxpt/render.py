@@ -39,6 +39,7 @@ from jaxpt.sampling import seed_key
 from jaxpt.scene import Scene
 
 GRAD_MODES = ("adjoint", "forward", "naive")
+SAMPLERS = ("stratified", "independent")
 DEFAULT_LANES = 8192
 SAMPLES_PER_CALL = 1 << 20
 MAX_ACCUM_PIXELS = 1 << 22
@@ -104,7 +105,8 @@ class Plan(NamedTuple):
 
 
 def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth: int | None = None,
-                rr_depth: int | None = None, lanes: int | None = None, group: int | None = None) -> Plan:
+                rr_depth: int | None = None, lanes: int | None = None, group: int | None = None,
+                sampler: str | None = None) -> Plan:
     """Validate settings and choose the batches per call (bounded memory); raises
     :class:`RenderSettingsError`."""
     if isinstance(spp, bool) or int(spp) != spp or spp < 1:
@@ -132,8 +134,11 @@ def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth
         group = max(fits) if fits else 1
     if b % group:
         raise RenderSettingsError(f"group must divide batches={b}, got {group}")
+    smp = scene.sampler if sampler is None else sampler
+    if smp not in SAMPLERS:
+        raise RenderSettingsError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
     work = Work(num_batches=int(group), spp=spp // b, lanes=int(n_lanes), max_depth=int(depth),
-                rr_depth=int(rr))
+                rr_depth=int(rr), stratified=smp == "stratified")
     return Plan(work, b, b // group)
 
 
@@ -152,7 +157,7 @@ def _progress(total: int, enabled: bool | None, desc: str):
 def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = None,
                    max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
                    group: int | None = None, grad_mode: str = "adjoint", naive_steps: int = 64,
-                   progress: bool | None = None) -> jax.Array:
+                   progress: bool | None = None, sampler: str | None = None) -> jax.Array:
     """The independent batch images ``(B, H, W, 3)``, each the mean of ``spp / B`` samples per pixel.
 
     Batch ``b`` uses keys folded from ``PRNGKey(seed)`` and ``b``; see :func:`render`.
@@ -160,7 +165,7 @@ def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int |
     if grad_mode not in GRAD_MODES:
         raise RenderSettingsError(f"grad_mode must be one of {GRAD_MODES}, got {grad_mode!r}")
     plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
-                       group=group)
+                       group=group, sampler=sampler)
     root = seed_key(seed)
     tracing = _is_tracing(scene)
     images = []
@@ -187,20 +192,21 @@ def batch_stderr(images: jax.Array) -> jax.Array:
 def render(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = None,
            max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
            group: int | None = None, grad_mode: str = "adjoint", naive_steps: int = 64,
-           progress: bool | None = None, return_stderr: bool = False):
+           progress: bool | None = None, return_stderr: bool = False, sampler: str | None = None):
     """Render ``scene``: ``(H, W, 3)`` float32 linear radiance, row 0 = top.
 
     ``spp`` samples per pixel in ``batches`` independent batches (default: the largest divisor of spp
     up to 16); the same (scene, spp, seed, batches) gives the same image bit for bit, different seeds
     are independent. ``max_depth``/``rr_depth`` override the scene's integrator settings; ``lanes`` is
     the number of paths in flight (memory ~ lanes x 200 bytes); ``group`` batches per compiled call.
-    With ``return_stderr=True`` returns a :class:`RenderResult` instead of the image.
+    ``sampler``: ``"stratified"`` (default: film positions and first bounces stratified within each
+    batch) or ``"independent"``. With ``return_stderr=True`` returns a :class:`RenderResult`.
     Differentiable w.r.t. ``scene.albedo`` as described in the module docs (``grad_mode``).
     """
     start = time.perf_counter()
     images = render_batches(scene, spp, seed, batches=batches, max_depth=max_depth, rr_depth=rr_depth,
                             lanes=lanes, group=group, grad_mode=grad_mode, naive_steps=naive_steps,
-                            progress=progress)
+                            progress=progress, sampler=sampler)
     image = jnp.mean(images, axis=0)
     if not return_stderr:
         return image
@@ -211,7 +217,8 @@ def render(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = 
 def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, seed: int = 0, *,
                             batches: int | None = None, max_depth: int | None = None,
                             rr_depth: int | None = None, lanes: int | None = None,
-                            group: int | None = None, progress: bool | None = None) -> jax.Array:
+                            group: int | None = None, progress: bool | None = None,
+                            sampler: str | None = None) -> jax.Array:
     """Per-batch path-replay gradients ``(B, M, 3)`` of ``<cotangent, image>`` w.r.t. the albedos.
 
     ``cotangent`` is ``(H, W, 3)`` (d loss / d image); the mean over the batches is the gradient of
@@ -219,7 +226,7 @@ def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, s
     A ``seed`` other than the primal render's gives a decorrelated gradient estimate.
     """
     plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
-                       group=group)
+                       group=group, sampler=sampler)
     h, w = scene.camera.height, scene.camera.width
     ct = jnp.asarray(cotangent, jnp.float32)
     if ct.shape != (h, w, 3):

@@ -7,6 +7,13 @@ the murmur3 finaliser per stream and one per number, about 5x cheaper on XLA:CPU
 ``fold_in`` + ``uniform`` per vertex, which dominated the cost of a bounce. A path's random numbers
 depend only on (seed, batch, pixel, sample, vertex) -- never on how the work is scheduled.
 Uniforms have 24 random bits, in [0, 1).
+
+Stratified sampling (``sampler="stratified"``, the default): within a batch of ``n`` samples per
+pixel, sample ``j`` jitters its film position inside stratum ``j`` of an ``nx x ny = n`` grid over the
+pixel, and its first bounce direction inside stratum ``(j + shift) mod n`` of the BSDF sample square,
+with a random shift per pixel and batch. Each sample is still uniformly distributed (the shift
+decorrelates the two), so every batch mean stays unbiased and batches stay independent: the batch
+standard errors remain valid and simply get smaller. ``sampler="independent"`` uses plain uniforms.
 """
 
 from __future__ import annotations
@@ -31,6 +38,36 @@ def batch_keys(root: jax.Array, batches: jax.Array) -> jax.Array:
 def sample_key_in_batch(keys_of_batch: jax.Array, pixel: jax.Array, sample: jax.Array) -> jax.Array:
     """Keys (R, 2) of samples ``sample`` of pixels ``pixel`` given their batches' keys (R, 2)."""
     return jax.vmap(lambda k, p, s: jax.random.fold_in(jax.random.fold_in(k, p), s))(keys_of_batch, pixel, sample)
+
+
+def sample_keys_and_shift(keys_of_batch: jax.Array, pixel: jax.Array, sample: jax.Array, n: int
+                          ) -> tuple[jax.Array, jax.Array]:
+    """Sample keys (R, 2) as :func:`sample_key_in_batch`, and each pixel's random stratum shift in
+    [0, n) (R,) int32 (from the pixel's key, so the same for all samples of a pixel in a batch)."""
+    def one(k, p, s):
+        kp = jax.random.fold_in(k, p)
+        return jax.random.fold_in(kp, s), kp[0] % jnp.uint32(max(n, 1))
+
+    keys, shift = jax.vmap(one)(keys_of_batch, pixel, sample)
+    return keys, shift.astype(jnp.int32)
+
+
+def strata_grid(n: int) -> tuple[int, int]:
+    """The (nx, ny) grid of ``n`` strata in the unit square: nx the largest divisor of n <= sqrt(n)."""
+    nx = max(d for d in range(1, int(n**0.5) + 1) if n % d == 0)
+    return nx, n // nx
+
+
+def stratified_2d(stratum: jax.Array, n: int, u: jax.Array) -> jax.Array:
+    """Jitter ``u`` (R, 2) into stratum ``stratum`` (R,) of the :func:`strata_grid` of ``n`` strata."""
+    nx, ny = strata_grid(n)
+    sx = (stratum % nx).astype(jnp.float32)
+    sy = (stratum // nx).astype(jnp.float32)
+    x = (sx + u[:, 0]) / nx
+    y = (sy + u[:, 1]) / ny
+    # keep strictly below 1 after rounding
+    one = jnp.float32(1.0 - 2.0**-24)
+    return jnp.stack([jnp.minimum(x, one), jnp.minimum(y, one)], axis=-1)
 
 
 def sample_key(root: jax.Array, batch: jax.Array, pixel: jax.Array, sample: jax.Array) -> jax.Array:

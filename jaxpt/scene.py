@@ -14,7 +14,8 @@ Scene file (paths relative to the file)::
 
 ``integrator.type``: ``"mis"`` (default: light and BSDF sampling combined by the power heuristic),
 ``"nee"`` (light sampling at every vertex, BSDF-sampled rays count emitters only from the camera),
-``"path"`` (BSDF sampling only).
+``"path"`` (BSDF sampling only). ``integrator.sampler``: ``"stratified"`` (default) or
+``"independent"`` (see :mod:`jaxpt.sampling`).
 
 Conventions: triangles are used as given (no merging, no re-orientation); the front side of a face is
 the side of its geometric normal ``normalize(cross(v1 - v0, v2 - v0))``; surfaces are one-sided
@@ -48,7 +49,8 @@ _CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
                 "aperture_radius", "focus_distance"}
 _MATERIAL_KEYS = {"type", "albedo"}
 _MESH_KEYS = {"file", "material", "emission"}
-_INTEGRATOR_KEYS = {"type", "max_depth", "rr_depth"}
+_INTEGRATOR_KEYS = {"type", "max_depth", "rr_depth", "sampler"}
+SAMPLERS = ("stratified", "independent")
 
 
 class Lights(eqx.Module):
@@ -117,6 +119,7 @@ class Scene(eqx.Module):
     max_depth: int = eqx.field(static=True, default=-1)
     rr_depth: int = eqx.field(static=True, default=5)
     integrator: str = eqx.field(static=True, default=DEFAULT_INTEGRATOR)
+    sampler: str = eqx.field(static=True, default="stratified")
     ray_epsilon: float = eqx.field(static=True, default=1e-5)
     source: str = eqx.field(static=True, default="<arrays>")
     digest: str = eqx.field(static=True, default="")
@@ -142,7 +145,7 @@ class Scene(eqx.Module):
 
     def with_settings(self, *, width: int | None = None, height: int | None = None,
                       max_depth: int | None = None, rr_depth: int | None = None,
-                      integrator: str | None = None) -> Scene:
+                      integrator: str | None = None, sampler: str | None = None) -> Scene:
         """Override resolution (keeping the horizontal field of view), depth and integrator."""
         scene = self
         if width is not None or height is not None:
@@ -158,6 +161,10 @@ class Scene(eqx.Module):
             kw["rr_depth"] = _check_rr_depth(rr_depth, self.source)
         if integrator is not None:
             kw["integrator"] = _check_integrator(integrator, self.source)
+        if sampler is not None:
+            if sampler not in SAMPLERS:
+                raise SceneError(f"{self.source}: unknown sampler {sampler!r}; supported: {', '.join(SAMPLERS)}")
+            kw["sampler"] = sampler
         if kw:
             scene = _replace_static(scene, **kw)
         return scene
@@ -204,6 +211,7 @@ class _Settings:
     max_depth: int = -1
     rr_depth: int = 5
     integrator: str = DEFAULT_INTEGRATOR
+    sampler: str = "stratified"
     extra: dict = field(default_factory=dict)
 
 
@@ -361,6 +369,10 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
         integ = data["integrator"]
         _check_keys(integ, _INTEGRATOR_KEYS, src, "integrator")
         settings.integrator = _check_integrator(integ.get("type", DEFAULT_INTEGRATOR), src)
+        settings.sampler = integ.get("sampler", "stratified")
+        if settings.sampler not in SAMPLERS:
+            raise SceneError(f"{src}: integrator.sampler: unknown sampler {settings.sampler!r}; "
+                             f"supported: {', '.join(SAMPLERS)}")
         if "max_depth" in integ:
             settings.max_depth = _check_depth(integ["max_depth"], "max_depth", src)
         if "rr_depth" in integ:
@@ -385,13 +397,13 @@ def load_scene(path: str | Path, *, accel_kind: str = "auto") -> Scene:
     meshes, materials, camera, settings = parse_scene_dict(data, path.parent, src)
     return build_scene(meshes, materials, camera, max_depth=settings.max_depth,
                        rr_depth=settings.rr_depth, integrator=settings.integrator, source=src,
-                       accel_kind=accel_kind)
+                       accel_kind=accel_kind, sampler=settings.sampler)
 
 
 def build_scene(
     meshes: list[MeshSpec], materials: dict[str, Any], camera: CameraSpec | Camera, *,
     max_depth: int = -1, rr_depth: int = 5, integrator: str = DEFAULT_INTEGRATOR, source: str = "<arrays>",
-    accel_kind: str = "auto",
+    accel_kind: str = "auto", sampler: str = "stratified",
 ) -> Scene:
     """Build a :class:`Scene` from in-memory meshes (host side; validates like :func:`load_scene`).
 
@@ -464,6 +476,7 @@ def build_scene(
         max_depth=_check_depth(max_depth, "max_depth", src),
         rr_depth=_check_rr_depth(rr_depth, src),
         integrator=_check_integrator(integrator, src),
+        sampler=sampler,
         ray_epsilon=1e-5 * scale,
         source=src,
         digest=digest.hexdigest()[:16],

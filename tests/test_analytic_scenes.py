@@ -32,7 +32,7 @@ BATCHES = 32
 ALBEDO = (0.2, 0.35, 0.5)  # <= 0.5: the roulette keeps the gradient's variance small
 EMISSION = (1.0, 0.5, 0.25)
 EPS32 = float(np.finfo(np.float32).eps)
-DISK = dict(light_radius=0.7, resolution=4, sections=32)  # a 32-gon: brute-force ray queries, fast
+DISK = {"light_radius": 0.7, "resolution": 4, "sections": 32}  # a 32-gon: brute-force ray queries, fast
 
 
 # ----------------------------------------------------------------------------------------------
@@ -68,8 +68,8 @@ def _check(samples: np.ndarray, expected: np.ndarray, *, terms: int, rel_bias: f
 
     float32 accumulation may shift a mean by up to the worst-case rounding of a sum of ``terms``
     values (+ 16 for the per-path products), ``tol = (terms + 16) eps32 |expected|``: differences
-    up to ``tol`` are not counted. Components whose stderr is below ``tol`` (zero-variance
-    estimators) must have every batch within ``tol``; the others get a one-sample t-test
+    up to ``tol`` are not counted. Components whose batches all agree within ``tol`` (zero-variance
+    estimators) must equal ``expected`` within ``tol``; the others get a one-sample t-test
     (``mean_test_from_stats``, dof B - 1, Sidak over the channels) of the remaining difference.
     """
     x = np.asarray(samples, np.float64)
@@ -78,7 +78,7 @@ def _check(samples: np.ndarray, expected: np.ndarray, *, terms: int, rel_bias: f
     tol = (terms + 16) * EPS32 * np.abs(e)
     mean = x.mean(axis=0)
     se = x.std(axis=0, ddof=1) / np.sqrt(n)
-    exact = se <= tol
+    exact = np.ptp(x, axis=0) <= tol
     err = np.abs(x - e).max(axis=0)
     assert np.all(err[exact] <= tol[exact]), (
         f"deterministic estimate {mean} != expected {e} (max |err| {err} > rounding bound {tol})")
@@ -249,7 +249,7 @@ def test_dome_plane_with_bsdf_sampling_is_exact():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("integrator,spp,rel_bias", [("nee", 10240, 0.02), ("mis", 4096, REL_BIAS)])
+@pytest.mark.parametrize("integrator,spp,rel_bias", [("nee", 10240, 0.02), ("mis", 6144, REL_BIAS)])
 def test_dome_plane_with_light_sampling(integrator, spp, rel_bias):
     # light sampling alone is noisy under a dome (each light triangle seen at a grazing angle)
     scene, exp = dome_plane(ALBEDO, EMISSION, resolution=4, sections=16)
@@ -260,7 +260,7 @@ def test_dome_plane_with_light_sampling(integrator, spp, rel_bias):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("integrator,spp,rel_bias", [("path", 49152, 0.02), ("mis", 1536, REL_BIAS)])
+@pytest.mark.parametrize("integrator,spp,rel_bias", [("path", 49152, 0.02), ("mis", 4096, REL_BIAS)])
 def test_disk_light_plane(integrator, spp, rel_bias):
     # BSDF sampling alone hits the light with probability 1/3 (noisy): it resolves a 2 % bias
     base, exp = disk_light_plane(ALBEDO, EMISSION, **DISK)
@@ -280,6 +280,6 @@ def test_disk_light_plane(integrator, spp, rel_bias):
 @pytest.mark.slow
 def test_disk_light_plane_gradient():
     scene, exp = disk_light_plane(ALBEDO, EMISSION, **DISK)
-    spp = 2048
+    spp = 4096
     _check(_gradient_batches(scene.with_settings(integrator="mis"), spp, 8), exp.d_albedo,
            terms=spp // BATCHES * 16)

@@ -14,14 +14,14 @@ REF_DOF = 63  # the reference stderr is the std over 64 batches
 @pytest.mark.slow
 def test_cornell_matches_independent_reference(cornell, cornell_reference):
     ref_mean, ref_se = cornell_reference
-    result = jaxpt.render(cornell, spp=1024, seed=2024, batches=16, return_stderr=True, progress=False)
+    result = jaxpt.render(cornell, spp=1024, seed=2024, batches=32, return_stderr=True, progress=False)
     img, se = np.asarray(result.image), np.asarray(result.stderr)
-    report = compare_images(img, se, ref_mean, ref_se, alpha=1e-3, a_dof=15, b_dof=REF_DOF)
+    report = compare_images(img, se, ref_mean, ref_se, alpha=1e-3, a_dof=31, b_dof=REF_DOF)
     assert report.consistent, str(report)
     assert report.n_exact_mismatch == 0  # the black border ring is exactly 0
     tested = np.isfinite(report.z)
     z = report.z[tested]
-    # per-pixel z-scores are ~N(0, 1) (t_15 for our batch stderr: mean |z| ~ 0.82)
+    # per-pixel z-scores are ~N(0, 1) (t_31 for our batch stderr: mean |z| ~ 0.81)
     assert 0.7 < np.mean(np.abs(z)) < 0.95, str(report)
     assert np.mean(np.abs(z) > 4) < 2e-3, str(report)
     # whole-image mean per channel within 3 combined standard errors, and sharp enough for a 1.5 % bias

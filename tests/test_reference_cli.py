@@ -42,7 +42,7 @@ def furnace():
 @pytest.fixture(scope="module")
 def two_refs(furnace):
     scene, _ = furnace
-    kw = dict(max_spp=64 * 128, batch_spp=64, batches_per_call=16, progress=False)
+    kw = {"max_spp": 64 * 128, "batch_spp": 64, "batches_per_call": 16, "progress": False}
     return render_reference(scene, 0.03, seed=1, **kw), render_reference(scene, 0.03, seed=2, **kw)
 
 
@@ -90,10 +90,10 @@ def test_reference_stops_at_max_spp_when_the_target_is_out_of_reach(furnace):
 
 def test_reference_settings_are_validated(furnace):
     scene, _ = furnace
-    for kw, match in [(dict(target_stderr=0.0), "target_stderr"), (dict(max_spp=100), "fewer than 2"),
-                      (dict(statistic="median"), "statistic"), (dict(seed=-1), "seed"),
-                      (dict(batch_spp=0), "batch_spp")]:
-        args = dict(target_stderr=0.1, max_spp=64 * 8, batch_spp=64, progress=False) | kw
+    for kw, match in [({"target_stderr": 0.0}, "target_stderr"), ({"max_spp": 100}, "fewer than 2"),
+                      ({"statistic": "median"}, "statistic"), ({"seed": -1}, "seed"),
+                      ({"batch_spp": 0}, "batch_spp")]:
+        args = {"target_stderr": 0.1, "max_spp": 64 * 8, "batch_spp": 64, "progress": False} | kw
         target = args.pop("target_stderr")
         with pytest.raises(ValueError, match=match):
             render_reference(scene, target, **args)
@@ -112,7 +112,7 @@ def test_error_statistic():
 def test_reference_is_reproducible_and_seeds_are_independent(furnace, two_refs):
     scene, _ = furnace
     a, b = two_refs
-    kw = dict(max_spp=64 * 128, batch_spp=64, batches_per_call=16, progress=False)
+    kw = {"max_spp": 64 * 128, "batch_spp": 64, "batches_per_call": 16, "progress": False}
     again = render_reference(scene, 0.03, seed=1, **kw)
     assert np.array_equal(again.mean, a.mean) and np.array_equal(again.stderr, a.stderr)
     assert not np.allclose(a.mean, b.mean)
@@ -189,6 +189,14 @@ def test_load_reference_from_exr_pairs(tmp_path, two_refs):
     assert _run(["compare", tmp_path / "cb_mean.exr", tmp_path / "ref.npz"]) == 0
 
 
+def test_load_reference_from_npy_pairs(tmp_path, two_refs):
+    a, _ = two_refs
+    np.save(tmp_path / "mean.npy", a.mean)
+    np.save(tmp_path / "stderr.npy", a.stderr)
+    ref = load_reference(tmp_path / "mean.npy")
+    assert np.array_equal(ref.mean, a.mean) and np.array_equal(ref.stderr, a.stderr)
+
+
 # ----------------------------------------------------------------------------------------------
 # jaxpt compare
 
@@ -238,9 +246,11 @@ def test_compare_bad_input_exits_2(files, capsys, other, message):
     assert "VERDICT" not in captured.out
 
 
-def test_compare_bad_alpha_exits_2(files, capsys):
+def test_compare_bad_alpha_or_figure_exits_2(files, capsys, tmp_path):
     assert _run(["compare", files / "a.npz", files / "b.npz", "--alpha", "1.5"]) == 2
     assert "alpha" in capsys.readouterr().err
+    assert _run(["compare", files / "a.npz", files / "b.npz", "--figure", tmp_path / "z.unknown"]) == 2
+    assert "cannot write figure" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------------------------
@@ -287,8 +297,8 @@ def test_python_m_jaxpt_cli(tmp_path):
     out = tmp_path / "r.npz"
     cmd = [sys.executable, "-m", "jaxpt.cli", "reference", str(CORNELL), "--stderr", "10", "--max-spp", "64",
            "--batch-spp", "8", "--width", "4", "--height", "4", "--no-progress", "-o", str(out)]
-    run = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    run = subprocess.run(cmd, check=False, capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert run.returncode == 0, run.stderr
     run = subprocess.run([sys.executable, "-m", "jaxpt.cli", "compare", str(out), str(out)],
-                         capture_output=True, text=True, cwd=ROOT, timeout=300)
+                         check=False, capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert run.returncode == 0 and "CONSISTENT" in run.stdout, run.stdout + run.stderr

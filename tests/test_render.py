@@ -43,7 +43,7 @@ def test_white_furnace_sphere_unbounded():
     from jaxpt.testing.scenes import furnace_sphere
 
     scene, exp = furnace_sphere(0.7, 2.0, resolution=16)
-    images = jaxpt.render_batches(scene, spp=128, seed=2, batches=16, progress=False)
+    images = jaxpt.render_batches(scene, spp=256, seed=2, batches=16, progress=False)
     test = mean_test(_pixel_means(images), exp.radiance, alpha=1e-3)
     assert test.consistent, str(test)
     _assert_sensitive(test)
@@ -65,7 +65,8 @@ def test_white_furnace_fixed_depth_without_roulette_is_exact():
 def test_white_furnace_fixed_depth_with_roulette(integrator):
     scene, exp = furnace_box(ALBEDO, EMISSION, resolution=16, max_depth=12, rr_depth=2)
     scene = scene.with_settings(integrator=integrator)
-    images = jaxpt.render_batches(scene, spp=256, seed=3, batches=16, progress=False)
+    images = jaxpt.render_batches(scene, spp=256 if integrator == "path" else 1024, seed=3, batches=16,
+                                  progress=False)
     test = mean_test(_pixel_means(images), exp.radiance, alpha=1e-3)
     assert test.consistent, str(test)
     _assert_sensitive(test, rel_bias=0.01 if integrator == "path" else 0.04)
@@ -125,8 +126,10 @@ def test_batches_are_independent_and_stderr_is_right():
     means, ses = [], []
     for seed in range(12):
         r = jaxpt.render(scene, spp=64, seed=seed, batches=8, return_stderr=True, progress=False)
-        means.append(np.asarray(r.image).mean())
-        ses.append(np.sqrt(np.sum(np.asarray(r.stderr) ** 2)) / r.image.size)
+        # one channel (the grey furnace's channels are identical, hence fully correlated); pixels
+        # are independent, so the stderr of their mean is sqrt(sum se^2) / n
+        means.append(np.asarray(r.image)[..., 0].mean())
+        ses.append(np.sqrt(np.sum(np.asarray(r.stderr)[..., 0] ** 2)) / (r.image.shape[0] * r.image.shape[1]))
     spread = np.std(means, ddof=1)
     # ratio of a std estimated from 12 values: within a factor ~1.7 at 3 sigma
     assert 0.5 < spread / np.mean(ses) < 2.0

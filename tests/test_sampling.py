@@ -55,7 +55,7 @@ def test_cosine_hemisphere_sampling_matches_its_pdf():
     def sample(key, m):
         u = jax.random.uniform(key, (m, 2))
         nn = jnp.broadcast_to(n, (m, 3))
-        wo, weight, pdf = lambertian_sample(jnp.full((m, 3), 0.5), nn, nn, u)
+        wo, _, _ = lambertian_sample(jnp.full((m, 3), 0.5), nn, nn, u)
         return wo
 
     def pdf(w):
@@ -65,7 +65,7 @@ def test_cosine_hemisphere_sampling_matches_its_pdf():
     res = chi2_direction_test(sample, pdf, jax.random.PRNGKey(0), n_samples=200_000, n_tests=N_TESTS)
     assert res.consistent, str(res)
     # and the test has power: the same samples against a uniform-hemisphere density are rejected
-    uniform = lambda w: jnp.where(jnp.asarray(w) @ n > 0, 1 / (2 * jnp.pi), 0.0)  # noqa: E731
+    uniform = lambda w: jnp.where(jnp.asarray(w) @ n > 0, 1 / (2 * jnp.pi), 0.0)
     assert not chi2_direction_test(sample, uniform, jax.random.PRNGKey(0), n_samples=200_000).consistent
     check_pdf_normalised(pdf)
 
@@ -84,7 +84,7 @@ def test_light_sampling_matches_its_pdf_and_integrates_to_one():
     x = jnp.asarray([0.1, 0.6, 0.05])
 
     def sample(key, m):
-        w, dist, pdf, _, _ = sample_light(scene, jnp.broadcast_to(x, (m, 3)), jax.random.uniform(key, (m, 3)))
+        w, _, pdf, _, _ = sample_light(scene, jnp.broadcast_to(x, (m, 3)), jax.random.uniform(key, (m, 3)))
         return jnp.where((pdf > 0)[:, None], w, jnp.asarray([0.0, 0.0, 1.0]))  # back sides: excluded below
 
     def pdf(w):

@@ -120,7 +120,8 @@ def _brute_closest(acc: Accel, o, d, tmax, skip):
 
 
 def _brute_any(acc: Accel, o, d, tmax, skip):
-    """Any hit: (N, R) SoA broadcast reduced over the leading (triangle) axis."""
+    """Any hit: (N, R) SoA broadcast reduced over the leading (triangle) axis (no early exit:
+    a fused reduction is faster here than a loop that could stop)."""
     cols = [acc.tris[k][:, None] for k in range(9)]
     t, _, _, ok = intersect(o[None, :, 0], o[None, :, 1], o[None, :, 2],
                             d[None, :, 0], d[None, :, 1], d[None, :, 2], *cols)

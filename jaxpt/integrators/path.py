@@ -35,7 +35,7 @@ import jax.numpy as jnp
 from jaxpt.accel import any_hit, closest_hit
 from jaxpt.camera import generate_rays
 from jaxpt.materials import lambertian_sample
-from jaxpt.sampling import CAMERA_STREAM, stream_uniforms
+from jaxpt.sampling import CAMERA_STREAM, stratified_2d, stream_uniforms
 
 UNBOUNDED_SEGMENT_CAP = 1024
 RR_MAX_PROBABILITY = 0.95
@@ -53,6 +53,8 @@ class PathState(NamedTuple):
     pdf: jax.Array         # (L,) float32 solid-angle pdf the BSDF sampled the ray with (for MIS)
     alive: jax.Array       # (L,) bool the ray is still to be traced
     key: jax.Array         # (L, 2) uint32 the sample's key
+    sample: jax.Array      # (L,) int32 the sample's index j in its pixel and batch (film stratum)
+    stratum: jax.Array     # (L,) int32 stratum of the first bounce direction
 
 
 class Vertex(NamedTuple):
@@ -75,16 +77,25 @@ def segment_limit(max_depth: int) -> int:
     return UNBOUNDED_SEGMENT_CAP if max_depth < 0 else max_depth
 
 
-def start_paths(scene, keys: jax.Array, pixel: jax.Array, alive: jax.Array) -> PathState:
-    """Camera paths for sample keys (L, 2) at flat pixel indices (L,); ``alive`` (L,) bool."""
+def start_paths(scene, keys: jax.Array, pixel: jax.Array, alive: jax.Array, sample: jax.Array | None = None,
+                stratum: jax.Array | None = None, strata: int = 0) -> PathState:
+    """Camera paths for sample keys (L, 2) at flat pixel indices (L,); ``alive`` (L,) bool.
+
+    With ``strata = n > 1`` the film position is jittered inside stratum ``sample`` of ``n`` and the
+    first bounce direction later inside stratum ``stratum`` (see :mod:`jaxpt.sampling`).
+    """
     xi = stream_uniforms(keys, CAMERA_STREAM, 4)
-    origin, direction = generate_rays(scene.camera, pixel, xi)
     n = pixel.shape[0]
+    sample = jnp.zeros((n,), jnp.int32) if sample is None else sample
+    stratum = jnp.zeros((n,), jnp.int32) if stratum is None else stratum
+    if strata > 1:
+        xi = jnp.concatenate([stratified_2d(sample, strata, xi[:, :2]), xi[:, 2:]], axis=1)
+    origin, direction = generate_rays(scene.camera, pixel, xi)
     return PathState(
         origin=origin, direction=direction,
         throughput=jnp.ones((n, 3), jnp.float32), radiance=jnp.zeros((n, 3), jnp.float32),
         depth=jnp.zeros((n,), jnp.int32), skip=jnp.full((n,), -1, jnp.int32),
-        pdf=jnp.zeros((n,), jnp.float32), alive=alive, key=keys,
+        pdf=jnp.zeros((n,), jnp.float32), alive=alive, key=keys, sample=sample, stratum=stratum,
     )
 
 
@@ -123,9 +134,10 @@ def sample_light(scene, x: jax.Array, u: jax.Array):
     return w, dist, light_pdf(scene, tri, dist, cos_light), scene.emission[tri], tri
 
 
-def bounce(scene, st: PathState, max_depth: int, rr_depth: int) -> tuple[PathState, Vertex]:
+def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0) -> tuple[PathState, Vertex]:
     """Trace one segment for every alive lane, add (MIS-weighted) emission and the next-event
-    estimate, then sample the next direction and apply the roulette."""
+    estimate, then sample the next direction and apply the roulette. ``strata > 1``: the first
+    bounce direction is stratified (see :func:`start_paths`)."""
     limit = segment_limit(max_depth)
     integrator = scene.integrator
     hit = closest_hit(scene.accel, st.origin, st.direction,
@@ -133,9 +145,9 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int) -> tuple[PathSta
     tri = jnp.maximum(hit.tri, 0)
     n = scene.normals[tri]
     cos_in = -_dot(st.direction, n)
-    front = st.alive & (hit.tri >= 0) & (cos_in > 0.0)
-    camera_ray = st.depth == 0
     depth = st.depth + st.alive.astype(jnp.int32)
+    front = st.alive & (hit.tri >= 0) & (cos_in > 0.0) & (depth <= limit)  # max_depth 0: black
+    camera_ray = st.depth == 0
 
     # emission found by BSDF sampling (always for camera rays)
     if integrator == "path":
@@ -174,7 +186,10 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int) -> tuple[PathSta
     radiance = st.radiance + emitted + st.throughput * albedo * light
 
     wi = -st.direction
-    wo, weight, pdf = lambertian_sample(albedo, n, wi, u[:, :2])
+    u_dir = u[:, :2]
+    if strata > 1:
+        u_dir = jnp.where((depth == 1)[:, None], stratified_2d(st.stratum, strata, u_dir), u_dir)
+    wo, weight, pdf = lambertian_sample(albedo, n, wi, u_dir)
     throughput = st.throughput * weight
     roulette = depth >= rr_depth
     q = jnp.minimum(jnp.max(jax.lax.stop_gradient(throughput), axis=-1), RR_MAX_PROBABILITY)
@@ -189,6 +204,7 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int) -> tuple[PathSta
         direction=jnp.where(scattered[:, None], wo, st.direction),
         throughput=jnp.where(scattered[:, None], throughput, st.throughput),
         radiance=radiance, depth=depth, skip=jnp.where(scattered, hit.tri, st.skip),
-        pdf=jnp.where(scattered, pdf, st.pdf), alive=scattered, key=st.key,
+        pdf=jnp.where(scattered, pdf, st.pdf), alive=scattered, key=st.key, sample=st.sample,
+        stratum=st.stratum,
     )
     return new, Vertex(emission, emitted, light, material, albedo, scattered, inv_q, st.throughput, shadow_ray)

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxpt.integrators.path import PathState, bounce, start_paths
-from jaxpt.sampling import batch_keys, sample_key_in_batch
+from jaxpt.sampling import batch_keys, sample_keys_and_shift
 
 
 class Work(NamedTuple):
@@ -40,6 +40,11 @@ class Work(NamedTuple):
     lanes: int        # L lanes
     max_depth: int
     rr_depth: int
+    stratified: bool = True  # stratified film positions and first bounces (else independent)
+
+    @property
+    def strata(self) -> int:
+        return self.spp if self.stratified else 0
 
 
 def _decode(sid: jax.Array, spp: int, num_pixels: int) -> tuple[jax.Array, jax.Array, jax.Array]:
@@ -75,8 +80,8 @@ def _refill(scene, keys_of_batches, work: Work, total: int, r: _Refill) -> tuple
     take = free & (sid < total)
     sid = jnp.where(take, sid, 0)
     g, p, j = _decode(sid, work.spp, num_pixels)
-    keys = sample_key_in_batch(jnp.take(keys_of_batches, g, axis=0), p, j)
-    fresh = start_paths(scene, keys, p, take)
+    keys, shift = sample_keys_and_shift(jnp.take(keys_of_batches, g, axis=0), p, j, work.spp)
+    fresh = start_paths(scene, keys, p, take, j, (j + shift) % work.spp, work.strata)
     st = _select(take, fresh, r.st)
     nxt = jnp.minimum(r.next + jnp.sum(free.astype(jnp.int32)), total)
     return _Refill(st, jnp.where(take, g, r.batch), jnp.where(take, p, r.pixel), nxt), take
@@ -91,7 +96,7 @@ def _empty_state(lanes: int) -> PathState:
     z3 = jnp.zeros((lanes, 3), jnp.float32)
     zi = jnp.zeros((lanes,), jnp.int32)
     return PathState(z3, z3, z3, z3, zi, zi - 1, jnp.zeros((lanes,), jnp.float32),
-                     jnp.zeros((lanes,), bool), jnp.zeros((lanes, 2), jnp.uint32))
+                     jnp.zeros((lanes,), bool), jnp.zeros((lanes, 2), jnp.uint32), zi, zi)
 
 
 def _sizes(scene, work: Work) -> tuple[int, int, int]:
@@ -125,7 +130,7 @@ def primal_images_and_counts(scene, root: jax.Array, first_batch: jax.Array, wor
         r, acc, counts = carry
         r = jax.lax.cond(_should_refill(r.st, r.next, total, lanes),
                          lambda r: _refill(scene, bkeys, work, total, r)[0], lambda r: r, r)
-        st, v = bounce(scene, r.st, work.max_depth, work.rr_depth)
+        st, v = bounce(scene, r.st, work.max_depth, work.rr_depth, work.strata)
         finished = r.st.alive & ~st.alive
         acc = acc.at[r.batch * num_pixels + r.pixel].add(jnp.where(finished[:, None], st.radiance, 0.0))
         n_rays = jnp.sum(r.st.alive.astype(jnp.int32))
@@ -177,7 +182,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
     def body(carry):
         a, grad = carry
         a = jax.lax.cond(_should_refill(a.r.st, a.r.next, total, lanes), refill, lambda a: a, a)
-        st, v = bounce(scene, a.r.st, work.max_depth, work.rr_depth)
+        st, v = bounce(scene, a.r.st, work.max_depth, work.rr_depth, work.strata)
         rep = a.replay & a.r.st.alive
         base = (a.r.batch * num_mat)[:, None]
         # the radiance this vertex added: emission + throughput_in * albedo * light; the light term is
@@ -202,7 +207,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
 
         # lanes whose primal pass just ended start their replay from the camera
         ended = a.r.st.alive & ~st.alive & ~a.replay
-        restart = start_paths(scene, st.key, a.r.pixel, ended)
+        restart = start_paths(scene, st.key, a.r.pixel, ended, st.sample, st.stratum, work.strata)
         st_next = _select(ended, restart, st)
         slot = a.r.batch * num_pixels + a.r.pixel
         a = _Adjoint(

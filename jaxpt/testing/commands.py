@@ -150,7 +150,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.figure:
         try:
             plot_comparison(a.mean, b.mean, report, args.figure)
-        except OSError as exc:
+        except (OSError, ValueError) as exc:  # unwritable path, unknown image extension
             return _error("compare", f"cannot write figure {args.figure}: {exc}")
         print(f"figure -> {args.figure}")
     return 0 if report.consistent else 1
