@@ -27,19 +27,21 @@ from jaxpt.render import plan_render
 from jaxpt.sampling import seed_key
 
 
-def large_scene(subdivisions: int, width: int) -> jaxpt.Scene:
-    """A bumpy icosphere (20 * 4^subdivisions triangles) on a floor under an area light."""
+def large_scene(subdivisions: int, width: int, floor_size: float = 0.0) -> jaxpt.Scene:
+    """A bumpy icosphere (20 * 4^subdivisions triangles) under an area light; with ``floor_size`` > 0
+    also on a floor of that size ("teapot in a stadium" for a uniform grid when it is large)."""
     sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=0.6)
     v = np.asarray(sphere.vertices)
     bump = 1.0 + 0.08 * np.sin(9 * v[:, 0]) * np.sin(11 * v[:, 1]) * np.sin(7 * v[:, 2])
     v = v * bump[:, None]
-    floor = trimesh.creation.box(extents=(6.0, 0.02, 6.0))
-    light = trimesh.creation.box(extents=(1.0, 0.02, 1.0))
+    light = trimesh.creation.box(extents=(0.8, 0.02, 0.8))
     meshes = [jaxpt.MeshSpec(v, sphere.faces, "white", name="sphere"),
-              jaxpt.MeshSpec(np.asarray(floor.vertices) - [0, 0.7, 0], floor.faces, "white", name="floor"),
-              jaxpt.MeshSpec(np.asarray(light.vertices) + [0, 2.0, 0], light.faces, "white", (10.0, 10.0, 10.0),
+              jaxpt.MeshSpec(np.asarray(light.vertices) + [0, 0.9, 0], light.faces, "white", (10.0, 10.0, 10.0),
                              name="light")]
-    cam = jaxpt.CameraSpec(eye=(0, 0.5, 3.0), target=(0, 0, 0), fov=45, width=width, height=width)
+    if floor_size > 0:
+        floor = trimesh.creation.box(extents=(floor_size, 0.02, floor_size))
+        meshes.append(jaxpt.MeshSpec(np.asarray(floor.vertices) - [0, 0.7, 0], floor.faces, "white", name="floor"))
+    cam = jaxpt.CameraSpec(eye=(0, 0.3, 1.9), target=(0, 0, 0), fov=45, width=width, height=width)
     return jaxpt.build_scene(meshes, {"white": [0.7, 0.7, 0.7]}, cam, source=f"<bumpy icosphere s{subdivisions}>")
 
 
@@ -71,6 +73,7 @@ def main() -> None:
     ap.add_argument("--integrator", default="mis", choices=["mis", "nee", "path"])
     ap.add_argument("--lanes", type=int, default=8192)
     ap.add_argument("--large-subdiv", type=int, default=7, help="icosphere subdivisions (7: 328k triangles)")
+    ap.add_argument("--floor", type=float, default=0.0, help="add a floor of this size (6: teapot in a stadium)")
     ap.add_argument("--skip-large", action="store_true")
     args = ap.parse_args()
     print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({jax.device_count()} device(s))")
@@ -80,7 +83,7 @@ def main() -> None:
     rows.append(("cornell 128x128", cornell, bench(cornell, args.spp, args.lanes)))
     if not args.skip_large:
         t0 = time.perf_counter()
-        big = large_scene(args.large_subdiv, 128).with_settings(integrator=args.integrator)
+        big = large_scene(args.large_subdiv, 128, args.floor).with_settings(integrator=args.integrator)
         build = time.perf_counter() - t0
         rows.append((f"icosphere {big.num_triangles} tris (scene+grid build {build:.1f} s)", big,
                      bench(big, args.large_spp, args.lanes)))

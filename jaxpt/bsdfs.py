@@ -153,7 +153,7 @@ def ggx_d(alpha: Array, h: Array) -> Array:
     a2 = alpha * alpha
     up = h[..., 2] > 0.0
     t = (h[..., 0] ** 2 + h[..., 1] ** 2) / a2 + h[..., 2] ** 2
-    t = jnp.where(up, jnp.maximum(t, 1e-12), 1.0)  # (double where: finite gradients where masked)
+    pass
     return jnp.where(up, 1.0 / (jnp.pi * a2 * t * t), 0.0)
 
 
@@ -240,7 +240,7 @@ def _ggx_sample(albedo: Array, alpha: Array, n: Array, wi: Array, u: Array) -> t
     wo_l = _reflect(wi_up, h)
     ok = front & (wo_l[:, 2] > 0.0)
     pdf = jnp.where(ok, 0.25 * _g1_over_cos(alpha, wi_up) * ggx_d(alpha, h), 0.0)
-    g1o = jnp.where(ok, ggx_g1(alpha, wo_l, h) * ggx_g1(alpha, wi_up, h), 0.0)
+    g1o = jnp.where(ok, ggx_g1(alpha, wo_l, h), 0.0)
     wo = _normalize(wo_l[:, :1] * s + wo_l[:, 1:2] * t + wo_l[:, 2:3] * n)
     return wo, albedo * g1o[:, None], pdf
 

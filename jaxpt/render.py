@@ -154,30 +154,86 @@ def _progress(total: int, enabled: bool | None, desc: str):
     return tqdm(total=total, desc=desc, unit="spp", disable=not enabled, leave=False)
 
 
+def _devices(devices) -> list:
+    """The devices to spread scheduler calls over: ``None`` = all local devices."""
+    if devices is None:
+        return list(jax.local_devices())
+    devs = list(devices)
+    if not devs:
+        raise RenderSettingsError("devices must not be empty")
+    return devs
+
+
+def _my_calls(calls: int, distributed: bool) -> list[int]:
+    """The calls this process renders: all, or every ``process_count``-th under ``jax.distributed``."""
+    if not distributed or jax.process_count() == 1:
+        return list(range(calls))
+    return list(range(jax.process_index(), calls, jax.process_count()))
+
+
+def _gather(parts: dict[int, np.ndarray], calls: int, distributed: bool) -> np.ndarray:
+    """Stack per-call results in call order; under ``jax.distributed`` gather them from all processes."""
+    if distributed and jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        shape = next(iter(parts.values())).shape
+        local = np.zeros((calls,) + shape, np.float32)
+        mine = np.zeros((calls,), bool)
+        for c, x in parts.items():
+            local[c], mine[c] = x, True
+        everything = np.asarray(multihost_utils.process_allgather(local))
+        owner = np.asarray(multihost_utils.process_allgather(mine))
+        return np.concatenate([everything[np.argmax(owner[:, c]), c] for c in range(calls)], axis=0)
+    return np.concatenate([parts[c] for c in range(calls)], axis=0)
+
+
+def _run_calls(run, args: tuple, plan: Plan, devices, distributed: bool, progress, desc: str) -> dict:
+    """Run ``run(*args_on_device, first_batch)`` for this process's calls, round-robin over the
+    devices (asynchronous dispatch keeps them all busy); returns ``{call: host array}``."""
+    devs = _devices(devices)[: max(1, plan.calls)]
+    placed = [jax.device_put(args, d) for d in devs]
+    pending: dict[int, jax.Array] = {}
+    parts: dict[int, np.ndarray] = {}
+    with _progress(int(plan.work.spp * plan.batches), progress, desc) as bar:
+        def drain():
+            for k in list(pending):
+                parts[k] = np.asarray(pending.pop(k))
+                bar.update(plan.work.num_batches * plan.work.spp)
+
+        for i, c in enumerate(_my_calls(plan.calls, distributed)):
+            pending[c] = run(*placed[i % len(devs)], jnp.int32(c * plan.work.num_batches))
+            if len(pending) >= len(devs):
+                drain()
+        drain()
+    return parts
+
+
 def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = None,
                    max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
                    group: int | None = None, grad_mode: str = "adjoint", naive_steps: int = 64,
-                   progress: bool | None = None, sampler: str | None = None) -> jax.Array:
+                   progress: bool | None = None, sampler: str | None = None, devices=None,
+                   distributed: bool = False) -> jax.Array:
     """The independent batch images ``(B, H, W, 3)``, each the mean of ``spp / B`` samples per pixel.
 
-    Batch ``b`` uses keys folded from ``PRNGKey(seed)`` and ``b``; see :func:`render`.
+    Batch ``b`` uses keys folded from ``PRNGKey(seed)`` and ``b``; see :func:`render`. Outside of
+    JAX transformations the scheduler calls (``group`` batches each) are spread round-robin over
+    ``devices`` (default: all local devices) and, with ``distributed=True`` under
+    ``jax.distributed``, over processes; each call's work does not depend on where it runs, so
+    the result is identical (bit for bit) to a single-device render with the same seed.
     """
     if grad_mode not in GRAD_MODES:
         raise RenderSettingsError(f"grad_mode must be one of {GRAD_MODES}, got {grad_mode!r}")
     plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
                        group=group, sampler=sampler)
     root = seed_key(seed)
-    tracing = _is_tracing(scene)
-    images = []
-    with _progress(int(spp), False if tracing else progress, "render") as bar:
-        for c in range(plan.calls):
-            img = _group_images(scene, root, jnp.int32(c * plan.work.num_batches), plan.work, grad_mode,
-                                naive_steps)
-            if not tracing:
-                img.block_until_ready()
-            images.append(img)
-            bar.update(plan.work.num_batches * plan.work.spp)
-    return jnp.concatenate(images, axis=0) if len(images) > 1 else images[0]
+    if _is_tracing(scene):
+        # inside jit / grad / jvp: one device, the calls traced in sequence
+        images = [_group_images(scene, root, jnp.int32(c * plan.work.num_batches), plan.work, grad_mode,
+                                naive_steps) for c in range(plan.calls)]
+        return jnp.concatenate(images, axis=0) if len(images) > 1 else images[0]
+    run = lambda sc, rt, first: _group_images(sc, rt, first, plan.work, grad_mode, naive_steps)
+    parts = _run_calls(run, (scene, root), plan, devices, distributed, progress, "render")
+    return jnp.asarray(_gather(parts, plan.calls, distributed))
 
 
 def batch_stderr(images: jax.Array) -> jax.Array:
@@ -192,7 +248,8 @@ def batch_stderr(images: jax.Array) -> jax.Array:
 def render(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = None,
            max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
            group: int | None = None, grad_mode: str = "adjoint", naive_steps: int = 64,
-           progress: bool | None = None, return_stderr: bool = False, sampler: str | None = None):
+           progress: bool | None = None, return_stderr: bool = False, sampler: str | None = None,
+           devices=None, distributed: bool = False):
     """Render ``scene``: ``(H, W, 3)`` float32 linear radiance, row 0 = top.
 
     ``spp`` samples per pixel in ``batches`` independent batches (default: the largest divisor of spp
@@ -206,7 +263,7 @@ def render(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = 
     start = time.perf_counter()
     images = render_batches(scene, spp, seed, batches=batches, max_depth=max_depth, rr_depth=rr_depth,
                             lanes=lanes, group=group, grad_mode=grad_mode, naive_steps=naive_steps,
-                            progress=progress, sampler=sampler)
+                            progress=progress, sampler=sampler, devices=devices, distributed=distributed)
     image = jnp.mean(images, axis=0)
     if not return_stderr:
         return image
@@ -218,12 +275,13 @@ def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, s
                             batches: int | None = None, max_depth: int | None = None,
                             rr_depth: int | None = None, lanes: int | None = None,
                             group: int | None = None, progress: bool | None = None,
-                            sampler: str | None = None) -> jax.Array:
+                            sampler: str | None = None, devices=None, distributed: bool = False) -> jax.Array:
     """Per-batch path-replay gradients ``(B, M, 3)`` of ``<cotangent, image>`` w.r.t. the albedos.
 
     ``cotangent`` is ``(H, W, 3)`` (d loss / d image); the mean over the batches is the gradient of
     ``<cotangent, render(scene, spp, seed, batches=B)>``, their spread gives its standard error.
-    A ``seed`` other than the primal render's gives a decorrelated gradient estimate.
+    A ``seed`` other than the primal render's gives a decorrelated gradient estimate. ``devices``
+    and ``distributed`` spread the work as in :func:`render_batches`.
     """
     plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
                        group=group, sampler=sampler)
@@ -233,14 +291,10 @@ def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, s
         raise RenderSettingsError(f"cotangent must have shape {(h, w, 3)}, got {ct.shape}")
     flat = jnp.broadcast_to(ct.reshape(1, h * w, 3), (plan.work.num_batches, h * w, 3))
     root = seed_key(seed)
-    grads = []
-    with _progress(int(spp), progress, "gradient") as bar:
-        for c in range(plan.calls):
-            # d <ct, mean_b image_b> / d albedo = mean over batches of d <ct, image_b> / d albedo
-            g = _group_adjoint(scene, root, jnp.int32(c * plan.work.num_batches), plan.work, flat)
-            grads.append(np.asarray(g))
-            bar.update(plan.work.num_batches * plan.work.spp)
-    return jnp.asarray(np.concatenate(grads, axis=0))
+    # d <ct, mean_b image_b> / d albedo = mean over batches of d <ct, image_b> / d albedo
+    run = lambda sc, rt, ct, first: _group_adjoint(sc, rt, first, plan.work, ct)
+    parts = _run_calls(run, (scene, root, flat), plan, devices, distributed, progress, "gradient")
+    return jnp.asarray(_gather(parts, plan.calls, distributed))
 
 
 def samples_per_second(result: RenderResult, scene: Scene) -> float:
