@@ -111,7 +111,8 @@ def _sqrt0(x: Array) -> Array:
 
 
 def _normalize(v: Array) -> Array:
-    return v * jax.lax.rsqrt(jnp.maximum(_dot(v, v), _TINY))[..., None]
+    """v / |v| (0 for v = 0; the 1e-20 floor keeps the gradient of rsqrt finite in float32)."""
+    return v * jax.lax.rsqrt(jnp.maximum(_dot(v, v), 1e-20))[..., None]
 
 
 def _safe_div(a: Array, b: Array) -> Array:
@@ -153,7 +154,7 @@ def ggx_d(alpha: Array, h: Array) -> Array:
     a2 = alpha * alpha
     up = h[..., 2] > 0.0
     t = (h[..., 0] ** 2 + h[..., 1] ** 2) / a2 + h[..., 2] ** 2
-    pass
+    t = jnp.where(up, jnp.maximum(t, 1e-12), 1.0)  # (double where: finite gradients where masked)
     return jnp.where(up, 1.0 / (jnp.pi * a2 * t * t), 0.0)
 
 

@@ -41,13 +41,14 @@ from jaxpt.accel import Accel, build_accel
 from jaxpt.camera import Camera, make_camera
 from jaxpt.errors import SceneError
 
-MATERIAL_TYPES = ("lambertian",)
+MATERIAL_TYPES = ("lambertian", "mirror", "dielectric", "ggx")  # index = type id (see jaxpt.bsdfs)
 INTEGRATOR_TYPES = ("mis", "nee", "path")
 DEFAULT_INTEGRATOR = "mis"
 _TOP_KEYS = {"camera", "materials", "meshes", "integrator"}
 _CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
                 "aperture_radius", "focus_distance"}
-_MATERIAL_KEYS = {"type", "albedo"}
+_MATERIAL_KEYS = {"lambertian": {"type", "albedo"}, "mirror": {"type", "albedo"},
+                  "dielectric": {"type", "albedo", "ior"}, "ggx": {"type", "albedo", "alpha"}}
 _MESH_KEYS = {"file", "material", "emission"}
 _INTEGRATOR_KEYS = {"type", "max_depth", "rr_depth", "sampler"}
 SAMPLERS = ("stratified", "independent")
@@ -104,6 +105,8 @@ class Scene(eqx.Module):
       accel         ray-query structure (see :mod:`jaxpt.accel`)
       camera        :class:`jaxpt.camera.Camera`
       lights        :class:`Lights`, the emissive triangles for next-event estimation
+      mat_type      (M,) int32 BSDF type id (index into ``MATERIAL_TYPES``); ``mat_alpha`` (M,) GGX
+                    roughness, ``mat_ior`` (M,) dielectric IOR; static ``material_types``: ids present
     Static: ``material_names``, ``max_depth`` (-1 = unbounded), ``rr_depth``, ``integrator``,
     ``ray_epsilon`` (world units), ``source`` (file or description), ``digest`` (content hash).
     """
@@ -115,6 +118,10 @@ class Scene(eqx.Module):
     accel: Accel
     camera: Camera
     lights: Lights
+    mat_type: jax.Array
+    mat_alpha: jax.Array
+    mat_ior: jax.Array
+    material_types: tuple[int, ...] = eqx.field(static=True)
     material_names: tuple[str, ...] = eqx.field(static=True)
     max_depth: int = eqx.field(static=True, default=-1)
     rr_depth: int = eqx.field(static=True, default=5)
@@ -273,6 +280,47 @@ def _check_depth(value: Any, name: str, src: str) -> int:
     return d
 
 
+@dataclass(frozen=True)
+class Material:
+    """One material: ``type`` (a name of :data:`MATERIAL_TYPES`), linear-RGB ``albedo`` in [0, 1],
+    GGX roughness ``alpha`` (Mitsuba's alpha, used as is), ``ior`` (inside over outside) for glass."""
+
+    type: str = "lambertian"
+    albedo: tuple[float, float, float] = (0.5, 0.5, 0.5)
+    alpha: float = 0.2
+    ior: float = 1.5
+
+
+def parse_material(name: str, m: Any, src: str) -> Material:
+    """Validate a material: an albedo list (Lambertian) or an object with ``type`` and its parameters:
+    ``lambertian``/``mirror``: ``albedo``; ``dielectric``: ``ior`` (default 1.5), optional ``albedo``
+    (default 1); ``ggx``: ``albedo``, ``alpha`` (default 0.2)."""
+    where = f"materials.{name}"
+    if isinstance(m, Material):
+        m = {"type": m.type, "albedo": list(m.albedo), "alpha": m.alpha, "ior": m.ior}
+        m = {k: v for k, v in m.items() if k in _MATERIAL_KEYS[m["type"]]}
+    if isinstance(m, (list, tuple)):
+        m = {"albedo": list(m)}
+    if not isinstance(m, dict):
+        raise SceneError(f"{src}: {where}: expected an object, got {type(m).__name__}")
+    mtype = m.get("type", "lambertian")
+    if mtype not in MATERIAL_TYPES:
+        raise SceneError(f"{src}: {where}.type: unknown material type {mtype!r}; "
+                         f"supported: {', '.join(MATERIAL_TYPES)}")
+    _check_keys(m, _MATERIAL_KEYS[mtype], src, where, required=() if mtype == "dielectric" else ("albedo",))
+    albedo = _vec(m.get("albedo", [1.0, 1.0, 1.0]), 3, src, f"{where}.albedo", lo=0.0, hi=1.0)
+    alpha, ior = 0.2, 1.5
+    if mtype == "ggx":
+        alpha = _number(m.get("alpha", 0.2), src, f"{where}.alpha")
+        if not 1e-4 <= alpha <= 4.0:
+            raise SceneError(f"{src}: {where}.alpha: must be in [1e-4, 4], got {alpha}")
+    if mtype == "dielectric":
+        ior = _number(m.get("ior", 1.5), src, f"{where}.ior")
+        if not 1.0 / 4.0 <= ior <= 4.0 or ior == 1.0:
+            raise SceneError(f"{src}: {where}.ior: must be in [0.25, 4] and not 1, got {ior}")
+    return Material(mtype, tuple(albedo), float(alpha), float(ior))
+
+
 def _check_integrator(value: Any, src: str) -> str:
     if value not in INTEGRATOR_TYPES:
         raise SceneError(f"{src}: integrator.type: unknown integrator {value!r}; "
@@ -335,14 +383,7 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
     mats = data["materials"]
     if not isinstance(mats, dict) or not mats:
         raise SceneError(f"{src}: materials: expected a non-empty object of name -> material")
-    materials: dict[str, list[float]] = {}
-    for name, m in mats.items():
-        _check_keys(m, _MATERIAL_KEYS, src, f"materials.{name}", required=("albedo",))
-        mtype = m.get("type", "lambertian")
-        if mtype not in MATERIAL_TYPES:
-            raise SceneError(f"{src}: materials.{name}.type: unknown material type {mtype!r}; "
-                             f"supported: {', '.join(MATERIAL_TYPES)}")
-        materials[name] = _vec(m["albedo"], 3, src, f"materials.{name}.albedo", lo=0.0, hi=1.0)
+    materials = {name: parse_material(name, m, src) for name, m in mats.items()}
 
     meshes_in = data["meshes"]
     if not isinstance(meshes_in, list):
@@ -407,7 +448,8 @@ def build_scene(
 ) -> Scene:
     """Build a :class:`Scene` from in-memory meshes (host side; validates like :func:`load_scene`).
 
-    ``materials`` maps name -> albedo (3 numbers in [0, 1]); ``camera`` a :class:`CameraSpec`.
+    ``materials`` maps name -> albedo (3 numbers in [0, 1], Lambertian), a :class:`Material` or a
+    material object as in the JSON file; ``camera`` a :class:`CameraSpec`.
     Zero-area triangles are dropped with a warning.
     """
     src = source
@@ -416,8 +458,8 @@ def build_scene(
     names = list(materials)
     if not names:
         raise SceneError(f"{src}: no materials defined")
-    albedo = np.array([_vec(list(materials[n]), 3, src, f"materials.{n}.albedo", lo=0.0, hi=1.0)
-                       for n in names], np.float32)
+    mats = [parse_material(n, materials[n], src) for n in names]
+    albedo = np.array([m.albedo for m in mats], np.float32)
     tris_all, mat_all, em_all = [], [], []
     for i, m in enumerate(meshes):
         if m.material not in materials:
@@ -472,6 +514,10 @@ def build_scene(
         accel=accel,
         camera=cam,
         lights=build_lights(tris, em.astype(np.float64)),
+        mat_type=jnp.asarray([MATERIAL_TYPES.index(m.type) for m in mats], jnp.int32),
+        mat_alpha=jnp.asarray([m.alpha for m in mats], jnp.float32),
+        mat_ior=jnp.asarray([m.ior for m in mats], jnp.float32),
+        material_types=tuple(sorted({MATERIAL_TYPES.index(m.type) for m in mats})),
         material_names=tuple(names),
         max_depth=_check_depth(max_depth, "max_depth", src),
         rr_depth=_check_rr_depth(rr_depth, src),

@@ -463,10 +463,10 @@ def test_albedo_factorisation_and_type_selection():
     for t in ALL:
         st = _sample((t,), u=u, **lanes)
         sel = mt == t
-        for a, b in zip(st, s, strict=True):
-            np.testing.assert_array_equal(np.asarray(a)[sel], np.asarray(b)[sel])
+        for a, b in zip(st, s, strict=True):  # (differently fused graphs: float round-off differs)
+            np.testing.assert_allclose(np.asarray(a)[sel], np.asarray(b)[sel], rtol=1e-5, atol=1e-6)
         assert not np.any(np.asarray(st.weight)[~sel]) and not np.any(np.asarray(st.pdf)[~sel])
-        np.testing.assert_array_equal(np.asarray(_eval((t,), wo=s.wo, **lanes))[sel], np.asarray(e)[sel])
+        np.testing.assert_allclose(np.asarray(_eval((t,), wo=s.wo, **lanes))[sel], np.asarray(e)[sel], rtol=1e-5)
         assert not np.any(np.asarray(_eval((t,), wo=s.wo, **lanes))[~sel])
     with pytest.raises(ValueError, match="unknown material type"):
         bsdf_sample((0, 7), u=u, **lanes)

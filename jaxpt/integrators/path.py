@@ -34,7 +34,7 @@ import jax.numpy as jnp
 
 from jaxpt.accel import any_hit, closest_hit
 from jaxpt.camera import generate_rays
-from jaxpt.materials import lambertian_sample
+from jaxpt.bsdfs import DELTA, TWO_SIDED, bsdf_eval, bsdf_pdf, bsdf_sample
 from jaxpt.sampling import CAMERA_STREAM, stratified_2d, stream_uniforms
 
 UNBOUNDED_SEGMENT_CAP = 1024
@@ -51,6 +51,7 @@ class PathState(NamedTuple):
     depth: jax.Array       # (L,) int32 segments traced so far
     skip: jax.Array        # (L,) int32 triangle the ray leaves from (-1: none)
     pdf: jax.Array         # (L,) float32 solid-angle pdf the BSDF sampled the ray with (for MIS)
+    specular: jax.Array    # (L,) bool the ray was sampled from a delta lobe (mirror, glass)
     alive: jax.Array       # (L,) bool the ray is still to be traced
     key: jax.Array         # (L, 2) uint32 the sample's key
     sample: jax.Array      # (L,) int32 the sample's index j in its pixel and batch (film stratum)
@@ -66,6 +67,7 @@ class Vertex(NamedTuple):
     light: jax.Array       # (L, 3) next-event estimate divided by the albedo (0 if none)
     material: jax.Array    # (L,) int32 material of the vertex
     albedo: jax.Array      # (L, 3) that material's albedo
+    factor: jax.Array      # (L, 3) BSDF sample weight per unit albedo (weight = albedo * factor)
     scattered: jax.Array   # (L,) bool the path continues from this vertex
     inv_q: jax.Array       # (L,) 1/q of the roulette at this vertex (1 without roulette)
     throughput_in: jax.Array  # (L, 3) throughput arriving at the vertex
@@ -95,7 +97,8 @@ def start_paths(scene, keys: jax.Array, pixel: jax.Array, alive: jax.Array, samp
         origin=origin, direction=direction,
         throughput=jnp.ones((n, 3), jnp.float32), radiance=jnp.zeros((n, 3), jnp.float32),
         depth=jnp.zeros((n,), jnp.int32), skip=jnp.full((n,), -1, jnp.int32),
-        pdf=jnp.zeros((n,), jnp.float32), alive=alive, key=keys, sample=sample, stratum=stratum,
+        pdf=jnp.zeros((n,), jnp.float32), specular=jnp.zeros((n,), bool), alive=alive, key=keys,
+        sample=sample, stratum=stratum,
     )
 
 
@@ -140,57 +143,70 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
     bounce direction is stratified (see :func:`start_paths`)."""
     limit = segment_limit(max_depth)
     integrator = scene.integrator
+    types = scene.material_types
     hit = closest_hit(scene.accel, st.origin, st.direction,
                       jnp.full(st.depth.shape, jnp.inf, jnp.float32), st.skip)
     tri = jnp.maximum(hit.tri, 0)
     n = scene.normals[tri]
     cos_in = -_dot(st.direction, n)
     depth = st.depth + st.alive.astype(jnp.int32)
-    front = st.alive & (hit.tri >= 0) & (cos_in > 0.0) & (depth <= limit)  # max_depth 0: black
-    camera_ray = st.depth == 0
+    material = scene.tri_material[tri]
+    mtype = scene.mat_type[material]
+    two_sided = jnp.asarray(TWO_SIDED)[mtype]
+    delta = jnp.asarray(DELTA)[mtype]
+    # a hit that can scatter: front faces, and back faces of two-sided (glass) surfaces
+    valid = st.alive & (hit.tri >= 0) & ((cos_in > 0.0) | two_sided) & (depth <= limit)  # max_depth 0: black
+    front = valid & (cos_in > 0.0)
+    unweighted = (st.depth == 0) | st.specular  # light sampling cannot produce these rays
 
-    # emission found by BSDF sampling (always for camera rays)
+    # emission found by BSDF sampling (front sides only)
     if integrator == "path":
         w_bsdf = jnp.ones_like(cos_in)
     elif integrator == "nee":
-        w_bsdf = camera_ray.astype(jnp.float32)
+        w_bsdf = unweighted.astype(jnp.float32)
     else:
         p_light = light_pdf(scene, tri, hit.t, cos_in)
-        w_bsdf = jnp.where(camera_ray, 1.0, _power_heuristic(st.pdf, p_light))
+        w_bsdf = jnp.where(unweighted, 1.0, _power_heuristic(st.pdf, p_light))
     emission = jnp.where(front[:, None], scene.emission[tri] * w_bsdf[:, None], 0.0)
     emitted = st.throughput * emission
 
-    material = scene.tri_material[tri]
     albedo = scene.albedo[material]
-    u = stream_uniforms(st.key, depth, 6)
+    alpha = scene.mat_alpha[material]
+    ior = scene.mat_ior[material]
+    unit = jnp.ones_like(albedo)
+    u = stream_uniforms(st.key, depth, 7)
     position = st.origin + hit.t[:, None] * st.direction
-    origin = position + scene.ray_epsilon * n
-    can_continue = front & (depth < limit)
+    wi = -st.direction
+    can_continue = valid & (depth < limit)
 
-    # next-event estimation: one light sample, shadow ray, MIS with the BSDF pdf
+    # next-event estimation at non-delta (one-sided, so front-facing) vertices: one light sample,
+    # a shadow ray, MIS with the BSDF pdf. ``light`` is the estimate per unit albedo.
     if integrator == "path":
         light = jnp.zeros_like(emission)
         shadow_ray = jnp.zeros_like(can_continue)
     else:
-        wl, dist, pdf_l, le, _ = sample_light(scene, origin, u[:, 3:6])
-        cos_x = _dot(n, wl)
-        ok = can_continue & (pdf_l > 0.0) & (cos_x > 0.0)
-        blocked = any_hit(scene.accel, origin, wl, dist - 4.0 * scene.ray_epsilon,
+        origin_front = position + scene.ray_epsilon * n
+        wl, dist, pdf_l, le, _ = sample_light(scene, origin_front, u[:, 3:6])
+        ok = can_continue & ~delta & (cos_in > 0.0) & (pdf_l > 0.0) & (_dot(n, wl) > 0.0)
+        blocked = any_hit(scene.accel, origin_front, wl, dist - 4.0 * scene.ray_epsilon,
                           jnp.where(ok, hit.tri, -1))
         shadow_ray = ok
         ok = ok & ~blocked
-        pdf_b = cos_x / jnp.pi
-        w_light = 1.0 if integrator == "nee" else _power_heuristic(pdf_l, pdf_b)
-        scale = jnp.where(ok, pdf_b * w_light / jnp.where(ok, pdf_l, 1.0), 0.0)  # (cos/pi) w / pdf
-        light = le * scale[:, None]
+        f_unit = bsdf_eval(types, mtype, unit, alpha, ior, n, wi, wl)
+        if integrator == "nee":
+            w_light = 1.0
+        else:
+            w_light = _power_heuristic(pdf_l, bsdf_pdf(types, mtype, unit, alpha, ior, n, wi, wl))
+        scale = jnp.where(ok, w_light / jnp.where(ok, pdf_l, 1.0), 0.0)
+        light = le * f_unit * scale[:, None]
     radiance = st.radiance + emitted + st.throughput * albedo * light
 
-    wi = -st.direction
     u_dir = u[:, :2]
     if strata > 1:
         u_dir = jnp.where((depth == 1)[:, None], stratified_2d(st.stratum, strata, u_dir), u_dir)
-    wo, weight, pdf = lambertian_sample(albedo, n, wi, u_dir)
-    throughput = st.throughput * weight
+    bs = bsdf_sample(types, mtype, unit, alpha, ior, n, wi, jnp.concatenate([u_dir, u[:, 6:7]], axis=1))
+    factor = bs.weight  # the sample weight per unit albedo
+    throughput = st.throughput * albedo * factor
     roulette = depth >= rr_depth
     q = jnp.minimum(jnp.max(jax.lax.stop_gradient(throughput), axis=-1), RR_MAX_PROBABILITY)
     survive = jnp.where(roulette, u[:, 2] < q, True)
@@ -198,13 +214,16 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
     throughput = throughput * inv_q[:, None]
     nonzero = jnp.max(jax.lax.stop_gradient(throughput), axis=-1) > 0.0
     scattered = can_continue & survive & nonzero
+    side = jnp.where(_dot(bs.wo, n) >= 0.0, 1.0, -1.0)
+    origin = position + (scene.ray_epsilon * side)[:, None] * n
 
     new = PathState(
         origin=jnp.where(scattered[:, None], origin, st.origin),
-        direction=jnp.where(scattered[:, None], wo, st.direction),
+        direction=jnp.where(scattered[:, None], bs.wo, st.direction),
         throughput=jnp.where(scattered[:, None], throughput, st.throughput),
         radiance=radiance, depth=depth, skip=jnp.where(scattered, hit.tri, st.skip),
-        pdf=jnp.where(scattered, pdf, st.pdf), alive=scattered, key=st.key, sample=st.sample,
-        stratum=st.stratum,
+        pdf=jnp.where(scattered, bs.pdf, st.pdf), specular=jnp.where(scattered, bs.is_delta, st.specular),
+        alive=scattered, key=st.key, sample=st.sample, stratum=st.stratum,
     )
-    return new, Vertex(emission, emitted, light, material, albedo, scattered, inv_q, st.throughput, shadow_ray)
+    return new, Vertex(emission, emitted, light, material, albedo, factor, scattered, inv_q, st.throughput,
+                       shadow_ray)

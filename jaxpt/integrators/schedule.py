@@ -95,8 +95,9 @@ def _should_refill(st: PathState, nxt: jax.Array, total: int, lanes: int) -> jax
 def _empty_state(lanes: int) -> PathState:
     z3 = jnp.zeros((lanes, 3), jnp.float32)
     zi = jnp.zeros((lanes,), jnp.int32)
-    return PathState(z3, z3, z3, z3, zi, zi - 1, jnp.zeros((lanes,), jnp.float32),
-                     jnp.zeros((lanes,), bool), jnp.zeros((lanes, 2), jnp.uint32), zi, zi)
+    zb = jnp.zeros((lanes,), bool)
+    return PathState(z3, z3, z3, z3, zi, zi - 1, jnp.zeros((lanes,), jnp.float32), zb, zb,
+                     jnp.zeros((lanes, 2), jnp.uint32), zi, zi)
 
 
 def _sizes(scene, work: Work) -> tuple[int, int, int]:
@@ -200,9 +201,9 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         grad = grad.at[idx_main.reshape(-1)].add(g_main.reshape(-1))
         grad = grad.at[idx_alt.reshape(-1)].add(g_alt.reshape(-1))
         scat = (rep & v.scattered)[:, None]
-        alt_tp = jnp.where(alt_on & scat, a.alt_tp * v.albedo * v.inv_q[:, None], a.alt_tp)
+        alt_tp = jnp.where(alt_on & scat, a.alt_tp * v.albedo * v.factor * v.inv_q[:, None], a.alt_tp)
         start = scat & (a.alt_mat < 0) & (v.albedo == 0.0) & (v.throughput_in != 0.0)
-        alt_tp = jnp.where(start, v.throughput_in * v.inv_q[:, None], alt_tp)
+        alt_tp = jnp.where(start, v.throughput_in * v.factor * v.inv_q[:, None], alt_tp)
         alt_mat = jnp.where(start, v.material[:, None], a.alt_mat)
 
         # lanes whose primal pass just ended start their replay from the camera
