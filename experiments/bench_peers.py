@@ -78,7 +78,7 @@ def load_embree():
     try:
         from embreex import rtcore_scene
         from embreex.mesh_construction import TriangleMesh
-    except Exception as e:  # ImportError, or a broken binary wheel
+    except (ImportError, OSError) as e:  # not installed, or a broken binary wheel
         return None, f"embreex not importable ({type(e).__name__}: {e}); pip install embreex"
     return (rtcore_scene, TriangleMesh), None
 
@@ -121,7 +121,7 @@ def load_mitsuba(threads: int | None):
         mi.set_variant("llvm_ad_rgb")
         if threads:
             dr.set_thread_count(threads)
-    except Exception as e:  # ImportError, or no LLVM found for the llvm variant
+    except (ImportError, OSError, RuntimeError, AttributeError) as e:  # e.g. no usable LLVM found
         return None, f"mitsuba (llvm_ad_rgb) not usable ({type(e).__name__}: {e}); pip install mitsuba"
     return (mi, dr), None
 
@@ -242,19 +242,19 @@ def bench_hits(args, embree) -> list[dict]:
             tm = jnp.full((r,), jnp.inf, jnp.float32)
             sk = jnp.full((r,), -1, jnp.int32)
 
-            def run_j():
+            def run_j(acc=acc, oj=oj, dj=dj, tm=tm, sk=sk):
                 return jax.block_until_ready(closest_hit(acc, oj, dj, tm, sk))
 
             with Clock() as cw:
                 run_j()
             tj, cj, hj = best_of(run_j, args.repeat)
-            row = dict(scene=name, n=len(tris), rays=rays, r=r, kind=acc.kind,
-                       j_build=cb.wall, j_warm=cw.wall - tj if i == 0 else None, j_rps=r / tj, j_cores=cj,
-                       hit=float(np.mean(np.asarray(hj.tri) >= 0)))
+            row = {"scene": name, "n": len(tris), "rays": rays, "r": r, "kind": acc.kind, "j_build": cb.wall,
+                   "j_warm": cw.wall - tj if i == 0 else None, "j_rps": r / tj, "j_cores": cj,
+                   "hit": float(np.mean(np.asarray(hj.tri) >= 0))}
             if esc is not None:
                 with Clock() as ew:  # first query commits the scene (BVH build)
                     esc.run(o, d, output=1)
-                te, ce, he = best_of(lambda: esc.run(o, d, output=1), args.repeat)
+                te, ce, he = best_of(lambda esc=esc, o=o, d=d: esc.run(o, d, output=1), args.repeat)
                 t_j, id_j = np.asarray(hj.t), np.asarray(hj.tri)
                 id_e = np.asarray(he["primID"])
                 t_e = np.asarray(he["tfar"])
@@ -340,9 +340,10 @@ def bench_render(args, mitsuba) -> list[dict]:
     res, spp, samples = args.res, args.spp, args.spp * args.res * args.res
     rows = []
     if mitsuba is not None:
-        mi, dr = mitsuba
+        mi = mitsuba[0]
         with Clock() as cl:
             scene = mi.load_dict(mitsuba_cornell(mi, res, spp))
+        print(f"  mitsuba load_dict (OBJ files, dict scene): {cl.wall:.2f} s", flush=True)
         images = []
 
         def run_m(seed):
@@ -354,8 +355,8 @@ def bench_render(args, mitsuba) -> list[dict]:
             run_m(0)
         seeds = iter(range(1, args.repeat + 1))
         tb, cores, _ = best_of(lambda: run_m(next(seeds)), args.repeat)
-        rows.append(dict(name="mitsuba llvm_ad_rgb", est="path (=MIS)", load=cl.wall, warm=cw.wall, best=tb,
-                         cores=cores, sps=samples / tb, stats=image_stats(images)))
+        rows.append({"name": "mitsuba llvm_ad_rgb", "est": "path (=MIS)", "load": cl.wall, "warm": cw.wall,
+                     "best": tb, "cores": cores, "sps": samples / tb, "stats": image_stats(images)})
         print("  " + format_render_row(rows[-1], None), flush=True)
     base = jaxpt.load_scene(os.path.join(CORNELL, "scene.json")).with_settings(width=res, height=res)
     for integ in ("mis", "path"):
@@ -370,9 +371,9 @@ def bench_render(args, mitsuba) -> list[dict]:
         with Clock() as cw:
             run_j(0)
         seeds = iter(range(1, args.repeat + 1))
-        tb, cores, _ = best_of(lambda: run_j(next(seeds)), args.repeat)
-        rows.append(dict(name="jaxpt", est=f"{integ} ({scene.sampler})", load=None, warm=cw.wall, best=tb,
-                         cores=cores, sps=samples / tb, stats=image_stats(images)))
+        tb, cores, _ = best_of(lambda run_j=run_j, seeds=seeds: run_j(next(seeds)), args.repeat)
+        rows.append({"name": "jaxpt", "est": f"{integ} ({scene.sampler})", "load": None, "warm": cw.wall,
+                     "best": tb, "cores": cores, "sps": samples / tb, "stats": image_stats(images)})
         print("  " + format_render_row(rows[-1], rows[0] if mitsuba is not None else None), flush=True)
     return rows
 
@@ -447,7 +448,7 @@ def main() -> None:
         m = rows[0] if mitsuba is not None else None
         for x in rows:
             print(format_render_row(x, m))
-        print(f"reference (65,536 spp Mitsuba, data/cornell/README.md): "
+        print("reference (65,536 spp Mitsuba, data/cornell/README.md): "
               + "  ".join(f"{m:.5f}+-{s:.5f}" for m, s in zip(REFERENCE_MEAN, REFERENCE_MEAN_SE, strict=True)))
     print(f"peak RSS {__import__('resource').getrusage(__import__('resource').RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 

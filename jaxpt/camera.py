@@ -9,6 +9,10 @@ Conventions (the same as ``data/cornell/README.md``):
   ``tan_x = tan(fov/2)``, ``tan_y = tan_x H/W`` for ``fov_axis="x"`` (and symmetrically for "y");
 * box pixel filter: samples are uniform over the pixel square and carry weight 1.
 
+Motion blur: with ``shutter_motion`` (a world-space translation over the shutter interval) each
+path gets its own time, uniform in the interval, and the camera (eye, lens, film) is translated by
+that fraction of the motion.
+
 A thin lens (``aperture_radius > 0``) samples the ray origin uniformly on a disk of that radius
 (world units) around the eye, in the plane spanned by ``right`` and ``up``, and aims at the point the
 pinhole ray hits on the plane at ``focus_distance`` along ``forward``.
@@ -37,6 +41,7 @@ class Camera(eqx.Module):
     focus_distance: float = eqx.field(static=True)
     width: int = eqx.field(static=True)
     height: int = eqx.field(static=True)
+    shutter_motion: tuple[float, float, float] = eqx.field(static=True, default=(0.0, 0.0, 0.0))
 
     @property
     def num_pixels(self) -> int:
@@ -51,17 +56,19 @@ class Camera(eqx.Module):
             tan_y = self.tan_y
             tan_x = tan_y * width / height
         return Camera(self.eye, self.forward, self.right, self.up, float(tan_x), float(tan_y),
-                      self.aperture_radius, self.focus_distance, int(width), int(height))
+                      self.aperture_radius, self.focus_distance, int(width), int(height), self.shutter_motion)
 
 
 def make_camera(
     eye, target, up, fov: float, width: int, height: int, *, fov_axis: str = "x",
     aperture_radius: float = 0.0, focus_distance: float | None = None, where: str = "camera",
+    shutter_motion=(0.0, 0.0, 0.0),
 ) -> Camera:
     """Build a :class:`Camera` (host side) from look-at parameters; raises :class:`SceneError`.
 
     ``fov`` in degrees (full angle along ``fov_axis``), ``width``/``height`` in pixels.
-    ``focus_distance`` defaults to ``|target - eye|``.
+    ``focus_distance`` defaults to ``|target - eye|``. ``shutter_motion``: world-space translation of
+    the whole camera over the shutter interval (motion blur; 0 = none).
     """
     eye = np.asarray(eye, np.float64)
     target = np.asarray(target, np.float64)
@@ -94,15 +101,19 @@ def make_camera(
     focus = dist if focus_distance is None else float(focus_distance)
     if not (focus > 0 and np.isfinite(focus)):
         raise SceneError(f"{where}.focus_distance: must be finite and > 0, got {focus_distance}")
+    motion = tuple(float(x) for x in np.asarray(shutter_motion, np.float64).reshape(3))
+    if not all(np.isfinite(motion)):
+        raise SceneError(f"{where}.shutter_motion: must be finite, got {list(motion)}")
     f32 = lambda a: jnp.asarray(a, jnp.float32)
     return Camera(f32(eye), f32(forward), f32(right), f32(true_up), float(tan_x), float(tan_y),
-                  float(aperture_radius), focus, int(width), int(height))
+                  float(aperture_radius), focus, int(width), int(height), motion)
 
 
 def generate_rays(camera: Camera, pixel: jax.Array, xi: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Primary rays for flat pixel indices ``pixel`` (R,) int32 (``row * W + col``).
 
-    ``xi`` (R, 4) uniform numbers in [0, 1): two for the position inside the pixel, two for the lens.
+    ``xi`` (R, 5) uniform numbers in [0, 1): two for the position inside the pixel, two for the lens,
+    one for the time in the shutter interval (camera motion blur).
     Returns origins and unit directions, each (R, 3) float32.
     """
     w, h = camera.width, camera.height
@@ -123,5 +134,7 @@ def generate_rays(camera: Camera, pixel: jax.Array, xi: jax.Array) -> tuple[jax.
         lens = (r * jnp.cos(phi))[:, None] * camera.right + (r * jnp.sin(phi))[:, None] * camera.up
         origin = origin + lens
         d = focus_point - origin
+    if any(m != 0.0 for m in camera.shutter_motion):
+        origin = origin + xi[:, 4:5] * jnp.asarray(camera.shutter_motion, jnp.float32)
     d = d / jnp.linalg.norm(d, axis=-1, keepdims=True)
     return origin, d

@@ -46,7 +46,7 @@ INTEGRATOR_TYPES = ("mis", "nee", "path")
 DEFAULT_INTEGRATOR = "mis"
 _TOP_KEYS = {"camera", "materials", "meshes", "integrator"}
 _CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
-                "aperture_radius", "focus_distance"}
+                "aperture_radius", "focus_distance", "shutter_motion"}
 _MATERIAL_KEYS = {"lambertian": {"type", "albedo"}, "mirror": {"type", "albedo"},
                   "dielectric": {"type", "albedo", "ior"}, "ggx": {"type", "albedo", "alpha"}}
 _MESH_KEYS = {"file", "material", "emission"}
@@ -211,6 +211,7 @@ class CameraSpec:
     fov_axis: str = "x"
     aperture_radius: float = 0.0
     focus_distance: float | None = None
+    shutter_motion: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass
@@ -378,6 +379,7 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
         aperture_radius=_number(cam.get("aperture_radius", 0.0), src, "camera.aperture_radius"),
         focus_distance=(None if cam.get("focus_distance") is None
                         else _number(cam["focus_distance"], src, "camera.focus_distance")),
+        shutter_motion=tuple(_vec(cam.get("shutter_motion", [0.0, 0.0, 0.0]), 3, src, "camera.shutter_motion")),
     )
 
     mats = data["materials"]
@@ -500,6 +502,7 @@ def build_scene(
     else:
         cam = make_camera(camera.eye, camera.target, camera.up, camera.fov, camera.width, camera.height,
                           fov_axis=camera.fov_axis, aperture_radius=camera.aperture_radius,
+                          shutter_motion=camera.shutter_motion,
                           focus_distance=camera.focus_distance, where=f"{src}: camera")
     accel = build_accel(tris.astype(np.float32), kind=accel_kind)
     scale = max(extent, float(np.abs(tris).max()))

@@ -246,3 +246,53 @@ def build_grid(
     cell_start = np.zeros(ncell + 1, dtype=np.int64)
     np.cumsum(np.bincount(cells, minlength=ncell), out=cell_start[1:])
     return GridData(lo, hi, res, cell_start.astype(np.int32), cell_tris)
+
+
+#: Columns of the per-entry triangle table (`entry_table`): v0, e1, e2 (9 float32) and the
+#: triangle id bit-cast to float32.
+ENTRY_COLS = 10
+
+
+def skip_distance(counts: np.ndarray, res: tuple[int, int, int]) -> np.ndarray:
+    """(C,) int32 chessboard (L-inf) distance, in cells, from each cell to the nearest
+    non-empty cell (0 for non-empty cells): the cube of ``d - 1`` cells around an empty cell
+    ``c`` with distance ``d`` holds no triangle, so a ray in ``c`` may jump to the cube's exit.
+    Cells of a grid without any triangle get ``max(res) + 1`` (a jump leaves the grid)."""
+    from scipy import ndimage  # host only
+
+    nx, ny, nz = res
+    empty = (np.asarray(counts) == 0).reshape(nz, ny, nx)
+    if empty.all():
+        return np.full(nx * ny * nz, max(res) + 1, np.int32)
+    if not empty.any():
+        return np.zeros(nx * ny * nz, np.int32)
+    d = ndimage.distance_transform_cdt(empty, metric="chessboard")
+    return np.asarray(d, np.int32).reshape(-1)
+
+
+def cell_table(cell_start: np.ndarray, res: tuple[int, int, int]) -> np.ndarray:
+    """(C, 2) int32 per-cell record for the device traversal: ``(start, count)`` for cells
+    holding ``count >= 1`` entries (``cell_tris[start:start + count]``), ``(start, -d)`` for
+    empty cells with skip distance ``d >= 1`` (see `skip_distance`). One row gather per
+    traversal step instead of two ``cell_start`` gathers plus one for the distance."""
+    cs = np.asarray(cell_start, np.int64)
+    counts = np.diff(cs)
+    d = skip_distance(counts, res)
+    info = np.empty((len(counts), 2), np.int32)
+    info[:, 0] = cs[:-1]
+    info[:, 1] = np.where(counts > 0, counts, -d)
+    return info
+
+
+def entry_table(cell_tris: np.ndarray, packed: np.ndarray, pad_rows: int = 1) -> np.ndarray:
+    """(K + pad_rows, ENTRY_COLS) float32: row ``k`` holds triangle ``cell_tris[k]`` (its
+    ``packed`` (N, 9) v0/e1/e2 row and the id bit-cast to float32), so a traversal step reads
+    one contiguous row instead of an id then 9 scattered columns (measured 2.2x cheaper per
+    test on XLA:CPU, 327k triangles). Padding rows are zero (never hit) with id -1."""
+    ids = np.asarray(cell_tris, np.int32)
+    out = np.zeros((len(ids) + pad_rows, ENTRY_COLS), np.float32)
+    out[:len(ids), :9] = np.asarray(packed, np.float32)[ids]
+    col = np.full(len(out), -1, np.int32)
+    col[:len(ids)] = ids
+    out[:, 9] = col.view(np.float32)
+    return out

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from .grid_build import DEFAULT_DENSITY, build_grid, degenerate_mask
+from .grid_build import DEFAULT_DENSITY, build_grid, cell_table, degenerate_mask, entry_table
 
 #: ``kind="auto"`` uses brute force for at most this many triangles, the grid above.
 #: Measured on XLA:CPU (``experiments/bench_accel.py --sweep``, incoherent closest-hit rays,
@@ -28,6 +28,10 @@ class Accel(eqx.Module):
     Grid fields are ``None`` for ``kind == "bruteforce"``; otherwise the grid box
     ``[grid_lo, grid_hi]`` (3,) has ``res`` cells, flat cell index ``x + nx*(y + ny*z)``, and
     CSR ``cell_start`` (C+1,) int32 / ``cell_tris`` (K,) int32 (K >= 1; padded when empty).
+    The traversal reads two derived tables instead: ``cell_info`` (C, 2) int32 (see
+    `grid_build.cell_table`: start and count, or minus the empty-space skip distance) and
+    ``entry_tris`` (K+1, 10) float32 (see `grid_build.entry_table`: the triangle of every
+    entry, in cell order, with its id bit-cast into the last column).
     """
 
     tris: Array
@@ -37,6 +41,8 @@ class Accel(eqx.Module):
     inv_cell_size: Array | None
     cell_start: Array | None
     cell_tris: Array | None
+    cell_info: Array | None
+    entry_tris: Array | None
     kind: str = eqx.field(static=True)
     num_triangles: int = eqx.field(static=True)
     scene_scale: float = eqx.field(static=True)  # bbox diagonal of the triangles, world units
@@ -92,7 +98,8 @@ def build_accel(
     scale = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
 
     fields: dict = {"grid_lo": None, "grid_hi": None, "cell_size": None, "inv_cell_size": None,
-                    "cell_start": None, "cell_tris": None, "res": (1, 1, 1), "num_entries": 0}
+                    "cell_start": None, "cell_tris": None, "cell_info": None, "entry_tris": None,
+                    "res": (1, 1, 1), "num_entries": 0}
     if kind == "grid":
         g = build_grid(t32, resolution=resolution, density=density, valid=~degen)
         cs = g.cell_size
@@ -104,6 +111,8 @@ def build_accel(
             "inv_cell_size": jnp.asarray(1.0 / cs, jnp.float32),
             "cell_start": jnp.asarray(g.cell_start, jnp.int32),
             "cell_tris": jnp.asarray(ct, jnp.int32),
+            "cell_info": jnp.asarray(cell_table(g.cell_start, g.res), jnp.int32),
+            "entry_tris": jnp.asarray(entry_table(g.cell_tris, packed), jnp.float32),
             "res": g.res,
             "num_entries": len(g.cell_tris),
         }

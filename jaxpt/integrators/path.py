@@ -86,7 +86,7 @@ def start_paths(scene, keys: jax.Array, pixel: jax.Array, alive: jax.Array, samp
     With ``strata = n > 1`` the film position is jittered inside stratum ``sample`` of ``n`` and the
     first bounce direction later inside stratum ``stratum`` (see :mod:`jaxpt.sampling`).
     """
-    xi = stream_uniforms(keys, CAMERA_STREAM, 4)
+    xi = stream_uniforms(keys, CAMERA_STREAM, 5)
     n = pixel.shape[0]
     sample = jnp.zeros((n,), jnp.int32) if sample is None else sample
     stratum = jnp.zeros((n,), jnp.int32) if stratum is None else stratum

@@ -1,4 +1,5 @@
-"""Thin-lens depth of field against the geometric prediction of the circle of confusion.
+"""Distributed ray tracing effects of the camera against geometric predictions: thin-lens depth of
+field (circle of confusion) and camera motion blur.
 
 An emitting half-plane (x > 0) at depth z, nothing else, max_depth 1: a pixel's value is Le times
 the probability that its camera ray hits the half-plane, which for a thin lens of radius A focused at
@@ -66,3 +67,27 @@ def test_defocused_edge_blurs_by_the_circle_of_confusion(z):
 def test_pinhole_is_the_zero_aperture_limit():
     a = np.asarray(jaxpt.render(_scene(2.0, 0.0, 3.0), spp=16, seed=0, progress=False))
     np.testing.assert_allclose(a[0, :, 0], _predicted_row(0.0), atol=1e-6)
+
+
+def test_camera_motion_blurs_an_edge_into_a_ramp():
+    # the camera translates by D along +x during the shutter: the edge at depth z sweeps
+    # s = D W / (2 z tan_x) pixels to the left, so a pixel sees the emitter for the fraction
+    # 1 - clip((W/2 - x) / s, 0, 1) of the shutter, box-filtered over the pixel
+    z, shift = 3.0, 0.12
+    v = np.array([[0.0, -50, -z], [50, -50, -z], [50, 50, -z], [0.0, 50, -z]])
+    mesh = jaxpt.MeshSpec(v, np.array([[0, 1, 2], [0, 2, 3]]), "black", (LE, LE, LE))
+    cam = jaxpt.CameraSpec(eye=(0.0, 0.0, 0.0), target=(0.0, 0.0, -1.0), fov=FOV, width=W, height=H,
+                           shutter_motion=(shift, 0.0, 0.0))
+    scene = jaxpt.build_scene([mesh], {"black": [0.0, 0.0, 0.0]}, cam, max_depth=1, integrator="path")
+    res = jaxpt.render(scene, spp=2048, seed=2, batches=16, return_stderr=True, progress=False)
+    row = np.asarray(res.image)[:, :, 0].mean(axis=0)
+    se = np.sqrt((np.asarray(res.stderr)[:, :, 0] ** 2).sum(axis=0)) / H
+    s = shift * W / (2 * z * np.tan(np.radians(FOV) / 2))
+
+    def predicted(s):
+        x = np.linspace(0, W, W * 4000, endpoint=False) + 1 / 8000
+        return LE * (1 - np.clip((W / 2 - x) / s, 0, 1)).reshape(W, -1).mean(axis=1)
+
+    test = mean_test_from_stats(row, se, predicted(s), alpha=1e-3, dof=15)
+    assert test.consistent, f"s = {s:.3f} px\n{test}"
+    assert s > 2 and not mean_test_from_stats(row, se, predicted(1.2 * s), alpha=1e-3, dof=15).consistent
