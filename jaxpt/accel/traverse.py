@@ -42,9 +42,11 @@ RAY_CHUNK = 4096
 #: Grid: traversal steps between refills of finished lanes: 4: 0.56 / 1.66, 8: 0.56 / 1.42,
 #: 16: 0.64 / 1.40 (alike).
 STREAM_STEPS = 8
-#: Grid schedule: "stream" (persistent lanes with refill) or "chunked" (lax.map over chunks of
-#: RAY_CHUNK rays, 0.10 / 0.60).
-GRID_SCHEDULE = "stream"
+#: Grid tail: once the queue is empty, the running lanes are compacted into a loop this many
+#: times narrower whenever fewer than 1/TAIL_SHRINK of them are active ...
+TAIL_SHRINK = 4
+#: ... down to this many lanes.
+TAIL_MIN_LANES = 64
 #: Grid: triangles tested per traversal step and lane (2: 0.24 / 1.31; 3 and 4 slower still).
 TRIS_PER_STEP = 1
 
@@ -152,13 +154,16 @@ class _Ray(NamedTuple):
 
 
 class _Walk(NamedTuple):
-    """Per-lane traversal state, each (W,): cell, t of the next cell boundary per axis,
-    triangle cursor [k, kend) into cell_tris, done flag, best hit so far and the pending
-    candidate tested by the previous step (folded into best at the start of the next one)."""
+    """Per-lane traversal state, each (W,): cell, radius ``rad`` of the current region (the
+    cube of ``rad - 1`` cells around the cell: empty when ``rad > 1``), t at which the ray
+    leaves the region per axis, entry cursor [k, kend) into the cell's entries, done flag,
+    best hit so far and the pending candidates tested by the previous step (folded into best
+    at the start of the next one)."""
 
     ix: Array
     iy: Array
     iz: Array
+    rad: Array
     tmx: Array
     tmy: Array
     tmz: Array
@@ -182,16 +187,26 @@ def _make_rays(o: Array, d: Array, tmax: Array, skip: Array) -> _Ray:
                 iv[..., 0], iv[..., 1], iv[..., 2], jnp.where(bad, -1.0, tmax), skip)
 
 
-def _bound(acc: Accel, a: int, i: Array, o: Array, iv: Array) -> Array:
-    """t at which the ray leaves cell index i along axis a (inf on axes that never move)."""
-    edge = acc.grid_lo[a] + (i + (iv > 0).astype(jnp.int32)).astype(jnp.float32) * acc.cell_size[a]
+def _bound(acc: Accel, a: int, i: Array, rad: Array, o: Array, iv: Array) -> Array:
+    """t at which the ray leaves, along axis a, the region of radius ``rad`` around cell index
+    i (the cube of ``rad - 1`` cells; rad == 1: the cell itself); inf on axes that never move."""
+    far = jnp.where(iv > 0, i + rad, i - rad + 1)
+    edge = acc.grid_lo[a] + far.astype(jnp.float32) * acc.cell_size[a]
     return jnp.where(iv == 0.0, _INF, (edge - o) * iv)
 
 
-def _cell_range(acc: Accel, ix: Array, iy: Array, iz: Array) -> tuple[Array, Array]:
+def _cell_info(acc: Accel, ix: Array, iy: Array, iz: Array) -> tuple[Array, Array, Array]:
+    """(k, kend, rad) of a cell from one row of ``cell_info``."""
     nx, ny, nz = acc.res
     c = jnp.clip(ix + nx * (iy + ny * iz), 0, nx * ny * nz - 1)
-    return (jnp.take(acc.cell_start, c, mode="clip"), jnp.take(acc.cell_start, c + 1, mode="clip"))
+    row = jnp.take(acc.cell_info, c, axis=0, mode="clip")
+    start, cnt = row[..., 0], row[..., 1]
+    return start, start + jnp.maximum(cnt, 0), jnp.where(cnt < 0, -cnt, 1)
+
+
+def _bounds(acc: Accel, r: _Ray, ix, iy, iz, rad):
+    return (_bound(acc, 0, ix, rad, r.ox, r.ivx), _bound(acc, 1, iy, rad, r.oy, r.ivy),
+            _bound(acc, 2, iz, rad, r.oz, r.ivz))
 
 
 def _setup(acc: Accel, r: _Ray) -> _Walk:
@@ -216,11 +231,9 @@ def _setup(acc: Accel, r: _Ray) -> _Walk:
         c = jnp.where(ok & jnp.isfinite(c), c, 0.0)
         cells.append(jnp.clip(c, 0, acc.res[a] - 1).astype(jnp.int32))
     ix, iy, iz = cells
-    k, kend = _cell_range(acc, ix, iy, iz)
+    k, kend, rad = _cell_info(acc, ix, iy, iz)
     return _Walk(
-        ix, iy, iz,
-        _bound(acc, 0, ix, r.ox, r.ivx), _bound(acc, 1, iy, r.oy, r.ivy),
-        _bound(acc, 2, iz, r.oz, r.ivz),
+        ix, iy, iz, rad, *_bounds(acc, r, ix, iy, iz, rad),
         k, kend, ~ok, r.tmax, jnp.full_like(ix, -1),
         (jnp.full_like(r.ox, _INF),) * TRIS_PER_STEP, (jnp.full_like(ix, -1),) * TRIS_PER_STEP,
     )
@@ -230,8 +243,10 @@ def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
     """One traversal step for every lane; a no-op on lanes that are done.
 
     1. fold the previous step's candidate into the best hit; 2. if the cell is exhausted, stop
-    when the best hit lies before the cell's exit (or any hit, for any-hit), else step to the
-    next cell (leaving the grid ends the ray); 3. test one triangle of the current cell.
+    when the best hit lies before the region's exit (or any hit, for any-hit), else move to
+    the next cell: the exit axis moves by ``rad`` cells (1 for a plain DDA step), the others
+    to the cell of the exit point (clamped into the region, so a plain step never moves
+    them); leaving the grid ends the ray; 3. test one triangle of the current cell.
     Software-pipelined (2. and 3. never see the current step's Möller–Trumbore result) so the
     triangle arithmetic stays in ONE XLA fusion: XLA:CPU otherwise duplicates it into every
     loop-carried output that depends on it (measured ~2x slower).
@@ -247,30 +262,38 @@ def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
     ax = (w.tmx <= w.tmy) & (w.tmx <= w.tmz)
     ay = ~ax & (w.tmy <= w.tmz)
     az = ~ax & ~ay
-    ix = w.ix + jnp.where(adv & ax, jnp.where(r.ivx > 0, 1, -1), 0)
-    iy = w.iy + jnp.where(adv & ay, jnp.where(r.ivy > 0, 1, -1), 0)
-    iz = w.iz + jnp.where(adv & az, jnp.where(r.ivz > 0, 1, -1), 0)
+    rm1 = w.rad - 1
+    te = jnp.where(adv, t_exit, 0.0)
+
+    def move(a, i, on_axis, o, dd, iv):
+        jump = jnp.where(iv > 0, i + w.rad, i - w.rad)
+        p = jnp.floor((o + te * dd - acc.grid_lo[a]) * acc.inv_cell_size[a])
+        p = jnp.clip(p, (i - rm1).astype(jnp.float32), (i + rm1).astype(jnp.float32))
+        return jnp.where(adv, jnp.where(on_axis, jump, p.astype(jnp.int32)), i)
+
+    ix = move(0, w.ix, ax, r.ox, r.dx, r.ivx)
+    iy = move(1, w.iy, ay, r.oy, r.dy, r.ivy)
+    iz = move(2, w.iz, az, r.oz, r.dz, r.ivz)
     out = (ix < 0) | (ix >= nx) | (iy < 0) | (iy >= ny) | (iz < 0) | (iz >= nz)
-    ks, ke = _cell_range(acc, ix, iy, iz)
+    ks, ke, rd = _cell_info(acc, ix, iy, iz)
     k = jnp.where(adv, ks, w.k)
     kend = jnp.where(adv, ke, w.kend)
+    rad = jnp.where(adv, rd, w.rad)
     done = done | finish | (adv & out)
 
     cand_t, cand_id = [], []
-    kmax = acc.cell_tris.shape[0] - 1
+    kmax = acc.entry_tris.shape[0] - 1
     for j in range(TRIS_PER_STEP):
         has = (k + j < kend) & ~done
-        tid = jnp.take(acc.cell_tris, jnp.minimum(k + j, kmax), mode="clip")
-        cols = [jnp.take(acc.tris[c], tid, mode="clip") for c in range(9)]
-        t, _, _, hit = intersect(r.ox, r.oy, r.oz, r.dx, r.dy, r.dz, *cols)
+        row = jnp.take(acc.entry_tris, jnp.minimum(k + j, kmax), axis=0, mode="clip")
+        tid = lax.bitcast_convert_type(row[:, 9], jnp.int32)
+        t, _, _, hit = intersect(r.ox, r.oy, r.oz, r.dx, r.dy, r.dz, *(row[:, c] for c in range(9)))
         valid = has & hit & (t > 0.0) & (t < best_t) & (tid != r.skip)
         cand_t.append(jnp.where(valid, t, _INF))
         cand_id.append(tid)
     k = jnp.where(done, k, jnp.minimum(k + TRIS_PER_STEP, jnp.maximum(kend, k)))
     return _Walk(
-        ix, iy, iz,
-        _bound(acc, 0, ix, r.ox, r.ivx), _bound(acc, 1, iy, r.oy, r.ivy),
-        _bound(acc, 2, iz, r.oz, r.ivz),
+        ix, iy, iz, rad, *_bounds(acc, r, ix, iy, iz, rad),
         k, kend, done, best_t, best_id, tuple(cand_t), tuple(cand_id),
     )
 
@@ -285,32 +308,33 @@ def _result(w: _Walk) -> tuple[Array, Array]:
     return best_t, best_id
 
 
-def _grid_simple(acc: Accel, rays: _Ray, any_mode: bool) -> tuple[Array, Array]:
-    """All rays as lanes of one while_loop (runs until the slowest lane ends)."""
-    w = lax.while_loop(lambda w: ~jnp.all(w.done), lambda w: _step(acc, rays, w, any_mode),
-                       _setup(acc, rays))
-    return _result(w)
+def _idle_walk(lanes: int) -> _Walk:
+    zi = jnp.zeros((lanes,), jnp.int32)
+    zf = jnp.zeros((lanes,), jnp.float32)
+    return _Walk(zi, zi, zi, zi + 1, zf, zf, zf, zi, zi, jnp.ones((lanes,), bool), zf, zi - 1,
+                 (zf + _INF,) * TRIS_PER_STEP, (zi - 1,) * TRIS_PER_STEP)
 
 
 def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int):
     """Persistent lanes: ``lanes`` rays in flight; every ``steps`` steps, finished lanes write
     their result and take the next rays of the queue. Unlike fixed chunks, a slow ray only
-    holds up its own lane (chunk-max / mean iterations was 8-13x on a 65k-triangle torus)."""
+    holds up its own lane (chunk-max / mean iterations was 8-13x on a 65k-triangle torus).
+    Once the queue is empty the lanes still running are compacted into narrower loops
+    (``TAIL_SHRINK``x fewer lanes each time fewer than that fraction is active, down to
+    ``TAIL_MIN_LANES``), so the heavy tail does not run at full width."""
     n = rays.ox.shape[0]
-    zi = jnp.zeros((lanes,), jnp.int32)
-    zf = jnp.zeros((lanes,), jnp.float32)
-    w0 = _Walk(zi, zi, zi, zf, zf, zf, zi, zi, jnp.ones((lanes,), bool), zf, zi - 1,
-               (zf + _INF,) * TRIS_PER_STEP, (zi - 1,) * TRIS_PER_STEP)
-    r0 = _Ray(*(jnp.zeros((lanes,), x.dtype) for x in rays))
-    init = (r0, w0, jnp.full((lanes,), n, jnp.int32), jnp.int32(0),
+    init = (_Ray(*(jnp.zeros((lanes,), x.dtype) for x in rays)), _idle_walk(lanes),
+            jnp.full((lanes,), n, jnp.int32), jnp.int32(0),
             jnp.full((n,), _INF, jnp.float32), jnp.full((n,), -1, jnp.int32))
+
+    def write(w, rid, out_t, out_id):
+        fin_t, fin_id = _result(w)
+        widx = jnp.where(w.done & (rid < n), rid, n)
+        return out_t.at[widx].set(fin_t, mode="drop"), out_id.at[widx].set(fin_id, mode="drop")
 
     def refill(c):
         r, w, rid, nxt, out_t, out_id = c
-        fin_t, fin_id = _result(w)
-        widx = jnp.where(w.done & (rid < n), rid, n)
-        out_t = out_t.at[widx].set(fin_t, mode="drop")
-        out_id = out_id.at[widx].set(fin_id, mode="drop")
+        out_t, out_id = write(w, rid, out_t, out_id)
         need = w.done
         new = nxt + jnp.cumsum(need.astype(jnp.int32)) - 1
         got = need & (new < n)
@@ -324,28 +348,46 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int)
         nxt = nxt + jnp.sum(got.astype(jnp.int32))
         return r, w, rid, nxt, out_t, out_id
 
+    def run(r, w):
+        return lax.fori_loop(0, steps, lambda _, w: _step(acc, r, w, any_mode), w)
+
     def body(c):
         r, w, rid, nxt, out_t, out_id = refill(c)
-        w = lax.fori_loop(0, steps, lambda _, w: _step(acc, r, w, any_mode), w)
-        return r, w, rid, nxt, out_t, out_id
+        return r, run(r, w), rid, nxt, out_t, out_id
 
-    def cond(c):
-        return (c[3] < n) | jnp.any(c[2] < n)
+    r, w, rid, _, out_t, out_id = lax.while_loop(lambda c: c[3] < n, body, init)
+    width = lanes
+    while True:
+        nxt_width = width // TAIL_SHRINK
+        last = nxt_width < TAIL_MIN_LANES
+        limit = 0 if last else nxt_width
 
-    c = lax.while_loop(cond, body, init)
-    return c[4], c[5]
+        def tail_cond(c, limit=limit):
+            return jnp.sum((~c[1].done).astype(jnp.int32)) > limit
+
+        def tail_body(c):
+            r, w, rid = c
+            return r, run(r, w), rid
+
+        r, w, rid = lax.while_loop(tail_cond, tail_body, (r, w, rid))
+        out_t, out_id = write(w, rid, out_t, out_id)
+        if last:
+            return out_t, out_id
+        active = ~w.done
+        (sel,) = jnp.nonzero(active, size=nxt_width, fill_value=0)
+        got = jnp.arange(nxt_width) < jnp.sum(active.astype(jnp.int32))
+        r = jax.tree.map(lambda x: x[sel], r)
+        w = jax.tree.map(lambda x: x[sel], w)
+        w = w._replace(done=w.done | ~got)
+        rid = jnp.where(got, rid[sel], n)
+        width = nxt_width
 
 
 def _grid(acc: Accel, o, d, tmax, skip, any_mode: bool):
     rays = _make_rays(o, d, tmax, skip)
     r = o.shape[0]
-    if GRID_SCHEDULE == "stream" and r > RAY_CHUNK:
-        best_t, best_id = _grid_stream(acc, rays, any_mode, RAY_CHUNK, STREAM_STEPS)
-    elif r > RAY_CHUNK:
-        best_t, best_id = _chunked(
-            lambda *x: _grid_simple(acc, _Ray(*x), any_mode), RAY_CHUNK, *rays)
-    else:
-        best_t, best_id = _grid_simple(acc, rays, any_mode)
+    lanes = max(1, min(RAY_CHUNK, r))
+    best_t, best_id = _grid_stream(acc, rays, any_mode, lanes, STREAM_STEPS)
     if any_mode:
         return best_id >= 0
     return _finish_hit(acc, o, d, best_t, best_id)
