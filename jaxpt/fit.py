@@ -144,13 +144,17 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str], *, solver: st
 
     history: list[float] = []
     trajectory: list[np.ndarray] = []
-    bar = tqdm(total=steps, desc=f"fit ({solver})", disable=not (progress if progress is not None else True),
-               leave=False)
+    # the stochastic loop counts steps; optimistix solvers count objective evaluations
+    bar = tqdm(total=steps if fresh_noise else None, desc=f"fit ({solver})",
+               unit="step" if fresh_noise else "eval",
+               disable=not (progress if progress is not None else True), leave=False)
 
     def record(loss, y):
         history.append(float(loss))
         trajectory.append(np.asarray(jax.nn.sigmoid(y)))
         bar.set_postfix(loss=f"{float(loss):.4g}")
+        if not fresh_noise:
+            bar.update(1)
 
     t0 = time.perf_counter()
     solution = None
@@ -199,7 +203,6 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str], *, solver: st
         n_steps = int(sol.stats["num_steps"])
         status = _status(sol.result)
         solution = sol
-        bar.update(n_steps)
     bar.close()
     table = np.asarray(albedo_of(y))
     final = float(0.5 * jnp.sum(residuals(y, seed) ** 2))
