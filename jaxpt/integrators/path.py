@@ -33,8 +33,8 @@ import jax
 import jax.numpy as jnp
 
 from jaxpt.accel import any_hit, closest_hit
-from jaxpt.camera import generate_rays
 from jaxpt.bsdfs import DELTA, TWO_SIDED, bsdf_eval, bsdf_pdf, bsdf_sample
+from jaxpt.camera import generate_rays
 from jaxpt.sampling import CAMERA_STREAM, stratified_2d, stream_uniforms
 
 UNBOUNDED_SEGMENT_CAP = 1024
