@@ -21,3 +21,25 @@ def cornell():
 @pytest.fixture(scope="session")
 def cornell_reference():
     return np.load(CORNELL / "cornell_64_mean.npy"), np.load(CORNELL / "cornell_64_stderr.npy")
+
+
+def adjoint_and_naive(scene, spp: int, seed: int, naive_steps: int, weight_seed: int = 0):
+    """Value and albedo gradient of a random weighting of the image, by the path-replay adjoint and by
+    plain autodiff of the unrolled renderer (same seed, so the same paths): ``(p_adj, g_adj, p_naive,
+    g_naive)``."""
+    import jax
+    import jax.numpy as jnp
+
+    import jaxpt
+
+    h, w = scene.camera.height, scene.camera.width
+    v = jnp.asarray(np.random.default_rng(weight_seed).random((h, w, 3)), jnp.float32)
+
+    def loss(albedo, mode):
+        img = jaxpt.render(scene.with_albedo(albedo), spp, seed, grad_mode=mode, naive_steps=naive_steps,
+                           progress=False)
+        return jnp.sum(v * img)
+
+    p_adj, g_adj = jax.value_and_grad(lambda a: loss(a, "adjoint"))(scene.albedo)
+    p_nai, g_nai = jax.value_and_grad(lambda a: loss(a, "naive"))(scene.albedo)
+    return float(p_adj), np.asarray(g_adj), float(p_nai), np.asarray(g_nai)

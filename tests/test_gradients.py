@@ -12,6 +12,8 @@ import jaxpt
 from jaxpt.testing import mean_test
 from jaxpt.testing.scenes import furnace_box
 
+from .conftest import adjoint_and_naive
+
 ALBEDO = [0.3, 0.6, 0.7]
 EMISSION = [1.0, 0.5, 0.25]
 
@@ -88,16 +90,9 @@ def test_jvp_and_vjp_are_transposes(cornell):
 @pytest.mark.parametrize("integrator", ["mis", "path"])
 def test_path_replay_equals_naive_autodiff(cornell, integrator):
     scene = _cornell_small(cornell, integrator=integrator)
-    v = jnp.asarray(np.random.default_rng(2).random((8, 8, 3)), jnp.float32)
-
-    def loss(albedo, mode):
-        return jnp.sum(v * jaxpt.render(scene.with_albedo(albedo), 8, 11, grad_mode=mode, naive_steps=96,
-                                        progress=False))
-
-    p_adj, g_adj = jax.value_and_grad(lambda a: loss(a, "adjoint"))(scene.albedo)
-    p_nai, g_nai = jax.value_and_grad(lambda a: loss(a, "naive"))(scene.albedo)
-    assert float(p_adj) == pytest.approx(float(p_nai), rel=1e-6)  # same paths, none truncated
-    np.testing.assert_allclose(np.asarray(g_adj), np.asarray(g_nai), rtol=2e-5, atol=1e-6)
+    p_adj, g_adj, p_nai, g_nai = adjoint_and_naive(scene, 8, 11, naive_steps=96, weight_seed=2)
+    assert p_adj == pytest.approx(p_nai, rel=1e-6)  # same paths, none truncated
+    np.testing.assert_allclose(g_adj, g_nai, rtol=2e-5, atol=1e-6)
 
 
 def test_zero_albedo_channels_have_exact_adjoint(cornell):

@@ -3,14 +3,14 @@ adjoint = autodiff."""
 
 from __future__ import annotations
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import jaxpt
 from jaxpt.scene import Material
 from jaxpt.testing import compare_images, mean_test
+
+from .conftest import adjoint_and_naive
 
 LE = np.array([3.0, 2.0, 1.0])
 
@@ -93,14 +93,7 @@ def test_estimators_agree_on_glossy_and_glass(alpha):
 
 def test_adjoint_matches_autodiff_with_all_materials():
     scene = _ggx_box("mis", 0.2).with_settings(width=6, height=6)
-    v = jnp.asarray(np.random.default_rng(0).random((6, 6, 3)), jnp.float32)
-
-    def loss(albedo, mode):
-        return jnp.sum(v * jaxpt.render(scene.with_albedo(albedo), 8, 3, grad_mode=mode, naive_steps=128,
-                                        progress=False))
-
-    p_adj, g_adj = jax.value_and_grad(lambda a: loss(a, "adjoint"))(scene.albedo)
-    p_nai, g_nai = jax.value_and_grad(lambda a: loss(a, "naive"))(scene.albedo)
-    assert float(p_adj) == pytest.approx(float(p_nai), rel=1e-6)
-    np.testing.assert_allclose(np.asarray(g_adj), np.asarray(g_nai), rtol=1e-4, atol=1e-5)
-    assert np.all(np.isfinite(np.asarray(g_adj))) and float(jnp.abs(g_adj[1]).sum()) > 0  # metal albedo used
+    p_adj, g_adj, p_nai, g_nai = adjoint_and_naive(scene, 8, 3, naive_steps=128)
+    assert p_adj == pytest.approx(p_nai, rel=1e-6)
+    np.testing.assert_allclose(g_adj, g_nai, rtol=1e-4, atol=1e-5)
+    assert np.all(np.isfinite(g_adj)) and float(np.abs(g_adj[1]).sum()) > 0  # metal albedo used
