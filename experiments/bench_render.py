@@ -81,6 +81,8 @@ def main() -> None:
     cornell = jaxpt.load_scene("data/cornell/scene.json").with_settings(width=128, height=128,
                                                                         integrator=args.integrator)
     rows.append(("cornell 128x128", cornell, bench(cornell, args.spp, args.lanes)))
+    no_rr = cornell.with_settings(rr_depth=100_000)
+    rows.append(("cornell 128x128, no roulette", no_rr, bench(no_rr, args.spp, args.lanes)))
     if not args.skip_large:
         t0 = time.perf_counter()
         big = large_scene(args.large_subdiv, 128, args.floor).with_settings(integrator=args.integrator)
