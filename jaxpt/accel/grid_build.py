@@ -161,59 +161,6 @@ def binning_pad(triangles: np.ndarray, cell_size: np.ndarray, lo: np.ndarray, hi
     return 1e-3 * float(np.min(cell_size)) + 4.0 * BARY_EPS * edge + 64.0 * _F32_EPS * (maxabs + diag)
 
 
-def bin_boxes(
-    vt: np.ndarray, pad: np.ndarray, origin: np.ndarray, cs: np.ndarray, n: np.ndarray,
-    chunk: int = DEFAULT_CHUNK,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Conservative binning of M triangles ``vt`` (M, 3, 3) into lattices of boxes: item i's
-    lattice has cell ``(cx, cy, cz)`` spanning ``origin_i + [c, c+1) * cs_i`` for
-    ``0 <= c < n_i`` (``origin``, ``cs``, ``n`` are (3,) or per item (M, 3)), each cell box
-    grown by ``pad_i``. Returns the (item, cx, cy, cz) int64 pairs that overlap (bbox, then the
-    separating-axis test), in item order. Candidates are processed ``chunk`` at a time."""
-    origin = np.broadcast_to(np.asarray(origin, np.float64), (len(vt), 3))
-    cs = np.broadcast_to(np.asarray(cs, np.float64), (len(vt), 3))
-    n = np.broadcast_to(np.asarray(n, np.int64), (len(vt), 3))
-    bmin = vt.min(axis=1) - pad[:, None]
-    bmax = vt.max(axis=1) + pad[:, None]
-    i0 = np.clip(np.floor((bmin - origin) / cs), 0, n - 1).astype(np.int64)
-    i1 = np.clip(np.floor((bmax - origin) / cs), 0, n - 1).astype(np.int64)
-    span = i1 - i0 + 1  # (M, 3)
-    counts = span.prod(axis=1)
-    # A triangle whose candidate cells form a single row along one axis overlaps all of them
-    # (it is connected and reaches both ends of its bbox), so the SAT is only needed otherwise.
-    need_sat = (span > 1).sum(axis=1) >= 2
-    offsets = np.concatenate([[0], np.cumsum(counts)])
-    total = int(offsets[-1])
-    outs = []
-    for a in range(0, total, chunk):
-        b = min(a + chunk, total)
-        t_first = int(np.searchsorted(offsets, a, side="right") - 1)
-        t_last = int(np.searchsorted(offsets, b - 1, side="right") - 1)
-        tr = np.arange(t_first, t_last + 1)
-        cnt = np.minimum(offsets[tr + 1], b) - np.maximum(offsets[tr], a)
-        m = np.repeat(tr, cnt)  # item index per candidate
-        local = np.arange(a, b, dtype=np.int64) - offsets[m]
-        sx, sy = span[m, 0], span[m, 1]
-        cx = i0[m, 0] + local % sx
-        rem = local // sx
-        cy = i0[m, 1] + rem % sy
-        cz = i0[m, 2] + rem // sy
-        keep = np.ones(len(m), dtype=bool)
-        sel = np.nonzero(need_sat[m])[0]
-        if len(sel):
-            ms = m[sel]
-            centre = origin[ms] + (np.stack([cx[sel], cy[sel], cz[sel]], axis=1) + 0.5) * cs[ms]
-            half = 0.5 * cs[ms] + pad[ms, None]
-            keep[sel] = _tri_box_overlap(
-                vt[ms, 0] - centre, vt[ms, 1] - centre, vt[ms, 2] - centre, half
-            )
-        outs.append((m[keep], cx[keep], cy[keep], cz[keep]))
-    if not outs:
-        z = np.zeros(0, np.int64)
-        return z, z, z, z
-    return tuple(np.concatenate(x) for x in zip(*outs, strict=True))
-
-
 def build_grid(
     triangles: np.ndarray,
     *,
@@ -248,9 +195,51 @@ def build_grid(
     ids = np.nonzero(valid)[0].astype(np.int64)
     vt = tri if len(ids) == len(tri) else tri[ids]
     pad = binning_pad(vt, cs, lo, hi)
-    m, cx, cy, cz = bin_boxes(vt, pad, lo, cs, n, chunk)
-    cells = cx + n[0] * (cy + n[1] * cz)
-    tris = ids[m]
+    bmin = vt.min(axis=1) - pad[:, None]
+    bmax = vt.max(axis=1) + pad[:, None]
+    i0 = np.clip(np.floor((bmin - lo) / cs), 0, n - 1).astype(np.int64)
+    i1 = np.clip(np.floor((bmax - lo) / cs), 0, n - 1).astype(np.int64)
+    span = i1 - i0 + 1  # (M, 3)
+    counts = span.prod(axis=1)
+    # A triangle whose candidate cells form a single row along one axis overlaps all of them
+    # (it is connected and reaches both ends of its bbox), so the SAT is only needed otherwise.
+    need_sat = (span > 1).sum(axis=1) >= 2
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    total = int(offsets[-1])
+
+    out_cells = []
+    out_tris = []
+    for a in range(0, total, chunk):
+        b = min(a + chunk, total)
+        t_first = int(np.searchsorted(offsets, a, side="right") - 1)
+        t_last = int(np.searchsorted(offsets, b - 1, side="right") - 1)
+        tr = np.arange(t_first, t_last + 1)
+        cnt = np.minimum(offsets[tr + 1], b) - np.maximum(offsets[tr], a)
+        m = np.repeat(tr, cnt)  # local triangle index per candidate
+        local = np.arange(a, b, dtype=np.int64) - offsets[m]
+        sx, sy = span[m, 0], span[m, 1]
+        cx = i0[m, 0] + local % sx
+        rem = local // sx
+        cy = i0[m, 1] + rem % sy
+        cz = i0[m, 2] + rem // sy
+        keep = np.ones(len(m), dtype=bool)
+        sel = np.nonzero(need_sat[m])[0]
+        if len(sel):
+            ms = m[sel]
+            centre = lo + (np.stack([cx[sel], cy[sel], cz[sel]], axis=1) + 0.5) * cs
+            half = 0.5 * cs[None, :] + pad[ms, None]
+            keep[sel] = _tri_box_overlap(
+                vt[ms, 0] - centre, vt[ms, 1] - centre, vt[ms, 2] - centre, half
+            )
+        out_cells.append((cx + n[0] * (cy + n[1] * cz))[keep])
+        out_tris.append(ids[m[keep]])
+
+    if out_cells:
+        cells = np.concatenate(out_cells)
+        tris = np.concatenate(out_tris)
+    else:
+        cells = np.zeros(0, np.int64)
+        tris = np.zeros(0, np.int64)
     # candidates were generated in triangle order, so a stable sort by cell keeps ids ascending
     order = np.argsort(cells, kind="stable")
     cell_tris = tris[order].astype(np.int32)

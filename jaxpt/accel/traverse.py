@@ -32,7 +32,6 @@ from jax import Array, lax
 
 from .structure import Accel, Hit
 from .triangle import intersect
-from .two_level import REFINED
 
 # Tuned with ``experiments/bench_accel.py --sweep`` on a 2-core XLA:CPU machine shared with
 # other jobs (jax 0.10.2; run-to-run noise up to ~2x, so only large differences count). Torus,
@@ -48,8 +47,6 @@ STREAM_STEPS = 8
 TAIL_SHRINK = 4
 #: ... down to this many lanes.
 TAIL_MIN_LANES = 64
-UNROLL = 1
-BARRIER = True
 #: Grid: triangles tested per traversal step and lane (2: 0.24 / 1.31; 3 and 4 slower still).
 TRIS_PER_STEP = 1
 
@@ -157,18 +154,16 @@ class _Ray(NamedTuple):
 
 
 class _Walk(NamedTuple):
-    """Per-lane traversal state, each (W,): the current region, an axis-aligned box of fine
-    cells ``[x0, x1] x [y0, y1] x [z0, z1]`` (inclusive; a leaf cell, an empty cube or a
-    sub-grid cell, see `two_level`), t at which the ray leaves it per axis, entry cursor
-    [k, kend) into the region's triangle list, done flag, best hit so far and the pending
-    candidates tested by the previous step (folded into best at the start of the next one)."""
+    """Per-lane traversal state, each (W,): cell, radius ``rad`` of the current region (the
+    cube of ``rad - 1`` cells around the cell: empty when ``rad > 1``), t at which the ray
+    leaves the region per axis, entry cursor [k, kend) into the cell's entries, done flag,
+    best hit so far and the pending candidates tested by the previous step (folded into best
+    at the start of the next one)."""
 
-    x0: Array
-    x1: Array
-    y0: Array
-    y1: Array
-    z0: Array
-    z1: Array
+    ix: Array
+    iy: Array
+    iz: Array
+    rad: Array
     tmx: Array
     tmy: Array
     tmz: Array
@@ -192,79 +187,30 @@ def _make_rays(o: Array, d: Array, tmax: Array, skip: Array) -> _Ray:
                 iv[..., 0], iv[..., 1], iv[..., 2], jnp.where(bad, -1.0, tmax), skip)
 
 
-def _runtime_one(acc: Accel) -> Array:
-    """float32 1.0 that XLA cannot constant-fold (derived from a parameter)."""
-    return (acc.cell_size[0] > -1.0).astype(jnp.float32)
-
-
-def _materialize(x: Array, one: Array) -> Array:
-    """``x`` (int32, |x| < 2**24) unchanged, computed ONCE: XLA:CPU's fusion duplicates cheap
-    elementwise producers into every consumer, but never a floating-point divide (an
-    "expensive" op), so the divide by a runtime 1.0 pins x's computation into one fusion."""
-    return (x.astype(jnp.float32) / one).astype(jnp.int32)
-
-
-def _fine(acc: Accel) -> tuple[Array, Array]:
-    """Fine-lattice cell size and its inverse (3,): the top cell scaled by 2**-sub_shift
-    (exact in float32, so fine planes at multiples of 2**sub_shift are the top planes)."""
-    f = float(1 << acc.sub_shift)
-    return acc.cell_size * (1.0 / f), acc.inv_cell_size * f
-
-
-def _bound(acc: Accel, a: int, lo: Array, hi: Array, o: Array, iv: Array) -> Array:
-    """t at which the ray leaves the fine-index slab [lo, hi] along axis a (inf on axes that
-    never move)."""
-    far = jnp.where(iv > 0, hi + 1, lo)
-    edge = acc.grid_lo[a] + far.astype(jnp.float32) * _fine(acc)[0][a]
+def _bound(acc: Accel, a: int, i: Array, rad: Array, o: Array, iv: Array) -> Array:
+    """t at which the ray leaves, along axis a, the region of radius ``rad`` around cell index
+    i (the cube of ``rad - 1`` cells; rad == 1: the cell itself); inf on axes that never move."""
+    far = jnp.where(iv > 0, i + rad, i - rad + 1)
+    edge = acc.grid_lo[a] + far.astype(jnp.float32) * acc.cell_size[a]
     return jnp.where(iv == 0.0, _INF, (edge - o) * iv)
 
 
-def _locate(acc: Accel, fx: Array, fy: Array, fz: Array):
-    """Region containing fine cell (fx, fy, fz) (inside the lattice): its box (x0, x1, y0,
-    y1, z0, z1) and entry range (k, kend), from one top row and, in refined cells, one
-    sub-grid row."""
+def _cell_info(acc: Accel, ix: Array, iy: Array, iz: Array) -> tuple[Array, Array, Array]:
+    """(k, kend, rad) of a cell from one row of ``cell_info``."""
     nx, ny, nz = acc.res
-    sh = acc.sub_shift
-    f = (fx, fy, fz)
-    top = [jnp.clip(c >> sh, 0, n - 1) for c, n in zip(f, (nx, ny, nz), strict=True)]
-    row = jnp.take(acc.cell_info, top[0] + nx * (top[1] + ny * top[2]), axis=0, mode="clip")
-    a, b = row[..., 0], row[..., 1]
-    # leaf (b >= 1) or empty cube of top cells (d = -b >= 1) around the top cell
-    d = jnp.where(b > 0, 1, -b)
-    box = []
-    for t in top:
-        box += [(t - (d - 1)) << sh, ((t + d) << sh) - 1]
-    k = a
-    kend = a + jnp.maximum(b, 0)
-    if sh == 0:
-        return box, k, kend
-    refined = b <= REFINED
-    lg = REFINED - b  # valid where refined
-    cshift = sh - lg  # a sub-cell spans 2**cshift fine cells per axis
-    m = 1 << lg
-    loc = [(c & ((1 << sh) - 1)) >> cshift for c in f]
-    idx = jnp.where(refined, a + loc[0] + m * (loc[1] + m * loc[2]), 0)
-    srow = jnp.take(acc.sub_info, idx, axis=0, mode="clip")
-    sa, sb = srow[..., 0], srow[..., 1]
-    sd = jnp.where(sb > 0, 1, -sb)
-    sbox = []
-    for t, lc in zip(top, loc, strict=True):
-        origin = t << sh
-        sbox += [origin + ((lc - (sd - 1)) << cshift), origin + ((lc + sd) << cshift) - 1]
-    box = [jnp.where(refined, sv, bv) for sv, bv in zip(sbox, box, strict=True)]
-    k = jnp.where(refined, sa, k)
-    kend = jnp.where(refined, sa + jnp.maximum(sb, 0), kend)
-    return box, k, kend
+    c = jnp.clip(ix + nx * (iy + ny * iz), 0, nx * ny * nz - 1)
+    row = jnp.take(acc.cell_info, c, axis=0, mode="clip")
+    start, cnt = row[..., 0], row[..., 1]
+    return start, start + jnp.maximum(cnt, 0), jnp.where(cnt < 0, -cnt, 1)
 
 
-def _bounds(acc: Accel, r: _Ray, box):
-    x0, x1, y0, y1, z0, z1 = box
-    return (_bound(acc, 0, x0, x1, r.ox, r.ivx), _bound(acc, 1, y0, y1, r.oy, r.ivy),
-            _bound(acc, 2, z0, z1, r.oz, r.ivz))
+def _bounds(acc: Accel, r: _Ray, ix, iy, iz, rad):
+    return (_bound(acc, 0, ix, rad, r.ox, r.ivx), _bound(acc, 1, iy, rad, r.oy, r.ivy),
+            _bound(acc, 2, iz, rad, r.oz, r.ivz))
 
 
 def _setup(acc: Accel, r: _Ray) -> _Walk:
-    """Clip each ray to the grid box and locate its first region (rays starting inside start
+    """Clip each ray to the grid box and locate its first cell (rays starting inside start
     at t = 0). Rays that miss the box, start beyond tmax or are invalid are done at once."""
     os_, ivs = (r.ox, r.oy, r.oz), (r.ivx, r.ivy, r.ivz)
     t_in = jnp.zeros_like(r.ox)
@@ -279,33 +225,33 @@ def _setup(acc: Accel, r: _Ray) -> _Walk:
         t_out = jnp.minimum(t_out, jnp.where(z, jnp.where(inside, _INF, -_INF), jnp.maximum(t0, t1)))
     ok = (t_in <= t_out) & (t_in < r.tmax)
     ts = jnp.where(ok, t_in, 0.0)
-    inv_f = _fine(acc)[1]
     cells = []
     for a, dd in enumerate((r.dx, r.dy, r.dz)):
-        c = jnp.floor((os_[a] + ts * dd - acc.grid_lo[a]) * inv_f[a])
+        c = jnp.floor((os_[a] + ts * dd - acc.grid_lo[a]) * acc.inv_cell_size[a])
         c = jnp.where(ok & jnp.isfinite(c), c, 0.0)
-        cells.append(jnp.clip(c, 0, (acc.res[a] << acc.sub_shift) - 1).astype(jnp.int32))
-    box, k, kend = _locate(acc, *cells)
+        cells.append(jnp.clip(c, 0, acc.res[a] - 1).astype(jnp.int32))
+    ix, iy, iz = cells
+    k, kend, rad = _cell_info(acc, ix, iy, iz)
     return _Walk(
-        *box, *_bounds(acc, r, box),
-        k, kend, ~ok, r.tmax, jnp.full_like(cells[0], -1),
-        (jnp.full_like(r.ox, _INF),) * TRIS_PER_STEP, (jnp.full_like(cells[0], -1),) * TRIS_PER_STEP,
+        ix, iy, iz, rad, *_bounds(acc, r, ix, iy, iz, rad),
+        k, kend, ~ok, r.tmax, jnp.full_like(ix, -1),
+        (jnp.full_like(r.ox, _INF),) * TRIS_PER_STEP, (jnp.full_like(ix, -1),) * TRIS_PER_STEP,
     )
 
 
 def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
     """One traversal step for every lane; a no-op on lanes that are done.
 
-    1. fold the previous step's candidate into the best hit; 2. if the region's list is
-    exhausted, stop when the best hit lies before the region's exit (or any hit, for
-    any-hit), else move to the fine cell just past the exit face (on the other axes: the
-    exit point's cell, clamped into the region, so a one-cell region moves exactly one cell
-    like a plain DDA) and look up its region; leaving the grid ends the ray; 3. test one
-    triangle of the current list.
+    1. fold the previous step's candidate into the best hit; 2. if the cell is exhausted, stop
+    when the best hit lies before the region's exit (or any hit, for any-hit), else move to
+    the next cell: the exit axis moves by ``rad`` cells (1 for a plain DDA step), the others
+    to the cell of the exit point (clamped into the region, so a plain step never moves
+    them); leaving the grid ends the ray; 3. test one triangle of the current cell.
     Software-pipelined (2. and 3. never see the current step's Möller–Trumbore result) so the
     triangle arithmetic stays in ONE XLA fusion: XLA:CPU otherwise duplicates it into every
     loop-carried output that depends on it (measured ~2x slower).
     """
+    nx, ny, nz = acc.res
     best_t, best_id = _result(w)
     done = w.done | (best_id >= 0) if any_mode else w.done
 
@@ -316,30 +262,23 @@ def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
     ax = (w.tmx <= w.tmy) & (w.tmx <= w.tmz)
     ay = ~ax & (w.tmy <= w.tmz)
     az = ~ax & ~ay
+    rm1 = w.rad - 1
     te = jnp.where(adv, t_exit, 0.0)
-    inv_f = _fine(acc)[1]
 
-    def move(a, lo, hi, on_axis, o, dd, iv):
-        nxt = jnp.where(iv > 0, hi + 1, lo - 1)
-        p = jnp.floor((o + te * dd - acc.grid_lo[a]) * inv_f[a])
-        p = jnp.clip(p, lo.astype(jnp.float32), hi.astype(jnp.float32)).astype(jnp.int32)
-        return jnp.where(on_axis, nxt, p)
+    def move(a, i, on_axis, o, dd, iv):
+        jump = jnp.where(iv > 0, i + w.rad, i - w.rad)
+        p = jnp.floor((o + te * dd - acc.grid_lo[a]) * acc.inv_cell_size[a])
+        p = jnp.clip(p, (i - rm1).astype(jnp.float32), (i + rm1).astype(jnp.float32))
+        return jnp.where(adv, jnp.where(on_axis, jump, p.astype(jnp.int32)), i)
 
-    fx = move(0, w.x0, w.x1, ax, r.ox, r.dx, r.ivx)
-    fy = move(1, w.y0, w.y1, ay, r.oy, r.dy, r.ivy)
-    fz = move(2, w.z0, w.z1, az, r.oz, r.dz, r.ivz)
-    if BARRIER:
-        # materialise the moved cell: XLA:CPU otherwise re-computes the three moves inside
-        # every fusion that consumes them (8 copies of ~25 ops each, measured)
-        one = _runtime_one(acc)
-        fx, fy, fz = (_materialize(c, one) for c in (fx, fy, fz))
-    sh = acc.sub_shift
-    out = ((fx < 0) | (fx >= acc.res[0] << sh) | (fy < 0) | (fy >= acc.res[1] << sh)
-           | (fz < 0) | (fz >= acc.res[2] << sh))
-    nbox, ks, ke = _locate(acc, fx, fy, fz)
-    box = [jnp.where(adv, nb, ob) for nb, ob in zip(nbox, w[:6], strict=True)]
+    ix = move(0, w.ix, ax, r.ox, r.dx, r.ivx)
+    iy = move(1, w.iy, ay, r.oy, r.dy, r.ivy)
+    iz = move(2, w.iz, az, r.oz, r.dz, r.ivz)
+    out = (ix < 0) | (ix >= nx) | (iy < 0) | (iy >= ny) | (iz < 0) | (iz >= nz)
+    ks, ke, rd = _cell_info(acc, ix, iy, iz)
     k = jnp.where(adv, ks, w.k)
     kend = jnp.where(adv, ke, w.kend)
+    rad = jnp.where(adv, rd, w.rad)
     done = done | finish | (adv & out)
 
     cand_t, cand_id = [], []
@@ -354,7 +293,7 @@ def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
         cand_id.append(tid)
     k = jnp.where(done, k, jnp.minimum(k + TRIS_PER_STEP, jnp.maximum(kend, k)))
     return _Walk(
-        *box, *_bounds(acc, r, box),
+        ix, iy, iz, rad, *_bounds(acc, r, ix, iy, iz, rad),
         k, kend, done, best_t, best_id, tuple(cand_t), tuple(cand_id),
     )
 
@@ -372,7 +311,7 @@ def _result(w: _Walk) -> tuple[Array, Array]:
 def _idle_walk(lanes: int) -> _Walk:
     zi = jnp.zeros((lanes,), jnp.int32)
     zf = jnp.zeros((lanes,), jnp.float32)
-    return _Walk(zi, zi, zi, zi, zi, zi, zf, zf, zf, zi, zi, jnp.ones((lanes,), bool), zf, zi - 1,
+    return _Walk(zi, zi, zi, zi + 1, zf, zf, zf, zi, zi, jnp.ones((lanes,), bool), zf, zi - 1,
                  (zf + _INF,) * TRIS_PER_STEP, (zi - 1,) * TRIS_PER_STEP)
 
 
@@ -410,7 +349,7 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int)
         return r, w, rid, nxt, out_t, out_id
 
     def run(r, w):
-        return lax.fori_loop(0, steps, lambda _, w: _step(acc, r, w, any_mode), w, unroll=UNROLL)
+        return lax.fori_loop(0, steps, lambda _, w: _step(acc, r, w, any_mode), w)
 
     def body(c):
         r, w, rid, nxt, out_t, out_id = refill(c)
