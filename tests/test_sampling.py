@@ -117,3 +117,23 @@ def test_light_sampling_matches_its_pdf_and_integrates_to_one():
     res = chi2_direction_test(sample_valid, pdf_valid, jax.random.PRNGKey(3), n_samples=100_000,
                               theta_bins=64, phi_bins=128, n_tests=N_TESTS, subdivisions=10)
     assert res.consistent, str(res)
+
+
+def test_light_sampling_pdf_integrates_to_one_below_a_light():
+    # every sample on the Cornell light is seen from its front side from below: the pdf integrates to 1
+    mesh = trimesh.load(str(CORNELL / "light.obj"), force="mesh", process=False)
+    cam = jaxpt.CameraSpec(eye=(0, 0, 3), target=(0, 0, 0), width=4, height=4)
+    scene = jaxpt.build_scene([jaxpt.MeshSpec(mesh.vertices, mesh.faces, "m", (1.0, 1.0, 1.0))],
+                              {"m": [0.5, 0.5, 0.5]}, cam)
+    x = jnp.asarray([0.05, 0.7, -0.02])
+
+    def pdf(w):
+        w = jnp.asarray(w, jnp.float32)
+        m = w.shape[0]
+        hit = closest_hit(scene.accel, jnp.broadcast_to(x, (m, 3)), w, jnp.full((m,), jnp.inf),
+                          jnp.full((m,), -1, jnp.int32))
+        tri = jnp.maximum(hit.tri, 0)
+        cos_l = -jnp.sum(w * scene.normals[tri], -1)
+        return jnp.where(hit.tri >= 0, light_pdf(scene, tri, hit.t, cos_l), 0.0)
+
+    check_pdf_normalised(pdf, n=4_000_000, key=jax.random.PRNGKey(5))
