@@ -79,14 +79,8 @@ def _light_only_scene():
     return jaxpt.build_scene(meshes, {"m": [0.5, 0.5, 0.5]}, cam)
 
 
-def test_light_sampling_matches_its_pdf_and_integrates_to_one():
-    scene = _light_only_scene()
-    x = jnp.asarray([0.1, 0.6, 0.05])
-
-    def sample(key, m):
-        w, _, pdf, _, _ = sample_light(scene, jnp.broadcast_to(x, (m, 3)), jax.random.uniform(key, (m, 3)))
-        return jnp.where((pdf > 0)[:, None], w, jnp.asarray([0.0, 0.0, 1.0]))  # back sides: excluded below
-
+def _light_pdf_at(scene, x):
+    """The solid-angle density of light sampling at the point x, found by casting rays to the lights."""
     def pdf(w):
         w = jnp.asarray(w, jnp.float32)
         m = w.shape[0]
@@ -95,6 +89,19 @@ def test_light_sampling_matches_its_pdf_and_integrates_to_one():
         tri = jnp.maximum(hit.tri, 0)
         cos_l = -jnp.sum(w * scene.normals[tri], -1)
         return jnp.where(hit.tri >= 0, light_pdf(scene, tri, hit.t, cos_l), 0.0)
+
+    return pdf
+
+
+def test_light_sampling_matches_its_pdf_and_integrates_to_one():
+    scene = _light_only_scene()
+    x = jnp.asarray([0.1, 0.6, 0.05])
+
+    def sample(key, m):
+        w, _, pdf, _, _ = sample_light(scene, jnp.broadcast_to(x, (m, 3)), jax.random.uniform(key, (m, 3)))
+        return jnp.where((pdf > 0)[:, None], w, jnp.asarray([0.0, 0.0, 1.0]))  # back sides: excluded below
+
+    pdf = _light_pdf_at(scene, x)
 
     # from x every emitter is seen from the front except the box's far faces: the density of the
     # samples that are valid integrates to P(valid)
@@ -127,13 +134,6 @@ def test_light_sampling_pdf_integrates_to_one_below_a_light():
                               {"m": [0.5, 0.5, 0.5]}, cam)
     x = jnp.asarray([0.05, 0.7, -0.02])
 
-    def pdf(w):
-        w = jnp.asarray(w, jnp.float32)
-        m = w.shape[0]
-        hit = closest_hit(scene.accel, jnp.broadcast_to(x, (m, 3)), w, jnp.full((m,), jnp.inf),
-                          jnp.full((m,), -1, jnp.int32))
-        tri = jnp.maximum(hit.tri, 0)
-        cos_l = -jnp.sum(w * scene.normals[tri], -1)
-        return jnp.where(hit.tri >= 0, light_pdf(scene, tri, hit.t, cos_l), 0.0)
+    pdf = _light_pdf_at(scene, x)
 
     check_pdf_normalised(pdf, n=4_000_000, key=jax.random.PRNGKey(5))
