@@ -19,11 +19,15 @@ DEFAULT_SCENE = "data/cornell/scene.json"
 
 
 def _default_scene() -> str:
-    here = Path(DEFAULT_SCENE)
-    if here.is_file():
-        return str(here)
-    repo = Path(__file__).resolve().parents[1] / DEFAULT_SCENE
-    return str(repo if repo.is_file() else here)
+    """The bundled Cornell box: ./data/cornell, the source checkout's, or the installed copy."""
+    import sys
+
+    candidates = [Path(DEFAULT_SCENE), Path(__file__).resolve().parents[1] / DEFAULT_SCENE,
+                  Path(sys.prefix) / "share" / "jaxpt" / "cornell" / "scene.json"]
+    for c in candidates:
+        if c.is_file():
+            return str(c)
+    return DEFAULT_SCENE
 
 
 def _enable_compile_cache() -> None:
@@ -39,7 +43,8 @@ def _enable_compile_cache() -> None:
 
 def _add_scene_args(p: argparse.ArgumentParser, *, spp: int) -> None:
     p.add_argument("scene", nargs="?", default=None,
-                   help=f"scene JSON file (default: the bundled Cornell box, {DEFAULT_SCENE})")
+                   help=f"scene JSON file (default: the bundled Cornell box, {DEFAULT_SCENE}, "
+                        "or its installed copy)")
     p.add_argument("--spp", type=int, default=spp, help=f"samples per pixel (default {spp})")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--batches", type=int, default=None,

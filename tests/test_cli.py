@@ -1,0 +1,66 @@
+"""The command line: render / grad / fit write what the README says; bad input exits 2 with a message."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+import jaxpt
+from jaxpt.cli import main
+from jaxpt.io import load_image
+
+from .conftest import CORNELL
+
+SCENE = str(CORNELL / "scene.json")
+SMALL = ["--width", "8", "--height", "8", "--no-progress"]
+
+
+def test_render_writes_every_format(tmp_path, capsys):
+    for ext in ("npy", "exr", "png"):
+        out = tmp_path / f"img.{ext}"
+        assert main(["render", SCENE, "--spp", "4", "--seed", "1", "--max-depth", "3", *SMALL, "-o", str(out)]) == 0
+        img = load_image(out)
+        assert img.shape == (8, 8, 3) and np.all(np.isfinite(img))
+    assert "samples/s" in capsys.readouterr().out
+    a, b = np.load(tmp_path / "img.npy"), load_image(tmp_path / "img.exr")
+    np.testing.assert_allclose(a, b, rtol=1e-6)  # linear float round trip
+    assert main(["render", "--spp", "4", *SMALL, "-o", str(tmp_path / "default.npy")]) == 0  # bundled scene
+
+
+def test_grad_json(tmp_path):
+    out = tmp_path / "g.json"
+    assert main(["grad", SCENE, "--spp", "8", "--batches", "4", *SMALL, "-o", str(out)]) == 0
+    g = json.loads(out.read_text())
+    assert set(g) >= {"loss", "grad", "stderr"}
+    assert set(g["grad"]) == {"white", "red", "green"} and len(g["grad"]["red"]) == 3
+    assert all(s > 0 for s in g["stderr"]["white"]) and g["grad"]["white"][0] > 0
+    np.save(tmp_path / "t.npy", np.zeros((8, 8, 3), np.float32))
+    assert main(["grad", SCENE, "--spp", "8", "--batches", "4", *SMALL, "--target", str(tmp_path / "t.npy"),
+                 "-o", str(out)]) == 0
+    g2 = json.loads(out.read_text())
+    assert g2["loss"] > 0 and g2["loss_kind"] == "l2"
+
+
+def test_fit_json_and_figure(tmp_path):
+    scene = jaxpt.load_scene(SCENE).with_settings(width=8, height=8)
+    np.save(tmp_path / "t.npy", np.asarray(jaxpt.render(scene, 16, 0, batches=1, progress=False)))
+    out, fig = tmp_path / "f.json", tmp_path / "f.png"
+    assert main(["fit", SCENE, "--target", str(tmp_path / "t.npy"), "--materials", "red", "--solver", "gn",
+                 "--spp", "16", "--steps", "5", "--start", "0.5", *SMALL, "--figure", str(fig), "-o", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert set(r) >= {"albedo", "loss", "status", "steps", "history"} and fig.stat().st_size > 0
+    assert abs(r["albedo"]["red"][0] - 0.570068) < abs(0.5 - 0.570068)
+
+
+def test_bad_input_exits_2(tmp_path, capsys):
+    assert main(["render", str(tmp_path / "missing.json"), "-o", str(tmp_path / "x.png")]) == 2
+    assert "scene file not found" in capsys.readouterr().err
+    assert main(["render", SCENE, "--spp", "0", *SMALL, "-o", str(tmp_path / "x.png")]) == 2
+    assert main(["render", SCENE, "--spp", "4", *SMALL, "-o", str(tmp_path / "x.tiff")]) == 2
+    assert main(["grad", SCENE, "--spp", "4", *SMALL, "--target", str(tmp_path / "nope.npy"),
+                 "-o", str(tmp_path / "g.json")]) == 2
+    np.save(tmp_path / "big.npy", np.zeros((4, 4, 3), np.float32))
+    assert main(["fit", SCENE, "--target", str(tmp_path / "big.npy"), "--materials", "red", *SMALL,
+                 "-o", str(tmp_path / "f.json")]) == 2
+    assert "shape" in capsys.readouterr().err
