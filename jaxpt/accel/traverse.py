@@ -376,8 +376,8 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int)
         active = ~w.done
         (sel,) = jnp.nonzero(active, size=nxt_width, fill_value=0)
         got = jnp.arange(nxt_width) < jnp.sum(active.astype(jnp.int32))
-        r = jax.tree.map(lambda x: x[sel], r)
-        w = jax.tree.map(lambda x: x[sel], w)
+        r = jax.tree.map(lambda x, sel=sel: x[sel], r)
+        w = jax.tree.map(lambda x, sel=sel: x[sel], w)
         w = w._replace(done=w.done | ~got)
         rid = jnp.where(got, rid[sel], n)
         width = nxt_width
