@@ -4,13 +4,31 @@ Run from the repository root::
 
     .venv/bin/python experiments/bench_accel.py            # default (modest) sizes
     .venv/bin/python experiments/bench_accel.py --quick    # smaller, for a smoke run
-    .venv/bin/python experiments/bench_accel.py --sweep    # density / chunk / crossover sweeps
+    .venv/bin/python experiments/bench_accel.py --sweep    # density / schedule / crossover sweeps
+    .venv/bin/python experiments/bench_accel.py --large bumpy,stadium,thin --rays 8192,65536
 
-Prints: build time of a ~1.3M-triangle mesh (icosphere, subdivisions=8), then for the
+Default run: build time of a ~1.3M-triangle mesh (icosphere, subdivisions=8), then for the
 36-triangle Cornell box and a >=100k-triangle torus: compile time and closest-hit rays/s for
 coherent (pinhole camera) and incoherent (random origins inside the bounds, random directions)
 rays, brute force vs grid where sensible, and the peak RSS. Timings are the best of
 ``--repeat`` runs after a warm-up; rays/s counts rays, not ray-triangle tests.
+
+``--large``: the renderer-sized queries (R rays per call, as the path tracer's lanes) on
+meshes of different character, each timed as a jitted call (like inside the renderer):
+
+* ``bumpy``: the displaced icosphere of ``bench_render.py`` (subdivisions 7, 327,680
+  triangles) under a light box (12 triangles): a uniform surface mesh;
+* ``stadium``: the same on a 6x6 floor ("teapot in a stadium": the floor sets the grid box);
+* ``thin``: a torus of 8192 x 16 sections (262,144 long thin triangles, 0.14 x 0.0008);
+
+and three kinds of rays: ``camera`` (closest hit, the bench_render camera, random pixels),
+``secondary`` (closest hit from random surface points, area-weighted, cosine-like directions,
+skip = the start triangle) and ``shadow`` (any hit from the same points to the light, with
+tmax). It only uses the public API, so it can time another version of ``jaxpt/accel`` (loaded
+from a directory under a different package name), e.g. the one before the two-level grid::
+
+    mkdir -p /tmp/jaxpt-old && git archive b5a4996 jaxpt | tar -x -C /tmp/jaxpt-old
+    .venv/bin/python experiments/bench_accel.py --large bumpy --accel-dir /tmp/jaxpt-old/jaxpt/accel
 """
 
 from __future__ import annotations
@@ -113,13 +131,143 @@ def report(name: str, accel, o, d, repeat: int, fn=closest_hit) -> float:
     return r / run
 
 
+# ---------------------------------------------------------------------------------------------
+# --large: renderer-sized queries on meshes of different character
+
+
+def bumpy_scene(subdivisions: int = 7, floor: float = 0.0) -> np.ndarray:
+    """bench_render.large_scene's geometry: displaced icosphere + light box (+ floor)."""
+    sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=0.6)
+    v = np.asarray(sphere.vertices)
+    v = v * (1.0 + 0.08 * np.sin(9 * v[:, 0]) * np.sin(11 * v[:, 1]) * np.sin(7 * v[:, 2]))[:, None]
+    parts = [v[sphere.faces]]
+    light = trimesh.creation.box(extents=(0.8, 0.02, 0.8))
+    parts.append((np.asarray(light.vertices) + [0, 0.9, 0])[light.faces])
+    if floor > 0:
+        f = trimesh.creation.box(extents=(floor, 0.02, floor))
+        parts.append((np.asarray(f.vertices) - [0, 0.7, 0])[f.faces])
+    return np.concatenate(parts).astype(np.float32)
+
+
+LARGE_SCENES = {
+    "bumpy": lambda: bumpy_scene(),
+    "stadium": lambda: bumpy_scene(floor=6.0),
+    "thin": lambda: torus_triangles(8192, 16),
+}
+
+
+def large_queries(name: str, tris: np.ndarray, r: int, seed: int = 0) -> dict:
+    """{query: (any_hit?, (origins, directions, tmax, skip))} for `--large`."""
+    rng = np.random.default_rng(seed)
+    t = tris.astype(np.float64)
+    lo, hi = t.reshape(-1, 3).min(0), t.reshape(-1, 3).max(0)
+    centre, diag = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
+    if name == "thin":
+        eye, target, light_y = centre + np.array([0.0, 0.35, 1.0]) * 0.9 * diag, centre, hi[1] + 0.5 * (hi[1] - lo[1])
+    else:  # the bench_render camera; the light box's lower face is at y = 0.89
+        eye, target, light_y = np.array([0.0, 0.3, 1.9]), np.zeros(3), 0.89
+    fwd = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(fwd, [0.0, 1.0, 0.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    tan = np.tan(np.radians(22.5))
+    u, v = rng.random(r), rng.random(r)
+    dc = fwd + ((2 * u - 1) * tan)[:, None] * right + ((1 - 2 * v) * tan)[:, None] * up
+    dc /= np.linalg.norm(dc, axis=1, keepdims=True)
+    oc = np.broadcast_to(eye, dc.shape)
+    # surface points (area-weighted), offset along the outward normal
+    area = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    ids = rng.choice(len(t), r, p=area / area.sum())
+    a, b = rng.random(r), rng.random(r)
+    flip = a + b > 1
+    a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
+    p = t[ids, 0] + a[:, None] * (t[ids, 1] - t[ids, 0]) + b[:, None] * (t[ids, 2] - t[ids, 0])
+    nrm = np.cross(t[ids, 1] - t[ids, 0], t[ids, 2] - t[ids, 0])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    nrm *= np.where(np.einsum("ij,ij->i", nrm, p - centre) < 0, -1.0, 1.0)[:, None]
+    ds = rng.normal(size=(r, 3))
+    ds = ds / np.linalg.norm(ds, axis=1, keepdims=True) + nrm
+    ds /= np.linalg.norm(ds, axis=1, keepdims=True)
+    os_ = p + 1e-5 * diag * nrm
+    light = np.stack([rng.uniform(-0.3, 0.3, r), np.full(r, light_y), rng.uniform(-0.3, 0.3, r)], 1)
+    dl = light - os_
+    dist = np.linalg.norm(dl, axis=1)
+    dl /= dist[:, None]
+    inf = np.full(r, np.inf, np.float32)
+    none = np.full(r, -1, np.int32)
+    oc, dc, os_, ds, dl, tm = (np.asarray(x, np.float32) for x in (oc, dc, os_, ds, dl, dist * 0.999))
+    return {"camera": (False, (oc, dc, inf, none)),
+            "secondary": (False, (os_, ds, inf, ids.astype(np.int32))),
+            "shadow": (True, (os_, dl, tm, ids.astype(np.int32)))}
+
+
+def time_jitted(fn, accel, args, repeat: int) -> tuple[float, float, np.ndarray]:
+    """(compile_s, best_run_s, result) of one AOT-compiled jitted call (no eager overhead)."""
+    args = [jnp.asarray(x) for x in args]
+    t0 = time.perf_counter()
+    exe = jax.jit(lambda acc, *x: fn(acc, *x)).lower(accel, *args).compile()
+    comp = time.perf_counter() - t0
+    out = jax.block_until_ready(exe(accel, *args))
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(exe(accel, *args))
+        best = min(best, time.perf_counter() - t0)
+    return comp, best, np.asarray(out.tri >= 0 if hasattr(out, "tri") else out)
+
+
+def load_accel(path: str):
+    """The accel package in directory ``path`` (relative imports only), as ``accel_alt``."""
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location(
+        "accel_alt", os.path.join(path, "__init__.py"), submodule_search_locations=[path])
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["accel_alt"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def large(scenes: list[str], rays: list[int], repeat: int, accel_dir: str = "") -> None:
+    mod = load_accel(accel_dir) if accel_dir else None
+    build, closest, anyhit = ((mod.build_accel, mod.closest_hit, mod.any_hit) if mod else
+                              (build_accel, closest_hit, any_hit))
+    print(f"accel: {accel_dir or 'jaxpt.accel'}")
+    print(f"{'scene':8s} {'query':10s} {'R':>6s} {'Mrays/s':>8s} {'ms':>7s} {'compile s':>9s} {'hit':>5s}")
+    for name in scenes:
+        tris = LARGE_SCENES[name]()
+        t0 = time.perf_counter()
+        acc = build(tris)
+        build_s = time.perf_counter() - t0
+        k2 = getattr(acc, "entry_tris", None)
+        extra = (f" K2/N={(k2.shape[0] - 1) / len(tris):.2f} refined={getattr(acc, 'num_refined', 0)}"
+                 f" sub_shift={getattr(acc, 'sub_shift', 0)}" if k2 is not None else "")
+        print(f"# {name}: N={len(tris)} build {build_s:.1f} s res={acc.res} "
+              f"K/N={acc.num_entries / len(tris):.2f}{extra}", flush=True)
+        for r in rays:
+            for q, (is_any, args) in large_queries(name, tris, r).items():
+                comp, run, hit = time_jitted(anyhit if is_any else closest, acc, args, repeat)
+                print(f"{name:8s} {q:10s} {r:6d} {r / run / 1e6:8.3f} {run * 1e3:7.1f} {comp:9.1f} "
+                      f"{hit.mean():5.3f}", flush=True)
+        del acc
+    print(f"peak RSS {peak_rss_mb():.0f} MB")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--sweep", action="store_true", help="density / chunk / crossover sweeps")
+    ap.add_argument("--sweep", action="store_true", help="density / schedule / crossover sweeps")
     ap.add_argument("--build-subdiv", type=int, default=8, help="icosphere subdivisions (8: 1.3M)")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--large", default="", help="comma list of bumpy, stadium, thin (see docstring)")
+    ap.add_argument("--rays", default="8192,65536", help="rays per call for --large")
+    ap.add_argument("--accel-dir", default="", help="--large: time the accel package in this directory")
     args = ap.parse_args()
+    if args.large:
+        print(f"jax {jax.__version__} on {jax.devices()[0].platform}, {os.cpu_count()} cpu(s)")
+        large(args.large.split(","), [int(x) for x in args.rays.split(",")], args.repeat, args.accel_dir)
+        return
     q = args.quick
     n_inc = 65536 if q else 262144
     cam = (128, 128) if q else (256, 256)
@@ -172,25 +320,23 @@ def sweep(tt, cb, n_inc, cam, repeat) -> None:
     oi, di = random_rays(tt, n_inc // 2)
     oc, dc = camera_rays(tt, *cam)
     print("sweep: grid density (torus)")
-    for dens in (0.5, 1.0, 2.0, 4.0, 8.0):
+    for dens in (2.0, 4.0, 8.0, 16.0, 32.0):
         acc = build_accel(tt, kind="grid", density=dens)
         report(f"torus incoherent density={dens}", acc, oi, di, repeat)
         report(f"torus coherent density={dens}", acc, oc, dc, repeat)
     acc = build_accel(tt, kind="grid")
-    saved = (_traverse.GRID_SCHEDULE, _traverse.RAY_CHUNK, _traverse.STREAM_STEPS,
-             _traverse.TRIS_PER_STEP)
-    print("sweep: grid schedule / lanes / steps between refills / triangles per step (torus)")
-    for sched, lanes, steps, per in (("chunked", 4096, 8, 1), ("stream", 1024, 8, 1),
-                                     ("stream", 2048, 8, 1), ("stream", 4096, 8, 1),
-                                     ("stream", 8192, 8, 1), ("stream", 4096, 4, 1),
-                                     ("stream", 4096, 16, 1), ("stream", 4096, 8, 2)):
-        (_traverse.GRID_SCHEDULE, _traverse.RAY_CHUNK, _traverse.STREAM_STEPS,
-         _traverse.TRIS_PER_STEP) = sched, lanes, steps, per
-        name = f"{sched} lanes={lanes} steps={steps} tris/step={per}"
+    names = ("RAY_CHUNK", "STREAM_STEPS", "TAIL_SHRINK", "TAIL_TRIS_PER_STEP")
+    saved = tuple(getattr(_traverse, k) for k in names)
+    print("sweep: lanes / steps between refills / tail shrink / tail triangles per step (torus)")
+    for cfg in ((4096, 8, 4, 4), (1024, 8, 4, 4), (2048, 8, 4, 4), (8192, 8, 4, 4),
+                (4096, 4, 4, 4), (4096, 16, 4, 4), (4096, 8, 8, 4), (4096, 8, 4, 1)):
+        for k, v in zip(names, cfg, strict=True):
+            setattr(_traverse, k, v)
+        name = " ".join(f"{k.lower()}={v}" for k, v in zip(names, cfg, strict=True))
         report(f"inc {name}", acc, oi, di, repeat)
         report(f"cam {name}", acc, oc, dc, repeat)
-    (_traverse.GRID_SCHEDULE, _traverse.RAY_CHUNK, _traverse.STREAM_STEPS,
-     _traverse.TRIS_PER_STEP) = saved
+    for k, v in zip(names, saved, strict=True):
+        setattr(_traverse, k, v)
     print("sweep: brute force vs grid crossover (incoherent rays)")
     rng = np.random.default_rng(0)
     scenes = [("cornell", cb)]

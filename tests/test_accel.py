@@ -12,8 +12,15 @@ import numpy as np
 import pytest
 import trimesh
 
-from jaxpt.accel import BRUTEFORCE_MAX_TRIANGLES, Hit, any_hit, build_accel, closest_hit
-from jaxpt.accel.grid_build import binning_pad, build_grid, grid_resolution
+from jaxpt.accel import BRUTEFORCE_MAX_TRIANGLES, Hit, any_hit, build_accel, closest_hit, two_level
+from jaxpt.accel.grid_build import (
+    binning_pad,
+    build_grid,
+    degenerate_mask,
+    grid_resolution,
+    octant_table,
+    skip_distance,
+)
 from jaxpt.accel.triangle import intersect
 
 INF = np.inf
@@ -181,6 +188,8 @@ def test_grid_binning_is_exact_and_conservative(resolution):
     extra = np.array([
         [[-1, -1, 0.0], [1, -1, 0.0], [0, 1, 0.0]],       # big, in a plane z = 0
         [[-2, -2, -2], [2, 2, 2], [2, -2, 2]],            # huge diagonal sliver-free triangle
+        [[-1.5, -1.4, -1.0], [1.5, 1.3, 0.9], [1.52, 1.31, 0.92]],  # long thin diagonal slivers
+        [[1.2, -1.3, 0.4], [-1.1, 1.4, -0.3], [-1.1, 1.41, -0.29]],  # (rasterised by bin_boxes)
         [[0.1, 0.1, 0.1], [0.2, 0.2, 0.2], [0.3, 0.3, 0.3]],  # degenerate (collinear)
         [[0.5, 0.5, 0.5], [0.5, 0.5, 0.5], [0.7, 0.1, 0.2]],  # degenerate (repeated vertex)
     ])
@@ -379,6 +388,153 @@ def test_grid_equals_bruteforce_stream_path_with_tmax_and_skip():
     assert_same_hits(hg, hb, tris, o, d)
     assert np.all(hg.t[hg.tri >= 0] < tmax[hg.tri >= 0])
     assert not np.any((hg.tri == skip) & (skip >= 0))
+
+
+# ------------------------------------------------------------------------------------------
+# two-level grid: refined dense cells, skip distances, blocked layout
+
+
+def stadium_scene() -> np.ndarray:
+    """"Teapot in a stadium": a dense little sphere on a huge floor. The floor sets the grid
+    box, so the top cells around the sphere hold many triangles and get sub-grids."""
+    ico = icosphere(3).triangles.astype(np.float32) * np.float32(0.3)
+    floor = np.array([[[-6, -0.4, -6], [6, -0.4, -6], [6, -0.4, 6]],
+                      [[-6, -0.4, -6], [6, -0.4, 6], [-6, -0.4, 6]]], np.float32)
+    return np.concatenate([ico, floor])
+
+
+def refined_levels(acc) -> set:
+    b = np.asarray(acc.cell_info)[:, 1]
+    return set((two_level.REFINED - b[b <= two_level.REFINED]).tolist())
+
+
+def sphere_rays(tris, n, seed):
+    """Rays from all around a sphere of radius ~0.3 at the origin, aimed near it."""
+    rng = np.random.default_rng(seed)
+    o = unit(rng.normal(size=(n, 3))) * rng.uniform(0.35, 2.0, (n, 1))
+    d = rng.uniform(-0.35, 0.35, (n, 3)) - o
+    return o.astype(np.float32), d.astype(np.float32)
+
+
+def test_stadium_is_refined_and_equals_bruteforce():
+    tris = stadium_scene()
+    grid = build_accel(tris)
+    assert grid.kind == "grid" and grid.sub_shift > 0 and grid.num_refined > 0
+    brute = build_accel(tris, kind="bruteforce")
+    o1, d1 = make_rays(tris, grid, 2000, seed=12)
+    o2, d2 = sphere_rays(tris, 3000, seed=13)
+    o, d = np.concatenate([o1, o2]), np.concatenate([d1, d2])
+    hg, hb = query(grid, o, d), query(brute, o, d)
+    assert (hb.tri[len(o1):] >= 0).mean() > 0.3
+    assert_same_hits(hg, hb, tris, o, d)
+    # any-hit against the closest hit, with finite tmax
+    rng = np.random.default_rng(3)
+    tmax = rng.uniform(0.0, 2.0, len(o)).astype(np.float32)
+    occ = query(grid, o, d, tmax, fn=any_hit)
+    with np.errstate(invalid="ignore"):
+        clear = ~(np.abs(hb.t - tmax) <= 1e-4 * np.maximum(1, tmax)) & (np.abs(hb.t - hg.t) < 1e-5)
+    assert np.mean(occ[clear] != ((hb.tri >= 0) & (hb.t < tmax))[clear]) < 0.002
+
+
+def test_forced_refinement_with_mixed_levels(monkeypatch):
+    """Refine nearly every cell (sub-grids of 2, 4 and 8 cells per axis side by side with
+    leaves and empty cells), then compare with brute force incl. tmax and skip."""
+    monkeypatch.setattr(two_level, "DENSE_MIN", 1)
+    monkeypatch.setattr(two_level, "TARGET_PER_CELL", 0.5)
+    monkeypatch.setattr(two_level, "REFINE_MIN_SHARE", 0.0)
+    monkeypatch.setattr(two_level, "ENTRY_BUDGET_PER_TRI", 1000.0)
+    tris = random_soup(300, seed=7)
+    grid = build_accel(tris, kind="grid", density=2.0)
+    assert grid.sub_shift == two_level.MAX_LG and len(refined_levels(grid)) >= 2
+    assert np.any(np.asarray(grid.cell_info)[:, 1] > 0), "some leaves stay"
+    brute = build_accel(tris, kind="bruteforce")
+    o, d = make_rays(tris, grid, 3000, seed=5)
+    rng = np.random.default_rng(1)
+    tmax = np.where(rng.random(len(o)) < 0.5, INF, rng.uniform(0.0, 3.0, len(o))).astype(np.float32)
+    skip = np.where(rng.random(len(o)) < 0.5, -1, rng.integers(0, len(tris), len(o)))
+    hg, hb = query(grid, o, d, tmax, skip), query(brute, o, d, tmax, skip)
+    assert_same_hits(hg, hb, tris, o, d)
+    # without octant distances (symmetric cubes only) and with the plain x-major layout
+    monkeypatch.setattr(two_level, "OCTANTS", False)
+    monkeypatch.setattr(two_level, "TOP_BLOCK", 0)
+    grid0 = build_accel(tris, kind="grid", density=2.0)
+    assert grid0.top_block == 0
+    assert_same_hits(query(grid0, o, d, tmax, skip), hb, tris, o, d)
+
+
+def test_sub_grid_binning_is_conservative():
+    """Every sub-cell lists exactly the triangles that overlap it (up to the binning pad),
+    checked by polygon clipping on a sample of refined cells of the stadium scene."""
+    tris = stadium_scene().astype(np.float64)
+    valid = ~degenerate_mask(tris)
+    g = build_grid(tris, valid=valid)
+    tb = two_level.build_tables(tris, g)
+    assert tb.num_refined > 0
+    nx, ny, _ = g.res
+    perm, _ = two_level.blocked_rows(g.res, tb.block)
+    rows = tb.top_info[perm]  # back to x-major cell order
+    refined = np.nonzero(rows[:, 1] <= two_level.REFINED)[0]
+    rng = np.random.default_rng(0)
+    for c in rng.choice(refined, min(6, len(refined)), replace=False):
+        lg = two_level.REFINED - rows[c, 1]
+        m = 1 << lg
+        cell_lo = g.lo + np.array([c % nx, (c // nx) % ny, c // (nx * ny)]) * g.cell_size
+        csub = g.cell_size / m
+        in_cell = g.cell_tris[g.cell_start[c]:g.cell_start[c + 1]]
+        pad = binning_pad(tris, g.cell_size / (1 << tb.shift), g.lo, g.hi)
+        for local in range(m ** 3):
+            a, b = tb.sub_info[rows[c, 0] + local]
+            listed = tb.entry_tris[a:a + b] if b > 0 else np.zeros(0, np.int32)
+            assert np.all(np.diff(listed) > 0)
+            lo = cell_lo + np.array([local % m, (local // m) % m, local // (m * m)]) * csub
+            hi = lo + csub
+            for i in in_cell:
+                if clip_overlap(tris[i], lo, hi):
+                    assert i in listed, f"tri {i} overlaps sub-cell {local} of {c} but is missing"
+                elif i in listed:
+                    assert clip_overlap(tris[i], lo - 2 * pad[i], hi + 2 * pad[i])
+            if b <= 0:  # empty sub-cells: their skip distance keeps within the sub-grid
+                assert 1 <= -b <= m
+
+
+def test_skip_distances_match_brute_force():
+    rng = np.random.default_rng(0)
+    occ = rng.random((6, 7, 9)) < 0.06
+    occ[0, 0, 0] = True
+    d = skip_distance((occ.reshape(-1)).astype(np.int64), (9, 7, 6)).reshape(occ.shape)
+    oct_ = octant_table(occ).view(np.uint32)
+    z, y, x = np.nonzero(occ)
+    for cz, cy, cx in np.ndindex(occ.shape):
+        cheb = np.max(np.abs(np.stack([z - cz, y - cy, x - cx])), axis=0)
+        assert d[cz, cy, cx] == cheb.min()
+        for o in range(8):
+            s = [1 - 2 * ((o >> a) & 1) for a in range(3)]  # x, y, z
+            ahead = (s[0] * (x - cx) >= 0) & (s[1] * (y - cy) >= 0) & (s[2] * (z - cz) >= 0)
+            want = min(cheb[ahead].min() if ahead.any() else 99, 15)
+            assert (oct_[cz, cy, cx] >> (4 * o)) & 15 == want
+
+
+def test_blocked_rows_is_a_permutation():
+    for res, lb in [((7, 5, 6), 2), ((1, 1, 1), 2), ((9, 4, 3), 0), ((16, 8, 4), 3)]:
+        perm, nrows = two_level.blocked_rows(res, lb)
+        assert len(np.unique(perm)) == np.prod(res) and perm.min() >= 0 and perm.max() < nrows
+        if lb == 0:
+            assert np.array_equal(perm, np.arange(np.prod(res)))
+
+
+def test_long_thin_triangles_coarsen_the_grid():
+    """The automatic resolution keeps (cell, triangle) pairs within the entry budget: slivers
+    spanning the whole scene get coarser cells than compact triangles of the same count."""
+    rng = np.random.default_rng(2)
+    n = 4000
+    a = rng.uniform(-1, 1, (n, 3))
+    b = -a + rng.normal(scale=0.05, size=(n, 3))
+    slivers = np.stack([a, b, b + rng.normal(scale=1e-3, size=(n, 3))], 1).astype(np.float32)
+    compact = random_soup(n, seed=3, size=0.02)
+    gs, gc = build_grid(slivers), build_grid(compact)
+    assert np.prod(gs.res) < np.prod(gc.res)
+    from jaxpt.accel.grid_build import ENTRY_BUDGET_PER_TRI
+    assert len(gs.cell_tris) <= 1.25 * ENTRY_BUDGET_PER_TRI * n
 
 
 # ------------------------------------------------------------------------------------------

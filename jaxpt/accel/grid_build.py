@@ -12,29 +12,49 @@ Conventions
   test in float64 against the cell box grown by a small pad that covers float32 round-off of the
   device traversal and the barycentric tolerance of the intersector).
 
-Everything is vectorised; candidates (triangle, cell) pairs are generated from each triangle's
-bounding box and tested in chunks of ``chunk`` pairs to bound memory.
+Everything is vectorised; candidate (triangle, cell) pairs come from each triangle's bounding
+box (small triangles) or a conservative raster (`bin_boxes`) and are tested in chunks of
+``chunk`` pairs to bound memory. Measured: the raster made binning a 262k-sliver torus (3.5M
+pairs) 11 -> 2.6 s with identical output, and the two-projection SAT is 3x faster (2.2 ->
+0.7 s for 2M tests). The same module builds the per-entry triangle rows and the empty-space
+skip distances the device traversal reads (see `two_level`).
 """
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import numpy as np
 
 from .triangle import BARY_EPS
 
-#: Default target number of cells per (non-degenerate) triangle. Measured with
-#: ``experiments/bench_accel.py --sweep`` (XLA:CPU, 2 shared cores, persistent-lane traversal):
-#: on a 131k-triangle torus density 0.5 / 1 / 2 / 4 / 8 gave 0.40 / 0.52 / 0.62 / 0.66 / 0.61 M
-#: incoherent rays/s and 1.33 / 1.56 / 1.78 / 1.91 / 1.41 M camera rays/s (a second, separate
-#: sweep and a 1280-triangle icosphere agreed: 4 best or tied). Memory at 4: ~3 (cell,
-#: triangle) pairs per triangle on the torus, 2.1 on a 1.3M-triangle icosphere (res capped).
-DEFAULT_DENSITY = 4.0
+#: Default target number of cells per (non-degenerate) triangle. With empty-space skipping
+#: (octant distances) fine grids cost little in empty space. Measured (``experiments/
+#: bench_accel.py --large``, XLA:CPU, R = 8192, M camera / secondary / shadow rays/s) on the
+#: 328k-triangle displaced sphere: density 4 / 8 / 16 / 32 (the first two with dense cells
+#: refined) 0.67 / 0.59 / 0.82 / 0.72 camera, 0.56 / 0.54 / 0.56 / 0.63 secondary; unrefined
+#: density 4 vs 16: 0.52 vs 0.93 camera. The old traversal (no skipping) was best at 4 on a
+#: 131k torus. K/N at 16: 3.2 on the sphere; the grid is capped at MAX_RES per axis.
+DEFAULT_DENSITY = 16.0
+#: Default bound on (cell, triangle) pairs per triangle for the automatic resolution: while
+#: the estimate (`estimate_entries`) is above it, the density is lowered (x0.7). Long thin
+#: triangles need it: the 262k-sliver torus gets density 11 (K/N 18; at 16: ~25) and 0.40 M
+#: camera rays/s vs 0.30 at density 4 (K/N 13) and 0.37 at 8 (K/N 16).
+ENTRY_BUDGET_PER_TRI = 20.0
+#: Triangles binned exactly to calibrate `estimate_entries`.
+ESTIMATE_SAMPLE = 5000
+#: `bin_boxes` rasterises triangles whose bbox spans more cells than this (else: the bbox).
+RASTER_MIN_BBOX = 16
 #: Default per-axis resolution clamp.
 MAX_RES = 256
 #: Candidate (triangle, cell) pairs tested per chunk (bounds peak memory to ~100s of MB).
 DEFAULT_CHUNK = 1 << 20
+#: `bin_boxes` splits its items into one block per thread when it has this many per block.
+BIN_BLOCK_MIN = 20000
+#: Threads for independent chunks of host-side build work (`host_map`).
+HOST_THREADS = max(1, min(os.cpu_count() or 1, 8))
 
 _F32_EPS = float(np.finfo(np.float32).eps)
 
@@ -132,15 +152,16 @@ def _tri_box_overlap(
     sep = np.zeros(len(a), dtype=bool)
     hx, hy, hz = (half[..., i] for i in range(3))
     edges = (b - a, c - b, a - c)
-    for f in edges:
+    # along an axis orthogonal to edge (p, q), p and q project to the same value, so two
+    # projections suffice: (a, c) for edge ab, (a, b) for edges bc and ca
+    for f, (p, q) in zip(edges, ((a, c), (a, b), (a, b)), strict=True):
         fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
+        px, py, pz, qx, qy, qz = p[:, 0], p[:, 1], p[:, 2], q[:, 0], q[:, 1], q[:, 2]
         # axes x^ f = (0, -fz, fy), y^ f = (fz, 0, -fx), z^ f = (-fy, fx, 0)
-        for ax, ay, az in ((0.0, -fz, fy), (fz, 0.0, -fx), (-fy, fx, 0.0)):
-            pa = ax * a[:, 0] + ay * a[:, 1] + az * a[:, 2]
-            pb = ax * b[:, 0] + ay * b[:, 1] + az * b[:, 2]
-            pc = ax * c[:, 0] + ay * c[:, 1] + az * c[:, 2]
-            r = hx * np.abs(ax) + hy * np.abs(ay) + hz * np.abs(az)
-            sep |= (np.minimum(np.minimum(pa, pb), pc) > r) | (np.maximum(np.maximum(pa, pb), pc) < -r)
+        for pp, qq, r in ((fy * pz - fz * py, fy * qz - fz * qy, hy * np.abs(fz) + hz * np.abs(fy)),
+                          (fz * px - fx * pz, fz * qx - fx * qz, hx * np.abs(fz) + hz * np.abs(fx)),
+                          (fx * py - fy * px, fx * qy - fy * qx, hx * np.abs(fy) + hy * np.abs(fx))):
+            sep |= (np.minimum(pp, qq) > r) | (np.maximum(pp, qq) < -r)
     n = np.cross(edges[0], -edges[2])
     r = hx * np.abs(n[:, 0]) + hy * np.abs(n[:, 1]) + hz * np.abs(n[:, 2])
     sep |= np.abs(np.einsum("ij,ij->i", n, a)) > r
@@ -161,6 +182,210 @@ def binning_pad(triangles: np.ndarray, cell_size: np.ndarray, lo: np.ndarray, hi
     return 1e-3 * float(np.min(cell_size)) + 4.0 * BARY_EPS * edge + 64.0 * _F32_EPS * (maxabs + diag)
 
 
+def host_map(fn, items: list) -> list:
+    """``[fn(x) for x in items]``, spread over ``HOST_THREADS`` threads (numpy releases the
+    GIL inside its array loops, so independent chunks of host work run in parallel)."""
+    if HOST_THREADS <= 1 or len(items) <= 1:
+        return [fn(x) for x in items]
+    with ThreadPoolExecutor(max_workers=min(HOST_THREADS, len(items))) as pool:
+        return list(pool.map(fn, items))
+
+
+def _expand(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(owner, local): ``owner`` repeats each index i ``counts[i]`` times, ``local`` counts
+    0 .. counts[i] - 1 within each run."""
+    counts = np.maximum(np.asarray(counts, np.int64), 0)
+    owner = np.repeat(np.arange(len(counts)), counts)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    return owner, np.arange(len(owner), dtype=np.int64) - starts[owner]
+
+
+def _pieces(counts: np.ndarray, chunk: int):
+    """Split range(len(counts)) into consecutive (a, b) with sum(counts[a:b]) <= chunk (or a
+    single element)."""
+    ends = np.cumsum(counts)
+    a = 0
+    while a < len(counts):
+        base = ends[a - 1] if a else 0
+        b = max(int(np.searchsorted(ends, base + chunk, side="right")), a + 1)
+        yield a, min(b, len(counts))
+        a = b
+
+
+def bin_boxes(
+    vt: np.ndarray, pad: np.ndarray, origin: np.ndarray, cs: np.ndarray, n: np.ndarray,
+    chunk: int = DEFAULT_CHUNK,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Conservative binning of M triangles ``vt`` (M, 3, 3) into lattices of boxes: item i's
+    lattice has cell ``(cx, cy, cz)`` spanning ``origin_i + [c, c+1) * cs_i`` for
+    ``0 <= c < n_i`` (``origin``, ``cs``, ``n`` are (3,) or per item (M, 3)), each cell box
+    grown by ``pad_i``. Returns the (item, cx, cy, cz) int64 pairs that overlap, in item order.
+
+    Candidates come from a conservative raster instead of the triangle's bounding box (which
+    is ~L/cell times too large for a long diagonal sliver): in lattice units, along the
+    triangle's dominant normal axis w (|n_w| largest, so the plane moves <= 1 cell in w per
+    cell in u or v), each u-column gets the v-range of the triangle clipped to the column's
+    slab and each (u, v) column the w-range of the plane over it; every range is grown by the
+    pad. The separating-axis test then decides each candidate (for triangles spanning more
+    than one cell on two axes). Candidates are processed ``chunk`` at a time."""
+    m_all = len(vt)
+    origin = np.broadcast_to(np.asarray(origin, np.float64), (m_all, 3))
+    cs = np.broadcast_to(np.asarray(cs, np.float64), (m_all, 3))
+    n = np.broadcast_to(np.asarray(n, np.int64), (m_all, 3))
+    blocks = min(HOST_THREADS, m_all // BIN_BLOCK_MIN)
+    if blocks <= 1:
+        return _bin_block(vt, pad, origin, cs, n, chunk)
+    edges = np.linspace(0, m_all, blocks + 1).astype(np.int64)
+
+    def block(k: int):
+        a, b = edges[k], edges[k + 1]
+        out = _bin_block(vt[a:b], pad[a:b], origin[a:b], cs[a:b], n[a:b], chunk)
+        return (out[0] + a, *out[1:])
+
+    outs = host_map(block, list(range(blocks)))
+    return tuple(np.concatenate(x) for x in zip(*outs, strict=True))
+
+
+def _bin_block(
+    vt: np.ndarray, pad: np.ndarray, origin: np.ndarray, cs: np.ndarray, n: np.ndarray,
+    chunk: int = DEFAULT_CHUNK,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """`bin_boxes` of one block of items (serial)."""
+    m_all = len(vt)
+    origin = np.broadcast_to(np.asarray(origin, np.float64), (m_all, 3))
+    cs = np.broadcast_to(np.asarray(cs, np.float64), (m_all, 3))
+    n = np.broadcast_to(np.asarray(n, np.int64), (m_all, 3))
+    empty = np.zeros(0, np.int64)
+    if m_all == 0:
+        return empty, empty, empty, empty
+    p = (vt - origin[:, None, :]) / cs[:, None, :]  # lattice coordinates (M, 3 vertices, 3)
+    pl = pad[:, None] / cs  # pad in lattice units per axis (M, 3)
+    raw_lo = np.floor(p.min(axis=1) - pl)
+    raw_hi = np.floor(p.max(axis=1) + pl)
+    lo_b = np.clip(raw_lo, 0, n - 1).astype(np.int64)
+    hi_b = np.clip(raw_hi, 0, n - 1).astype(np.int64)
+    # A triangle whose candidate cells form a single row along one axis overlaps all of them
+    # (it is connected and reaches both ends of its bbox), so the SAT is only needed otherwise,
+    # or when the bbox leaves the lattice (a sub-grid: the part inside need not be a full row).
+    clipped = ((raw_lo < 0) | (raw_hi > n - 1)).any(axis=1)
+    need_sat = (((hi_b - lo_b) > 0).sum(axis=1) >= 2) | clipped
+    nrm = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    wa = np.argmax(np.abs(nrm), axis=1)
+    ua, va = (wa + 1) % 3, (wa + 2) % 3
+    rows = np.arange(m_all)
+    U, V, Wv = p[rows, :, ua], p[rows, :, va], p[rows, :, wa]  # (M, 3) each
+    nu, nv, nw = nrm[rows, ua], nrm[rows, va], nrm[rows, wa]
+    dpl = nu * U[:, 0] + nv * V[:, 0] + nw * Wv[:, 0]
+    pu, pv, pw = pl[rows, ua], pl[rows, va], pl[rows, wa]
+    span = hi_b - lo_b + 1
+    bbox = span.prod(axis=1)
+    # small triangles: all cells of the bbox (the raster would not prune much); others: raster
+    small = bbox <= RASTER_MIN_BBOX
+
+    def bbox_cells(items):
+        mi, loc = _expand(bbox[items])
+        mi = items[mi]
+        sx, sy = span[mi, 0], span[mi, 1]
+        cell = np.stack([lo_b[mi, 0] + loc % sx, lo_b[mi, 1] + (loc // sx) % sy,
+                         lo_b[mi, 2] + loc // (sx * sy)], axis=1)
+        return mi, cell
+
+    def raster_cells(items):
+        out_m, out_c = [], []
+        u0, u1 = lo_b[items, ua[items]], hi_b[items, ua[items]]
+        mi, loc = _expand(u1 - u0 + 1)  # (item, u) columns
+        cu = u0[mi] + loc
+        mi = items[mi]
+        s0, s1 = cu - pu[mi], cu + 1 + pu[mi]
+        Ui, Vi = U[mi], V[mi]
+        inside = (Ui >= s0[:, None]) & (Ui <= s1[:, None])
+        vmin = np.where(inside, Vi, np.inf).min(axis=1)
+        vmax = np.where(inside, Vi, -np.inf).max(axis=1)
+        for i, j in ((0, 1), (1, 2), (2, 0)):
+            du = Ui[:, j] - Ui[:, i]
+            safe = np.where(du == 0, 1.0, du)
+            for x in (s0, s1):
+                hit = ((Ui[:, i] - x) * (Ui[:, j] - x) <= 0) & (du != 0)
+                vx = Vi[:, i] + (x - Ui[:, i]) / safe * (Vi[:, j] - Vi[:, i])
+                vmin = np.where(hit, np.minimum(vmin, vx), vmin)
+                vmax = np.where(hit, np.maximum(vmax, vx), vmax)
+        ok = vmin <= vmax
+        nva = n[mi, va[mi]]
+        v0 = np.clip(np.floor(np.where(ok, vmin, 0) - pv[mi]), 0, nva - 1).astype(np.int64)
+        v1 = np.clip(np.floor(np.where(ok, vmax, 0) + pv[mi]), 0, nva - 1).astype(np.int64)
+        vcount = np.where(ok, v1 - v0 + 1, 0)
+        for a2, b2 in _pieces(vcount, chunk):
+            ci, loc2 = _expand(vcount[a2:b2])  # (item, u, v) columns
+            ci += a2
+            m2, cu2, cv2 = mi[ci], cu[ci], v0[ci] + loc2
+            cu_lo, cu_hi = cu2 - pu[m2], cu2 + 1 + pu[m2]
+            cv_lo, cv_hi = cv2 - pv[m2], cv2 + 1 + pv[m2]
+            wc = [(dpl[m2] - nu[m2] * x - nv[m2] * y) / nw[m2]
+                  for x in (cu_lo, cu_hi) for y in (cv_lo, cv_hi)]
+            wlo = np.maximum(np.minimum(np.minimum(wc[0], wc[1]), np.minimum(wc[2], wc[3])),
+                             Wv[m2].min(axis=1)) - pw[m2]
+            whi = np.minimum(np.maximum(np.maximum(wc[0], wc[1]), np.maximum(wc[2], wc[3])),
+                             Wv[m2].max(axis=1)) + pw[m2]
+            nwax = n[m2, wa[m2]]
+            w0 = np.clip(np.floor(wlo), 0, nwax - 1).astype(np.int64)
+            w1 = np.clip(np.floor(whi), 0, nwax - 1).astype(np.int64)
+            ki, loc3 = _expand(np.where(whi >= wlo, w1 - w0 + 1, 0))
+            m3 = m2[ki]
+            cell = np.zeros((len(ki), 3), np.int64)
+            r3 = np.arange(len(ki))
+            cell[r3, ua[m3]] = cu2[ki]
+            cell[r3, va[m3]] = cv2[ki]
+            cell[r3, wa[m3]] = w0[ki] + loc3
+            out_m.append(m3)
+            out_c.append(cell)
+        if not out_m:
+            return np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
+        return np.concatenate(out_m), np.concatenate(out_c)
+
+    def piece(ab: tuple[int, int]):
+        a, b = ab
+        items = np.arange(a, b)
+        ms, cs_ = bbox_cells(items[small[a:b]])
+        ml, cl = raster_cells(items[~small[a:b]])
+        mi = np.concatenate([ms, ml])
+        cell = np.concatenate([cs_, cl])
+        if len(ml) and len(ms):
+            order = np.argsort(mi, kind="stable")
+            mi, cell = mi[order], cell[order]
+        keep = np.ones(len(mi), dtype=bool)
+        sel = np.nonzero(need_sat[mi])[0]
+        if len(sel):
+            msel = mi[sel]
+            centre = origin[msel] + (cell[sel] + 0.5) * cs[msel]
+            half = 0.5 * cs[msel] + pad[msel, None]
+            keep[sel] = _tri_box_overlap(
+                vt[msel, 0] - centre, vt[msel, 1] - centre, vt[msel, 2] - centre, half)
+        return mi[keep], cell[keep, 0], cell[keep, 1], cell[keep, 2]
+
+    # pieces of items by bbox count (raster items count far less; a piece holds >= 1 item)
+    outs = [piece(ab) for ab in _pieces(np.where(small, bbox, np.minimum(bbox, 64 * span.max(axis=1))), chunk)]
+    if not outs:
+        return empty, empty, empty, empty
+    return tuple(np.concatenate(x) for x in zip(*outs, strict=True))
+
+
+def estimate_entries(vt: np.ndarray, lo: np.ndarray, hi: np.ndarray, res: tuple[int, int, int]) -> float:
+    """Estimated (cell, triangle) pairs of binning ``vt`` (M, 3, 3) into the grid [lo, hi] /
+    res: the bbox cell counts of all triangles scaled by the exact/bbox ratio of a sample of
+    ``ESTIMATE_SAMPLE`` triangles (bbox counts alone overestimate long diagonal slivers ~3x)."""
+    if len(vt) == 0:
+        return 0.0
+    n = np.asarray(res, np.int64)
+    cs = (hi - lo) / n
+    pad = binning_pad(vt, cs, lo, hi)
+    i0 = np.clip(np.floor((vt.min(axis=1) - pad[:, None] - lo) / cs), 0, n - 1)
+    i1 = np.clip(np.floor((vt.max(axis=1) + pad[:, None] - lo) / cs), 0, n - 1)
+    bbox = np.prod(i1 - i0 + 1, axis=1)
+    sample = np.linspace(0, len(vt) - 1, min(len(vt), ESTIMATE_SAMPLE)).astype(np.int64)
+    exact = len(bin_boxes(vt[sample], pad[sample], lo, cs, n)[0])
+    return float(bbox.sum()) * exact / max(float(bbox[sample].sum()), 1.0)
+
+
 def build_grid(
     triangles: np.ndarray,
     *,
@@ -169,11 +394,14 @@ def build_grid(
     valid: np.ndarray | None = None,
     max_res: int = MAX_RES,
     chunk: int = DEFAULT_CHUNK,
+    max_entries: int | None = None,
 ) -> GridData:
     """Bin ``triangles`` (N, 3, 3) into a uniform grid (see module docstring).
 
     ``valid`` (N,) bool selects the triangles to bin (default: the non-degenerate ones);
-    ``resolution`` overrides the automatic ``density``-based resolution.
+    ``resolution`` overrides the automatic ``density``-based resolution, which is coarsened
+    (density halved) while the estimated number of (cell, triangle) pairs exceeds
+    ``max_entries`` (default ``ENTRY_BUDGET_PER_TRI`` per valid triangle).
     """
     tri = np.asarray(triangles, dtype=np.float64)
     if tri.ndim != 3 or tri.shape[1:] != (3, 3) or len(tri) < 1:
@@ -182,8 +410,16 @@ def build_grid(
         valid = ~degenerate_mask(tri)
     valid = np.asarray(valid, dtype=bool)
     lo, hi = grid_bounds(tri, valid)
+    ids = np.nonzero(valid)[0].astype(np.int64)
+    vt = tri if len(ids) == len(tri) else tri[ids]
     if resolution is None:
-        res = grid_resolution(lo, hi, int(valid.sum()), density, max_res)
+        nv = int(valid.sum())
+        budget = (ENTRY_BUDGET_PER_TRI if max_entries is None else max_entries / max(nv, 1)) * max(nv, 1)
+        while True:
+            res = grid_resolution(lo, hi, nv, density, max_res)
+            if res == (1, 1, 1) or estimate_entries(vt, lo, hi, res) <= budget:
+                break
+            density *= 0.7  # too many (cell, triangle) pairs: coarser cells (long thin triangles)
     else:
         res = tuple(int(r) for r in resolution)
         if len(res) != 3 or min(res) < 1:
@@ -192,54 +428,10 @@ def build_grid(
     ncell = int(np.prod(n))
     cs = (hi - lo) / n
 
-    ids = np.nonzero(valid)[0].astype(np.int64)
-    vt = tri if len(ids) == len(tri) else tri[ids]
     pad = binning_pad(vt, cs, lo, hi)
-    bmin = vt.min(axis=1) - pad[:, None]
-    bmax = vt.max(axis=1) + pad[:, None]
-    i0 = np.clip(np.floor((bmin - lo) / cs), 0, n - 1).astype(np.int64)
-    i1 = np.clip(np.floor((bmax - lo) / cs), 0, n - 1).astype(np.int64)
-    span = i1 - i0 + 1  # (M, 3)
-    counts = span.prod(axis=1)
-    # A triangle whose candidate cells form a single row along one axis overlaps all of them
-    # (it is connected and reaches both ends of its bbox), so the SAT is only needed otherwise.
-    need_sat = (span > 1).sum(axis=1) >= 2
-    offsets = np.concatenate([[0], np.cumsum(counts)])
-    total = int(offsets[-1])
-
-    out_cells = []
-    out_tris = []
-    for a in range(0, total, chunk):
-        b = min(a + chunk, total)
-        t_first = int(np.searchsorted(offsets, a, side="right") - 1)
-        t_last = int(np.searchsorted(offsets, b - 1, side="right") - 1)
-        tr = np.arange(t_first, t_last + 1)
-        cnt = np.minimum(offsets[tr + 1], b) - np.maximum(offsets[tr], a)
-        m = np.repeat(tr, cnt)  # local triangle index per candidate
-        local = np.arange(a, b, dtype=np.int64) - offsets[m]
-        sx, sy = span[m, 0], span[m, 1]
-        cx = i0[m, 0] + local % sx
-        rem = local // sx
-        cy = i0[m, 1] + rem % sy
-        cz = i0[m, 2] + rem // sy
-        keep = np.ones(len(m), dtype=bool)
-        sel = np.nonzero(need_sat[m])[0]
-        if len(sel):
-            ms = m[sel]
-            centre = lo + (np.stack([cx[sel], cy[sel], cz[sel]], axis=1) + 0.5) * cs
-            half = 0.5 * cs[None, :] + pad[ms, None]
-            keep[sel] = _tri_box_overlap(
-                vt[ms, 0] - centre, vt[ms, 1] - centre, vt[ms, 2] - centre, half
-            )
-        out_cells.append((cx + n[0] * (cy + n[1] * cz))[keep])
-        out_tris.append(ids[m[keep]])
-
-    if out_cells:
-        cells = np.concatenate(out_cells)
-        tris = np.concatenate(out_tris)
-    else:
-        cells = np.zeros(0, np.int64)
-        tris = np.zeros(0, np.int64)
+    m, cx, cy, cz = bin_boxes(vt, pad, lo, cs, n, chunk)
+    cells = cx + n[0] * (cy + n[1] * cz)
+    tris = ids[m]
     # candidates were generated in triangle order, so a stable sort by cell keeps ids ascending
     order = np.argsort(cells, kind="stable")
     cell_tris = tris[order].astype(np.int32)
@@ -270,20 +462,6 @@ def skip_distance(counts: np.ndarray, res: tuple[int, int, int]) -> np.ndarray:
     return np.asarray(d, np.int32).reshape(-1)
 
 
-def cell_table(cell_start: np.ndarray, res: tuple[int, int, int]) -> np.ndarray:
-    """(C, 2) int32 per-cell record for the device traversal: ``(start, count)`` for cells
-    holding ``count >= 1`` entries (``cell_tris[start:start + count]``), ``(start, -d)`` for
-    empty cells with skip distance ``d >= 1`` (see `skip_distance`). One row gather per
-    traversal step instead of two ``cell_start`` gathers plus one for the distance."""
-    cs = np.asarray(cell_start, np.int64)
-    counts = np.diff(cs)
-    d = skip_distance(counts, res)
-    info = np.empty((len(counts), 2), np.int32)
-    info[:, 0] = cs[:-1]
-    info[:, 1] = np.where(counts > 0, counts, -d)
-    return info
-
-
 def entry_table(cell_tris: np.ndarray, packed: np.ndarray, pad_rows: int = 1) -> np.ndarray:
     """(K + pad_rows, ENTRY_COLS) float32: row ``k`` holds triangle ``cell_tris[k]`` (its
     ``packed`` (N, 9) v0/e1/e2 row and the id bit-cast to float32), so a traversal step reads
@@ -296,3 +474,72 @@ def entry_table(cell_tris: np.ndarray, packed: np.ndarray, pad_rows: int = 1) ->
     col[:len(ids)] = ids
     out[:, 9] = col.view(np.float32)
     return out
+
+
+#: Octant skip distances are capped at this (4 bits each, 8 octants packed in one int32).
+OCTANT_CAP = 15
+
+
+def _first_distance(occ: np.ndarray, ax: int, cap: int, outside: int) -> np.ndarray:
+    """uint8: cells from each cell to the first occupied one at or after it along +ax (0 if
+    occupied), capped; beyond the array counts as occupied at distance ``outside`` past it
+    (``outside = 0``) or as empty (``outside = cap``). One reverse cumulative minimum."""
+    n = occ.shape[ax]
+    shape = [1] * occ.ndim
+    shape[ax] = n
+    idx = np.arange(n, dtype=np.int32).reshape(shape)
+    far = n + (cap if outside >= cap else 0)
+    nxt = np.where(occ, idx, np.int32(far))
+    nxt = np.flip(np.minimum.accumulate(np.flip(nxt, axis=ax), axis=ax), axis=ax)
+    return np.minimum(nxt - idx, cap).astype(np.uint8)
+
+
+def _octant_pass(f: np.ndarray, ax: int, cap: int, outside: int) -> np.ndarray:
+    """One separable pass of the forward L-inf distance along +ax:
+    ``g(c) = min_{t >= 0} max(t, f(c + t e_ax))`` (beyond the array: ``outside``), uint8."""
+    n = f.shape[ax]
+    g = f.copy()
+    tmp = np.empty_like(f)
+    for t in range(1, min(cap, n + 1) + 1):
+        if t > int(g.max()):
+            break
+        dst = [slice(None)] * f.ndim
+        dst[ax] = slice(0, max(n - t, 0))
+        if t < n:
+            src = [slice(None)] * f.ndim
+            src[ax] = slice(t, None)
+            view = tmp[tuple(dst)]
+            np.maximum(f[tuple(src)], np.uint8(t), out=view)
+            np.minimum(g[tuple(dst)], view, out=g[tuple(dst)])
+        if outside < cap:  # cells within t of the far end see the outside
+            tail = [slice(None)] * f.ndim
+            tail[ax] = slice(max(n - t, 0), None)
+            np.minimum(g[tuple(tail)], np.uint8(max(outside, t)), out=g[tuple(tail)])
+    return g
+
+
+def octant_table(occ: np.ndarray, cap: int = OCTANT_CAP, outside_empty: bool = True) -> np.ndarray:
+    """Packed directional skip distances, int32 per cell of ``occ`` (..., Z, Y, X) bool:
+    4 bits per octant ``o = (dx < 0) + 2 (dy < 0) + 4 (dz < 0)`` at bit ``4 o``, the largest
+    cube (<= cap cells) starting at the cell and extending towards the octant that is empty
+    (the L-inf distance to the nearest occupied cell of that octant); cells beyond the array
+    count as empty (``outside_empty``) or occupied. A ray moving into octant o may jump to
+    that cube's exit: unlike the symmetric chessboard distance it is not limited by geometry
+    behind the ray (rays leaving a surface). Separable, x then y then z, sharing the passes
+    of octants with the same signs so far (2 + 4 + 8 passes)."""
+    nd = occ.ndim
+    ax_x, ax_y, ax_z = nd - 1, nd - 2, nd - 3
+    out = cap if outside_empty else 0
+
+    def along(fn, f, ax, neg, *args):
+        if not neg:
+            return fn(f, ax, *args)
+        return np.flip(fn(np.flip(f, axis=ax), ax, *args), axis=ax)
+
+    fx = host_map(lambda sx: along(_first_distance, occ, ax_x, sx, cap, out), [0, 1])
+    fxy = host_map(lambda s: along(_octant_pass, fx[s & 1], ax_y, s >> 1, cap, out), list(range(4)))
+    dz = host_map(lambda o: along(_octant_pass, fxy[o & 3], ax_z, o >> 2, cap, out), list(range(8)))
+    packed = np.zeros(occ.shape, np.uint32)
+    for o, d in enumerate(dz):
+        packed |= d.astype(np.uint32) << np.uint32(4 * o)
+    return packed.view(np.int32)

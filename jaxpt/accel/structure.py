@@ -8,7 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from .grid_build import DEFAULT_DENSITY, build_grid, cell_table, degenerate_mask, entry_table
+from .grid_build import DEFAULT_DENSITY, build_grid, degenerate_mask, entry_table
+from .two_level import build_tables
 
 #: ``kind="auto"`` uses brute force for at most this many triangles, the grid above.
 #: Measured on XLA:CPU (``experiments/bench_accel.py --sweep``, incoherent closest-hit rays,
@@ -28,10 +29,13 @@ class Accel(eqx.Module):
     Grid fields are ``None`` for ``kind == "bruteforce"``; otherwise the grid box
     ``[grid_lo, grid_hi]`` (3,) has ``res`` cells, flat cell index ``x + nx*(y + ny*z)``, and
     CSR ``cell_start`` (C+1,) int32 / ``cell_tris`` (K,) int32 (K >= 1; padded when empty).
-    The traversal reads two derived tables instead: ``cell_info`` (C, 2) int32 (see
-    `grid_build.cell_table`: start and count, or minus the empty-space skip distance) and
-    ``entry_tris`` (K+1, 10) float32 (see `grid_build.entry_table`: the triangle of every
-    entry, in cell order, with its id bit-cast into the last column).
+    The traversal reads derived tables instead (see `two_level`): ``cell_info`` (rows, 2)
+    int32 per top cell in a blocked order (static ``top_block``: log2 of its brick size; a leaf
+    list, empty-space skip distances or a refined cell's sub-grid), ``sub_info`` (M, 2) int32
+    per sub-grid cell, ``entry_tris`` (K2+1, 10) float32 (see `grid_build.entry_table`: the
+    triangle of every list entry with its id bit-cast into the last column), the static
+    ``sub_shift`` (sub-grids live in a lattice of ``2**sub_shift`` fine cells per top cell and
+    axis; 0: no refinement) and ``num_refined`` (top cells with a sub-grid).
     """
 
     tris: Array
@@ -41,13 +45,18 @@ class Accel(eqx.Module):
     inv_cell_size: Array | None
     cell_start: Array | None
     cell_tris: Array | None
-    cell_info: Array | None
-    entry_tris: Array | None
     kind: str = eqx.field(static=True)
     num_triangles: int = eqx.field(static=True)
     scene_scale: float = eqx.field(static=True)  # bbox diagonal of the triangles, world units
     res: tuple[int, int, int] = eqx.field(static=True)
     num_entries: int = eqx.field(static=True)  # true K (number of (cell, triangle) pairs)
+    # traversal tables (added after the original fields, so old constructor calls still work)
+    cell_info: Array | None = None
+    sub_info: Array | None = None
+    entry_tris: Array | None = None
+    sub_shift: int = eqx.field(static=True, default=0)
+    num_refined: int = eqx.field(static=True, default=0)  # top cells with a sub-grid
+    top_block: int = eqx.field(static=True, default=0)  # log2 brick size of cell_info's layout
 
 
 class Hit(eqx.Module):
@@ -76,7 +85,10 @@ def build_accel(
 
     ``kind``: ``"bruteforce"``, ``"grid"`` or ``"auto"`` (brute force for
     N <= ``BRUTEFORCE_MAX_TRIANGLES``). ``resolution`` (nx, ny, nz) overrides the automatic grid
-    resolution of about ``density`` cells per triangle (cubic-ish cells, axes in [1, 256]).
+    resolution of about ``density`` cells per triangle (cubic-ish cells, axes in [1, 256];
+    lowered while the estimated (cell, triangle) pairs exceed
+    ``grid_build.ENTRY_BUDGET_PER_TRI`` per triangle, as for long thin triangles). Top cells
+    that stay dense (a small object in a big scene) get sub-grids (`two_level`).
     """
     tri = np.asarray(triangles, dtype=np.float64)
     if tri.ndim != 3 or tri.shape[1:] != (3, 3) or len(tri) < 1:
@@ -98,10 +110,12 @@ def build_accel(
     scale = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
 
     fields: dict = {"grid_lo": None, "grid_hi": None, "cell_size": None, "inv_cell_size": None,
-                    "cell_start": None, "cell_tris": None, "cell_info": None, "entry_tris": None,
+                    "cell_start": None, "cell_tris": None, "cell_info": None, "sub_info": None,
+                    "entry_tris": None,
                     "res": (1, 1, 1), "num_entries": 0}
     if kind == "grid":
         g = build_grid(t32, resolution=resolution, density=density, valid=~degen)
+        tb = build_tables(t32, g)
         cs = g.cell_size
         ct = g.cell_tris if len(g.cell_tris) else np.zeros(1, np.int32)
         fields = {
@@ -111,8 +125,12 @@ def build_accel(
             "inv_cell_size": jnp.asarray(1.0 / cs, jnp.float32),
             "cell_start": jnp.asarray(g.cell_start, jnp.int32),
             "cell_tris": jnp.asarray(ct, jnp.int32),
-            "cell_info": jnp.asarray(cell_table(g.cell_start, g.res), jnp.int32),
-            "entry_tris": jnp.asarray(entry_table(g.cell_tris, packed), jnp.float32),
+            "cell_info": jnp.asarray(tb.top_info, jnp.int32),
+            "sub_info": jnp.asarray(tb.sub_info, jnp.int32),
+            "entry_tris": jnp.asarray(entry_table(tb.entry_tris, packed), jnp.float32),
+            "sub_shift": tb.shift,
+            "num_refined": tb.num_refined,
+            "top_block": tb.block,
             "res": g.res,
             "num_entries": len(g.cell_tris),
         }

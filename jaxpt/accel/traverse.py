@@ -3,27 +3,54 @@
 * ``bruteforce`` (small scenes): closest hit is a ``fori_loop`` over the triangles with a
   running (t, id) minimum, elementwise over the rays; any hit is an (N, R) SoA broadcast
   reduced over the triangle axis.
-* ``grid``: Amanatides–Woo 3D-DDA with one flat step function per lane: each step tests one
-  triangle of the current cell; once the cell is exhausted the ray stops if its best hit lies
-  before the cell's exit t (a hit found in a cell may lie in a later cell: then traversal goes
-  on), else steps to the next cell; leaving the grid ends it. Rays starting outside are first
-  clipped to the grid box. Cell boundaries are recomputed from the cell index and the origin
-  at every step (no tDelta accumulation); axes whose direction component is (numerically)
-  zero never step and have boundary t = +inf, so there is no inf*0 NaN.
+* ``grid``: a 3D-DDA over *regions* with one flat step function per lane (see `two_level`
+  for the tables). A region is an axis-aligned box of cells of the fine lattice: a leaf top
+  cell with its triangle list, an empty cube of top cells (a jump), or a cell of a dense top
+  cell's sub-grid (or an empty cube inside that sub-grid). Each step tests one triangle of the
+  current list; once the list is exhausted the ray stops if its best hit lies before the
+  region's exit t (a hit found in a cell may lie in a later cell: then traversal goes on),
+  else moves to the fine cell just past the exit face, looks up that cell's region and goes
+  on; leaving the grid ends it. Rays starting outside are first clipped to the grid box.
+  Region boundaries are recomputed from integer indices and the origin at every step (no
+  tDelta accumulation); axes whose direction component is (numerically) zero never step and
+  have boundary t = +inf, so there is no inf*0 NaN. On the axes other than the exit axis the
+  next cell is the exit point's cell clamped into the region, so one-cell regions step exactly
+  like Amanatides–Woo, and float32 round-off only matters within the binning pad of a face.
 
-Scheduling (measured on XLA:CPU, see experiments/bench_accel.py): a vmapped while_loop runs
-until its slowest lane ends, and on meshes the per-ray work is heavy-tailed (on a 65k-triangle
-torus the slowest ray of a 4096-ray chunk took 8-13x the mean number of steps). So the grid
-uses persistent lanes ("stream"): ``RAY_CHUNK`` rays are in flight; every ``STREAM_STEPS``
-steps the finished lanes write their result and take the next rays of the queue (3-6x faster
-than ``lax.map`` over fixed chunks, which is kept as ``GRID_SCHEDULE = "chunked"``).
+Scheduling: a vmapped while_loop runs until its slowest lane ends, and on meshes the per-ray
+work is heavy-tailed (a 328k-triangle sphere: 12 steps mean, p99 83, max 234 for camera rays,
+the slowest ones graze the silhouette). So the grid uses persistent lanes: ``RAY_CHUNK`` rays
+are in flight; every ``STREAM_STEPS`` steps the finished lanes write their result and take the
+next rays of the queue, which holds only the rays that meet the grid box; once the queue is
+empty the running lanes are compacted into narrower loops (the tail).
+
+Measured effects (XLA:CPU, 2 cores shared with other jobs, so only same-process A/B ratios
+count; ``experiments/bench_accel.py --large``; "bumpy" = 328k-triangle displaced sphere + light,
+"stadium" = the same on a 6x6 floor, "thin" = 262k slivers of a 8192x16 torus; M rays/s at
+R = 8192 camera / secondary / shadow unless noted):
+
+* one gather of a 10-float row per tested triangle (`grid_build.entry_table`) instead of an id
+  then 9 column gathers: 29 -> 18 ns per lane-step (micro-benchmark); together with symmetric
+  skip distances and the tail compaction below (the first rewrite, the old grid resolution):
+  bumpy camera / secondary 0.17 / 0.15 -> 0.75 / 0.66, steps per camera ray 66 -> 30.
+* `_materialize` (pin the moved cell and the region code into one fusion each): 1.6x (0.48 ->
+  0.78 camera); XLA:CPU otherwise evaluated the three cell moves inside 8 fusions.
+* octant skip distances on top of the symmetric ones: +20-30% (0.59 / 0.57 / 0.26 -> 0.75 /
+  0.72 / 0.31); advances per ray 11 -> 7 (camera), 29 -> 22 (shadow).
+* queue of box-hitting rays only: 65536 rays that miss the grid, 17 -> 1.9 ms.
+* tail compaction (``TAIL_SHRINK`` 4 down to ``TAIL_MIN_LANES`` 64): the narrow loops take
+  ~40% of an R = 8192 query; shrink 8 or 16 (fewer loops, 30-45% less compile time) cost 10-30%.
+  ``TAIL_TRIS_PER_STEP`` 4 in loops of <= 256 lanes (latency-bound): +10-20%.
+* ``RAY_CHUNK`` 1024 / 2048 / 4096 / 8192 and ``STREAM_STEPS`` 4 / 6 / 8 / 16: within +-10%
+  (noise) at R = 8192; 1024 lanes lose 25% at R = 65536. ``TRIS_PER_STEP`` 2 in the wide
+  loops: 0.9x (a gather costs per element, and most cells hold few triangles).
+* per lane-step at 4096 lanes (R = 65536, profile): ~32 ns, of which the cell-row gather 10,
+  the triangle-row gather 5, Möller–Trumbore 4, the rest ~20 small fusions.
 """
 
 from __future__ import annotations
 
 import functools
-import math
-from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -32,51 +59,47 @@ from jax import Array, lax
 
 from .structure import Accel, Hit
 from .triangle import intersect
+from .two_level import REFINED
 
-# Tuned with ``experiments/bench_accel.py --sweep`` on a 2-core XLA:CPU machine shared with
-# other jobs (jax 0.10.2; run-to-run noise up to ~2x, so only large differences count). Torus,
-# 131k triangles, M rays/s incoherent / camera:
-#: Grid: rays in flight (lanes of the persistent-lane loop, or the chunk of "chunked"):
-#: 1024: 0.48 / 1.51, 2048: 0.55 / 1.88, 4096: 0.56 / 1.42, 8192: 0.41 / 1.14.
+# Tuned with ``experiments/bench_accel.py --large`` / ``--sweep`` (see the module docstring).
+#: Grid: rays in flight (lanes of the persistent-lane loop).
 RAY_CHUNK = 4096
-#: Grid: traversal steps between refills of finished lanes: 4: 0.56 / 1.66, 8: 0.56 / 1.42,
-#: 16: 0.64 / 1.40 (alike).
+#: Grid: traversal steps between refills of finished lanes.
 STREAM_STEPS = 8
 #: Grid tail: once the queue is empty, the running lanes are compacted into a loop this many
 #: times narrower whenever fewer than 1/TAIL_SHRINK of them are active ...
 TAIL_SHRINK = 4
 #: ... down to this many lanes.
 TAIL_MIN_LANES = 64
-#: Grid: triangles tested per traversal step and lane (2: 0.24 / 1.31; 3 and 4 slower still).
+#: Grid: triangles tested per traversal step and lane in the wide loops ...
 TRIS_PER_STEP = 1
+#: ... and in the tail loops of at most TAIL_WIDE lanes (latency-bound: more tests a step
+#: cost little there).
+TAIL_WIDE = 256
+TAIL_TRIS_PER_STEP = 4
+#: Pin shared per-step values into one fusion each (see `_materialize`).
+MATERIALIZE = True
 
 _INF = float("inf")
 
 
-def _chunked(fn: Callable, chunk: int, *args: Array):
-    """Apply ``fn`` (batched over axis 0) in ``lax.map`` chunks of ``chunk`` rows; pads the
-    tail with zeros (zero direction -> no hit)."""
-    r = args[0].shape[0]
-    if r <= chunk:
-        return fn(*args)
-    nc = math.ceil(r / chunk)
-    pad = nc * chunk - r
-    xs = tuple(
-        jnp.pad(a, [(0, pad)] + [(0, 0)] * (a.ndim - 1)).reshape((nc, chunk) + a.shape[1:])
-        for a in args
-    )
-    out = lax.map(lambda x: fn(*x), xs)
-    return jax.tree.map(lambda y: y.reshape((nc * chunk,) + y.shape[2:])[:r], out)
+_TRACER = getattr(jax.core, "Tracer", object)
+
+
+def _stop(x):
+    """stop_gradient on traced values only (an eager call on concrete arrays costs ~40 us of
+    dispatch per array and changes nothing: ~1 ms per eager query on an Accel)."""
+    return lax.stop_gradient(x) if isinstance(x, _TRACER) else x
 
 
 def _prep(accel: Accel, origins, directions, tmax, skip_tri):
     """Cast and wrap everything in stop_gradient OUTSIDE the jitted kernels: under jax.grad /
     jax.jvp the kernels then see symbolic-zero tangents only, so they are not differentiated
     and reuse the executable compiled for plain calls."""
-    accel = jax.tree.map(lax.stop_gradient, accel)
-    o = lax.stop_gradient(jnp.asarray(origins, jnp.float32))
-    d = lax.stop_gradient(jnp.asarray(directions, jnp.float32))
-    tm = lax.stop_gradient(jnp.asarray(tmax, jnp.float32))
+    accel = jax.tree.map(_stop, accel)
+    o = _stop(jnp.asarray(origins, jnp.float32))
+    d = _stop(jnp.asarray(directions, jnp.float32))
+    tm = _stop(jnp.asarray(tmax, jnp.float32))
     tm = jnp.broadcast_to(tm, o.shape[:1])
     sk = jnp.broadcast_to(jnp.asarray(skip_tri, jnp.int32), o.shape[:1])
     return accel, o, d, tm, sk
@@ -138,7 +161,8 @@ def _brute_any(acc: Accel, o, d, tmax, skip):
 
 class _Ray(NamedTuple):
     """Per-lane ray constants, each (W,): origin, direction, 1/direction (0 on axes that never
-    move), tmax, skip id."""
+    move), tmax, skip id, and 4 * the direction's octant (bit offset of its skip distance in
+    a cell row, see `two_level`)."""
 
     ox: Array
     oy: Array
@@ -151,19 +175,22 @@ class _Ray(NamedTuple):
     ivz: Array
     tmax: Array
     skip: Array
+    octs: Array
 
 
 class _Walk(NamedTuple):
-    """Per-lane traversal state, each (W,): cell, radius ``rad`` of the current region (the
-    cube of ``rad - 1`` cells around the cell: empty when ``rad > 1``), t at which the ray
-    leaves the region per axis, entry cursor [k, kend) into the cell's entries, done flag,
-    best hit so far and the pending candidates tested by the previous step (folded into best
-    at the start of the next one)."""
+    """Per-lane traversal state, each (W,). The current region (a leaf cell, an empty cube or
+    a sub-grid cell, see `two_level`) is an axis-aligned box of fine cells, stored as a fine
+    cell ``(fx, fy, fz)`` inside it and ``code`` (`_code`: its cell size ``2**scale`` and how
+    far it reaches towards the ray and behind it), float32 holding exact integers (see
+    `_materialize`). Then the t at which the ray leaves the region per axis, the entry cursor
+    [k, kend) into its triangle list, done flag, best hit so far and the pending candidates
+    tested by the previous step (folded into best at the start of the next one)."""
 
-    ix: Array
-    iy: Array
-    iz: Array
-    rad: Array
+    fx: Array
+    fy: Array
+    fz: Array
+    code: Array
     tmx: Array
     tmy: Array
     tmz: Array
@@ -172,7 +199,7 @@ class _Walk(NamedTuple):
     done: Array
     best_t: Array
     best_id: Array
-    cand_t: tuple[Array, ...]  # TRIS_PER_STEP pending candidates (t, +inf if none)
+    cand_t: tuple[Array, ...]  # pending candidates, one per triangle tested a step (+inf: none)
     cand_id: tuple[Array, ...]
 
 
@@ -183,35 +210,114 @@ def _make_rays(o: Array, d: Array, tmax: Array, skip: Array) -> _Ray:
     zero = jnp.abs(d) <= 1e-12 * dmax
     iv = jnp.where(zero, 0.0, 1.0 / jnp.where(zero, 1.0, d))
     bad = ~(jnp.all(jnp.isfinite(o), -1) & jnp.all(jnp.isfinite(d), -1) & (dmax[..., 0] >= 1e-20))
+    neg = (iv < 0).astype(jnp.int32)
+    octs = 4 * (neg[..., 0] + 2 * neg[..., 1] + 4 * neg[..., 2])
     return _Ray(o[..., 0], o[..., 1], o[..., 2], d[..., 0], d[..., 1], d[..., 2],
-                iv[..., 0], iv[..., 1], iv[..., 2], jnp.where(bad, -1.0, tmax), skip)
+                iv[..., 0], iv[..., 1], iv[..., 2], jnp.where(bad, -1.0, tmax), skip, octs)
 
 
-def _bound(acc: Accel, a: int, i: Array, rad: Array, o: Array, iv: Array) -> Array:
-    """t at which the ray leaves, along axis a, the region of radius ``rad`` around cell index
-    i (the cube of ``rad - 1`` cells; rad == 1: the cell itself); inf on axes that never move."""
-    far = jnp.where(iv > 0, i + rad, i - rad + 1)
-    edge = acc.grid_lo[a] + far.astype(jnp.float32) * acc.cell_size[a]
-    return jnp.where(iv == 0.0, _INF, (edge - o) * iv)
+def _runtime_one(acc: Accel) -> Array:
+    """float32 1.0 that XLA cannot constant-fold (derived from a parameter)."""
+    return (acc.cell_size[0] > -1.0).astype(jnp.float32)
 
 
-def _cell_info(acc: Accel, ix: Array, iy: Array, iz: Array) -> tuple[Array, Array, Array]:
-    """(k, kend, rad) of a cell from one row of ``cell_info``."""
+def _materialize(x: Array, one: Array) -> Array:
+    """int32 ``x`` (|x| < 2**24) as an exact float32, computed ONCE. XLA:CPU's fusion
+    duplicates cheap elementwise producers into every consumer (measured: the three cell moves
+    of a step were evaluated in 8 fusions, the region decoding in 6), but never a
+    floating-point divide (an "expensive" op): dividing by a runtime 1.0 pins x into one
+    fusion."""
+    x = x.astype(jnp.float32)
+    return x / one if MATERIALIZE else x
+
+
+def _fine(acc: Accel) -> tuple[Array, Array]:
+    """Fine-lattice cell size and its inverse (3,): the top cell scaled by 2**-sub_shift
+    (exact in float32, so fine planes at multiples of 2**sub_shift are the top planes)."""
+    f = float(1 << acc.sub_shift)
+    return acc.cell_size * (1.0 / f), acc.inv_cell_size * f
+
+
+#: Reach (cells) of a region, capped so that a `_code` fits the 24 bits float32 holds exactly.
+_REACH_CAP = 1023
+
+
+def _code(scale: Array, far: Array, near: Array) -> Array:
+    """int32 region code: scale (3 bits), far and near (10 bits each, <= _REACH_CAP)."""
+    return scale | (far << 3) | (near << 13)
+
+
+def _region(f: Array, code: Array, iv: Array) -> tuple[Array, Array]:
+    """Inclusive fine-index range [lo, hi] along one axis of the region (code) containing
+    fine cell f: the region cell around f, extended by ``far`` cells towards the ray and
+    ``near`` cells behind it."""
+    scale, far, near = code & 7, (code >> 3) & _REACH_CAP, code >> 13
+    back = jnp.where(iv < 0, far, near)
+    fwd = jnp.where(iv < 0, near, far)
+    cell = f >> scale
+    return (cell - back) << scale, ((cell + fwd + 1) << scale) - 1
+
+
+def _bounds(acc: Accel, r: _Ray, f: list, code: Array) -> tuple[Array, Array, Array]:
+    """t at which the ray leaves the region (fine cell f (3 int32), code int32) per axis
+    (inf on axes that never move)."""
+    out = []
+    cs = _fine(acc)[0]
+    for a, (fa, o, iv) in enumerate(zip(f, (r.ox, r.oy, r.oz), (r.ivx, r.ivy, r.ivz), strict=True)):
+        lo, hi = _region(fa, code, iv)
+        far = jnp.where(iv > 0, hi + 1, lo)
+        edge = acc.grid_lo[a] + far.astype(jnp.float32) * cs[a]
+        out.append(jnp.where(iv == 0.0, _INF, (edge - o) * iv))
+    return tuple(out)
+
+
+def _reach(a: Array, b: Array, r: _Ray) -> tuple[Array, Array]:
+    """(far, near) of the region of a cell with row (a, b): how many cells it reaches
+    towards the ray and behind it. A leaf / non-empty cell (b > 0): (0, 0). An empty cell:
+    the larger of the symmetric cube (chessboard distance d = -b: d - 1 both ways) and the cube
+    towards the ray's octant (ds = 4 bits of a: ds - 1 forward, 0 behind)."""
+    d = jnp.where(b > 0, 1, jnp.minimum(-b, _REACH_CAP + 1))
+    ds = jnp.where(b > 0, 1, (a >> r.octs) & 15)
+    return jnp.maximum(d, ds) - 1, jnp.where(d >= ds, d - 1, 0)
+
+
+def _locate(acc: Accel, r: _Ray, f: list):
+    """Region containing fine cell f (3 int32, inside the lattice) for rays r: its code
+    (int32) and entry range (k, kend), from one top row and, in refined cells, one sub-grid
+    row."""
     nx, ny, nz = acc.res
-    c = jnp.clip(ix + nx * (iy + ny * iz), 0, nx * ny * nz - 1)
-    row = jnp.take(acc.cell_info, c, axis=0, mode="clip")
-    start, cnt = row[..., 0], row[..., 1]
-    return start, start + jnp.maximum(cnt, 0), jnp.where(cnt < 0, -cnt, 1)
+    sh = acc.sub_shift
+    top = [jnp.clip(c >> sh, 0, n - 1) for c, n in zip(f, (nx, ny, nz), strict=True)]
+    lb = acc.top_block  # blocked layout, see two_level.blocked_rows
+    bmask = (1 << lb) - 1
+    nbx, nby = -(-nx // (1 << lb)), -(-ny // (1 << lb))
+    brick = ((top[2] >> lb) * nby + (top[1] >> lb)) * nbx + (top[0] >> lb)
+    local = (((top[2] & bmask) << lb) + (top[1] & bmask) << lb) + (top[0] & bmask)
+    row = jnp.take(acc.cell_info, (brick << (3 * lb)) + local, axis=0, mode="clip")
+    a, b = row[..., 0], row[..., 1]
+    far, near = _reach(a, b, r)
+    k = a
+    kend = a + jnp.maximum(b, 0)
+    if sh == 0:
+        return _code(0, far, near), k, kend
+    refined = b <= REFINED
+    lg = REFINED - b  # valid where refined
+    cshift = sh - lg  # a sub-cell spans 2**cshift fine cells per axis
+    m = 1 << lg
+    loc = [(c & ((1 << sh) - 1)) >> cshift for c in f]
+    idx = jnp.where(refined, a + loc[0] + m * (loc[1] + m * loc[2]), 0)
+    srow = jnp.take(acc.sub_info, idx, axis=0, mode="clip")
+    sa, sb = srow[..., 0], srow[..., 1]
+    sfar, snear = _reach(sa, sb, r)
+    code = jnp.where(refined, _code(cshift, sfar, snear), _code(sh, far, near))
+    k = jnp.where(refined, sa, k)
+    kend = jnp.where(refined, sa + jnp.maximum(sb, 0), kend)
+    return code, k, kend
 
 
-def _bounds(acc: Accel, r: _Ray, ix, iy, iz, rad):
-    return (_bound(acc, 0, ix, rad, r.ox, r.ivx), _bound(acc, 1, iy, rad, r.oy, r.ivy),
-            _bound(acc, 2, iz, rad, r.oz, r.ivz))
-
-
-def _setup(acc: Accel, r: _Ray) -> _Walk:
-    """Clip each ray to the grid box and locate its first cell (rays starting inside start
-    at t = 0). Rays that miss the box, start beyond tmax or are invalid are done at once."""
+def _clip(acc: Accel, r: _Ray) -> tuple[Array, Array]:
+    """(ok, t_start): whether each ray meets the grid box before tmax (and is valid), and
+    where it enters (0 for rays starting inside)."""
     os_, ivs = (r.ox, r.oy, r.oz), (r.ivx, r.ivy, r.ivz)
     t_in = jnp.zeros_like(r.ox)
     t_out = jnp.full_like(r.ox, _INF)
@@ -224,34 +330,44 @@ def _setup(acc: Accel, r: _Ray) -> _Walk:
         t_in = jnp.maximum(t_in, jnp.where(z, jnp.where(inside, -_INF, _INF), jnp.minimum(t0, t1)))
         t_out = jnp.minimum(t_out, jnp.where(z, jnp.where(inside, _INF, -_INF), jnp.maximum(t0, t1)))
     ok = (t_in <= t_out) & (t_in < r.tmax)
-    ts = jnp.where(ok, t_in, 0.0)
-    cells = []
+    return ok, jnp.where(ok, t_in, 0.0)
+
+
+def _fresh(bt: Array, bi: Array, per: int) -> tuple[tuple, tuple]:
+    return (jnp.full_like(bt, _INF),) * per, (jnp.full_like(bi, -1),) * per
+
+
+def _setup(acc: Accel, r: _Ray, per: int) -> _Walk:
+    """Clip each ray to the grid box and locate its first region (rays starting inside start
+    at t = 0). Rays that miss the box, start beyond tmax or are invalid are done at once."""
+    os_ = (r.ox, r.oy, r.oz)
+    ok, ts = _clip(acc, r)
+    inv_f = _fine(acc)[1]
+    f = []
     for a, dd in enumerate((r.dx, r.dy, r.dz)):
-        c = jnp.floor((os_[a] + ts * dd - acc.grid_lo[a]) * acc.inv_cell_size[a])
+        c = jnp.floor((os_[a] + ts * dd - acc.grid_lo[a]) * inv_f[a])
         c = jnp.where(ok & jnp.isfinite(c), c, 0.0)
-        cells.append(jnp.clip(c, 0, acc.res[a] - 1).astype(jnp.int32))
-    ix, iy, iz = cells
-    k, kend, rad = _cell_info(acc, ix, iy, iz)
-    return _Walk(
-        ix, iy, iz, rad, *_bounds(acc, r, ix, iy, iz, rad),
-        k, kend, ~ok, r.tmax, jnp.full_like(ix, -1),
-        (jnp.full_like(r.ox, _INF),) * TRIS_PER_STEP, (jnp.full_like(ix, -1),) * TRIS_PER_STEP,
-    )
+        f.append(jnp.clip(c, 0, (acc.res[a] << acc.sub_shift) - 1).astype(jnp.int32))
+    code, k, kend = _locate(acc, r, f)
+    best_id = jnp.full_like(k, -1)
+    return _Walk(*(c.astype(jnp.float32) for c in f), code.astype(jnp.float32),
+                 *_bounds(acc, r, f, code), k, kend, ~ok, r.tmax, best_id,
+                 *_fresh(r.tmax, best_id, per))
 
 
 def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
     """One traversal step for every lane; a no-op on lanes that are done.
 
-    1. fold the previous step's candidate into the best hit; 2. if the cell is exhausted, stop
-    when the best hit lies before the region's exit (or any hit, for any-hit), else move to
-    the next cell: the exit axis moves by ``rad`` cells (1 for a plain DDA step), the others
-    to the cell of the exit point (clamped into the region, so a plain step never moves
-    them); leaving the grid ends the ray; 3. test one triangle of the current cell.
+    1. fold the previous step's candidates into the best hit; 2. if the region's list is
+    exhausted, stop when the best hit lies before the region's exit (or any hit, for
+    any-hit), else move to the fine cell just past the exit face (on the other axes: the
+    exit point's cell, clamped into the region, so a one-cell region moves exactly one cell
+    like a plain DDA) and look up its region; leaving the grid ends the ray; 3. test the next
+    ``len(w.cand_t)`` triangles of the current list.
     Software-pipelined (2. and 3. never see the current step's Möller–Trumbore result) so the
     triangle arithmetic stays in ONE XLA fusion: XLA:CPU otherwise duplicates it into every
     loop-carried output that depends on it (measured ~2x slower).
     """
-    nx, ny, nz = acc.res
     best_t, best_id = _result(w)
     done = w.done | (best_id >= 0) if any_mode else w.done
 
@@ -262,40 +378,52 @@ def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
     ax = (w.tmx <= w.tmy) & (w.tmx <= w.tmz)
     ay = ~ax & (w.tmy <= w.tmz)
     az = ~ax & ~ay
-    rm1 = w.rad - 1
     te = jnp.where(adv, t_exit, 0.0)
+    inv_f = _fine(acc)[1]
+    code = w.code.astype(jnp.int32)
+    one = _runtime_one(acc)
 
-    def move(a, i, on_axis, o, dd, iv):
-        jump = jnp.where(iv > 0, i + w.rad, i - w.rad)
-        p = jnp.floor((o + te * dd - acc.grid_lo[a]) * acc.inv_cell_size[a])
-        p = jnp.clip(p, (i - rm1).astype(jnp.float32), (i + rm1).astype(jnp.float32))
-        return jnp.where(adv, jnp.where(on_axis, jump, p.astype(jnp.int32)), i)
+    def move(a, f, on_axis, o, dd, iv):
+        fi = f.astype(jnp.int32)
+        lo, hi = _region(fi, code, iv)
+        nxt = jnp.where(iv > 0, hi + 1, lo - 1)
+        p = jnp.floor((o + te * dd - acc.grid_lo[a]) * inv_f[a])
+        p = jnp.clip(p, lo.astype(jnp.float32), hi.astype(jnp.float32)).astype(jnp.int32)
+        return _materialize(jnp.where(adv, jnp.where(on_axis, nxt, p), fi), one)
 
-    ix = move(0, w.ix, ax, r.ox, r.dx, r.ivx)
-    iy = move(1, w.iy, ay, r.oy, r.dy, r.ivy)
-    iz = move(2, w.iz, az, r.oz, r.dz, r.ivz)
-    out = (ix < 0) | (ix >= nx) | (iy < 0) | (iy >= ny) | (iz < 0) | (iz >= nz)
-    ks, ke, rd = _cell_info(acc, ix, iy, iz)
+    ff = [move(0, w.fx, ax, r.ox, r.dx, r.ivx), move(1, w.fy, ay, r.oy, r.dy, r.ivy),
+          move(2, w.fz, az, r.oz, r.dz, r.ivz)]
+    f = [c.astype(jnp.int32) for c in ff]
+    sh = acc.sub_shift
+    out = jnp.zeros_like(adv)
+    for c, n in zip(f, acc.res, strict=True):
+        out = out | (c < 0) | (c >= n << sh)
+    ncode, ks, ke = _locate(acc, r, f)
+    code_f = _materialize(jnp.where(adv, ncode, code), one)
+    code = code_f.astype(jnp.int32)
     k = jnp.where(adv, ks, w.k)
     kend = jnp.where(adv, ke, w.kend)
-    rad = jnp.where(adv, rd, w.rad)
     done = done | finish | (adv & out)
 
-    cand_t, cand_id = [], []
+    per = len(w.cand_t)
     kmax = acc.entry_tris.shape[0] - 1
-    for j in range(TRIS_PER_STEP):
+    if per == 1:
+        rows = jnp.take(acc.entry_tris, jnp.minimum(k, kmax), axis=0, mode="clip")[:, None, :]
+    else:  # one gather of `per` consecutive rows
+        idx = jnp.minimum(k[:, None] + jnp.arange(per, dtype=k.dtype)[None, :], kmax)
+        rows = jnp.take(acc.entry_tris, idx, axis=0, mode="clip")
+    cand_t, cand_id = [], []
+    for j in range(per):
+        row = rows[:, j]
         has = (k + j < kend) & ~done
-        row = jnp.take(acc.entry_tris, jnp.minimum(k + j, kmax), axis=0, mode="clip")
         tid = lax.bitcast_convert_type(row[:, 9], jnp.int32)
         t, _, _, hit = intersect(r.ox, r.oy, r.oz, r.dx, r.dy, r.dz, *(row[:, c] for c in range(9)))
         valid = has & hit & (t > 0.0) & (t < best_t) & (tid != r.skip)
         cand_t.append(jnp.where(valid, t, _INF))
         cand_id.append(tid)
-    k = jnp.where(done, k, jnp.minimum(k + TRIS_PER_STEP, jnp.maximum(kend, k)))
-    return _Walk(
-        ix, iy, iz, rad, *_bounds(acc, r, ix, iy, iz, rad),
-        k, kend, done, best_t, best_id, tuple(cand_t), tuple(cand_id),
-    )
+    k = jnp.where(done, k, jnp.minimum(k + per, jnp.maximum(kend, k)))
+    return _Walk(*ff, code_f, *_bounds(acc, r, f, code), k, kend, done, best_t, best_id,
+                 tuple(cand_t), tuple(cand_id))
 
 
 def _result(w: _Walk) -> tuple[Array, Array]:
@@ -308,22 +436,27 @@ def _result(w: _Walk) -> tuple[Array, Array]:
     return best_t, best_id
 
 
-def _idle_walk(lanes: int) -> _Walk:
+def _idle_walk(lanes: int, per: int) -> _Walk:
     zi = jnp.zeros((lanes,), jnp.int32)
     zf = jnp.zeros((lanes,), jnp.float32)
-    return _Walk(zi, zi, zi, zi + 1, zf, zf, zf, zi, zi, jnp.ones((lanes,), bool), zf, zi - 1,
-                 (zf + _INF,) * TRIS_PER_STEP, (zi - 1,) * TRIS_PER_STEP)
+    return _Walk(zf, zf, zf, zf, zf, zf, zf, zi, zi, jnp.ones((lanes,), bool), zf, zi - 1,
+                 *_fresh(zf, zi, per))
 
 
 def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int):
     """Persistent lanes: ``lanes`` rays in flight; every ``steps`` steps, finished lanes write
     their result and take the next rays of the queue. Unlike fixed chunks, a slow ray only
     holds up its own lane (chunk-max / mean iterations was 8-13x on a 65k-triangle torus).
-    Once the queue is empty the lanes still running are compacted into narrower loops
+    The queue holds only the rays that meet the grid box (the others miss without taking a
+    lane). Once it is empty, the lanes still running are compacted into narrower loops
     (``TAIL_SHRINK``x fewer lanes each time fewer than that fraction is active, down to
     ``TAIL_MIN_LANES``), so the heavy tail does not run at full width."""
     n = rays.ox.shape[0]
-    init = (_Ray(*(jnp.zeros((lanes,), x.dtype) for x in rays)), _idle_walk(lanes),
+    live = _clip(acc, rays)[0]
+    n_live = jnp.sum(live.astype(jnp.int32))
+    queue = jnp.zeros((n,), jnp.int32).at[jnp.where(live, jnp.cumsum(live) - 1, n)].set(
+        jnp.arange(n, dtype=jnp.int32), mode="drop")
+    init = (_Ray(*(jnp.zeros((lanes,), x.dtype) for x in rays)), _idle_walk(lanes, TRIS_PER_STEP),
             jnp.full((lanes,), n, jnp.int32), jnp.int32(0),
             jnp.full((n,), _INF, jnp.float32), jnp.full((n,), -1, jnp.int32))
 
@@ -337,14 +470,14 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int)
         out_t, out_id = write(w, rid, out_t, out_id)
         need = w.done
         new = nxt + jnp.cumsum(need.astype(jnp.int32)) - 1
-        got = need & (new < n)
-        gidx = jnp.where(got, new, 0)
+        got = need & (new < n_live)
+        gidx = jnp.take(queue, jnp.where(got, new, 0), mode="clip")
         r_new = _Ray(*(jnp.take(x, gidx, mode="clip") for x in rays))
-        w_new = _setup(acc, r_new)
+        w_new = _setup(acc, r_new, TRIS_PER_STEP)
         w_new = w_new._replace(done=w_new.done | ~got)
         r = jax.tree.map(lambda a, b: jnp.where(need, a, b), r_new, r)
         w = jax.tree.map(lambda a, b: jnp.where(need, a, b), w_new, w)
-        rid = jnp.where(got, new, jnp.where(need, n, rid))
+        rid = jnp.where(got, gidx, jnp.where(need, n, rid))
         nxt = nxt + jnp.sum(got.astype(jnp.int32))
         return r, w, rid, nxt, out_t, out_id
 
@@ -355,7 +488,7 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int)
         r, w, rid, nxt, out_t, out_id = refill(c)
         return r, run(r, w), rid, nxt, out_t, out_id
 
-    r, w, rid, _, out_t, out_id = lax.while_loop(lambda c: c[3] < n, body, init)
+    r, w, rid, _, out_t, out_id = lax.while_loop(lambda c: c[3] < n_live, body, init)
     width = lanes
     while True:
         nxt_width = width // TAIL_SHRINK
@@ -378,15 +511,18 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int)
         got = jnp.arange(nxt_width) < jnp.sum(active.astype(jnp.int32))
         r = jax.tree.map(lambda x, sel=sel: x[sel], r)
         w = jax.tree.map(lambda x, sel=sel: x[sel], w)
-        w = w._replace(done=w.done | ~got)
+        # narrow loops are latency-bound: there, test TAIL_TRIS_PER_STEP triangles a step
+        per = TRIS_PER_STEP if nxt_width > TAIL_WIDE else TAIL_TRIS_PER_STEP
+        bt, bi = _result(w)
+        w = w._replace(done=w.done | ~got, best_t=bt, best_id=bi)
+        w = w._replace(cand_t=_fresh(bt, bi, per)[0], cand_id=_fresh(bt, bi, per)[1])
         rid = jnp.where(got, rid[sel], n)
         width = nxt_width
 
 
 def _grid(acc: Accel, o, d, tmax, skip, any_mode: bool):
     rays = _make_rays(o, d, tmax, skip)
-    r = o.shape[0]
-    lanes = max(1, min(RAY_CHUNK, r))
+    lanes = max(1, min(RAY_CHUNK, o.shape[0]))
     best_t, best_id = _grid_stream(acc, rays, any_mode, lanes, STREAM_STEPS)
     if any_mode:
         return best_id >= 0

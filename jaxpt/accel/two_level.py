@@ -1,0 +1,303 @@
+"""HOST (numpy only): the device tables of the grid traversal, with dense cells refined.
+
+The uniform grid of `grid_build.build_grid` (the "top" grid) is turned into three tables:
+
+* ``top_info`` (rows, 2) int32, one row per top cell, in the blocked order of `blocked_rows`:
+  ``(start, count)`` with ``count >= 1``: a leaf, its triangles are entries
+  ``start .. start + count - 1``; ``(octants, -d)`` with ``d >= 1``: an empty cell whose
+  chessboard distance to the nearest non-empty cell is ``d`` (the cube of ``d - 1`` cells
+  around it is empty) and whose ``octants`` (`grid_build.octant_table`, 0 if disabled) give the
+  empty cube towards each direction octant: a ray may jump to the exit of the larger;
+  ``(base, REFINED - lg)``: a refined cell, its own uniform sub-grid of ``m = 2**lg`` cells
+  per axis has the rows ``base .. base + m**3 - 1`` of ``sub_info`` (local cell ``(a, b, c)``
+  at ``base + a + m * (b + m * c)``).
+* ``sub_info`` (M, 2) int32, one row per sub-grid cell, ``(start, count)`` or
+  ``(octants, -d)`` as above (measured inside the sub-grid: cells outside it count as
+  non-empty, so a jump never leaves it).
+* ``entry_tris`` (K2,) int32: the triangle of every entry (leaf lists first, then the
+  sub-grid lists, each in row order), ascending ids within a list.
+
+All sub-grids live in ONE fine lattice of ``2**shift`` cells per top cell and axis
+(``shift`` = the largest ``lg``): a sub-grid cell of a block with ``lg`` covers
+``2**(shift - lg)`` fine cells per axis, so every region the traversal visits (a leaf, an
+empty cube of top cells, a sub-grid cell or an empty cube inside a sub-grid) is an
+axis-aligned box of fine cells, and the device walk is one DDA in fine indices.
+
+Refinement: a top cell with more than ``DENSE_MIN`` triangles gets ``m = 2**lg`` with
+``lg = ceil(log2(sqrt(count / TARGET_PER_CELL)))`` clipped to ``[1, MAX_LG]`` (a surface
+crossing a cell meets ~m^2 of its m^3 sub-cells); cells are taken densest first while the
+estimated total of (cell, triangle) pairs stays within ``ENTRY_BUDGET_PER_TRI`` per triangle
+(bbox counts scaled by the exact/bbox ratio of a binned sample) and the sub-cells within
+``MAX_SUB_CELLS``; nothing is refined unless the dense cells hold ``REFINE_MIN_SHARE`` of all
+entries. Measured (XLA:CPU, R = 8192, M rays/s camera / secondary / shadow, same-process A/B,
+``experiments/bench_accel.py --large``):
+
+* teapot in a stadium (328k-triangle sphere on a 6x6 floor, top grid capped at 256x73x256):
+  unrefined 0.31 / 1.04 / 0.49, refined 0.71 / 1.44 / 0.89 (2.3x camera); ``TARGET_PER_CELL``
+  2 and 4 alike (4: 1.66M instead of 4.4M sub-cells, K2/N 6.0 instead of 9.0); an entry
+  budget of 8 per triangle instead of 20 (fewer cells refined): 0.51 camera.
+* uniform meshes (the sphere alone, top grid 161x201x162 at 16 cells per triangle): refining
+  the cells above 8 triangles (K2/N 3.2 -> 12) was no faster (0.93 vs 0.90 camera) at 4x the
+  memory and build time: every step of a refined grid pays a second table lookup, so
+  ``DENSE_MIN`` / ``REFINE_MIN_SHARE`` leave such scenes unrefined. A 1.31M-triangle
+  displaced sphere (top grid capped at 256^3, cells of 12-23 triangles) with ``DENSE_MIN``
+  16 refined 79k cells: +30% camera, -5% secondary / shadow rays, but 29 vs 12 s to build;
+  ``DENSE_MIN`` 32 leaves it unrefined, and the stadium's dense cells (p99 67 triangles)
+  are refined either way (same-process A/B: 16 vs 32 within the noise).
+* long thin triangles (262k slivers, 0.14 x 0.0008): refinement never paid within any budget
+  (slivers cross many sub-cells); the entry budget picks the top resolution instead (see
+  `grid_build.build_grid`).
+* the blocked ``top_info`` layout (bricks of 4^3 cells): +20% secondary rays at R = 65536 on
+  the sphere, neutral elsewhere.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .grid_build import GridData, bin_boxes, binning_pad, octant_table, skip_distance
+
+#: log2 of the brick size of the blocked ``top_info`` layout (`blocked_rows`; 0: x-major).
+TOP_BLOCK = 2
+#: Refine dense top cells at all (False: a plain uniform grid with empty-space skipping).
+REFINE = True
+#: Store directional (octant) skip distances of empty cells (`grid_build.octant_table`).
+OCTANTS = True
+#: ``top_info[:, 1] <= REFINED`` marks a refined top cell (``REFINED - lg``).
+REFINED = -(1 << 24)
+#: Refine top cells holding more than this many triangles ...
+DENSE_MIN = 32
+#: ... into sub-grids of about this many triangles per (non-empty) sub-cell ...
+TARGET_PER_CELL = 4.0
+#: ... with at most 2**MAX_LG cells per axis.
+MAX_LG = 3
+#: (cell, triangle) pairs allowed in all (leaf lists and sub-grids), per triangle of the scene
+#: (the refinement's share is estimated before binning).
+ENTRY_BUDGET_PER_TRI = 20.0
+#: Refine only if the dense cells hold at least this share of all entries.
+REFINE_MIN_SHARE = 0.1
+#: Entries binned exactly to calibrate the bbox estimate of the refinement's entry count.
+REFINE_SAMPLE = 5000
+#: At most this many sub-grid cells in all.
+MAX_SUB_CELLS = 1 << 24
+
+
+class Tables(NamedTuple):
+    top_info: np.ndarray  # (rows, 2) int32, in the blocked layout of `blocked_rows`
+    sub_info: np.ndarray  # (M, 2) int32, M >= 1
+    entry_tris: np.ndarray  # (K2,) int32
+    shift: int
+    num_refined: int
+    block: int = 0  # log2 brick size of the top_info layout
+
+
+def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Concatenation of ``arange(s, s + c)`` for each (s, c), vectorised."""
+    counts = np.asarray(counts, np.int64)
+    total = int(counts.sum())
+    if total == 0:
+        return np.zeros(0, np.int64)
+    first = np.repeat(np.asarray(starts, np.int64) - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+    return first + np.arange(total, dtype=np.int64)
+
+
+def _block_distance(empty: np.ndarray, m: int) -> np.ndarray:
+    """(nb, m**3) int32 chessboard distance inside each block of ``empty`` (nb, m**3) bool
+    (flat local index ``a + m * (b + m * c)``); cells outside a block count as non-empty."""
+    from scipy import ndimage  # host only
+
+    nb = len(empty)
+    if nb == 0:
+        return np.zeros((0, m ** 3), np.int32)
+    e = empty.reshape(nb, m, m, m)
+    padded = np.zeros((nb, m + 2, m + 2, m + 2), bool)  # False = non-empty border
+    padded[:, 1:-1, 1:-1, 1:-1] = e
+    d = ndimage.distance_transform_cdt(padded.reshape(nb * (m + 2), m + 2, m + 2),
+                                       metric="chessboard")
+    d = np.asarray(d, np.int32).reshape(nb, m + 2, m + 2, m + 2)[:, 1:-1, 1:-1, 1:-1]
+    return d.reshape(nb, m ** 3)
+
+
+def block_rows(cells: np.ndarray, res: tuple[int, int, int], lb: int) -> np.ndarray:
+    """Rows in the blocked layout of ``top_info`` of top cells ``cells`` (x-major flat
+    indices): bricks of 2**lb cells per axis, bricks in x-major order, cells x-major inside a
+    brick (lb = 0: plain x-major). Neighbouring cells share pages, so a DDA step along y or z
+    mostly stays in memory the previous step touched. Same formula as the device lookup."""
+    nx, ny, _ = res
+    b = 1 << lb
+    nbx, nby = -(-nx // b), -(-ny // b)
+    c = np.asarray(cells, np.int64)
+    x, y, z = c % nx, (c // nx) % ny, c // (nx * ny)
+    brick = ((z >> lb) * nby + (y >> lb)) * nbx + (x >> lb)
+    local = (((z & (b - 1)) << lb) + (y & (b - 1)) << lb) + (x & (b - 1))
+    return (brick << (3 * lb)) + local
+
+
+def blocked_rows(res: tuple[int, int, int], lb: int) -> tuple[np.ndarray, int]:
+    """(row of every top cell in x-major order (`block_rows`), number of rows incl. the
+    padding of partial bricks)."""
+    b = 1 << lb
+    nrows = int(np.prod([-(-n // b) for n in res])) * b ** 3
+    return block_rows(np.arange(int(np.prod(res))), res, lb), nrows
+
+
+def _to_rows(top_info: np.ndarray, res: tuple[int, int, int], lb: int) -> np.ndarray:
+    """``top_info`` (C, 2) in x-major cell order -> the blocked layout (one transposing copy);
+    padding rows of partial bricks are empty cells (never looked up)."""
+    nx, ny, nz = res
+    b = 1 << lb
+    nbx, nby, nbz = (-(-n // b) for n in res)
+    full = np.zeros((nbz * b, nby * b, nbx * b, 2), np.int32)
+    full[..., 1] = -1
+    full[:nz, :ny, :nx] = top_info.reshape(nz, ny, nx, 2)
+    full = full.reshape(nbz, b, nby, b, nbx, b, 2).transpose(0, 2, 4, 1, 3, 5, 6)
+    return np.ascontiguousarray(full).reshape(-1, 2)
+
+
+def _refine_entries(tri: np.ndarray, g: GridData, cells: np.ndarray, lg: np.ndarray) -> dict:
+    """Per (top cell, triangle) entry of ``cells`` (in that order): the triangle, its cell and
+    position in ``cells``, the sub-grid origin / cell size / resolution (m = 2**lg), binning
+    pad, and the bbox count of sub-cells (an upper bound of the entries it will make)."""
+    nx, ny, _ = g.res
+    cstart = np.asarray(g.cell_start, np.int64)
+    counts = np.diff(cstart)[cells]
+    ent = _ranges(cstart[cells], counts)
+    cell_pos = np.repeat(np.arange(len(cells)), counts)
+    cell_e = cells[cell_pos]
+    tri_e = np.asarray(g.cell_tris, np.int64)[ent]
+    m_e = np.left_shift(1, lg[cell_e])
+    cxyz = np.stack([cell_e % nx, (cell_e // nx) % ny, cell_e // (nx * ny)], axis=1)
+    origin = g.lo + cxyz * g.cell_size
+    csub = g.cell_size / m_e[:, None]
+    vt = tri[tri_e]
+    shift = int(lg[cells].max()) if len(cells) else 0
+    pad = binning_pad(vt, g.cell_size / (1 << shift), g.lo, g.hi)
+    n = np.repeat(m_e[:, None], 3, axis=1)
+    i0 = np.clip(np.floor((vt.min(axis=1) - pad[:, None] - origin) / csub), 0, n - 1)
+    i1 = np.clip(np.floor((vt.max(axis=1) + pad[:, None] - origin) / csub), 0, n - 1)
+    return {"tri": tri_e, "cell": cell_e, "cell_pos": cell_pos, "vt": vt, "origin": origin,
+            "csub": csub, "n": n, "pad": pad, "bbox": np.prod(i1 - i0 + 1, axis=1).astype(np.float64)}
+
+
+def build_tables(
+    triangles: np.ndarray,
+    g: GridData,
+    *,
+    refine: bool | None = None,
+    dense_min: int | None = None,
+    target: float | None = None,
+    max_lg: int | None = None,
+    entry_budget: float | None = None,
+    max_sub_cells: int | None = None,
+) -> Tables:
+    """Device tables for the top grid ``g`` of ``triangles`` (N, 3, 3) float64 (the
+    float32-rounded vertices the device uses). ``refine=False``: no sub-grids (a plain
+    uniform grid with empty-space skipping). Parameters left ``None`` take the module
+    defaults (``REFINE``, ``DENSE_MIN``, ...) at call time."""
+    refine = REFINE if refine is None else refine
+    dense_min = DENSE_MIN if dense_min is None else dense_min
+    target = TARGET_PER_CELL if target is None else target
+    max_lg = MAX_LG if max_lg is None else max_lg
+    max_sub_cells = MAX_SUB_CELLS if max_sub_cells is None else max_sub_cells
+    tri = np.asarray(triangles, np.float64)
+    res = g.res
+    nx, ny, nz = res
+    cstart = np.asarray(g.cell_start, np.int64)
+    counts = np.diff(cstart)
+    ncell = len(counts)
+    if entry_budget is None:
+        entry_budget = ENTRY_BUDGET_PER_TRI * max(len(tri), 1)
+
+    lg = np.zeros(ncell, np.int64)
+    refined = np.nonzero(counts > dense_min)[0] if refine and max_lg > 0 else np.zeros(0, np.int64)
+    want = np.ceil(np.log2(np.sqrt(counts[refined] / target)))
+    lg[refined] = np.clip(want, 1, max_lg).astype(np.int64)
+    if counts[refined].sum() < REFINE_MIN_SHARE * counts.sum():
+        lg[:] = 0  # a few dense cells: not worth the sub-grid lookup every step costs
+        refined = refined[:0]
+    if len(refined):
+        # greedy within the budget, densest cells first: estimated sub-grid entries per cell
+        # (bbox counts scaled by the exact/bbox ratio measured on a sample)
+        refined = refined[np.argsort(-counts[refined], kind="stable")]
+        e = _refine_entries(tri, g, refined, lg)
+        bbox_cell = np.bincount(e["cell_pos"], weights=e["bbox"], minlength=len(refined))
+        take = len(refined)
+        for _ in range(2):  # the exact/bbox ratio, measured on the cells taken so far
+            pool = np.nonzero(e["cell_pos"] < take)[0]
+            sample = pool[np.linspace(0, len(pool) - 1, min(len(pool), REFINE_SAMPLE)).astype(np.int64)]
+            exact = len(bin_boxes(e["vt"][sample], e["pad"][sample], e["origin"][sample],
+                                  e["csub"][sample], e["n"][sample])[0])
+            est = bbox_cell * (exact / max(float(e["bbox"][sample].sum()), 1.0))
+            # entries if the first j candidates are refined: the others stay leaves
+            total = counts.sum() - np.cumsum(counts[refined]) + np.cumsum(est)
+            fits = ((total <= entry_budget)
+                    & (np.cumsum(np.left_shift(1, 3 * lg[refined])) <= max_sub_cells))
+            take = min(take, int(np.argmin(fits)) if not fits.all() else len(refined))
+            if take == 0:
+                break
+        if counts[refined[:take]].sum() < REFINE_MIN_SHARE * counts.sum():
+            take = 0  # the budget leaves too little to be worth it
+        lg[refined[take:]] = 0
+        refined = refined[:take]
+
+    shift = int(lg.max()) if len(refined) else 0
+    # top-level empty-space distances (refined cells count as non-empty: they hold triangles)
+    d_top = skip_distance(counts, res)
+    nonempty = np.nonzero(counts)[0]
+    leaf_cells = nonempty[lg[nonempty] == 0]
+    leaf_cells = leaf_cells[np.argsort(block_rows(leaf_cells, res, TOP_BLOCK), kind="stable")]
+    leaf_ent = _ranges(cstart[leaf_cells], counts[leaf_cells])  # entries in row order
+    leaf_tris = np.asarray(g.cell_tris, np.int64)[leaf_ent]
+    top_info = np.empty((ncell, 2), np.int32)
+    if OCTANTS:
+        top_info[:, 0] = octant_table((counts > 0).reshape(nz, ny, nx)).reshape(-1)
+    else:
+        top_info[:, 0] = 0
+    top_info[:, 1] = -d_top  # empty cells; the others are set below
+    top_info[nonempty, 0] = 0
+    top_info[leaf_cells, 0] = np.cumsum(counts[leaf_cells]) - counts[leaf_cells]
+    top_info[leaf_cells, 1] = counts[leaf_cells]
+    k_leaf = len(leaf_tris)
+
+    if not len(refined):
+        return Tables(_to_rows(top_info, res, TOP_BLOCK), np.zeros((1, 2), np.int32),
+                      leaf_tris.astype(np.int32), 0, 0, TOP_BLOCK)
+
+    refined = refined[np.argsort(block_rows(refined, res, TOP_BLOCK), kind="stable")]  # row order
+    e = _refine_entries(tri, g, refined, lg)
+    vt, origin, csub, m_e, cell_e, tri_e = e["vt"], e["origin"], e["csub"], e["n"][:, 0], e["cell"], e["tri"]
+    block_cells = np.left_shift(1, 3 * lg[refined])
+    base = np.concatenate([[0], np.cumsum(block_cells)[:-1]])
+    base_of = np.zeros(ncell, np.int64)
+    base_of[refined] = base
+    top_info[refined, 0] = base
+    top_info[refined, 1] = REFINED - lg[refined]
+    nsub = int(block_cells.sum())
+
+    # bin the refined cells' triangles into their sub-grids
+    item, lx, ly, lz = bin_boxes(vt, e["pad"], origin, csub, e["n"])
+    sub = base_of[cell_e[item]] + lx + m_e[item] * (ly + m_e[item] * lz)
+    order = np.argsort(sub, kind="stable")  # items are in (cell, triangle) order
+    sub_tris = tri_e[item][order]
+    sub_counts = np.bincount(sub, minlength=nsub)
+    sub_start = np.concatenate([[0], np.cumsum(sub_counts)[:-1]])
+
+    # distances inside each block, grouped by block size
+    d_sub = np.zeros(nsub, np.int64)
+    o_sub = np.zeros(nsub, np.int64)
+    for value in np.unique(lg[refined]):
+        m = 1 << int(value)
+        blocks = refined[lg[refined] == value]
+        rows = base_of[blocks][:, None] + np.arange(m ** 3)[None, :]
+        d_sub[rows] = _block_distance(sub_counts[rows] == 0, m)
+        if OCTANTS:
+            occ = (sub_counts[rows] > 0).reshape(len(blocks), m, m, m)
+            o_sub[rows] = octant_table(occ, outside_empty=False).reshape(len(blocks), m ** 3)
+    sub_info = np.zeros((nsub, 2), np.int64)
+    sub_info[:, 0] = np.where(sub_counts > 0, k_leaf + sub_start, o_sub)
+    sub_info[:, 1] = np.where(sub_counts > 0, sub_counts, -d_sub)
+    entry_tris = np.concatenate([leaf_tris, sub_tris]).astype(np.int32)
+    return Tables(_to_rows(top_info, res, TOP_BLOCK), sub_info.astype(np.int32), entry_tris, shift,
+                  len(refined), TOP_BLOCK)
