@@ -31,6 +31,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from jaxpt.errors import RenderSettingsError
 from jaxpt.integrators.naive import naive_images
@@ -91,6 +93,27 @@ def _group_adjoint(scene: Scene, root, first_batch, work: Work, cotangent):
     return adjoint_gradients(scene, root, first_batch, work, cotangent)
 
 
+#: Mesh axis over which the scheduler calls of a render are sharded.
+CALLS_AXIS = "calls"
+
+
+@partial(jax.jit, static_argnames=("work", "grad_mode", "naive_steps", "mesh"))
+def _sharded_images(scene: Scene, root, firsts, work: Work, grad_mode: str, naive_steps: int, mesh):
+    """One scheduler call per device of the 1-D ``mesh``: ``firsts`` (D,) first batches sharded
+    over the devices; returns the (D G, H, W, 3) images sharded the same way (call order)."""
+    body = lambda sc, rt, f: _group_images(sc, rt, f[0], work, grad_mode, naive_steps)
+    return jax.shard_map(body, mesh=mesh, in_specs=(P(), P(), P(CALLS_AXIS)), out_specs=P(CALLS_AXIS),
+                         check_vma=False)(scene, root, firsts)
+
+
+@partial(jax.jit, static_argnames=("work", "mesh"))
+def _sharded_adjoint(scene: Scene, root, cotangent, firsts, work: Work, mesh):
+    """Like :func:`_sharded_images` for the path-replay gradients: (D G, M, 3)."""
+    body = lambda sc, rt, ct, f: _group_adjoint(sc, rt, f[0], work, ct)
+    return jax.shard_map(body, mesh=mesh, in_specs=(P(), P(), P(), P(CALLS_AXIS)),
+                         out_specs=P(CALLS_AXIS), check_vma=False)(scene, root, cotangent, firsts)
+
+
 def default_batches(spp: int) -> int:
     """The largest divisor of ``spp`` that is at most 16."""
     return max(d for d in range(1, min(spp, 16) + 1) if spp % d == 0)
@@ -106,9 +129,11 @@ class Plan(NamedTuple):
 
 def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth: int | None = None,
                 rr_depth: int | None = None, lanes: int | None = None, group: int | None = None,
-                sampler: str | None = None) -> Plan:
+                sampler: str | None = None, spread: int = 1) -> Plan:
     """Validate settings and choose the batches per call (bounded memory); raises
-    :class:`RenderSettingsError`."""
+    :class:`RenderSettingsError`. With ``group=None`` the calls are as large as memory allows
+    but, for ``spread`` devices, at least ``min(spread, batches)`` of them (a multiple of
+    ``spread`` where the batch count allows), so that every device has work."""
     if isinstance(spp, bool) or int(spp) != spp or spp < 1:
         raise RenderSettingsError(f"spp must be a positive integer, got {spp!r}")
     spp = int(spp)
@@ -131,6 +156,9 @@ def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth
     if group is None:
         fits = [g for g in range(1, b + 1) if b % g == 0 and g * per_batch <= max(SAMPLES_PER_CALL, per_batch)
                 and g * scene.camera.num_pixels <= MAX_ACCUM_PIXELS]
+        if spread > 1:
+            fits = ([g for g in fits if (b // g) % spread == 0] or [g for g in fits if b // g >= spread]
+                    or [1])
         group = max(fits) if fits else 1
     if b % group:
         raise RenderSettingsError(f"group must divide batches={b}, got {group}")
@@ -187,25 +215,54 @@ def _gather(parts: dict[int, np.ndarray], calls: int, distributed: bool) -> np.n
     return np.concatenate([parts[c] for c in range(calls)], axis=0)
 
 
-def _run_calls(run, args: tuple, plan: Plan, devices, distributed: bool, progress, desc: str) -> dict:
-    """Run ``run(*args_on_device, first_batch)`` for this process's calls, round-robin over the
-    devices (asynchronous dispatch keeps them all busy); returns ``{call: host array}``."""
-    devs = _devices(devices)[: max(1, plan.calls)]
-    placed = [jax.device_put(args, d) for d in devs]
-    pending: dict[int, jax.Array] = {}
+def _run_calls(run, sharded, args: tuple, plan: Plan, devices, distributed: bool, progress,
+               desc: str) -> dict:
+    """Run this process's scheduler calls; returns ``{call: host array}``.
+
+    One device: ``run(*args, first_batch)`` per call. Several: rounds of one call per device,
+    each round ONE program ``sharded(*args, firsts, mesh)`` over a 1-D `jax.sharding.Mesh` of
+    the devices (``shard_map``: every device runs its own call; a last, partial round uses the
+    first devices only). A call's result depends only on its batches, never on the device that
+    ran it, so any device count gives the same bits for the same plan. Two rounds are in flight
+    at a time (asynchronous dispatch), so the devices never wait for the host."""
+    devs = _devices(devices)
+    mine = _my_calls(plan.calls, distributed)
+    g = plan.work.num_batches
+    pending: list[tuple[list[int], jax.Array]] = []
     parts: dict[int, np.ndarray] = {}
     with _progress(int(plan.work.spp * plan.batches), progress, desc) as bar:
-        def drain():
-            for k in list(pending):
-                parts[k] = np.asarray(pending.pop(k))
-                bar.update(plan.work.num_batches * plan.work.spp)
+        def drain(keep: int):
+            while len(pending) > keep:
+                calls, out = pending.pop(0)
+                host = np.asarray(out)
+                for i, c in enumerate(calls):
+                    parts[c] = host[i * g:(i + 1) * g]
+                bar.update(len(calls) * g * plan.work.spp)
 
-        for i, c in enumerate(_my_calls(plan.calls, distributed)):
-            pending[c] = run(*placed[i % len(devs)], jnp.int32(c * plan.work.num_batches))
-            if len(pending) >= len(devs):
-                drain()
-        drain()
+        if len(devs) == 1 or len(mine) == 1:
+            placed = jax.device_put(args, devs[0])
+            for c in mine:
+                pending.append(([c], run(*placed, jnp.int32(c * g))))
+                drain(1)
+        else:
+            meshes: dict[int, tuple] = {}
+            for r in range(0, len(mine), len(devs)):
+                calls = mine[r:r + len(devs)]
+                if len(calls) not in meshes:
+                    mesh = Mesh(np.array(devs[:len(calls)]), (CALLS_AXIS,))
+                    meshes[len(calls)] = (mesh, jax.device_put(args, NamedSharding(mesh, P())))
+                mesh, placed = meshes[len(calls)]
+                firsts = jax.device_put(np.asarray(calls, np.int32) * g, NamedSharding(mesh, P(CALLS_AXIS)))
+                pending.append((calls, sharded(*placed, firsts, mesh)))
+                drain(1)
+        drain(0)
     return parts
+
+
+def _spread(devices, distributed: bool) -> int:
+    """How many devices (over all processes, with ``distributed``) the calls are spread over."""
+    n = len(_devices(devices))
+    return n * (jax.process_count() if distributed else 1)
 
 
 def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = None,
@@ -216,23 +273,29 @@ def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int |
     """The independent batch images ``(B, H, W, 3)``, each the mean of ``spp / B`` samples per pixel.
 
     Batch ``b`` uses keys folded from ``PRNGKey(seed)`` and ``b``; see :func:`render`. Outside of
-    JAX transformations the scheduler calls (``group`` batches each) are spread round-robin over
-    ``devices`` (default: all local devices) and, with ``distributed=True`` under
-    ``jax.distributed``, over processes; each call's work does not depend on where it runs, so
-    the result is identical (bit for bit) to a single-device render with the same seed.
+    JAX transformations the scheduler calls (``group`` batches each) are sharded over ``devices``
+    (default: all local devices) with ``jax.shard_map``, one call per device at a time, and, with
+    ``distributed=True`` under ``jax.distributed``, over processes. A call's result does not
+    depend on where it runs, so for the same plan (seed, batches, ``group``) the result is
+    identical bit for bit to a single-device render. With ``group=None`` the plan gives every
+    device a call (see :func:`plan_render`), which on more devices can mean smaller calls: the
+    same samples, summed in another order (equal to float rounding).
     """
     if grad_mode not in GRAD_MODES:
         raise RenderSettingsError(f"grad_mode must be one of {GRAD_MODES}, got {grad_mode!r}")
+    tracing = _is_tracing(scene)
     plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
-                       group=group, sampler=sampler)
+                       group=group, sampler=sampler, spread=1 if tracing else _spread(devices, distributed))
     root = seed_key(seed)
-    if _is_tracing(scene):
+    if tracing:
         # inside jit / grad / jvp: one device, the calls traced in sequence
         images = [_group_images(scene, root, jnp.int32(c * plan.work.num_batches), plan.work, grad_mode,
                                 naive_steps) for c in range(plan.calls)]
         return jnp.concatenate(images, axis=0) if len(images) > 1 else images[0]
     run = lambda sc, rt, first: _group_images(sc, rt, first, plan.work, grad_mode, naive_steps)
-    parts = _run_calls(run, (scene, root), plan, devices, distributed, progress, "render")
+    sharded = lambda sc, rt, firsts, mesh: _sharded_images(sc, rt, firsts, plan.work, grad_mode, naive_steps,
+                                                           mesh)
+    parts = _run_calls(run, sharded, (scene, root), plan, devices, distributed, progress, "render")
     return jnp.asarray(_gather(parts, plan.calls, distributed))
 
 
@@ -284,7 +347,7 @@ def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, s
     and ``distributed`` spread the work as in :func:`render_batches`.
     """
     plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
-                       group=group, sampler=sampler)
+                       group=group, sampler=sampler, spread=_spread(devices, distributed))
     h, w = scene.camera.height, scene.camera.width
     ct = jnp.asarray(cotangent, jnp.float32)
     if ct.shape != (h, w, 3):
@@ -293,7 +356,8 @@ def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, s
     root = seed_key(seed)
     # d <ct, mean_b image_b> / d albedo = mean over batches of d <ct, image_b> / d albedo
     run = lambda sc, rt, ct, first: _group_adjoint(sc, rt, first, plan.work, ct)
-    parts = _run_calls(run, (scene, root, flat), plan, devices, distributed, progress, "gradient")
+    sharded = lambda sc, rt, ct, firsts, mesh: _sharded_adjoint(sc, rt, ct, firsts, plan.work, mesh)
+    parts = _run_calls(run, sharded, (scene, root, flat), plan, devices, distributed, progress, "gradient")
     return jnp.asarray(_gather(parts, plan.calls, distributed))
 
 
