@@ -42,7 +42,9 @@ from jaxpt.scene import Scene
 
 GRAD_MODES = ("adjoint", "forward", "naive")
 SAMPLERS = ("stratified", "independent")
+#: Paths in flight per scheduler call on the CPU, and on accelerators (GPU: wide loops).
 DEFAULT_LANES = 8192
+DEFAULT_LANES_ACCELERATOR = 1 << 18
 SAMPLES_PER_CALL = 1 << 20
 MAX_ACCUM_PIXELS = 1 << 22
 
@@ -147,7 +149,10 @@ def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth
         raise RenderSettingsError(f"max_depth must be -1 (unbounded) or >= 0, got {depth}")
     if int(rr) != rr or rr < 1:
         raise RenderSettingsError(f"rr_depth must be >= 1, got {rr}")
-    n_lanes = DEFAULT_LANES if lanes is None else lanes
+    if lanes is None:
+        n_lanes = DEFAULT_LANES if jax.default_backend() == "cpu" else DEFAULT_LANES_ACCELERATOR
+    else:
+        n_lanes = lanes
     if int(n_lanes) != n_lanes or n_lanes < 1:
         raise RenderSettingsError(f"lanes must be a positive integer, got {lanes}")
     per_batch = (spp // b) * scene.camera.num_pixels

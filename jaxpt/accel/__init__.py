@@ -1,7 +1,8 @@
 """Acceleration structure and ray–triangle queries.
 
-HOST (numpy): `build_accel` (via `grid_build`). DEVICE (jax): `closest_hit`, `any_hit`
-(via `traverse` and the SoA Möller–Trumbore in `triangle`).
+HOST (numpy): `build_accel` (via `grid_build`: the uniform grid, and `two_level`: skip
+distances, sub-grids of dense cells, the device tables). DEVICE (jax): `closest_hit`,
+`any_hit` (via `traverse` and the SoA Möller–Trumbore in `triangle`).
 """
 
 from .structure import BRUTEFORCE_MAX_TRIANGLES, Accel, Hit, build_accel

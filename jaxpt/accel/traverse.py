@@ -62,8 +62,11 @@ from .triangle import intersect
 from .two_level import REFINED
 
 # Tuned with ``experiments/bench_accel.py --large`` / ``--sweep`` (see the module docstring).
-#: Grid: rays in flight (lanes of the persistent-lane loop).
+#: Grid: rays in flight (lanes of the persistent-lane loop) on the CPU ...
 RAY_CHUNK = 4096
+#: ... and on accelerators (GPU), which need far wider loops to be busy (not tuned: no GPU was
+#: available; the per-lane work does not depend on it).
+RAY_CHUNK_ACCELERATOR = 1 << 18
 #: Grid: traversal steps between refills of finished lanes.
 STREAM_STEPS = 8
 #: Grid tail: once the queue is empty, the running lanes are compacted into a loop this many
@@ -522,7 +525,8 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int)
 
 def _grid(acc: Accel, o, d, tmax, skip, any_mode: bool):
     rays = _make_rays(o, d, tmax, skip)
-    lanes = max(1, min(RAY_CHUNK, o.shape[0]))
+    cap = RAY_CHUNK if jax.default_backend() == "cpu" else RAY_CHUNK_ACCELERATOR
+    lanes = max(1, min(cap, o.shape[0]))
     best_t, best_id = _grid_stream(acc, rays, any_mode, lanes, STREAM_STEPS)
     if any_mode:
         return best_id >= 0

@@ -188,7 +188,8 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
         origin_front = position + scene.ray_epsilon * n
         wl, dist, pdf_l, le, _ = sample_light(scene, origin_front, u[:, 3:6])
         ok = can_continue & ~delta & (cos_in > 0.0) & (pdf_l > 0.0) & (_dot(n, wl) > 0.0)
-        blocked = any_hit(scene.accel, origin_front, wl, dist - 4.0 * scene.ray_epsilon,
+        # lanes without a light sample get tmax -1: the grid queues only rays that can hit
+        blocked = any_hit(scene.accel, origin_front, wl, jnp.where(ok, dist - 4.0 * scene.ray_epsilon, -1.0),
                           jnp.where(ok, hit.tri, -1))
         shadow_ray = ok
         ok = ok & ~blocked
