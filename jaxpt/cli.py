@@ -54,7 +54,7 @@ def _add_scene_args(p: argparse.ArgumentParser, *, spp: int) -> None:
     p.add_argument("--max-depth", type=int, default=None,
                    help="path segments (Mitsuba convention: 1 = emitters only, 2 = direct, -1 = unbounded)")
     p.add_argument("--rr-depth", type=int, default=None, help="Russian roulette from this depth (default 5)")
-    p.add_argument("--lanes", type=int, default=None, help="paths in flight (memory bound; default 8192 on CPU, 262144 on GPU)")
+    p.add_argument("--lanes", type=int, default=None, help="paths in flight (memory bound; default 8192 on CPU, 262144 on GPU/other backends)")
     p.add_argument("--integrator", choices=["mis", "nee", "path"], default=None,
                    help="estimator (default: the scene's, else mis)")
     p.add_argument("--sampler", choices=["stratified", "independent"], default=None,

@@ -131,11 +131,13 @@ class Plan(NamedTuple):
 
 def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth: int | None = None,
                 rr_depth: int | None = None, lanes: int | None = None, group: int | None = None,
-                sampler: str | None = None, spread: int = 1) -> Plan:
+                sampler: str | None = None, spread: int = 1, platform: str | None = None) -> Plan:
     """Validate settings and choose the batches per call (bounded memory); raises
     :class:`RenderSettingsError`. With ``group=None`` the calls are as large as memory allows
     but, for ``spread`` devices, at least ``min(spread, batches)`` of them (a multiple of
-    ``spread`` where the batch count allows), so that every device has work."""
+    ``spread`` where the batch count allows), so that every device has work. ``lanes=None``:
+    ``DEFAULT_LANES`` on ``platform`` ``"cpu"``, ``DEFAULT_LANES_ACCELERATOR`` on others
+    (default: JAX's default backend)."""
     if isinstance(spp, bool) or int(spp) != spp or spp < 1:
         raise RenderSettingsError(f"spp must be a positive integer, got {spp!r}")
     spp = int(spp)
@@ -150,7 +152,8 @@ def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth
     if int(rr) != rr or rr < 1:
         raise RenderSettingsError(f"rr_depth must be >= 1, got {rr}")
     if lanes is None:
-        n_lanes = DEFAULT_LANES if jax.default_backend() == "cpu" else DEFAULT_LANES_ACCELERATOR
+        target = jax.default_backend() if platform is None else platform
+        n_lanes = DEFAULT_LANES if target == "cpu" else DEFAULT_LANES_ACCELERATOR
     else:
         n_lanes = lanes
     if int(n_lanes) != n_lanes or n_lanes < 1:
@@ -188,12 +191,15 @@ def _progress(total: int, enabled: bool | None, desc: str):
 
 
 def _devices(devices) -> list:
-    """The devices to spread scheduler calls over: ``None`` = all local devices."""
+    """The devices to spread scheduler calls over: ``None`` = all local devices; given devices
+    must belong to this process (under ``jax.distributed`` each process passes its own)."""
     if devices is None:
         return list(jax.local_devices())
     devs = list(devices)
     if not devs:
         raise RenderSettingsError("devices must not be empty")
+    if any(d.process_index != jax.process_index() for d in devs):
+        raise RenderSettingsError("devices must be local to this process (see jax.local_devices())")
     return devs
 
 
@@ -204,13 +210,13 @@ def _my_calls(calls: int, distributed: bool) -> list[int]:
     return list(range(jax.process_index(), calls, jax.process_count()))
 
 
-def _gather(parts: dict[int, np.ndarray], calls: int, distributed: bool) -> np.ndarray:
-    """Stack per-call results in call order; under ``jax.distributed`` gather them from all processes."""
+def _gather(parts: dict[int, np.ndarray], calls: int, distributed: bool, shape: tuple) -> np.ndarray:
+    """Stack per-call results (each of ``shape``) in call order; under ``jax.distributed``
+    gather them from all processes (a process may have no calls: it sends zeros)."""
     if distributed and jax.process_count() > 1:
         from jax.experimental import multihost_utils
 
-        shape = next(iter(parts.values())).shape
-        local = np.zeros((calls,) + shape, np.float32)
+        local = np.zeros((calls, *shape), np.float32)
         mine = np.zeros((calls,), bool)
         for c, x in parts.items():
             local[c], mine[c] = x, True
@@ -226,16 +232,17 @@ def _run_calls(run, sharded, args: tuple, plan: Plan, devices, distributed: bool
 
     One device: ``run(*args, first_batch)`` per call. Several: rounds of one call per device,
     each round ONE program ``sharded(*args, firsts, mesh)`` over a 1-D `jax.sharding.Mesh` of
-    the devices (``shard_map``: every device runs its own call; a last, partial round uses the
-    first devices only). A call's result depends only on its batches, never on the device that
-    ran it, so any device count gives the same bits for the same plan. Two rounds are in flight
-    at a time (asynchronous dispatch), so the devices never wait for the host."""
+    the devices (``shard_map``: every device runs its own call; a last, partial round repeats
+    its last call on the spare devices and drops those results, so one executable serves all
+    rounds). A call's result depends only on its batches, never on the device that ran it, so
+    any device count gives the same bits for the same plan. Two rounds are in flight at a time
+    (asynchronous dispatch), so the devices never wait for the host."""
     devs = _devices(devices)
     mine = _my_calls(plan.calls, distributed)
     g = plan.work.num_batches
     pending: list[tuple[list[int], jax.Array]] = []
     parts: dict[int, np.ndarray] = {}
-    with _progress(int(plan.work.spp * plan.batches), progress, desc) as bar:
+    with _progress(int(plan.work.spp * g * len(mine)), progress, desc) as bar:
         def drain(keep: int):
             while len(pending) > keep:
                 calls, out = pending.pop(0)
@@ -250,14 +257,12 @@ def _run_calls(run, sharded, args: tuple, plan: Plan, devices, distributed: bool
                 pending.append(([c], run(*placed, jnp.int32(c * g))))
                 drain(1)
         else:
-            meshes: dict[int, tuple] = {}
+            mesh = Mesh(np.array(devs), (CALLS_AXIS,))
+            placed = jax.device_put(args, NamedSharding(mesh, P()))
             for r in range(0, len(mine), len(devs)):
                 calls = mine[r:r + len(devs)]
-                if len(calls) not in meshes:
-                    mesh = Mesh(np.array(devs[:len(calls)]), (CALLS_AXIS,))
-                    meshes[len(calls)] = (mesh, jax.device_put(args, NamedSharding(mesh, P())))
-                mesh, placed = meshes[len(calls)]
-                firsts = jax.device_put(np.asarray(calls, np.int32) * g, NamedSharding(mesh, P(CALLS_AXIS)))
+                padded = calls + [calls[-1]] * (len(devs) - len(calls))
+                firsts = jax.device_put(np.asarray(padded, np.int32) * g, NamedSharding(mesh, P(CALLS_AXIS)))
                 pending.append((calls, sharded(*placed, firsts, mesh)))
                 drain(1)
         drain(0)
@@ -265,9 +270,12 @@ def _run_calls(run, sharded, args: tuple, plan: Plan, devices, distributed: bool
 
 
 def _spread(devices, distributed: bool) -> int:
-    """How many devices (over all processes, with ``distributed``) the calls are spread over."""
-    n = len(_devices(devices))
-    return n * (jax.process_count() if distributed else 1)
+    """How many devices (over all processes, with ``distributed``) the calls are spread over.
+    Every process must compute the same plan: with ``devices=None`` this is the global device
+    count; with explicit devices, each process is assumed to pass as many as this one."""
+    if distributed and jax.process_count() > 1:
+        return jax.device_count() if devices is None else len(_devices(devices)) * jax.process_count()
+    return len(_devices(devices))
 
 
 def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = None,
@@ -290,7 +298,8 @@ def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int |
         raise RenderSettingsError(f"grad_mode must be one of {GRAD_MODES}, got {grad_mode!r}")
     tracing = _is_tracing(scene)
     plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
-                       group=group, sampler=sampler, spread=1 if tracing else _spread(devices, distributed))
+                       group=group, sampler=sampler, spread=1 if tracing else _spread(devices, distributed),
+                       platform=None if tracing else _devices(devices)[0].platform)
     root = seed_key(seed)
     if tracing:
         # inside jit / grad / jvp: one device, the calls traced in sequence
@@ -301,7 +310,8 @@ def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int |
     sharded = lambda sc, rt, firsts, mesh: _sharded_images(sc, rt, firsts, plan.work, grad_mode, naive_steps,
                                                            mesh)
     parts = _run_calls(run, sharded, (scene, root), plan, devices, distributed, progress, "render")
-    return jnp.asarray(_gather(parts, plan.calls, distributed))
+    shape = (plan.work.num_batches, scene.camera.height, scene.camera.width, 3)
+    return jnp.asarray(_gather(parts, plan.calls, distributed, shape))
 
 
 def batch_stderr(images: jax.Array) -> jax.Array:
@@ -321,8 +331,9 @@ def render(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = 
     """Render ``scene``: ``(H, W, 3)`` float32 linear radiance, row 0 = top.
 
     ``spp`` samples per pixel in ``batches`` independent batches (default: the largest divisor of spp
-    up to 16); the same (scene, spp, seed, batches) gives the same image bit for bit, different seeds
-    are independent. ``max_depth``/``rr_depth`` override the scene's integrator settings; ``lanes`` is
+    up to 16); the same (scene, spp, seed, batches, lanes, group) gives the same image bit for bit
+    on XLA:CPU (other lanes or groups sum the same samples in another order: equal to float
+    rounding; on GPUs scatter-adds are atomic, see the README), different seeds are independent. ``max_depth``/``rr_depth`` override the scene's integrator settings; ``lanes`` is
     the number of paths in flight (memory ~ lanes x 200 bytes); ``group`` batches per compiled call.
     ``sampler``: ``"stratified"`` (default: film positions and first bounces stratified within each
     batch) or ``"independent"``. With ``return_stderr=True`` returns a :class:`RenderResult`.
@@ -352,7 +363,8 @@ def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, s
     and ``distributed`` spread the work as in :func:`render_batches`.
     """
     plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
-                       group=group, sampler=sampler, spread=_spread(devices, distributed))
+                       group=group, sampler=sampler, spread=_spread(devices, distributed),
+                       platform=_devices(devices)[0].platform)
     h, w = scene.camera.height, scene.camera.width
     ct = jnp.asarray(cotangent, jnp.float32)
     if ct.shape != (h, w, 3):
@@ -363,7 +375,8 @@ def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, s
     run = lambda sc, rt, ct, first: _group_adjoint(sc, rt, first, plan.work, ct)
     sharded = lambda sc, rt, ct, firsts, mesh: _sharded_adjoint(sc, rt, ct, firsts, plan.work, mesh)
     parts = _run_calls(run, sharded, (scene, root, flat), plan, devices, distributed, progress, "gradient")
-    return jnp.asarray(_gather(parts, plan.calls, distributed))
+    shape = (plan.work.num_batches, scene.albedo.shape[0], 3)
+    return jnp.asarray(_gather(parts, plan.calls, distributed, shape))
 
 
 def samples_per_second(result: RenderResult, scene: Scene) -> float:

@@ -374,15 +374,21 @@ def test_grid_equals_bruteforce(scene):
         assert_same_hits(hg, hb, tris, o, d)
 
 
+def random_limits(n: int, num_tris: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-ray tmax (half unbounded, half uniform in [0, 3)) and skip ids (half -1)."""
+    rng = np.random.default_rng(seed)
+    tmax = np.where(rng.random(n) < 0.5, INF, rng.uniform(0.0, 3.0, n)).astype(np.float32)
+    skip = np.where(rng.random(n) < 0.5, -1, rng.integers(0, num_tris, n))
+    return tmax, skip
+
+
 def test_grid_equals_bruteforce_stream_path_with_tmax_and_skip():
     """More rays than one lane batch (persistent-lane refill path), random tmax and skip."""
     tris = random_soup(500, seed=5, size=0.2)
     grid = build_accel(tris, kind="grid", density=3.0)
     brute = build_accel(tris, kind="bruteforce")
     o, d = make_rays(tris, grid, 9000, seed=2)
-    rng = np.random.default_rng(0)
-    tmax = np.where(rng.random(len(o)) < 0.5, INF, rng.uniform(0.0, 3.0, len(o))).astype(np.float32)
-    skip = np.where(rng.random(len(o)) < 0.5, -1, rng.integers(0, len(tris), len(o)))
+    tmax, skip = random_limits(len(o), len(tris), seed=0)
     hg, hb = query(grid, o, d, tmax, skip), query(brute, o, d, tmax, skip)
     assert len(o) > 4096
     assert_same_hits(hg, hb, tris, o, d)
@@ -449,9 +455,7 @@ def test_forced_refinement_with_mixed_levels(monkeypatch):
     assert np.any(np.asarray(grid.cell_info)[:, 1] > 0), "some leaves stay"
     brute = build_accel(tris, kind="bruteforce")
     o, d = make_rays(tris, grid, 3000, seed=5)
-    rng = np.random.default_rng(1)
-    tmax = np.where(rng.random(len(o)) < 0.5, INF, rng.uniform(0.0, 3.0, len(o))).astype(np.float32)
-    skip = np.where(rng.random(len(o)) < 0.5, -1, rng.integers(0, len(tris), len(o)))
+    tmax, skip = random_limits(len(o), len(tris), seed=1)
     hg, hb = query(grid, o, d, tmax, skip), query(brute, o, d, tmax, skip)
     assert_same_hits(hg, hb, tris, o, d)
     # without octant distances (symmetric cubes only) and with the plain x-major layout

@@ -7,6 +7,7 @@ import os
 import socket
 import subprocess
 import sys
+import time
 
 import numpy as np
 
@@ -55,7 +56,9 @@ a = np.asarray(jaxpt.render_batches(scene, 16, 3, batches=8, group=1, distribute
 ct = np.ones((16, 16, 3), np.float32)
 g = np.asarray(jaxpt.albedo_gradient_batches(scene, ct, 16, 3, batches=8, group=1, distributed=True,
                                              progress=False))
-np.savez(out, image=a, grad=g)
+# one call for two processes: process 1 renders nothing and still gets the image
+one = np.asarray(jaxpt.render_batches(scene, 1, 5, distributed=True, progress=False))
+np.savez(out, image=a, grad=g, one=one)
 print("OK", pid)
 """
 
@@ -83,19 +86,23 @@ def test_two_processes_match_one_process(tmp_path):
     outs = [tmp_path / f"p{i}.npz" for i in range(2)]
     procs = [subprocess.Popen([sys.executable, "-c", PROCESS, str(i), port, str(outs[i])], cwd=ROOT, env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for i in range(2)]
+    deadline = time.monotonic() + 600
     logs = []
     for p in procs:
         try:
-            logs.append(p.communicate(timeout=600)[0])
+            logs.append(p.communicate(timeout=max(1.0, deadline - time.monotonic()))[0])
         except subprocess.TimeoutExpired:
-            p.kill()
+            for q in procs:
+                q.kill()
             logs.append(p.communicate()[0])
     assert all(p.returncode == 0 for p in procs), "\n".join(logs)
     scene = jaxpt.load_scene(ROOT / "data/cornell/scene.json").with_settings(width=16, height=16)
     image = np.asarray(jaxpt.render_batches(scene, 16, 3, batches=8, group=1, progress=False))
     ct = np.ones((16, 16, 3), np.float32)
     grad = np.asarray(jaxpt.albedo_gradient_batches(scene, ct, 16, 3, batches=8, group=1, progress=False))
+    one = np.asarray(jaxpt.render_batches(scene, 1, 5, progress=False))
     for out in outs:
         got = np.load(out)
         assert np.array_equal(got["image"], image)
         assert np.array_equal(got["grad"], grad)
+        assert np.array_equal(got["one"], one)

@@ -53,8 +53,10 @@ MAX_RES = 256
 DEFAULT_CHUNK = 1 << 20
 #: `bin_boxes` splits its items into one block per thread when it has this many per block.
 BIN_BLOCK_MIN = 20000
-#: Threads for independent chunks of host-side build work (`host_map`).
-HOST_THREADS = max(1, min(os.cpu_count() or 1, 8))
+#: Threads for independent chunks of host-side build work (`host_map`): the cores this process
+#: may use, at most 8 (each thread holds one chunk, so peak memory grows with it).
+HOST_THREADS = max(1, min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                          else (os.cpu_count() or 1), 8))
 
 _F32_EPS = float(np.finfo(np.float32).eps)
 
@@ -400,7 +402,7 @@ def build_grid(
 
     ``valid`` (N,) bool selects the triangles to bin (default: the non-degenerate ones);
     ``resolution`` overrides the automatic ``density``-based resolution, which is coarsened
-    (density halved) while the estimated number of (cell, triangle) pairs exceeds
+    (density x 0.7) while the estimated number of (cell, triangle) pairs exceeds
     ``max_entries`` (default ``ENTRY_BUDGET_PER_TRI`` per valid triangle).
     """
     tri = np.asarray(triangles, dtype=np.float64)

@@ -49,7 +49,9 @@ class Accel(eqx.Module):
     num_triangles: int = eqx.field(static=True)
     scene_scale: float = eqx.field(static=True)  # bbox diagonal of the triangles, world units
     res: tuple[int, int, int] = eqx.field(static=True)
-    num_entries: int = eqx.field(static=True)  # true K (number of (cell, triangle) pairs)
+    # K: (top cell, triangle) pairs of the uniform grid; the traversal's table (entry_tris) has
+    # K2 >= K rows when dense cells are refined (their sub-grid lists replace the cell's list)
+    num_entries: int = eqx.field(static=True)
     # traversal tables (added after the original fields, so old constructor calls still work)
     cell_info: Array | None = None
     sub_info: Array | None = None

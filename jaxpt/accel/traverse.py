@@ -64,8 +64,9 @@ from .two_level import REFINED
 # Tuned with ``experiments/bench_accel.py --large`` / ``--sweep`` (see the module docstring).
 #: Grid: rays in flight (lanes of the persistent-lane loop) on the CPU ...
 RAY_CHUNK = 4096
-#: ... and on accelerators (GPU), which need far wider loops to be busy (not tuned: no GPU was
-#: available; the per-lane work does not depend on it).
+#: ... and on other backends (GPU), which need far wider loops to be busy (not tuned: no GPU was
+#: available; the per-lane work does not depend on it). Chosen by ``jax.default_backend()``
+#: when the query is traced; the lanes never exceed the rays of the query.
 RAY_CHUNK_ACCELERATOR = 1 << 18
 #: Grid: traversal steps between refills of finished lanes.
 STREAM_STEPS = 8

@@ -243,6 +243,10 @@ def build_tables(
         refined = refined[:take]
 
     shift = int(lg.max()) if len(refined) else 0
+    if max(res) << shift >= 1 << 24:  # the traversal keeps fine cell indices in exact float32
+        raise ValueError(f"grid of {res} cells x 2**{shift} sub-cells is too fine (at most 2**24 per axis)")
+    if counts.sum() >= 2**31 - 1:
+        raise ValueError("too many (cell, triangle) pairs for int32 tables; use a coarser grid")
     # top-level empty-space distances (refined cells count as non-empty: they hold triangles)
     d_top = skip_distance(counts, res)
     nonempty = np.nonzero(counts)[0]
@@ -298,6 +302,9 @@ def build_tables(
     sub_info = np.zeros((nsub, 2), np.int64)
     sub_info[:, 0] = np.where(sub_counts > 0, k_leaf + sub_start, o_sub)
     sub_info[:, 1] = np.where(sub_counts > 0, sub_counts, -d_sub)
-    entry_tris = np.concatenate([leaf_tris, sub_tris]).astype(np.int32)
+    entry_tris = np.concatenate([leaf_tris, sub_tris])
+    if len(entry_tris) >= 2**31 - 1:
+        raise ValueError("too many (sub-cell, triangle) pairs for int32 tables; lower ENTRY_BUDGET_PER_TRI")
+    entry_tris = entry_tris.astype(np.int32)
     return Tables(_to_rows(top_info, res, TOP_BLOCK), sub_info.astype(np.int32), entry_tris, shift,
                   len(refined), TOP_BLOCK)
