@@ -244,7 +244,7 @@ def test_grid_resolution_rules():
     assert res[2] == 1 and 50 < res[0] < 200 and res[0] == res[1]
     # explicit override through the public builder
     acc = build_accel(random_soup(100, 0), kind="grid", resolution=(3, 5, 7))
-    assert acc.res == (3, 5, 7) and acc.cell_start.shape == (3 * 5 * 7 + 1,)
+    assert acc.res == (3, 5, 7) and acc.cell_info.shape[0] >= 3 * 5 * 7
 
 
 def test_build_accel_kinds_and_fields():

@@ -28,8 +28,8 @@ class Accel(eqx.Module):
     ``normalize(cross(e1, e2))``.
     Grid fields are ``None`` for ``kind == "bruteforce"``; otherwise the grid box
     ``[grid_lo, grid_hi]`` (3,) has ``res`` cells, flat cell index ``x + nx*(y + ny*z)``, and
-    CSR ``cell_start`` (C+1,) int32 / ``cell_tris`` (K,) int32 (K >= 1; padded when empty).
-    The traversal reads derived tables instead (see `two_level`): ``cell_info`` (rows, 2)
+    the uniform grid's CSR lists stay on the host (`grid_build.build_grid`); the device holds
+    only the traversal tables (see `two_level`): ``cell_info`` (rows, 2)
     int32 per top cell in a blocked order (static ``top_block``: log2 of its brick size; a leaf
     list, empty-space skip distances or a refined cell's sub-grid), ``sub_info`` (M, 2) int32
     per sub-grid cell, ``entry_tris`` (K2+1, 10) float32 (see `grid_build.entry_table`: the
@@ -43,8 +43,6 @@ class Accel(eqx.Module):
     grid_hi: Array | None
     cell_size: Array | None
     inv_cell_size: Array | None
-    cell_start: Array | None
-    cell_tris: Array | None
     kind: str = eqx.field(static=True)
     num_triangles: int = eqx.field(static=True)
     scene_scale: float = eqx.field(static=True)  # bbox diagonal of the triangles, world units
@@ -52,7 +50,7 @@ class Accel(eqx.Module):
     # K: (top cell, triangle) pairs of the uniform grid; the traversal's table (entry_tris) has
     # K2 >= K rows when dense cells are refined (their sub-grid lists replace the cell's list)
     num_entries: int = eqx.field(static=True)
-    # traversal tables (added after the original fields, so old constructor calls still work)
+    # traversal tables (None for brute force)
     cell_info: Array | None = None
     sub_info: Array | None = None
     entry_tris: Array | None = None
@@ -112,21 +110,18 @@ def build_accel(
     scale = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
 
     fields: dict = {"grid_lo": None, "grid_hi": None, "cell_size": None, "inv_cell_size": None,
-                    "cell_start": None, "cell_tris": None, "cell_info": None, "sub_info": None,
+                    "cell_info": None, "sub_info": None,
                     "entry_tris": None,
                     "res": (1, 1, 1), "num_entries": 0}
     if kind == "grid":
         g = build_grid(t32, resolution=resolution, density=density, valid=~degen)
         tb = build_tables(t32, g)
         cs = g.cell_size
-        ct = g.cell_tris if len(g.cell_tris) else np.zeros(1, np.int32)
         fields = {
             "grid_lo": jnp.asarray(g.lo, jnp.float32),
             "grid_hi": jnp.asarray(g.hi, jnp.float32),
             "cell_size": jnp.asarray(cs, jnp.float32),
             "inv_cell_size": jnp.asarray(1.0 / cs, jnp.float32),
-            "cell_start": jnp.asarray(g.cell_start, jnp.int32),
-            "cell_tris": jnp.asarray(ct, jnp.int32),
             "cell_info": jnp.asarray(tb.top_info, jnp.int32),
             "sub_info": jnp.asarray(tb.sub_info, jnp.int32),
             "entry_tris": jnp.asarray(entry_table(tb.entry_tris, packed), jnp.float32),
