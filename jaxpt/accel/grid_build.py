@@ -252,11 +252,8 @@ def _bin_block(
     vt: np.ndarray, pad: np.ndarray, origin: np.ndarray, cs: np.ndarray, n: np.ndarray,
     chunk: int = DEFAULT_CHUNK,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """`bin_boxes` of one block of items (serial)."""
+    """`bin_boxes` of one block of items (serial); ``origin``, ``cs``, ``n`` are per item (M, 3)."""
     m_all = len(vt)
-    origin = np.broadcast_to(np.asarray(origin, np.float64), (m_all, 3))
-    cs = np.broadcast_to(np.asarray(cs, np.float64), (m_all, 3))
-    n = np.broadcast_to(np.asarray(n, np.int64), (m_all, 3))
     empty = np.zeros(0, np.int64)
     if m_all == 0:
         return empty, empty, empty, empty
