@@ -259,6 +259,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--sweep", action="store_true", help="density / schedule / crossover sweeps")
     ap.add_argument("--build-subdiv", type=int, default=8, help="icosphere subdivisions (8: 1.3M)")
+    ap.add_argument("--build-repeat", type=int, default=5, help="build_accel runs of the big mesh")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--large", default="", help="comma list of bumpy, stadium, thin (see docstring)")
     ap.add_argument("--rays", default="8192,65536", help="rays per call for --large")
@@ -283,9 +284,15 @@ def main() -> None:
     print(f"grid build: icosphere({sub}) N={len(big)}: {tb:.2f} s  res={g.res} "
           f"K={len(g.cell_tris)} ({len(g.cell_tris) / len(big):.2f} refs/tri)  "
           f"peak RSS {peak_rss_mb():.0f} MB", flush=True)
-    t0 = time.perf_counter()
-    acc_big = build_accel(big, kind="grid")
-    print(f"build_accel (incl. transfer): {time.perf_counter() - t0:.2f} s", flush=True)
+    times = []
+    for _ in range(args.build_repeat):
+        acc_big = None  # the previous build's memory is free again (as in a fresh process)
+        t0 = time.perf_counter()
+        acc_big = build_accel(big, kind="grid")
+        jax.block_until_ready(acc_big.cell_info)
+        times.append(time.perf_counter() - t0)
+    print(f"build_accel (incl. transfer): best {min(times):.2f} s, median {np.median(times):.2f} s "
+          f"of {len(times)}", flush=True)
     o, d = random_rays(big, n_inc // 4)
     report("icosphere big, incoherent", acc_big, o, d, 1)
     del acc_big, big, g

@@ -14,10 +14,12 @@ import trimesh
 
 from jaxpt.accel import BRUTEFORCE_MAX_TRIANGLES, Hit, any_hit, build_accel, closest_hit, two_level
 from jaxpt.accel.grid_build import (
+    bin_boxes,
     binning_pad,
     build_grid,
     degenerate_mask,
     grid_resolution,
+    octant_distances,
     octant_table,
     skip_distance,
 )
@@ -516,6 +518,110 @@ def test_skip_distances_match_brute_force():
             ahead = (s[0] * (x - cx) >= 0) & (s[1] * (y - cy) >= 0) & (s[2] * (z - cz) >= 0)
             want = min(cheb[ahead].min() if ahead.any() else 99, 15)
             assert (oct_[cz, cy, cx] >> (4 * o)) & 15 == want
+
+
+def chebyshev_to(occ: np.ndarray) -> np.ndarray:
+    """Brute-force chessboard distance of every cell of ``occ`` (Z, Y, X) to its nearest
+    occupied cell."""
+    idx = np.indices(occ.shape)
+    best = np.full(occ.shape, 10**6)
+    for p in np.argwhere(occ):
+        best = np.minimum(best, np.abs(idx - p[:, None, None, None]).max(axis=0))
+    return best
+
+
+def test_skip_bound_from_octants_and_coarse_grid():
+    """With the octant minimum, `skip_distance` is exact below the octant cap and a lower
+    bound within 2 of exact above it (from the 2x coarser grid); odd sizes test the padding."""
+    occ = np.zeros((35, 40, 37), bool)
+    for p in [(0, 0, 0), (34, 39, 36), (17, 3, 30), (5, 33, 8), (30, 20, 2)]:
+        occ[p] = True
+    exact = chebyshev_to(occ)
+    near = np.minimum.reduce(octant_distances(occ))
+    assert np.array_equal(near, np.minimum(exact, 15))
+    d = skip_distance(occ.reshape(-1).astype(np.int64), (37, 40, 35), near=near.reshape(-1)).reshape(occ.shape)
+    below = exact < 15
+    assert np.array_equal(d[below], exact[below])
+    assert np.all(d <= exact) and np.all(d >= exact - 2) and np.mean(d[~below] == exact[~below]) > 0.3
+    assert exact.max() > 25
+
+
+def test_octant_distances_with_occupied_outside():
+    """Sub-grid tables (a batch of blocks, cells beyond a block count as occupied) against a
+    brute-force search that includes the nearest outside cell of each octant."""
+    rng = np.random.default_rng(4)
+    occ = rng.random((3, 5, 6, 4)) < 0.08
+    got = octant_distances(occ, outside_empty=False)
+    for b in range(len(occ)):
+        z, y, x = np.nonzero(occ[b])
+        for cz, cy, cx in np.ndindex(occ.shape[1:]):
+            cheb = np.max(np.abs(np.stack([z - cz, y - cy, x - cx])), axis=0)
+            for o in range(8):
+                s = [1 - 2 * ((o >> a) & 1) for a in range(3)]
+                ahead = (s[0] * (x - cx) >= 0) & (s[1] * (y - cy) >= 0) & (s[2] * (z - cz) >= 0)
+                edge = min(n - c if sa > 0 else c + 1
+                           for sa, c, n in zip(s, (cx, cy, cz), occ.shape[:0:-1], strict=True))
+                want = min(cheb[ahead].min() if ahead.any() else 99, edge, 15)
+                assert got[o][b, cz, cy, cx] == want
+
+
+@pytest.mark.parametrize("tiny_blocks", [False, True])
+def test_bit_sliced_octants_equal_the_separable_passes(monkeypatch, tiny_blocks):
+    """`octant_bits` (bit-packed along x, slabs along z, batches side by side) against the
+    separable uint8 passes (themselves checked by brute force above) on shapes around the
+    64-bit word boundaries, densities from empty to full, batches of sub-grids, both outside
+    conventions and several caps; ``tiny_blocks``: one plane per slab and chunk."""
+    from jaxpt.accel import octant_bits
+
+    if tiny_blocks:
+        monkeypatch.setattr(octant_bits, "SLAB_WORDS", 1)
+        monkeypatch.setattr(octant_bits, "CHUNK_WORDS", 1)
+    rng = np.random.default_rng(0)
+    shapes = [(7, 5, 3), (1, 1, 1), (3, 1, 70), (1, 1, 64), (2, 3, 65), (2, 3, 1), (5, 6, 8),
+              (4, 4, 63), (3, 5, 129), (17, 19, 23), (2, 3, 300), (2, 4, 5, 6), (37, 4, 4, 4),
+              (9, 8, 8, 8), (2, 3, 4, 5, 6)]
+    for k, shape in enumerate(shapes):
+        for dens in (0.0, 1.0, 0.03, 0.3):
+            occ = rng.random(shape) < dens
+            for outside_empty in (True, False):
+                for cap in ((15, 7, 1) if k < 3 else (15,)):
+                    want = octant_distances(occ, cap, outside_empty, method="passes")
+                    got = octant_distances(occ, cap, outside_empty, method="bits")
+                    assert all(np.array_equal(a, b) and b.dtype == np.uint8 for a, b in zip(want, got, strict=True)), \
+                        (shape, dens, outside_empty, cap)
+                    assert np.array_equal(octant_table(occ, cap, outside_empty, method="bits"),
+                                          octant_table(occ, cap, outside_empty, method="passes"))
+
+
+@pytest.mark.parametrize("shift", [0.0, 0.37])
+def test_small_triangle_binning_matches_clipping(shift):
+    """Triangles of about a cell (the per-triangle SAT path for bboxes of <= 2 cells per axis,
+    and the per-candidate one for the rest) against polygon clipping; ``shift`` moves the
+    lattice so that some triangles leave it (the clipped path)."""
+    rng = np.random.default_rng(11)
+    n = np.array([6, 5, 4])
+    centres = rng.uniform(0, 1, (500, 1, 3)) * n
+    tris = centres + rng.normal(scale=0.45, size=(500, 3, 3))
+    origin = np.full(3, shift)
+    cs = np.ones(3)
+    pad = np.full(len(tris), 1e-6)
+    item, flat = bin_boxes(tris, pad, origin, cs, n)
+    assert np.all(np.diff(item) >= 0), "item order"
+    listed = set(zip(item.tolist(), flat.tolist(), strict=True))
+    assert len(listed) == len(item), "no duplicates"
+    small = 0
+    for i, tri in enumerate(tris):
+        lo_c = np.clip(np.floor((tri.min(0) - origin) / cs), 0, n - 1).astype(int)
+        hi_c = np.clip(np.floor((tri.max(0) - origin) / cs), 0, n - 1).astype(int)
+        small += bool(np.all(hi_c - lo_c <= 1) and np.sum(hi_c > lo_c) >= 2)
+        for c in np.ndindex(*n):
+            lo = origin + np.array(c) * cs
+            got = (i, c[0] + n[0] * (c[1] + n[1] * c[2])) in listed
+            if clip_overlap(tri, lo, lo + cs):
+                assert got, f"tri {i} overlaps cell {c} but is missing"
+            elif got:
+                assert clip_overlap(tri, lo - 2e-6, lo + cs + 2e-6), f"tri {i} listed in cell {c}"
+    assert small > 100
 
 
 def test_blocked_rows_is_a_permutation():

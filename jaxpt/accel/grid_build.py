@@ -16,18 +16,21 @@ Everything is vectorised; candidate (triangle, cell) pairs come from each triang
 box (small triangles) or a conservative raster (`bin_boxes`) and are tested in chunks of
 ``chunk`` pairs to bound memory. Measured: the raster made binning a 262k-sliver torus (3.5M
 pairs) 11 -> 2.6 s with identical output, and the two-projection SAT is 3x faster (2.2 ->
-0.7 s for 2M tests). The same module builds the per-entry triangle rows and the empty-space
-skip distances the device traversal reads (see `two_level`).
+0.7 s for 2M tests); triangles whose bbox spans at most 2 cells per axis (most of a fine
+mesh) are tested per triangle against all their cells at once (`_tiny_overlap`): binning a
+1.31M-triangle icosphere into 256^3 cells 2.7 -> 1.1 s (2 threads), identical output. The
+same module builds the per-entry triangle rows and the empty-space skip distances the device
+traversal reads (see `two_level`, and `octant_bits` for the directional ones).
 """
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import numpy as np
 
+from . import host_threads, octant_bits
+from .host_threads import host_map
 from .triangle import BARY_EPS
 
 #: Default target number of cells per (non-degenerate) triangle. With empty-space skipping
@@ -53,10 +56,6 @@ MAX_RES = 256
 DEFAULT_CHUNK = 1 << 20
 #: `bin_boxes` splits its items into one block per thread when it has this many per block.
 BIN_BLOCK_MIN = 20000
-#: Threads for independent chunks of host-side build work (`host_map`): the cores this process
-#: may use, at most 8 (each thread holds one chunk, so peak memory grows with it).
-HOST_THREADS = max(1, min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-                          else (os.cpu_count() or 1), 8))
 
 _F32_EPS = float(np.finfo(np.float32).eps)
 
@@ -94,6 +93,12 @@ def degenerate_mask(triangles: np.ndarray) -> np.ndarray:
     return ~ok | ~np.isfinite(tri).all(axis=(1, 2))
 
 
+def point_bounds(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis (min, max) of ``pts`` (M, 3), one contiguous-stride pass per column (numpy's
+    ``min(axis=0)`` over 3 columns is 3x slower)."""
+    return (np.array([pts[:, k].min() for k in range(3)]), np.array([pts[:, k].max() for k in range(3)]))
+
+
 def grid_bounds(triangles: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Padded grid box ``(lo, hi)`` (3,) float64 enclosing all valid triangles strictly.
 
@@ -110,9 +115,9 @@ def grid_bounds(triangles: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, n
             pts = pts[np.isfinite(pts).all(axis=1)]
         if len(pts) == 0:
             pts = np.zeros((1, 3))
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    lo, hi = point_bounds(pts)
     diag = float(np.linalg.norm(hi - lo))
-    maxabs = float(np.abs(pts).max())
+    maxabs = float(np.max(np.abs(np.stack([lo, hi]))))
     pad = 1e-3 * diag + 64.0 * _F32_EPS * maxabs
     if pad == 0.0:
         pad = 1e-3
@@ -170,6 +175,38 @@ def _tri_box_overlap(
     return ~sep
 
 
+#: The 8 local offsets (dx, dy, dz) of a 2x2x2 block of cells, x fastest, (8, 3).
+_OFFSETS2 = np.array([[i & 1, (i >> 1) & 1, i >> 2] for i in range(8)], np.float64)
+
+
+def _tiny_overlap(v: np.ndarray, half: np.ndarray, span: np.ndarray) -> np.ndarray:
+    """Separating-axis test of M triangles whose bbox spans at most 2 cells per axis against
+    the cells of that bbox, all at once: ``v`` (M, 3, 3) vertices in lattice units relative
+    to the bbox's first cell, ``half`` (M, 3) the padded half cell size, ``span`` (M, 3) the
+    cells per axis (1 or 2). Returns (M, 8) bool over the local offsets `_OFFSETS2` (False
+    outside the span). Per axis the triangle's interval is computed once per triangle and
+    each cell costs one dot product (the per-candidate test of `_tri_box_overlap` gathers
+    every vertex per candidate: 3-4x slower)."""
+    valid = np.ones((len(v), 8), bool)
+    for a in range(3):
+        valid &= (_OFFSETS2[:, a][None, :] < span[:, a:a + 1])
+    sep = np.zeros_like(valid)
+    e = (v[:, 1] - v[:, 0], v[:, 2] - v[:, 1], v[:, 0] - v[:, 2])
+    axes = [np.cross(e[0], -e[2])]  # the normal, then edge x unit axis
+    for f in e:
+        zero = np.zeros(len(v))
+        axes += [np.stack([zero, -f[:, 2], f[:, 1]], 1), np.stack([f[:, 2], zero, -f[:, 0]], 1),
+                 np.stack([-f[:, 1], f[:, 0], zero], 1)]
+    centres = _OFFSETS2 + 0.5  # (8, 3)
+    for ax in axes:
+        proj = [np.einsum("mj,mj->m", v[:, k], ax) for k in range(3)]
+        r = np.einsum("mj,mj->m", half, np.abs(ax))
+        t = ax @ centres.T  # (M, 8) box centres along the axis
+        sep |= (np.minimum(np.minimum(proj[0], proj[1]), proj[2]) - r)[:, None] > t
+        sep |= (np.maximum(np.maximum(proj[0], proj[1]), proj[2]) + r)[:, None] < t
+    return valid & ~sep
+
+
 def binning_pad(triangles: np.ndarray, cell_size: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """(N,) float64 world-space pad added to each cell box when binning triangle i.
 
@@ -184,15 +221,6 @@ def binning_pad(triangles: np.ndarray, cell_size: np.ndarray, lo: np.ndarray, hi
     return 1e-3 * float(np.min(cell_size)) + 4.0 * BARY_EPS * edge + 64.0 * _F32_EPS * (maxabs + diag)
 
 
-def host_map(fn, items: list) -> list:
-    """``[fn(x) for x in items]``, spread over ``HOST_THREADS`` threads (numpy releases the
-    GIL inside its array loops, so independent chunks of host work run in parallel)."""
-    if HOST_THREADS <= 1 or len(items) <= 1:
-        return [fn(x) for x in items]
-    with ThreadPoolExecutor(max_workers=min(HOST_THREADS, len(items))) as pool:
-        return list(pool.map(fn, items))
-
-
 def _expand(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(owner, local): ``owner`` repeats each index i ``counts[i]`` times, ``local`` counts
     0 .. counts[i] - 1 within each run."""
@@ -200,6 +228,18 @@ def _expand(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     owner = np.repeat(np.arange(len(counts)), counts)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     return owner, np.arange(len(owner), dtype=np.int64) - starts[owner]
+
+
+def stable_argsort(keys: np.ndarray) -> np.ndarray:
+    """``np.argsort(keys, kind="stable")`` for non-negative integer keys below 2**32, as two
+    16-bit radix passes (numpy sorts 16-bit keys by radix): 1.5-2x faster than its merge
+    sort for millions of grid cells."""
+    keys = np.asarray(keys)
+    if len(keys) < 1 << 16 or int(keys.max(initial=0)) >= 1 << 32 or int(keys.min(initial=0)) < 0:
+        return np.argsort(keys, kind="stable")
+    low = np.argsort((keys & 0xFFFF).astype(np.uint16), kind="stable")
+    high = (keys[low] >> 16).astype(np.uint16)
+    return low[np.argsort(high, kind="stable")]
 
 
 def _pieces(counts: np.ndarray, chunk: int):
@@ -217,11 +257,12 @@ def _pieces(counts: np.ndarray, chunk: int):
 def bin_boxes(
     vt: np.ndarray, pad: np.ndarray, origin: np.ndarray, cs: np.ndarray, n: np.ndarray,
     chunk: int = DEFAULT_CHUNK,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray]:
     """Conservative binning of M triangles ``vt`` (M, 3, 3) into lattices of boxes: item i's
     lattice has cell ``(cx, cy, cz)`` spanning ``origin_i + [c, c+1) * cs_i`` for
     ``0 <= c < n_i`` (``origin``, ``cs``, ``n`` are (3,) or per item (M, 3)), each cell box
-    grown by ``pad_i``. Returns the (item, cx, cy, cz) int64 pairs that overlap, in item order.
+    grown by ``pad_i``. Returns the overlapping pairs as (item, flat cell index
+    ``cx + nx * (cy + ny * cz)`` of the item's lattice), int64, in item order.
 
     Candidates come from a conservative raster instead of the triangle's bounding box (which
     is ~L/cell times too large for a long diagonal sliver): in lattice units, along the
@@ -229,12 +270,13 @@ def bin_boxes(
     cell in u or v), each u-column gets the v-range of the triangle clipped to the column's
     slab and each (u, v) column the w-range of the plane over it; every range is grown by the
     pad. The separating-axis test then decides each candidate (for triangles spanning more
-    than one cell on two axes). Candidates are processed ``chunk`` at a time."""
+    than one cell on two axes; `_tiny_overlap` for bboxes of at most 2 cells per axis).
+    Candidates are processed ``chunk`` at a time."""
     m_all = len(vt)
     origin = np.broadcast_to(np.asarray(origin, np.float64), (m_all, 3))
     cs = np.broadcast_to(np.asarray(cs, np.float64), (m_all, 3))
     n = np.broadcast_to(np.asarray(n, np.int64), (m_all, 3))
-    blocks = min(HOST_THREADS, m_all // BIN_BLOCK_MIN)
+    blocks = min(host_threads.HOST_THREADS, m_all // BIN_BLOCK_MIN)
     if blocks <= 1:
         return _bin_block(vt, pad, origin, cs, n, chunk)
     edges = np.linspace(0, m_all, blocks + 1).astype(np.int64)
@@ -242,7 +284,7 @@ def bin_boxes(
     def block(k: int):
         a, b = edges[k], edges[k + 1]
         out = _bin_block(vt[a:b], pad[a:b], origin[a:b], cs[a:b], n[a:b], chunk)
-        return (out[0] + a, *out[1:])
+        return out[0] + a, out[1]
 
     outs = host_map(block, list(range(blocks)))
     return tuple(np.concatenate(x) for x in zip(*outs, strict=True))
@@ -251,35 +293,48 @@ def bin_boxes(
 def _bin_block(
     vt: np.ndarray, pad: np.ndarray, origin: np.ndarray, cs: np.ndarray, n: np.ndarray,
     chunk: int = DEFAULT_CHUNK,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray]:
     """`bin_boxes` of one block of items (serial); ``origin``, ``cs``, ``n`` are per item (M, 3)."""
     m_all = len(vt)
     empty = np.zeros(0, np.int64)
     if m_all == 0:
-        return empty, empty, empty, empty
+        return empty, empty
     p = (vt - origin[:, None, :]) / cs[:, None, :]  # lattice coordinates (M, 3 vertices, 3)
     pl = pad[:, None] / cs  # pad in lattice units per axis (M, 3)
-    raw_lo = np.floor(p.min(axis=1) - pl)
-    raw_hi = np.floor(p.max(axis=1) + pl)
-    lo_b = np.clip(raw_lo, 0, n - 1).astype(np.int64)
-    hi_b = np.clip(raw_hi, 0, n - 1).astype(np.int64)
+    raw_lo = np.floor(np.minimum(np.minimum(p[:, 0], p[:, 1]), p[:, 2]) - pl)
+    raw_hi = np.floor(np.maximum(np.maximum(p[:, 0], p[:, 1]), p[:, 2]) + pl)
+    lo_b = np.minimum(np.maximum(raw_lo, 0), n - 1).astype(np.int64)  # (np.clip: 3x slower)
+    hi_b = np.minimum(np.maximum(raw_hi, 0), n - 1).astype(np.int64)
     # A triangle whose candidate cells form a single row along one axis overlaps all of them
     # (it is connected and reaches both ends of its bbox), so the SAT is only needed otherwise,
     # or when the bbox leaves the lattice (a sub-grid: the part inside need not be a full row).
     clipped = ((raw_lo < 0) | (raw_hi > n - 1)).any(axis=1)
+    inside = ~((raw_hi < 0) | (raw_lo > n - 1)).any(axis=1)  # else no cell (not even clamped ones)
     need_sat = (((hi_b - lo_b) > 0).sum(axis=1) >= 2) | clipped
-    nrm = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    wa = np.argmax(np.abs(nrm), axis=1)
-    ua, va = (wa + 1) % 3, (wa + 2) % 3
-    rows = np.arange(m_all)
-    U, V, Wv = p[rows, :, ua], p[rows, :, va], p[rows, :, wa]  # (M, 3) each
-    nu, nv, nw = nrm[rows, ua], nrm[rows, va], nrm[rows, wa]
-    dpl = nu * U[:, 0] + nv * V[:, 0] + nw * Wv[:, 0]
-    pu, pv, pw = pl[rows, ua], pl[rows, va], pl[rows, wa]
     span = hi_b - lo_b + 1
-    bbox = span.prod(axis=1)
+    bbox = span[:, 0] * span[:, 1] * span[:, 2]
     # small triangles: all cells of the bbox (the raster would not prune much); others: raster
     small = bbox <= RASTER_MIN_BBOX
+    # the raster's per-item frame (set for the raster items only, zero elsewhere)
+    rs = np.nonzero(~small)[0]
+    pr = p[rs]
+    nrm_r = np.cross(pr[:, 1] - pr[:, 0], pr[:, 2] - pr[:, 0])
+    wa_r = np.argmax(np.abs(nrm_r), axis=1)
+    wa = np.zeros(m_all, np.int64)
+    wa[rs] = wa_r
+    ua, va = (wa + 1) % 3, (wa + 2) % 3
+    frame = np.zeros((10, m_all, 3))
+    rr = np.arange(len(rs))
+    for k, axis in enumerate(((wa_r + 1) % 3, (wa_r + 2) % 3, wa_r)):
+        frame[k, rs] = pr[rr, :, axis]  # U, V, W: (M, 3 vertices) each
+        frame[3 + k, rs, 0] = nrm_r[rr, axis]
+        frame[6 + k, rs, 0] = pl[rs, axis]
+    U, V, Wv = frame[0], frame[1], frame[2]
+    nu, nv, nw = frame[3, :, 0], frame[4, :, 0], frame[5, :, 0]
+    pu, pv, pw = frame[6, :, 0], frame[7, :, 0], frame[8, :, 0]
+    dpl = nu * U[:, 0] + nv * V[:, 0] + nw * Wv[:, 0]
+    # at most 2 cells per axis, inside the lattice: all candidates tested per triangle at once
+    tiny = small & need_sat & ~clipped & (span <= 2).all(axis=1)
 
     def bbox_cells(items):
         mi, loc = _expand(bbox[items])
@@ -341,16 +396,19 @@ def _bin_block(
             return np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
         return np.concatenate(out_m), np.concatenate(out_c)
 
+    def tiny_cells(items):
+        ok = _tiny_overlap(p[items] - lo_b[items][:, None, :], 0.5 + pl[items], span[items])
+        mi, j = np.nonzero(ok)  # item order
+        return items[mi], lo_b[items[mi]] + _OFFSETS2[j].astype(np.int64)
+
     def piece(ab: tuple[int, int]):
         a, b = ab
         items = np.arange(a, b)
-        ms, cs_ = bbox_cells(items[small[a:b]])
-        ml, cl = raster_cells(items[~small[a:b]])
+        items = items[inside[a:b]]
+        ms, cs_ = bbox_cells(items[small[items] & ~tiny[items]])
+        ml, cl = raster_cells(items[~small[items]])
         mi = np.concatenate([ms, ml])
         cell = np.concatenate([cs_, cl])
-        if len(ml) and len(ms):
-            order = np.argsort(mi, kind="stable")
-            mi, cell = mi[order], cell[order]
         keep = np.ones(len(mi), dtype=bool)
         sel = np.nonzero(need_sat[mi])[0]
         if len(sel):
@@ -359,27 +417,40 @@ def _bin_block(
             half = 0.5 * cs[msel] + pad[msel, None]
             keep[sel] = _tri_box_overlap(
                 vt[msel, 0] - centre, vt[msel, 1] - centre, vt[msel, 2] - centre, half)
-        return mi[keep], cell[keep, 0], cell[keep, 1], cell[keep, 2]
+        mt, ct = tiny_cells(items[tiny[items]])
+        mi, cell = np.concatenate([mi[keep], mt]), np.concatenate([cell[keep], ct])
+        if (len(ms) > 0) + (len(ml) > 0) + (len(mt) > 0) > 1:  # sorted runs: a stable sort merges them
+            order = np.argsort(mi, kind="stable")
+            mi, cell = mi[order], cell[order]
+        return mi, cell[:, 0] + n[mi, 0] * (cell[:, 1] + n[mi, 1] * cell[:, 2])
 
     # pieces of items by bbox count (raster items count far less; a piece holds >= 1 item)
     outs = [piece(ab) for ab in _pieces(np.where(small, bbox, np.minimum(bbox, 64 * span.max(axis=1))), chunk)]
     if not outs:
-        return empty, empty, empty, empty
+        return empty, empty
     return tuple(np.concatenate(x) for x in zip(*outs, strict=True))
 
 
-def estimate_entries(vt: np.ndarray, lo: np.ndarray, hi: np.ndarray, res: tuple[int, int, int]) -> float:
+def estimate_entries(
+    vt: np.ndarray, lo: np.ndarray, hi: np.ndarray, res: tuple[int, int, int],
+    pad: np.ndarray | None = None,
+) -> float:
     """Estimated (cell, triangle) pairs of binning ``vt`` (M, 3, 3) into the grid [lo, hi] /
     res: the bbox cell counts of all triangles scaled by the exact/bbox ratio of a sample of
-    ``ESTIMATE_SAMPLE`` triangles (bbox counts alone overestimate long diagonal slivers ~3x)."""
+    ``ESTIMATE_SAMPLE`` triangles (bbox counts alone overestimate long diagonal slivers ~3x).
+    ``pad``: the (M,) `binning_pad` for this grid, if known."""
     if len(vt) == 0:
         return 0.0
     n = np.asarray(res, np.int64)
     cs = (hi - lo) / n
-    pad = binning_pad(vt, cs, lo, hi)
-    i0 = np.clip(np.floor((vt.min(axis=1) - pad[:, None] - lo) / cs), 0, n - 1)
-    i1 = np.clip(np.floor((vt.max(axis=1) + pad[:, None] - lo) / cs), 0, n - 1)
-    bbox = np.prod(i1 - i0 + 1, axis=1)
+    if pad is None:
+        pad = binning_pad(vt, cs, lo, hi)
+    tlo = np.minimum(np.minimum(vt[:, 0], vt[:, 1]), vt[:, 2]) - pad[:, None]
+    thi = np.maximum(np.maximum(vt[:, 0], vt[:, 1]), vt[:, 2]) + pad[:, None]
+    i0 = np.minimum(np.maximum(np.floor((tlo - lo) / cs), 0), n - 1)
+    i1 = np.minimum(np.maximum(np.floor((thi - lo) / cs), 0), n - 1)
+    span = i1 - i0 + 1
+    bbox = span[:, 0] * span[:, 1] * span[:, 2]
     sample = np.linspace(0, len(vt) - 1, min(len(vt), ESTIMATE_SAMPLE)).astype(np.int64)
     exact = len(bin_boxes(vt[sample], pad[sample], lo, cs, n)[0])
     return float(bbox.sum()) * exact / max(float(bbox[sample].sum()), 1.0)
@@ -411,12 +482,14 @@ def build_grid(
     lo, hi = grid_bounds(tri, valid)
     ids = np.nonzero(valid)[0].astype(np.int64)
     vt = tri if len(ids) == len(tri) else tri[ids]
+    pad0 = binning_pad(vt, np.zeros(3), lo, hi)  # + 1e-3 * the smallest cell side, per grid
     if resolution is None:
         nv = int(valid.sum())
         budget = (ENTRY_BUDGET_PER_TRI if max_entries is None else max_entries / max(nv, 1)) * max(nv, 1)
         while True:
             res = grid_resolution(lo, hi, nv, density, max_res)
-            if res == (1, 1, 1) or estimate_entries(vt, lo, hi, res) <= budget:
+            pad = pad0 + 1e-3 * float(np.min((hi - lo) / np.asarray(res)))
+            if res == (1, 1, 1) or estimate_entries(vt, lo, hi, res, pad) <= budget:
                 break
             density *= 0.7  # too many (cell, triangle) pairs: coarser cells (long thin triangles)
     else:
@@ -427,12 +500,11 @@ def build_grid(
     ncell = int(np.prod(n))
     cs = (hi - lo) / n
 
-    pad = binning_pad(vt, cs, lo, hi)
-    m, cx, cy, cz = bin_boxes(vt, pad, lo, cs, n, chunk)
-    cells = cx + n[0] * (cy + n[1] * cz)
+    pad = pad0 + 1e-3 * float(np.min(cs))  # = binning_pad(vt, cs, lo, hi)
+    m, cells = bin_boxes(vt, pad, lo, cs, n, chunk)
     tris = ids[m]
     # candidates were generated in triangle order, so a stable sort by cell keeps ids ascending
-    order = np.argsort(cells, kind="stable")
+    order = stable_argsort(cells)
     cell_tris = tris[order].astype(np.int32)
     cell_start = np.zeros(ncell + 1, dtype=np.int64)
     np.cumsum(np.bincount(cells, minlength=ncell), out=cell_start[1:])
@@ -444,11 +516,19 @@ def build_grid(
 ENTRY_COLS = 10
 
 
-def skip_distance(counts: np.ndarray, res: tuple[int, int, int]) -> np.ndarray:
+def skip_distance(counts: np.ndarray, res: tuple[int, int, int], near: np.ndarray | None = None) -> np.ndarray:
     """(C,) int32 chessboard (L-inf) distance, in cells, from each cell to the nearest
-    non-empty cell (0 for non-empty cells): the cube of ``d - 1`` cells around an empty cell
-    ``c`` with distance ``d`` holds no triangle, so a ray in ``c`` may jump to the cube's exit.
-    Cells of a grid without any triangle get ``max(res) + 1`` (a jump leaves the grid)."""
+    non-empty cell (0 for non-empty cells), or a lower bound of it: the cube of ``d - 1``
+    cells around an empty cell ``c`` with distance ``d`` holds no triangle, so a ray in ``c``
+    may jump to the cube's exit. Cells of a grid without any triangle get ``max(res) + 1`` (a
+    jump leaves the grid).
+
+    ``near`` (C,) uint8, the smallest of the cell's octant distances (`octant_distances`,
+    outside empty, capped at ``cap``), is the exact distance where it is below ``cap``; then
+    only the far cells need more, and they get the bound ``2 D - 1`` from the distance ``D`` of
+    the 2x coarser grid (an occupied fine cell is at least that far): ``d`` is exact below
+    ``cap`` and within 2 of exact above (0.1 s instead of 0.45 s for a full transform of
+    256^3 cells). Without ``near``: exact (scipy's chessboard transform)."""
     from scipy import ndimage  # host only
 
     nx, ny, nz = res
@@ -457,8 +537,23 @@ def skip_distance(counts: np.ndarray, res: tuple[int, int, int]) -> np.ndarray:
         return np.full(nx * ny * nz, max(res) + 1, np.int32)
     if not empty.any():
         return np.zeros(nx * ny * nz, np.int32)
-    d = ndimage.distance_transform_cdt(empty, metric="chessboard")
-    return np.asarray(d, np.int32).reshape(-1)
+    if near is None:
+        d = ndimage.distance_transform_cdt(empty, metric="chessboard")
+        return np.asarray(d, np.int32).reshape(-1)
+    pz, py, px = -(-nz // 2) * 2, -(-ny // 2) * 2, -(-nx // 2) * 2
+    near = np.asarray(near).reshape(nz, ny, nx)
+    if (pz, py, px) != (nz, ny, nx):  # pad to even sizes: empty and far
+        full = np.full((pz, py, px), 255, near.dtype)
+        full[:nz, :ny, :nx] = near
+        near = full
+    coarse = near[::2, ::2, ::2] == 0  # near == 0: occupied
+    for a, b, c in np.ndindex(2, 2, 2):
+        coarse |= near[a::2, b::2, c::2] == 0
+    dc = np.asarray(ndimage.distance_transform_cdt(~coarse, metric="chessboard"), np.int32)
+    bound = np.maximum(2 * dc - 1, 0)[:, None, :, None, :, None]  # broadcast over 2x2x2 cells
+    d = np.empty((pz, py, px), np.int32)
+    np.maximum(bound, near.reshape(pz // 2, 2, py // 2, 2, px // 2, 2), out=d.reshape(bound.shape[0], 2, -1, 2, bound.shape[4], 2))
+    return np.ascontiguousarray(d[:nz, :ny, :nx]).reshape(-1)
 
 
 def entry_table(cell_tris: np.ndarray, packed: np.ndarray, pad_rows: int = 1) -> np.ndarray:
@@ -479,28 +574,16 @@ def entry_table(cell_tris: np.ndarray, packed: np.ndarray, pad_rows: int = 1) ->
 OCTANT_CAP = 15
 
 
-def _first_distance(occ: np.ndarray, ax: int, cap: int, outside: int) -> np.ndarray:
-    """uint8: cells from each cell to the first occupied one at or after it along +ax (0 if
-    occupied), capped; beyond the array counts as occupied at distance ``outside`` past it
-    (``outside = 0``) or as empty (``outside = cap``). One reverse cumulative minimum."""
-    n = occ.shape[ax]
-    shape = [1] * occ.ndim
-    shape[ax] = n
-    idx = np.arange(n, dtype=np.int32).reshape(shape)
-    far = n + (cap if outside >= cap else 0)
-    nxt = np.where(occ, idx, np.int32(far))
-    nxt = np.flip(np.minimum.accumulate(np.flip(nxt, axis=ax), axis=ax), axis=ax)
-    return np.minimum(nxt - idx, cap).astype(np.uint8)
-
-
 def _octant_pass(f: np.ndarray, ax: int, cap: int, outside: int) -> np.ndarray:
     """One separable pass of the forward L-inf distance along +ax:
-    ``g(c) = min_{t >= 0} max(t, f(c + t e_ax))`` (beyond the array: ``outside``), uint8."""
+    ``g(c) = min_{t >= 0} max(t, f(c + t e_ax))`` capped at ``cap`` (beyond the array:
+    ``outside``), uint8. With ``f = 0`` on occupied cells and ``cap`` elsewhere this is the
+    distance to the first occupied cell along +ax."""
     n = f.shape[ax]
     g = f.copy()
     tmp = np.empty_like(f)
     for t in range(1, min(cap, n + 1) + 1):
-        if t > int(g.max()):
+        if t & (t - 1) == 0 and t > int(g.max()):  # checked at powers of two (a full read)
             break
         dst = [slice(None)] * f.ndim
         dst[ax] = slice(0, max(n - t, 0))
@@ -517,28 +600,82 @@ def _octant_pass(f: np.ndarray, ax: int, cap: int, outside: int) -> np.ndarray:
     return g
 
 
-def octant_table(occ: np.ndarray, cap: int = OCTANT_CAP, outside_empty: bool = True) -> np.ndarray:
-    """Packed directional skip distances, int32 per cell of ``occ`` (..., Z, Y, X) bool:
-    4 bits per octant ``o = (dx < 0) + 2 (dy < 0) + 4 (dz < 0)`` at bit ``4 o``, the largest
-    cube (<= cap cells) starting at the cell and extending towards the octant that is empty
-    (the L-inf distance to the nearest occupied cell of that octant); cells beyond the array
-    count as empty (``outside_empty``) or occupied. A ray moving into octant o may jump to
-    that cube's exit: unlike the symmetric chessboard distance it is not limited by geometry
-    behind the ray (rays leaving a surface). Separable, x then y then z, sharing the passes
-    of octants with the same signs so far (2 + 4 + 8 passes)."""
+#: Slabs of about this many cells per task of the uint8 passes (they stay in cache over the
+#: up to ``cap`` steps of a pass: 0.13 -> 0.10 s per pass of 256^3 cells).
+OCTANT_SLAB = 1 << 18
+
+
+def _passes(fs: list[np.ndarray], ax: int, cap: int, outside: int) -> list[np.ndarray]:
+    """`_octant_pass` along +ax (even k) and -ax (odd k) of ``fs[k // 2]``: ``2 len(fs)``
+    arrays, computed in slabs along another axis, spread over `host_map`."""
+    shape = fs[0].shape
+    others = [a for a in range(len(shape)) if a != ax]
+    bax = max(others, key=lambda a: shape[a]) if others else ax  # the slab axis
+    per = shape[ax] if bax == ax else max(1, OCTANT_SLAB * shape[bax] // max(int(np.prod(shape)), 1))
+    outs = [np.empty(shape, np.uint8) for _ in range(2 * len(fs))]
+    tasks = [(k, s) for k in range(len(outs)) for s in range(0, max(shape[bax], 1), per)]
+
+    def run(task):
+        k, s = task
+        sl = [slice(None)] * len(shape)
+        if bax != ax:
+            sl[bax] = slice(s, s + per)
+        sl = tuple(sl)
+        f = fs[k // 2][sl]
+        if k & 1:
+            outs[k][sl] = np.flip(_octant_pass(np.flip(f, axis=ax), ax, cap, outside), axis=ax)
+        else:
+            outs[k][sl] = _octant_pass(f, ax, cap, outside)
+
+    host_map(run, tasks)
+    return outs
+
+
+def octant_distances(
+    occ: np.ndarray, cap: int = OCTANT_CAP, outside_empty: bool = True, method: str = "auto",
+) -> list[np.ndarray]:
+    """Directional skip distances of every cell of ``occ`` (..., Z, Y, X) bool: 8 uint8 arrays,
+    one per octant ``o = (dx < 0) + 2 (dy < 0) + 4 (dz < 0)``, the largest cube (<= cap
+    cells) starting at the cell and extending towards the octant that is empty (the L-inf
+    distance to the nearest occupied cell of that octant); cells beyond the array count as
+    empty (``outside_empty``) or occupied. Their minimum is the chessboard distance where it is
+    below ``cap``.
+
+    ``method``: ``"bits"`` (`octant_bits`, bit-sliced dilation, 7x faster), ``"passes"``
+    (separable uint8 passes, x then y then z, sharing the passes of octants with the same signs
+    so far: 2 + 4 + 8 passes) or ``"auto"`` (bits where `octant_bits.supported`)."""
+    occ = np.asarray(occ, dtype=bool)
+    if method == "bits" or (method == "auto" and octant_bits.supported(occ, cap)):
+        return octant_bits.octant_distances_bits(occ, cap, outside_empty)
+    if method not in ("auto", "passes"):
+        raise ValueError(f"unknown method {method!r}")
     nd = occ.ndim
-    ax_x, ax_y, ax_z = nd - 1, nd - 2, nd - 3
     out = cap if outside_empty else 0
+    f0 = np.where(occ, np.uint8(0), np.uint8(cap))
+    fx = _passes([f0], nd - 1, cap, out)
+    fxy = _passes(fx, nd - 2, cap, out)  # index 2 sx + sy
+    dz = _passes(fxy, nd - 3, cap, out)  # index 4 sx + 2 sy + sz
+    return [dz[4 * (o & 1) + 2 * ((o >> 1) & 1) + (o >> 2)] for o in range(8)]
 
-    def along(fn, f, ax, neg, *args):
-        if not neg:
-            return fn(f, ax, *args)
-        return np.flip(fn(np.flip(f, axis=ax), ax, *args), axis=ax)
 
-    fx = host_map(lambda sx: along(_first_distance, occ, ax_x, sx, cap, out), [0, 1])
-    fxy = host_map(lambda s: along(_octant_pass, fx[s & 1], ax_y, s >> 1, cap, out), list(range(4)))
-    dz = host_map(lambda o: along(_octant_pass, fxy[o & 3], ax_z, o >> 2, cap, out), list(range(8)))
-    packed = np.zeros(occ.shape, np.uint32)
-    for o, d in enumerate(dz):
-        packed |= d.astype(np.uint32) << np.uint32(4 * o)
-    return packed.view(np.int32)
+def pack_octants(ds: list[np.ndarray]) -> np.ndarray:
+    """The 8 octant distances (`octant_distances`, each <= 15) packed into int32 per cell, 4 bits
+    per octant ``o`` at bit ``4 o``."""
+    shape = ds[0].shape
+    packed = np.empty(shape + (4,), np.uint8)  # little-endian bytes of the uint32
+    for k in range(4):
+        np.bitwise_or(ds[2 * k], np.left_shift(ds[2 * k + 1], np.uint8(4)), out=packed[..., k])
+    return packed.view("<u4").reshape(shape).astype(np.uint32, copy=False).view(np.int32)
+
+
+def octant_table(
+    occ: np.ndarray, cap: int = OCTANT_CAP, outside_empty: bool = True, method: str = "auto",
+) -> np.ndarray:
+    """Packed directional skip distances, int32 per cell of ``occ`` (..., Z, Y, X) bool:
+    `pack_octants` of `octant_distances` (``method`` as there). A ray moving into octant o
+    may jump to that cube's exit: unlike the symmetric chessboard distance it is not limited
+    by geometry behind the ray (rays leaving a surface)."""
+    occ = np.asarray(occ, dtype=bool)
+    if method == "bits" or (method == "auto" and octant_bits.supported(occ, cap)):
+        return octant_bits.octant_table_bits(occ, cap, outside_empty)
+    return pack_octants(octant_distances(occ, cap, outside_empty, method))

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from .grid_build import DEFAULT_DENSITY, build_grid, degenerate_mask, entry_table
+from .grid_build import DEFAULT_DENSITY, build_grid, degenerate_mask, entry_table, point_bounds
 from .two_level import build_tables
 
 #: ``kind="auto"`` uses brute force for at most this many triangles, the grid above.
@@ -106,8 +106,12 @@ def build_accel(
     e2 = t32[:, 2] - v0
     packed = np.concatenate([v0, e1, e2], axis=1)
     packed[degen] = 0.0
-    pts = t32[~degen].reshape(-1, 3) if (~degen).any() else np.zeros((1, 3))
-    scale = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+    if not degen.any():
+        pts = t32.reshape(-1, 3)
+    else:
+        pts = t32[~degen].reshape(-1, 3) if (~degen).any() else np.zeros((1, 3))
+    lo, hi = point_bounds(pts)
+    scale = float(np.linalg.norm(hi - lo))
 
     fields: dict = {"grid_lo": None, "grid_hi": None, "cell_size": None, "inv_cell_size": None,
                     "cell_info": None, "sub_info": None,

@@ -42,7 +42,13 @@ R = 8192 camera / secondary / shadow unless noted):
   ~40% of an R = 8192 query; shrink 8 or 16 (fewer loops, 30-45% less compile time) cost 10-30%.
   ``TAIL_TRIS_PER_STEP`` 4 in loops of <= 256 lanes (latency-bound): +10-20%.
 * ``RAY_CHUNK`` 1024 / 2048 / 4096 / 8192 and ``STREAM_STEPS`` 4 / 6 / 8 / 16: within +-10%
-  (noise) at R = 8192; 1024 lanes lose 25% at R = 65536. ``TRIS_PER_STEP`` 2 in the wide
+  (noise) at R = 8192; 1024 lanes lose 25% at R = 65536. Wider loops for large queries (a
+  fixed cost per loop iteration is shared by more lanes): bumpy, R = 65536, 4096 vs 16384
+  lanes: camera 1.32 / 1.32, secondary 0.79 / 1.03, shadow 0.45 / 0.51; `bench_peers.py`'s
+  512^2 pinhole / random rays on the 328k sphere: 4096 / 8192 / 16384 / 32768 / 65536 lanes
+  1.59-1.65 / 1.85 / 1.95-2.01 / 1.96 / 1.79 coherent, 1.04-1.07 / 1.17 / 1.27 / 1.42 / 1.41
+  incoherent; hence R / 4 lanes within [4096, 32768] (the renderer's R = 8192 keeps 4096:
+  16384 lanes there were no faster). ``TRIS_PER_STEP`` 2 in the wide
   loops: 0.9x (a gather costs per element, and most cells hold few triangles).
 * per lane-step at 4096 lanes (R = 65536, profile): ~32 ns, of which the cell-row gather 10,
   the triangle-row gather 5, Möller–Trumbore 4, the rest ~20 small fusions.
@@ -62,8 +68,10 @@ from .triangle import intersect
 from .two_level import REFINED
 
 # Tuned with ``experiments/bench_accel.py --large`` / ``--sweep`` (see the module docstring).
-#: Grid: rays in flight (lanes of the persistent-lane loop) on the CPU ...
+#: Grid: rays in flight (lanes of the persistent-lane loop) on the CPU: a quarter of the query's
+#: rays, at least ``RAY_CHUNK`` (all of them if fewer) and at most ``RAY_CHUNK_MAX`` ...
 RAY_CHUNK = 4096
+RAY_CHUNK_MAX = 1 << 15
 #: ... and on other backends (GPU), which need far wider loops to be busy (not tuned: no GPU was
 #: available; the per-lane work does not depend on it). Chosen by ``jax.default_backend()``
 #: when the query is traced; the lanes never exceed the rays of the query.
@@ -526,8 +534,12 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int)
 
 def _grid(acc: Accel, o, d, tmax, skip, any_mode: bool):
     rays = _make_rays(o, d, tmax, skip)
-    cap = RAY_CHUNK if jax.default_backend() == "cpu" else RAY_CHUNK_ACCELERATOR
-    lanes = max(1, min(cap, o.shape[0]))
+    n = o.shape[0]
+    if jax.default_backend() == "cpu":
+        lanes = min(n, max(RAY_CHUNK, min(RAY_CHUNK_MAX, n // 4)))
+    else:
+        lanes = min(n, RAY_CHUNK_ACCELERATOR)
+    lanes = max(1, lanes)
     best_t, best_id = _grid_stream(acc, rays, any_mode, lanes, STREAM_STEPS)
     if any_mode:
         return best_id >= 0

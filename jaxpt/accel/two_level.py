@@ -57,7 +57,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .grid_build import GridData, bin_boxes, binning_pad, octant_table, skip_distance
+from .grid_build import (
+    GridData,
+    bin_boxes,
+    binning_pad,
+    octant_distances,
+    octant_table,
+    pack_octants,
+    skip_distance,
+    stable_argsort,
+)
 
 #: log2 of the brick size of the blocked ``top_info`` layout (`blocked_rows`; 0: x-major).
 TOP_BLOCK = 2
@@ -143,17 +152,22 @@ def blocked_rows(res: tuple[int, int, int], lb: int) -> tuple[np.ndarray, int]:
     return block_rows(np.arange(int(np.prod(res))), res, lb), nrows
 
 
-def _to_rows(top_info: np.ndarray, res: tuple[int, int, int], lb: int) -> np.ndarray:
-    """``top_info`` (C, 2) in x-major cell order -> the blocked layout (one transposing copy);
-    padding rows of partial bricks are empty cells (never looked up)."""
+def _blocked_table(cols: list[np.ndarray], fills: list[int], res: tuple[int, int, int], lb: int) -> np.ndarray:
+    """(rows, len(cols)) int32 in the blocked layout (`blocked_rows`) from dense per-cell
+    columns ``cols`` (each (C,) in x-major cell order), written in one transposing pass each
+    (no x-major table in between); padding rows of partial bricks take ``fills``."""
     nx, ny, nz = res
     b = 1 << lb
     nbx, nby, nbz = (-(-n // b) for n in res)
-    full = np.zeros((nbz * b, nby * b, nbx * b, 2), np.int32)
-    full[..., 1] = -1
-    full[:nz, :ny, :nx] = top_info.reshape(nz, ny, nx, 2)
-    full = full.reshape(nbz, b, nby, b, nbx, b, 2).transpose(0, 2, 4, 1, 3, 5, 6)
-    return np.ascontiguousarray(full).reshape(-1, 2)
+    out = np.empty((nbz, nby, nbx, b, b, b, len(cols)), np.int32)
+    for j, (col, fill) in enumerate(zip(cols, fills, strict=True)):
+        src = col.reshape(nz, ny, nx)
+        if (nbz * b, nby * b, nbx * b) != (nz, ny, nx):
+            full = np.full((nbz * b, nby * b, nbx * b), fill, src.dtype)
+            full[:nz, :ny, :nx] = src
+            src = full
+        out[..., j] = src.reshape(nbz, b, nby, b, nbx, b).transpose(0, 2, 4, 1, 3, 5)
+    return out.reshape(-1, len(cols))
 
 
 def _refine_entries(tri: np.ndarray, g: GridData, cells: np.ndarray, lg: np.ndarray) -> dict:
@@ -248,42 +262,52 @@ def build_tables(
     if counts.sum() >= 2**31 - 1:
         raise ValueError("too many (cell, triangle) pairs for int32 tables; use a coarser grid")
     # top-level empty-space distances (refined cells count as non-empty: they hold triangles)
-    d_top = skip_distance(counts, res)
     nonempty = np.nonzero(counts)[0]
     leaf_cells = nonempty[lg[nonempty] == 0]
-    leaf_cells = leaf_cells[np.argsort(block_rows(leaf_cells, res, TOP_BLOCK), kind="stable")]
+    leaf_rows = block_rows(leaf_cells, res, TOP_BLOCK)
+    order = stable_argsort(leaf_rows)
+    leaf_cells, leaf_rows = leaf_cells[order], leaf_rows[order]
     leaf_ent = _ranges(cstart[leaf_cells], counts[leaf_cells])  # entries in row order
     leaf_tris = np.asarray(g.cell_tris, np.int64)[leaf_ent]
-    top_info = np.empty((ncell, 2), np.int32)
     if OCTANTS:
-        top_info[:, 0] = octant_table((counts > 0).reshape(nz, ny, nx)).reshape(-1)
+        ds = octant_distances((counts > 0).reshape(nz, ny, nx))
+        octs = pack_octants(ds)
+        near = ds[0].copy()
+        for d in ds[1:]:
+            np.minimum(near, d, out=near)
+        del ds
+        d_top = skip_distance(counts, res, near=near)
     else:
-        top_info[:, 0] = 0
-    top_info[:, 1] = -d_top  # empty cells; the others are set below
-    top_info[nonempty, 0] = 0
-    top_info[leaf_cells, 0] = np.cumsum(counts[leaf_cells]) - counts[leaf_cells]
-    top_info[leaf_cells, 1] = counts[leaf_cells]
+        octs = np.zeros(ncell, np.int32)
+        d_top = skip_distance(counts, res)
+    np.negative(d_top, out=d_top)
+    # empty cells: (octants, -d); the others are set below (rows in the blocked layout)
+    top_info = _blocked_table([octs, d_top], [0, -1], res, TOP_BLOCK)
+    del octs, d_top
+    top_info[block_rows(nonempty, res, TOP_BLOCK), 0] = 0
+    top_info[leaf_rows, 0] = np.cumsum(counts[leaf_cells]) - counts[leaf_cells]
+    top_info[leaf_rows, 1] = counts[leaf_cells]
     k_leaf = len(leaf_tris)
 
     if not len(refined):
-        return Tables(_to_rows(top_info, res, TOP_BLOCK), np.zeros((1, 2), np.int32),
-                      leaf_tris.astype(np.int32), 0, 0, TOP_BLOCK)
+        return Tables(top_info, np.zeros((1, 2), np.int32), leaf_tris.astype(np.int32), 0, 0, TOP_BLOCK)
 
     refined = refined[np.argsort(block_rows(refined, res, TOP_BLOCK), kind="stable")]  # row order
     e = _refine_entries(tri, g, refined, lg)
-    vt, origin, csub, m_e, cell_e, tri_e = e["vt"], e["origin"], e["csub"], e["n"][:, 0], e["cell"], e["tri"]
+    vt, origin, csub, cell_e, tri_e = e["vt"], e["origin"], e["csub"], e["cell"], e["tri"]
     block_cells = np.left_shift(1, 3 * lg[refined])
     base = np.concatenate([[0], np.cumsum(block_cells)[:-1]])
     base_of = np.zeros(ncell, np.int64)
     base_of[refined] = base
-    top_info[refined, 0] = base
-    top_info[refined, 1] = REFINED - lg[refined]
+    refined_rows = block_rows(refined, res, TOP_BLOCK)
+    top_info[refined_rows, 0] = base
+    top_info[refined_rows, 1] = REFINED - lg[refined]
     nsub = int(block_cells.sum())
 
     # bin the refined cells' triangles into their sub-grids
-    item, lx, ly, lz = bin_boxes(vt, e["pad"], origin, csub, e["n"])
-    sub = base_of[cell_e[item]] + lx + m_e[item] * (ly + m_e[item] * lz)
-    order = np.argsort(sub, kind="stable")  # items are in (cell, triangle) order
+    item, local = bin_boxes(vt, e["pad"], origin, csub, e["n"])
+    sub = base_of[cell_e[item]] + local
+    order = stable_argsort(sub)  # items are in (cell, triangle) order
     sub_tris = tri_e[item][order]
     sub_counts = np.bincount(sub, minlength=nsub)
     sub_start = np.concatenate([[0], np.cumsum(sub_counts)[:-1]])
@@ -306,5 +330,5 @@ def build_tables(
     if len(entry_tris) >= 2**31 - 1:
         raise ValueError("too many (sub-cell, triangle) pairs for int32 tables; lower ENTRY_BUDGET_PER_TRI")
     entry_tris = entry_tris.astype(np.int32)
-    return Tables(_to_rows(top_info, res, TOP_BLOCK), sub_info.astype(np.int32), entry_tris, shift,
+    return Tables(top_info, sub_info.astype(np.int32), entry_tris, shift,
                   len(refined), TOP_BLOCK)
