@@ -6,8 +6,9 @@ The uniform grid of `grid_build.build_grid` (the "top" grid) is turned into thre
   ``(start, count)`` with ``count >= 1``: a leaf, its triangles are entries
   ``start .. start + count - 1``; ``(octants, -d)`` with ``d >= 1``: an empty cell whose
   chessboard distance to the nearest non-empty cell is ``d`` (the cube of ``d - 1`` cells
-  around it is empty) and whose ``octants`` (`grid_build.octant_table`, 0 if disabled) give the
-  empty cube towards each direction octant: a ray may jump to the exit of the larger;
+  around it is empty; `grid_build.skip_distance`: exact below ``OCTANT_CAP``, a lower bound
+  within 2 of it above) and whose ``octants`` (`grid_build.octant_table`, 0 if disabled) give
+  the empty cube towards each direction octant: a ray may jump to the exit of the larger;
   ``(base, REFINED - lg)``: a refined cell, its own uniform sub-grid of ``m = 2**lg`` cells
   per axis has the rows ``base .. base + m**3 - 1`` of ``sub_info`` (local cell ``(a, b, c)``
   at ``base + a + m * (b + m * c)``).
@@ -49,6 +50,10 @@ entries. Measured (XLA:CPU, R = 8192, M rays/s camera / secondary / shadow, same
   `grid_build.build_grid`).
 * the blocked ``top_info`` layout (bricks of 4^3 cells): +20% secondary rays at R = 65536 on
   the sphere, neutral elsewhere.
+* the skip distances above ``OCTANT_CAP`` from the 2x coarser grid (0.1 instead of 0.45 s at
+  256^3): on the sphere 24% of the empty cells get 1-2 cells less, and the same tables with the
+  exact distances were 3% / 2% / 0% faster (camera / secondary / shadow, alternating runs in
+  one process).
 """
 
 from __future__ import annotations
