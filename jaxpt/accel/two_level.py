@@ -175,7 +175,22 @@ def _blocked_table(cols: list[np.ndarray], fills: list[int], res: tuple[int, int
     return out.reshape(-1, len(cols))
 
 
-def _refine_entries(tri: np.ndarray, g: GridData, cells: np.ndarray, lg: np.ndarray) -> dict:
+class _TriBounds(NamedTuple):
+    """Per-triangle data the refinement reuses: bbox corners (N, 3) and the binning pad
+    without its cell-size term (N,) (`grid_build.binning_pad` with zero cells)."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    pad0: np.ndarray
+
+
+def _tri_bounds(tri: np.ndarray, g: GridData) -> _TriBounds:
+    return _TriBounds(np.minimum(np.minimum(tri[:, 0], tri[:, 1]), tri[:, 2]),
+                      np.maximum(np.maximum(tri[:, 0], tri[:, 1]), tri[:, 2]),
+                      binning_pad(tri, np.zeros(3), g.lo, g.hi))
+
+
+def _refine_entries(tb: _TriBounds, g: GridData, cells: np.ndarray, lg: np.ndarray) -> dict:
     """Per (top cell, triangle) entry of ``cells`` (in that order): the triangle, its cell and
     position in ``cells``, the sub-grid origin / cell size / resolution (m = 2**lg), binning
     pad, and the bbox count of sub-cells (an upper bound of the entries it will make)."""
@@ -190,14 +205,14 @@ def _refine_entries(tri: np.ndarray, g: GridData, cells: np.ndarray, lg: np.ndar
     cxyz = np.stack([cell_e % nx, (cell_e // nx) % ny, cell_e // (nx * ny)], axis=1)
     origin = g.lo + cxyz * g.cell_size
     csub = g.cell_size / m_e[:, None]
-    vt = tri[tri_e]
     shift = int(lg[cells].max()) if len(cells) else 0
-    pad = binning_pad(vt, g.cell_size / (1 << shift), g.lo, g.hi)
+    pad = tb.pad0[tri_e] + 1e-3 * float(np.min(g.cell_size / (1 << shift)))  # binning_pad
     n = np.repeat(m_e[:, None], 3, axis=1)
-    i0 = np.clip(np.floor((vt.min(axis=1) - pad[:, None] - origin) / csub), 0, n - 1)
-    i1 = np.clip(np.floor((vt.max(axis=1) + pad[:, None] - origin) / csub), 0, n - 1)
-    return {"tri": tri_e, "cell": cell_e, "cell_pos": cell_pos, "vt": vt, "origin": origin,
-            "csub": csub, "n": n, "pad": pad, "bbox": np.prod(i1 - i0 + 1, axis=1).astype(np.float64)}
+    i0 = np.minimum(np.maximum(np.floor((tb.lo[tri_e] - pad[:, None] - origin) / csub), 0), n - 1)
+    i1 = np.minimum(np.maximum(np.floor((tb.hi[tri_e] + pad[:, None] - origin) / csub), 0), n - 1)
+    span = i1 - i0 + 1
+    return {"tri": tri_e, "cell": cell_e, "cell_pos": cell_pos, "origin": origin,
+            "csub": csub, "n": n, "pad": pad, "bbox": span[:, 0] * span[:, 1] * span[:, 2]}
 
 
 def build_tables(
@@ -240,13 +255,14 @@ def build_tables(
         # greedy within the budget, densest cells first: estimated sub-grid entries per cell
         # (bbox counts scaled by the exact/bbox ratio measured on a sample)
         refined = refined[np.argsort(-counts[refined], kind="stable")]
-        e = _refine_entries(tri, g, refined, lg)
+        tb = _tri_bounds(tri, g)
+        e = _refine_entries(tb, g, refined, lg)
         bbox_cell = np.bincount(e["cell_pos"], weights=e["bbox"], minlength=len(refined))
         take = len(refined)
         for _ in range(2):  # the exact/bbox ratio, measured on the cells taken so far
             pool = np.nonzero(e["cell_pos"] < take)[0]
             sample = pool[np.linspace(0, len(pool) - 1, min(len(pool), REFINE_SAMPLE)).astype(np.int64)]
-            exact = len(bin_boxes(e["vt"][sample], e["pad"][sample], e["origin"][sample],
+            exact = len(bin_boxes(tri[e["tri"][sample]], e["pad"][sample], e["origin"][sample],
                                   e["csub"][sample], e["n"][sample])[0])
             est = bbox_cell * (exact / max(float(e["bbox"][sample].sum()), 1.0))
             # entries if the first j candidates are refined: the others stay leaves
@@ -298,8 +314,9 @@ def build_tables(
         return Tables(top_info, np.zeros((1, 2), np.int32), leaf_tris.astype(np.int32), 0, 0, TOP_BLOCK)
 
     refined = refined[np.argsort(block_rows(refined, res, TOP_BLOCK), kind="stable")]  # row order
-    e = _refine_entries(tri, g, refined, lg)
-    vt, origin, csub, cell_e, tri_e = e["vt"], e["origin"], e["csub"], e["cell"], e["tri"]
+    e = _refine_entries(tb, g, refined, lg)
+    origin, csub, cell_e, tri_e = e["origin"], e["csub"], e["cell"], e["tri"]
+    vt = tri[tri_e]
     block_cells = np.left_shift(1, 3 * lg[refined])
     base = np.concatenate([[0], np.cumsum(block_cells)[:-1]])
     base_of = np.zeros(ncell, np.int64)
