@@ -221,6 +221,21 @@ def binning_pad(triangles: np.ndarray, cell_size: np.ndarray, lo: np.ndarray, hi
     return 1e-3 * float(np.min(cell_size)) + 4.0 * BARY_EPS * edge + 64.0 * _F32_EPS * (maxabs + diag)
 
 
+def _clamp(x: np.ndarray, hi: np.ndarray | int) -> np.ndarray:
+    """``np.clip(x, 0, hi)`` as int64 (np.clip is ~3x slower than a minimum of a maximum)."""
+    return np.minimum(np.maximum(x, 0), hi).astype(np.int64)
+
+
+def _min3(a: np.ndarray) -> np.ndarray:
+    """Minimum over the last axis of length 3 (a reduction over 3 columns is ~3x slower)."""
+    return np.minimum(np.minimum(a[..., 0], a[..., 1]), a[..., 2])
+
+
+def _max3(a: np.ndarray) -> np.ndarray:
+    """Maximum over the last axis of length 3."""
+    return np.maximum(np.maximum(a[..., 0], a[..., 1]), a[..., 2])
+
+
 def _expand(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(owner, local): ``owner`` repeats each index i ``counts[i]`` times, ``local`` counts
     0 .. counts[i] - 1 within each run."""
@@ -301,10 +316,10 @@ def _bin_block(
         return empty, empty
     p = (vt - origin[:, None, :]) / cs[:, None, :]  # lattice coordinates (M, 3 vertices, 3)
     pl = pad[:, None] / cs  # pad in lattice units per axis (M, 3)
-    raw_lo = np.floor(np.minimum(np.minimum(p[:, 0], p[:, 1]), p[:, 2]) - pl)
-    raw_hi = np.floor(np.maximum(np.maximum(p[:, 0], p[:, 1]), p[:, 2]) + pl)
-    lo_b = np.minimum(np.maximum(raw_lo, 0), n - 1).astype(np.int64)  # (np.clip: 3x slower)
-    hi_b = np.minimum(np.maximum(raw_hi, 0), n - 1).astype(np.int64)
+    raw_lo = np.floor(_min3(p.transpose(0, 2, 1)) - pl)
+    raw_hi = np.floor(_max3(p.transpose(0, 2, 1)) + pl)
+    lo_b = _clamp(raw_lo, n - 1)
+    hi_b = _clamp(raw_hi, n - 1)
     # A triangle whose candidate cells form a single row along one axis overlaps all of them
     # (it is connected and reaches both ends of its bbox), so the SAT is only needed otherwise,
     # or when the bbox leaves the lattice (a sub-grid: the part inside need not be a full row).
@@ -353,8 +368,8 @@ def _bin_block(
         s0, s1 = cu - pu[mi], cu + 1 + pu[mi]
         Ui, Vi = U[mi], V[mi]
         inside = (Ui >= s0[:, None]) & (Ui <= s1[:, None])
-        vmin = np.where(inside, Vi, np.inf).min(axis=1)
-        vmax = np.where(inside, Vi, -np.inf).max(axis=1)
+        vmin = _min3(np.where(inside, Vi, np.inf))
+        vmax = _max3(np.where(inside, Vi, -np.inf))
         for i, j in ((0, 1), (1, 2), (2, 0)):
             du = Ui[:, j] - Ui[:, i]
             safe = np.where(du == 0, 1.0, du)
@@ -365,8 +380,8 @@ def _bin_block(
                 vmax = np.where(hit, np.maximum(vmax, vx), vmax)
         ok = vmin <= vmax
         nva = n[mi, va[mi]]
-        v0 = np.clip(np.floor(np.where(ok, vmin, 0) - pv[mi]), 0, nva - 1).astype(np.int64)
-        v1 = np.clip(np.floor(np.where(ok, vmax, 0) + pv[mi]), 0, nva - 1).astype(np.int64)
+        v0 = _clamp(np.floor(np.where(ok, vmin, 0) - pv[mi]), nva - 1)
+        v1 = _clamp(np.floor(np.where(ok, vmax, 0) + pv[mi]), nva - 1)
         vcount = np.where(ok, v1 - v0 + 1, 0)
         for a2, b2 in _pieces(vcount, chunk):
             ci, loc2 = _expand(vcount[a2:b2])  # (item, u, v) columns
@@ -377,12 +392,12 @@ def _bin_block(
             wc = [(dpl[m2] - nu[m2] * x - nv[m2] * y) / nw[m2]
                   for x in (cu_lo, cu_hi) for y in (cv_lo, cv_hi)]
             wlo = np.maximum(np.minimum(np.minimum(wc[0], wc[1]), np.minimum(wc[2], wc[3])),
-                             Wv[m2].min(axis=1)) - pw[m2]
+                             _min3(Wv[m2])) - pw[m2]
             whi = np.minimum(np.maximum(np.maximum(wc[0], wc[1]), np.maximum(wc[2], wc[3])),
-                             Wv[m2].max(axis=1)) + pw[m2]
+                             _max3(Wv[m2])) + pw[m2]
             nwax = n[m2, wa[m2]]
-            w0 = np.clip(np.floor(wlo), 0, nwax - 1).astype(np.int64)
-            w1 = np.clip(np.floor(whi), 0, nwax - 1).astype(np.int64)
+            w0 = _clamp(np.floor(wlo), nwax - 1)
+            w1 = _clamp(np.floor(whi), nwax - 1)
             ki, loc3 = _expand(np.where(whi >= wlo, w1 - w0 + 1, 0))
             m3 = m2[ki]
             cell = np.zeros((len(ki), 3), np.int64)
