@@ -207,18 +207,28 @@ def _tiny_overlap(v: np.ndarray, half: np.ndarray, span: np.ndarray) -> np.ndarr
     return valid & ~sep
 
 
-def binning_pad(triangles: np.ndarray, cell_size: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """(N,) float64 world-space pad added to each cell box when binning triangle i.
-
-    ``1e-3 * min(cell_size)`` + the barycentric tolerance ``4 * BARY_EPS * longest edge`` +
-    ``64 * eps32 * (max|coord| + diagonal)`` (float32 round-off of positions along rays).
-    """
+def triangle_pad(triangles: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(N,) float64: the per-triangle part of `binning_pad`, the barycentric tolerance
+    ``4 * BARY_EPS * longest edge`` + ``64 * eps32 * (max|coord| + diagonal)`` (float32
+    round-off of positions along rays) for the grid box [lo, hi]."""
     tri = np.asarray(triangles, dtype=np.float64)
     edge = np.maximum(np.maximum(_norm(tri[:, 1] - tri[:, 0]), _norm(tri[:, 2] - tri[:, 1])),
                       _norm(tri[:, 0] - tri[:, 2]))
     maxabs = float(np.max(np.abs(np.stack([lo, hi]))))
     diag = float(np.linalg.norm(hi - lo))
-    return 1e-3 * float(np.min(cell_size)) + 4.0 * BARY_EPS * edge + 64.0 * _F32_EPS * (maxabs + diag)
+    return 4.0 * BARY_EPS * edge + 64.0 * _F32_EPS * (maxabs + diag)
+
+
+def cell_pad(tri_pad: np.ndarray, cell_size: np.ndarray) -> np.ndarray:
+    """`binning_pad` from its per-triangle part ``tri_pad`` (`triangle_pad`): plus
+    ``1e-3 * min(cell_size)``."""
+    return tri_pad + 1e-3 * float(np.min(cell_size))
+
+
+def binning_pad(triangles: np.ndarray, cell_size: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(N,) float64 world-space pad added to each cell box when binning triangle i:
+    ``1e-3 * min(cell_size)`` + `triangle_pad`."""
+    return cell_pad(triangle_pad(triangles, lo, hi), cell_size)
 
 
 def _clamp(x: np.ndarray, hi: np.ndarray | int) -> np.ndarray:
@@ -249,7 +259,7 @@ def stable_argsort(keys: np.ndarray) -> np.ndarray:
     """``np.argsort(keys, kind="stable")`` for non-negative integer keys below 2**32, as two
     16-bit radix passes (numpy sorts 16-bit keys by radix): 1.5-2x faster than its merge
     sort for millions of grid cells."""
-    keys = np.asarray(keys)
+    keys = np.asarray(keys).astype(np.int64, copy=False)  # also the masks below
     if len(keys) < 1 << 16 or int(keys.max(initial=0)) >= 1 << 32 or int(keys.min(initial=0)) < 0:
         return np.argsort(keys, kind="stable")
     low = np.argsort((keys & 0xFFFF).astype(np.uint16), kind="stable")
@@ -338,15 +348,15 @@ def _bin_block(
     wa = np.zeros(m_all, np.int64)
     wa[rs] = wa_r
     ua, va = (wa + 1) % 3, (wa + 2) % 3
-    frame = np.zeros((10, m_all, 3))
+    uvw = np.zeros((3, m_all, 3))  # U, V, W: (M, 3 vertices) each
+    scal = np.zeros((6, m_all))  # the normal and the pad along u, v, w
     rr = np.arange(len(rs))
     for k, axis in enumerate(((wa_r + 1) % 3, (wa_r + 2) % 3, wa_r)):
-        frame[k, rs] = pr[rr, :, axis]  # U, V, W: (M, 3 vertices) each
-        frame[3 + k, rs, 0] = nrm_r[rr, axis]
-        frame[6 + k, rs, 0] = pl[rs, axis]
-    U, V, Wv = frame[0], frame[1], frame[2]
-    nu, nv, nw = frame[3, :, 0], frame[4, :, 0], frame[5, :, 0]
-    pu, pv, pw = frame[6, :, 0], frame[7, :, 0], frame[8, :, 0]
+        uvw[k, rs] = pr[rr, :, axis]
+        scal[k, rs] = nrm_r[rr, axis]
+        scal[3 + k, rs] = pl[rs, axis]
+    U, V, Wv = uvw
+    nu, nv, nw, pu, pv, pw = scal
     dpl = nu * U[:, 0] + nv * V[:, 0] + nw * Wv[:, 0]
     # at most 2 cells per axis, inside the lattice: all candidates tested per triangle at once
     tiny = small & need_sat & ~clipped & (span <= 2).all(axis=1)
@@ -367,9 +377,9 @@ def _bin_block(
         mi = items[mi]
         s0, s1 = cu - pu[mi], cu + 1 + pu[mi]
         Ui, Vi = U[mi], V[mi]
-        inside = (Ui >= s0[:, None]) & (Ui <= s1[:, None])
-        vmin = _min3(np.where(inside, Vi, np.inf))
-        vmax = _max3(np.where(inside, Vi, -np.inf))
+        in_slab = (Ui >= s0[:, None]) & (Ui <= s1[:, None])
+        vmin = _min3(np.where(in_slab, Vi, np.inf))
+        vmax = _max3(np.where(in_slab, Vi, -np.inf))
         for i, j in ((0, 1), (1, 2), (2, 0)):
             du = Ui[:, j] - Ui[:, i]
             safe = np.where(du == 0, 1.0, du)
@@ -497,13 +507,13 @@ def build_grid(
     lo, hi = grid_bounds(tri, valid)
     ids = np.nonzero(valid)[0].astype(np.int64)
     vt = tri if len(ids) == len(tri) else tri[ids]
-    pad0 = binning_pad(vt, np.zeros(3), lo, hi)  # + 1e-3 * the smallest cell side, per grid
+    tri_pad = triangle_pad(vt, lo, hi)
     if resolution is None:
         nv = int(valid.sum())
         budget = (ENTRY_BUDGET_PER_TRI if max_entries is None else max_entries / max(nv, 1)) * max(nv, 1)
         while True:
             res = grid_resolution(lo, hi, nv, density, max_res)
-            pad = pad0 + 1e-3 * float(np.min((hi - lo) / np.asarray(res)))
+            pad = cell_pad(tri_pad, (hi - lo) / np.asarray(res))
             if res == (1, 1, 1) or estimate_entries(vt, lo, hi, res, pad) <= budget:
                 break
             density *= 0.7  # too many (cell, triangle) pairs: coarser cells (long thin triangles)
@@ -515,7 +525,7 @@ def build_grid(
     ncell = int(np.prod(n))
     cs = (hi - lo) / n
 
-    pad = pad0 + 1e-3 * float(np.min(cs))  # = binning_pad(vt, cs, lo, hi)
+    pad = cell_pad(tri_pad, cs)  # = binning_pad(vt, cs, lo, hi)
     m, cells = bin_boxes(vt, pad, lo, cs, n, chunk)
     tris = ids[m]
     # candidates were generated in triangle order, so a stable sort by cell keeps ids ascending
@@ -538,9 +548,9 @@ def skip_distance(counts: np.ndarray, res: tuple[int, int, int], near: np.ndarra
     may jump to the cube's exit. Cells of a grid without any triangle get ``max(res) + 1`` (a
     jump leaves the grid).
 
-    ``near`` (C,) uint8, the smallest of the cell's octant distances (`octant_distances`,
-    outside empty, capped at ``cap``), is the exact distance where it is below ``cap``; then
-    only the far cells need more, and they get the bound ``2 D - 1`` from the distance ``D`` of
+    ``near`` (C,) or (Z, Y, X) uint8, the smallest of the cell's octant distances
+    (`octant_distances`, outside empty), is the exact distance where it is below the cap it was
+    computed with; then only the far cells need more, and they get the bound ``2 D - 1`` from the distance ``D`` of
     the 2x coarser grid (an occupied fine cell is at least that far): ``d`` is exact below
     ``cap`` and within 2 of exact above (0.1 s instead of 0.45 s for a full transform of
     256^3 cells). Without ``near``: exact (scipy's chessboard transform)."""

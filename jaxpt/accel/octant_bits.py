@@ -216,8 +216,8 @@ def _chunks(planes: np.ndarray, work) -> None:
 
 def supported(occ: np.ndarray, cap: int) -> bool:
     """Whether this module handles ``occ`` (..., Z, Y, X) with ``cap``: at least 3 axes, not
-    empty, 4-bit distances."""
-    return occ.ndim >= 3 and occ.size > 0 and 0 <= cap <= 15
+    empty, 4-bit distances (cap >= 1)."""
+    return occ.ndim >= 3 and occ.size > 0 and 1 <= cap <= 15
 
 
 def octant_table_bits(occ: np.ndarray, cap: int = 15, outside_empty: bool = True) -> np.ndarray:

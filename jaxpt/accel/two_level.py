@@ -65,12 +65,13 @@ import numpy as np
 from .grid_build import (
     GridData,
     bin_boxes,
-    binning_pad,
+    cell_pad,
     octant_distances,
     octant_table,
     pack_octants,
     skip_distance,
     stable_argsort,
+    triangle_pad,
 )
 
 #: log2 of the brick size of the blocked ``top_info`` layout (`blocked_rows`; 0: x-major).
@@ -176,18 +177,18 @@ def _blocked_table(cols: list[np.ndarray], fills: list[int], res: tuple[int, int
 
 
 class _TriBounds(NamedTuple):
-    """Per-triangle data the refinement reuses: bbox corners (N, 3) and the binning pad
-    without its cell-size term (N,) (`grid_build.binning_pad` with zero cells)."""
+    """Per-triangle data the refinement reuses: bbox corners (N, 3) and the per-triangle part
+    of the binning pad (N,) (`grid_build.triangle_pad`)."""
 
     lo: np.ndarray
     hi: np.ndarray
-    pad0: np.ndarray
+    pad: np.ndarray
 
 
 def _tri_bounds(tri: np.ndarray, g: GridData) -> _TriBounds:
     return _TriBounds(np.minimum(np.minimum(tri[:, 0], tri[:, 1]), tri[:, 2]),
                       np.maximum(np.maximum(tri[:, 0], tri[:, 1]), tri[:, 2]),
-                      binning_pad(tri, np.zeros(3), g.lo, g.hi))
+                      triangle_pad(tri, g.lo, g.hi))
 
 
 def _refine_entries(tb: _TriBounds, g: GridData, cells: np.ndarray, lg: np.ndarray) -> dict:
@@ -206,7 +207,7 @@ def _refine_entries(tb: _TriBounds, g: GridData, cells: np.ndarray, lg: np.ndarr
     origin = g.lo + cxyz * g.cell_size
     csub = g.cell_size / m_e[:, None]
     shift = int(lg[cells].max()) if len(cells) else 0
-    pad = tb.pad0[tri_e] + 1e-3 * float(np.min(g.cell_size / (1 << shift)))  # binning_pad
+    pad = cell_pad(tb.pad[tri_e], g.cell_size / (1 << shift))  # binning_pad at the finest level
     n = np.repeat(m_e[:, None], 3, axis=1)
     i0 = np.minimum(np.maximum(np.floor((tb.lo[tri_e] - pad[:, None] - origin) / csub), 0), n - 1)
     i1 = np.minimum(np.maximum(np.floor((tb.hi[tri_e] + pad[:, None] - origin) / csub), 0), n - 1)
