@@ -52,6 +52,7 @@ import jax.numpy as jnp
 
 from jaxpt.materials import lambertian_eval, lambertian_pdf, lambertian_sample
 from jaxpt.sampling import orthonormal_basis
+from jaxpt.vector import dot3
 
 Array = jax.Array
 
@@ -101,9 +102,6 @@ class BSDFSample(NamedTuple):
 # ---------------------------------------------------------------------------------------------------
 
 
-def _dot(a: Array, b: Array) -> Array:
-    return jnp.sum(a * b, axis=-1)
-
 
 def _sqrt0(x: Array) -> Array:
     """sqrt of max(x, tiny): finite value and gradient for x <= 0 (off by at most 1e-15)."""
@@ -112,7 +110,7 @@ def _sqrt0(x: Array) -> Array:
 
 def _normalize(v: Array) -> Array:
     """v / |v| (0 for v = 0; the 1e-20 floor keeps the gradient of rsqrt finite in float32)."""
-    return v * jax.lax.rsqrt(jnp.maximum(_dot(v, v), 1e-20))[..., None]
+    return v * jax.lax.rsqrt(jnp.maximum(dot3(v, v), 1e-20))[..., None]
 
 
 def _safe_div(a: Array, b: Array) -> Array:
@@ -122,12 +120,12 @@ def _safe_div(a: Array, b: Array) -> Array:
 
 def _reflect(w: Array, n: Array) -> Array:
     """Mirror ``w`` (pointing away from the surface) about ``n``: ``2 (w.n) n - w``; (L, 3)."""
-    return 2.0 * _dot(w, n)[..., None] * n - w
+    return 2.0 * dot3(w, n)[..., None] * n - w
 
 
 def _to_local(w: Array, n: Array) -> Array:
     s, t = orthonormal_basis(n)
-    return jnp.stack([_dot(w, s), _dot(w, t), _dot(w, n)], axis=-1)
+    return jnp.stack([dot3(w, s), dot3(w, t), dot3(w, n)], axis=-1)
 
 
 def _clean_alpha(alpha: Array) -> Array:
@@ -170,7 +168,7 @@ def _g1_over_cos(alpha: Array, w: Array) -> Array:
 def ggx_g1(alpha: Array, w: Array, h: Array) -> Array:
     """Smith masking ``G1(w, h) = 2 / (1 + sqrt(1 + alpha^2 tan^2 theta_w))`` of local unit directions
     ``w`` (L, 3) for microfacet normals ``h``; 0 unless ``w.z > 0`` and ``w.h > 0``."""
-    ok = (w[..., 2] > 0.0) & (_dot(w, h) > 0.0)
+    ok = (w[..., 2] > 0.0) & (dot3(w, h) > 0.0)
     return jnp.where(ok, jnp.minimum(w[..., 2] * _g1_over_cos(alpha, w), 1.0), 0.0)
 
 
@@ -200,7 +198,7 @@ def _ggx_pdf_local(alpha: Array, wi: Array, wo: Array) -> Array:
     """Density of ``wo = reflect(wi, h)``, h ~ D_wi, over the WHOLE sphere (local, wi.z > 0 assumed):
     ``D_wi(h) / (4 |wo.h|) = G1(wi) D(h) / (4 wi.z)`` with ``h = normalize(wi + wo)``."""
     h = _normalize(wi + wo)
-    ok = _dot(wi, h) > 0.0
+    ok = dot3(wi, h) > 0.0
     return jnp.where(ok, 0.25 * _g1_over_cos(alpha, wi) * ggx_d(alpha, h), 0.0)
 
 
@@ -234,7 +232,7 @@ def _ggx_pdf(alpha: Array, n: Array, wi: Array, wo: Array) -> Array:
 def _ggx_sample(albedo: Array, alpha: Array, n: Array, wi: Array, u: Array) -> tuple[Array, Array, Array]:
     alpha = _clean_alpha(alpha)
     s, t = orthonormal_basis(n)
-    wi_l = jnp.stack([_dot(wi, s), _dot(wi, t), _dot(wi, n)], axis=-1)
+    wi_l = jnp.stack([dot3(wi, s), dot3(wi, t), dot3(wi, n)], axis=-1)
     front = wi_l[:, 2] > 0.0
     wi_up = wi_l * jnp.where(front, 1.0, -1.0)[:, None]  # keep the math finite on back-side lanes
     h = _ggx_sample_visible_normal(alpha, wi_up, u[:, :2])
@@ -273,7 +271,7 @@ def fresnel_dielectric(cos_i: Array, ior: Array) -> tuple[Array, Array, Array]:
 
 
 def _dielectric_sample(albedo: Array, ior: Array, n: Array, wi: Array, u: Array) -> tuple[Array, Array]:
-    cos_i = _dot(n, wi)
+    cos_i = dot3(n, wi)
     f, cos_t, eta = fresnel_dielectric(cos_i, ior)
     reflect = u[:, 0] < f
     side = jnp.where(cos_i >= 0.0, 1.0, -1.0)
@@ -323,7 +321,7 @@ def bsdf_sample(types: tuple[int, ...], mtype: Array, albedo: Array, alpha: Arra
         if t == LAMBERTIAN:
             put(t, *lambertian_sample(albedo, n, wi, u[:, :2]))
         elif t == MIRROR:
-            front = _dot(n, wi) > 0.0
+            front = dot3(n, wi) > 0.0
             put(t, _reflect(wi, n), jnp.where(front[:, None], albedo, 0.0), zero)
         elif t == DIELECTRIC:
             put(t, *_dielectric_sample(albedo, ior, n, wi, u), zero)

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpt.errors import SceneError
+from jaxpt.vector import dot3
 
 
 class Camera(eqx.Module):
@@ -136,5 +137,5 @@ def generate_rays(camera: Camera, pixel: jax.Array, xi: jax.Array) -> tuple[jax.
         d = focus_point - origin
     if any(m != 0.0 for m in camera.shutter_motion):
         origin = origin + xi[:, 4:5] * jnp.asarray(camera.shutter_motion, jnp.float32)
-    d = d / jnp.linalg.norm(d, axis=-1, keepdims=True)
+    d = d / jnp.sqrt(dot3(d, d))[:, None]
     return origin, d

@@ -14,25 +14,23 @@ import jax
 import jax.numpy as jnp
 
 from jaxpt.sampling import cosine_hemisphere_pdf, square_to_cosine_hemisphere, to_world
+from jaxpt.vector import dot3
 
 LAMBERTIAN = 0
 
 
-def _dot(a: jax.Array, b: jax.Array) -> jax.Array:
-    return jnp.sum(a * b, axis=-1)
-
 
 def lambertian_eval(albedo: jax.Array, n: jax.Array, wi: jax.Array, wo: jax.Array) -> jax.Array:
     """BSDF value times the cosine at ``wo``: ``albedo/pi * cos(wo)`` for front-side pairs; (R, 3)."""
-    ci, co = _dot(n, wi), _dot(n, wo)
+    ci, co = dot3(n, wi), dot3(n, wo)
     ok = (ci > 0.0) & (co > 0.0)
     return jnp.where(ok[:, None], albedo * (co / jnp.pi)[:, None], 0.0)
 
 
 def lambertian_pdf(n: jax.Array, wi: jax.Array, wo: jax.Array) -> jax.Array:
     """Solid-angle density of :func:`lambertian_sample` producing ``wo``; (R,)."""
-    ok = _dot(n, wi) > 0.0
-    return jnp.where(ok, jnp.maximum(_dot(n, wo), 0.0) / jnp.pi, 0.0)
+    ok = dot3(n, wi) > 0.0
+    return jnp.where(ok, jnp.maximum(dot3(n, wo), 0.0) / jnp.pi, 0.0)
 
 
 def lambertian_sample(albedo: jax.Array, n: jax.Array, wi: jax.Array, u: jax.Array
@@ -44,6 +42,6 @@ def lambertian_sample(albedo: jax.Array, n: jax.Array, wi: jax.Array, u: jax.Arr
     local = square_to_cosine_hemisphere(u)
     wo = to_world(local, n)
     pdf = cosine_hemisphere_pdf(local)
-    front = _dot(n, wi) > 0.0
+    front = dot3(n, wi) > 0.0
     weight = jnp.where(front[:, None], albedo, 0.0)
     return wo, weight, jnp.where(front, pdf, 0.0)

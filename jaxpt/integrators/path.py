@@ -36,6 +36,7 @@ from jaxpt.accel import any_hit, closest_hit
 from jaxpt.bsdfs import DELTA, TWO_SIDED, bsdf_eval, bsdf_pdf, bsdf_sample
 from jaxpt.camera import generate_rays
 from jaxpt.sampling import CAMERA_STREAM, stratified_2d, stream_uniforms
+from jaxpt.vector import dot3, max3
 
 UNBOUNDED_SEGMENT_CAP = 1024
 RR_MAX_PROBABILITY = 0.95
@@ -102,9 +103,6 @@ def start_paths(scene, keys: jax.Array, pixel: jax.Array, alive: jax.Array, samp
     )
 
 
-def _dot(a: jax.Array, b: jax.Array) -> jax.Array:
-    return jnp.sum(a * b, axis=-1)
-
 
 def _power_heuristic(a: jax.Array, b: jax.Array) -> jax.Array:
     a2, b2 = a * a, b * b
@@ -131,9 +129,9 @@ def sample_light(scene, x: jax.Array, u: jax.Array):
     su = jnp.sqrt(u[:, 1])
     y = lights.v0[i] + (su * (1.0 - u[:, 2]))[:, None] * lights.e1[i] + (su * u[:, 2])[:, None] * lights.e2[i]
     dvec = y - x
-    dist = jnp.sqrt(_dot(dvec, dvec))
+    dist = jnp.sqrt(dot3(dvec, dvec))
     w = dvec / jnp.maximum(dist, 1e-30)[:, None]
-    cos_light = -_dot(scene.normals[tri], w)
+    cos_light = -dot3(scene.normals[tri], w)
     return w, dist, light_pdf(scene, tri, dist, cos_light), scene.emission[tri], tri
 
 
@@ -148,7 +146,7 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
                       jnp.full(st.depth.shape, jnp.inf, jnp.float32), st.skip)
     tri = jnp.maximum(hit.tri, 0)
     n = scene.normals[tri]
-    cos_in = -_dot(st.direction, n)
+    cos_in = -dot3(st.direction, n)
     depth = st.depth + st.alive.astype(jnp.int32)
     material = scene.tri_material[tri]
     mtype = scene.mat_type[material]
@@ -187,7 +185,7 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
     else:
         origin_front = position + scene.ray_epsilon * n
         wl, dist, pdf_l, le, _ = sample_light(scene, origin_front, u[:, 3:6])
-        ok = can_continue & ~delta & (cos_in > 0.0) & (pdf_l > 0.0) & (_dot(n, wl) > 0.0)
+        ok = can_continue & ~delta & (cos_in > 0.0) & (pdf_l > 0.0) & (dot3(n, wl) > 0.0)
         # lanes without a light sample get tmax -1: the grid queues only rays that can hit
         blocked = any_hit(scene.accel, origin_front, wl, jnp.where(ok, dist - 4.0 * scene.ray_epsilon, -1.0),
                           jnp.where(ok, hit.tri, -1))
@@ -209,13 +207,13 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
     factor = bs.weight  # the sample weight per unit albedo
     throughput = st.throughput * albedo * factor
     roulette = depth >= rr_depth
-    q = jnp.minimum(jnp.max(jax.lax.stop_gradient(throughput), axis=-1), RR_MAX_PROBABILITY)
+    q = jnp.minimum(max3(jax.lax.stop_gradient(throughput)), RR_MAX_PROBABILITY)
     survive = jnp.where(roulette, u[:, 2] < q, True)
     inv_q = jnp.where(roulette & (q > 0.0), 1.0 / jnp.where(q > 0.0, q, 1.0), 1.0)
     throughput = throughput * inv_q[:, None]
-    nonzero = jnp.max(jax.lax.stop_gradient(throughput), axis=-1) > 0.0
+    nonzero = max3(jax.lax.stop_gradient(throughput)) > 0.0
     scattered = can_continue & survive & nonzero
-    side = jnp.where(_dot(bs.wo, n) >= 0.0, 1.0, -1.0)
+    side = jnp.where(dot3(bs.wo, n) >= 0.0, 1.0, -1.0)
     origin = position + (scene.ray_epsilon * side)[:, None] * n
 
     new = PathState(
