@@ -33,6 +33,7 @@ def _chi2_uniform(x: np.ndarray, bins: int) -> float:
 
 def test_stream_uniforms_are_uniform_and_independent():
     keys = _keys(1 << 18)
+    assert len(np.unique(np.asarray(keys), axis=0)) == len(keys), "distinct sample keys"
     u = np.asarray(stream_uniforms(keys, 3, 6))
     v = np.asarray(stream_uniforms(keys, 4, 6))
     assert u.min() >= 0 and u.max() < 1
