@@ -142,14 +142,17 @@ def _finish_hit(acc: Accel, o, d, best_t, best_id) -> Hit:
 def _brute_closest(acc: Accel, o, d, tmax, skip):
     """Closest hit: a fori_loop over the triangles keeping a running (t, id) minimum, every
     step elementwise over the rays (faster on XLA:CPU than an (R, N) array + argmin, which
-    evaluates the MT arithmetic once per reduction)."""
+    evaluates the MT arithmetic once per reduction). The id follows from the new best t
+    (``nbt < bt``), not from the hit test: with both taken from the test XLA:CPU evaluated the
+    Möller–Trumbore in both output fusions (Cornell mis 1.09 -> 1.25 M samples/s)."""
     ox, oy, oz, dx, dy, dz = o[:, 0], o[:, 1], o[:, 2], d[:, 0], d[:, 1], d[:, 2]
 
     def body(j, c):
         bt, bi = c
         t, _, _, ok = intersect(ox, oy, oz, dx, dy, dz, *(acc.tris[k, j] for k in range(9)))
         valid = ok & (t > 0.0) & (t < bt) & (j != skip)
-        return jnp.where(valid, t, bt), jnp.where(valid, j, bi)
+        nbt = jnp.where(valid, t, bt)
+        return nbt, jnp.where(nbt < bt, j, bi)  # from the new best t: no second Möller–Trumbore
 
     init = (tmax, jnp.full(tmax.shape, -1, jnp.int32))
     bt, bi = lax.fori_loop(0, acc.num_triangles, body, init, unroll=4)
