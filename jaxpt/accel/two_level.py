@@ -252,11 +252,11 @@ def build_tables(
     if counts[refined].sum() < REFINE_MIN_SHARE * counts.sum():
         lg[:] = 0  # a few dense cells: not worth the sub-grid lookup every step costs
         refined = refined[:0]
+    tb = _tri_bounds(tri, g) if len(refined) else None  # (refined only shrinks from here)
     if len(refined):
         # greedy within the budget, densest cells first: estimated sub-grid entries per cell
         # (bbox counts scaled by the exact/bbox ratio measured on a sample)
         refined = refined[np.argsort(-counts[refined], kind="stable")]
-        tb = _tri_bounds(tri, g)
         e = _refine_entries(tb, g, refined, lg)
         bbox_cell = np.bincount(e["cell_pos"], weights=e["bbox"], minlength=len(refined))
         take = len(refined)
