@@ -246,6 +246,13 @@ def _max3(a: np.ndarray) -> np.ndarray:
     return np.maximum(np.maximum(a[..., 0], a[..., 1]), a[..., 2])
 
 
+def tri_bounds(vt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-triangle bbox corners ``(lo, hi)``, each (M, 3), of ``vt`` (M, 3, 3) (vertex-wise
+    minimum / maximum: a reduction over the vertex axis is ~3x slower)."""
+    return (np.minimum(np.minimum(vt[:, 0], vt[:, 1]), vt[:, 2]),
+            np.maximum(np.maximum(vt[:, 0], vt[:, 1]), vt[:, 2]))
+
+
 def _expand(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(owner, local): ``owner`` repeats each index i ``counts[i]`` times, ``local`` counts
     0 .. counts[i] - 1 within each run."""
@@ -326,8 +333,9 @@ def _bin_block(
         return empty, empty
     p = (vt - origin[:, None, :]) / cs[:, None, :]  # lattice coordinates (M, 3 vertices, 3)
     pl = pad[:, None] / cs  # pad in lattice units per axis (M, 3)
-    raw_lo = np.floor(_min3(p.transpose(0, 2, 1)) - pl)
-    raw_hi = np.floor(_max3(p.transpose(0, 2, 1)) + pl)
+    p_lo, p_hi = tri_bounds(p)
+    raw_lo = np.floor(p_lo - pl)
+    raw_hi = np.floor(p_hi + pl)
     lo_b = _clamp(raw_lo, n - 1)
     hi_b = _clamp(raw_hi, n - 1)
     # A triangle whose candidate cells form a single row along one axis overlaps all of them
@@ -470,8 +478,8 @@ def estimate_entries(
     cs = (hi - lo) / n
     if pad is None:
         pad = binning_pad(vt, cs, lo, hi)
-    tlo = np.minimum(np.minimum(vt[:, 0], vt[:, 1]), vt[:, 2]) - pad[:, None]
-    thi = np.maximum(np.maximum(vt[:, 0], vt[:, 1]), vt[:, 2]) + pad[:, None]
+    tlo, thi = tri_bounds(vt)
+    tlo, thi = tlo - pad[:, None], thi + pad[:, None]
     i0 = np.minimum(np.maximum(np.floor((tlo - lo) / cs), 0), n - 1)
     i1 = np.minimum(np.maximum(np.floor((thi - lo) / cs), 0), n - 1)
     span = i1 - i0 + 1

@@ -71,6 +71,7 @@ from .grid_build import (
     pack_octants,
     skip_distance,
     stable_argsort,
+    tri_bounds,
     triangle_pad,
 )
 
@@ -186,9 +187,7 @@ class _TriBounds(NamedTuple):
 
 
 def _tri_bounds(tri: np.ndarray, g: GridData) -> _TriBounds:
-    return _TriBounds(np.minimum(np.minimum(tri[:, 0], tri[:, 1]), tri[:, 2]),
-                      np.maximum(np.maximum(tri[:, 0], tri[:, 1]), tri[:, 2]),
-                      triangle_pad(tri, g.lo, g.hi))
+    return _TriBounds(*tri_bounds(tri), triangle_pad(tri, g.lo, g.hi))
 
 
 def _refine_entries(tb: _TriBounds, g: GridData, cells: np.ndarray, lg: np.ndarray) -> dict:
