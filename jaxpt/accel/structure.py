@@ -106,11 +106,8 @@ def build_accel(
     e2 = t32[:, 2] - v0
     packed = np.concatenate([v0, e1, e2], axis=1)
     packed[degen] = 0.0
-    if not degen.any():
-        pts = t32.reshape(-1, 3)
-    else:
-        pts = t32[~degen].reshape(-1, 3) if (~degen).any() else np.zeros((1, 3))
-    lo, hi = point_bounds(pts)
+    valid = t32[~degen] if degen.any() else t32  # no copy in the common case
+    lo, hi = point_bounds(valid.reshape(-1, 3) if len(valid) else np.zeros((1, 3)))
     scale = float(np.linalg.norm(hi - lo))
 
     fields: dict = {"grid_lo": None, "grid_hi": None, "cell_size": None, "inv_cell_size": None,
