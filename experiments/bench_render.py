@@ -59,7 +59,7 @@ def bench(scene: jaxpt.Scene, spp: int, lanes: int, repeats: int = 2) -> dict:
         img, counts = fn(scene, root, jnp.int32(r + 1), work=plan.work)
         jax.block_until_ready(img)
         best = min(best, time.perf_counter() - t0)
-    it, seg, shadow = (int(x) for x in np.asarray(counts))
+    it, seg, shadow = (int(x) for x in np.asarray(counts)[:3])
     samples = spp * scene.camera.num_pixels
     return {"compile_s": first - best, "run_s": best, "samples_per_s": samples / best,
             "rays_per_s": seg / best, "shadow_rays_per_s": shadow / best, "segments_per_sample": seg / samples,

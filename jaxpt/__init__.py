@@ -6,7 +6,7 @@ standard errors), :func:`render_batches`, :func:`render_and_grad` / :func:`albed
 """
 
 from jaxpt.camera import Camera, make_camera
-from jaxpt.errors import FitError, RenderSettingsError, SceneError
+from jaxpt.errors import FitError, RenderSettingsError, SceneError, TraversalBoundError
 from jaxpt.fit import FitResult, Target, fit
 from jaxpt.gradients import GradResult, l2_loss, render_and_grad, sum_loss
 from jaxpt.render import (
@@ -31,6 +31,7 @@ __all__ = [
     "RenderSettingsError",
     "Scene",
     "SceneError",
+    "TraversalBoundError",
     "Target",
     "albedo_gradient_batches",
     "batch_stderr",

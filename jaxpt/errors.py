@@ -17,3 +17,10 @@ class RenderSettingsError(ValueError):
 
 class FitError(ValueError):
     """Fit inputs (targets, materials, solver) are invalid."""
+
+
+class TraversalBoundError(RuntimeError):
+    """A render produced NaN samples: a ray was stopped by the traversal's iteration bound
+    (``Accel.max_steps``, which holds by construction, so this is a bug to report with the
+    scene), or a value overflowed. Raised instead of returning a silently wrong image."""
+

@@ -34,7 +34,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from jaxpt.errors import RenderSettingsError
+from jaxpt.errors import RenderSettingsError, TraversalBoundError
 from jaxpt.integrators.naive import naive_images
 from jaxpt.integrators.schedule import Work, adjoint_gradients, primal_images
 from jaxpt.sampling import seed_key
@@ -269,6 +269,18 @@ def _run_calls(run, sharded, args: tuple, plan: Plan, devices, distributed: bool
     return parts
 
 
+def _check_finite(values: np.ndarray, scene: Scene, what: str) -> np.ndarray:
+    """Raise :class:`TraversalBoundError` if a rendered ``what`` holds NaN (the samples of rays
+    stopped by the traversal bound are NaN, see `jaxpt.integrators.path.bounce`)."""
+    bad = int(np.isnan(values).sum())
+    if bad:
+        raise TraversalBoundError(
+            f"{bad} {what} value(s) are NaN: a ray was stopped by the traversal bound of "
+            f"{scene.accel.max_steps} steps (a jaxpt bug: please report it with the scene) or a value "
+            "overflowed (check emission and albedo magnitudes)")
+    return values
+
+
 def _spread(devices, distributed: bool) -> int:
     """How many devices (over all processes, with ``distributed``) the calls are spread over.
     Every process must compute the same plan: with ``devices=None`` this is the global device
@@ -311,7 +323,7 @@ def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int |
                                                            mesh)
     parts = _run_calls(run, sharded, (scene, root), plan, devices, distributed, progress, "render")
     shape = (plan.work.num_batches, scene.camera.height, scene.camera.width, 3)
-    return jnp.asarray(_gather(parts, plan.calls, distributed, shape))
+    return jnp.asarray(_check_finite(_gather(parts, plan.calls, distributed, shape), scene, "image"))
 
 
 def batch_stderr(images: jax.Array) -> jax.Array:
@@ -376,7 +388,7 @@ def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, s
     sharded = lambda sc, rt, ct, firsts, mesh: _sharded_adjoint(sc, rt, ct, firsts, plan.work, mesh)
     parts = _run_calls(run, sharded, (scene, root, flat), plan, devices, distributed, progress, "gradient")
     shape = (plan.work.num_batches, scene.albedo.shape[0], 3)
-    return jnp.asarray(_gather(parts, plan.calls, distributed, shape))
+    return jnp.asarray(_check_finite(_gather(parts, plan.calls, distributed, shape), scene, "gradient"))
 
 
 def samples_per_second(result: RenderResult, scene: Scene) -> float:

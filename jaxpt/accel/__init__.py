@@ -2,10 +2,11 @@
 
 HOST (numpy): `build_accel` (via `grid_build`: the uniform grid, and `two_level`: skip
 distances, sub-grids of dense cells, the device tables). DEVICE (jax): `closest_hit`,
-`any_hit` (via `traverse` and the SoA Möller–Trumbore in `triangle`).
+`any_hit`, `traversal_steps` (via `traverse` and the SoA Möller–Trumbore in `triangle`).
 """
 
 from .structure import BRUTEFORCE_MAX_TRIANGLES, Accel, Hit, build_accel
-from .traverse import any_hit, closest_hit
+from .traverse import any_hit, closest_hit, traversal_steps
 
-__all__ = ["BRUTEFORCE_MAX_TRIANGLES", "Accel", "Hit", "any_hit", "build_accel", "closest_hit"]
+__all__ = ["BRUTEFORCE_MAX_TRIANGLES", "Accel", "Hit", "any_hit", "build_accel", "closest_hit",
+           "traversal_steps"]

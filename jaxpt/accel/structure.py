@@ -9,7 +9,7 @@ import numpy as np
 from jax import Array
 
 from .grid_build import DEFAULT_DENSITY, build_grid, degenerate_mask, entry_table, point_bounds
-from .two_level import build_tables
+from .two_level import build_tables, step_bound
 
 #: ``kind="auto"`` uses brute force for at most this many triangles, the grid above.
 #: Measured on XLA:CPU (``experiments/bench_accel.py --sweep``, incoherent closest-hit rays,
@@ -57,6 +57,8 @@ class Accel(eqx.Module):
     sub_shift: int = eqx.field(static=True, default=0)
     num_refined: int = eqx.field(static=True, default=0)  # top cells with a sub-grid
     top_block: int = eqx.field(static=True, default=0)  # log2 brick size of cell_info's layout
+    #: iteration bound per grid ray (`two_level.step_bound`); a ray reaching it is flagged
+    max_steps: int = eqx.field(static=True, default=0)
 
 
 class Hit(eqx.Module):
@@ -71,6 +73,7 @@ class Hit(eqx.Module):
     tri: Array
     u: Array
     v: Array
+    exceeded: Array  # (R,) bool: the ray was stopped by the traversal bound (`Accel.max_steps`)
 
 
 def build_accel(
@@ -131,6 +134,7 @@ def build_accel(
             "top_block": tb.block,
             "res": g.res,
             "num_entries": len(g.cell_tris),
+            "max_steps": step_bound(tb, g.res),
         }
     return Accel(
         tris=jnp.asarray(packed.T, jnp.float32),

@@ -136,6 +136,7 @@ def _finish_hit(acc: Accel, o, d, best_t, best_id) -> Hit:
         tri=jnp.where(hit, best_id, -1).astype(jnp.int32),
         u=jnp.where(hit, u, 0.0),
         v=jnp.where(hit, v, 0.0),
+        exceeded=best_id == EXCEEDED,
     )
 
 
@@ -214,6 +215,7 @@ class _Walk(NamedTuple):
     done: Array
     best_t: Array
     best_id: Array
+    steps: Array  # int32 steps taken; ``Accel.max_steps + 1`` marks a ray stopped by the bound
     cand_t: tuple[Array, ...]  # pending candidates, one per triangle tested a step (+inf: none)
     cand_id: tuple[Array, ...]
 
@@ -311,8 +313,11 @@ def _locate(acc: Accel, r: _Ray, f: list):
     row = jnp.take(acc.cell_info, (brick << (3 * lb)) + local, axis=0, mode="clip")
     a, b = row[..., 0], row[..., 1]
     far, near = _reach(a, b, r)
-    k = a
-    kend = a + jnp.maximum(b, 0)
+    # only a leaf row (b > 0) holds an entry range; an empty row's ``a`` holds its octant bits,
+    # which may be any int32 (an octant word near 2**31 - 1 once made ``k + 1`` overflow and a
+    # ray test ~2**32 "entries": the spin of issue 11), so other rows get the empty range [0, 0)
+    k = jnp.where(b > 0, a, 0)
+    kend = k + jnp.maximum(b, 0)
     if sh == 0:
         return _code(0, far, near), k, kend
     refined = b <= REFINED
@@ -325,8 +330,9 @@ def _locate(acc: Accel, r: _Ray, f: list):
     sa, sb = srow[..., 0], srow[..., 1]
     sfar, snear = _reach(sa, sb, r)
     code = jnp.where(refined, _code(cshift, sfar, snear), _code(sh, far, near))
-    k = jnp.where(refined, sa, k)
-    kend = jnp.where(refined, sa + jnp.maximum(sb, 0), kend)
+    sk = jnp.where(sb > 0, sa, 0)  # as above: only a leaf row holds an entry range
+    k = jnp.where(refined, sk, k)
+    kend = jnp.where(refined, sk + jnp.maximum(sb, 0), kend)
     return code, k, kend
 
 
@@ -366,7 +372,7 @@ def _setup(acc: Accel, r: _Ray, per: int) -> _Walk:
     code, k, kend = _locate(acc, r, f)
     best_id = jnp.full_like(k, -1)
     return _Walk(*(c.astype(jnp.float32) for c in f), code.astype(jnp.float32),
-                 *_bounds(acc, r, f, code), k, kend, ~ok, r.tmax, best_id,
+                 *_bounds(acc, r, f, code), k, kend, ~ok, r.tmax, best_id, jnp.zeros_like(k),
                  *_fresh(r.tmax, best_id, per))
 
 
@@ -385,6 +391,11 @@ def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
     """
     best_t, best_id = _result(w)
     done = w.done | (best_id >= 0) if any_mode else w.done
+    # the iteration bound (see `Accel.max_steps`): a ray that reaches it stops, flagged
+    steps = w.steps + (~done).astype(jnp.int32)
+    over = ~done & (steps > acc.max_steps)
+    steps = jnp.where(over, acc.max_steps + 1, steps)
+    done = done | over
 
     exhausted = w.k >= w.kend
     t_exit = jnp.minimum(jnp.minimum(w.tmx, w.tmy), w.tmz)
@@ -436,8 +447,8 @@ def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
         valid = has & hit & (t > 0.0) & (t < best_t) & (tid != r.skip)
         cand_t.append(jnp.where(valid, t, _INF))
         cand_id.append(tid)
-    k = jnp.where(done, k, jnp.minimum(k + per, jnp.maximum(kend, k)))
-    return _Walk(*ff, code_f, *_bounds(acc, r, f, code), k, kend, done, best_t, best_id,
+    k = jnp.where(done, k, k + jnp.clip(kend - k, 0, per))  # never past kend, never overflows
+    return _Walk(*ff, code_f, *_bounds(acc, r, f, code), k, kend, done, best_t, best_id, steps,
                  tuple(cand_t), tuple(cand_id))
 
 
@@ -454,18 +465,25 @@ def _result(w: _Walk) -> tuple[Array, Array]:
 def _idle_walk(lanes: int, per: int) -> _Walk:
     zi = jnp.zeros((lanes,), jnp.int32)
     zf = jnp.zeros((lanes,), jnp.float32)
-    return _Walk(zf, zf, zf, zf, zf, zf, zf, zi, zi, jnp.ones((lanes,), bool), zf, zi - 1,
+    return _Walk(zf, zf, zf, zf, zf, zf, zf, zi, zi, jnp.ones((lanes,), bool), zf, zi - 1, zi,
                  *_fresh(zf, zi, per))
 
 
-def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int):
+#: ``best_id`` of a ray stopped by the iteration bound (`Accel.max_steps`).
+EXCEEDED = -2
+
+
+def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int, record_steps: bool = False):
     """Persistent lanes: ``lanes`` rays in flight; every ``steps`` steps, finished lanes write
     their result and take the next rays of the queue. Unlike fixed chunks, a slow ray only
     holds up its own lane (chunk-max / mean iterations was 8-13x on a 65k-triangle torus).
     The queue holds only the rays that meet the grid box (the others miss without taking a
     lane). Once it is empty, the lanes still running are compacted into narrower loops
     (``TAIL_SHRINK``x fewer lanes each time fewer than that fraction is active, down to
-    ``TAIL_MIN_LANES``), so the heavy tail does not run at full width."""
+    ``TAIL_MIN_LANES``), so the heavy tail does not run at full width.
+
+    Returns (best t (n,), best id (n,): -1 miss, `EXCEEDED` for a ray stopped by the bound,
+    steps per ray (n,) int32 if ``record_steps``, else None)."""
     n = rays.ox.shape[0]
     live = _clip(acc, rays)[0]
     n_live = jnp.sum(live.astype(jnp.int32))
@@ -473,16 +491,19 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int)
         jnp.arange(n, dtype=jnp.int32), mode="drop")
     init = (_Ray(*(jnp.zeros((lanes,), x.dtype) for x in rays)), _idle_walk(lanes, TRIS_PER_STEP),
             jnp.full((lanes,), n, jnp.int32), jnp.int32(0),
-            jnp.full((n,), _INF, jnp.float32), jnp.full((n,), -1, jnp.int32))
+            (jnp.full((n,), _INF, jnp.float32), jnp.full((n,), -1, jnp.int32))
+            + ((jnp.zeros((n,), jnp.int32),) if record_steps else ()))
 
-    def write(w, rid, out_t, out_id):
+    def write(w, rid, out):
         fin_t, fin_id = _result(w)
+        fin_id = jnp.where(w.steps > acc.max_steps, EXCEEDED, fin_id)
         widx = jnp.where(w.done & (rid < n), rid, n)
-        return out_t.at[widx].set(fin_t, mode="drop"), out_id.at[widx].set(fin_id, mode="drop")
+        vals = (fin_t, fin_id, w.steps)[:len(out)]
+        return tuple(o.at[widx].set(v, mode="drop") for o, v in zip(out, vals, strict=True))
 
     def refill(c):
-        r, w, rid, nxt, out_t, out_id = c
-        out_t, out_id = write(w, rid, out_t, out_id)
+        r, w, rid, nxt, out = c
+        out = write(w, rid, out)
         need = w.done
         new = nxt + jnp.cumsum(need.astype(jnp.int32)) - 1
         got = need & (new < n_live)
@@ -494,16 +515,16 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int)
         w = jax.tree.map(lambda a, b: jnp.where(need, a, b), w_new, w)
         rid = jnp.where(got, gidx, jnp.where(need, n, rid))
         nxt = nxt + jnp.sum(got.astype(jnp.int32))
-        return r, w, rid, nxt, out_t, out_id
+        return r, w, rid, nxt, out
 
     def run(r, w):
         return lax.fori_loop(0, steps, lambda _, w: _step(acc, r, w, any_mode), w)
 
     def body(c):
-        r, w, rid, nxt, out_t, out_id = refill(c)
-        return r, run(r, w), rid, nxt, out_t, out_id
+        r, w, rid, nxt, out = refill(c)
+        return r, run(r, w), rid, nxt, out
 
-    r, w, rid, _, out_t, out_id = lax.while_loop(lambda c: c[3] < n_live, body, init)
+    r, w, rid, _, out = lax.while_loop(lambda c: c[3] < n_live, body, init)
     width = lanes
     while True:
         nxt_width = width // TAIL_SHRINK
@@ -518,9 +539,9 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int)
             return r, run(r, w), rid
 
         r, w, rid = lax.while_loop(tail_cond, tail_body, (r, w, rid))
-        out_t, out_id = write(w, rid, out_t, out_id)
+        out = write(w, rid, out)
         if last:
-            return out_t, out_id
+            return out[0], out[1], (out[2] if record_steps else None)
         active = ~w.done
         (sel,) = jnp.nonzero(active, size=nxt_width, fill_value=0)
         got = jnp.arange(nxt_width) < jnp.sum(active.astype(jnp.int32))
@@ -535,7 +556,7 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int)
         width = nxt_width
 
 
-def _grid(acc: Accel, o, d, tmax, skip, any_mode: bool):
+def _grid(acc: Accel, o, d, tmax, skip, any_mode: bool, record_steps: bool = False):
     rays = _make_rays(o, d, tmax, skip)
     n = o.shape[0]
     if jax.default_backend() == "cpu":
@@ -543,9 +564,11 @@ def _grid(acc: Accel, o, d, tmax, skip, any_mode: bool):
     else:
         lanes = min(n, RAY_CHUNK_ACCELERATOR)
     lanes = max(1, lanes)
-    best_t, best_id = _grid_stream(acc, rays, any_mode, lanes, STREAM_STEPS)
+    best_t, best_id, steps = _grid_stream(acc, rays, any_mode, lanes, STREAM_STEPS, record_steps)
+    if record_steps:
+        return steps, (best_id >= 0 if any_mode else _finish_hit(acc, o, d, best_t, best_id))
     if any_mode:
-        return best_id >= 0
+        return best_id >= 0, best_id == EXCEEDED
     return _finish_hit(acc, o, d, best_t, best_id)
 
 
@@ -555,10 +578,14 @@ def _grid(acc: Accel, o, d, tmax, skip, any_mode: bool):
 
 @functools.partial(jax.jit, static_argnames="any_mode")
 def _query(acc: Accel, o: Array, d: Array, tm: Array, sk: Array, any_mode: bool):
+    """closest hit: a `Hit`; any hit: (blocked (R,) bool, exceeded (R,) bool)."""
     if acc.kind == "bruteforce":
         # no lax.map chunking here: it made these fused loops 2-7x slower on XLA:CPU, and the
         # (N, R) intermediates are fused away (memory stays O(R))
-        return (_brute_any if any_mode else _brute_closest)(acc, o, d, tm, sk)
+        if any_mode:
+            blocked = _brute_any(acc, o, d, tm, sk)
+            return blocked, jnp.zeros_like(blocked)
+        return _brute_closest(acc, o, d, tm, sk)
     if acc.kind == "grid":
         return _grid(acc, o, d, tm, sk, any_mode)
     raise ValueError(f"unknown accel kind {acc.kind!r}")
@@ -571,12 +598,35 @@ def closest_hit(accel: Accel, origins: Array, directions: Array, tmax: Array, sk
     |direction|), tmax (R,) float32 (``jnp.inf`` = unbounded), skip_tri (R,) int32 triangle
     id to ignore (self-intersection) or -1. Accepts hits with ``0 < t < tmax``; triangles are
     two-sided. Non-finite or zero-length rays miss. Inputs are wrapped in ``stop_gradient``.
-    Returns a `Hit` of (R,) arrays.
+    Returns a `Hit` of (R,) arrays. Every grid ray stops after at most ``accel.max_steps``
+    traversal steps; a ray stopped by that bound (a bug: it cannot happen when the bound
+    holds) has ``Hit.exceeded`` set, and the renderer raises `TraversalBoundError` for it.
     """
     return _query(*_prep(accel, origins, directions, tmax, skip_tri), any_mode=False)
 
 
-def any_hit(accel: Accel, origins: Array, directions: Array, tmax: Array, skip_tri: Array) -> Array:
+def any_hit(accel: Accel, origins: Array, directions: Array, tmax: Array, skip_tri: Array, *,
+            return_exceeded: bool = False) -> Array | tuple[Array, Array]:
     """DEVICE, batched occlusion test: (R,) bool, True if any triangle other than skip_tri is
-    hit with ``0 < t < tmax``. Same inputs as `closest_hit`; each ray stops at its first hit."""
-    return _query(*_prep(accel, origins, directions, tmax, skip_tri), any_mode=True)
+    hit with ``0 < t < tmax``. Same inputs as `closest_hit`; each ray stops at its first hit.
+    With ``return_exceeded``: also the (R,) bool flags of rays stopped by ``accel.max_steps``
+    (see `closest_hit`)."""
+    blocked, exceeded = _query(*_prep(accel, origins, directions, tmax, skip_tri), any_mode=True)
+    return (blocked, exceeded) if return_exceeded else blocked
+
+
+@functools.partial(jax.jit, static_argnames="any_mode")
+def _steps(acc: Accel, o: Array, d: Array, tm: Array, sk: Array, any_mode: bool) -> Array:
+    return _grid(acc, o, d, tm, sk, any_mode, record_steps=True)
+
+
+def traversal_steps(accel: Accel, origins: Array, directions: Array, tmax: Array, skip_tri: Array, *,
+                    any_mode: bool = False) -> tuple[Array, Hit | Array]:
+    """DEVICE, grid only: the traversal steps (R,) int32 each ray of a `closest_hit` (or, with
+    ``any_mode``, `any_hit`) query takes, and the query's result (a `Hit`, or the (R,) bool
+    occlusion). Each step tests one list entry (up to ``TAIL_TRIS_PER_STEP`` in the narrow tail
+    loops) or moves to the next region; ``accel.max_steps + 1`` marks a ray stopped by the
+    bound. For tests and benchmarks."""
+    if accel.kind != "grid":
+        raise ValueError("traversal_steps needs a grid accel")
+    return _steps(*_prep(accel, origins, directions, tmax, skip_tri), any_mode=any_mode)

@@ -354,3 +354,29 @@ def build_tables(
     entry_tris = entry_tris.astype(np.int32)
     return Tables(top_info, sub_info.astype(np.int32), entry_tris, shift,
                   len(refined), TOP_BLOCK)
+
+
+#: Cells a ray may cross more than a straight line does (float32 round-off at region corners
+#: can add a region), and steps more than the bound below counts (the pipelined last step).
+STEP_SLACK = 16
+
+
+def step_bound(tables: Tables, res: tuple[int, int, int]) -> int:
+    """The iteration bound of one grid ray (`traverse`), from the tables' construction.
+
+    Every traversal step either moves to the next region or tests at least one entry of the
+    current region's list. A line crosses at most ``C = fx + fy + fz`` cells of the fine
+    lattice (``fa = res[a] * 2**shift``), every region the walk visits holds one of the cells
+    the ray crosses, and a leaf's list is tested once per visit; so a ray takes at most
+    ``C`` moves plus the sum of the ``C`` longest lists, if each region is entered once. The
+    bound doubles that (each region entered twice: float32 round-off at region corners) and
+    adds `STEP_SLACK`."""
+    cells = sum(int(n) << tables.shift for n in res)
+    counts = np.concatenate([tables.top_info[:, 1], tables.sub_info[:, 1]]).astype(np.int64)
+    counts = counts[counts > 0]
+    c = min(cells, len(counts))
+    longest = int(np.partition(counts, len(counts) - c)[len(counts) - c:].sum()) if c else 0
+    bound = 2 * (cells + longest) + STEP_SLACK
+    if bound >= 2**31 - 2:
+        raise ValueError(f"traversal step bound {bound} does not fit int32")
+    return bound

@@ -73,6 +73,7 @@ class Vertex(NamedTuple):
     inv_q: jax.Array       # (L,) 1/q of the roulette at this vertex (1 without roulette)
     throughput_in: jax.Array  # (L, 3) throughput arriving at the vertex
     shadow_ray: jax.Array  # (L,) bool a shadow ray was cast (next-event estimation)
+    exceeded: jax.Array    # (L,) bool a ray of this bounce hit the traversal bound: radiance NaN
 
 
 def segment_limit(max_depth: int) -> int:
@@ -182,13 +183,15 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
     if integrator == "path":
         light = jnp.zeros_like(emission)
         shadow_ray = jnp.zeros_like(can_continue)
+        shadow_exceeded = shadow_ray
     else:
         origin_front = position + scene.ray_epsilon * n
         wl, dist, pdf_l, le, _ = sample_light(scene, origin_front, u[:, 3:6])
         ok = can_continue & ~delta & (cos_in > 0.0) & (pdf_l > 0.0) & (dot3(n, wl) > 0.0)
         # lanes without a light sample get tmax -1: the grid queues only rays that can hit
-        blocked = any_hit(scene.accel, origin_front, wl, jnp.where(ok, dist - 4.0 * scene.ray_epsilon, -1.0),
-                          jnp.where(ok, hit.tri, -1))
+        blocked, shadow_exceeded = any_hit(
+            scene.accel, origin_front, wl, jnp.where(ok, dist - 4.0 * scene.ray_epsilon, -1.0),
+            jnp.where(ok, hit.tri, -1), return_exceeded=True)
         shadow_ray = ok
         ok = ok & ~blocked
         f_unit = bsdf_eval(types, mtype, unit, alpha, ior, n, wi, wl)
@@ -199,6 +202,10 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
         scale = jnp.where(ok, w_light / jnp.where(ok, pdf_l, 1.0), 0.0)
         light = le * f_unit * scale[:, None]
     radiance = st.radiance + emitted + st.throughput * albedo * light
+    # a ray stopped by the traversal bound (`Accel.max_steps`; a bug if it happens) poisons its
+    # sample with NaN and ends the path, so no image is silently wrong (the renderer raises)
+    exceeded = st.alive & (hit.exceeded | shadow_exceeded)
+    radiance = jnp.where(exceeded[:, None], jnp.nan, radiance)
 
     u_dir = u[:, :2]
     if strata > 1:
@@ -212,7 +219,7 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
     inv_q = jnp.where(roulette & (q > 0.0), 1.0 / jnp.where(q > 0.0, q, 1.0), 1.0)
     throughput = throughput * inv_q[:, None]
     nonzero = max3(jax.lax.stop_gradient(throughput)) > 0.0
-    scattered = can_continue & survive & nonzero
+    scattered = can_continue & survive & nonzero & ~exceeded
     side = jnp.where(dot3(bs.wo, n) >= 0.0, 1.0, -1.0)
     origin = position + (scene.ray_epsilon * side)[:, None] * n
 
@@ -225,4 +232,4 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
         alive=scattered, key=st.key, sample=st.sample, stratum=st.stratum,
     )
     return new, Vertex(emission, emitted, light, material, albedo, factor, scattered, inv_q, st.throughput,
-                       shadow_ray)
+                       shadow_ray, exceeded)

@@ -115,8 +115,9 @@ def primal_images(scene, root: jax.Array, first_batch: jax.Array, work: Work) ->
 
 def primal_images_and_counts(scene, root: jax.Array, first_batch: jax.Array, work: Work
                              ) -> tuple[jax.Array, jax.Array]:
-    """:func:`primal_images` and the counts ``(3,)`` int32 of loop iterations, path segments traced
-    (closest-hit rays) and shadow rays (any-hit queries of next-event estimation)."""
+    """:func:`primal_images` and the counts ``(4,)`` int32 of loop iterations, path segments traced
+    (closest-hit rays), shadow rays (any-hit queries of next-event estimation) and samples
+    stopped by the traversal bound (NaN in the image; see :class:`jaxpt.accel.Accel`)."""
     num_pixels, total, lanes = _sizes(scene, work)
     init = _Refill(_empty_state(lanes), jnp.zeros((lanes,), jnp.int32), jnp.zeros((lanes,), jnp.int32),
                    jnp.int32(0))
@@ -136,10 +137,11 @@ def primal_images_and_counts(scene, root: jax.Array, first_batch: jax.Array, wor
         acc = acc.at[r.batch * num_pixels + r.pixel].add(jnp.where(finished[:, None], st.radiance, 0.0))
         n_rays = jnp.sum(r.st.alive.astype(jnp.int32))
         n_shadow = jnp.sum(v.shadow_ray.astype(jnp.int32))
-        counts = counts + jnp.stack([jnp.int32(1), n_rays, n_shadow])
+        n_over = jnp.sum(v.exceeded.astype(jnp.int32))
+        counts = counts + jnp.stack([jnp.int32(1), n_rays, n_shadow, n_over])
         return r._replace(st=st), acc, counts
 
-    _, acc, counts = jax.lax.while_loop(cond, body, (init, acc, jnp.zeros((3,), jnp.int32)))
+    _, acc, counts = jax.lax.while_loop(cond, body, (init, acc, jnp.zeros((4,), jnp.int32)))
     return acc.reshape(work.num_batches, num_pixels, 3) / work.spp, counts
 
 
