@@ -17,6 +17,11 @@ Scene file (paths relative to the file)::
 ``"path"`` (BSDF sampling only). ``integrator.sampler``: ``"stratified"`` (default) or
 ``"independent"`` (see :mod:`jaxpt.sampling`).
 
+Meshes are read by :func:`jaxpt.mesh_io.read_mesh` (trimesh, plus PLY triangle strips); a bad mesh
+file raises :class:`SceneError` saying what is wrong with it. Valid but suspicious scenes warn with
+:class:`jaxpt.diagnostics.JaxptWarning`: dropped zero-area triangles, and the causes of a black image
+that :func:`black_image_causes` checks (no emitter, ``max_depth`` 0, nothing in view ...).
+
 Conventions: triangles are used as given (no merging, no re-orientation); the front side of a face is
 the side of its geometric normal ``normalize(cross(v1 - v0, v2 - v0))``; surfaces are one-sided
 Lambertian reflectors; emission is radiance (linear RGB) leaving the front side only.
@@ -27,7 +32,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,6 +43,7 @@ import numpy as np
 
 from jaxpt.accel import Accel, build_accel
 from jaxpt.camera import Camera, make_camera
+from jaxpt.diagnostics import warn
 from jaxpt.errors import SceneError
 
 MATERIAL_TYPES = ("lambertian", "mirror", "dielectric", "ggx")  # index = type id (see jaxpt.bsdfs)
@@ -156,14 +161,17 @@ class Scene(eqx.Module):
         """Override resolution (keeping the horizontal field of view), depth and integrator."""
         scene = self
         if width is not None or height is not None:
+            for name, n in (("width", width), ("height", height)):
+                if n is not None and (isinstance(n, bool) or int(n) != n or n < 1):
+                    raise SceneError(f"{self.source}: {name} must be a positive integer, got {n}")
             w = self.camera.width if width is None else int(width)
             h = self.camera.height if height is None else int(height)
-            if w < 1 or h < 1:
-                raise SceneError(f"resolution must be positive, got {w}x{h}")
             scene = scene.with_camera(self.camera.with_resolution(w, h))
         kw = {}
         if max_depth is not None:
             kw["max_depth"] = _check_depth(max_depth, "max_depth", self.source)
+            if kw["max_depth"] == 0:
+                warn(_DEPTH_ZERO.format(src=self.source))
         if rr_depth is not None:
             kw["rr_depth"] = _check_rr_depth(rr_depth, self.source)
         if integrator is not None:
@@ -341,23 +349,17 @@ def _check_rr_depth(value: Any, src: str) -> int:
 
 
 def load_mesh_triangles(path: Path, src: str, where: str) -> np.ndarray:
-    """Load a mesh file with trimesh as given (no processing) -> ``(F, 3, 3)`` float64 triangles."""
-    import trimesh
+    """Load a mesh file as given (no processing; see :func:`jaxpt.mesh_io.read_mesh`) ->
+    ``(F, 3, 3)`` float64 triangles; raises :class:`SceneError` saying what is wrong with the file."""
+    from jaxpt.mesh_io import MeshFileError, read_mesh
 
     if not path.is_file():
         raise SceneError(f"{src}: {where}: mesh file not found: {path}")
     try:
-        mesh = trimesh.load(str(path), force="mesh", process=False)
-    except Exception as exc:  # trimesh raises many types
-        raise SceneError(f"{src}: {where}: cannot read mesh {path}: {exc}") from exc
-    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))))
-    vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), np.float64)
-    if faces.size == 0:
-        raise SceneError(f"{src}: {where}: mesh {path} has no triangles")
-    tris = vertices[faces]
-    if not np.all(np.isfinite(tris)):
-        raise SceneError(f"{src}: {where}: mesh {path} has non-finite vertex coordinates")
-    return tris
+        vertices, faces = read_mesh(path)
+    except MeshFileError as exc:
+        raise SceneError(f"{src}: {where}: cannot read mesh {path}: {exc}") from None
+    return vertices[faces]
 
 
 def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec], dict, CameraSpec, _Settings]:
@@ -443,6 +445,84 @@ def load_scene(path: str | Path, *, accel_kind: str = "auto") -> Scene:
                        accel_kind=accel_kind, sampler=settings.sampler)
 
 
+_DEPTH_ZERO = ("{src}: max_depth 0 traces no path segment: the image will be black "
+               "(1 = emitters seen directly, 2 = direct lighting, -1 = unbounded)")
+
+
+def black_image_causes(tris: np.ndarray, normals: np.ndarray, emission: np.ndarray, mesh_of: np.ndarray,
+                       mesh_names: list[str], two_sided: np.ndarray, camera: Camera, max_depth: int,
+                       src: str) -> list[str]:
+    """HOST: reasons why a scene renders black, or shows a mesh too small to see, as warning
+    messages. Checked:
+
+    * ``max_depth`` 0;
+    * no emitters: no triangle has a positive emission;
+    * the camera sees no geometry: every triangle lies entirely behind the camera's image plane or
+      entirely outside one of the four sides of its view pyramid (widened by the lens aperture and
+      the shutter motion), i.e. the camera's rays can hit nothing;
+    * the camera sees only back sides: every triangle that may be in view faces away from the
+      camera (and is not a dielectric); surfaces and emitters are one-sided, so this is black too
+      (typically a camera inside a mesh left at its file's scale, or an inverted winding);
+    * a mesh in view that covers less than a pixel: its bounding box, seen from the camera, spans
+      less than one pixel (a mesh left at its file's scale or position, far from the camera);
+      emitters are not reported (small lights are common).
+
+    The view tests are per triangle against planes, so they are conservative: they can miss a
+    scene that renders black (a triangle near a corner of the view pyramid counts as in view;
+    occlusion is ignored) but never call black a scene that is not. They use the camera given to
+    :func:`build_scene` (a later ``with_camera`` is not checked).
+    ``tris`` (N, 3, 3), ``normals`` (N, 3), ``emission`` (N, 3), ``mesh_of`` (N,) the index into
+    ``mesh_names`` of each triangle, ``two_sided`` (N,) bool (dielectric)."""
+    out = []
+    if max_depth == 0:
+        out.append(_DEPTH_ZERO.format(src=src))
+    if not np.any(emission > 0):
+        out.append(f"{src}: no emitters (no mesh has a positive emission): the image will be black")
+    eye = np.asarray(camera.eye, np.float64)
+    basis = np.stack([np.asarray(v, np.float64) for v in (camera.right, camera.up, camera.forward)])
+    motion = float(np.linalg.norm(camera.shutter_motion))
+    lens = float(camera.aperture_radius)
+    spread = lens / float(camera.focus_distance) if lens > 0 else 0.0
+    tx, ty = camera.tan_x + spread, camera.tan_y + spread
+    local = (tris - eye) @ basis.T  # (N, 3 vertices, [right, up, forward])
+    a, b, c = local[..., 0], local[..., 1], local[..., 2]
+    outside = (np.all(c < -motion, axis=1)
+               | np.all(a - c * tx > lens + motion * (1 + tx), axis=1)
+               | np.all(-a - c * tx > lens + motion * (1 + tx), axis=1)
+               | np.all(b - c * ty > lens + motion * (1 + ty), axis=1)
+               | np.all(-b - c * ty > lens + motion * (1 + ty), axis=1))
+    in_view = ~outside
+    lo, hi = tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)
+    where = (f"camera at {_fmt_vec(eye)} looking along {_fmt_vec(basis[2])}; the scene's bounding box "
+             f"is {_fmt_vec(lo)} .. {_fmt_vec(hi)}")
+    if not in_view.any():
+        out.append(f"{src}: the camera sees no geometry: every triangle is behind the camera or outside "
+                   f"its field of view ({where}): the image will be black")
+        return out
+    facing = np.einsum("ij,ij->i", normals, eye - tris[:, 0]) > -(lens + motion)
+    if not np.any(in_view & (facing | two_sided)):
+        out.append(f"{src}: the camera sees only the back sides of surfaces, which reflect and emit "
+                   f"nothing ({where}; is the camera inside a mesh, or is its winding inverted?): "
+                   "the image will be black")
+    pixel = 2.0 * camera.tan_x / camera.width  # tangent of one pixel at the image centre
+    for i, name in enumerate(mesh_names):
+        sel = mesh_of == i
+        if not np.any(sel & in_view) or np.any(emission[sel] > 0):
+            continue
+        pts = tris[sel].reshape(-1, 3)
+        mlo, mhi = pts.min(0), pts.max(0)
+        dist = float(np.linalg.norm(np.maximum(np.maximum(mlo - eye, eye - mhi), 0.0)))
+        size = float(np.linalg.norm(mhi - mlo))
+        if dist > 0 and size < pixel * dist:
+            out.append(f"{src}: meshes[{i}] ({name}) covers less than a pixel: size {size:.3g} at distance "
+                       f"{dist:.3g} from the camera (is it at its file's scale and position?)")
+    return out
+
+
+def _fmt_vec(v) -> str:
+    return "[" + ", ".join(f"{float(x):.4g}" for x in v) + "]"
+
+
 def build_scene(
     meshes: list[MeshSpec], materials: dict[str, Any], camera: CameraSpec | Camera, *,
     max_depth: int = -1, rr_depth: int = 5, integrator: str = DEFAULT_INTEGRATOR, source: str = "<arrays>",
@@ -452,7 +532,8 @@ def build_scene(
 
     ``materials`` maps name -> albedo (3 numbers in [0, 1], Lambertian), a :class:`Material` or a
     material object as in the JSON file; ``camera`` a :class:`CameraSpec`.
-    Zero-area triangles are dropped with a warning.
+    Zero-area triangles are dropped with a :class:`jaxpt.JaxptWarning`; a scene that can only render
+    black warns too (see :func:`black_image_causes`).
     """
     src = source
     if not meshes:
@@ -462,7 +543,7 @@ def build_scene(
         raise SceneError(f"{src}: no materials defined")
     mats = [parse_material(n, materials[n], src) for n in names]
     albedo = np.array([m.albedo for m in mats], np.float32)
-    tris_all, mat_all, em_all = [], [], []
+    tris_all, mat_all, em_all, mesh_all = [], [], [], []
     for i, m in enumerate(meshes):
         if m.material not in materials:
             raise SceneError(f"{src}: meshes[{i}].material: unknown material {m.material!r}; "
@@ -482,18 +563,21 @@ def build_scene(
         tris_all.append(tris)
         mat_all.append(np.full(len(tris), names.index(m.material), np.int32))
         em_all.append(np.broadcast_to(np.asarray(em, np.float32), (len(tris), 3)))
+        mesh_all.append(np.full(len(tris), i, np.int32))
     tris = np.concatenate(tris_all)
     mat = np.concatenate(mat_all)
     em = np.concatenate(em_all)
+    mesh_of = np.concatenate(mesh_all)
     cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     length = np.linalg.norm(cross, axis=1)
     extent = float(np.linalg.norm(tris.reshape(-1, 3).max(0) - tris.reshape(-1, 3).min(0)))
     # zero area relative to the scene size (area below ~1e-12 of the bounding box's squared diagonal)
     degenerate = ~(length > 1e-12 * max(extent, 1e-30) ** 2)
     if degenerate.any():
-        warnings.warn(f"{src}: dropped {int(degenerate.sum())} zero-area triangle(s)", stacklevel=2)
+        warn(f"{src}: dropped {int(degenerate.sum())} zero-area triangle(s)")
         keep = ~degenerate
         tris, mat, em, cross, length = tris[keep], mat[keep], em[keep], cross[keep], length[keep]
+        mesh_of = mesh_of[keep]
     if len(tris) == 0:
         raise SceneError(f"{src}: the scene is empty (no triangles with non-zero area)")
     normals = cross / length[:, None]
@@ -504,6 +588,11 @@ def build_scene(
                           fov_axis=camera.fov_axis, aperture_radius=camera.aperture_radius,
                           shutter_motion=camera.shutter_motion,
                           focus_distance=camera.focus_distance, where=f"{src}: camera")
+    max_depth = _check_depth(max_depth, "max_depth", src)
+    for message in black_image_causes(tris, normals, em, mesh_of, [m.name for m in meshes],
+                                      np.array([m.type == "dielectric" for m in mats])[mat], cam,
+                                      max_depth, src):
+        warn(message)
     accel = build_accel(tris.astype(np.float32), kind=accel_kind)
     scale = max(extent, float(np.abs(tris).max()))
     digest = hashlib.sha256()
@@ -522,7 +611,7 @@ def build_scene(
         mat_ior=jnp.asarray([m.ior for m in mats], jnp.float32),
         material_types=tuple(sorted({MATERIAL_TYPES.index(m.type) for m in mats})),
         material_names=tuple(names),
-        max_depth=_check_depth(max_depth, "max_depth", src),
+        max_depth=max_depth,
         rr_depth=_check_rr_depth(rr_depth, src),
         integrator=_check_integrator(integrator, src),
         sampler=sampler,
