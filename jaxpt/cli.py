@@ -1,13 +1,17 @@
 """Command-line interface: ``jaxpt render | grad | fit | reference | compare``.
 
 Every command that takes a scene accepts the same overrides: ``--width``, ``--height`` (the
-horizontal field of view is kept), ``--max-depth``, ``--rr-depth``, ``--spp``, ``--seed``,
-``--batches``.
+horizontal field of view is kept), ``--max-depth``, ``--rr-depth``, ``--integrator``, ``--sampler``,
+``--seed`` and (except ``fit``) ``--lanes``; render, grad and fit also ``--spp`` and ``--batches``.
+Numbers are checked when the arguments are parsed, and output names before any rendering, so a bad
+value stops at once with a message naming the flag (exit 2). Warnings (:class:`JaxptWarning`) are
+printed as ``jaxpt COMMAND: warning: MESSAGE``.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -16,18 +20,35 @@ from pathlib import Path
 from jaxpt.io import ImageFileError
 
 DEFAULT_SCENE = "data/cornell/scene.json"
+IMAGE_SUFFIXES = (".png", ".exr", ".npy")
+LINEAR_SUFFIXES = (".exr", ".npy")
+MKDIR_NOTE = "missing folders are created"
+
+
+class CommandLineError(ValueError):
+    """A bad value or combination of command-line values; the message names the flags."""
 
 
 def _default_scene() -> str:
     """The bundled Cornell box: ./data/cornell, the source checkout's, or the installed copy."""
-    import sys
-
     candidates = [Path(DEFAULT_SCENE), Path(__file__).resolve().parents[1] / DEFAULT_SCENE,
                   Path(sys.prefix) / "share" / "jaxpt" / "cornell" / "scene.json"]
     for c in candidates:
         if c.is_file():
             return str(c)
     return DEFAULT_SCENE
+
+
+def _version() -> str:
+    """The installed package's version (the source tree's ``jaxpt.__version__`` if not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("jaxpt")
+    except PackageNotFoundError:
+        from jaxpt import __version__
+
+        return __version__
 
 
 def _enable_compile_cache() -> None:
@@ -41,28 +62,119 @@ def _enable_compile_cache() -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
-def _add_scene_args(p: argparse.ArgumentParser, *, spp: int) -> None:
+# ----------------------------------------------------------------------------------------------
+# argument types: argparse reports their message as "argument --flag: MESSAGE" (exit 2)
+
+
+def int_at_least(low: int, what: str):
+    """An argparse type: an integer >= ``low`` (``what`` describes the range in the message)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {value}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def float_in(low: float, high: float, what: str, *, closed_high: bool = False):
+    """An argparse type: a finite float in ``(low, high)`` (``(low, high]`` with ``closed_high``)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        ok = math.isfinite(value) and low < value and (value <= high if closed_high else value < high)
+        if not ok:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
+
+
+positive_int = int_at_least(1, "a positive integer")
+nonnegative_int = int_at_least(0, "a non-negative integer")
+depth_int = int_at_least(-1, "-1 (unbounded) or >= 0")
+positive_float = float_in(0.0, math.inf, "a positive finite number")
+
+
+def check_output(path: str | None, flag: str, what: str, suffixes: tuple[str, ...]) -> None:
+    """Raise :class:`CommandLineError` unless ``path`` (if given) ends in one of ``suffixes``
+    and is not a folder."""
+    if path is None:
+        return
+    suffix = Path(path).suffix.lower()
+    if suffix not in suffixes:
+        raise CommandLineError(f"{flag} {path}: {what} must be {' or '.join(suffixes)}, "
+                               f"got {suffix or 'no extension'!r}")
+    if Path(path).is_dir():
+        raise CommandLineError(f"{flag} {path}: is a folder")
+
+
+def figure_suffixes() -> tuple[str, ...]:
+    """The file types matplotlib can save a figure as (``.png``, ``.pdf``, ``.svg`` ...)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    preferred = [".png", ".pdf", ".svg"]
+    others = sorted("." + e for e in FigureCanvasBase.get_supported_filetypes() if "." + e not in preferred)
+    return tuple(preferred + others)
+
+
+def check_figure(path: str | None, flag: str = "--figure") -> None:
+    if path is not None:
+        suffixes = figure_suffixes()
+        if Path(path).suffix.lower() not in suffixes:
+            raise CommandLineError(f"{flag} {path}: a figure must be .png, .pdf, .svg or another type "
+                                   f"matplotlib writes ({', '.join(suffixes[3:])}), "
+                                   f"got {Path(path).suffix.lower() or 'no extension'!r}")
+        check_output(path, flag, "a figure", suffixes)
+
+
+def _check_batches(args) -> None:
+    b = getattr(args, "batches", None)
+    if b is not None and args.spp % b:
+        raise CommandLineError(f"--batches {b} must divide --spp {args.spp} (each batch renders "
+                               "spp / batches samples per pixel)")
+
+
+def add_scene_args(p: argparse.ArgumentParser, *, spp: int | None, lanes: bool = True,
+                   batches_help: str | None = None) -> None:
+    """The scene argument and its overrides; ``spp=None``: no ``--spp``/``--batches`` (reference)."""
     p.add_argument("scene", nargs="?", default=None,
                    help=f"scene JSON file (default: the bundled Cornell box, {DEFAULT_SCENE}, "
                         "or its installed copy)")
-    p.add_argument("--spp", type=int, default=spp, help=f"samples per pixel (default {spp})")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--batches", type=int, default=None,
-                   help="independent batches for standard errors (default: largest divisor of spp <= 16)")
-    p.add_argument("--width", type=int, default=None, help="override the image width in pixels")
-    p.add_argument("--height", type=int, default=None, help="override the image height in pixels")
-    p.add_argument("--max-depth", type=int, default=None,
-                   help="path segments (Mitsuba convention: 1 = emitters only, 2 = direct, -1 = unbounded)")
-    p.add_argument("--rr-depth", type=int, default=None, help="Russian roulette from this depth (default 5)")
-    p.add_argument("--lanes", type=int, default=None, help="paths in flight (memory bound; default 8192 on CPU, 262144 on GPU/other backends)")
+    if spp is not None:
+        p.add_argument("--spp", type=positive_int, default=spp, help=f"samples per pixel (default {spp})")
+        p.add_argument("--batches", type=positive_int, default=None,
+                       help=batches_help or "independent batches for standard errors; must divide --spp "
+                                            "(default: largest divisor of spp <= 16)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed, >= 0 (default 0)")
+    p.add_argument("--width", type=positive_int, default=None, help="override the image width in pixels")
+    p.add_argument("--height", type=positive_int, default=None, help="override the image height in pixels")
+    p.add_argument("--max-depth", type=depth_int, default=None,
+                   help="path segments (Mitsuba convention: 1 = emitters only, 2 = direct, -1 = unbounded; "
+                        "default: the scene's)")
+    p.add_argument("--rr-depth", type=positive_int, default=None,
+                   help="Russian roulette from this depth (default: the scene's, else 5)")
+    if lanes:
+        p.add_argument("--lanes", type=positive_int, default=None,
+                       help="paths in flight (memory bound; default 8192 on CPU, 262144 on GPU/other backends)")
     p.add_argument("--integrator", choices=["mis", "nee", "path"], default=None,
                    help="estimator (default: the scene's, else mis)")
     p.add_argument("--sampler", choices=["stratified", "independent"], default=None,
-                   help="stratified (default) or independent film/first-bounce samples")
+                   help="stratified or independent film/first-bounce samples (default: the scene's, "
+                        "else stratified)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def _load(args):
+def load_scene_args(args):
+    """The scene of ``args.scene`` (default: the bundled Cornell box) with every override applied:
+    the one scene-loading path of all commands."""
     from jaxpt.scene import load_scene
 
     scene = load_scene(args.scene or _default_scene())
@@ -76,7 +188,10 @@ def _cmd_render(args) -> int:
     from jaxpt.io import save_image
     from jaxpt.render import render, samples_per_second
 
-    scene = _load(args)
+    check_output(args.output, "-o", "a rendered image", IMAGE_SUFFIXES)
+    check_output(args.stderr_output, "--stderr-output", "a standard-error image (linear)", LINEAR_SUFFIXES)
+    _check_batches(args)
+    scene = load_scene_args(args)
     t0 = time.perf_counter()
     result = render(scene, args.spp, args.seed, batches=args.batches, lanes=args.lanes,
                     progress=not args.no_progress, return_stderr=True)
@@ -104,7 +219,9 @@ def _cmd_grad(args) -> int:
     from jaxpt.gradients import l2_loss, render_and_grad, sum_loss
     from jaxpt.io import load_image
 
-    scene = _load(args)
+    check_output(args.output, "-o", "the gradients file", (".json",))
+    _check_batches(args)
+    scene = load_scene_args(args)
     loss = sum_loss
     if args.target:
         target = load_image(args.target)
@@ -133,7 +250,10 @@ def _cmd_fit(args) -> int:
     from jaxpt.io import load_image
     from jaxpt.render import render
 
-    scene = _load(args)
+    check_output(args.output, "-o", "the fit result", (".json",))
+    check_figure(args.figure)
+    _check_batches(args)
+    scene = load_scene_args(args)
     targets = [Target(load_image(t)) for t in args.target]
     if args.mask_emitters:
         direct = np.asarray(render(scene, 16, 0, max_depth=1, progress=False)).max(-1) > 0
@@ -142,7 +262,7 @@ def _cmd_fit(args) -> int:
     start = None if args.start is None else float(args.start)
     res = fit(scene, targets, materials, solver=args.solver, spp=args.spp, seed=args.seed, steps=args.steps,
               start=start, fresh_noise=args.fresh_noise, learning_rate=args.learning_rate,
-              progress=not args.no_progress)
+              batches=args.batches or 1, progress=not args.no_progress)
     _write_json(args.output, {"albedo": {m: res.albedo[m] for m in scene.material_names}, "loss": res.loss,
                               "status": res.status, "steps": res.steps, "history": res.history,
                               "materials": list(materials), "solver": args.solver, "spp": args.spp,
@@ -162,14 +282,17 @@ def _cmd_fit(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jaxpt", description="jaxpt: a differentiable reference path tracer")
+    parser.add_argument("--version", action="version", version=f"jaxpt {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("render", help="render a scene to an image",
                        description="Render a scene. The output extension picks the format: .exr (linear "
-                                   "float), .npy (linear float32 (H, W, 3)), .png (sRGB, clipped).")
-    _add_scene_args(p, spp=64)
+                                   "float), .npy (linear float32 (H, W, 3)), .png (8-bit sRGB RGB, clipped). "
+                                   f"Output names are checked before rendering; {MKDIR_NOTE}.")
+    add_scene_args(p, spp=64)
     p.add_argument("-o", "--output", required=True, help="output image (.exr, .npy or .png)")
-    p.add_argument("--stderr-output", default=None, help="also write the per-pixel standard error (.npy/.exr)")
+    p.add_argument("--stderr-output", default=None,
+                   help="also write the per-pixel standard error (linear: .exr or .npy)")
     p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser("grad", help="gradients of an image loss w.r.t. the material albedos",
@@ -177,32 +300,37 @@ def build_parser() -> argparse.ArgumentParser:
                                    "Loss: the sum of all pixel values (3 channels) without --target, "
                                    "0.5 * sum (image - target)^2 with one. Writes {loss, grad: {material: "
                                    "[dR, dG, dB]}, stderr: {...}} as JSON; stderr from the independent "
-                                   "batches.")
-    _add_scene_args(p, spp=64)
+                                   f"batches. {MKDIR_NOTE.capitalize()}.")
+    add_scene_args(p, spp=64)
     p.add_argument("--target", default=None, help="target image (.npy, .exr or .png) for the L2 loss")
-    p.add_argument("--grad-seed", type=int, default=None,
+    p.add_argument("--grad-seed", type=nonnegative_int, default=None,
                    help="seed of the adjoint pass (default: the primal's seed, i.e. correlated)")
-    p.add_argument("-o", "--output", required=True, help="output JSON file")
+    p.add_argument("-o", "--output", required=True, help="output JSON file (.json)")
     p.set_defaults(func=_cmd_grad)
 
     p = sub.add_parser("fit", help="fit material albedos to target images (optimistix)",
                        description="Fit the albedos of the named materials to one or more target images. "
                                    "Materials not named keep their scene values. Albedos stay in (0, 1) "
-                                   "(logistic parametrisation).")
-    _add_scene_args(p, spp=16)
+                                   f"(logistic parametrisation). {MKDIR_NOTE.capitalize()}.")
+    add_scene_args(p, spp=16, lanes=False,
+                   batches_help="batches each objective evaluation renders; must divide --spp (default 1)")
     p.add_argument("--target", action="append", required=True, help="target image; repeat for several")
     p.add_argument("--materials", required=True, help="comma-separated material names to fit, e.g. red,green")
     p.add_argument("--solver", choices=["lm", "gn", "bfgs", "adam"], default="lm",
                    help="lm/gn: least squares, forward-mode Jacobian; bfgs/adam: reverse mode (default lm)")
-    p.add_argument("--steps", type=int, default=50, help="maximum solver steps (default 50)")
-    p.add_argument("--start", type=float, default=None, help="start all fitted channels at this albedo")
+    p.add_argument("--steps", type=positive_int, default=50, help="maximum solver steps (default 50)")
+    p.add_argument("--start", type=float_in(0.0, 1.0, "an albedo strictly inside (0, 1)"), default=None,
+                   help="start all fitted channels at this albedo in (0, 1) (default: the materials' "
+                        "albedos in the scene)")
     p.add_argument("--fresh-noise", action="store_true",
                    help="new samples every step (stochastic; adam only); default: a fixed seed")
-    p.add_argument("--learning-rate", type=float, default=0.05, help="adam learning rate (logit space)")
+    p.add_argument("--learning-rate", type=positive_float, default=0.05,
+                   help="adam learning rate, in logit space (default 0.05)")
     p.add_argument("--mask-emitters", action="store_true",
                    help="give zero weight to pixels that see an emitter directly")
-    p.add_argument("--figure", default=None, help="save a figure: loss, albedos, target/start/fit/error")
-    p.add_argument("-o", "--output", required=True, help="output JSON file")
+    p.add_argument("--figure", default=None,
+                   help="save a figure (.png, .pdf, .svg ...): loss, albedos, target/start/fit/error")
+    p.add_argument("-o", "--output", required=True, help="output JSON file (.json)")
     p.set_defaults(func=_cmd_fit)
 
     from jaxpt.testing.commands import add_compare_parser, add_reference_parser
@@ -212,21 +340,47 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(command: str, fallback):
+    """``warnings.showwarning`` for the command line: a :class:`JaxptWarning` as one line
+    ``jaxpt COMMAND: warning: MESSAGE`` (no source location); others as Python shows them."""
+    from jaxpt.diagnostics import JaxptWarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, JaxptWarning):
+            print(f"jaxpt {command}: warning: {message}", file=sys.stderr if file is None else file)
+        else:
+            fallback(message, category, filename, lineno, file, line)
+
+    return show
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status: 0 done
+    (also after ``--help``/``--version``), 2 bad input (argparse's message for a bad flag value, else
+    ``jaxpt COMMAND: error: MESSAGE``), 1 for compare's INCONSISTENT or an unmet --require-target."""
+    import warnings
+
+    from jaxpt.diagnostics import JaxptWarning
     from jaxpt.errors import FitError, RenderSettingsError, SceneError
 
     parser = build_parser()
-    args = parser.parse_args(argv)
-    _enable_compile_cache()
     try:
-        return int(args.func(args))
-    except (SceneError, RenderSettingsError, ImageFileError, FitError) as exc:
-        print(f"jaxpt {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or argparse's usage error (already printed)
+        return 0 if exc.code is None else exc.code if isinstance(exc.code, int) else 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", JaxptWarning)
+        warnings.showwarning = _show_warning(args.command, warnings.showwarning)
+        _enable_compile_cache()
+        try:
+            return int(args.func(args))
+        except (SceneError, RenderSettingsError, ImageFileError, FitError, CommandLineError) as exc:
+            print(f"jaxpt {args.command}: error: {exc}", file=sys.stderr)
+            return 2
 
 
 if __name__ == "__main__":
     sys.exit(main())
 
 
-__all__ = ["build_parser", "main"]
+__all__ = ["CommandLineError", "add_scene_args", "build_parser", "load_scene_args", "main"]

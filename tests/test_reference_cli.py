@@ -234,7 +234,7 @@ def test_compare_against_an_exact_image(files):
     # a reference of the furnace against its exact closed form Le / (1 - rho) = 2 (stderr 0)
     assert _run(["compare", files / "a.npz", files / "exact.npy"]) == 0
     assert _run(["compare", files / "a_scaled.npz", files / "exact.npy"]) == 1
-    assert _run(["compare", files / "exact.npy", files / "exact.npy"]) == 0
+    assert _run(["compare", files / "exact.npy", files / "exact.npy"]) == 0  # identical (see test_user_answers)
 
 
 @pytest.mark.parametrize("other,message", [("small.npz", "size mismatch"), ("missing.npz", "no such file"),
@@ -247,9 +247,17 @@ def test_compare_bad_input_exits_2(files, capsys, other, message):
 
 
 def test_compare_bad_alpha_or_figure_exits_2(files, capsys, tmp_path):
-    assert _run(["compare", files / "a.npz", files / "b.npz", "--alpha", "1.5"]) == 2
-    assert "alpha" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:  # argparse rejects it, naming the flag
+        _run(["compare", files / "a.npz", files / "b.npz", "--alpha", "1.5"])
+    assert exit_.value.code == 2 and "argument --alpha" in capsys.readouterr().err
+    # an unknown figure type is refused before anything is compared or written
     assert _run(["compare", files / "a.npz", files / "b.npz", "--figure", tmp_path / "z.unknown"]) == 2
+    captured = capsys.readouterr()
+    assert "--figure" in captured.err and ".png, .pdf, .svg" in captured.err and "VERDICT" not in captured.out
+    assert not (tmp_path / "z.unknown").exists()
+    # an unwritable figure path still says so
+    (tmp_path / "file").write_text("")
+    assert _run(["compare", files / "a.npz", files / "b.npz", "--figure", tmp_path / "file" / "z.png"]) == 2
     assert "cannot write figure" in capsys.readouterr().err
 
 
@@ -261,14 +269,14 @@ def test_reference_command(tmp_path, capsys):
     out = tmp_path / "cb.npz"
     argv = ["reference", CORNELL, "--stderr", "1e-6", "--max-spp", "256", "--batch-spp", "32",
             "--width", "4", "--height", "4", "--max-depth", "3", "--integrator", "nee", "--seed", "5",
-            "--no-progress", "-o", out]
+            "--sampler", "independent", "--batches", "3", "--no-progress", "-o", out]
     assert _run(argv) == 0  # target not reached: written anyway, with a warning
     captured = capsys.readouterr()
     assert "NOT reached" in captured.out and "warning" in captured.err
     ref = load_reference(out)
     assert ref.shape == (4, 4, 3) and ref.spp == 256 and ref.batches == 8
     assert ref.meta["max_depth"] == 3 and ref.meta["seed"] == 5 and not ref.meta["reached"]
-    assert ref.meta["integrator"] == "nee"
+    assert ref.meta["integrator"] == "nee" and ref.meta["sampler"] == "independent"
     assert ref.meta["scene_source"].endswith("scene.json")
     assert _run(argv + ["--require-target"]) == 1
     assert _run(["compare", out, out]) == 0

@@ -25,6 +25,7 @@ __all__ = [
     "Estimate",
     "EstimateFileError",
     "compare_files",
+    "exact_comparison_lines",
     "load_estimate",
     "plot_comparison",
     "read_estimate",
@@ -213,6 +214,29 @@ def compare_files(
     if figure is not None:
         plot_comparison(a.mean, b.mean, report, figure)
     return report, 0 if report.consistent else 1
+
+
+def exact_comparison_lines(a_mean: object, b_mean: object, comparison: ImageComparison) -> list[str]:
+    """The report of a comparison of two exact estimates (``comparison.n_tested == 0``: no entry
+    has a standard error), where the z statistics are undefined: the images are IDENTICAL (every
+    entry equal to float32 round-off, ``comparison.consistent``) or INCONSISTENT (how many
+    entries differ, and the largest difference)."""
+    a, b = np.asarray(a_mean, np.float64), np.asarray(b_mean, np.float64)
+    h, w, c = a.shape
+    head = (f"image comparison {h}x{w}x{c}: both estimates are exact (standard error 0 everywhere), "
+            "so they must be equal")
+    lines = [head]
+    if comparison.n_exact_mismatch == 0:
+        lines.append(f"  all {comparison.n_entries} entries are equal (to float32 round-off)")
+        lines.append("VERDICT: IDENTICAL")
+        return lines
+    diff = np.abs(a - b)
+    worst = tuple(int(i) for i in np.unravel_index(int(np.argmax(diff)), diff.shape))
+    lines.append(f"  {comparison.n_exact_mismatch} of {comparison.n_entries} entries differ; largest "
+                 f"|A - B| = {diff[worst]:.6g} at (row {worst[0]}, col {worst[1]}, ch {worst[2]}): "
+                 f"A = {a[worst]:.6g}, B = {b[worst]:.6g}")
+    lines.append("VERDICT: INCONSISTENT (two exact images that differ)")
+    return lines
 
 
 def srgb_encode(linear: np.ndarray) -> np.ndarray:
