@@ -48,7 +48,7 @@ class Target:
     weights: Any = None
 
 
-@dataclass
+@dataclass(repr=False)
 class FitResult:
     """Fitted albedos (per material name and as the full ``(M, 3)`` table), the final loss,
     the loss at every objective evaluation (``history``), the albedos after every step of the
@@ -66,6 +66,17 @@ class FitResult:
     seconds: float
     solution: Any = None
     extra: dict = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        """A summary: status, steps, loss, the fitted albedos (not the optimistix solution)."""
+        fitted = ", ".join(f"{m!r}: [{', '.join(f'{x:.4f}' for x in self.albedo[m])}]"
+                           for m in self.materials if m in self.albedo)
+        others = len(self.albedo) - len(self.materials)
+        return (f"FitResult(status={self.status!r}, steps={self.steps}, loss={self.loss:.6g}, "
+                f"albedo={{{fitted}}}" + (f" (+{others} unfitted)" if others > 0 else "")
+                + f", evaluations={len(self.history)}, seconds={self.seconds:.1f})")
+
+    __str__ = __repr__
 
 
 def _logit(x):

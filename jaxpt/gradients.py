@@ -34,6 +34,16 @@ class GradResult(NamedTuple):
     image: np.ndarray
     batches: int
 
+    def __repr__(self) -> str:
+        """A summary: the loss, the gradient and stderr tables, the image's shape (not its pixels)."""
+        def table(x) -> str:
+            return np.array2string(np.asarray(x), precision=4, threshold=30, separator=", ").replace("\n", "")
+
+        return (f"GradResult(loss={self.loss:.6g}, batches={self.batches}, grad={table(self.grad)}, "
+                f"stderr={table(self.stderr)}, image=<{'x'.join(map(str, np.shape(self.image)))} array>)")
+
+    __str__ = __repr__
+
     def as_dict(self, names: tuple[str, ...]) -> dict:
         """``{"loss", "grad": {material: [dR, dG, dB]}, "stderr": {material: [...]}}`` (JSON-ready)."""
         return {"loss": float(self.loss),

@@ -32,7 +32,8 @@ def to_display(linear: np.ndarray) -> np.ndarray:
 
 def save_image(path: str | Path, image) -> Path:
     """Write ``image`` (H, W, 3) linear RGB; the extension picks the format:
-    ``.npy`` float32, ``.exr`` float32 (needs the ``OpenEXR`` package), ``.png`` 8-bit sRGB (clipped)."""
+    ``.npy`` float32, ``.exr`` float32 (needs the ``OpenEXR`` package), ``.png`` 8-bit sRGB RGB
+    (clipped, no alpha). Creates missing parent folders."""
     path = Path(path)
     img = np.asarray(image, np.float32)
     if img.ndim != 3 or img.shape[2] != 3:
@@ -44,9 +45,9 @@ def save_image(path: str | Path, image) -> Path:
     if ext == ".npy":
         np.save(path, img)
     elif ext == ".png":
-        import matplotlib.image
+        from PIL import Image  # Pillow: a dependency of matplotlib
 
-        matplotlib.image.imsave(path, to_display(img))
+        Image.fromarray(to_display(img)).save(path)  # uint8 (H, W, 3): RGB, no alpha channel
     else:
         exr = _openexr(path)
         header = {"compression": exr.ZIP_COMPRESSION, "type": exr.scanlineimage}
