@@ -6,6 +6,7 @@ standard errors), :func:`render_batches`, :func:`render_and_grad` / :func:`albed
 """
 
 from jaxpt.camera import Camera, make_camera
+from jaxpt.diagnostics import JaxptWarning
 from jaxpt.errors import FitError, RenderSettingsError, SceneError, TraversalBoundError
 from jaxpt.fit import FitResult, Target, fit
 from jaxpt.gradients import GradResult, l2_loss, render_and_grad, sum_loss
@@ -26,13 +27,14 @@ __all__ = [
     "FitError",
     "FitResult",
     "GradResult",
+    "JaxptWarning",
     "MeshSpec",
     "RenderResult",
     "RenderSettingsError",
     "Scene",
     "SceneError",
-    "TraversalBoundError",
     "Target",
+    "TraversalBoundError",
     "albedo_gradient_batches",
     "batch_stderr",
     "build_scene",
