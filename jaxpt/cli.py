@@ -191,7 +191,13 @@ def _cmd_render(args) -> int:
     check_output(args.output, "-o", "a rendered image", IMAGE_SUFFIXES)
     check_output(args.stderr_output, "--stderr-output", "a standard-error image (linear)", LINEAR_SUFFIXES)
     _check_batches(args)
+    t_load = time.perf_counter()
     scene = load_scene_args(args)
+    t_load = time.perf_counter() - t_load
+    acc = scene.accel
+    grid = f"{acc.kind} {'x'.join(map(str, acc.res))}" if acc.kind == "grid" else acc.kind
+    print(f"scene {scene.source}: {scene.num_triangles:,} triangles, loaded and {grid} built in "
+          f"{t_load:.2f} s", flush=True)
     t0 = time.perf_counter()
     result = render(scene, args.spp, args.seed, batches=args.batches, lanes=args.lanes,
                     progress=not args.no_progress, return_stderr=True)
@@ -201,10 +207,10 @@ def _cmd_render(args) -> int:
     if args.stderr_output:
         save_image(args.stderr_output, np.asarray(result.stderr))
     cam = scene.camera
-    print(f"rendered {scene.source} {cam.width}x{cam.height} at {args.spp} spp "
-          f"({result.batches} batches, max_depth {scene.max_depth}) in {elapsed:.2f} s "
-          f"({samples_per_second(result._replace(seconds=elapsed), scene) / 1e6:.3f} M samples/s, "
-          f"compile included) -> {args.output}")
+    print(f"rendered {cam.width}x{cam.height} at {args.spp} spp ({result.batches} batches, max_depth "
+          f"{scene.max_depth}): compile {result.compile_seconds:.2f} s, render "
+          f"{elapsed - result.compile_seconds:.2f} s ({samples_per_second(result, scene) / 1e6:.3f} M "
+          f"samples/s) -> {args.output}")
     return 0
 
 

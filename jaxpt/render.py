@@ -36,7 +36,16 @@ from jax.sharding import PartitionSpec as P
 
 from jaxpt.errors import RenderSettingsError, TraversalBoundError
 from jaxpt.integrators.naive import naive_images
-from jaxpt.integrators.schedule import Work, adjoint_gradients, primal_images
+from jaxpt.integrators.schedule import (
+    Work,
+    adjoint_gradients,
+    primal_advance,
+    primal_images,
+    primal_result,
+    primal_running,
+    primal_samples_done,
+    primal_start,
+)
 from jaxpt.sampling import seed_key
 from jaxpt.scene import Scene
 
@@ -51,13 +60,15 @@ MAX_ACCUM_PIXELS = 1 << 22
 
 class RenderResult(NamedTuple):
     """Image ``(H, W, 3)``, its per-pixel standard error ``(H, W, 3)`` (NaN if ``batches < 2``),
-    the spp, the number of batches and the wall time in seconds."""
+    the spp, the number of batches, the wall time in seconds and the part of it spent compiling
+    (0 when the programs were already compiled in this process)."""
 
     image: jax.Array
     stderr: jax.Array
     spp: int
     batches: int
     seconds: float
+    compile_seconds: float = 0.0
 
 
 @partial(jax.custom_vjp, nondiff_argnums=(0,))
@@ -93,6 +104,66 @@ def _group_images(scene: Scene, root, first_batch, work: Work, grad_mode: str, n
 @partial(jax.jit, static_argnames=("work",))
 def _group_adjoint(scene: Scene, root, first_batch, work: Work, cotangent):
     return adjoint_gradients(scene, root, first_batch, work, cotangent)
+
+
+@partial(jax.jit, static_argnames=("work",))
+def _call_start(scene: Scene, work: Work):
+    return primal_start(scene, work)
+
+
+@partial(jax.jit, static_argnames=("work",), donate_argnames=("carry",))
+def _call_advance(scene: Scene, root, first_batch, work: Work, carry, iterations):
+    """Advance a scheduler call by up to ``iterations`` bounces: (carry, samples done, running)."""
+    carry = primal_advance(scene, root, first_batch, work, carry, iterations)
+    return carry, primal_samples_done(scene, work, carry), primal_running(scene, work, carry)
+
+
+@partial(jax.jit, static_argnames=("work",))
+def _call_images(scene: Scene, work: Work, carry):
+    img = primal_result(scene, work, carry)[0]
+    return img.reshape(work.num_batches, scene.camera.height, scene.camera.width, 3)
+
+
+#: Target wall time of one `_call_advance` in the host driver (progress updates this often).
+ADVANCE_SECONDS = 0.5
+
+
+def _advanced_calls(scene: Scene, root, plan: Plan, device, progress, desc: str) -> tuple[dict, float]:
+    """Single-device host driver of the primal: each scheduler call is advanced a few hundred
+    bounces at a time (the same iterations in the same order as one `_group_images` call, so
+    the same bits), the progress bar counts finished path samples, and the compile time is
+    measured apart (the first, empty advance compiles). Returns ``({call: (G, H, W, 3)}, compile
+    seconds)``."""
+    work = plan.work
+    per_call = work.num_batches * work.spp * scene.camera.num_pixels
+    scene, root = jax.device_put((scene, root), device)
+    parts: dict[int, np.ndarray] = {}
+    # committed to the device like the carry an advance returns (else the second advance of a
+    # call recompiles: the argument shardings differ)
+    start = lambda: jax.device_put(_call_start(scene, work), device)
+    iterations = 32
+    with _progress(per_call * plan.calls, progress, f"{desc} (compiling)", unit="sample") as bar:
+        t0 = time.perf_counter()
+        carry = start()
+        carry, _, _ = _call_advance(scene, root, jnp.int32(0), work, carry, jnp.int32(0))
+        _call_images(scene, work, carry).block_until_ready()
+        compile_seconds = time.perf_counter() - t0
+        bar.set_description(desc)
+        for c in range(plan.calls):
+            first = jnp.int32(c * work.num_batches)
+            if c:
+                carry = start()
+            shown, running = 0, True
+            while running:
+                t = time.perf_counter()
+                carry, done, running = _call_advance(scene, root, first, work, carry, jnp.int32(iterations))
+                done, running = int(done), bool(running)
+                dt = time.perf_counter() - t
+                bar.update(done - shown)
+                shown = done
+                iterations = int(np.clip(iterations * ADVANCE_SECONDS / max(dt, 1e-3), 8, 1 << 14))
+            parts[c] = np.asarray(_call_images(scene, work, carry))
+    return parts, compile_seconds
 
 
 #: Mesh axis over which the scheduler calls of a render are sharded.
@@ -182,12 +253,13 @@ def _is_tracing(*xs) -> bool:
     return any(isinstance(leaf, jax.core.Tracer) for x in xs for leaf in jax.tree_util.tree_leaves(x))
 
 
-def _progress(total: int, enabled: bool | None, desc: str):
+def _progress(total: int, enabled: bool | None, desc: str, unit: str = "spp"):
     from tqdm.auto import tqdm
 
     if enabled is None:
         enabled = sys.stderr.isatty()
-    return tqdm(total=total, desc=desc, unit="spp", disable=not enabled, leave=False)
+    return tqdm(total=total, desc=desc, unit=unit, unit_scale=unit == "sample", disable=not enabled,
+                leave=False)
 
 
 def _devices(devices) -> list:
@@ -306,6 +378,14 @@ def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int |
     device a call (see :func:`plan_render`), which on more devices can mean smaller calls: the
     same samples, summed in another order (equal to float rounding).
     """
+    return _render_batches(scene, spp, seed, batches=batches, max_depth=max_depth, rr_depth=rr_depth,
+                           lanes=lanes, group=group, grad_mode=grad_mode, naive_steps=naive_steps,
+                           progress=progress, sampler=sampler, devices=devices, distributed=distributed)[0]
+
+
+def _render_batches(scene: Scene, spp: int, seed: int, *, batches, max_depth, rr_depth, lanes, group,
+                    grad_mode, naive_steps, progress, sampler, devices, distributed) -> tuple[jax.Array, float]:
+    """:func:`render_batches` and the compile seconds measured by the host driver (0 when traced)."""
     if grad_mode not in GRAD_MODES:
         raise RenderSettingsError(f"grad_mode must be one of {GRAD_MODES}, got {grad_mode!r}")
     tracing = _is_tracing(scene)
@@ -317,13 +397,17 @@ def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int |
         # inside jit / grad / jvp: one device, the calls traced in sequence
         images = [_group_images(scene, root, jnp.int32(c * plan.work.num_batches), plan.work, grad_mode,
                                 naive_steps) for c in range(plan.calls)]
-        return jnp.concatenate(images, axis=0) if len(images) > 1 else images[0]
+        return (jnp.concatenate(images, axis=0) if len(images) > 1 else images[0]), 0.0
+    devs = _devices(devices)
+    shape = (plan.work.num_batches, scene.camera.height, scene.camera.width, 3)
+    if grad_mode != "naive" and not distributed and len(devs) == 1:
+        parts, compile_seconds = _advanced_calls(scene, root, plan, devs[0], progress, "render")
+        return jnp.asarray(_check_finite(_gather(parts, plan.calls, False, shape), scene, "image")), compile_seconds
     run = lambda sc, rt, first: _group_images(sc, rt, first, plan.work, grad_mode, naive_steps)
     sharded = lambda sc, rt, firsts, mesh: _sharded_images(sc, rt, firsts, plan.work, grad_mode, naive_steps,
                                                            mesh)
     parts = _run_calls(run, sharded, (scene, root), plan, devices, distributed, progress, "render")
-    shape = (plan.work.num_batches, scene.camera.height, scene.camera.width, 3)
-    return jnp.asarray(_check_finite(_gather(parts, plan.calls, distributed, shape), scene, "image"))
+    return jnp.asarray(_check_finite(_gather(parts, plan.calls, distributed, shape), scene, "image")), 0.0
 
 
 def batch_stderr(images: jax.Array) -> jax.Array:
@@ -352,14 +436,15 @@ def render(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = 
     Differentiable w.r.t. ``scene.albedo`` as described in the module docs (``grad_mode``).
     """
     start = time.perf_counter()
-    images = render_batches(scene, spp, seed, batches=batches, max_depth=max_depth, rr_depth=rr_depth,
-                            lanes=lanes, group=group, grad_mode=grad_mode, naive_steps=naive_steps,
-                            progress=progress, sampler=sampler, devices=devices, distributed=distributed)
+    images, compile_seconds = _render_batches(
+        scene, spp, seed, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes, group=group,
+        grad_mode=grad_mode, naive_steps=naive_steps, progress=progress, sampler=sampler, devices=devices,
+        distributed=distributed)
     image = jnp.mean(images, axis=0)
     if not return_stderr:
         return image
     return RenderResult(image, batch_stderr(images), int(spp), int(images.shape[0]),
-                        time.perf_counter() - start)
+                        time.perf_counter() - start, compile_seconds)
 
 
 def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, seed: int = 0, *,
@@ -392,8 +477,8 @@ def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, s
 
 
 def samples_per_second(result: RenderResult, scene: Scene) -> float:
-    """Path samples per second of a finished render."""
-    return result.spp * scene.camera.num_pixels / max(result.seconds, 1e-12)
+    """Path samples per second of a finished render, compile time excluded."""
+    return result.spp * scene.camera.num_pixels / max(result.seconds - result.compile_seconds, 1e-12)
 
 
 __all__ = ["GRAD_MODES", "Plan", "RenderResult", "albedo_gradient_batches", "batch_stderr",

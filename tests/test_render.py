@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import itertools
+
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -144,3 +148,30 @@ def test_bad_render_settings(cornell):
         jaxpt.render(cornell, spp=10, batches=3)
     with pytest.raises(jaxpt.RenderSettingsError, match="grad_mode"):
         jaxpt.render(cornell, spp=4, grad_mode="magic")
+
+
+def test_host_driver_matches_one_call_and_reports_partial_progress(cornell):
+    """The host driver advances a scheduler call a few bounces at a time: the same bits as one
+    whole call, and the finished-sample count grows within the call (progress tells a slow
+    render from a hung one)."""
+    import importlib
+
+    r = importlib.import_module("jaxpt.render")
+    from jaxpt.sampling import seed_key
+
+    scene = cornell.with_settings(width=16, height=16)
+    plan = r.plan_render(scene, 4, batches=2)
+    root = seed_key(5)
+    whole = np.concatenate([np.asarray(r._group_images(scene, root, jnp.int32(c * plan.work.num_batches),
+                                                       plan.work, "adjoint", 64)) for c in range(plan.calls)])
+    driven = np.asarray(jaxpt.render_batches(scene, 4, 5, batches=2, progress=False))
+    assert np.array_equal(whole, driven)
+    carry = jax.device_put(r._call_start(scene, plan.work))
+    seen = []
+    running = True
+    while running:
+        carry, done, running = r._call_advance(scene, root, jnp.int32(0), plan.work, carry, jnp.int32(3))
+        seen.append(int(done))
+    total = plan.work.num_batches * plan.work.spp * scene.camera.num_pixels
+    assert seen[-1] == total and len(seen) > 3
+    assert all(0 <= a <= b for a, b in itertools.pairwise(seen)) and 0 < seen[1] < total

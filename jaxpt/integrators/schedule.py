@@ -113,36 +113,84 @@ def primal_images(scene, root: jax.Array, first_batch: jax.Array, work: Work) ->
     return primal_images_and_counts(scene, root, first_batch, work)[0]
 
 
+class PrimalCarry(NamedTuple):
+    """The primal scheduler's loop state: the lanes, the accumulated radiance ``(G P, 3)`` and
+    the counts ``(4,)`` (see :func:`primal_images_and_counts`). A render can be advanced a few
+    bounces at a time (:func:`primal_advance`) with the same result bit for bit."""
+
+    r: _Refill
+    acc: jax.Array
+    counts: jax.Array
+
+
+def primal_start(scene, work: Work) -> PrimalCarry:
+    """The state before the first bounce of a scheduler call."""
+    num_pixels, _, lanes = _sizes(scene, work)
+    init = _Refill(_empty_state(lanes), jnp.zeros((lanes,), jnp.int32), jnp.zeros((lanes,), jnp.int32),
+                   jnp.int32(0))
+    return PrimalCarry(init, jnp.zeros((work.num_batches * num_pixels, 3), jnp.float32),
+                       jnp.zeros((4,), jnp.int32))
+
+
+def primal_running(scene, work: Work, c: PrimalCarry) -> jax.Array:
+    """() bool: samples are left to start or paths are still alive."""
+    return jnp.any(c.r.st.alive) | (c.r.next < _sizes(scene, work)[1])
+
+
+def _primal_step(scene, bkeys, work: Work, c: PrimalCarry) -> PrimalCarry:
+    """One loop iteration: refill free lanes (when a quarter is free), trace one segment for
+    every lane, add the radiance of the paths that ended to their pixels."""
+    num_pixels, total, lanes = _sizes(scene, work)
+    r, acc, counts = c
+    r = jax.lax.cond(_should_refill(r.st, r.next, total, lanes),
+                     lambda r: _refill(scene, bkeys, work, total, r)[0], lambda r: r, r)
+    st, v = bounce(scene, r.st, work.max_depth, work.rr_depth, work.strata)
+    finished = r.st.alive & ~st.alive
+    acc = acc.at[r.batch * num_pixels + r.pixel].add(jnp.where(finished[:, None], st.radiance, 0.0))
+    n_rays = jnp.sum(r.st.alive.astype(jnp.int32))
+    n_shadow = jnp.sum(v.shadow_ray.astype(jnp.int32))
+    n_over = jnp.sum(v.exceeded.astype(jnp.int32))
+    counts = counts + jnp.stack([jnp.int32(1), n_rays, n_shadow, n_over])
+    return PrimalCarry(r._replace(st=st), acc, counts)
+
+
+def _call_keys(root: jax.Array, first_batch: jax.Array, work: Work) -> jax.Array:
+    return batch_keys(root, first_batch + jnp.arange(work.num_batches, dtype=jnp.int32))
+
+
+def primal_advance(scene, root: jax.Array, first_batch: jax.Array, work: Work, carry: PrimalCarry,
+                   iterations: jax.Array) -> PrimalCarry:
+    """Run at most ``iterations`` (a traced int32: no recompilation) more loop iterations of the
+    scheduler call; the same iterations as :func:`primal_images_and_counts`, in the same order."""
+    bkeys = _call_keys(root, first_batch, work)
+
+    def cond(ci):
+        c, i = ci
+        return (i < iterations) & primal_running(scene, work, c)
+
+    return jax.lax.while_loop(cond, lambda ci: (_primal_step(scene, bkeys, work, ci[0]), ci[1] + 1),
+                              (carry, jnp.int32(0)))[0]
+
+
+def primal_result(scene, work: Work, carry: PrimalCarry) -> tuple[jax.Array, jax.Array]:
+    """Per-batch images ``(G, P, 3)`` and counts ``(4,)`` of a finished call."""
+    return carry.acc.reshape(work.num_batches, scene.camera.num_pixels, 3) / work.spp, carry.counts
+
+
+def primal_samples_done(scene, work: Work, carry: PrimalCarry) -> jax.Array:
+    """() int32 samples of the call finished so far (started minus still alive)."""
+    return carry.r.next - jnp.sum(carry.r.st.alive.astype(jnp.int32))
+
+
 def primal_images_and_counts(scene, root: jax.Array, first_batch: jax.Array, work: Work
                              ) -> tuple[jax.Array, jax.Array]:
     """:func:`primal_images` and the counts ``(4,)`` int32 of loop iterations, path segments traced
     (closest-hit rays), shadow rays (any-hit queries of next-event estimation) and samples
     stopped by the traversal bound (NaN in the image; see :class:`jaxpt.accel.Accel`)."""
-    num_pixels, total, lanes = _sizes(scene, work)
-    init = _Refill(_empty_state(lanes), jnp.zeros((lanes,), jnp.int32), jnp.zeros((lanes,), jnp.int32),
-                   jnp.int32(0))
-    acc = jnp.zeros((work.num_batches * num_pixels, 3), jnp.float32)
-    bkeys = batch_keys(root, first_batch + jnp.arange(work.num_batches, dtype=jnp.int32))
-
-    def cond(carry):
-        r, _, _ = carry
-        return jnp.any(r.st.alive) | (r.next < total)
-
-    def body(carry):
-        r, acc, counts = carry
-        r = jax.lax.cond(_should_refill(r.st, r.next, total, lanes),
-                         lambda r: _refill(scene, bkeys, work, total, r)[0], lambda r: r, r)
-        st, v = bounce(scene, r.st, work.max_depth, work.rr_depth, work.strata)
-        finished = r.st.alive & ~st.alive
-        acc = acc.at[r.batch * num_pixels + r.pixel].add(jnp.where(finished[:, None], st.radiance, 0.0))
-        n_rays = jnp.sum(r.st.alive.astype(jnp.int32))
-        n_shadow = jnp.sum(v.shadow_ray.astype(jnp.int32))
-        n_over = jnp.sum(v.exceeded.astype(jnp.int32))
-        counts = counts + jnp.stack([jnp.int32(1), n_rays, n_shadow, n_over])
-        return r._replace(st=st), acc, counts
-
-    _, acc, counts = jax.lax.while_loop(cond, body, (init, acc, jnp.zeros((4,), jnp.int32)))
-    return acc.reshape(work.num_batches, num_pixels, 3) / work.spp, counts
+    bkeys = _call_keys(root, first_batch, work)
+    carry = jax.lax.while_loop(lambda c: primal_running(scene, work, c),
+                               lambda c: _primal_step(scene, bkeys, work, c), primal_start(scene, work))
+    return primal_result(scene, work, carry)
 
 
 class _Adjoint(NamedTuple):
@@ -171,7 +219,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
                 jnp.int32(0)),
         jnp.zeros((lanes,), bool), z3, z3, jnp.full((lanes, 3), -1, jnp.int32), z3)
     grad = jnp.zeros((work.num_batches * num_mat * 3,), jnp.float32)
-    bkeys = batch_keys(root, first_batch + jnp.arange(work.num_batches, dtype=jnp.int32))
+    bkeys = _call_keys(root, first_batch, work)
     channel = jnp.arange(3, dtype=jnp.int32)[None, :]
 
     def cond(carry):
