@@ -363,11 +363,12 @@ def _show_warning(command: str, fallback):
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status: 0 done
     (also after ``--help``/``--version``), 2 bad input (argparse's message for a bad flag value, else
-    ``jaxpt COMMAND: error: MESSAGE``), 1 for compare's INCONSISTENT or an unmet --require-target."""
+    ``jaxpt COMMAND: error: MESSAGE``), 1 for compare's INCONSISTENT, an unmet --require-target or
+    a `TraversalBoundError` (a render produced NaN samples)."""
     import warnings
 
     from jaxpt.diagnostics import JaxptWarning
-    from jaxpt.errors import FitError, RenderSettingsError, SceneError
+    from jaxpt.errors import FitError, RenderSettingsError, SceneError, TraversalBoundError
 
     parser = build_parser()
     try:
@@ -383,6 +384,9 @@ def main(argv: list[str] | None = None) -> int:
         except (SceneError, RenderSettingsError, ImageFileError, FitError, CommandLineError) as exc:
             print(f"jaxpt {args.command}: error: {exc}", file=sys.stderr)
             return 2
+        except TraversalBoundError as exc:  # a bug, not bad input: nothing is written
+            print(f"jaxpt {args.command}: error: {exc}", file=sys.stderr)
+            return 1
 
 
 if __name__ == "__main__":

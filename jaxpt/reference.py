@@ -31,7 +31,10 @@ from jaxpt.scene import Scene
 
 STATISTICS = ("mean", "p90")
 DEFAULT_BATCH_SPP = 64
-MIN_BATCHES = 8
+#: the least number of batches before the target may stop a reference: with fewer the stderr's
+#: dof is below `jaxpt.testing.stats.MIN_RELIABLE_DOF` and comparisons of skewed pixels give
+#: false alarms (8 batches did, on the bundled Cornell box; tests/test_comparison_calibration.py)
+MIN_BATCHES = 32
 #: path samples per call of the default ``batches_per_call`` (about 1-3 s on a CPU)
 SAMPLES_PER_CHECK = 1 << 20
 MAX_BATCHES_PER_CALL = 16

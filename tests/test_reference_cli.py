@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from jaxpt.reference import (
+    MIN_BATCHES,
     Reference,
     error_statistic,
     load_reference,
@@ -63,7 +64,7 @@ def test_reference_stops_at_the_first_check_below_the_target(furnace):
     scene, _ = furnace
     target = 0.05  # expected stop near 2 / 0.05^2 = 800 spp
     ref = render_reference(scene, target, max_spp=64 * 64, batch_spp=64, batches_per_call=2,
-                           progress=False)
+                           min_batches=8, progress=False)
     m = ref.meta
     assert m["reached"] and m["target"] == target and m["statistic"] == "mean"
     hist = np.array(m["history"])
@@ -83,9 +84,9 @@ def test_reference_stops_at_max_spp_when_the_target_is_out_of_reach(furnace):
     assert not ref.meta["reached"]
     assert ref.batches == 10 and ref.spp == 640 and ref.dof == 9
     assert [h[0] for h in ref.meta["history"]] == [256, 512, 640]
-    # the min-batches rule: a generous target still waits for 8 batches
+    # the min-batches rule: a generous target still waits for MIN_BATCHES (32) batches
     ref = render_reference(scene, 10.0, max_spp=64 * 100, batch_spp=64, batches_per_call=3, progress=False)
-    assert ref.meta["reached"] and ref.batches == 9
+    assert MIN_BATCHES == 32 and ref.meta["reached"] and ref.batches == 33
 
 
 def test_reference_settings_are_validated(furnace):

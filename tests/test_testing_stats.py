@@ -97,9 +97,10 @@ def test_compare_images_calibrated_under_null():
 
 
 def test_compare_images_calibrated_with_estimated_stderr():
-    """stderr from K batch means (dof K-1): dof must be passed, else max|z| is too liberal."""
+    """stderr from K batch means (dof K-1): dof must be passed, else max|z| is too liberal
+    (single-entry mode, block=1: the block sums of the default mode have a high Welch dof)."""
     n, k = 400, 8
-    rejected, rejected_ignoring_dof = [], []
+    rejected, rejected_ignoring_dof, rejected_blocks = [], [], []
     for seed in range(n):
         rng = np.random.default_rng(10_000 + seed)
         truth, se_a, se_b = synthetic_scene(rng, h=16, w=16)
@@ -108,13 +109,16 @@ def test_compare_images_calibrated_with_estimated_stderr():
             batches = truth + se * math.sqrt(k) * rng.normal(size=(k, *truth.shape))
             est.append((batches.mean(0), batches.std(0, ddof=1) / math.sqrt(k)))
         (a, sa), (b, sb) = est
-        r = compare_images(a, sa, b, sb, alpha=ALPHA, a_dof=k - 1, b_dof=k - 1)
+        r = compare_images(a, sa, b, sb, alpha=ALPHA, a_dof=k - 1, b_dof=k - 1, block=1)
         rejected.append(not r.consistent)
-        rejected_ignoring_dof.append(not compare_images(a, sa, b, sb, alpha=ALPHA).consistent)
+        rejected_ignoring_dof.append(not compare_images(a, sa, b, sb, alpha=ALPHA, block=1).consistent)
+        rejected_blocks.append(not compare_images(a, sa, b, sb, alpha=ALPHA, a_dof=k - 1, b_dof=k - 1).consistent)
     lo, hi = rate_bounds(ALPHA, n)
     rate = float(np.mean(rejected))
     assert lo <= rate <= hi, f"false-rejection rate {rate} outside [{lo:.3f}, {hi:.3f}]"
     assert np.mean(rejected_ignoring_dof) > 0.3  # what the dof correction protects against
+    rate = float(np.mean(rejected_blocks))
+    assert lo <= rate <= hi, f"block-mode false-rejection rate {rate} outside [{lo:.3f}, {hi:.3f}]"
 
 
 @pytest.mark.parametrize("heavy", [False, True])
@@ -134,7 +138,8 @@ def test_compare_images_rejects_global_scale_of_three_sigma(heavy):
 
 
 def test_compare_images_detects_single_biased_pixel():
-    """A 6-sigma error in one entry of 1728: the max|z| test (threshold ~4.3) finds it."""
+    """A 6-sigma error in one entry of 1728: the single-entry max|z| test (block=1, threshold
+    ~4.3) finds it."""
     n = 100
     rejected = []
     for seed in range(n):
@@ -142,10 +147,29 @@ def test_compare_images_detects_single_biased_pixel():
         truth, se_a, se_b = synthetic_scene(rng)
         a, b = noisy(rng, truth, se_a), noisy(rng, truth, se_b)
         a[7, 9, 1] += 6.0 * math.hypot(se_a[7, 9, 1], se_b[7, 9, 1])
-        r = compare_images(a, se_a, b, se_b, ALPHA)
+        r = compare_images(a, se_a, b, se_b, ALPHA, block=1)
         rejected.append(not r.consistent)
     assert np.mean(rejected) >= 0.85
     assert r.worst_index == (7, 9, 1) or not rejected[-1]
+
+
+def test_compare_images_blocks_detect_a_biased_region():
+    """A 0.8-sigma error on every entry of one 8x8 pixel block of one channel (6.4 sigma for the
+    block sum): the default block test finds it (and points at that block); single entries
+    (block=1) mostly do not."""
+    n = 100
+    rejected, rejected_single = [], []
+    for seed in range(n):
+        rng = np.random.default_rng(40_000 + seed)
+        truth, se_a, se_b = synthetic_scene(rng, heavy=False)
+        a, b = noisy(rng, truth, se_a), noisy(rng, truth, se_b)
+        a[8:16, 16:24, 2] += 0.8 * np.hypot(se_a, se_b)[8:16, 16:24, 2]
+        r = compare_images(a, se_a, b, se_b, ALPHA)
+        rejected.append(not r.consistent)
+        rejected_single.append(not compare_images(a, se_a, b, se_b, ALPHA, block=1).consistent)
+    assert np.mean(rejected) >= 0.85
+    assert r.worst_block == (1, 2, 2) or not rejected[-1]
+    assert np.mean(rejected_single) < 0.5
 
 
 def test_compare_images_exact_pixels():

@@ -133,7 +133,9 @@ class ImageComparison:
     """Result of :func:`compare_images`; ``z = (a - b) / sqrt(se_a**2 + se_b**2)``.
 
     Arrays are float64: ``z`` (H, W, C), NaN where both stderrs are 0; ``channel_*`` (C,).
-    ``p_pixels``: Sidak-corrected p of max |z| over the ``n_tested`` entries.
+    ``p_pixels``: Sidak-corrected p of max |block z| over the tested pixel blocks (``block`` x
+    ``block`` pixels per channel; ``block = 1``: single entries), ``block_z`` (ceil(H/b),
+    ceil(W/b), C) their z (NaN: untested), ``max_abs_block_z`` / ``worst_block`` the largest.
     ``p_channels``: Sidak-corrected p of max |channel_z| over the channels.
     ``p_value``: 0 if an exact entry mismatches, else Sidak over the two families.
     """
@@ -157,6 +159,14 @@ class ImageComparison:
     p_value: float
     alpha: float
     consistent: bool
+    #: the smallest degrees of freedom of a tested entry's stderr (Welch; inf: known stderrs)
+    min_dof: float = float("inf")
+    block: int = 1
+    block_z: np.ndarray | None = None
+    max_abs_block_z: float = float("nan")
+    worst_block: tuple[int, int, int] | None = None
+    #: warnings about the validity of the verdict (e.g. stderrs from too few batches)
+    notes: tuple[str, ...] = ()
 
     @property
     def channel_rel_stderr(self) -> np.ndarray:
@@ -172,6 +182,7 @@ class ImageComparison:
             return " ".join(_fmt(v, spec) for v in x)
 
         worst = "" if self.worst_index is None else " at (row {}, col {}, ch {})".format(*self.worst_index)
+        blk = "" if self.worst_block is None else " at block (row {}, col {}, ch {})".format(*self.worst_block)
         verdict = "CONSISTENT" if self.consistent else "INCONSISTENT"
         cmp = ">" if self.consistent else "<="
         lines = [
@@ -191,11 +202,20 @@ class ImageComparison:
             f"  channel mean B     {vec(self.channel_mean_b, '.6g')}",
             f"  channel rel. se    {vec(self.channel_rel_stderr, '.2e')}",
             f"  channel z          {vec(self.channel_z, '.3f')}",
-            f"  p pixels           {_fmt(self.p_pixels)} (Sidak on max |z|)",
+            f"  max |block z|      {_fmt(self.max_abs_block_z, '.3f')}{blk} ({self.block}x{self.block} pixel blocks)",
+            f"  p pixels           {_fmt(self.p_pixels)} (Sidak on max |block z|)",
             f"  p channels         {_fmt(self.p_channels)} (Sidak on max |channel z|)",
             f"VERDICT: {verdict} (p = {_fmt(self.p_value)} {cmp} alpha = {self.alpha:g})",
         ]
-        return "\n".join(lines)
+        return "\n".join(lines + [f"WARNING: {n}" for n in self.notes])
+
+
+#: Below this many degrees of freedom a stderr estimate makes the per-pixel test unreliable on
+#: skewed pixels (the README's reference -> compare example gave false alarms at 7; see
+#: tests/test_comparison_calibration.py): `compare_images` then adds a note.
+MIN_RELIABLE_DOF = 31
+#: Pixel block side of the local test of `compare_images` (see there).
+DEFAULT_BLOCK = 8
 
 
 def compare_images(
@@ -209,6 +229,7 @@ def compare_images(
     b_dof: object | None = None,
     exact_rtol: float = 1e-6,
     exact_atol: float = 1e-12,
+    block: int = DEFAULT_BLOCK,
 ) -> ImageComparison:
     """Test whether two independent estimates of the same (H, W, C) image agree.
 
@@ -218,11 +239,23 @@ def compare_images(
     (float32 round-off); any mismatch makes the result inconsistent (p = 0).
 
     Two families of tests, each Sidak-corrected, combined by Sidak (total size <= alpha):
-    per-entry max |z| (sensitive to local errors), and per-channel whole-image mean
-    (sensitive to small global bias: it resolves a relative bias of about 3x
-    ``channel_rel_stderr``). Pixels are assumed independent.
+    max |z| over ``block`` x ``block`` pixel blocks per channel (sensitive to local errors: a
+    block's z is the summed difference over its summed variance, with Welch's dof), and
+    per-channel whole-image mean (sensitive to small global bias: it resolves a relative bias
+    of about 3x ``channel_rel_stderr``). Pixels are assumed independent.
+
+    Why blocks (default `DEFAULT_BLOCK`): per-pixel render estimates are skewed (light found by
+    BSDF sampling, caustics), and a Sidak-corrected max over ~10^4 pixels needs the far tail of
+    each z to be normal. On the bundled Cornell box (64 spp per batch, against its Mitsuba
+    reference) single-pixel tests rejected 17-26 % of unbiased renders at alpha = 0.01, with 8
+    to 64 batches; 8x8 blocks, whose sums are near-normal, rejected at about alpha
+    (tests/test_comparison_calibration.py). ``block = 1`` tests single entries (valid for
+    near-normal data, e.g. batches of many samples).
     """
     alpha = _check_alpha(alpha)
+    if isinstance(block, bool) or int(block) != block or block < 1:
+        raise ValueError(f"block must be a positive integer, got {block!r}")
+    block = int(block)
     a = _finite_array(a_mean, "a_mean")
     b = _finite_array(b_mean, "b_mean")
     if a.shape != b.shape:
@@ -248,18 +281,30 @@ def compare_images(
     mismatch = exact & ~np.isclose(a, b, rtol=exact_rtol, atol=exact_atol)
     n_mismatch = int(mismatch.sum())
 
+    block_z, max_block_z, worst_block = _block_z(diff, v, nu, block)
     if n_tested:
         zt = z[tested]
         absz = np.abs(zt)
-        p_entry = two_sided_p(zt, nu[tested])
-        p_pixels = sidak(float(p_entry.min()), n_tested)
+        bz, bnu = block_z[0], block_z[1]
+        btested = np.isfinite(bz)
+        p_block = two_sided_p(bz[btested], bnu[btested])
+        p_pixels = sidak(float(p_block.min()), int(btested.sum()))
         masked = np.where(tested, np.abs(z), -1.0)
         worst = tuple(int(i) for i in np.unravel_index(int(np.argmax(masked)), shape))
         mean_abs_z, std_z = float(absz.mean()), float(zt.std())
         max_abs_z, frac4 = float(absz.max()), float((absz > 4).mean())
+        min_dof = float(np.min(nu[tested]))
     else:
         p_pixels, worst = 1.0, None
         mean_abs_z = std_z = max_abs_z = frac4 = float("nan")
+        min_dof = float("inf")
+    notes = []
+    if min_dof < MIN_RELIABLE_DOF:
+        notes.append(
+            f"a standard error has only {min_dof:.3g} degrees of freedom (< {MIN_RELIABLE_DOF}): with "
+            "skewed pixels (light found by BSDF sampling, caustics) per-pixel t statistics from so few "
+            "batches are not t-distributed and the max |z| test can give false alarms; estimate "
+            f"stderrs from at least {MIN_RELIABLE_DOF + 1} batches (jaxpt reference: --min-batches)")
 
     # whole-image mean per channel (independent pixels): se = sqrt(sum se^2) / n
     n_pix = shape[0] * shape[1]
@@ -305,7 +350,37 @@ def compare_images(
         p_value=float(p_value),
         alpha=alpha,
         consistent=bool(p_value > alpha),
+        min_dof=min_dof,
+        notes=tuple(notes),
+        block=block,
+        block_z=block_z[0],
+        max_abs_block_z=max_block_z,
+        worst_block=worst_block,
     )
+
+
+def _block_z(diff: np.ndarray, v: np.ndarray, nu: np.ndarray, block: int):
+    """z (and Welch dof) of the summed difference over ``block`` x ``block`` pixel blocks per
+    channel: ``sum diff / sqrt(sum v)``; NaN where a block has no variance. Returns
+    ``((z, dof), max |z|, worst (block row, block col, channel) or None)``."""
+    h, w, c = diff.shape
+    hb, wb = -(-h // block), -(-w // block)
+
+    def sums(x: np.ndarray) -> np.ndarray:
+        pad = np.zeros((hb * block, wb * block, c))
+        pad[:h, :w] = x
+        return pad.reshape(hb, block, wb, block, c).sum(axis=(1, 3))
+
+    sv = sums(v)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        den = sums(np.where(np.isfinite(nu) & (v > 0), v**2 / np.where(np.isfinite(nu), nu, 1.0), 0.0))
+        bz = np.where(sv > 0, sums(np.where(v > 0, diff, 0.0)) / np.sqrt(np.where(sv > 0, sv, 1.0)), np.nan)
+        bnu = np.where(den > 0, sv**2 / np.where(den > 0, den, 1.0), np.inf)
+    if not np.isfinite(bz).any():
+        return (bz, bnu), float("nan"), None
+    masked = np.where(np.isfinite(bz), np.abs(bz), -1.0)
+    worst = tuple(int(i) for i in np.unravel_index(int(np.argmax(masked)), bz.shape))
+    return (bz, bnu), float(masked.max()), worst
 
 
 # --------------------------------------------------------------------------------------------
