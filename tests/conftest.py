@@ -2,13 +2,33 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+# The CLI turns on JAX's persistent compilation cache for the whole process (a global config);
+# tests that call `jaxpt.cli.main` would then make every later compile of the session write to
+# ~/.cache (and one full run aborted inside jax's cache write). Tests stay hermetic without it.
+os.environ.setdefault("JAXPT_CACHE_DIR", "off")
+
 ROOT = Path(__file__).resolve().parents[1]
 CORNELL = ROOT / "data" / "cornell"
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _free_compiled_programs():
+    """Drop JAX's compiled executables after each test module. Each XLA:CPU executable keeps
+    ~350 memory mappings, and the suite compiles a few hundred programs: without this a full
+    run passed Linux's default vm.max_map_count (65530) and XLA aborted inside a compile."""
+    yield
+    import gc
+
+    import jax
+
+    jax.clear_caches()
+    gc.collect()
 
 
 @pytest.fixture(scope="session")
