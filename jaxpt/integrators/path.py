@@ -203,9 +203,14 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
         light = le * f_unit * scale[:, None]
     radiance = st.radiance + emitted + st.throughput * albedo * light
     # a ray stopped by the traversal bound (`Accel.max_steps`; a bug if it happens) poisons its
-    # sample with NaN and ends the path, so no image is silently wrong (the renderer raises)
-    exceeded = st.alive & (hit.exceeded | shadow_exceeded)
-    radiance = jnp.where(exceeded[:, None], jnp.nan, radiance)
+    # sample with NaN and ends the path, so no image is silently wrong (the renderer raises).
+    # Brute force has no bound: the check is left out of its program (measured: the extra
+    # selects cost the Cornell box ~20 % on XLA:CPU)
+    if scene.accel.kind == "grid":
+        exceeded = st.alive & (hit.exceeded | shadow_exceeded)
+        radiance = jnp.where(exceeded[:, None], jnp.nan, radiance)
+    else:
+        exceeded = jnp.zeros_like(st.alive)
 
     u_dir = u[:, :2]
     if strata > 1:
@@ -219,7 +224,9 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
     inv_q = jnp.where(roulette & (q > 0.0), 1.0 / jnp.where(q > 0.0, q, 1.0), 1.0)
     throughput = throughput * inv_q[:, None]
     nonzero = max3(jax.lax.stop_gradient(throughput)) > 0.0
-    scattered = can_continue & survive & nonzero & ~exceeded
+    scattered = can_continue & survive & nonzero
+    if scene.accel.kind == "grid":
+        scattered = scattered & ~exceeded
     side = jnp.where(dot3(bs.wo, n) >= 0.0, 1.0, -1.0)
     origin = position + (scene.ray_epsilon * side)[:, None] * n
 
