@@ -565,11 +565,8 @@ def _grid(acc: Accel, o, d, tmax, skip, any_mode: bool, record_steps: bool = Fal
         lanes = min(n, RAY_CHUNK_ACCELERATOR)
     lanes = max(1, lanes)
     best_t, best_id, steps = _grid_stream(acc, rays, any_mode, lanes, STREAM_STEPS, record_steps)
-    if record_steps:
-        return steps, (best_id >= 0 if any_mode else _finish_hit(acc, o, d, best_t, best_id))
-    if any_mode:
-        return best_id >= 0, best_id == EXCEEDED
-    return _finish_hit(acc, o, d, best_t, best_id)
+    result = (best_id >= 0, best_id == EXCEEDED) if any_mode else _finish_hit(acc, o, d, best_t, best_id)
+    return (steps, result) if record_steps else result
 
 
 # ---------------------------------------------------------------------------------------------
@@ -621,10 +618,10 @@ def _steps(acc: Accel, o: Array, d: Array, tm: Array, sk: Array, any_mode: bool)
 
 
 def traversal_steps(accel: Accel, origins: Array, directions: Array, tmax: Array, skip_tri: Array, *,
-                    any_mode: bool = False) -> tuple[Array, Hit | Array]:
+                    any_mode: bool = False) -> tuple[Array, Hit | tuple[Array, Array]]:
     """DEVICE, grid only: the traversal steps (R,) int32 each ray of a `closest_hit` (or, with
     ``any_mode``, `any_hit`) query takes, and the query's result (a `Hit`, or the (R,) bool
-    occlusion). Each step tests one list entry (up to ``TAIL_TRIS_PER_STEP`` in the narrow tail
+    occlusion and exceeded flags). Each step tests one list entry (up to ``TAIL_TRIS_PER_STEP`` in the narrow tail
     loops) or moves to the next region; ``accel.max_steps + 1`` marks a ray stopped by the
     bound. For tests and benchmarks."""
     if accel.kind != "grid":

@@ -224,9 +224,7 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
     inv_q = jnp.where(roulette & (q > 0.0), 1.0 / jnp.where(q > 0.0, q, 1.0), 1.0)
     throughput = throughput * inv_q[:, None]
     nonzero = max3(jax.lax.stop_gradient(throughput)) > 0.0
-    scattered = can_continue & survive & nonzero
-    if scene.accel.kind == "grid":
-        scattered = scattered & ~exceeded
+    scattered = can_continue & survive & nonzero & ~exceeded
     side = jnp.where(dot3(bs.wo, n) >= 0.0, 1.0, -1.0)
     origin = position + (scene.ray_epsilon * side)[:, None] * n
 
