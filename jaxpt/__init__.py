@@ -2,7 +2,8 @@
 
 Public API: :func:`load_scene` / :func:`build_scene` (scene loading), :func:`render` (images and
 standard errors), :func:`render_batches`, :func:`render_and_grad` / :func:`albedo_gradient_batches`
-(path-replay gradients w.r.t. albedo), :func:`fit` (optimistix fits of albedos to target images).
+(path-replay gradients w.r.t. albedo), :func:`fit` (optimistix fits of albedos to target images),
+:func:`render_sppm` (stochastic progressive photon mapping: consistent, not unbiased).
 """
 
 from jaxpt.camera import Camera, make_camera
@@ -17,7 +18,8 @@ from jaxpt.render import (
     render,
     render_batches,
 )
-from jaxpt.scene import CameraSpec, MeshSpec, Scene, build_scene, load_scene
+from jaxpt.render_sppm import SPPMResult, render_sppm
+from jaxpt.scene import CameraSpec, MeshSpec, Scene, SPPMOptions, build_scene, load_scene
 
 __version__ = "0.1.0"
 
@@ -31,6 +33,8 @@ __all__ = [
     "MeshSpec",
     "RenderResult",
     "RenderSettingsError",
+    "SPPMOptions",
+    "SPPMResult",
     "Scene",
     "SceneError",
     "Target",
@@ -45,5 +49,6 @@ __all__ = [
     "render",
     "render_and_grad",
     "render_batches",
+    "render_sppm",
     "sum_loss",
 ]

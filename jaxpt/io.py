@@ -94,6 +94,38 @@ def load_image(path: str | Path) -> np.ndarray:
     return img
 
 
+def estimate_note_path(path: str | Path) -> Path:
+    """The JSON note written beside an image that is not an unbiased estimate: ``NAME.EXT.json``."""
+    path = Path(path)
+    return path.with_name(path.name + ".json")
+
+
+def write_estimate_note(path: str | Path, note: dict | None) -> None:
+    """Write ``note`` (JSON-able; ``note["estimator"]`` names it, e.g. ``"sppm"``) beside the image
+    ``path``, or with ``None`` remove a note left there by an earlier render."""
+    import json
+
+    target = estimate_note_path(path)
+    if note is None:
+        target.unlink(missing_ok=True)
+    else:
+        target.write_text(json.dumps(note, indent=2) + "\n")
+
+
+def read_estimate_note(path: str | Path) -> dict | None:
+    """The note beside the image ``path`` (see :func:`write_estimate_note`), or ``None``."""
+    import json
+
+    target = estimate_note_path(path)
+    if not target.is_file():
+        return None
+    try:
+        note = json.loads(target.read_text())
+    except (OSError, ValueError):
+        return None
+    return note if isinstance(note, dict) else None
+
+
 def _openexr(path: Path):
     try:
         import OpenEXR

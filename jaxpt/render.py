@@ -209,6 +209,11 @@ def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth
     ``spread`` where the batch count allows), so that every device has work. ``lanes=None``:
     ``DEFAULT_LANES`` on ``platform`` ``"cpu"``, ``DEFAULT_LANES_ACCELERATOR`` on others
     (default: JAX's default backend)."""
+    if scene.integrator == "sppm":
+        raise RenderSettingsError(
+            f"{scene.source}: integrator 'sppm' (photon mapping) has no batches, standard errors or "
+            "gradients: render it with jaxpt.render_sppm (render() dispatches to it), or choose "
+            "mis, nee or path")
     if isinstance(spp, bool) or int(spp) != spp or spp < 1:
         raise RenderSettingsError(f"spp must be a positive integer, got {spp!r}")
     spp = int(spp)
@@ -434,7 +439,19 @@ def render(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = 
     ``sampler``: ``"stratified"`` (default: film positions and first bounces stratified within each
     batch) or ``"independent"``. With ``return_stderr=True`` returns a :class:`RenderResult`.
     Differentiable w.r.t. ``scene.albedo`` as described in the module docs (``grad_mode``).
+
+    A scene whose integrator is ``"sppm"`` is rendered by :func:`jaxpt.render_sppm.render_sppm`
+    with ``spp`` iterations (one camera path per pixel each); it is consistent, not unbiased, so
+    ``return_stderr=True`` raises :class:`RenderSettingsError` (no unbiased standard error exists;
+    use ``render_sppm(..., runs=k)`` for the spread of independent runs).
     """
+    if scene.integrator == "sppm":
+        from jaxpt.render_sppm import NO_STDERR, render_sppm
+
+        if return_stderr:
+            raise RenderSettingsError(f"{scene.source}: {NO_STDERR}")
+        return jnp.asarray(render_sppm(scene, spp, seed, max_depth=max_depth, rr_depth=rr_depth,
+                                       progress=progress).image)
     start = time.perf_counter()
     images, compile_seconds = _render_batches(
         scene, spp, seed, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes, group=group,

@@ -14,7 +14,9 @@ Scene file (paths relative to the file)::
 
 ``integrator.type``: ``"mis"`` (default: light and BSDF sampling combined by the power heuristic),
 ``"nee"`` (light sampling at every vertex, BSDF-sampled rays count emitters only from the camera),
-``"path"`` (BSDF sampling only). ``integrator.sampler``: ``"stratified"`` (default) or
+``"path"`` (BSDF sampling only), ``"sppm"`` (stochastic progressive photon mapping, consistent but
+not unbiased; its keys ``iterations``, ``photons``, ``radius``, ``alpha``, ``direct`` are those of
+:class:`SPPMOptions`, see :mod:`jaxpt.render_sppm`). ``integrator.sampler``: ``"stratified"`` (default) or
 ``"independent"`` (see :mod:`jaxpt.sampling`).
 
 Meshes are read by :func:`jaxpt.mesh_io.read_mesh` (trimesh, plus PLY triangle strips); a bad mesh
@@ -47,7 +49,7 @@ from jaxpt.diagnostics import warn
 from jaxpt.errors import SceneError
 
 MATERIAL_TYPES = ("lambertian", "mirror", "dielectric", "ggx")  # index = type id (see jaxpt.bsdfs)
-INTEGRATOR_TYPES = ("mis", "nee", "path")
+INTEGRATOR_TYPES = ("mis", "nee", "path", "sppm")
 DEFAULT_INTEGRATOR = "mis"
 _TOP_KEYS = {"camera", "materials", "meshes", "integrator"}
 _CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
@@ -56,7 +58,48 @@ _MATERIAL_KEYS = {"lambertian": {"type", "albedo"}, "mirror": {"type", "albedo"}
                   "dielectric": {"type", "albedo", "ior"}, "ggx": {"type", "albedo", "alpha"}}
 _MESH_KEYS = {"file", "material", "emission"}
 _INTEGRATOR_KEYS = {"type", "max_depth", "rr_depth", "sampler"}
+_SPPM_KEYS = {"iterations", "photons", "radius", "alpha", "direct"}
 SAMPLERS = ("stratified", "independent")
+
+
+def _is_number(x: Any) -> bool:
+    """A finite int or float (not a bool)."""
+    return not isinstance(x, bool) and isinstance(x, (int, float)) and math.isfinite(x)
+
+
+@dataclass(frozen=True)
+class SPPMOptions:
+    """Photon-mapping settings of a scene (integrator ``"sppm"``), see :mod:`jaxpt.render_sppm`.
+
+    ``iterations`` (camera samples per pixel), ``photons`` per iteration (``None``: the pixel
+    count, at least 16,384), initial gather ``radius`` in world units (``None``: 1/100 of the
+    scene's bounding-box diagonal), radius reduction ``alpha`` in (0, 1], and where direct light at
+    the visible points comes from: ``"nee"`` (light sampling) or ``"photons"``.
+    """
+
+    iterations: int = 64
+    photons: int | None = None
+    radius: float | None = None
+    alpha: float = 2.0 / 3.0
+    direct: str = "nee"
+
+    def checked(self, src: str) -> SPPMOptions:
+        """These options validated; raises :class:`SceneError` naming ``src`` and the key."""
+        where = f"{src}: integrator"
+        for name in ("iterations", "photons"):
+            v = getattr(self, name)
+            if v is not None and not (_is_number(v) and int(v) == v and v >= 1):
+                raise SceneError(f"{where}.{name}: must be a positive integer, got {v!r}")
+        r = self.radius
+        if r is not None and not (_is_number(r) and r > 0):
+            raise SceneError(f"{where}.radius: must be a positive finite number (world units), got {r!r}")
+        a = self.alpha
+        if not (_is_number(a) and 0.0 < a <= 1.0):
+            raise SceneError(f"{where}.alpha: must be in (0, 1], got {a!r}")
+        if self.direct not in ("nee", "photons"):
+            raise SceneError(f"{where}.direct: must be 'nee' or 'photons', got {self.direct!r}")
+        return SPPMOptions(int(self.iterations), None if self.photons is None else int(self.photons),
+                           None if r is None else float(r), float(a), str(self.direct))
 
 
 class Lights(eqx.Module):
@@ -113,7 +156,8 @@ class Scene(eqx.Module):
       mat_type      (M,) int32 BSDF type id (index into ``MATERIAL_TYPES``); ``mat_alpha`` (M,) GGX
                     roughness, ``mat_ior`` (M,) dielectric IOR; static ``material_types``: ids present
     Static: ``material_names``, ``max_depth`` (-1 = unbounded), ``rr_depth``, ``integrator``,
-    ``ray_epsilon`` (world units), ``source`` (file or description), ``digest`` (content hash).
+    ``sppm`` (:class:`SPPMOptions`), ``ray_epsilon`` and ``extent`` (the bounding-box diagonal;
+    world units), ``source`` (file or description), ``digest`` (content hash).
     """
 
     albedo: jax.Array
@@ -132,7 +176,9 @@ class Scene(eqx.Module):
     rr_depth: int = eqx.field(static=True, default=5)
     integrator: str = eqx.field(static=True, default=DEFAULT_INTEGRATOR)
     sampler: str = eqx.field(static=True, default="stratified")
+    sppm: SPPMOptions = eqx.field(static=True, default=SPPMOptions())
     ray_epsilon: float = eqx.field(static=True, default=1e-5)
+    extent: float = eqx.field(static=True, default=1.0)
     source: str = eqx.field(static=True, default="<arrays>")
     digest: str = eqx.field(static=True, default="")
 
@@ -228,6 +274,7 @@ class _Settings:
     rr_depth: int = 5
     integrator: str = DEFAULT_INTEGRATOR
     sampler: str = "stratified"
+    sppm: SPPMOptions = field(default_factory=SPPMOptions)
     extra: dict = field(default_factory=dict)
 
 
@@ -412,8 +459,13 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
     settings = _Settings()
     if "integrator" in data:
         integ = data["integrator"]
-        _check_keys(integ, _INTEGRATOR_KEYS, src, "integrator")
+        if not isinstance(integ, dict):
+            _check_keys(integ, _INTEGRATOR_KEYS, src, "integrator")  # raises: not an object
         settings.integrator = _check_integrator(integ.get("type", DEFAULT_INTEGRATOR), src)
+        sppm_keys = _SPPM_KEYS if settings.integrator == "sppm" else set()
+        _check_keys(integ, _INTEGRATOR_KEYS | sppm_keys, src, "integrator")
+        if sppm_keys:
+            settings.sppm = SPPMOptions(**{k: integ[k] for k in _SPPM_KEYS if k in integ}).checked(src)
         settings.sampler = integ.get("sampler", "stratified")
         if settings.sampler not in SAMPLERS:
             raise SceneError(f"{src}: integrator.sampler: unknown sampler {settings.sampler!r}; "
@@ -442,7 +494,7 @@ def load_scene(path: str | Path, *, accel_kind: str = "auto") -> Scene:
     meshes, materials, camera, settings = parse_scene_dict(data, path.parent, src)
     return build_scene(meshes, materials, camera, max_depth=settings.max_depth,
                        rr_depth=settings.rr_depth, integrator=settings.integrator, source=src,
-                       accel_kind=accel_kind, sampler=settings.sampler)
+                       accel_kind=accel_kind, sampler=settings.sampler, sppm=settings.sppm)
 
 
 _DEPTH_ZERO = ("{src}: max_depth 0 traces no path segment: the image will be black "
@@ -526,7 +578,7 @@ def _fmt_vec(v) -> str:
 def build_scene(
     meshes: list[MeshSpec], materials: dict[str, Any], camera: CameraSpec | Camera, *,
     max_depth: int = -1, rr_depth: int = 5, integrator: str = DEFAULT_INTEGRATOR, source: str = "<arrays>",
-    accel_kind: str = "auto", sampler: str = "stratified",
+    accel_kind: str = "auto", sampler: str = "stratified", sppm: SPPMOptions | None = None,
 ) -> Scene:
     """Build a :class:`Scene` from in-memory meshes (host side; validates like :func:`load_scene`).
 
@@ -615,7 +667,9 @@ def build_scene(
         rr_depth=_check_rr_depth(rr_depth, src),
         integrator=_check_integrator(integrator, src),
         sampler=sampler,
+        sppm=(SPPMOptions() if sppm is None else sppm).checked(src),
         ray_epsilon=1e-5 * scale,
+        extent=extent,
         source=src,
         digest=digest.hexdigest()[:16],
     )

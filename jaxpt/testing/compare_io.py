@@ -9,6 +9,8 @@ File formats (arrays (H, W, 3), linear RGB, index [row, col, channel]):
   ``_stderr.npy`` exists (the layout of ``data/cornell/``), which is then the stderr.
 - ``.exr`` (needs ``pip install OpenEXR``): channels R, G, B are the mean; channels
   ``stderr.R``, ``stderr.G``, ``stderr.B``, if present, the stderr (else exact).
+- An image with a note ``NAME.EXT.json`` saying ``"estimator": "sppm"`` (written by ``jaxpt render
+  --integrator sppm``) is refused: photon mapping is biased and has no standard error.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxpt.io import estimate_note_path, read_estimate_note
 from jaxpt.testing.stats import ImageComparison, compare_images
 
 __all__ = [
@@ -108,6 +111,13 @@ def read_estimate(path: str | Path) -> Estimate:
     path = Path(path)
     if not path.is_file():
         raise EstimateFileError(f"{path}: no such file")
+    note = read_estimate_note(path)
+    if note is not None and note.get("estimator") == "sppm":
+        raise EstimateFileError(
+            f"{path}: is an SPPM (photon mapping) render ({estimate_note_path(path).name} says so): it is "
+            "consistent but biased at any finite iteration count and has no standard error, so it "
+            "cannot be compared as an exact image; compare a path-traced estimate, or judge SPPM by "
+            "its convergence (see experiments/caustics.py)")
     suffix = path.suffix.lower()
     dof: np.ndarray | float | None = None
     if suffix == ".npz":

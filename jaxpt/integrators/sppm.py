@@ -1,0 +1,346 @@
+"""Stochastic progressive photon mapping (Hachisuka & Jensen 2009), one iteration at a time (device).
+
+Each iteration (:func:`sppm_iteration`):
+
+1. **Visible points.** One camera path per pixel is traced through delta vertices (mirror, glass)
+   to its first non-delta vertex, the visible point: position, normal, direction to the camera,
+   material, the path weight ``beta`` and the segments ``k`` so far. Emission met on the way (and
+   at the visible point) is added to the pixel's direct sum with weight 1, and, with
+   ``direct="nee"``, so is one next-event estimate at the visible point (one light sample and a
+   shadow ray, weight 1: no BSDF-sampled ray leaves the visible point).
+2. **Photons.** ``photons`` photons leave the emitters: a triangle chosen by power (area x mean
+   emission, the light-sampling table), a uniform point on it, a cosine-distributed direction on
+   its front side; flux ``Le pi / p_area`` (so the flux of all photons averages the emitted power
+   ``sum pi A Le``). They bounce with the path tracer's BSDF sampling in importance transport (a
+   refraction's radiance scaling ``1 / eta^2`` is not applied) and continue with probability
+   ``min(1, max-channel(new flux) / max-channel(old flux))``, dividing by it (unbiased). A photon is
+   deposited where it meets a non-delta surface at segment ``m`` (``m >= 2`` with
+   ``direct="nee"``: ``m = 1`` is the direct light NEE already counted). Photons run in a lane pool
+   of ``lanes`` lanes; deposits fill a buffer of ``buffer`` slots that is gathered and emptied
+   whenever the next step might overflow it, so memory is bounded by lanes + buffer, never by
+   photons.
+3. **Gather** (:mod:`jaxpt.integrators.photon_map`). Each visible point sums
+   ``f(wi, wp) flux_p`` (``f`` without the cosine) over the deposits within its radius ``R`` whose
+   path would have at most ``max_depth`` segments (``k + m <= max_depth``), and counts them (``M``).
+4. **Update** (where ``M > 0``): ``N' = N + alpha M``, ``R' = R sqrt(N' / (N + M))``,
+   ``tau' = (tau + beta Phi) R'^2 / R^2``.
+
+After ``n`` iterations of ``P`` photons the pixel estimate is ``direct / n + tau / (n P pi R^2)``.
+It is consistent (bias and variance vanish as ``n`` grows) but biased at every finite ``n``: there
+is no unbiased standard error; the spread of independent runs measures the noise only.
+
+Depth convention as the path tracer (:mod:`jaxpt.integrators.path`): a path of camera segments
+``k`` joined to a photon of segments ``m`` has ``k + m`` segments, so a bounded ``max_depth`` gives
+the same set of paths as the path tracer. Unbounded depth stops at ``UNBOUNDED_SEGMENT_CAP``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxpt.accel import any_hit, closest_hit
+from jaxpt.bsdfs import DELTA, DIELECTRIC, TWO_SIDED, bsdf_eval, bsdf_sample
+from jaxpt.camera import generate_rays
+from jaxpt.integrators.path import RR_MAX_PROBABILITY, sample_light, segment_limit
+from jaxpt.integrators.photon_map import DEFAULT_CHUNK, build_photon_grid, gather, table_size
+from jaxpt.sampling import CAMERA_STREAM, sample_key, square_to_cosine_hemisphere, stream_uniforms, to_world
+from jaxpt.vector import dot3, max3
+
+Array = jax.Array
+DIRECT_MODES = ("nee", "photons")
+
+
+class SPPMWork(NamedTuple):
+    """Static settings of an SPPM iteration (hashable: a jit static argument)."""
+
+    photons: int     # photons emitted per iteration
+    lanes: int       # photon lanes in flight
+    buffer: int      # deposit slots gathered at a time (>= lanes)
+    alpha: float     # radius reduction, in (0, 1]
+    direct: str      # "nee" or "photons"
+    max_depth: int
+    rr_depth: int
+    chunk: int = DEFAULT_CHUNK
+
+
+class VisiblePoints(NamedTuple):
+    """One camera path's first non-delta vertex per pixel (Q pixels)."""
+
+    position: Array   # (Q, 3)
+    normal: Array     # (Q, 3) geometric normal (front side)
+    wi: Array         # (Q, 3) unit direction towards the camera side
+    material: Array   # (Q,) int32
+    beta: Array       # (Q, 3) camera path weight up to the vertex
+    segments: Array   # (Q,) int32 camera segments k
+    valid: Array      # (Q,) bool there is a visible point that can gather (k < max_depth)
+
+
+class SPPMState(NamedTuple):
+    """Per-pixel SPPM statistics after some iterations (Q pixels)."""
+
+    radius: Array     # (Q,) float32 current gather radius R (world units)
+    count: Array      # (Q,) float32 accumulated photon count N
+    tau: Array        # (Q, 3) float32 accumulated, radius-scaled flux
+    direct: Array     # (Q, 3) float32 sum over iterations of the direct estimates
+    exceeded: Array   # () int32 rays stopped by the traversal bound so far (a bug if > 0)
+
+
+def initial_state(num_pixels: int, radius: float) -> SPPMState:
+    q = num_pixels
+    return SPPMState(jnp.full((q,), radius, jnp.float32), jnp.zeros((q,), jnp.float32),
+                     jnp.zeros((q, 3), jnp.float32), jnp.zeros((q, 3), jnp.float32), jnp.int32(0))
+
+
+def estimate(state: SPPMState, iterations: int, photons: int) -> Array:
+    """The (Q, 3) pixel estimates after ``iterations`` iterations of ``photons`` photons."""
+    n = max(iterations, 1)
+    area = jnp.pi * state.radius * state.radius
+    return state.direct / n + state.tau / (float(n) * float(photons) * area)[:, None]
+
+
+def _material(scene, tri: Array):
+    material = scene.tri_material[tri]
+    mtype = scene.mat_type[material]
+    return material, mtype, jnp.asarray(TWO_SIDED)[mtype], jnp.asarray(DELTA)[mtype]
+
+
+def _exceeded(scene, hit) -> Array:
+    return hit.exceeded if scene.accel.kind == "grid" else jnp.zeros(hit.tri.shape, bool)
+
+
+def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork) -> tuple[VisiblePoints, Array, Array]:
+    """Trace camera paths (sample keys (Q, 2) at flat pixels (Q,)) to their visible points.
+    Returns ``(points, direct (Q, 3), exceeded (Q,) bool)``."""
+    limit = segment_limit(work.max_depth)
+    types = scene.material_types
+    q = pixel.shape[0]
+    origin, direction = generate_rays(scene.camera, pixel, stream_uniforms(keys, CAMERA_STREAM, 5))
+    zeros3 = jnp.zeros((q, 3), jnp.float32)
+    vp0 = VisiblePoints(zeros3, zeros3, zeros3, jnp.zeros((q,), jnp.int32), zeros3,
+                        jnp.zeros((q,), jnp.int32), jnp.zeros((q,), bool))
+    init = (origin, direction, jnp.ones((q, 3), jnp.float32), jnp.full((q,), -1, jnp.int32),
+            jnp.zeros((q,), jnp.int32), jnp.ones((q,), bool), vp0, zeros3, jnp.zeros((q,), bool))
+
+    def step(c):
+        origin, direction, beta, skip, depth, alive, vp, direct, exceeded = c
+        hit = closest_hit(scene.accel, origin, direction, jnp.full((q,), jnp.inf, jnp.float32), skip)
+        tri = jnp.maximum(hit.tri, 0)
+        n = scene.normals[tri]
+        cos_in = -dot3(direction, n)
+        depth = depth + alive.astype(jnp.int32)
+        material, mtype, two_sided, delta = _material(scene, tri)
+        valid = alive & (hit.tri >= 0) & ((cos_in > 0.0) | two_sided) & (depth <= limit)
+        front = valid & (cos_in > 0.0)
+        direct = direct + jnp.where(front[:, None], beta * scene.emission[tri], 0.0)
+        position = origin + hit.t[:, None] * direction
+        wi = -direction
+        albedo = scene.albedo[material]
+        alpha, ior = scene.mat_alpha[material], scene.mat_ior[material]
+        unit = jnp.ones_like(albedo)
+        u = stream_uniforms(keys, depth, 7)
+        at_vp = valid & ~delta  # non-delta types are one-sided: a valid hit is a front hit
+        gathers = at_vp & (depth < limit)
+        bad = alive & _exceeded(scene, hit)
+        if work.direct == "nee":
+            origin_front = position + scene.ray_epsilon * n
+            wl, dist, pdf_l, le, _ = sample_light(scene, origin_front, u[:, 3:6])
+            ok = gathers & (pdf_l > 0.0) & (dot3(n, wl) > 0.0)
+            blocked, shadow_bad = any_hit(scene.accel, origin_front, wl,
+                                          jnp.where(ok, dist - 4.0 * scene.ray_epsilon, -1.0),
+                                          jnp.where(ok, hit.tri, -1), return_exceeded=True)
+            ok = ok & ~blocked
+            f = bsdf_eval(types, mtype, albedo, alpha, ior, n, wi, wl)
+            direct = direct + jnp.where(ok[:, None], beta * le * f / jnp.where(ok, pdf_l, 1.0)[:, None], 0.0)
+            bad = bad | (alive & shadow_bad)
+        keep = lambda new, old: jnp.where(at_vp.reshape((-1,) + (1,) * (new.ndim - 1)), new, old)
+        vp = VisiblePoints(keep(position, vp.position), keep(n, vp.normal), keep(wi, vp.wi),
+                           keep(material, vp.material), keep(beta, vp.beta), keep(depth, vp.segments),
+                           vp.valid | gathers)
+        # continue through delta vertices only
+        bs = bsdf_sample(types, mtype, unit, alpha, ior, n, wi, jnp.concatenate([u[:, :2], u[:, 6:7]], axis=1))
+        beta_new = beta * albedo * bs.weight
+        q_rr = jnp.minimum(max3(beta_new), RR_MAX_PROBABILITY)
+        roulette = depth >= work.rr_depth
+        survive = jnp.where(roulette, u[:, 2] < q_rr, True)
+        beta_new = beta_new * jnp.where(roulette & (q_rr > 0.0), 1.0 / jnp.where(q_rr > 0.0, q_rr, 1.0), 1.0)[:, None]
+        go = valid & delta & (depth < limit) & survive & (max3(beta_new) > 0.0) & ~bad
+        side = jnp.where(dot3(bs.wo, n) >= 0.0, 1.0, -1.0)
+        origin = jnp.where(go[:, None], position + (scene.ray_epsilon * side)[:, None] * n, origin)
+        direction = jnp.where(go[:, None], bs.wo, direction)
+        beta = jnp.where(go[:, None], beta_new, beta)
+        return (origin, direction, beta, jnp.where(go, hit.tri, skip), depth, go, vp, direct, exceeded | bad)
+
+    out = jax.lax.while_loop(lambda c: jnp.any(c[5]), step, init)
+    vp, direct, exceeded = out[6], out[7], out[8]
+    return vp, jnp.where(exceeded[:, None], jnp.nan, direct), exceeded
+
+
+class _Photons(NamedTuple):
+    origin: Array     # (L, 3)
+    direction: Array  # (L, 3)
+    flux: Array       # (L, 3)
+    skip: Array       # (L,) int32
+    segments: Array   # (L,) int32
+    alive: Array      # (L,) bool
+    key: Array        # (L, 2) uint32
+
+
+class Deposits(NamedTuple):
+    """A buffer of photon deposits (C slots; the first ``fill`` are used)."""
+
+    position: Array   # (C, 3)
+    wi: Array         # (C, 3) unit direction towards where the photon came from
+    flux: Array       # (C, 3)
+    segments: Array   # (C,) int32 photon segments m
+    fill: Array       # () int32
+
+
+def emit_photons(scene, keys: Array) -> tuple[Array, Array, Array, Array]:
+    """Photons for keys (L, 2): ``(origin (L, 3), direction (L, 3), flux (L, 3), triangle (L,))``
+    with ``flux = Le pi / p_area`` (0 in a scene without emitters)."""
+    lights = scene.lights
+    u = stream_uniforms(keys, CAMERA_STREAM, 5)
+    i = jnp.minimum(jnp.searchsorted(lights.cdf, u[:, 0], side="right"), lights.cdf.shape[0] - 1)
+    tri = lights.tri[i]
+    su = jnp.sqrt(u[:, 1])
+    y = lights.v0[i] + (su * (1.0 - u[:, 2]))[:, None] * lights.e1[i] + (su * u[:, 2])[:, None] * lights.e2[i]
+    n = scene.normals[tri]
+    direction = to_world(square_to_cosine_hemisphere(u[:, 3:5]), n)
+    pa = lights.pdf_area[tri]
+    flux = scene.emission[tri] * jnp.where(pa > 0.0, jnp.pi / jnp.where(pa > 0.0, pa, 1.0), 0.0)[:, None]
+    return y + scene.ray_epsilon * n, direction, flux, tri
+
+
+def _photon_step(scene, ph: _Photons, work: SPPMWork) -> tuple[_Photons, Array, Array, Array]:
+    """Trace one segment of every alive photon: (photons, deposit (L,) bool, position (L, 3),
+    exceeded (L,) bool); the deposit's wi, flux and segments are ``-direction``, ``flux`` and
+    ``segments`` of the input lanes (segments + 1)."""
+    limit = segment_limit(work.max_depth)
+    types = scene.material_types
+    n_lanes = ph.alive.shape[0]
+    hit = closest_hit(scene.accel, ph.origin, ph.direction, jnp.full((n_lanes,), jnp.inf, jnp.float32), ph.skip)
+    tri = jnp.maximum(hit.tri, 0)
+    n = scene.normals[tri]
+    cos_in = -dot3(ph.direction, n)
+    seg = ph.segments + 1
+    material, mtype, two_sided, delta = _material(scene, tri)
+    valid = ph.alive & (hit.tri >= 0) & ((cos_in > 0.0) | two_sided) & (seg < limit)
+    first = 1 if work.direct == "photons" else 2
+    deposit = valid & ~delta & (seg >= first)
+    position = ph.origin + hit.t[:, None] * ph.direction
+    wi = -ph.direction
+    albedo = scene.albedo[material]
+    u = stream_uniforms(ph.key, seg, 4)
+    bs = bsdf_sample(types, mtype, jnp.ones_like(albedo), scene.mat_alpha[material], scene.mat_ior[material],
+                     n, wi, jnp.concatenate([u[:, :2], u[:, 3:4]], axis=1))
+    # importance transport: a refraction's weight albedo / eta^2 becomes albedo
+    factor = jnp.where((mtype == DIELECTRIC)[:, None], (max3(bs.weight) > 0.0).astype(jnp.float32)[:, None],
+                       bs.weight)
+    flux_new = ph.flux * albedo * factor
+    old = max3(ph.flux)
+    q = jnp.minimum(max3(flux_new) / jnp.where(old > 0.0, old, 1.0), 1.0)
+    survive = u[:, 2] < q
+    bad = ph.alive & _exceeded(scene, hit)
+    go = valid & (seg + 1 < limit) & survive & (q > 0.0) & ~bad
+    side = jnp.where(dot3(bs.wo, n) >= 0.0, 1.0, -1.0)
+    new = _Photons(
+        origin=jnp.where(go[:, None], position + (scene.ray_epsilon * side)[:, None] * n, ph.origin),
+        direction=jnp.where(go[:, None], bs.wo, ph.direction),
+        flux=jnp.where(go[:, None], flux_new / jnp.where(go, q, 1.0)[:, None], ph.flux),
+        skip=jnp.where(go, hit.tri, ph.skip), segments=seg, alive=go, key=ph.key)
+    return new, deposit & ~bad, position, bad
+
+
+def _append(buf: Deposits, take: Array, position: Array, wi: Array, flux: Array, segments: Array) -> Deposits:
+    """Append the lanes where ``take`` (L,) into the buffer (room for them is guaranteed)."""
+    slot = jnp.where(take, buf.fill + jnp.cumsum(take.astype(jnp.int32)) - 1, buf.position.shape[0])
+    put = lambda a, v: a.at[slot].set(v, mode="drop")
+    return Deposits(put(buf.position, position), put(buf.wi, wi), put(buf.flux, flux),
+                    put(buf.segments, segments), buf.fill + jnp.sum(take.astype(jnp.int32)))
+
+
+def gather_deposits(scene, vp: VisiblePoints, radius: Array, buf: Deposits, work: SPPMWork) -> tuple[Array, Array]:
+    """``(Phi (Q, 3), M (Q,))``: the sums of ``f(wi, wp) flux_p`` and the counts of the buffered
+    deposits within each visible point's radius (``k + m <= max_depth``)."""
+    limit = segment_limit(work.max_depth)
+    types = scene.material_types
+    cap = buf.position.shape[0]
+    cell = 2.0 * jnp.max(radius)
+    grid = build_photon_grid(buf.position, jnp.arange(cap) < buf.fill, cell, table_size(cap))
+    mtype = scene.mat_type[vp.material]
+
+    def contribution(qi, p, inside):
+        ok = inside & vp.valid[qi] & (vp.segments[qi] + buf.segments[p] <= limit)
+        n, wp = vp.normal[qi], buf.wi[p]
+        m = vp.material[qi]
+        f_cos = bsdf_eval(types, mtype[qi], scene.albedo[m], scene.mat_alpha[m], scene.mat_ior[m], n,
+                          vp.wi[qi], wp)
+        cos = dot3(n, wp)
+        ok = ok & (cos > 0.0)
+        f = f_cos / jnp.where(ok, cos, 1.0)[:, None]
+        return jnp.where(ok[:, None], f * buf.flux[p], 0.0), ok.astype(jnp.float32)
+
+    return gather(grid, buf.position, vp.position, radius, contribution, chunk=work.chunk)
+
+
+def photon_pass(scene, root: Array, stream: Array, vp: VisiblePoints, radius: Array,
+                work: SPPMWork) -> tuple[Array, Array, Array]:
+    """Emit and trace ``work.photons`` photons (keys folded from ``root``, ``stream`` and the photon
+    index) and gather them into the visible points: ``(Phi (Q, 3), M (Q,), exceeded ()) int32``."""
+    lanes, cap = work.lanes, work.buffer
+    q = vp.position.shape[0]
+    empty = Deposits(jnp.zeros((cap, 3), jnp.float32), jnp.zeros((cap, 3), jnp.float32),
+                     jnp.zeros((cap, 3), jnp.float32), jnp.zeros((cap,), jnp.int32), jnp.int32(0))
+    ph0 = _Photons(jnp.zeros((lanes, 3), jnp.float32), jnp.zeros((lanes, 3), jnp.float32),
+                   jnp.zeros((lanes, 3), jnp.float32), jnp.full((lanes,), -1, jnp.int32),
+                   jnp.zeros((lanes,), jnp.int32), jnp.zeros((lanes,), bool), jnp.zeros((lanes, 2), jnp.uint32))
+    total = work.photons
+
+    def flush(c):
+        buf, phi, m = c
+        dphi, dm = gather_deposits(scene, vp, radius, buf, work)
+        return empty, phi + dphi, m + dm
+
+    def step(c):
+        ph, nxt, buf, phi, m, bad = c
+        # refill finished lanes with the next photons
+        dead = ~ph.alive
+        ids = nxt + jnp.cumsum(dead.astype(jnp.int32)) - 1
+        fresh = dead & (ids < total)
+        keys = sample_key(root, jnp.full((lanes,), stream, jnp.int32), jnp.where(fresh, ids, 0),
+                          jnp.zeros((lanes,), jnp.int32))
+        o, d, f, t = emit_photons(scene, keys)
+        sel = lambda a, b: jnp.where(fresh.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
+        ph = _Photons(sel(o, ph.origin), sel(d, ph.direction), sel(f, ph.flux), sel(t, ph.skip),
+                      sel(jnp.zeros_like(ph.segments), ph.segments), ph.alive | fresh, sel(keys, ph.key))
+        nxt = nxt + jnp.sum(fresh.astype(jnp.int32))
+        wi, flux = -ph.direction, ph.flux
+        ph, take, position, exceeded = _photon_step(scene, ph, work)
+        buf = _append(buf, take, position, wi, flux, ph.segments)
+        buf, phi, m = jax.lax.cond(buf.fill + lanes > cap, flush, lambda c: c, (buf, phi, m))
+        return ph, nxt, buf, phi, m, bad + jnp.sum(exceeded.astype(jnp.int32))
+
+    init = (ph0, jnp.int32(0), empty, jnp.zeros((q, 3), jnp.float32), jnp.zeros((q,), jnp.float32), jnp.int32(0))
+    _, _, buf, phi, m, bad = jax.lax.while_loop(lambda c: jnp.any(c[0].alive) | (c[1] < total), step, init)
+    _, phi, m = flush((buf, phi, m))
+    return phi, m, bad
+
+
+def sppm_iteration(scene, state: SPPMState, root: Array, iteration: Array, work: SPPMWork) -> SPPMState:
+    """One SPPM iteration (camera pass, photon pass, update) for all pixels of ``scene.camera``.
+    Iteration ``i`` uses keys folded from ``root`` and ``2 i`` (camera) / ``2 i + 1`` (photons)."""
+    q = scene.camera.num_pixels
+    pixel = jnp.arange(q, dtype=jnp.int32)
+    keys = sample_key(root, jnp.full((q,), 2 * iteration, jnp.int32), pixel, jnp.zeros((q,), jnp.int32))
+    vp, direct, cam_bad = visible_points(scene, keys, pixel, work)
+    phi, m, photon_bad = photon_pass(scene, root, 2 * iteration + 1, vp, state.radius, work)
+    grow = m > 0.0
+    n_new = state.count + work.alpha * m
+    ratio = jnp.where(grow, n_new / jnp.where(grow, state.count + m, 1.0), 1.0)
+    radius = state.radius * jnp.sqrt(ratio)
+    tau = jnp.where(grow[:, None], (state.tau + vp.beta * phi) * ratio[:, None], state.tau)
+    return SPPMState(radius, jnp.where(grow, n_new, state.count), tau, state.direct + direct,
+                     state.exceeded + jnp.sum(cam_bad.astype(jnp.int32)) + photon_bad)

@@ -1,0 +1,183 @@
+"""Photon-mapping renders (host driver): ``render_sppm(scene, iterations, seed)``.
+
+Stochastic progressive photon mapping (:mod:`jaxpt.integrators.sppm`) renders the same quantity as
+the path tracer, the ``(H, W, 3)`` linear-RGB box-filtered pixel radiance (row 0 = top, same camera,
+``max_depth`` and ``rr_depth`` conventions), with a different error: it is **consistent, not
+unbiased**. Its bias (the blur of the density estimate over the gather radius) and its variance
+both vanish as the iterations grow (radius ``R_i^2 ~ i^(alpha - 1)``), but at any finite iteration
+count the image is biased, so it has **no unbiased standard error**. ``runs > 1`` renders
+independent runs and reports their spread (``std(ddof=1) / sqrt(runs)`` of the run images), which
+measures the noise of the mean and says nothing about the bias.
+
+Defaults (per scene, :class:`jaxpt.scene.SPPMOptions`): photons per iteration = the pixel count
+(at least 16,384); initial radius = 1/100 of the scene's bounding-box diagonal; ``alpha = 2/3``;
+direct light at the visible points by next-event estimation.
+
+Memory per iteration: visible points ``Q x ~90`` bytes (Q pixels), photon lanes ``lanes x ~80``
+bytes, the deposit buffer ``buffer x ~64`` bytes plus its hash table (``2 x buffer`` to
+``4 x buffer`` int32), and the gather's ``Q x 8`` candidate segments and ``chunk`` pairs. None of it
+grows with the photon count or the iterations.
+"""
+
+from __future__ import annotations
+
+import time
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxpt.errors import RenderSettingsError, TraversalBoundError
+from jaxpt.integrators.sppm import DIRECT_MODES, SPPMWork, estimate, initial_state, sppm_iteration
+from jaxpt.sampling import seed_key
+from jaxpt.scene import Scene
+
+#: Photon lanes in flight per iteration, and deposit slots per lane gathered at a time.
+DEFAULT_PHOTON_LANES = 8192
+BUFFER_PER_LANE = 4
+MIN_DEFAULT_PHOTONS = 1 << 14
+#: Initial radius as a fraction of the scene's bounding-box diagonal.
+DEFAULT_RADIUS_FRACTION = 0.01
+
+NO_STDERR = ("SPPM is consistent but not unbiased: its image is biased at any finite number of "
+             "iterations, so no unbiased standard error exists. Use runs > 1 for the spread of "
+             "independent runs (the noise only, not the bias).")
+
+
+class Snapshot(NamedTuple):
+    """A progressive estimate after some iterations: ``image`` (H, W, 3), its ``photon_image`` part
+    (the gathered photons: the image minus the emission and next-event estimates), and the
+    seconds since the run's first iteration started (compile excluded)."""
+
+    image: np.ndarray
+    photon_image: np.ndarray
+    seconds: float
+
+
+class SPPMResult(NamedTuple):
+    """An SPPM render: ``image`` (H, W, 3) linear RGB (the mean of the runs), ``spread`` (H, W, 3)
+    the standard deviation of the run images over sqrt(runs) (``None`` for one run; noise only),
+    ``radius`` (H, W) the final gather radii of the first run (world units), the settings used,
+    wall and compile seconds, and ``snapshots`` ``{iterations: Snapshot}`` of the first run (with
+    ``snapshots=``).
+    ``stderr`` is always ``None``: see ``note``."""
+
+    image: np.ndarray
+    spread: np.ndarray | None
+    radius: np.ndarray
+    iterations: int
+    photons: int
+    initial_radius: float
+    alpha: float
+    direct: str
+    runs: int
+    seconds: float
+    compile_seconds: float
+    snapshots: dict | None = None
+    stderr: None = None
+    note: str = NO_STDERR
+
+
+@partial(jax.jit, static_argnames=("work",), donate_argnames=("state",))
+def _iteration(scene: Scene, state, root, iteration, work: SPPMWork):
+    return sppm_iteration(scene, state, root, iteration, work)
+
+
+def sppm_settings(scene: Scene, *, photons: int | None = None, radius: float | None = None,
+                  alpha: float | None = None, direct: str | None = None, max_depth: int | None = None,
+                  rr_depth: int | None = None, lanes: int | None = None) -> tuple[SPPMWork, float]:
+    """The iteration settings and the initial radius: arguments over the scene's
+    :class:`jaxpt.scene.SPPMOptions`; raises :class:`RenderSettingsError`."""
+    opt = scene.sppm
+    p = opt.photons if photons is None else photons
+    if p is None:
+        p = max(scene.camera.num_pixels, MIN_DEFAULT_PHOTONS)
+    r = opt.radius if radius is None else radius
+    if r is None:
+        r = DEFAULT_RADIUS_FRACTION * scene.extent
+    a = opt.alpha if alpha is None else alpha
+    d = opt.direct if direct is None else direct
+    depth = scene.max_depth if max_depth is None else max_depth
+    rr = scene.rr_depth if rr_depth is None else rr_depth
+    n_lanes = DEFAULT_PHOTON_LANES if lanes is None else lanes
+    for name, v, low in (("photons", p, 1), ("lanes", n_lanes, 1), ("rr_depth", rr, 1), ("max_depth", depth, -1)):
+        if isinstance(v, bool) or int(v) != v or v < low:
+            raise RenderSettingsError(f"{name} must be an integer >= {low}, got {v!r}")
+    if not (np.isfinite(r) and r > 0):
+        raise RenderSettingsError(f"radius must be a positive finite number (world units), got {r!r}")
+    if not (np.isfinite(a) and 0.0 < a <= 1.0):
+        raise RenderSettingsError(f"alpha must be in (0, 1], got {a!r}")
+    if d not in DIRECT_MODES:
+        raise RenderSettingsError(f"direct must be one of {DIRECT_MODES}, got {d!r}")
+    n_lanes = int(min(n_lanes, p))
+    work = SPPMWork(photons=int(p), lanes=n_lanes, buffer=BUFFER_PER_LANE * n_lanes, alpha=float(a),
+                    direct=str(d), max_depth=int(depth), rr_depth=int(rr))
+    return work, float(r)
+
+
+def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, photons: int | None = None,
+                radius: float | None = None, alpha: float | None = None, direct: str | None = None,
+                max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
+                runs: int = 1, progress: bool | None = None, snapshots: tuple[int, ...] = ()) -> SPPMResult:
+    """Render ``scene`` with stochastic progressive photon mapping; see the module docs.
+
+    ``iterations`` (default: the scene's, 64) each trace one camera path per pixel and ``photons``
+    photons; run ``r`` of ``runs`` uses keys folded from ``PRNGKey(seed)`` and ``r``, so runs are
+    independent and the same arguments give the same image. The other arguments override the
+    scene's :class:`jaxpt.scene.SPPMOptions` and depths. The progress bar counts iterations.
+    ``snapshots``: iteration counts (<= ``iterations``) at which the first run's estimate is kept
+    (a progressive render's prefix is the render with fewer iterations: the same bits).
+    Raises :class:`TraversalBoundError` if a ray hit the traversal bound (a bug).
+    """
+    from jaxpt.render import _progress  # the one progress-bar helper
+
+    n_it = scene.sppm.iterations if iterations is None else iterations
+    if isinstance(n_it, bool) or int(n_it) != n_it or n_it < 1:
+        raise RenderSettingsError(f"iterations must be a positive integer, got {iterations!r}")
+    if isinstance(runs, bool) or int(runs) != runs or runs < 1:
+        raise RenderSettingsError(f"runs must be a positive integer, got {runs!r}")
+    n_it, runs = int(n_it), int(runs)
+    keep = sorted({int(k) for k in snapshots})
+    if keep and not 1 <= keep[0] <= keep[-1] <= n_it:
+        raise RenderSettingsError(f"snapshots must lie in [1, iterations={n_it}], got {tuple(snapshots)}")
+    shots: dict[int, Snapshot] = {}
+    work, r0 = sppm_settings(scene, photons=photons, radius=radius, alpha=alpha, direct=direct,
+                             max_depth=max_depth, rr_depth=rr_depth, lanes=lanes)
+    t0 = time.perf_counter()
+    h, w = scene.camera.height, scene.camera.width
+    images, radii = [], []
+    compile_seconds = 0.0
+    step = None
+    with _progress(n_it * runs, progress, "sppm (compiling)", unit="iteration") as bar:
+        for r in range(runs):
+            root = jax.random.fold_in(seed_key(seed), r)
+            state = initial_state(scene.camera.num_pixels, r0)
+            if step is None:
+                tc = time.perf_counter()
+                step = _iteration.lower(scene, state, root, jnp.int32(0), work=work).compile()
+                compile_seconds = time.perf_counter() - tc
+                bar.set_description("sppm")
+            t_run = time.perf_counter()
+            for i in range(n_it):
+                state = step(scene, state, root, jnp.int32(i))
+                bar.update(1)
+                if r == 0 and i + 1 in keep:
+                    img = np.asarray(estimate(state, i + 1, work.photons)).reshape(h, w, 3)
+                    direct = np.asarray(state.direct).reshape(h, w, 3) / (i + 1)
+                    shots[i + 1] = Snapshot(img, img - direct, time.perf_counter() - t_run)
+            bad = int(state.exceeded)
+            if bad:
+                raise TraversalBoundError(
+                    f"{bad} ray(s) were stopped by the traversal bound of {scene.accel.max_steps} steps "
+                    "(a jaxpt bug: please report it with the scene)")
+            images.append(np.asarray(estimate(state, n_it, work.photons)).reshape(h, w, 3))
+            radii.append(np.asarray(state.radius).reshape(h, w))
+    stack = np.stack(images)
+    spread = stack.std(axis=0, ddof=1) / np.sqrt(runs) if runs > 1 else None
+    return SPPMResult(stack.mean(axis=0), spread, radii[0], n_it, work.photons, r0, work.alpha, work.direct,
+                      runs, time.perf_counter() - t0, compile_seconds, shots or None)
+
+
+__all__ = ["NO_STDERR", "SPPMResult", "Snapshot", "render_sppm", "sppm_settings"]

@@ -1,0 +1,273 @@
+"""Stochastic progressive photon mapping: photon lookup, emission, convergence, interfaces.
+
+SPPM is consistent, not unbiased, so its images are tested by what must hold for it: the hash-grid
+gather finds exactly the photons a brute-force search finds; the emitted flux averages the emitters'
+power; the white furnace (where the density estimate has no blur bias on flat parts) gives
+``Le (1 + rho + ... )`` for bounded and unbounded depth; and on the Cornell box the error of the
+photon part against the independent reference falls with the iterations when the radius shrinks
+and stops falling when it does not (the control that shows the criterion can fail).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxpt
+from jaxpt.cli import main
+from jaxpt.errors import RenderSettingsError, SceneError
+from jaxpt.integrators.photon_map import build_photon_grid, candidate_pairs, gather
+from jaxpt.integrators.sppm import emit_photons
+from jaxpt.render_sppm import render_sppm
+from jaxpt.sampling import sample_key
+from jaxpt.scene import CameraSpec, MeshSpec, build_scene
+from jaxpt.testing.scenes import furnace_sphere
+
+ROOT = Path(__file__).resolve().parents[1]
+REF = ROOT / "data" / "cornell" / "cornell_64_mean.npy"  # the independent reference (Mitsuba 3)
+SCENE = ROOT / "data" / "cornell" / "scene.json"
+
+
+# ----------------------------------------------------------------------------------------------
+# photon lookup
+
+
+@pytest.mark.parametrize("buckets, chunk", [(16, 257), (4096, 1 << 16)])
+def test_hash_grid_gather_equals_brute_force(buckets, chunk):
+    """Sums and counts of a gather equal an all-pairs numpy search, with many hash collisions
+    (16 buckets: cells of one query share buckets, which must be read once) and with chunks
+    smaller than the candidate list."""
+    rng = np.random.default_rng(3)
+    p, q = 3000, 400
+    photons = rng.uniform(-1.0, 1.0, (p, 3)).astype(np.float32)
+    valid = rng.uniform(size=p) < 0.8
+    flux = rng.uniform(0.0, 1.0, (p, 3)).astype(np.float32)
+    queries = rng.uniform(-1.1, 1.1, (q, 3)).astype(np.float32)
+    cell = 0.2
+    radius = rng.uniform(0.01, cell / 2, q).astype(np.float32)
+    grid = build_photon_grid(jnp.asarray(photons), jnp.asarray(valid), cell, buckets)
+    fj = jnp.asarray(flux)
+
+    def contribution(qi, pi, inside):
+        return jnp.where(inside[:, None], fj[pi], 0.0), inside.astype(jnp.float32)
+
+    value, count = jax.jit(lambda: gather(grid, jnp.asarray(photons), jnp.asarray(queries), jnp.asarray(radius),
+                                          contribution, chunk=chunk))()
+    d2 = ((queries[:, None, :].astype(np.float64) - photons[None].astype(np.float64)) ** 2).sum(-1)
+    inside = (d2 < radius[:, None].astype(np.float64) ** 2) & valid[None]
+    np.testing.assert_array_equal(np.asarray(count), inside.sum(1))
+    np.testing.assert_allclose(np.asarray(value), inside.astype(np.float64) @ flux, rtol=1e-5, atol=1e-5)
+    assert inside.sum() > 100  # the test has neighbours to find
+    # the work is the candidate list of 8 buckets per query, at least the true neighbours
+    assert int(candidate_pairs(grid, jnp.asarray(queries), jnp.asarray(radius))) >= inside.sum()
+
+
+# ----------------------------------------------------------------------------------------------
+# photon emission
+
+
+def _two_lights_scene():
+    """A floor and two emitting quads of different size and emission, facing down."""
+    def quad(x0, x1, z0, z1, y, down=True):
+        v = np.array([[x0, y, z0], [x1, y, z0], [x1, y, z1], [x0, y, z1]], float)
+        f = np.array([[0, 1, 2], [0, 2, 3]]) if down else np.array([[0, 2, 1], [0, 3, 2]])
+        return v, f
+
+    meshes = [MeshSpec(*quad(-2, 2, -2, 2, 0.0, down=False), "white", name="floor"),
+              MeshSpec(*quad(-0.5, 0.5, -0.2, 0.2, 1.0), "white", (4.0, 2.0, 1.0), "a"),
+              MeshSpec(*quad(0.6, 1.4, -0.6, 0.6, 1.2), "white", (0.5, 1.0, 3.0), "b")]
+    cam = CameraSpec(eye=(0, 0.5, 4), target=(0, 0.3, 0), fov=45, width=8, height=8)
+    return build_scene(meshes, {"white": [0.5, 0.5, 0.5]}, cam), [(0.4, (4.0, 2.0, 1.0)), (0.96, (0.5, 1.0, 3.0))]
+
+
+def test_photon_flux_averages_the_emitted_power():
+    """The mean photon flux equals sum(pi A Le) over the emitters (z-test on 2^16 photons), the
+    photons start on the emitters' front side and their directions are cosine distributed
+    (mean cosine 2/3)."""
+    scene, lights = _two_lights_scene()
+    power = sum(np.pi * area * np.asarray(le) for area, le in lights)
+    n = 1 << 16
+    keys = sample_key(jax.random.PRNGKey(1), jnp.zeros(n, jnp.int32), jnp.arange(n, dtype=jnp.int32),
+                      jnp.zeros(n, jnp.int32))
+    origin, direction, flux, tri = (np.asarray(a) for a in emit_photons(scene, keys))
+    mean, se = flux.mean(0), flux.std(0, ddof=1) / np.sqrt(n)
+    assert np.all(np.abs(mean - power) < 4.0 * se), (mean, power, se)
+    assert np.all(np.isin(tri, np.flatnonzero(np.asarray(scene.emission).max(1) > 0)))
+    normals = np.asarray(scene.normals)[tri]
+    cos = (direction * normals).sum(1)
+    assert cos.min() >= 0.0
+    assert abs(cos.mean() - 2 / 3) < 4.0 * cos.std() / np.sqrt(n)
+    assert np.all(origin[:, 1] > 0.99)  # on the lights (y = 1 or 1.2), not the floor
+
+
+# ----------------------------------------------------------------------------------------------
+# estimates
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("max_depth, direct", [(-1, "nee"), (3, "photons")])
+def test_furnace_converges_to_the_series(max_depth, direct):
+    """A closed emitting sphere (rho 0.5, Le 1) seen from inside: every pixel tends to
+    sum_{k < max_depth} Le rho^k (2 unbounded, 1.75 for 3 segments). The photon part has no blur
+    bias on the flat facets; the facet edges' bias shrinks with the radius. A depth bookkeeping
+    off by one segment would be off by 0.125 (6 %) at depth 3."""
+    scene, expected = furnace_sphere(0.5, 1.0, resolution=8, max_depth=max_depth)
+    res = render_sppm(scene, 64, 0, photons=8192, direct=direct, progress=False)
+    assert expected.radiance[0] == (2.0 if max_depth < 0 else 1.75)
+    np.testing.assert_allclose(res.image.mean((0, 1)), expected.radiance, rtol=0.015)
+
+
+@pytest.fixture(scope="module")
+def cornell16():
+    scene = jaxpt.load_scene(SCENE).with_settings(width=16, height=16)
+    ref = np.load(REF).reshape(16, 4, 16, 4, 3).mean((1, 3))  # box filter: 4x4 means are exact
+    direct = np.asarray(jaxpt.render(scene, 1024, 0, max_depth=2, progress=False))
+    # pixels that see an emitter carry the hit-or-miss noise of the light's edges (reference
+    # stderr up to 0.04) in both renderers: it is nobody's photon map and is left out
+    dark = np.asarray(jaxpt.render(scene, 16, 0, max_depth=1, progress=False)).max(-1) == 0
+    return scene, ref, ref - direct, dark  # indirect: the reference's segments >= 3
+
+
+@pytest.mark.slow
+def test_cornell_photon_error_falls_only_when_the_radius_shrinks(cornell16):
+    """RMSE of the photon part (the image minus emission and NEE) against the reference's
+    indirect part at 16, 64 and 256 iterations, from a large radius (0.3) where the blur bias
+    dominates. With alpha = 2/3 each 4x of iterations cuts the error (measured ratios 0.79,
+    0.87); with alpha = 1 (fixed radius) the bias stays and the last ratio is ~0.97, so the same
+    criterion fails: the test fails if the bias stops shrinking."""
+    scene, _, indirect, dark = cornell16
+
+    def ratios(alpha):
+        res = render_sppm(scene, 256, 0, photons=8192, radius=0.3, alpha=alpha, progress=False,
+                          snapshots=(16, 64, 256))
+        rmse = np.array([np.sqrt(np.mean((res.snapshots[k].photon_image - indirect)[dark] ** 2))
+                         for k in (16, 64, 256)])
+        return rmse[1:] / rmse[:-1]
+
+    shrinking = ratios(2.0 / 3.0)
+    fixed = ratios(1.0)
+    assert np.all(shrinking < 0.92), shrinking
+    assert not np.all(fixed < 0.92), fixed
+
+
+@pytest.mark.slow
+def test_cornell_default_settings_agree_with_the_reference(cornell16):
+    """Defaults (radius 1/100 of the diagonal, alpha 2/3, NEE): after 128 iterations the mean
+    over the pixels that see no emitter is within 2.5 % of the independent reference per channel
+    (measured -1.4 % at 64 and -0.5 % at 256 iterations on 32x32); the emitter pixels carry the
+    camera's hit-or-miss noise of the light's edges, which is not the photon map's."""
+    scene, ref, _, dark = cornell16
+    res = render_sppm(scene, 128, 0, progress=False)
+    np.testing.assert_allclose(res.image[dark].mean(0), ref[dark].mean(0), rtol=0.025)
+    assert res.initial_radius == pytest.approx(0.01 * scene.extent)
+    assert res.photons == 16384 and res.stderr is None and "no unbiased standard error" in res.note
+
+
+def test_max_depth_2_with_nee_is_exactly_the_direct_estimate(cornell16):
+    """At max_depth 2 no photon path fits (k >= 1 and m >= 2 with NEE), so the photon count does
+    not change a bit of the image, and the image is the plain NEE estimate."""
+    scene = cornell16[0]
+    s2 = scene.with_settings(width=4, height=4, max_depth=2)
+    a = render_sppm(s2, 2, 5, photons=64, progress=False).image
+    b = render_sppm(s2, 2, 5, photons=4096, progress=False).image
+    np.testing.assert_array_equal(a, b)
+    assert a.max() > 0
+
+
+def test_runs_snapshots_and_reproducibility():
+    scene, _ = furnace_sphere(0.5, 1.0, resolution=4)
+    a = render_sppm(scene, 4, 1, photons=512, runs=3, snapshots=(2, 4), progress=False)
+    b = render_sppm(scene, 4, 1, photons=512, runs=3, progress=False)
+    np.testing.assert_array_equal(a.image, b.image)
+    assert a.spread.shape == (4, 4, 3) and np.all(a.spread > 0) and b.snapshots is None
+    one = render_sppm(scene, 4, 1, photons=512, progress=False)
+    assert one.spread is None
+    # the snapshot at the full count is the first run's image; 2 iterations is its prefix
+    first = render_sppm(scene, 2, 1, photons=512, progress=False)
+    np.testing.assert_array_equal(a.snapshots[2].image, first.image)
+    np.testing.assert_array_equal(a.snapshots[4].image, one.image)
+
+
+# ----------------------------------------------------------------------------------------------
+# interfaces and bad input
+
+
+def test_render_dispatches_and_refuses_stderr_and_gradients():
+    scene, _ = furnace_sphere(0.5, 1.0, resolution=4)
+    sp = jaxpt.scene._replace_static(scene, integrator="sppm", sppm=jaxpt.SPPMOptions(photons=256))
+    img = np.asarray(jaxpt.render(sp, 2, 3, progress=False))
+    np.testing.assert_array_equal(img, render_sppm(sp, 2, 3, progress=False).image)
+    with pytest.raises(RenderSettingsError, match="no unbiased standard error"):
+        jaxpt.render(sp, 2, return_stderr=True)
+    with pytest.raises(RenderSettingsError, match="sppm"):
+        jaxpt.render_batches(sp, 2)
+    with pytest.raises(RenderSettingsError, match="sppm"):
+        jaxpt.render_and_grad(sp, jaxpt.sum_loss, 2)
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"iterations": 0}, "iterations"), ({"photons": -1}, "photons"), ({"radius": 0}, "radius"),
+    ({"alpha": 1.5}, "alpha"), ({"direct": "bsdf"}, "direct"), ({"photons": "many"}, "photons"),
+])
+def _scene_file(tmp_path, integrator: dict):
+    """The bundled Cornell box's scene file with another integrator block, in ``tmp_path``."""
+    data = json.loads(SCENE.read_text())
+    for m in data["meshes"]:
+        (tmp_path / m["file"]).write_bytes((SCENE.parent / m["file"]).read_bytes())
+    data["integrator"] = integrator
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"iterations": 0}, "iterations"), ({"photons": -1}, "photons"), ({"radius": 0}, "radius"),
+    ({"alpha": 1.5}, "alpha"), ({"direct": "bsdf"}, "direct"), ({"photons": "many"}, "photons"),
+])
+def test_scene_file_sppm_keys_are_validated(tmp_path, kw, match):
+    with pytest.raises(SceneError, match=f"integrator.{match}"):
+        jaxpt.load_scene(_scene_file(tmp_path, {"type": "sppm", **kw}))
+
+
+def test_scene_file_sppm_block(tmp_path):
+    scene = jaxpt.load_scene(_scene_file(tmp_path, {"type": "sppm", "iterations": 3, "photons": 1000,
+                                                    "radius": 0.05, "alpha": 0.5, "direct": "photons"}))
+    assert scene.sppm == jaxpt.SPPMOptions(3, 1000, 0.05, 0.5, "photons")
+    with pytest.raises(SceneError, match="unknown key"):
+        jaxpt.load_scene(_scene_file(tmp_path, {"type": "mis", "photons": 1000}))
+
+
+def test_cli_sppm_render_writes_a_note_that_compare_refuses(tmp_path, capsys):
+    out = tmp_path / "s.npy"
+    rc = main(["render", "--integrator", "sppm", "--iterations", "2", "--photons", "512", "--width", "8",
+               "--height", "8", "--runs", "2", "--spread-output", str(tmp_path / "spread.npy"), "-o", str(out),
+               "--no-progress"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "sppm" in text and "no unbiased standard error" in text
+    note = json.loads((tmp_path / "s.npy.json").read_text())
+    assert note["estimator"] == "sppm" and note["iterations"] == 2 and note["runs"] == 2
+    assert np.load(tmp_path / "spread.npy").shape == (8, 8, 3)
+    assert main(["compare", str(out), str(out)]) == 2
+    assert "SPPM" in capsys.readouterr().err
+    # a path-traced render to the same name removes the stale note
+    assert main(["render", "--spp", "1", "--width", "8", "--height", "8", "-o", str(out), "--no-progress"]) == 0
+    assert not (tmp_path / "s.npy.json").exists()
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--iterations", "3"], "only with --integrator sppm"),
+    (["--integrator", "sppm", "--stderr-output", "se.npy"], "no unbiased"),
+    (["--integrator", "sppm", "--batches", "2", "--spp", "4"], "--runs"),
+    (["--integrator", "sppm", "--spread-output", "sp.npy"], "--runs"),
+])
+def test_cli_sppm_flag_errors(tmp_path, capsys, argv, match):
+    argv = [a if not a.endswith(".npy") else str(tmp_path / a) for a in argv]
+    assert main(["render", *argv, "-o", str(tmp_path / "x.npy"), "--no-progress"]) == 2
+    assert match in capsys.readouterr().err
+    assert not (tmp_path / "x.npy").exists()
