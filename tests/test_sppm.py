@@ -117,9 +117,9 @@ def test_furnace_converges_to_the_series(max_depth, direct):
     bias on the flat facets; the facet edges' bias shrinks with the radius. A depth bookkeeping
     off by one segment would be off by 0.125 (6 %) at depth 3."""
     scene, expected = furnace_sphere(0.5, 1.0, resolution=8, max_depth=max_depth)
-    res = render_sppm(scene, 64, 0, photons=8192, direct=direct, progress=False)
+    res = render_sppm(scene, 32, 0, photons=4096, direct=direct, progress=False)
     assert expected.radiance[0] == (2.0 if max_depth < 0 else 1.75)
-    np.testing.assert_allclose(res.image.mean((0, 1)), expected.radiance, rtol=0.015)
+    np.testing.assert_allclose(res.image.mean((0, 1)), expected.radiance, rtol=0.01)  # measured 0.1 %
 
 
 @pytest.fixture(scope="module")
@@ -128,8 +128,9 @@ def cornell16():
     ref = np.load(REF).reshape(16, 4, 16, 4, 3).mean((1, 3))  # box filter: 4x4 means are exact
     direct = np.asarray(jaxpt.render(scene, 1024, 0, max_depth=2, progress=False))
     # pixels that see an emitter carry the hit-or-miss noise of the light's edges (reference
-    # stderr up to 0.04) in both renderers: it is nobody's photon map and is left out
-    dark = np.asarray(jaxpt.render(scene, 16, 0, max_depth=1, progress=False)).max(-1) == 0
+    # stderr up to 0.04; one hit adds ~18 to a pixel) in both renderers: it is nobody's photon
+    # map and is left out. 4096 spp finds the pixels the light's edge barely enters.
+    dark = np.asarray(jaxpt.render(scene, 4096, 0, max_depth=1, progress=False)).max(-1) == 0
     return scene, ref, ref - direct, dark  # indirect: the reference's segments >= 3
 
 
@@ -137,13 +138,14 @@ def cornell16():
 def test_cornell_photon_error_falls_only_when_the_radius_shrinks(cornell16):
     """RMSE of the photon part (the image minus emission and NEE) against the reference's
     indirect part at 16, 64 and 256 iterations, from a large radius (0.3) where the blur bias
-    dominates. With alpha = 2/3 each 4x of iterations cuts the error (measured ratios 0.79,
-    0.87); with alpha = 1 (fixed radius) the bias stays and the last ratio is ~0.97, so the same
-    criterion fails: the test fails if the bias stops shrinking."""
+    dominates. With alpha = 2/3 each 4x of iterations cuts the error (measured ratios 0.63,
+    0.74; the asymptotic rate is 4^(-1/3) = 0.63); with alpha = 1 (fixed radius) the bias stays
+    and the last ratio is 0.94, so the same criterion (< 0.88) fails: the test fails if the bias
+    stops shrinking."""
     scene, _, indirect, dark = cornell16
 
     def ratios(alpha):
-        res = render_sppm(scene, 256, 0, photons=8192, radius=0.3, alpha=alpha, progress=False,
+        res = render_sppm(scene, 256, 0, photons=4096, radius=0.3, alpha=alpha, progress=False,
                           snapshots=(16, 64, 256))
         rmse = np.array([np.sqrt(np.mean((res.snapshots[k].photon_image - indirect)[dark] ** 2))
                          for k in (16, 64, 256)])
@@ -151,19 +153,18 @@ def test_cornell_photon_error_falls_only_when_the_radius_shrinks(cornell16):
 
     shrinking = ratios(2.0 / 3.0)
     fixed = ratios(1.0)
-    assert np.all(shrinking < 0.92), shrinking
-    assert not np.all(fixed < 0.92), fixed
+    assert np.all(shrinking < 0.88), shrinking
+    assert not np.all(fixed < 0.88), fixed
 
 
 @pytest.mark.slow
 def test_cornell_default_settings_agree_with_the_reference(cornell16):
     """Defaults (radius 1/100 of the diagonal, alpha 2/3, NEE): after 128 iterations the mean
-    over the pixels that see no emitter is within 2.5 % of the independent reference per channel
-    (measured -1.4 % at 64 and -0.5 % at 256 iterations on 32x32); the emitter pixels carry the
-    camera's hit-or-miss noise of the light's edges, which is not the photon map's."""
+    over the pixels that see no emitter is within 2 % of the independent reference per channel
+    (measured -0.55, -0.30, -0.46 %; 4x the photons: -0.10, -0.21, -0.05 %)."""
     scene, ref, _, dark = cornell16
     res = render_sppm(scene, 128, 0, progress=False)
-    np.testing.assert_allclose(res.image[dark].mean(0), ref[dark].mean(0), rtol=0.025)
+    np.testing.assert_allclose(res.image[dark].mean(0), ref[dark].mean(0), rtol=0.02)
     assert res.initial_radius == pytest.approx(0.01 * scene.extent)
     assert res.photons == 16384 and res.stderr is None and "no unbiased standard error" in res.note
 
