@@ -180,41 +180,34 @@ def test_max_depth_2_with_nee_is_exactly_the_direct_estimate(cornell16):
     assert a.max() > 0
 
 
-def test_runs_snapshots_and_reproducibility():
+def test_runs_snapshots_reproducibility_and_render_dispatch():
+    """Same arguments, same bits; runs give a spread; a snapshot is the shorter render's image;
+    `jaxpt.render` of an SPPM scene is `render_sppm` and refuses standard errors and gradients
+    (one compiled program for all of it)."""
     scene, _ = furnace_sphere(0.5, 1.0, resolution=4)
-    a = render_sppm(scene, 4, 1, photons=512, runs=3, snapshots=(2, 4), progress=False)
-    b = render_sppm(scene, 4, 1, photons=512, runs=3, progress=False)
+    scene = jaxpt.scene._replace_static(scene, integrator="sppm", sppm=jaxpt.SPPMOptions(photons=512))
+    a = render_sppm(scene, 4, 1, runs=3, snapshots=(2, 4), progress=False)
+    b = render_sppm(scene, 4, 1, runs=3, progress=False)
     np.testing.assert_array_equal(a.image, b.image)
     assert a.spread.shape == (4, 4, 3) and np.all(a.spread > 0) and b.snapshots is None
-    one = render_sppm(scene, 4, 1, photons=512, progress=False)
+    one = render_sppm(scene, 4, 1, progress=False)
     assert one.spread is None
     # the snapshot at the full count is the first run's image; 2 iterations is its prefix
-    first = render_sppm(scene, 2, 1, photons=512, progress=False)
-    np.testing.assert_array_equal(a.snapshots[2].image, first.image)
+    first = np.asarray(jaxpt.render(scene, 2, 1, progress=False))
+    np.testing.assert_array_equal(a.snapshots[2].image, first)
     np.testing.assert_array_equal(a.snapshots[4].image, one.image)
+    with pytest.raises(RenderSettingsError, match="no unbiased standard error"):
+        jaxpt.render(scene, 2, return_stderr=True)
+    with pytest.raises(RenderSettingsError, match="sppm"):
+        jaxpt.render_batches(scene, 2)
+    with pytest.raises(RenderSettingsError, match="sppm"):
+        jaxpt.render_and_grad(scene, jaxpt.sum_loss, 2)
 
 
 # ----------------------------------------------------------------------------------------------
 # interfaces and bad input
 
 
-def test_render_dispatches_and_refuses_stderr_and_gradients():
-    scene, _ = furnace_sphere(0.5, 1.0, resolution=4)
-    sp = jaxpt.scene._replace_static(scene, integrator="sppm", sppm=jaxpt.SPPMOptions(photons=256))
-    img = np.asarray(jaxpt.render(sp, 2, 3, progress=False))
-    np.testing.assert_array_equal(img, render_sppm(sp, 2, 3, progress=False).image)
-    with pytest.raises(RenderSettingsError, match="no unbiased standard error"):
-        jaxpt.render(sp, 2, return_stderr=True)
-    with pytest.raises(RenderSettingsError, match="sppm"):
-        jaxpt.render_batches(sp, 2)
-    with pytest.raises(RenderSettingsError, match="sppm"):
-        jaxpt.render_and_grad(sp, jaxpt.sum_loss, 2)
-
-
-@pytest.mark.parametrize("kw, match", [
-    ({"iterations": 0}, "iterations"), ({"photons": -1}, "photons"), ({"radius": 0}, "radius"),
-    ({"alpha": 1.5}, "alpha"), ({"direct": "bsdf"}, "direct"), ({"photons": "many"}, "photons"),
-])
 def _scene_file(tmp_path, integrator: dict):
     """The bundled Cornell box's scene file with another integrator block, in ``tmp_path``."""
     data = json.loads(SCENE.read_text())

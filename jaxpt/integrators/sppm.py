@@ -15,8 +15,9 @@ Each iteration (:func:`sppm_iteration`):
    refraction's radiance scaling ``1 / eta^2`` is not applied) and continue with probability
    ``min(1, max-channel(new flux) / max-channel(old flux))``, dividing by it (unbiased). A photon is
    deposited where it meets a non-delta surface at segment ``m`` (``m >= 2`` with
-   ``direct="nee"``: ``m = 1`` is the direct light NEE already counted). Photons run in a lane pool
-   of ``lanes`` lanes; deposits fill a buffer of ``buffer`` slots that is gathered and emptied
+   ``direct="nee"``: ``m = 1`` is the direct light NEE already counted); from segment ``rr_depth``
+   on the survival probability is capped at 0.95, as for camera paths. Photons run in a lane pool
+   of ``lanes`` lanes (its tail in a pool of ``lanes / 16``); deposits fill a buffer of ``buffer`` slots that is gathered and emptied
    whenever the next step might overflow it, so memory is bounded by lanes + buffer, never by
    photons.
 3. **Gather** (:mod:`jaxpt.integrators.photon_map`). Each visible point sums
@@ -51,6 +52,8 @@ from jaxpt.vector import dot3, max3
 
 Array = jax.Array
 DIRECT_MODES = ("nee", "photons")
+#: The photon tail runs on lanes / TAIL_FRACTION lanes (see `photon_pass`).
+TAIL_FRACTION = 16
 
 
 class SPPMWork(NamedTuple):
@@ -242,6 +245,7 @@ def _photon_step(scene, ph: _Photons, work: SPPMWork) -> tuple[_Photons, Array, 
     flux_new = ph.flux * albedo * factor
     old = max3(ph.flux)
     q = jnp.minimum(max3(flux_new) / jnp.where(old > 0.0, old, 1.0), 1.0)
+    q = jnp.where(seg >= work.rr_depth, jnp.minimum(q, RR_MAX_PROBABILITY), q)
     survive = u[:, 2] < q
     bad = ph.alive & _exceeded(scene, hit)
     go = valid & (seg + 1 < limit) & survive & (q > 0.0) & ~bad
@@ -304,27 +308,43 @@ def photon_pass(scene, root: Array, stream: Array, vp: VisiblePoints, radius: Ar
         dphi, dm = gather_deposits(scene, vp, radius, buf, work)
         return empty, phi + dphi, m + dm
 
-    def step(c):
+    def step(c, n_lanes: int):
         ph, nxt, buf, phi, m, bad = c
         # refill finished lanes with the next photons
         dead = ~ph.alive
         ids = nxt + jnp.cumsum(dead.astype(jnp.int32)) - 1
         fresh = dead & (ids < total)
-        keys = sample_key(root, jnp.full((lanes,), stream, jnp.int32), jnp.where(fresh, ids, 0),
-                          jnp.zeros((lanes,), jnp.int32))
-        o, d, f, t = emit_photons(scene, keys)
-        sel = lambda a, b: jnp.where(fresh.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
-        ph = _Photons(sel(o, ph.origin), sel(d, ph.direction), sel(f, ph.flux), sel(t, ph.skip),
-                      sel(jnp.zeros_like(ph.segments), ph.segments), ph.alive | fresh, sel(keys, ph.key))
+
+        def refill(ph):
+            keys = sample_key(root, jnp.full((n_lanes,), stream, jnp.int32), jnp.where(fresh, ids, 0),
+                              jnp.zeros((n_lanes,), jnp.int32))
+            o, d, f, t = emit_photons(scene, keys)
+            sel = lambda a, b: jnp.where(fresh.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
+            return _Photons(sel(o, ph.origin), sel(d, ph.direction), sel(f, ph.flux), sel(t, ph.skip),
+                            sel(jnp.zeros_like(ph.segments), ph.segments), ph.alive | fresh, sel(keys, ph.key))
+
+        # the keys (three threefry fold_ins per lane) only when some lane takes a new photon:
+        # in the tail of an iteration most steps have none
+        ph = jax.lax.cond(jnp.any(fresh), refill, lambda ph: ph, ph)
         nxt = nxt + jnp.sum(fresh.astype(jnp.int32))
         wi, flux = -ph.direction, ph.flux
         ph, take, position, exceeded = _photon_step(scene, ph, work)
         buf = _append(buf, take, position, wi, flux, ph.segments)
-        buf, phi, m = jax.lax.cond(buf.fill + lanes > cap, flush, lambda c: c, (buf, phi, m))
+        buf, phi, m = jax.lax.cond(buf.fill + n_lanes > cap, flush, lambda c: c, (buf, phi, m))
         return ph, nxt, buf, phi, m, bad + jnp.sum(exceeded.astype(jnp.int32))
 
+    # phase 1: all lanes, until every photon has started and few lanes are left; phase 2: the
+    # alive lanes compacted into a pool of lanes / TAIL_FRACTION, so the long tail of paths
+    # (glass, high albedo) costs a fraction of a full step each
+    small = max(1, lanes // TAIL_FRACTION)
     init = (ph0, jnp.int32(0), empty, jnp.zeros((q, 3), jnp.float32), jnp.zeros((q,), jnp.float32), jnp.int32(0))
-    _, _, buf, phi, m, bad = jax.lax.while_loop(lambda c: jnp.any(c[0].alive) | (c[1] < total), step, init)
+    wide = lambda c: (c[1] < total) | (jnp.sum(c[0].alive.astype(jnp.int32)) > small)
+    c = jax.lax.while_loop(wide, lambda c: step(c, lanes), init)
+    ph = c[0]
+    order = jnp.argsort(~ph.alive)[:small]  # alive lanes first (at most `small` of them)
+    ph = jax.tree_util.tree_map(lambda a: a[order], ph)
+    c = jax.lax.while_loop(lambda c: jnp.any(c[0].alive), lambda c: step(c, small), (ph, *c[1:]))
+    _, _, buf, phi, m, bad = c
     _, phi, m = flush((buf, phi, m))
     return phi, m, bad
 

@@ -1,0 +1,134 @@
+"""Caustics: RMSE against a long path-traced reference versus wall time, for MIS path tracing and
+stochastic progressive photon mapping (SPPM).
+
+Scene (built here): a diffuse floor (albedo 0.8) under a small square light (side 0.2, facing down,
+height 2) and a smooth glass sphere (ior 1.5, radius 0.5, an icosphere of 1280 faces) resting on the
+floor under it, seen obliquely; the sphere focuses the light into a caustic on the floor and the
+floor seen through the sphere is a caustic seen through glass (light -> glass -> diffuse -> glass
+-> camera), which unidirectional path tracing samples only by BSDF-sampled rays that happen to hit
+the small light.
+
+The reference is a long MIS render (``--ref-spp``); its own mean standard error is printed and
+drawn as the floor below which no RMSE can be measured. MIS renders of increasing spp and one
+SPPM run with snapshots give (seconds, RMSE) points (compile time excluded); the crossover is the
+first time where SPPM's RMSE is below MIS's (interpolated on log axes).
+
+Usage::
+
+    python experiments/caustics.py [--size 48] [--ref-spp 4096] [--figure experiments/figures/caustics.png]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+import jaxpt
+from jaxpt.render_sppm import render_sppm
+from jaxpt.scene import CameraSpec, Material, MeshSpec, build_scene
+
+
+def caustic_scene(size: int):
+    floor_v = np.array([[-3, 0, -3], [3, 0, -3], [3, 0, 3], [-3, 0, 3]], float)
+    floor_f = np.array([[0, 2, 1], [0, 3, 2]])  # normal +y
+    s = 0.1
+    light_v = np.array([[-s, 2, -s], [s, 2, -s], [s, 2, s], [-s, 2, s]], float)
+    light_f = np.array([[0, 1, 2], [0, 2, 3]])  # normal -y
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
+    meshes = [MeshSpec(floor_v, floor_f, "floor", name="floor"),
+              MeshSpec(light_v, light_f, "black", (60.0, 60.0, 60.0), name="light"),
+              MeshSpec(np.asarray(ball.vertices) + [0.0, 0.5, 0.0], np.asarray(ball.faces), "glass", name="sphere")]
+    materials = {"floor": [0.8, 0.8, 0.8], "black": [0.0, 0.0, 0.0],
+                 "glass": Material("dielectric", (1.0, 1.0, 1.0), ior=1.5)}
+    cam = CameraSpec(eye=(0.0, 2.2, 3.2), target=(0.0, 0.35, 0.0), fov=40.0, width=size, height=size)
+    return build_scene(meshes, materials, cam, source="<caustics>")
+
+
+def _rmse(img: np.ndarray, ref: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((img - ref) ** 2)))
+
+
+def crossover(t_a, e_a, t_b, e_b) -> float | None:
+    """The first time (log-interpolated) where curve b's error drops below curve a's."""
+    grid = np.geomspace(max(min(t_a), min(t_b)), min(max(t_a), max(t_b)), 200)
+    ea = np.exp(np.interp(np.log(grid), np.log(t_a), np.log(e_a)))
+    eb = np.exp(np.interp(np.log(grid), np.log(t_b), np.log(e_b)))
+    below = np.flatnonzero(eb < ea)
+    return float(grid[below[0]]) if below.size else None
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--size", type=int, default=48)
+    ap.add_argument("--ref-spp", type=int, default=4096)
+    ap.add_argument("--max-spp", type=int, default=256)
+    ap.add_argument("--iterations", type=int, default=256)
+    ap.add_argument("--photons", type=int, default=1 << 16)
+    ap.add_argument("--figure", default="experiments/figures/caustics.png")
+    args = ap.parse_args()
+    scene = caustic_scene(args.size)
+    mis = scene.with_settings(integrator="mis")
+
+    t0 = time.perf_counter()
+    ref = jaxpt.render(mis, args.ref_spp, seed=12345, return_stderr=True, progress=True)
+    ref_img, ref_se = np.asarray(ref.image), np.asarray(ref.stderr)
+    floor = float(np.sqrt(np.mean(ref_se ** 2)))
+    print(f"reference: mis {args.ref_spp} spp in {time.perf_counter() - t0:.1f} s, RMS stderr {floor:.4g}, "
+          f"image mean {ref_img.mean():.4g}")
+
+    t_mis, e_mis = [], []
+    spp = 4
+    while spp <= args.max_spp:
+        res = jaxpt.render(mis, spp, seed=1, return_stderr=True, progress=False)
+        t_mis.append(res.seconds - res.compile_seconds)
+        e_mis.append(_rmse(np.asarray(res.image), ref_img))
+        print(f"mis  {spp:5d} spp  {t_mis[-1]:7.2f} s  RMSE {e_mis[-1]:.4g}", flush=True)
+        spp *= 2
+
+    shots = tuple(k for k in (2, 4, 8, 16, 32, 64, 128, 256, 512, 1024) if k <= args.iterations)
+    res = render_sppm(scene, args.iterations, seed=1, photons=args.photons, snapshots=shots, progress=True)
+    t_sppm = [res.snapshots[k].seconds for k in shots]
+    e_sppm = [_rmse(res.snapshots[k].image, ref_img) for k in shots]
+    for k, t, e in zip(shots, t_sppm, e_sppm, strict=True):
+        print(f"sppm {k:5d} it   {t:7.2f} s  RMSE {e:.4g}")
+    print(f"sppm: {res.photons:,} photons/iteration, radius {res.initial_radius:.4g}, compile "
+          f"{res.compile_seconds:.1f} s")
+    cross = crossover(t_mis, e_mis, t_sppm, e_sppm)
+    print("crossover: " + (f"SPPM's RMSE drops below MIS's after {cross:.2f} s" if cross
+                           else "none in the measured range"))
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxpt.io import to_display
+
+    fig, ax = plt.subplots(1, 4, figsize=(16, 4))
+    ax[0].loglog(t_mis, e_mis, "o-", label="mis (path tracing)")
+    ax[0].loglog(t_sppm, e_sppm, "s-", label="sppm")
+    ax[0].axhline(floor, color="grey", ls=":", label="reference RMS stderr")
+    if cross:
+        ax[0].axvline(cross, color="k", ls="--", lw=0.8, label=f"crossover {cross:.1f} s")
+    ax[0].set_xlabel("render seconds (compile excluded)")
+    ax[0].set_ylabel("RMSE vs reference")
+    ax[0].legend(fontsize=8)
+    last_mis = jaxpt.render(mis, args.max_spp, seed=1, progress=False)
+    for a, img, title in ((ax[1], ref_img, f"reference (mis {args.ref_spp} spp)"),
+                          (ax[2], np.asarray(last_mis), f"mis {args.max_spp} spp"),
+                          (ax[3], res.image, f"sppm {args.iterations} iterations")):
+        a.imshow(to_display(img))
+        a.set_title(title)
+        a.axis("off")
+    fig.tight_layout()
+    Path(args.figure).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.figure, dpi=110)
+    print(f"figure -> {args.figure}")
+
+
+if __name__ == "__main__":
+    main()
