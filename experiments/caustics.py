@@ -53,12 +53,16 @@ def _rmse(img: np.ndarray, ref: np.ndarray) -> float:
 
 
 def crossover(t_a, e_a, t_b, e_b) -> float | None:
-    """The first time (log-interpolated) where curve b's error drops below curve a's."""
+    """The time (log-interpolated, over the times both curves cover) after which curve b's error
+    stays below curve a's; ``None`` if b is not below a at the end of the common range. Both
+    errors are noisy (heavy-tailed caustic samples), so an early, passing dip does not count."""
     grid = np.geomspace(max(min(t_a), min(t_b)), min(max(t_a), max(t_b)), 200)
     ea = np.exp(np.interp(np.log(grid), np.log(t_a), np.log(e_a)))
     eb = np.exp(np.interp(np.log(grid), np.log(t_b), np.log(e_b)))
-    below = np.flatnonzero(eb < ea)
-    return float(grid[below[0]]) if below.size else None
+    above = np.flatnonzero(eb >= ea)
+    if above.size == 0:
+        return float(grid[0])
+    return None if above[-1] == grid.size - 1 else float(grid[above[-1] + 1])
 
 
 def main() -> None:
@@ -98,8 +102,9 @@ def main() -> None:
     print(f"sppm: {res.photons:,} photons/iteration, radius {res.initial_radius:.4g}, compile "
           f"{res.compile_seconds:.1f} s")
     cross = crossover(t_mis, e_mis, t_sppm, e_sppm)
-    print("crossover: " + (f"SPPM's RMSE drops below MIS's after {cross:.2f} s" if cross
-                           else "none in the measured range"))
+    print("crossover: " + (f"SPPM's RMSE stays below MIS's after {cross:.2f} s" if cross
+                           else f"none: MIS's RMSE is lower at the end of the common time range "
+                                f"({min(max(t_mis), max(t_sppm)):.1f} s)"))
 
     import matplotlib
 
