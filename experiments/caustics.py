@@ -1,8 +1,8 @@
 """Caustics: RMSE against a long path-traced reference versus wall time, for MIS path tracing and
 stochastic progressive photon mapping (SPPM).
 
-Scene (built here): a diffuse floor (albedo 0.8) under a small square light (side 0.2, facing down,
-height 2) and a smooth glass sphere (ior 1.5, radius 0.5, an icosphere of 1280 faces) resting on the
+Scene (built here): a diffuse floor (albedo 0.8) under a small square light (side ``--light-size``,
+default 0.1, facing down, height 2, power fixed) and a smooth glass sphere (ior 1.5, radius 0.5, an icosphere of 1280 faces) resting on the
 floor under it, seen obliquely; the sphere focuses the light into a caustic on the floor and the
 floor seen through the sphere is a caustic seen through glass (light -> glass -> diffuse -> glass
 -> camera), which unidirectional path tracing samples only by BSDF-sampled rays that happen to hit
@@ -15,7 +15,7 @@ first time where SPPM's RMSE is below MIS's (interpolated on log axes).
 
 Usage::
 
-    python experiments/caustics.py [--size 48] [--ref-spp 4096] [--figure experiments/figures/caustics.png]
+    python experiments/caustics.py [--size 48] [--ref-spp 4096] [--light-size 0.1] [--figure FIG.png]
 """
 
 from __future__ import annotations
@@ -32,15 +32,18 @@ from jaxpt.render_sppm import render_sppm
 from jaxpt.scene import CameraSpec, Material, MeshSpec, build_scene
 
 
-def caustic_scene(size: int):
+def caustic_scene(size: int, light_size: float = 0.1):
+    """The scene at ``size`` x ``size`` pixels; the light is a square of side ``light_size`` whose
+    radiance keeps its power fixed (2.4 x pi W-equivalent: Le = 2.4 / side^2)."""
     floor_v = np.array([[-3, 0, -3], [3, 0, -3], [3, 0, 3], [-3, 0, 3]], float)
     floor_f = np.array([[0, 2, 1], [0, 3, 2]])  # normal +y
-    s = 0.1
+    s = light_size / 2
+    le = 2.4 / light_size**2
     light_v = np.array([[-s, 2, -s], [s, 2, -s], [s, 2, s], [-s, 2, s]], float)
     light_f = np.array([[0, 1, 2], [0, 2, 3]])  # normal -y
     ball = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
     meshes = [MeshSpec(floor_v, floor_f, "floor", name="floor"),
-              MeshSpec(light_v, light_f, "black", (60.0, 60.0, 60.0), name="light"),
+              MeshSpec(light_v, light_f, "black", (le, le, le), name="light"),
               MeshSpec(np.asarray(ball.vertices) + [0.0, 0.5, 0.0], np.asarray(ball.faces), "glass", name="sphere")]
     materials = {"floor": [0.8, 0.8, 0.8], "black": [0.0, 0.0, 0.0],
                  "glass": Material("dielectric", (1.0, 1.0, 1.0), ior=1.5)}
@@ -72,9 +75,10 @@ def main() -> None:
     ap.add_argument("--max-spp", type=int, default=256)
     ap.add_argument("--iterations", type=int, default=256)
     ap.add_argument("--photons", type=int, default=1 << 16)
+    ap.add_argument("--light-size", type=float, default=0.1)
     ap.add_argument("--figure", default="experiments/figures/caustics.png")
     args = ap.parse_args()
-    scene = caustic_scene(args.size)
+    scene = caustic_scene(args.size, args.light_size)
     mis = scene.with_settings(integrator="mis")
 
     t0 = time.perf_counter()

@@ -18,7 +18,7 @@ from jaxpt.render import (
     render,
     render_batches,
 )
-from jaxpt.render_sppm import SPPMResult, render_sppm
+from jaxpt.render_sppm import SPPMResult, render_sppm, sppm_image
 from jaxpt.scene import CameraSpec, MeshSpec, Scene, SPPMOptions, build_scene, load_scene
 
 __version__ = "0.1.0"
@@ -50,5 +50,6 @@ __all__ = [
     "render_and_grad",
     "render_batches",
     "render_sppm",
+    "sppm_image",
     "sum_loss",
 ]

@@ -80,15 +80,51 @@ class SPPMResult(NamedTuple):
     note: str = NO_STDERR
 
 
+class SPPMSettings(NamedTuple):
+    """Resolved settings: the static ``work``, the photons per iteration, ``alpha`` and the initial
+    radius (world units)."""
+
+    work: SPPMWork
+    photons: int
+    alpha: float
+    radius: float
+
+    def traced(self) -> tuple[jax.Array, jax.Array]:
+        """``(photons, alpha)`` as the traced arguments of `sppm_iteration`."""
+        return jnp.int32(self.photons), jnp.float32(self.alpha)
+
+
 @partial(jax.jit, static_argnames=("work",), donate_argnames=("state",))
-def _iteration(scene: Scene, state, root, iteration, work: SPPMWork):
-    return sppm_iteration(scene, state, root, iteration, work)
+def _iteration(scene: Scene, state, root, iteration, photons, alpha, work: SPPMWork):
+    return sppm_iteration(scene, state, root, iteration, photons, alpha, work)
+
+
+@partial(jax.jit, static_argnames=("iterations", "work"))
+def _image(scene: Scene, root, radius, photons, alpha, iterations: int, work: SPPMWork):
+    state = initial_state(scene.camera.num_pixels, radius)
+    body = lambda i, st: sppm_iteration(scene, st, root, i, photons, alpha, work)
+    state = jax.lax.fori_loop(0, iterations, body, state)
+    img = estimate(state, iterations, photons).reshape(scene.camera.height, scene.camera.width, 3)
+    return jnp.where(state.exceeded > 0, jnp.nan, img)
+
+
+def sppm_image(scene: Scene, iterations: int, seed: int = 0, **settings) -> jax.Array:
+    """The ``(H, W, 3)`` SPPM image of one run as a traceable JAX function (no progress, no host
+    loop): ``render_sppm(scene, iterations, seed, **settings).image`` of one run (equal to float
+    rounding: the iterations are fused into one program), differentiable w.r.t. ``scene.albedo`` in **forward mode** (``jax.jvp``, ``jax.jacfwd``).
+    ``settings``: ``photons``, ``radius``, ``alpha``, ``direct``, ``max_depth``, ``rr_depth``,
+    ``lanes`` as for :func:`render_sppm`. A ray stopped by the traversal bound makes the image NaN."""
+    if isinstance(iterations, bool) or int(iterations) != iterations or iterations < 1:
+        raise RenderSettingsError(f"iterations must be a positive integer, got {iterations!r}")
+    st = sppm_settings(scene, **settings)
+    return _image(scene, jax.random.fold_in(seed_key(seed), 0), jnp.float32(st.radius), *st.traced(),
+                  int(iterations), st.work)
 
 
 def sppm_settings(scene: Scene, *, photons: int | None = None, radius: float | None = None,
                   alpha: float | None = None, direct: str | None = None, max_depth: int | None = None,
-                  rr_depth: int | None = None, lanes: int | None = None) -> tuple[SPPMWork, float]:
-    """The iteration settings and the initial radius: arguments over the scene's
+                  rr_depth: int | None = None, lanes: int | None = None) -> SPPMSettings:
+    """The iteration settings: arguments over the scene's
     :class:`jaxpt.scene.SPPMOptions`; raises :class:`RenderSettingsError`."""
     opt = scene.sppm
     p = opt.photons if photons is None else photons
@@ -112,9 +148,9 @@ def sppm_settings(scene: Scene, *, photons: int | None = None, radius: float | N
     if d not in DIRECT_MODES:
         raise RenderSettingsError(f"direct must be one of {DIRECT_MODES}, got {d!r}")
     n_lanes = int(min(n_lanes, p))
-    work = SPPMWork(photons=int(p), lanes=n_lanes, buffer=BUFFER_PER_LANE * n_lanes, alpha=float(a),
-                    direct=str(d), max_depth=int(depth), rr_depth=int(rr))
-    return work, float(r)
+    work = SPPMWork(lanes=n_lanes, buffer=BUFFER_PER_LANE * n_lanes, direct=str(d), max_depth=int(depth),
+                    rr_depth=int(rr))
+    return SPPMSettings(work, int(p), float(a), float(r))
 
 
 def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, photons: int | None = None,
@@ -143,8 +179,9 @@ def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, p
     if keep and not 1 <= keep[0] <= keep[-1] <= n_it:
         raise RenderSettingsError(f"snapshots must lie in [1, iterations={n_it}], got {tuple(snapshots)}")
     shots: dict[int, Snapshot] = {}
-    work, r0 = sppm_settings(scene, photons=photons, radius=radius, alpha=alpha, direct=direct,
-                             max_depth=max_depth, rr_depth=rr_depth, lanes=lanes)
+    st = sppm_settings(scene, photons=photons, radius=radius, alpha=alpha, direct=direct,
+                       max_depth=max_depth, rr_depth=rr_depth, lanes=lanes)
+    work, r0, traced = st.work, st.radius, st.traced()
     t0 = time.perf_counter()
     h, w = scene.camera.height, scene.camera.width
     images, radii = [], []
@@ -156,15 +193,15 @@ def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, p
             state = initial_state(scene.camera.num_pixels, r0)
             if step is None:
                 tc = time.perf_counter()
-                step = _iteration.lower(scene, state, root, jnp.int32(0), work=work).compile()
+                step = _iteration.lower(scene, state, root, jnp.int32(0), *traced, work=work).compile()
                 compile_seconds = time.perf_counter() - tc
                 bar.set_description("sppm")
             t_run = time.perf_counter()
             for i in range(n_it):
-                state = step(scene, state, root, jnp.int32(i))
+                state = step(scene, state, root, jnp.int32(i), *traced)
                 bar.update(1)
                 if r == 0 and i + 1 in keep:
-                    img = np.asarray(estimate(state, i + 1, work.photons)).reshape(h, w, 3)
+                    img = np.asarray(estimate(state, i + 1, st.photons)).reshape(h, w, 3)
                     direct = np.asarray(state.direct).reshape(h, w, 3) / (i + 1)
                     shots[i + 1] = Snapshot(img, img - direct, time.perf_counter() - t_run)
             bad = int(state.exceeded)
@@ -172,12 +209,12 @@ def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, p
                 raise TraversalBoundError(
                     f"{bad} ray(s) were stopped by the traversal bound of {scene.accel.max_steps} steps "
                     "(a jaxpt bug: please report it with the scene)")
-            images.append(np.asarray(estimate(state, n_it, work.photons)).reshape(h, w, 3))
+            images.append(np.asarray(estimate(state, n_it, st.photons)).reshape(h, w, 3))
             radii.append(np.asarray(state.radius).reshape(h, w))
     stack = np.stack(images)
     spread = stack.std(axis=0, ddof=1) / np.sqrt(runs) if runs > 1 else None
-    return SPPMResult(stack.mean(axis=0), spread, radii[0], n_it, work.photons, r0, work.alpha, work.direct,
+    return SPPMResult(stack.mean(axis=0), spread, radii[0], n_it, st.photons, r0, st.alpha, work.direct,
                       runs, time.perf_counter() - t0, compile_seconds, shots or None)
 
 
-__all__ = ["NO_STDERR", "SPPMResult", "Snapshot", "render_sppm", "sppm_settings"]
+__all__ = ["NO_STDERR", "SPPMResult", "SPPMSettings", "Snapshot", "render_sppm", "sppm_image", "sppm_settings"]

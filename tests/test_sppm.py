@@ -23,7 +23,7 @@ from jaxpt.cli import main
 from jaxpt.errors import RenderSettingsError, SceneError
 from jaxpt.integrators.photon_map import build_photon_grid, candidate_pairs, gather
 from jaxpt.integrators.sppm import emit_photons
-from jaxpt.render_sppm import render_sppm
+from jaxpt.render_sppm import render_sppm, sppm_image
 from jaxpt.sampling import sample_key
 from jaxpt.scene import CameraSpec, MeshSpec, build_scene
 from jaxpt.testing.scenes import furnace_sphere
@@ -110,15 +110,15 @@ def test_photon_flux_averages_the_emitted_power():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("max_depth, direct", [(-1, "nee"), (3, "photons")])
-def test_furnace_converges_to_the_series(max_depth, direct):
-    """A closed emitting sphere (rho 0.5, Le 1) seen from inside: every pixel tends to
-    sum_{k < max_depth} Le rho^k (2 unbounded, 1.75 for 3 segments). The photon part has no blur
-    bias on the flat facets; the facet edges' bias shrinks with the radius. A depth bookkeeping
-    off by one segment would be off by 0.125 (6 %) at depth 3."""
-    scene, expected = furnace_sphere(0.5, 1.0, resolution=8, max_depth=max_depth)
-    res = render_sppm(scene, 32, 0, photons=4096, direct=direct, progress=False)
-    assert expected.radiance[0] == (2.0 if max_depth < 0 else 1.75)
+def test_furnace_converges_to_the_series():
+    """A closed emitting sphere (rho 0.5, Le 1) seen from inside, 3 segments, direct light from
+    photons: every pixel tends to Le (1 + rho + rho^2) = 1.75. The photon part has no blur bias on
+    the flat facets; the facet edges' bias shrinks with the radius. A depth bookkeeping off by one
+    segment would be off by 0.125 (7 %). (Unbounded depth with NEE: the Cornell tests; measured
+    here too: 0.9992 of Le / (1 - rho) = 2.)"""
+    scene, expected = furnace_sphere(0.5, 1.0, resolution=8, max_depth=3)
+    res = render_sppm(scene, 32, 0, photons=4096, direct="photons", progress=False)
+    assert expected.radiance[0] == 1.75
     np.testing.assert_allclose(res.image.mean((0, 1)), expected.radiance, rtol=0.01)  # measured 0.1 %
 
 
@@ -137,24 +137,24 @@ def cornell16():
 @pytest.mark.slow
 def test_cornell_photon_error_falls_only_when_the_radius_shrinks(cornell16):
     """RMSE of the photon part (the image minus emission and NEE) against the reference's
-    indirect part at 16, 64 and 256 iterations, from a large radius (0.3) where the blur bias
-    dominates. With alpha = 2/3 each 4x of iterations cuts the error (measured ratios 0.63,
-    0.74; the asymptotic rate is 4^(-1/3) = 0.63); with alpha = 1 (fixed radius) the bias stays
-    and the last ratio is 0.94, so the same criterion (< 0.88) fails: the test fails if the bias
-    stops shrinking."""
+    indirect part at 8, 32 and 128 iterations, from a large radius (0.3) where the blur bias
+    dominates. With alpha = 2/3 each 4x of iterations cuts the error (measured ratios 0.61,
+    0.72; the asymptotic rate is 4^(-1/3) = 0.63); with alpha = 1 (fixed radius) the bias stays
+    and the last ratio is 0.89, so the same criterion (< 0.82) fails: the test fails if the bias
+    stops shrinking. (alpha is a traced argument: both runs share one program.)"""
     scene, _, indirect, dark = cornell16
 
     def ratios(alpha):
-        res = render_sppm(scene, 256, 0, photons=4096, radius=0.3, alpha=alpha, progress=False,
-                          snapshots=(16, 64, 256))
+        res = render_sppm(scene, 128, 0, photons=4096, radius=0.3, alpha=alpha, progress=False,
+                          snapshots=(8, 32, 128))
         rmse = np.array([np.sqrt(np.mean((res.snapshots[k].photon_image - indirect)[dark] ** 2))
-                         for k in (16, 64, 256)])
+                         for k in (8, 32, 128)])
         return rmse[1:] / rmse[:-1]
 
     shrinking = ratios(2.0 / 3.0)
     fixed = ratios(1.0)
-    assert np.all(shrinking < 0.88), shrinking
-    assert not np.all(fixed < 0.88), fixed
+    assert np.all(shrinking < 0.82), shrinking
+    assert not np.all(fixed < 0.82), fixed
 
 
 @pytest.mark.slow
@@ -171,11 +171,13 @@ def test_cornell_default_settings_agree_with_the_reference(cornell16):
 
 def test_max_depth_2_with_nee_is_exactly_the_direct_estimate(cornell16):
     """At max_depth 2 no photon path fits (k >= 1 and m >= 2 with NEE), so the photon count does
-    not change a bit of the image, and the image is the plain NEE estimate."""
+    not change a bit of the image (and, being a traced argument, does not recompile)."""
     scene = cornell16[0]
     s2 = scene.with_settings(width=4, height=4, max_depth=2)
-    a = render_sppm(s2, 2, 5, photons=64, progress=False).image
-    b = render_sppm(s2, 2, 5, photons=4096, progress=False).image
+    a = render_sppm(s2, 2, 5, photons=64, lanes=64, progress=False)
+    b = render_sppm(s2, 2, 5, photons=4096, lanes=64, progress=False)
+    assert b.compile_seconds < 0.5 * a.compile_seconds  # photons and alpha are traced: one program
+    a, b = a.image, b.image
     np.testing.assert_array_equal(a, b)
     assert a.max() > 0
 
@@ -184,12 +186,13 @@ def test_runs_snapshots_reproducibility_and_render_dispatch():
     """Same arguments, same bits; runs give a spread; a snapshot is the shorter render's image;
     `jaxpt.render` of an SPPM scene is `render_sppm` and refuses standard errors and gradients
     (one compiled program for all of it)."""
-    scene, _ = furnace_sphere(0.5, 1.0, resolution=4)
-    scene = jaxpt.scene._replace_static(scene, integrator="sppm", sppm=jaxpt.SPPMOptions(photons=512))
-    a = render_sppm(scene, 4, 1, runs=3, snapshots=(2, 4), progress=False)
-    b = render_sppm(scene, 4, 1, runs=3, progress=False)
+    scene = jaxpt.load_scene(SCENE).with_settings(width=8, height=8, integrator="sppm")  # as the CLI test's
+    a = render_sppm(scene, 4, 1, photons=512, runs=3, snapshots=(2, 4), progress=False)
+    b = render_sppm(scene, 4, 1, photons=512, runs=3, progress=False)
     np.testing.assert_array_equal(a.image, b.image)
-    assert a.spread.shape == (4, 4, 3) and np.all(a.spread > 0) and b.snapshots is None
+    seen = a.spread[a.image.max(-1) > 0]
+    assert a.spread.shape == (8, 8, 3) and np.all(seen > 0) and b.snapshots is None
+    scene = jaxpt.scene._replace_static(scene, sppm=jaxpt.SPPMOptions(photons=512))
     one = render_sppm(scene, 4, 1, progress=False)
     assert one.spread is None
     # the snapshot at the full count is the first run's image; 2 iterations is its prefix
@@ -265,3 +268,43 @@ def test_cli_sppm_flag_errors(tmp_path, capsys, argv, match):
     assert main(["render", *argv, "-o", str(tmp_path / "x.npy"), "--no-progress"]) == 2
     assert match in capsys.readouterr().err
     assert not (tmp_path / "x.npy").exists()
+
+
+# ----------------------------------------------------------------------------------------------
+# forward-mode albedo derivatives
+
+
+def test_sppm_image_is_render_sppm_and_its_jvp_matches_finite_differences(cornell16):
+    """`sppm_image` gives render_sppm's image (to float rounding: one fused program); its
+    forward-mode derivative w.r.t. one albedo
+    channel equals central finite differences with common random numbers. The channel is the
+    green of "white", which is no material's largest channel, so no roulette decision (survival
+    = max-channel ratio) moves with it and the difference quotient sees the same paths."""
+    scene = cornell16[0].with_settings(width=8, height=8, max_depth=4)
+    settings = {"photons": 2048}
+    img = sppm_image(scene, 3, 7, **settings)
+    np.testing.assert_allclose(np.asarray(img), render_sppm(scene, 3, 7, progress=False, **settings).image,
+                               rtol=1e-5, atol=1e-7)
+    m = scene.material_index("white")
+    d = jnp.zeros_like(scene.albedo).at[m, 1].set(1.0)
+    f = lambda a: sppm_image(scene.with_albedo(a), 3, 7, **settings)
+    _, tangent = jax.jvp(f, (scene.albedo,), (d,))
+    h = 2e-3
+    fd = (np.asarray(f(scene.albedo + h * d), np.float64) - np.asarray(f(scene.albedo - h * d), np.float64)) / (2 * h)
+    tangent = np.asarray(tangent)
+    assert np.abs(tangent).sum() > 0
+    np.testing.assert_allclose(tangent.sum(), fd.sum(), rtol=2e-3)
+    np.testing.assert_allclose(tangent, fd, rtol=0.02, atol=2e-3 * np.abs(fd).max())
+
+
+@pytest.mark.slow
+def test_sppm_furnace_derivative_tends_to_the_analytic_one():
+    """White furnace, rho 0.5, Le 1, 3 segments, direct from photons (the convergence test's
+    settings): dL/drho = Le (1 + 2 rho) = 2 (all channels together, so the roulette decisions
+    move with rho: the jvp is the derivative for fixed decisions, whose expectation is the
+    path-replay derivative)."""
+    scene, expected = furnace_sphere(0.5, 1.0, resolution=8, max_depth=3)
+    assert expected.d_albedo[0] == 2.0
+    f = lambda a: sppm_image(scene.with_albedo(a), 16, 0, photons=4096, direct="photons")
+    _, tangent = jax.jvp(f, (scene.albedo,), (jnp.ones_like(scene.albedo),))
+    np.testing.assert_allclose(np.asarray(tangent).mean((0, 1)), expected.d_albedo, rtol=0.05)

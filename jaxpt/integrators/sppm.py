@@ -30,6 +30,11 @@ After ``n`` iterations of ``P`` photons the pixel estimate is ``direct / n + tau
 It is consistent (bias and variance vanish as ``n`` grows) but biased at every finite ``n``: there
 is no unbiased standard error; the spread of independent runs measures the noise only.
 
+Differentiation: forward mode only (``jax.jvp``/``jax.jacfwd`` w.r.t. ``scene.albedo``; the photon
+and camera loops are while loops). Roulette probabilities are ``stop_gradient``-ed, photon
+counts and radii carry none, so the tangent is the derivative of the estimate for fixed random
+decisions.
+
 Depth convention as the path tracer (:mod:`jaxpt.integrators.path`): a path of camera segments
 ``k`` joined to a photon of segments ``m`` has ``k + m`` segments, so a bounded ``max_depth`` gives
 the same set of paths as the path tracer. Unbounded depth stops at ``UNBOUNDED_SEGMENT_CAP``.
@@ -57,12 +62,11 @@ TAIL_FRACTION = 16
 
 
 class SPPMWork(NamedTuple):
-    """Static settings of an SPPM iteration (hashable: a jit static argument)."""
+    """Static settings of an SPPM iteration (hashable: a jit static argument). The photon count
+    and ``alpha`` are traced arguments of :func:`sppm_iteration`: changing them does not compile."""
 
-    photons: int     # photons emitted per iteration
     lanes: int       # photon lanes in flight
     buffer: int      # deposit slots gathered at a time (>= lanes)
-    alpha: float     # radius reduction, in (0, 1]
     direct: str      # "nee" or "photons"
     max_depth: int
     rr_depth: int
@@ -97,11 +101,12 @@ def initial_state(num_pixels: int, radius: float) -> SPPMState:
                      jnp.zeros((q, 3), jnp.float32), jnp.zeros((q, 3), jnp.float32), jnp.int32(0))
 
 
-def estimate(state: SPPMState, iterations: int, photons: int) -> Array:
+def estimate(state: SPPMState, iterations: int, photons: int | Array) -> Array:
     """The (Q, 3) pixel estimates after ``iterations`` iterations of ``photons`` photons."""
-    n = max(iterations, 1)
+    n = jnp.float32(max(iterations, 1))
     area = jnp.pi * state.radius * state.radius
-    return state.direct / n + state.tau / (float(n) * float(photons) * area)[:, None]
+    emitted = n * jnp.asarray(photons, jnp.float32)
+    return state.direct / n + state.tau / (emitted * area)[:, None]
 
 
 def _material(scene, tri: Array):
@@ -165,7 +170,7 @@ def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork) -> tuple[Vi
         # continue through delta vertices only
         bs = bsdf_sample(types, mtype, unit, alpha, ior, n, wi, jnp.concatenate([u[:, :2], u[:, 6:7]], axis=1))
         beta_new = beta * albedo * bs.weight
-        q_rr = jnp.minimum(max3(beta_new), RR_MAX_PROBABILITY)
+        q_rr = jnp.minimum(max3(jax.lax.stop_gradient(beta_new)), RR_MAX_PROBABILITY)
         roulette = depth >= work.rr_depth
         survive = jnp.where(roulette, u[:, 2] < q_rr, True)
         beta_new = beta_new * jnp.where(roulette & (q_rr > 0.0), 1.0 / jnp.where(q_rr > 0.0, q_rr, 1.0), 1.0)[:, None]
@@ -244,7 +249,8 @@ def _photon_step(scene, ph: _Photons, work: SPPMWork) -> tuple[_Photons, Array, 
                        bs.weight)
     flux_new = ph.flux * albedo * factor
     old = max3(ph.flux)
-    q = jnp.minimum(max3(flux_new) / jnp.where(old > 0.0, old, 1.0), 1.0)
+    # the survival probability never carries gradient (forward mode through the photon loop)
+    q = jnp.minimum(jax.lax.stop_gradient(max3(flux_new) / jnp.where(old > 0.0, old, 1.0)), 1.0)
     q = jnp.where(seg >= work.rr_depth, jnp.minimum(q, RR_MAX_PROBABILITY), q)
     survive = u[:, 2] < q
     bad = ph.alive & _exceeded(scene, hit)
@@ -290,9 +296,9 @@ def gather_deposits(scene, vp: VisiblePoints, radius: Array, buf: Deposits, work
     return gather(grid, buf.position, vp.position, radius, contribution, chunk=work.chunk)
 
 
-def photon_pass(scene, root: Array, stream: Array, vp: VisiblePoints, radius: Array,
+def photon_pass(scene, root: Array, stream: Array, vp: VisiblePoints, radius: Array, photons: Array,
                 work: SPPMWork) -> tuple[Array, Array, Array]:
-    """Emit and trace ``work.photons`` photons (keys folded from ``root``, ``stream`` and the photon
+    """Emit and trace ``photons`` () int32 photons (keys folded from ``root``, ``stream`` and the photon
     index) and gather them into the visible points: ``(Phi (Q, 3), M (Q,), exceeded ()) int32``."""
     lanes, cap = work.lanes, work.buffer
     q = vp.position.shape[0]
@@ -301,7 +307,7 @@ def photon_pass(scene, root: Array, stream: Array, vp: VisiblePoints, radius: Ar
     ph0 = _Photons(jnp.zeros((lanes, 3), jnp.float32), jnp.zeros((lanes, 3), jnp.float32),
                    jnp.zeros((lanes, 3), jnp.float32), jnp.full((lanes,), -1, jnp.int32),
                    jnp.zeros((lanes,), jnp.int32), jnp.zeros((lanes,), bool), jnp.zeros((lanes, 2), jnp.uint32))
-    total = work.photons
+    total = jnp.asarray(photons, jnp.int32)
 
     def flush(c):
         buf, phi, m = c
@@ -349,16 +355,18 @@ def photon_pass(scene, root: Array, stream: Array, vp: VisiblePoints, radius: Ar
     return phi, m, bad
 
 
-def sppm_iteration(scene, state: SPPMState, root: Array, iteration: Array, work: SPPMWork) -> SPPMState:
-    """One SPPM iteration (camera pass, photon pass, update) for all pixels of ``scene.camera``.
+def sppm_iteration(scene, state: SPPMState, root: Array, iteration: Array, photons: Array, alpha: Array,
+                   work: SPPMWork) -> SPPMState:
+    """One SPPM iteration (camera pass, ``photons`` () int32 photons, the update with ``alpha`` ()
+    float32 in (0, 1]) for all pixels of ``scene.camera``.
     Iteration ``i`` uses keys folded from ``root`` and ``2 i`` (camera) / ``2 i + 1`` (photons)."""
     q = scene.camera.num_pixels
     pixel = jnp.arange(q, dtype=jnp.int32)
     keys = sample_key(root, jnp.full((q,), 2 * iteration, jnp.int32), pixel, jnp.zeros((q,), jnp.int32))
     vp, direct, cam_bad = visible_points(scene, keys, pixel, work)
-    phi, m, photon_bad = photon_pass(scene, root, 2 * iteration + 1, vp, state.radius, work)
+    phi, m, photon_bad = photon_pass(scene, root, 2 * iteration + 1, vp, state.radius, photons, work)
     grow = m > 0.0
-    n_new = state.count + work.alpha * m
+    n_new = state.count + alpha * m
     ratio = jnp.where(grow, n_new / jnp.where(grow, state.count + m, 1.0), 1.0)
     radius = state.radius * jnp.sqrt(ratio)
     tau = jnp.where(grow[:, None], (state.tau + vp.beta * phi) * ratio[:, None], state.tau)
