@@ -9,7 +9,9 @@ Scene file (paths relative to the file)::
     {"camera": {"eye": [0, 0, 3.9], "target": [0, 0, 0], "up": [0, 1, 0],
                 "fov": 39.3077, "fov_axis": "x", "width": 64, "height": 64},
      "materials": {"white": {"albedo": [0.885809, 0.698859, 0.666422]}},
-     "meshes": [{"file": "light.obj", "material": "white", "emission": [18.387, 13.9873, 6.75357]}],
+     "meshes": [{"file": "light.obj", "material": "white", "emission": [18.387, 13.9873, 6.75357]},
+                {"shape": "sphere", "subdivisions": 3, "material": "white",
+                 "to_world": [{"scale": 0.3}, {"translate": [0, -0.7, 0]}]}],
      "integrator": {"type": "mis", "max_depth": -1, "rr_depth": 5}}
 
 ``integrator.type``: ``"mis"`` (default: light and BSDF sampling combined by the power heuristic),
@@ -19,7 +21,10 @@ not unbiased; its keys ``iterations``, ``photons``, ``radius``, ``alpha``, ``dir
 :class:`SPPMOptions`, see :mod:`jaxpt.render_sppm`). ``integrator.sampler``: ``"stratified"`` (default) or
 ``"independent"`` (see :mod:`jaxpt.sampling`).
 
-Meshes are read by :func:`jaxpt.mesh_io.read_mesh` (trimesh, plus PLY triangle strips); a bad mesh
+A mesh is a ``file`` or a built-in ``shape`` (``rectangle``, ``cube``, ``disk`` with ``segments``,
+``sphere`` with ``subdivisions``; Mitsuba's canonical extents, see :mod:`jaxpt.shapes`), optionally
+placed by ``to_world`` (a 4x4 matrix or translate/rotate/scale/matrix/lookat steps in Mitsuba's
+order, see :mod:`jaxpt.transforms`); a file may be instanced several times. Meshes are read by :func:`jaxpt.mesh_io.read_mesh` (trimesh, plus PLY triangle strips); a bad mesh
 file raises :class:`SceneError` saying what is wrong with it. Valid but suspicious scenes warn with
 :class:`jaxpt.diagnostics.JaxptWarning`: dropped zero-area triangles, and the causes of a black image
 that :func:`black_image_causes` checks (no emitter, ``max_depth`` 0, nothing in view ...).
@@ -47,6 +52,9 @@ from jaxpt.accel import Accel, build_accel
 from jaxpt.camera import Camera, make_camera
 from jaxpt.diagnostics import warn
 from jaxpt.errors import SceneError
+from jaxpt.shapes import SHAPES, make_shape
+from jaxpt.transforms import apply as apply_transform
+from jaxpt.transforms import parse_to_world
 
 MATERIAL_TYPES = ("lambertian", "mirror", "dielectric", "ggx")  # index = type id (see jaxpt.bsdfs)
 INTEGRATOR_TYPES = ("mis", "nee", "path", "sppm")
@@ -56,7 +64,8 @@ _CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
                 "aperture_radius", "focus_distance", "shutter_motion"}
 _MATERIAL_KEYS = {"lambertian": {"type", "albedo"}, "mirror": {"type", "albedo"},
                   "dielectric": {"type", "albedo", "ior"}, "ggx": {"type", "albedo", "alpha"}}
-_MESH_KEYS = {"file", "material", "emission"}
+_MESH_KEYS = {"file", "shape", "segments", "subdivisions", "material", "emission", "to_world"}
+_SHAPE_KEYS = {"disk": {"segments"}, "sphere": {"subdivisions"}}  # shape parameters
 _INTEGRATOR_KEYS = {"type", "max_depth", "rr_depth", "sampler"}
 _SPPM_KEYS = {"iterations", "photons", "radius", "alpha", "direct"}
 SAMPLERS = ("stratified", "independent")
@@ -409,6 +418,44 @@ def load_mesh_triangles(path: Path, src: str, where: str) -> np.ndarray:
     return vertices[faces]
 
 
+def _mesh_geometry(m: dict, base_dir: Path, src: str, where: str,
+                   loaded: dict[Path, np.ndarray]) -> tuple[np.ndarray, np.ndarray, str]:
+    """The object-space ``(vertices, faces, name)`` of a mesh entry: a ``file`` or a built-in
+    ``shape`` (:mod:`jaxpt.shapes`) with its parameters."""
+    if ("file" in m) == ("shape" in m):
+        raise SceneError(f"{src}: {where}: give either 'file' (a mesh file) or 'shape' "
+                         f"({', '.join(SHAPES)}), not {'both' if 'file' in m else 'neither'}")
+    if "file" in m:
+        extra = sorted({"segments", "subdivisions"} & set(m))
+        if extra:
+            raise SceneError(f"{src}: {where}: unknown key(s) {', '.join(map(repr, extra))} for a mesh file")
+        if not isinstance(m["file"], str):
+            raise SceneError(f"{src}: {where}.file: expected a path string, got {m['file']!r}")
+        path = (base_dir / m["file"]).resolve()
+        if path not in loaded:
+            loaded[path] = load_mesh_triangles(base_dir / m["file"], src, f"{where}.file")
+        tris = loaded[path]
+        n = tris.shape[0]
+        return tris.reshape(-1, 3), np.arange(3 * n).reshape(n, 3), m["file"]
+    kind = m["shape"]
+    if kind not in SHAPES:
+        raise SceneError(f"{src}: {where}.shape: unknown shape {kind!r}; built-in shapes: {', '.join(SHAPES)}")
+    extra = sorted(({"segments", "subdivisions"} & set(m)) - _SHAPE_KEYS.get(kind, set()))
+    if extra:
+        raise SceneError(f"{src}: {where}: unknown key(s) {', '.join(map(repr, extra))} for shape {kind!r}")
+    kw = {}
+    if "segments" in m:
+        kw["segments"] = _integer(m["segments"], src, f"{where}.segments")
+        if kw["segments"] < 3:
+            raise SceneError(f"{src}: {where}.segments: must be >= 3, got {kw['segments']}")
+    if "subdivisions" in m:
+        kw["subdivisions"] = _integer(m["subdivisions"], src, f"{where}.subdivisions")
+        if not 0 <= kw["subdivisions"] <= 7:
+            raise SceneError(f"{src}: {where}.subdivisions: must be in [0, 7], got {kw['subdivisions']}")
+    vertices, faces = make_shape(kind, **kw)
+    return vertices, faces, kind
+
+
 def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec], dict, CameraSpec, _Settings]:
     """Validate a scene dictionary; returns meshes (with loaded triangles), materials, camera, settings."""
     _check_keys(data, _TOP_KEYS, src, "<top level>", required=("camera", "materials", "meshes"))
@@ -442,19 +489,20 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
     if not meshes_in:
         raise SceneError(f"{src}: meshes: the scene is empty (no meshes)")
     meshes: list[MeshSpec] = []
+    loaded: dict[Path, np.ndarray] = {}  # a file instanced several times is read once
     for i, m in enumerate(meshes_in):
         where = f"meshes[{i}]"
-        _check_keys(m, _MESH_KEYS, src, where, required=("file", "material"))
-        if not isinstance(m["file"], str):
-            raise SceneError(f"{src}: {where}.file: expected a path string, got {m['file']!r}")
+        _check_keys(m, _MESH_KEYS, src, where, required=("material",))
         if m["material"] not in materials:
             raise SceneError(f"{src}: {where}.material: unknown material {m['material']!r}; "
                              f"defined: {', '.join(materials)}")
         emission = _vec(m.get("emission", [0.0, 0.0, 0.0]), 3, src, f"{where}.emission", lo=0.0)
-        tris = load_mesh_triangles(base_dir / m["file"], src, f"{where}.file")
-        n = tris.shape[0]
-        meshes.append(MeshSpec(vertices=tris.reshape(-1, 3), faces=np.arange(3 * n).reshape(n, 3),
-                               material=m["material"], emission=tuple(emission), name=m["file"]))
+        vertices, faces, name = _mesh_geometry(m, base_dir, src, where, loaded)
+        if "to_world" in m:
+            matrix = parse_to_world(m["to_world"], f"{src}: {where}.to_world")
+            vertices, faces = apply_transform(matrix, vertices, faces)
+        meshes.append(MeshSpec(vertices=vertices, faces=faces, material=m["material"],
+                               emission=tuple(emission), name=name))
 
     settings = _Settings()
     if "integrator" in data:

@@ -79,21 +79,25 @@ def _write_scene(tmp_path: Path, change) -> Path:
 
 
 def test_to_world_renders_the_pretransformed_scene_bit_for_bit(tmp_path):
-    """The large box written in object space (x -> (x - t) / 2 with dyadic t, exact in floating
-    point) with to_world = translate(t) scale(2) gives the bundled box's triangles exactly, hence
-    the same image bit for bit; and the same file instanced twice doubles its triangles."""
+    """The large box written in object space (x -> R^T (x - t) / 2, full float64 precision) with
+    to_world = [scale 2, a 90-degree rotation (an exact signed permutation), translate t] gives the
+    bundled box's float32 triangles exactly, hence the same image bit for bit; and the same file
+    instanced twice doubles its triangles."""
     t = np.array([0.25, -0.5, 0.125])
+    r = np.array([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]])  # 90 degrees about +y
     import trimesh
 
     big = trimesh.load(CORNELL / "large-box.obj", process=False)
-    obj = trimesh.Trimesh((np.asarray(big.vertices) - t) / 2.0, np.asarray(big.faces), process=False)
+    local = ((np.asarray(big.vertices) - t) @ r) / 2.0  # rows: R^T (x - t) / 2
+    lines = [f"v {float(x)!r} {float(y)!r} {float(z)!r}" for x, y, z in local] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in big.faces]
 
     def change(data):
-        obj.export(tmp_path / "large-box-object.obj")
+        (tmp_path / "large-box-object.obj").write_text("\n".join(lines) + "\n")
         for m in data["meshes"]:
             if m["file"] == "large-box.obj":
                 m["file"] = "large-box-object.obj"
-                m["to_world"] = [{"scale": 2}, {"translate": t.tolist()}]
+                m["to_world"] = [{"scale": 2}, {"matrix": [[*row, 0.0] for row in r.tolist()] + [[0, 0, 0, 1]]},
+                                 {"translate": t.tolist()}]
 
     a = jaxpt.load_scene(CORNELL / "scene.json").with_settings(width=16, height=16)
     b = jaxpt.load_scene(_write_scene(tmp_path, change)).with_settings(width=16, height=16)
@@ -126,8 +130,8 @@ def test_shape_entries_in_a_scene_file(tmp_path):
 
 @pytest.mark.parametrize("entry, match", [
     ({"shape": "cone", "material": "white"}, "unknown shape 'cone'"),
-    ({"shape": "sphere", "file": "x.obj", "material": "white"}, "either 'file' or 'shape'"),
-    ({"material": "white"}, "either 'file' or 'shape'"),
+    ({"shape": "sphere", "file": "x.obj", "material": "white"}, "give either 'file'"),
+    ({"material": "white"}, "give either 'file'"),
     ({"shape": "disk", "segments": 2, "material": "white"}, "segments"),
     ({"shape": "rectangle", "subdivisions": 2, "material": "white"}, "unknown key"),
     ({"shape": "cube", "material": "white", "to_world": [{"scale": [1, 0, 1]}]}, "singular"),
