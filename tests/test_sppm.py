@@ -110,16 +110,21 @@ def test_photon_flux_averages_the_emitted_power():
 
 
 @pytest.mark.slow
-def test_furnace_converges_to_the_series():
+def test_furnace_converges_to_the_series_and_so_does_its_derivative():
     """A closed emitting sphere (rho 0.5, Le 1) seen from inside, 3 segments, direct light from
-    photons: every pixel tends to Le (1 + rho + rho^2) = 1.75. The photon part has no blur bias on
-    the flat facets; the facet edges' bias shrinks with the radius. A depth bookkeeping off by one
-    segment would be off by 0.125 (7 %). (Unbounded depth with NEE: the Cornell tests; measured
-    here too: 0.9992 of Le / (1 - rho) = 2.)"""
+    photons: every pixel tends to Le (1 + rho + rho^2) = 1.75 (measured 1.0009 of it after 32
+    iterations). The photon part has no blur bias on the flat facets; the facet edges' bias
+    shrinks with the radius. A depth bookkeeping off by one segment would be off by 0.125 (7 %).
+    (Unbounded depth with NEE: the Cornell tests; measured here too: 0.9992 of Le / (1 - rho).)
+    The forward-mode derivative w.r.t. all channels of the albedo tends to Le (1 + 2 rho) = 2
+    (the roulette decisions move with rho: the jvp is the derivative for fixed decisions, whose
+    expectation is the path-replay derivative)."""
     scene, expected = furnace_sphere(0.5, 1.0, resolution=8, max_depth=3)
-    res = render_sppm(scene, 32, 0, photons=4096, direct="photons", progress=False)
-    assert expected.radiance[0] == 1.75
-    np.testing.assert_allclose(res.image.mean((0, 1)), expected.radiance, rtol=0.01)  # measured 0.1 %
+    assert expected.radiance[0] == 1.75 and expected.d_albedo[0] == 2.0
+    f = lambda a: sppm_image(scene.with_albedo(a), 32, 0, photons=4096, direct="photons")
+    image, tangent = jax.jvp(f, (scene.albedo,), (jnp.ones_like(scene.albedo),))
+    np.testing.assert_allclose(np.asarray(image).mean((0, 1)), expected.radiance, rtol=0.01)
+    np.testing.assert_allclose(np.asarray(tangent).mean((0, 1)), expected.d_albedo, rtol=0.05)
 
 
 @pytest.fixture(scope="module")
@@ -199,6 +204,8 @@ def test_runs_snapshots_reproducibility_and_render_dispatch():
     first = np.asarray(jaxpt.render(scene, 2, 1, progress=False))
     np.testing.assert_array_equal(a.snapshots[2].image, first)
     np.testing.assert_array_equal(a.snapshots[4].image, one.image)
+    # the traceable `sppm_image` is the same estimate (to float rounding: one fused program)
+    np.testing.assert_allclose(np.asarray(sppm_image(scene, 4, 1)), one.image, rtol=1e-5, atol=1e-7)
     with pytest.raises(RenderSettingsError, match="no unbiased standard error"):
         jaxpt.render(scene, 2, return_stderr=True)
     with pytest.raises(RenderSettingsError, match="sppm"):
@@ -241,7 +248,7 @@ def test_scene_file_sppm_block(tmp_path):
 
 def test_cli_sppm_render_writes_a_note_that_compare_refuses(tmp_path, capsys):
     out = tmp_path / "s.npy"
-    rc = main(["render", "--integrator", "sppm", "--iterations", "2", "--photons", "512", "--width", "8",
+    rc = main(["render", str(SCENE), "--integrator", "sppm", "--iterations", "2", "--photons", "512", "--width", "8",
                "--height", "8", "--runs", "2", "--spread-output", str(tmp_path / "spread.npy"), "-o", str(out),
                "--no-progress"])
     assert rc == 0
@@ -274,17 +281,13 @@ def test_cli_sppm_flag_errors(tmp_path, capsys, argv, match):
 # forward-mode albedo derivatives
 
 
-def test_sppm_image_is_render_sppm_and_its_jvp_matches_finite_differences(cornell16):
-    """`sppm_image` gives render_sppm's image (to float rounding: one fused program); its
-    forward-mode derivative w.r.t. one albedo
+def test_sppm_jvp_matches_finite_differences(cornell16):
+    """The forward-mode derivative of `sppm_image` w.r.t. one albedo
     channel equals central finite differences with common random numbers. The channel is the
     green of "white", which is no material's largest channel, so no roulette decision (survival
     = max-channel ratio) moves with it and the difference quotient sees the same paths."""
     scene = cornell16[0].with_settings(width=8, height=8, max_depth=4)
     settings = {"photons": 2048}
-    img = sppm_image(scene, 3, 7, **settings)
-    np.testing.assert_allclose(np.asarray(img), render_sppm(scene, 3, 7, progress=False, **settings).image,
-                               rtol=1e-5, atol=1e-7)
     m = scene.material_index("white")
     d = jnp.zeros_like(scene.albedo).at[m, 1].set(1.0)
     f = lambda a: sppm_image(scene.with_albedo(a), 3, 7, **settings)
@@ -295,16 +298,3 @@ def test_sppm_image_is_render_sppm_and_its_jvp_matches_finite_differences(cornel
     assert np.abs(tangent).sum() > 0
     np.testing.assert_allclose(tangent.sum(), fd.sum(), rtol=2e-3)
     np.testing.assert_allclose(tangent, fd, rtol=0.02, atol=2e-3 * np.abs(fd).max())
-
-
-@pytest.mark.slow
-def test_sppm_furnace_derivative_tends_to_the_analytic_one():
-    """White furnace, rho 0.5, Le 1, 3 segments, direct from photons (the convergence test's
-    settings): dL/drho = Le (1 + 2 rho) = 2 (all channels together, so the roulette decisions
-    move with rho: the jvp is the derivative for fixed decisions, whose expectation is the
-    path-replay derivative)."""
-    scene, expected = furnace_sphere(0.5, 1.0, resolution=8, max_depth=3)
-    assert expected.d_albedo[0] == 2.0
-    f = lambda a: sppm_image(scene.with_albedo(a), 16, 0, photons=4096, direct="photons")
-    _, tangent = jax.jvp(f, (scene.albedo,), (jnp.ones_like(scene.albedo),))
-    np.testing.assert_allclose(np.asarray(tangent).mean((0, 1)), expected.d_albedo, rtol=0.05)
