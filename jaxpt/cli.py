@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from jaxpt.integrators.sppm import DIRECT_MODES
 from jaxpt.io import ImageFileError
 from jaxpt.scene import INTEGRATOR_TYPES
 
@@ -166,7 +167,7 @@ def add_scene_args(p: argparse.ArgumentParser, *, spp: int | None, lanes: bool =
     if lanes:
         p.add_argument("--lanes", type=positive_int, default=None,
                        help="paths in flight (memory bound; default 8192 on CPU, 262144 on GPU/other backends)")
-    p.add_argument("--integrator", choices=list(INTEGRATOR_TYPES) if sppm else ["mis", "nee", "path"],
+    p.add_argument("--integrator", choices=[t for t in INTEGRATOR_TYPES if sppm or t != "sppm"],
                    default=None,
                    help="estimator (default: the scene's, else mis)" + (
                        "; sppm = photon mapping, see --iterations" if sppm else ""))
@@ -376,7 +377,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "scene's bounding-box diagonal)")
     g.add_argument("--alpha", type=float_in(0.0, 1.0, "in (0, 1]", closed_high=True), default=None,
                    help="radius reduction per iteration (default: the scene's, else 2/3)")
-    g.add_argument("--direct", choices=["nee", "photons"], default=None,
+    g.add_argument("--direct", choices=DIRECT_MODES, default=None,
                    help="direct light at visible points from light sampling or from photons (default nee)")
     g.add_argument("--runs", type=positive_int, default=None,
                    help="independent runs averaged (default 1); their spread is the noise, not the bias")

@@ -80,6 +80,15 @@ class SPPMResult(NamedTuple):
     note: str = NO_STDERR
 
 
+def _integer(name: str, value, low: int) -> int:
+    """``value`` as an int if it is an integer >= ``low``; else :class:`RenderSettingsError`."""
+    ok = (isinstance(value, (int, float, np.integer)) and not isinstance(value, bool)
+          and np.isfinite(value) and int(value) == value and value >= low)
+    if not ok:
+        raise RenderSettingsError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
 class SPPMSettings(NamedTuple):
     """Resolved settings: the static ``work``, the photons per iteration, ``alpha`` and the initial
     radius (world units)."""
@@ -111,14 +120,14 @@ def _image(scene: Scene, root, radius, photons, alpha, iterations: int, work: SP
 def sppm_image(scene: Scene, iterations: int, seed: int = 0, **settings) -> jax.Array:
     """The ``(H, W, 3)`` SPPM image of one run as a traceable JAX function (no progress, no host
     loop): ``render_sppm(scene, iterations, seed, **settings).image`` of one run (equal to float
-    rounding: the iterations are fused into one program), differentiable w.r.t. ``scene.albedo`` in **forward mode** (``jax.jvp``, ``jax.jacfwd``).
+    rounding: the iterations are fused into one program), differentiable w.r.t. ``scene.albedo`` in
+    **forward mode** (``jax.jvp``, ``jax.jacfwd``).
     ``settings``: ``photons``, ``radius``, ``alpha``, ``direct``, ``max_depth``, ``rr_depth``,
     ``lanes`` as for :func:`render_sppm`. A ray stopped by the traversal bound makes the image NaN."""
-    if isinstance(iterations, bool) or int(iterations) != iterations or iterations < 1:
-        raise RenderSettingsError(f"iterations must be a positive integer, got {iterations!r}")
+    iterations = _integer("iterations", iterations, 1)
     st = sppm_settings(scene, **settings)
     return _image(scene, jax.random.fold_in(seed_key(seed), 0), jnp.float32(st.radius), *st.traced(),
-                  int(iterations), st.work)
+                  iterations, st.work)
 
 
 def sppm_settings(scene: Scene, *, photons: int | None = None, radius: float | None = None,
@@ -138,19 +147,18 @@ def sppm_settings(scene: Scene, *, photons: int | None = None, radius: float | N
     depth = scene.max_depth if max_depth is None else max_depth
     rr = scene.rr_depth if rr_depth is None else rr_depth
     n_lanes = DEFAULT_PHOTON_LANES if lanes is None else lanes
-    for name, v, low in (("photons", p, 1), ("lanes", n_lanes, 1), ("rr_depth", rr, 1), ("max_depth", depth, -1)):
-        if isinstance(v, bool) or int(v) != v or v < low:
-            raise RenderSettingsError(f"{name} must be an integer >= {low}, got {v!r}")
-    if not (np.isfinite(r) and r > 0):
+    p, n_lanes, rr, depth = (_integer(name, v, low) for name, v, low in (
+        ("photons", p, 1), ("lanes", n_lanes, 1), ("rr_depth", rr, 1), ("max_depth", depth, -1)))
+    real = lambda x: isinstance(x, (int, float, np.floating)) and not isinstance(x, bool) and np.isfinite(x)
+    if not (real(r) and r > 0):
         raise RenderSettingsError(f"radius must be a positive finite number (world units), got {r!r}")
-    if not (np.isfinite(a) and 0.0 < a <= 1.0):
+    if not (real(a) and 0.0 < a <= 1.0):
         raise RenderSettingsError(f"alpha must be in (0, 1], got {a!r}")
     if d not in DIRECT_MODES:
         raise RenderSettingsError(f"direct must be one of {DIRECT_MODES}, got {d!r}")
-    n_lanes = int(min(n_lanes, p))
-    work = SPPMWork(lanes=n_lanes, buffer=BUFFER_PER_LANE * n_lanes, direct=str(d), max_depth=int(depth),
-                    rr_depth=int(rr))
-    return SPPMSettings(work, int(p), float(a), float(r))
+    n_lanes = min(n_lanes, p)
+    work = SPPMWork(lanes=n_lanes, buffer=BUFFER_PER_LANE * n_lanes, direct=str(d), max_depth=depth, rr_depth=rr)
+    return SPPMSettings(work, p, float(a), float(r))
 
 
 def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, photons: int | None = None,
@@ -169,12 +177,8 @@ def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, p
     """
     from jaxpt.render import _progress  # the one progress-bar helper
 
-    n_it = scene.sppm.iterations if iterations is None else iterations
-    if isinstance(n_it, bool) or int(n_it) != n_it or n_it < 1:
-        raise RenderSettingsError(f"iterations must be a positive integer, got {iterations!r}")
-    if isinstance(runs, bool) or int(runs) != runs or runs < 1:
-        raise RenderSettingsError(f"runs must be a positive integer, got {runs!r}")
-    n_it, runs = int(n_it), int(runs)
+    n_it = _integer("iterations", scene.sppm.iterations if iterations is None else iterations, 1)
+    runs = _integer("runs", runs, 1)
     keep = sorted({int(k) for k in snapshots})
     if keep and not 1 <= keep[0] <= keep[-1] <= n_it:
         raise RenderSettingsError(f"snapshots must lie in [1, iterations={n_it}], got {tuple(snapshots)}")

@@ -52,6 +52,7 @@ from jaxpt.accel import Accel, build_accel
 from jaxpt.camera import Camera, make_camera
 from jaxpt.diagnostics import warn
 from jaxpt.errors import SceneError
+from jaxpt.integrators.sppm import DIRECT_MODES
 from jaxpt.shapes import SHAPES, make_shape
 from jaxpt.transforms import apply as apply_transform
 from jaxpt.transforms import parse_to_world
@@ -105,8 +106,9 @@ class SPPMOptions:
         a = self.alpha
         if not (_is_number(a) and 0.0 < a <= 1.0):
             raise SceneError(f"{where}.alpha: must be in (0, 1], got {a!r}")
-        if self.direct not in ("nee", "photons"):
-            raise SceneError(f"{where}.direct: must be 'nee' or 'photons', got {self.direct!r}")
+        if self.direct not in DIRECT_MODES:
+            raise SceneError(f"{where}.direct: must be one of {', '.join(map(repr, DIRECT_MODES))}, "
+                             f"got {self.direct!r}")
         return SPPMOptions(int(self.iterations), None if self.photons is None else int(self.photons),
                            None if r is None else float(r), float(a), str(self.direct))
 

@@ -117,6 +117,48 @@ def light_pdf(scene, tri: jax.Array, dist: jax.Array, cos_light: jax.Array) -> j
     return jnp.where(ok, pa * dist * dist / jnp.where(ok, cos_light, 1.0), 0.0)
 
 
+def select_lanes(mask: jax.Array, a, b):
+    """Per-lane ``where`` over two pytrees with leading axis L: ``a`` where ``mask`` (L,)."""
+    def pick(x, y):
+        m = mask.reshape(mask.shape + (1,) * (x.ndim - 1))
+        return jnp.where(m, x, y)
+
+    return jax.tree_util.tree_map(pick, a, b)
+
+
+def material_at(scene, tri: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """``(material, BSDF type, two-sided, delta)`` (L,) of triangles ``tri`` (L,)."""
+    material = scene.tri_material[tri]
+    mtype = scene.mat_type[material]
+    return material, mtype, jnp.asarray(TWO_SIDED)[mtype], jnp.asarray(DELTA)[mtype]
+
+
+def continuation_origin(scene, position: jax.Array, n: jax.Array, wo: jax.Array) -> jax.Array:
+    """The origin (L, 3) of a ray leaving ``position`` along ``wo``: offset by ``ray_epsilon`` along
+    the geometric normal ``n`` on the side ``wo`` leaves to."""
+    side = jnp.where(dot3(wo, n) >= 0.0, 1.0, -1.0)
+    return position + (scene.ray_epsilon * side)[:, None] * n
+
+
+def roulette(throughput: jax.Array, depth: jax.Array, rr_depth: int, u: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Russian roulette (module docs) on the throughput (L, 3) after the vertex ending segment
+    ``depth`` (L,), with uniforms ``u`` (L,): ``(survive (L,) bool, 1/q (L,))``; ``q`` carries
+    no gradient."""
+    active = depth >= rr_depth
+    q = jnp.minimum(max3(jax.lax.stop_gradient(throughput)), RR_MAX_PROBABILITY)
+    survive = jnp.where(active, u < q, True)
+    return survive, jnp.where(active & (q > 0.0), 1.0 / jnp.where(q > 0.0, q, 1.0), 1.0)
+
+
+def _light_point(lights, u: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """An emitter entry (chosen with ``lights.cdf``) and a uniform point on it: ``(entry (L,),
+    point (L, 3))`` from uniforms ``u`` (L, 3)."""
+    i = jnp.minimum(jnp.searchsorted(lights.cdf, u[:, 0], side="right"), lights.cdf.shape[0] - 1)
+    su = jnp.sqrt(u[:, 1])
+    y = lights.v0[i] + (su * (1.0 - u[:, 2]))[:, None] * lights.e1[i] + (su * u[:, 2])[:, None] * lights.e2[i]
+    return i, y
+
+
 def sample_light(scene, x: jax.Array, u: jax.Array):
     """Sample a point on an emissive triangle (chosen by area x mean emission, then uniform).
 
@@ -124,16 +166,36 @@ def sample_light(scene, x: jax.Array, u: jax.Array):
     pdf (L,) w.r.t. solid angle at x, emission (L,3), triangle (L,))``; pdf 0 when the sample sees
     the back of the emitter.
     """
-    lights = scene.lights
-    i = jnp.minimum(jnp.searchsorted(lights.cdf, u[:, 0], side="right"), lights.cdf.shape[0] - 1)
-    tri = lights.tri[i]
-    su = jnp.sqrt(u[:, 1])
-    y = lights.v0[i] + (su * (1.0 - u[:, 2]))[:, None] * lights.e1[i] + (su * u[:, 2])[:, None] * lights.e2[i]
+    i, y = _light_point(scene.lights, u)
+    tri = scene.lights.tri[i]
     dvec = y - x
     dist = jnp.sqrt(dot3(dvec, dvec))
     w = dvec / jnp.maximum(dist, 1e-30)[:, None]
     cos_light = -dot3(scene.normals[tri], w)
     return w, dist, light_pdf(scene, tri, dist, cos_light), scene.emission[tri], tri
+
+
+def emitter_point(scene, u: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """A point on an emissive triangle chosen as by :func:`sample_light`: ``(triangle (L,),
+    point (L, 3))`` from uniforms ``u`` (L, 3)."""
+    i, y = _light_point(scene.lights, u)
+    return scene.lights.tri[i], y
+
+
+def light_sample_unblocked(scene, position: jax.Array, n: jax.Array, tri: jax.Array, u: jax.Array,
+                           gate: jax.Array):
+    """One next-event light sample from ``position`` (L, 3) on triangle ``tri`` (L,) with front
+    normal ``n``, for lanes where ``gate`` (L,): the sample (:func:`sample_light` from the point
+    offset to the front) and its shadow ray. Returns ``(direction, pdf, emission, cast (L,) bool: a
+    shadow ray was traced, visible (L,) bool, exceeded (L,) bool: the shadow ray hit the
+    traversal bound)``."""
+    origin_front = position + scene.ray_epsilon * n
+    wl, dist, pdf_l, le, _ = sample_light(scene, origin_front, u)
+    cast = gate & (pdf_l > 0.0) & (dot3(n, wl) > 0.0)
+    # lanes without a light sample get tmax -1: the grid queues only rays that can hit
+    blocked, exceeded = any_hit(scene.accel, origin_front, wl, jnp.where(cast, dist - 4.0 * scene.ray_epsilon, -1.0),
+                                jnp.where(cast, tri, -1), return_exceeded=True)
+    return wl, pdf_l, le, cast, cast & ~blocked, exceeded
 
 
 def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0) -> tuple[PathState, Vertex]:
@@ -149,10 +211,7 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
     n = scene.normals[tri]
     cos_in = -dot3(st.direction, n)
     depth = st.depth + st.alive.astype(jnp.int32)
-    material = scene.tri_material[tri]
-    mtype = scene.mat_type[material]
-    two_sided = jnp.asarray(TWO_SIDED)[mtype]
-    delta = jnp.asarray(DELTA)[mtype]
+    material, mtype, two_sided, delta = material_at(scene, tri)
     # a hit that can scatter: front faces, and back faces of two-sided (glass) surfaces
     valid = st.alive & (hit.tri >= 0) & ((cos_in > 0.0) | two_sided) & (depth <= limit)  # max_depth 0: black
     front = valid & (cos_in > 0.0)
@@ -185,15 +244,8 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
         shadow_ray = jnp.zeros_like(can_continue)
         shadow_exceeded = shadow_ray
     else:
-        origin_front = position + scene.ray_epsilon * n
-        wl, dist, pdf_l, le, _ = sample_light(scene, origin_front, u[:, 3:6])
-        ok = can_continue & ~delta & (cos_in > 0.0) & (pdf_l > 0.0) & (dot3(n, wl) > 0.0)
-        # lanes without a light sample get tmax -1: the grid queues only rays that can hit
-        blocked, shadow_exceeded = any_hit(
-            scene.accel, origin_front, wl, jnp.where(ok, dist - 4.0 * scene.ray_epsilon, -1.0),
-            jnp.where(ok, hit.tri, -1), return_exceeded=True)
-        shadow_ray = ok
-        ok = ok & ~blocked
+        wl, pdf_l, le, shadow_ray, ok, shadow_exceeded = light_sample_unblocked(
+            scene, position, n, hit.tri, u[:, 3:6], can_continue & ~delta & (cos_in > 0.0))
         f_unit = bsdf_eval(types, mtype, unit, alpha, ior, n, wi, wl)
         if integrator == "nee":
             w_light = 1.0
@@ -218,15 +270,11 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
     bs = bsdf_sample(types, mtype, unit, alpha, ior, n, wi, jnp.concatenate([u_dir, u[:, 6:7]], axis=1))
     factor = bs.weight  # the sample weight per unit albedo
     throughput = st.throughput * albedo * factor
-    roulette = depth >= rr_depth
-    q = jnp.minimum(max3(jax.lax.stop_gradient(throughput)), RR_MAX_PROBABILITY)
-    survive = jnp.where(roulette, u[:, 2] < q, True)
-    inv_q = jnp.where(roulette & (q > 0.0), 1.0 / jnp.where(q > 0.0, q, 1.0), 1.0)
+    survive, inv_q = roulette(throughput, depth, rr_depth, u[:, 2])
     throughput = throughput * inv_q[:, None]
     nonzero = max3(jax.lax.stop_gradient(throughput)) > 0.0
     scattered = can_continue & survive & nonzero & ~exceeded
-    side = jnp.where(dot3(bs.wo, n) >= 0.0, 1.0, -1.0)
-    origin = position + (scene.ray_epsilon * side)[:, None] * n
+    origin = continuation_origin(scene, position, n, bs.wo)
 
     new = PathState(
         origin=jnp.where(scattered[:, None], origin, st.origin),

@@ -28,7 +28,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxpt.integrators.path import PathState, bounce, start_paths
+from jaxpt.integrators.path import PathState, bounce, select_lanes, start_paths
 from jaxpt.sampling import batch_keys, sample_keys_and_shift
 
 
@@ -55,15 +55,6 @@ def _decode(sid: jax.Array, spp: int, num_pixels: int) -> tuple[jax.Array, jax.A
     return g, rem - j * num_pixels, j
 
 
-def _select(mask: jax.Array, a, b):
-    """Per-lane ``where`` over two pytrees with leading axis L."""
-    def pick(x, y):
-        m = mask.reshape(mask.shape + (1,) * (x.ndim - 1))
-        return jnp.where(m, x, y)
-
-    return jax.tree_util.tree_map(pick, a, b)
-
-
 class _Refill(NamedTuple):
     st: PathState
     batch: jax.Array   # (L,) int32 batch within the call
@@ -82,7 +73,7 @@ def _refill(scene, keys_of_batches, work: Work, total: int, r: _Refill) -> tuple
     g, p, j = _decode(sid, work.spp, num_pixels)
     keys, shift = sample_keys_and_shift(jnp.take(keys_of_batches, g, axis=0), p, j, work.spp)
     fresh = start_paths(scene, keys, p, take, j, (j + shift) % work.spp, work.strata)
-    st = _select(take, fresh, r.st)
+    st = select_lanes(take, fresh, r.st)
     nxt = jnp.minimum(r.next + jnp.sum(free.astype(jnp.int32)), total)
     return _Refill(st, jnp.where(take, g, r.batch), jnp.where(take, p, r.pixel), nxt), take
 
@@ -259,7 +250,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         # lanes whose primal pass just ended start their replay from the camera
         ended = a.r.st.alive & ~st.alive & ~a.replay
         restart = start_paths(scene, st.key, a.r.pixel, ended, st.sample, st.stratum, work.strata)
-        st_next = _select(ended, restart, st)
+        st_next = select_lanes(ended, restart, st)
         slot = a.r.batch * num_pixels + a.r.pixel
         a = _Adjoint(
             a.r._replace(st=st_next),

@@ -47,10 +47,19 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxpt.accel import any_hit, closest_hit
-from jaxpt.bsdfs import DELTA, DIELECTRIC, TWO_SIDED, bsdf_eval, bsdf_sample
+from jaxpt.accel import closest_hit
+from jaxpt.bsdfs import DIELECTRIC, bsdf_eval, bsdf_sample
 from jaxpt.camera import generate_rays
-from jaxpt.integrators.path import RR_MAX_PROBABILITY, sample_light, segment_limit
+from jaxpt.integrators.path import (
+    RR_MAX_PROBABILITY,
+    continuation_origin,
+    emitter_point,
+    light_sample_unblocked,
+    material_at,
+    roulette,
+    segment_limit,
+    select_lanes,
+)
 from jaxpt.integrators.photon_map import DEFAULT_CHUNK, build_photon_grid, gather, table_size
 from jaxpt.sampling import CAMERA_STREAM, sample_key, square_to_cosine_hemisphere, stream_uniforms, to_world
 from jaxpt.vector import dot3, max3
@@ -109,12 +118,6 @@ def estimate(state: SPPMState, iterations: int, photons: int | Array) -> Array:
     return state.direct / n + state.tau / (emitted * area)[:, None]
 
 
-def _material(scene, tri: Array):
-    material = scene.tri_material[tri]
-    mtype = scene.mat_type[material]
-    return material, mtype, jnp.asarray(TWO_SIDED)[mtype], jnp.asarray(DELTA)[mtype]
-
-
 def _exceeded(scene, hit) -> Array:
     return hit.exceeded if scene.accel.kind == "grid" else jnp.zeros(hit.tri.shape, bool)
 
@@ -139,7 +142,7 @@ def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork) -> tuple[Vi
         n = scene.normals[tri]
         cos_in = -dot3(direction, n)
         depth = depth + alive.astype(jnp.int32)
-        material, mtype, two_sided, delta = _material(scene, tri)
+        material, mtype, two_sided, delta = material_at(scene, tri)
         valid = alive & (hit.tri >= 0) & ((cos_in > 0.0) | two_sided) & (depth <= limit)
         front = valid & (cos_in > 0.0)
         direct = direct + jnp.where(front[:, None], beta * scene.emission[tri], 0.0)
@@ -153,30 +156,19 @@ def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork) -> tuple[Vi
         gathers = at_vp & (depth < limit)
         bad = alive & _exceeded(scene, hit)
         if work.direct == "nee":
-            origin_front = position + scene.ray_epsilon * n
-            wl, dist, pdf_l, le, _ = sample_light(scene, origin_front, u[:, 3:6])
-            ok = gathers & (pdf_l > 0.0) & (dot3(n, wl) > 0.0)
-            blocked, shadow_bad = any_hit(scene.accel, origin_front, wl,
-                                          jnp.where(ok, dist - 4.0 * scene.ray_epsilon, -1.0),
-                                          jnp.where(ok, hit.tri, -1), return_exceeded=True)
-            ok = ok & ~blocked
+            wl, pdf_l, le, _, ok, shadow_bad = light_sample_unblocked(scene, position, n, hit.tri, u[:, 3:6], gathers)
             f = bsdf_eval(types, mtype, albedo, alpha, ior, n, wi, wl)
             direct = direct + jnp.where(ok[:, None], beta * le * f / jnp.where(ok, pdf_l, 1.0)[:, None], 0.0)
             bad = bad | (alive & shadow_bad)
-        keep = lambda new, old: jnp.where(at_vp.reshape((-1,) + (1,) * (new.ndim - 1)), new, old)
-        vp = VisiblePoints(keep(position, vp.position), keep(n, vp.normal), keep(wi, vp.wi),
-                           keep(material, vp.material), keep(beta, vp.beta), keep(depth, vp.segments),
-                           vp.valid | gathers)
+        here = VisiblePoints(position, n, wi, material, beta, depth, vp.valid | gathers)
+        vp = select_lanes(at_vp, here, vp)  # valid stays vp.valid off the visible points
         # continue through delta vertices only
         bs = bsdf_sample(types, mtype, unit, alpha, ior, n, wi, jnp.concatenate([u[:, :2], u[:, 6:7]], axis=1))
         beta_new = beta * albedo * bs.weight
-        q_rr = jnp.minimum(max3(jax.lax.stop_gradient(beta_new)), RR_MAX_PROBABILITY)
-        roulette = depth >= work.rr_depth
-        survive = jnp.where(roulette, u[:, 2] < q_rr, True)
-        beta_new = beta_new * jnp.where(roulette & (q_rr > 0.0), 1.0 / jnp.where(q_rr > 0.0, q_rr, 1.0), 1.0)[:, None]
+        survive, inv_q = roulette(beta_new, depth, work.rr_depth, u[:, 2])
+        beta_new = beta_new * inv_q[:, None]
         go = valid & delta & (depth < limit) & survive & (max3(beta_new) > 0.0) & ~bad
-        side = jnp.where(dot3(bs.wo, n) >= 0.0, 1.0, -1.0)
-        origin = jnp.where(go[:, None], position + (scene.ray_epsilon * side)[:, None] * n, origin)
+        origin = jnp.where(go[:, None], continuation_origin(scene, position, n, bs.wo), origin)
         direction = jnp.where(go[:, None], bs.wo, direction)
         beta = jnp.where(go[:, None], beta_new, beta)
         return (origin, direction, beta, jnp.where(go, hit.tri, skip), depth, go, vp, direct, exceeded | bad)
@@ -209,15 +201,11 @@ class Deposits(NamedTuple):
 def emit_photons(scene, keys: Array) -> tuple[Array, Array, Array, Array]:
     """Photons for keys (L, 2): ``(origin (L, 3), direction (L, 3), flux (L, 3), triangle (L,))``
     with ``flux = Le pi / p_area`` (0 in a scene without emitters)."""
-    lights = scene.lights
     u = stream_uniforms(keys, CAMERA_STREAM, 5)
-    i = jnp.minimum(jnp.searchsorted(lights.cdf, u[:, 0], side="right"), lights.cdf.shape[0] - 1)
-    tri = lights.tri[i]
-    su = jnp.sqrt(u[:, 1])
-    y = lights.v0[i] + (su * (1.0 - u[:, 2]))[:, None] * lights.e1[i] + (su * u[:, 2])[:, None] * lights.e2[i]
+    tri, y = emitter_point(scene, u[:, :3])
     n = scene.normals[tri]
     direction = to_world(square_to_cosine_hemisphere(u[:, 3:5]), n)
-    pa = lights.pdf_area[tri]
+    pa = scene.lights.pdf_area[tri]
     flux = scene.emission[tri] * jnp.where(pa > 0.0, jnp.pi / jnp.where(pa > 0.0, pa, 1.0), 0.0)[:, None]
     return y + scene.ray_epsilon * n, direction, flux, tri
 
@@ -234,7 +222,7 @@ def _photon_step(scene, ph: _Photons, work: SPPMWork) -> tuple[_Photons, Array, 
     n = scene.normals[tri]
     cos_in = -dot3(ph.direction, n)
     seg = ph.segments + 1
-    material, mtype, two_sided, delta = _material(scene, tri)
+    material, mtype, two_sided, delta = material_at(scene, tri)
     valid = ph.alive & (hit.tri >= 0) & ((cos_in > 0.0) | two_sided) & (seg < limit)
     first = 1 if work.direct == "photons" else 2
     deposit = valid & ~delta & (seg >= first)
@@ -255,9 +243,8 @@ def _photon_step(scene, ph: _Photons, work: SPPMWork) -> tuple[_Photons, Array, 
     survive = u[:, 2] < q
     bad = ph.alive & _exceeded(scene, hit)
     go = valid & (seg + 1 < limit) & survive & (q > 0.0) & ~bad
-    side = jnp.where(dot3(bs.wo, n) >= 0.0, 1.0, -1.0)
     new = _Photons(
-        origin=jnp.where(go[:, None], position + (scene.ray_epsilon * side)[:, None] * n, ph.origin),
+        origin=jnp.where(go[:, None], continuation_origin(scene, position, n, bs.wo), ph.origin),
         direction=jnp.where(go[:, None], bs.wo, ph.direction),
         flux=jnp.where(go[:, None], flux_new / jnp.where(go, q, 1.0)[:, None], ph.flux),
         skip=jnp.where(go, hit.tri, ph.skip), segments=seg, alive=go, key=ph.key)
@@ -325,9 +312,8 @@ def photon_pass(scene, root: Array, stream: Array, vp: VisiblePoints, radius: Ar
             keys = sample_key(root, jnp.full((n_lanes,), stream, jnp.int32), jnp.where(fresh, ids, 0),
                               jnp.zeros((n_lanes,), jnp.int32))
             o, d, f, t = emit_photons(scene, keys)
-            sel = lambda a, b: jnp.where(fresh.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
-            return _Photons(sel(o, ph.origin), sel(d, ph.direction), sel(f, ph.flux), sel(t, ph.skip),
-                            sel(jnp.zeros_like(ph.segments), ph.segments), ph.alive | fresh, sel(keys, ph.key))
+            new = _Photons(o, d, f, t, jnp.zeros_like(ph.segments), jnp.ones_like(ph.alive), keys)
+            return select_lanes(fresh, new, ph)
 
         # the keys (three threefry fold_ins per lane) only when some lane takes a new photon:
         # in the tail of an iteration most steps have none
