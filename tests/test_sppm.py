@@ -112,19 +112,35 @@ def test_photon_flux_averages_the_emitted_power():
 @pytest.mark.slow
 def test_furnace_converges_to_the_series_and_so_does_its_derivative():
     """A closed emitting sphere (rho 0.5, Le 1) seen from inside, 3 segments, direct light from
-    photons: every pixel tends to Le (1 + rho + rho^2) = 1.75 (measured 1.0009 of it after 32
-    iterations). The photon part has no blur bias on the flat facets; the facet edges' bias
-    shrinks with the radius. A depth bookkeeping off by one segment would be off by 0.125 (7 %).
-    (Unbounded depth with NEE: the Cornell tests; measured here too: 0.9992 of Le / (1 - rho).)
-    The forward-mode derivative w.r.t. all channels of the albedo tends to Le (1 + 2 rho) = 2
-    (the roulette decisions move with rho: the jvp is the derivative for fixed decisions, whose
-    expectation is the path-replay derivative)."""
+    photons: every pixel tends to Le (1 + rho + rho^2) = 1.75. The photon part has no blur bias on
+    the flat facets; the facet edges' bias shrinks with the radius. The forward-mode derivative
+    w.r.t. all channels of the albedo tends to Le (1 + 2 rho) = 2 (the roulette decisions move with
+    rho: the jvp is the derivative for fixed decisions, whose expectation is the path-replay
+    derivative).
+
+    SPPM has no per-render standard error, so the tolerance comes from 16 independent runs (seeds;
+    one compiled program): the image mean must be within t(15, 0.9995) = 4.07 standard errors of
+    their mean (measured 1.0005 +- 0.0022 of 1.75 on 8 runs; derivative 0.997 +- 0.006 of 2), and
+    that tolerance must be below 1 % of the answer, so a 1 % bias fails the test. A depth
+    bookkeeping off by one segment would be off by 7 %. (Unbounded depth with NEE: the Cornell
+    tests; measured here too: 0.9992 of Le / (1 - rho).)"""
+    from scipy import stats
+
     scene, expected = furnace_sphere(0.5, 1.0, resolution=8, max_depth=3)
     assert expected.radiance[0] == 1.75 and expected.d_albedo[0] == 2.0
-    f = lambda a: sppm_image(scene.with_albedo(a), 32, 0, photons=4096, direct="photons")
-    image, tangent = jax.jvp(f, (scene.albedo,), (jnp.ones_like(scene.albedo),))
-    np.testing.assert_allclose(np.asarray(image).mean((0, 1)), expected.radiance, rtol=0.01)
-    np.testing.assert_allclose(np.asarray(tangent).mean((0, 1)), expected.d_albedo, rtol=0.05)
+    values, slopes = [], []
+    for seed in range(16):
+        f = lambda a, seed=seed: sppm_image(scene.with_albedo(a), 32, seed, photons=4096, direct="photons")
+        image, tangent = jax.jvp(f, (scene.albedo,), (jnp.ones_like(scene.albedo),))
+        values.append(float(np.asarray(image).mean()))
+        slopes.append(float(np.asarray(tangent).mean()))
+    t = stats.t.ppf(1 - 0.0005, len(values) - 1)
+    for runs, truth in ((values, 1.75), (slopes, 2.0)):
+        se = np.std(runs, ddof=1) / np.sqrt(len(runs))
+        assert abs(np.mean(runs) - truth) < t * se, (np.mean(runs), truth, se)
+    assert t * np.std(values, ddof=1) / np.sqrt(len(values)) < 0.01 * 1.75  # a 1 % bias is caught
+    np.testing.assert_allclose(np.mean(values), expected.radiance[0], rtol=0.01)
+    np.testing.assert_allclose(np.mean(slopes), expected.d_albedo[0], rtol=0.05)
 
 
 @pytest.fixture(scope="module")
