@@ -51,6 +51,7 @@ import numpy as np
 from jaxpt.accel import Accel, build_accel
 from jaxpt.camera import Camera, make_camera
 from jaxpt.diagnostics import warn
+from jaxpt.environment import Environment, EnvironmentSpec, build_environment, emits, parse_environment
 from jaxpt.errors import SceneError
 from jaxpt.integrators.sppm import DIRECT_MODES
 from jaxpt.shapes import SHAPES, make_shape
@@ -60,12 +61,12 @@ from jaxpt.transforms import parse_to_world
 MATERIAL_TYPES = ("lambertian", "mirror", "dielectric", "ggx")  # index = type id (see jaxpt.bsdfs)
 INTEGRATOR_TYPES = ("mis", "nee", "path", "sppm")
 DEFAULT_INTEGRATOR = "mis"
-_TOP_KEYS = {"camera", "materials", "meshes", "integrator"}
+_TOP_KEYS = {"camera", "materials", "meshes", "integrator", "environment"}
 _CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
                 "aperture_radius", "focus_distance", "shutter_motion"}
-_MATERIAL_KEYS = {"lambertian": {"type", "albedo"}, "mirror": {"type", "albedo"},
-                  "dielectric": {"type", "albedo", "ior"}, "ggx": {"type", "albedo", "alpha"}}
-_MESH_KEYS = {"file", "shape", "segments", "subdivisions", "material", "emission", "to_world"}
+_MATERIAL_KEYS = {"lambertian": {"type", "albedo", "two_sided"}, "mirror": {"type", "albedo", "two_sided"},
+                  "dielectric": {"type", "albedo", "ior"}, "ggx": {"type", "albedo", "alpha", "two_sided"}}
+_MESH_KEYS = {"file", "shape", "segments", "subdivisions", "material", "emission", "to_world", "flip_normals"}
 _SHAPE_KEYS = {"disk": {"segments"}, "sphere": {"subdivisions"}}  # shape parameters
 _INTEGRATOR_KEYS = {"type", "max_depth", "rr_depth", "sampler"}
 _SPPM_KEYS = {"iterations", "photons", "radius", "alpha", "direct"}
@@ -164,8 +165,10 @@ class Scene(eqx.Module):
       accel         ray-query structure (see :mod:`jaxpt.accel`)
       camera        :class:`jaxpt.camera.Camera`
       lights        :class:`Lights`, the emissive triangles for next-event estimation
+      environment   :class:`jaxpt.environment.Environment`, light from rays that leave the scene
       mat_type      (M,) int32 BSDF type id (index into ``MATERIAL_TYPES``); ``mat_alpha`` (M,) GGX
-                    roughness, ``mat_ior`` (M,) dielectric IOR; static ``material_types``: ids present
+                    roughness, ``mat_ior`` (M,) dielectric IOR, ``mat_two_sided`` (M,) bool (the back
+                    side shades like the front); static ``material_types``: ids present
     Static: ``material_names``, ``max_depth`` (-1 = unbounded), ``rr_depth``, ``integrator``,
     ``sppm`` (:class:`SPPMOptions`), ``ray_epsilon`` and ``extent`` (the bounding-box diagonal;
     world units), ``source`` (file or description), ``digest`` (content hash).
@@ -178,9 +181,11 @@ class Scene(eqx.Module):
     accel: Accel
     camera: Camera
     lights: Lights
+    environment: Environment
     mat_type: jax.Array
     mat_alpha: jax.Array
     mat_ior: jax.Array
+    mat_two_sided: jax.Array
     material_types: tuple[int, ...] = eqx.field(static=True)
     material_names: tuple[str, ...] = eqx.field(static=True)
     max_depth: int = eqx.field(static=True, default=-1)
@@ -286,6 +291,7 @@ class _Settings:
     integrator: str = DEFAULT_INTEGRATOR
     sampler: str = "stratified"
     sppm: SPPMOptions = field(default_factory=SPPMOptions)
+    environment: EnvironmentSpec | None = None
     extra: dict = field(default_factory=dict)
 
 
@@ -350,22 +356,26 @@ def _check_depth(value: Any, name: str, src: str) -> int:
 @dataclass(frozen=True)
 class Material:
     """One material: ``type`` (a name of :data:`MATERIAL_TYPES`), linear-RGB ``albedo`` in [0, 1],
-    GGX roughness ``alpha`` (Mitsuba's alpha, used as is), ``ior`` (inside over outside) for glass."""
+    GGX roughness ``alpha`` (Mitsuba's alpha, used as is), ``ior`` (inside over outside) for glass,
+    ``two_sided``: an opaque material whose back side shades like its front (Mitsuba's ``twosided``;
+    dielectrics are two-sided by nature)."""
 
     type: str = "lambertian"
     albedo: tuple[float, float, float] = (0.5, 0.5, 0.5)
     alpha: float = 0.2
     ior: float = 1.5
+    two_sided: bool = False
 
 
 def parse_material(name: str, m: Any, src: str) -> Material:
     """Validate a material: an albedo list (Lambertian) or an object with ``type`` and its parameters:
     ``lambertian``/``mirror``: ``albedo``; ``dielectric``: ``ior`` (default 1.5), optional ``albedo``
-    (default 1); ``ggx``: ``albedo``, ``alpha`` (default 0.2)."""
+    (default 1); ``ggx``: ``albedo``, ``alpha`` (default 0.2). Opaque types take ``two_sided``
+    (default false)."""
     where = f"materials.{name}"
     if isinstance(m, Material):
-        m = {"type": m.type, "albedo": list(m.albedo), "alpha": m.alpha, "ior": m.ior}
-        m = {k: v for k, v in m.items() if k in _MATERIAL_KEYS[m["type"]]}
+        m = {"type": m.type, "albedo": list(m.albedo), "alpha": m.alpha, "ior": m.ior, "two_sided": m.two_sided}
+        m = {k: v for k, v in m.items() if k in _MATERIAL_KEYS[m["type"]] or (k == "two_sided" and v)}
     if isinstance(m, (list, tuple)):
         m = {"albedo": list(m)}
     if not isinstance(m, dict):
@@ -374,6 +384,8 @@ def parse_material(name: str, m: Any, src: str) -> Material:
     if mtype not in MATERIAL_TYPES:
         raise SceneError(f"{src}: {where}.type: unknown material type {mtype!r}; "
                          f"supported: {', '.join(MATERIAL_TYPES)}")
+    if mtype == "dielectric" and "two_sided" in m:
+        raise SceneError(f"{src}: {where}.two_sided: a dielectric is two-sided by nature; remove the key")
     _check_keys(m, _MATERIAL_KEYS[mtype], src, where, required=() if mtype == "dielectric" else ("albedo",))
     albedo = _vec(m.get("albedo", [1.0, 1.0, 1.0]), 3, src, f"{where}.albedo", lo=0.0, hi=1.0)
     alpha, ior = 0.2, 1.5
@@ -385,7 +397,10 @@ def parse_material(name: str, m: Any, src: str) -> Material:
         ior = _number(m.get("ior", 1.5), src, f"{where}.ior")
         if not 1.0 / 4.0 <= ior <= 4.0 or ior == 1.0:
             raise SceneError(f"{src}: {where}.ior: must be in [0.25, 4] and not 1, got {ior}")
-    return Material(mtype, tuple(albedo), float(alpha), float(ior))
+    two_sided = m.get("two_sided", False)
+    if not isinstance(two_sided, bool):
+        raise SceneError(f"{src}: {where}.two_sided: expected true or false, got {two_sided!r}")
+    return Material(mtype, tuple(albedo), float(alpha), float(ior), two_sided)
 
 
 def _check_integrator(value: Any, src: str) -> str:
@@ -503,10 +518,17 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
         if "to_world" in m:
             matrix = parse_to_world(m["to_world"], f"{src}: {where}.to_world")
             vertices, faces = apply_transform(matrix, vertices, faces)
+        flip = m.get("flip_normals", False)
+        if not isinstance(flip, bool):
+            raise SceneError(f"{src}: {where}.flip_normals: expected true or false, got {flip!r}")
+        if flip:  # the other side becomes the front: swap the winding
+            faces = faces[:, [0, 2, 1]]
         meshes.append(MeshSpec(vertices=vertices, faces=faces, material=m["material"],
                                emission=tuple(emission), name=name))
 
     settings = _Settings()
+    if "environment" in data:
+        settings.environment = parse_environment(data["environment"], base_dir, src)
     if "integrator" in data:
         integ = data["integrator"]
         if not isinstance(integ, dict):
@@ -541,10 +563,18 @@ def load_scene(path: str | Path, *, accel_kind: str = "auto") -> Scene:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise SceneError(f"{src}: malformed JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from exc
-    meshes, materials, camera, settings = parse_scene_dict(data, path.parent, src)
+    return scene_from_dict(data, path.parent, src, accel_kind=accel_kind)
+
+
+def scene_from_dict(data: Any, base_dir: str | Path, src: str, *, accel_kind: str = "auto") -> Scene:
+    """A scene from a dictionary in the JSON scene format (what :func:`load_scene` reads, and
+    what the importers of other formats produce); mesh files are relative to ``base_dir``, and
+    errors name ``src``."""
+    meshes, materials, camera, settings = parse_scene_dict(data, Path(base_dir), src)
     return build_scene(meshes, materials, camera, max_depth=settings.max_depth,
                        rr_depth=settings.rr_depth, integrator=settings.integrator, source=src,
-                       accel_kind=accel_kind, sampler=settings.sampler, sppm=settings.sppm)
+                       accel_kind=accel_kind, sampler=settings.sampler, sppm=settings.sppm,
+                       environment=settings.environment)
 
 
 _DEPTH_ZERO = ("{src}: max_depth 0 traces no path segment: the image will be black "
@@ -553,12 +583,12 @@ _DEPTH_ZERO = ("{src}: max_depth 0 traces no path segment: the image will be bla
 
 def black_image_causes(tris: np.ndarray, normals: np.ndarray, emission: np.ndarray, mesh_of: np.ndarray,
                        mesh_names: list[str], two_sided: np.ndarray, camera: Camera, max_depth: int,
-                       src: str) -> list[str]:
+                       src: str, environment: bool = False) -> list[str]:
     """HOST: reasons why a scene renders black, or shows a mesh too small to see, as warning
     messages. Checked:
 
     * ``max_depth`` 0;
-    * no emitters: no triangle has a positive emission;
+    * no emitters: no triangle has a positive emission and no environment emits;
     * the camera sees no geometry: every triangle lies entirely behind the camera's image plane or
       entirely outside one of the four sides of its view pyramid (widened by the lens aperture and
       the shutter motion), i.e. the camera's rays can hit nothing;
@@ -574,12 +604,13 @@ def black_image_causes(tris: np.ndarray, normals: np.ndarray, emission: np.ndarr
     occlusion is ignored) but never call black a scene that is not. They use the camera given to
     :func:`build_scene` (a later ``with_camera`` is not checked).
     ``tris`` (N, 3, 3), ``normals`` (N, 3), ``emission`` (N, 3), ``mesh_of`` (N,) the index into
-    ``mesh_names`` of each triangle, ``two_sided`` (N,) bool (dielectric)."""
+    ``mesh_names`` of each triangle, ``two_sided`` (N,) bool (dielectric or two-sided);
+    ``environment``: an environment emits (rays that see no geometry see it)."""
     out = []
     if max_depth == 0:
         out.append(_DEPTH_ZERO.format(src=src))
-    if not np.any(emission > 0):
-        out.append(f"{src}: no emitters (no mesh has a positive emission): the image will be black")
+    if not np.any(emission > 0) and not environment:
+        out.append(f"{src}: no emitters (no mesh has a positive emission, no environment): the image will be black")
     eye = np.asarray(camera.eye, np.float64)
     basis = np.stack([np.asarray(v, np.float64) for v in (camera.right, camera.up, camera.forward)])
     motion = float(np.linalg.norm(camera.shutter_motion))
@@ -597,12 +628,12 @@ def black_image_causes(tris: np.ndarray, normals: np.ndarray, emission: np.ndarr
     lo, hi = tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)
     where = (f"camera at {_fmt_vec(eye)} looking along {_fmt_vec(basis[2])}; the scene's bounding box "
              f"is {_fmt_vec(lo)} .. {_fmt_vec(hi)}")
-    if not in_view.any():
+    if not in_view.any() and not environment:  # misses see the environment
         out.append(f"{src}: the camera sees no geometry: every triangle is behind the camera or outside "
                    f"its field of view ({where}): the image will be black")
         return out
     facing = np.einsum("ij,ij->i", normals, eye - tris[:, 0]) > -(lens + motion)
-    if not np.any(in_view & (facing | two_sided)):
+    if not np.any(in_view & (facing | two_sided)) and not environment:
         out.append(f"{src}: the camera sees only the back sides of surfaces, which reflect and emit "
                    f"nothing ({where}; is the camera inside a mesh, or is its winding inverted?): "
                    "the image will be black")
@@ -629,11 +660,13 @@ def build_scene(
     meshes: list[MeshSpec], materials: dict[str, Any], camera: CameraSpec | Camera, *,
     max_depth: int = -1, rr_depth: int = 5, integrator: str = DEFAULT_INTEGRATOR, source: str = "<arrays>",
     accel_kind: str = "auto", sampler: str = "stratified", sppm: SPPMOptions | None = None,
+    environment: EnvironmentSpec | None = None,
 ) -> Scene:
     """Build a :class:`Scene` from in-memory meshes (host side; validates like :func:`load_scene`).
 
     ``materials`` maps name -> albedo (3 numbers in [0, 1], Lambertian), a :class:`Material` or a
-    material object as in the JSON file; ``camera`` a :class:`CameraSpec`.
+    material object as in the JSON file; ``camera`` a :class:`CameraSpec`; ``environment`` an
+    :class:`jaxpt.environment.EnvironmentSpec` (or the JSON file's ``"environment"`` object).
     Zero-area triangles are dropped with a :class:`jaxpt.JaxptWarning`; a scene that can only render
     black warns too (see :func:`black_image_causes`).
     """
@@ -691,14 +724,20 @@ def build_scene(
                           shutter_motion=camera.shutter_motion,
                           focus_distance=camera.focus_distance, where=f"{src}: camera")
     max_depth = _check_depth(max_depth, "max_depth", src)
+    if isinstance(environment, dict):
+        environment = parse_environment(environment, Path("."), src)
+    if environment is not None and integrator == "sppm":
+        raise SceneError(f"{src}: integrator 'sppm' does not support environment emitters yet; "
+                         "use 'mis', 'nee' or 'path'")
     for message in black_image_causes(tris, normals, em, mesh_of, [m.name for m in meshes],
-                                      np.array([m.type == "dielectric" for m in mats])[mat], cam,
-                                      max_depth, src):
+                                      np.array([m.type == "dielectric" or m.two_sided for m in mats])[mat], cam,
+                                      max_depth, src, environment=emits(environment)):
         warn(message)
     accel = build_accel(tris.astype(np.float32), kind=accel_kind)
     scale = max(extent, float(np.abs(tris).max()))
     digest = hashlib.sha256()
-    for arr in (tris.astype(np.float32), mat, em.astype(np.float32), albedo):
+    env = build_environment(environment, bool(np.any(em > 0)))
+    for arr in (tris.astype(np.float32), mat, em.astype(np.float32), albedo, env.texels, env.radiance, env.to_world):
         digest.update(np.ascontiguousarray(arr).tobytes())
     return Scene(
         albedo=jnp.asarray(albedo),
@@ -708,9 +747,11 @@ def build_scene(
         accel=accel,
         camera=cam,
         lights=build_lights(tris, em.astype(np.float64)),
+        environment=env,
         mat_type=jnp.asarray([MATERIAL_TYPES.index(m.type) for m in mats], jnp.int32),
         mat_alpha=jnp.asarray([m.alpha for m in mats], jnp.float32),
         mat_ior=jnp.asarray([m.ior for m in mats], jnp.float32),
+        mat_two_sided=jnp.asarray([m.two_sided for m in mats], bool),
         material_types=tuple(sorted({MATERIAL_TYPES.index(m.type) for m in mats})),
         material_names=tuple(names),
         max_depth=max_depth,

@@ -35,6 +35,9 @@ import jax.numpy as jnp
 from jaxpt.accel import any_hit, closest_hit
 from jaxpt.bsdfs import DELTA, TWO_SIDED, bsdf_eval, bsdf_pdf, bsdf_sample
 from jaxpt.camera import generate_rays
+from jaxpt.environment import direction_pdf as env_direction_pdf
+from jaxpt.environment import radiance_at as env_radiance
+from jaxpt.environment import sample_direction as env_sample_direction
 from jaxpt.sampling import CAMERA_STREAM, stratified_2d, stream_uniforms
 from jaxpt.vector import dot3, max3
 
@@ -63,7 +66,7 @@ class Vertex(NamedTuple):
     """What one bounce did, for the adjoint: per lane. The radiance the bounce added is
     ``emitted + throughput_in * albedo * light``."""
 
-    emission: jax.Array    # (L, 3) MIS-weighted emission of the hit surface (0 on back faces / misses)
+    emission: jax.Array    # (L, 3) MIS-weighted emission of the hit front face, or of the environment on a miss
     emitted: jax.Array     # (L, 3) throughput_in x emission
     light: jax.Array       # (L, 3) next-event estimate divided by the albedo (0 if none)
     material: jax.Array    # (L,) int32 material of the vertex
@@ -114,7 +117,13 @@ def light_pdf(scene, tri: jax.Array, dist: jax.Array, cos_light: jax.Array) -> j
     """Solid-angle density of :func:`sample_light` choosing the point at ``dist`` on ``tri``."""
     pa = scene.lights.pdf_area[tri]
     ok = (cos_light > 0.0) & (pa > 0.0)
-    return jnp.where(ok, pa * dist * dist / jnp.where(ok, cos_light, 1.0), 0.0)
+    p = jnp.where(ok, pa * dist * dist / jnp.where(ok, cos_light, 1.0), 0.0)
+    return p if scene.environment.kind == "none" else p * (1.0 - scene.environment.select)
+
+
+def environment_light_pdf(scene, direction: jax.Array) -> jax.Array:
+    """Solid-angle density (L,) of :func:`sample_light` choosing the environment along ``direction``."""
+    return scene.environment.select * env_direction_pdf(scene.environment, direction)
 
 
 def select_lanes(mask: jax.Array, a, b):
@@ -126,11 +135,34 @@ def select_lanes(mask: jax.Array, a, b):
     return jax.tree_util.tree_map(pick, a, b)
 
 
-def material_at(scene, tri: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
-    """``(material, BSDF type, two-sided, delta)`` (L,) of triangles ``tri`` (L,)."""
+class SurfaceHit(NamedTuple):
+    """What a ray hit, per lane (L,): the material and the side it shades.
+
+    ``normal`` (L, 3) is the geometric normal, flipped towards the ray on the back of a two-sided
+    opaque material (``"two_sided": true``, Mitsuba's ``twosided``: the back shades like a front);
+    ``cos_in`` is the cosine of ``-direction`` with it. ``front``: the geometric front side was hit
+    (emitters emit only there). ``two_sided``: the BSDF scatters from either side of ``normal``
+    (dielectrics, and flipped two-sided materials)."""
+
+    normal: jax.Array
+    cos_in: jax.Array
+    front: jax.Array
+    material: jax.Array
+    mtype: jax.Array
+    two_sided: jax.Array
+    delta: jax.Array
+
+
+def surface_at(scene, tri: jax.Array, direction: jax.Array) -> SurfaceHit:
+    """The :class:`SurfaceHit` of rays with unit ``direction`` (L, 3) on triangles ``tri`` (L,)."""
+    n = scene.normals[tri]
+    cos_geo = -dot3(direction, n)
     material = scene.tri_material[tri]
     mtype = scene.mat_type[material]
-    return material, mtype, jnp.asarray(TWO_SIDED)[mtype], jnp.asarray(DELTA)[mtype]
+    flip = scene.mat_two_sided[material] & (cos_geo < 0.0)
+    return SurfaceHit(jnp.where(flip[:, None], -n, n), jnp.where(flip, -cos_geo, cos_geo), cos_geo > 0.0,
+                      material, mtype, jnp.asarray(TWO_SIDED)[mtype] | scene.mat_two_sided[material],
+                      jnp.asarray(DELTA)[mtype])
 
 
 def continuation_origin(scene, position: jax.Array, n: jax.Array, wo: jax.Array) -> jax.Array:
@@ -160,19 +192,33 @@ def _light_point(lights, u: jax.Array) -> tuple[jax.Array, jax.Array]:
 
 
 def sample_light(scene, x: jax.Array, u: jax.Array):
-    """Sample a point on an emissive triangle (chosen by area x mean emission, then uniform).
+    """Sample a point on an emissive triangle (chosen by area x mean emission, then uniform), or,
+    with probability ``scene.environment.select``, a direction of the environment (see
+    :mod:`jaxpt.environment`).
 
     ``x`` (L, 3) shading points, ``u`` (L, 3) uniforms. Returns ``(direction (L,3) unit, distance (L,),
     pdf (L,) w.r.t. solid angle at x, emission (L,3), triangle (L,))``; pdf 0 when the sample sees
-    the back of the emitter.
+    the back of the emitter; distance ``inf`` and triangle -1 for the environment.
     """
+    env = scene.environment
+    if env.kind != "none":  # reuse u[:, 0] for the choice: rescaled, it stays uniform in either branch
+        s = env.select
+        pick_env = u[:, 0] < s
+        u0 = jnp.where(pick_env, u[:, 0] / s, (u[:, 0] - s) / jnp.where(s < 1.0, 1.0 - s, 1.0))
+        u = jnp.concatenate([jnp.clip(u0, 0.0, 1.0 - 2.0**-24)[:, None], u[:, 1:]], axis=1)
     i, y = _light_point(scene.lights, u)
     tri = scene.lights.tri[i]
     dvec = y - x
     dist = jnp.sqrt(dot3(dvec, dvec))
     w = dvec / jnp.maximum(dist, 1e-30)[:, None]
     cos_light = -dot3(scene.normals[tri], w)
-    return w, dist, light_pdf(scene, tri, dist, cos_light), scene.emission[tri], tri
+    pdf, le = light_pdf(scene, tri, dist, cos_light), scene.emission[tri]
+    if env.kind == "none":
+        return w, dist, pdf, le, tri
+    w_env, pdf_env = env_sample_direction(env, u)
+    pick3 = pick_env[:, None]
+    return (jnp.where(pick3, w_env, w), jnp.where(pick_env, jnp.inf, dist), jnp.where(pick_env, s * pdf_env, pdf),
+            jnp.where(pick3, env_radiance(env, w_env), le), jnp.where(pick_env, -1, tri))
 
 
 def emitter_point(scene, u: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -208,13 +254,12 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
     hit = closest_hit(scene.accel, st.origin, st.direction,
                       jnp.full(st.depth.shape, jnp.inf, jnp.float32), st.skip)
     tri = jnp.maximum(hit.tri, 0)
-    n = scene.normals[tri]
-    cos_in = -dot3(st.direction, n)
+    surf = surface_at(scene, tri, st.direction)
+    n, cos_in, material, mtype, delta = surf.normal, surf.cos_in, surf.material, surf.mtype, surf.delta
     depth = st.depth + st.alive.astype(jnp.int32)
-    material, mtype, two_sided, delta = material_at(scene, tri)
-    # a hit that can scatter: front faces, and back faces of two-sided (glass) surfaces
-    valid = st.alive & (hit.tri >= 0) & ((cos_in > 0.0) | two_sided) & (depth <= limit)  # max_depth 0: black
-    front = valid & (cos_in > 0.0)
+    # a hit that can scatter: front faces, and back faces of two-sided surfaces (glass, two_sided)
+    valid = st.alive & (hit.tri >= 0) & ((cos_in > 0.0) | surf.two_sided) & (depth <= limit)  # max_depth 0: black
+    front = valid & surf.front
     unweighted = (st.depth == 0) | st.specular  # light sampling cannot produce these rays
 
     # emission found by BSDF sampling (front sides only)
@@ -223,9 +268,15 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
     elif integrator == "nee":
         w_bsdf = unweighted.astype(jnp.float32)
     else:
-        p_light = light_pdf(scene, tri, hit.t, cos_in)
+        p_light = light_pdf(scene, tri, hit.t, jnp.where(front, cos_in, 0.0))
         w_bsdf = jnp.where(unweighted, 1.0, _power_heuristic(st.pdf, p_light))
     emission = jnp.where(front[:, None], scene.emission[tri] * w_bsdf[:, None], 0.0)
+    if scene.environment.kind != "none":  # rays that leave the scene see the environment
+        escaped = st.alive & (hit.tri < 0) & ~hit.exceeded & (depth <= limit)
+        if integrator == "mis":
+            w_bsdf = jnp.where(unweighted, 1.0, _power_heuristic(st.pdf, environment_light_pdf(scene, st.direction)))
+        le_env = env_radiance(scene.environment, st.direction) * w_bsdf[:, None]
+        emission = jnp.where(escaped[:, None], le_env, emission)
     emitted = st.throughput * emission
 
     albedo = scene.albedo[material]

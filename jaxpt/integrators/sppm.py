@@ -55,10 +55,10 @@ from jaxpt.integrators.path import (
     continuation_origin,
     emitter_point,
     light_sample_unblocked,
-    material_at,
     roulette,
     segment_limit,
     select_lanes,
+    surface_at,
 )
 from jaxpt.integrators.photon_map import DEFAULT_CHUNK, build_photon_grid, gather, table_size
 from jaxpt.sampling import CAMERA_STREAM, sample_key, square_to_cosine_hemisphere, stream_uniforms, to_world
@@ -139,12 +139,11 @@ def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork) -> tuple[Vi
         origin, direction, beta, skip, depth, alive, vp, direct, exceeded = c
         hit = closest_hit(scene.accel, origin, direction, jnp.full((q,), jnp.inf, jnp.float32), skip)
         tri = jnp.maximum(hit.tri, 0)
-        n = scene.normals[tri]
-        cos_in = -dot3(direction, n)
+        surf = surface_at(scene, tri, direction)
+        n, material, mtype, delta = surf.normal, surf.material, surf.mtype, surf.delta
         depth = depth + alive.astype(jnp.int32)
-        material, mtype, two_sided, delta = material_at(scene, tri)
-        valid = alive & (hit.tri >= 0) & ((cos_in > 0.0) | two_sided) & (depth <= limit)
-        front = valid & (cos_in > 0.0)
+        valid = alive & (hit.tri >= 0) & ((surf.cos_in > 0.0) | surf.two_sided) & (depth <= limit)
+        front = valid & surf.front
         direct = direct + jnp.where(front[:, None], beta * scene.emission[tri], 0.0)
         position = origin + hit.t[:, None] * direction
         wi = -direction
@@ -152,7 +151,7 @@ def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork) -> tuple[Vi
         alpha, ior = scene.mat_alpha[material], scene.mat_ior[material]
         unit = jnp.ones_like(albedo)
         u = stream_uniforms(keys, depth, 7)
-        at_vp = valid & ~delta  # non-delta types are one-sided: a valid hit is a front hit
+        at_vp = valid & ~delta  # a valid non-delta hit faces the ray: n is its shading side
         gathers = at_vp & (depth < limit)
         bad = alive & _exceeded(scene, hit)
         if work.direct == "nee":
@@ -219,11 +218,10 @@ def _photon_step(scene, ph: _Photons, work: SPPMWork) -> tuple[_Photons, Array, 
     n_lanes = ph.alive.shape[0]
     hit = closest_hit(scene.accel, ph.origin, ph.direction, jnp.full((n_lanes,), jnp.inf, jnp.float32), ph.skip)
     tri = jnp.maximum(hit.tri, 0)
-    n = scene.normals[tri]
-    cos_in = -dot3(ph.direction, n)
+    surf = surface_at(scene, tri, ph.direction)
+    n, material, mtype, delta = surf.normal, surf.material, surf.mtype, surf.delta
     seg = ph.segments + 1
-    material, mtype, two_sided, delta = material_at(scene, tri)
-    valid = ph.alive & (hit.tri >= 0) & ((cos_in > 0.0) | two_sided) & (seg < limit)
+    valid = ph.alive & (hit.tri >= 0) & ((surf.cos_in > 0.0) | surf.two_sided) & (seg < limit)
     first = 1 if work.direct == "photons" else 2
     deposit = valid & ~delta & (seg >= first)
     position = ph.origin + hit.t[:, None] * ph.direction

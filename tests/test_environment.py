@@ -1,0 +1,275 @@
+"""Environment emitters (``constant``, ``envmap``): the map's orientation and interpolation, the
+importance sampler (chi-square, normalisation, sampler/density agreement), renders with closed forms
+(a convex Lambertian sphere under a constant sky: exactly ``rho Le`` on it and ``Le`` around it),
+agreement of the estimators that use the sampler (NEE, MIS) with the one that does not (BSDF
+sampling only) under a non-uniform map with occlusion, and bad input."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxpt
+from jaxpt.environment import (
+    EnvironmentSpec,
+    build_environment,
+    direction_pdf,
+    parse_environment,
+    radiance_at,
+    sample_direction,
+)
+from jaxpt.errors import RenderSettingsError, SceneError
+from jaxpt.scene import Material
+from jaxpt.shapes import sphere
+from jaxpt.testing import check_pdf_normalised, chi2_direction_test, compare_images, mean_test
+from jaxpt.transforms import parse_to_world
+
+H, W = 8, 16
+ROTATION = [{"rotate": {"axis": [0.3, 1.0, 0.2], "angle": 37.0}}]
+
+
+def _map(seed: int = 0) -> np.ndarray:
+    """A non-uniform map: smooth variation plus one bright texel (a 'sun')."""
+    rng = np.random.default_rng(seed)
+    img = rng.uniform(0.05, 1.0, (H, W, 3)).astype(np.float32)
+    img[2, 5] = (40.0, 30.0, 20.0)
+    return img
+
+
+def _env(rotation=None, img=None) -> jaxpt.environment.Environment:
+    r = np.eye(3) if rotation is None else parse_to_world(rotation, "test")[:3, :3]
+    return build_environment(EnvironmentSpec("envmap", texels=_map() if img is None else img, rotation=r), False)
+
+
+def _direction(u: float, v: float) -> np.ndarray:
+    """The map-frame direction of map coordinates (u, v) (Mitsuba's convention, module docs)."""
+    theta, phi = np.pi * v, 2 * np.pi * u
+    return np.array([np.sin(theta) * np.sin(phi), np.cos(theta), -np.sin(theta) * np.cos(phi)])
+
+
+def test_envmap_orientation_and_texel_positions():
+    img = _map()
+    env = _env(img=img)
+    # texel (row j, column i) sits at u = (i + 1/2) / W, v = j / (H - 1): the value there is the texel
+    js, is_ = np.meshgrid(np.arange(1, H - 1), np.arange(W), indexing="ij")
+    d = np.stack([_direction((i + 0.5) / W, j / (H - 1)) for j, i in zip(js.ravel(), is_.ravel())])
+    got = np.asarray(radiance_at(env, jnp.asarray(d, jnp.float32)))
+    np.testing.assert_allclose(got, img[js.ravel(), is_.ravel()], rtol=5e-4)  # float32 trigonometry
+    # the named axes: +y is the top row, the image centre looks along +z, a quarter along +x
+    axes = np.array([[0, 1, 0], [0, 0, 1], [1, 0, 0], [0, -1, 0]], np.float32)
+    got = np.asarray(radiance_at(env, jnp.asarray(axes)))
+    top = 0.5 * (img[0, W // 2 - 1] + img[0, W // 2])  # u = 1/2 lies between two column centres
+    np.testing.assert_allclose(got[0], top, rtol=1e-5)
+    np.testing.assert_allclose(got[1], 0.5 * (img[(H - 1) // 2, W // 2 - 1] + img[(H - 1) // 2, W // 2]) * 0.5
+                               + 0.5 * (img[H // 2, W // 2 - 1] + img[H // 2, W // 2]) * 0.5, rtol=1e-5)
+    np.testing.assert_allclose(got[2], 0.5 * (img[3, W // 4 - 1] + img[3, W // 4]) * 0.5
+                               + 0.5 * (img[4, W // 4 - 1] + img[4, W // 4]) * 0.5, rtol=1e-5)
+    np.testing.assert_allclose(got[3], 0.5 * (img[H - 1, W // 2 - 1] + img[H - 1, W // 2]), rtol=1e-5)
+
+
+def test_envmap_rotation_rotates_directions():
+    env, plain = _env(ROTATION), _env()
+    r = parse_to_world(ROTATION, "test")[:3, :3]
+    d = np.random.default_rng(3).normal(size=(64, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    np.testing.assert_allclose(np.asarray(radiance_at(env, jnp.asarray(d @ r.T, jnp.float32))),
+                               np.asarray(radiance_at(plain, jnp.asarray(d, jnp.float32))), rtol=1e-4, atol=1e-5)
+
+
+def test_envmap_matches_mitsuba():
+    mi = pytest.importorskip("mitsuba")
+    dr = pytest.importorskip("drjit")
+    mi.set_variant("scalar_rgb")
+    img = _map(5)
+    r = parse_to_world(ROTATION, "test")[:3, :3]
+    env = build_environment(EnvironmentSpec("envmap", texels=img * 2.0, rotation=r), False)
+    m = np.eye(4)
+    m[:3, :3] = r
+    emitter = mi.load_dict({"type": "envmap", "bitmap": mi.Bitmap(img), "scale": 2.0,
+                            "to_world": mi.ScalarTransform4f(m.tolist())})
+    d = np.random.default_rng(1).normal(size=(300, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    ref = []
+    for x in d:
+        si = dr.zeros(mi.SurfaceInteraction3f)
+        si.wi = -mi.Vector3f(*x)
+        ref.append(np.array(emitter.eval(si)))
+    np.testing.assert_allclose(np.asarray(radiance_at(env, jnp.asarray(d, jnp.float32))), np.array(ref),
+                               rtol=1e-4, atol=1e-5)
+
+
+def _sampler(env):
+    def sample(key, n):
+        return sample_direction(env, jax.random.uniform(key, (n, 3)))[0]
+
+    return sample
+
+
+@pytest.mark.parametrize("kind", ["envmap", "constant"])
+def test_environment_sampler_chi2_and_normalised(kind):
+    env = _env(ROTATION) if kind == "envmap" else build_environment(EnvironmentSpec("constant", (1, 1, 1)), False)
+    pdf = lambda d: direction_pdf(env, jnp.asarray(d, jnp.float32))
+    res = chi2_direction_test(_sampler(env), pdf, jax.random.PRNGKey(0), n_samples=400_000,
+                              theta_bins=16, phi_bins=32)
+    assert res.consistent, res.failure or res.p_value
+    assert abs(res.pdf_total - 1.0) < 2e-3
+    check_pdf_normalised(pdf, 2_000_000, jax.random.PRNGKey(1))
+    # the density the sampler reports is the density of the direction it returns
+    d, p = sample_direction(env, jax.random.uniform(jax.random.PRNGKey(2), (4096, 3)))
+    np.testing.assert_allclose(np.asarray(p), np.asarray(direction_pdf(env, d)), rtol=1e-4)
+
+
+def test_envmap_sampler_follows_radiance():
+    # importance sampling: the bright texel's neighbourhood gets most samples (chi2 passes for any
+    # valid density, so check the density tracks radiance x sin(theta))
+    env = _env()
+    d, p = sample_direction(env, jax.random.uniform(jax.random.PRNGKey(4), (20000, 3)))
+    le = np.asarray(radiance_at(env, d)).mean(axis=1)
+    ratio = le / np.asarray(p)  # the NEE weight per unit BSDF: nearly constant for a good sampler
+    assert np.std(ratio) / np.mean(ratio) < 0.6
+    sun = _direction(5.5 / W, 2 / (H - 1))
+    assert float(np.mean(np.asarray(d) @ sun > 0.9)) > 0.3
+
+
+# ----------------------------------------------------------------------------------------------
+# renders
+
+LE = (1.0, 0.5, 0.25)
+RHO = (0.8, 0.6, 0.4)
+EYE = 4.0
+
+
+def _sphere_scene(integrator: str, environment: EnvironmentSpec, floor: bool = False, size: int = 16):
+    v, f = sphere(3)
+    meshes = [jaxpt.MeshSpec(v, f, "s")]
+    if floor:  # a floor under the sphere: shadows (shadow rays towards the sky are blocked)
+        fv = np.array([[-3, -1, -3], [3, -1, -3], [3, -1, 3], [-3, -1, 3]], float)
+        meshes.append(jaxpt.MeshSpec(fv, np.array([[0, 2, 1], [0, 3, 2]]), "floor"))
+    cam = jaxpt.CameraSpec(eye=(0.0, 1.0 if floor else 0.0, EYE), target=(0.0, 0.0, 0.0), fov=40.0,
+                           width=size, height=size)
+    mats = {"s": Material("lambertian", RHO), "floor": Material("lambertian", (0.5, 0.5, 0.5))}
+    return jaxpt.build_scene(meshes, mats, cam, integrator=integrator, environment=environment)
+
+
+def _pixel_classes(scene) -> tuple[np.ndarray, np.ndarray]:
+    """(inside, outside) (H, W) bool: pixels whose whole footprint sees the sphere / misses it."""
+    cam = scene.camera
+    h, w = cam.height, cam.width
+    corners = []
+    for du in (0.0, 1.0):
+        for dv in (0.0, 1.0):
+            u = (np.arange(w)[None, :] + du) / w
+            v = (np.arange(h)[:, None] + dv) / h
+            x, y = (2 * u - 1) * cam.tan_x, (1 - 2 * v) * cam.tan_y
+            corners.append(np.arctan(np.hypot(x, y)))
+    ang = np.stack(corners)
+    return ang.max(0) < np.arcsin(0.95 / EYE), ang.min(0) > np.arcsin(1.0 / EYE) + 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("integrator", ["path", "nee", "mis"])
+def test_convex_sphere_under_constant_sky(integrator):
+    scene = _sphere_scene(integrator, EnvironmentSpec("constant", LE))
+    inside, outside = _pixel_classes(scene)
+    assert inside.sum() >= 8 and outside.sum() >= 40
+    images = np.asarray(jaxpt.render_batches(scene, 16, 1, batches=16, progress=False))
+    # around it: exactly Le (camera rays see the sky with weight 1 in every estimator)
+    np.testing.assert_allclose(images[:, outside], np.broadcast_to(LE, images[:, outside].shape), rtol=1e-6)
+    on = images[:, inside].mean(axis=1)  # (batches, 3): each batch's mean over the sphere's pixels
+    expected = np.asarray(RHO) * np.asarray(LE)
+    if integrator == "path":  # one bounce, then the ray escapes with Le: no noise at all
+        np.testing.assert_allclose(on, np.broadcast_to(expected, on.shape), rtol=1e-5)
+    else:
+        res = mean_test(on, expected)
+        assert res.consistent, res
+
+
+@pytest.mark.slow
+def test_envmap_estimators_agree_with_shadows():
+    # BSDF sampling alone ("path") does not use the environment sampler; NEE uses only it, MIS both
+    spec = EnvironmentSpec("envmap", texels=_map(), rotation=parse_to_world(ROTATION, "t")[:3, :3])
+    res = {}
+    for integrator in ("path", "nee", "mis"):
+        images = np.asarray(jaxpt.render_batches(_sphere_scene(integrator, spec, floor=True, size=12), 64, 7,
+                                                 batches=16, progress=False))
+        res[integrator] = (images.mean(0), images.std(0, ddof=1) / np.sqrt(len(images)))
+    assert res["mis"][0].mean() > 0.05
+    for other in ("nee", "mis"):
+        cmp = compare_images(*res["path"], *res[other], a_dof=15, b_dof=15)
+        assert cmp.consistent, (other, cmp)
+    # MIS beats BSDF sampling alone under a map with a sun
+    assert np.median(res["mis"][1]) < np.median(res["path"][1])
+
+
+# ----------------------------------------------------------------------------------------------
+# scene files and bad input
+
+
+def _write_scene(tmp_path, environment, integrator="mis"):
+    scene = {
+        "camera": {"eye": [0, 0, 4], "target": [0, 0, 0], "up": [0, 1, 0], "fov": 40, "width": 8, "height": 8},
+        "materials": {"s": {"albedo": list(RHO)}},
+        "meshes": [{"shape": "sphere", "material": "s"}],
+        "environment": environment,
+        "integrator": {"type": integrator},
+    }
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(scene))
+    return path
+
+
+def test_scene_file_environment(tmp_path):
+    np.save(tmp_path / "sky.npy", _map())
+    scene = jaxpt.load_scene(_write_scene(tmp_path, {"type": "envmap", "file": "sky.npy", "scale": 2.0,
+                                                     "to_world": ROTATION}))
+    assert scene.environment.kind == "envmap"
+    np.testing.assert_allclose(np.asarray(scene.environment.texels), 2.0 * _map())
+    assert float(scene.environment.select) == 1.0  # no emissive triangles
+    scene = jaxpt.load_scene(_write_scene(tmp_path, {"type": "constant", "radiance": list(LE)}))
+    np.testing.assert_allclose(np.asarray(scene.environment.radiance), LE)
+
+
+BAD = [
+    ({"type": "sky"}, "unknown environment emitter 'sky'"),
+    ({"type": "constant"}, "missing required key 'radiance'"),
+    ({"type": "constant", "radiance": [1, -1, 1]}, "must be >= 0"),
+    ({"type": "constant", "radiance": [1, 1, 1], "file": "x"}, "unknown key"),
+    ({"type": "envmap", "file": "missing.npy"}, "envmap not found"),
+    ({"type": "envmap", "file": "square.npy"}, "must be 2:1"),
+    ({"type": "envmap", "file": "nan.npy"}, "cannot read the envmap: .*non-finite"),
+    ({"type": "envmap", "file": "negative.npy"}, "finite and >= 0"),
+    ({"type": "envmap", "file": "sky.npy", "scale": -1}, "scale: must be >= 0"),
+    ({"type": "envmap", "file": "sky.npy", "to_world": [{"scale": 2}]}, "must be a rotation"),
+    ({"type": "envmap", "file": "sky.npy", "to_world": [{"translate": [1, 0, 0]}]}, "must be a rotation"),
+    ([1, 2, 3], "expected an object"),
+]
+
+
+@pytest.mark.parametrize(("env", "message"), BAD)
+def test_environment_bad_input(tmp_path, env, message):
+    np.save(tmp_path / "sky.npy", _map())
+    np.save(tmp_path / "square.npy", np.ones((8, 8, 3), np.float32))
+    bad = _map()
+    bad[0, 0, 0] = np.nan
+    np.save(tmp_path / "nan.npy", bad)
+    np.save(tmp_path / "negative.npy", -_map())
+    with pytest.raises(SceneError, match=message) as info:
+        jaxpt.load_scene(_write_scene(tmp_path, env))
+    assert "scene.json" in str(info.value)
+
+
+def test_sppm_refuses_environment(tmp_path):
+    with pytest.raises(SceneError, match="sppm' does not support environment"):
+        jaxpt.load_scene(_write_scene(tmp_path, {"type": "constant", "radiance": [1, 1, 1]}, integrator="sppm"))
+    scene = jaxpt.load_scene(_write_scene(tmp_path, {"type": "constant", "radiance": [1, 1, 1]}))
+    with pytest.raises(RenderSettingsError, match="does not support environment"):
+        jaxpt.render_sppm(scene, 1)
+
+
+def test_parse_environment_names_the_file(tmp_path):
+    with pytest.raises(SceneError, match="my.json: environment.type"):
+        parse_environment({"type": None}, tmp_path, "my.json")
