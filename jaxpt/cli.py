@@ -149,8 +149,12 @@ def add_scene_args(p: argparse.ArgumentParser, *, spp: int | None, lanes: bool =
     """The scene argument and its overrides; ``spp=None``: no ``--spp``/``--batches`` (reference);
     ``sppm``: ``--integrator`` also offers ``sppm`` (render only)."""
     p.add_argument("scene", nargs="?", default=None,
-                   help=f"scene JSON file (default: the bundled Cornell box, {DEFAULT_SCENE}, "
-                        "or its installed copy)")
+                   help="scene file: jaxpt JSON, Mitsuba 3 XML (.xml) or glTF 2.0 (.gltf, .glb) (default: the "
+                        f"bundled Cornell box, {DEFAULT_SCENE}, or its installed copy)")
+    p.add_argument("-D", "--define", action="append", default=[], metavar="NAME=VALUE", type=_definition,
+                   help="Mitsuba XML: set a <default> parameter, as mitsuba -D (repeatable)")
+    p.add_argument("--lenient", action="store_true",
+                   help="Mitsuba XML: drop unsupported plugins with a warning instead of an error")
     if spp is not None:
         p.add_argument("--spp", type=positive_int, default=spp, help=f"samples per pixel (default {spp})")
         p.add_argument("--batches", type=positive_int, default=None,
@@ -177,12 +181,20 @@ def add_scene_args(p: argparse.ArgumentParser, *, spp: int | None, lanes: bool =
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _definition(text: str) -> tuple[str, str]:
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    return name.strip(), value
+
+
 def load_scene_args(args):
     """The scene of ``args.scene`` (default: the bundled Cornell box) with every override applied:
     the one scene-loading path of all commands."""
     from jaxpt.scene import load_scene
 
-    scene = load_scene(args.scene or _default_scene())
+    scene = load_scene(args.scene or _default_scene(), params=dict(args.define) or None, lenient=args.lenient,
+                       summary=lambda text: print(text, file=sys.stderr))
     return scene.with_settings(width=args.width, height=args.height, max_depth=args.max_depth,
                                rr_depth=args.rr_depth, integrator=args.integrator, sampler=args.sampler)
 

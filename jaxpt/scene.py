@@ -39,6 +39,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -549,12 +550,34 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
     return meshes, materials, camera, settings
 
 
-def load_scene(path: str | Path, *, accel_kind: str = "auto") -> Scene:
-    """Load and validate a JSON scene file; raises :class:`SceneError` naming the file and field."""
+SCENE_FORMATS = {".json": "jaxpt JSON", ".xml": "Mitsuba 3 XML", ".gltf": "glTF 2.0", ".glb": "glTF 2.0 (binary)"}
+
+
+def load_scene(path: str | Path, *, accel_kind: str = "auto", params: dict[str, str] | None = None,
+               lenient: bool = False, summary: Callable[[str], None] | None = None) -> Scene:
+    """Load and validate a scene file, by its suffix (:data:`SCENE_FORMATS`): jaxpt's JSON format,
+    Mitsuba 3 XML (:mod:`jaxpt.formats.mitsuba_xml`: ``params`` override its ``<default>`` values,
+    ``lenient`` drops unsupported plugins with a warning instead of an error) or glTF 2.0
+    (:mod:`jaxpt.formats.gltf`: ``summary`` receives the import summary). Raises
+    :class:`SceneError` naming the file and the field or element."""
     path = Path(path)
     src = str(path)
     if not path.is_file():
         raise SceneError(f"{src}: scene file not found")
+    suffix = path.suffix.lower()
+    if suffix not in SCENE_FORMATS:
+        raise SceneError(f"{src}: unknown scene format {path.suffix!r}; supported: "
+                         + ", ".join(f"{k} ({v})" for k, v in SCENE_FORMATS.items()))
+    if (params or lenient) and suffix != ".xml":
+        raise SceneError(f"{src}: parameters (-D) and --lenient apply to Mitsuba XML scenes only")
+    if suffix == ".xml":
+        from jaxpt.formats.mitsuba_xml import load_mitsuba_xml
+
+        return load_mitsuba_xml(path, params=params, lenient=lenient, accel_kind=accel_kind)
+    if suffix in (".gltf", ".glb"):
+        from jaxpt.formats.gltf import load_gltf
+
+        return load_gltf(path, accel_kind=accel_kind, summary=summary)
     try:
         text = path.read_text()
     except OSError as exc:

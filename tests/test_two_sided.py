@@ -85,3 +85,20 @@ def test_two_sided_bad_input():
     with pytest.raises(SceneError, match="dielectric is two-sided by nature"):
         parse_material("g", {"type": "dielectric", "two_sided": True}, "s.json")
     assert parse_material("m", {"albedo": [0.5] * 3, "two_sided": True}, "s.json").two_sided
+
+
+def test_flip_normals_swaps_the_front_side(tmp_path):
+    from jaxpt.scene import scene_from_dict
+
+    def normal_z(flip):
+        data = {"camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "up": [0, 1, 0], "fov": 30, "width": 4,
+                           "height": 4},
+                "materials": {"m": [0.5, 0.5, 0.5]},
+                "meshes": [{"shape": "rectangle", "material": "m", "emission": [1, 1, 1], "flip_normals": flip}]}
+        return np.asarray(scene_from_dict(data, tmp_path, "s.json").normals)[:, 2]
+
+    np.testing.assert_array_equal(normal_z(False), [1.0, 1.0])
+    with pytest.warns(jaxpt.JaxptWarning, match="only the back sides"):
+        np.testing.assert_array_equal(normal_z(True), [-1.0, -1.0])
+    with pytest.raises(SceneError, match=r"meshes\[0\].flip_normals: expected true or false"):
+        normal_z("yes")
