@@ -152,7 +152,9 @@ def _sphere_scene(integrator: str, environment: EnvironmentSpec, floor: bool = F
     cam = jaxpt.CameraSpec(eye=(0.0, 1.0 if floor else 0.0, EYE), target=(0.0, 0.0, 0.0), fov=40.0,
                            width=size, height=size)
     mats = {"s": Material("lambertian", RHO), "floor": Material("lambertian", (0.5, 0.5, 0.5))}
-    return jaxpt.build_scene(meshes, mats, cam, integrator=integrator, environment=environment)
+    # brute-force ray queries compile in a third of the grid's time (the grid is tested in test_accel.py)
+    return jaxpt.build_scene(meshes, mats, cam, integrator=integrator, environment=environment,
+                             accel_kind="bruteforce")
 
 
 def _pixel_classes(scene) -> tuple[np.ndarray, np.ndarray]:
@@ -190,17 +192,18 @@ def test_convex_sphere_under_constant_sky(integrator):
 
 @pytest.mark.slow
 def test_envmap_estimators_agree_with_shadows():
-    # BSDF sampling alone ("path") does not use the environment sampler; NEE uses only it, MIS both
+    # BSDF sampling alone ("path") does not use the environment sampler; MIS uses it for its light
+    # samples and its density for the weights of BSDF-sampled rays that escape (NEE alone is tested
+    # under the constant sky)
     spec = EnvironmentSpec("envmap", texels=_map(), rotation=parse_to_world(ROTATION, "t")[:3, :3])
     res = {}
-    for integrator in ("path", "nee", "mis"):
+    for integrator in ("path", "mis"):
         images = np.asarray(jaxpt.render_batches(_sphere_scene(integrator, spec, floor=True, size=12), 64, 7,
                                                  batches=16, progress=False))
         res[integrator] = (images.mean(0), images.std(0, ddof=1) / np.sqrt(len(images)))
     assert res["mis"][0].mean() > 0.05
-    for other in ("nee", "mis"):
-        cmp = compare_images(*res["path"], *res[other], a_dof=15, b_dof=15)
-        assert cmp.consistent, (other, cmp)
+    cmp = compare_images(*res["path"], *res["mis"], a_dof=15, b_dof=15)
+    assert cmp.consistent, cmp
     # MIS beats BSDF sampling alone under a map with a sun
     assert np.median(res["mis"][1]) < np.median(res["path"][1])
 

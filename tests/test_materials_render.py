@@ -78,7 +78,9 @@ def _ggx_box(integrator: str, alpha: float):
     cam = jaxpt.CameraSpec(eye=(0.0, 0.0, 0.95), target=(0.0, -0.3, 0.0), fov=70.0, width=12, height=12)
     mats = {"walls": [0.7, 0.6, 0.5], "metal": Material("ggx", (0.9, 0.8, 0.6), alpha=alpha),
             "glass": Material("dielectric", (1.0, 1.0, 1.0), ior=1.5)}
-    return jaxpt.build_scene(meshes, mats, cam, integrator=integrator)
+    # brute-force ray queries: the grid is tested against them in test_accel.py, and its programs
+    # take ~3x longer to compile (most of these tests' time)
+    return jaxpt.build_scene(meshes, mats, cam, integrator=integrator, accel_kind="bruteforce")
 
 
 @pytest.mark.slow

@@ -36,7 +36,7 @@ def compare(a: str, b: str, *extra: str) -> int:
     return code
 
 
-@pytest.mark.slow
+@pytest.mark.heavy
 def test_readme_reference_compare_false_alarm_rate_and_power(tmp_path, capsys):
     ref = str(CORNELL / "cornell_64_mean.npy")
     rejected = 0
@@ -58,7 +58,7 @@ def test_readme_reference_compare_false_alarm_rate_and_power(tmp_path, capsys):
     assert compare(reference(tmp_path, brighter, 100), ref, "--dof-b", "63") == 1
 
 
-@pytest.mark.slow
+@pytest.mark.heavy
 def test_caustic_scene_false_alarm_rate(tmp_path):
     """Glass cube on the floor of the Cornell box (caustics, light seen through glass): pairs of
     independent references at 24x24 (32 batches of 64 spp) agree at about alpha."""

@@ -43,26 +43,8 @@ def test_white_furnace_unbounded_with_roulette(integrator):
     _assert_sensitive(test, rel_bias=0.01 if integrator == "path" else 0.02)
 
 
-def test_white_furnace_sphere_unbounded():
-    from jaxpt.testing.scenes import furnace_sphere
-
-    scene, exp = furnace_sphere(0.7, 2.0, resolution=16)
-    images = jaxpt.render_batches(scene, spp=256, seed=2, batches=16, progress=False)
-    test = mean_test(_pixel_means(images), exp.radiance, alpha=1e-3)
-    assert test.consistent, str(test)
-    _assert_sensitive(test)
-
-
-def test_white_furnace_fixed_depth_without_roulette_is_exact():
-    # depth 4 < rr_depth 5: every path is deterministic, the image equals the truncated series
-    scene, exp = furnace_box(ALBEDO, EMISSION, resolution=8, max_depth=4)
-    scene = scene.with_settings(integrator="path")
-    image = np.asarray(jaxpt.render(scene, spp=4, seed=0, progress=False))
-    np.testing.assert_allclose(image, np.broadcast_to(exp.radiance, image.shape), rtol=2e-6)
-    value, _ = furnace_series(ALBEDO, EMISSION, 4)
-    np.testing.assert_allclose(exp.radiance, np.asarray(EMISSION) * (1 + np.asarray(ALBEDO)
-                               + np.asarray(ALBEDO) ** 2 + np.asarray(ALBEDO) ** 3))
-    assert np.allclose(value, exp.radiance)
+# The curved furnace (a closed sphere) and the exact fixed-depth furnace without roulette are in
+# test_analytic_scenes.py, with the independent check of furnace_series itself.
 
 
 @pytest.mark.parametrize("integrator", INTEGRATORS)
