@@ -56,7 +56,7 @@ _KEYS = {"constant": {"type", "radiance"}, "envmap": {"type", "file", "scale", "
 class EnvironmentSpec:
     """A validated environment emitter (host side): ``type`` of :data:`ENVIRONMENT_TYPES`;
     ``radiance`` (3,) for ``constant``; ``texels`` (H, W, 3) float32 linear RGB with ``scale``
-    applied and ``rotation`` (3, 3) (map frame to world) for ``envmap``."""
+    applied and ``rotation`` (3, 3) (map frame to world; ``None``: identity) for ``envmap``."""
 
     type: str
     radiance: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -164,8 +164,13 @@ def build_environment(spec: EnvironmentSpec | None, has_triangle_lights: bool) -
     kind = "none" if spec is None else spec.type
     texels = np.zeros((2, 4, 3), np.float32)
     rotation = np.eye(3)
-    if kind == "envmap":
-        texels, rotation = spec.texels, spec.rotation
+    if kind == "envmap":  # validated again: a spec may come from Python rather than a scene file
+        texels = envmap_texels(spec.texels, "environment")
+        if spec.rotation is not None:
+            rotation = np.asarray(spec.rotation, np.float64)
+            if rotation.shape != (3, 3) or not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6) \
+                    or np.linalg.det(rotation) <= 0:
+                raise SceneError("environment: rotation must be a (3, 3) rotation matrix")
     cdf, prob = cell_distribution(texels if kind == "envmap" else np.ones((2, 4, 3), np.float32))
     select = 0.0 if kind == "none" else (0.5 if has_triangle_lights else 1.0)
     radiance = np.asarray(spec.radiance if kind == "constant" else (0.0, 0.0, 0.0), np.float32)

@@ -24,8 +24,12 @@ def test_false_rejection_rate_and_power_on_renders(cornell):
         a, b = renders[2 * k], renders[2 * k + 1]
         r = compare_images(a.image, a.stderr, b.image, b.stderr, alpha=ALPHA, a_dof=15, b_dof=15)
         rejected += not r.consistent
-        scaled = np.asarray(a.image) * (1 + 3 * r.channel_rel_stderr)
-        s = compare_images(scaled, np.asarray(a.stderr) * (1 + 3 * r.channel_rel_stderr), b.image, b.stderr,
+        # the relative stderr of the image-mean difference, computed here from the renders' own
+        # stderrs (not taken from the comparison under test)
+        se2 = np.asarray(a.stderr, np.float64) ** 2 + np.asarray(b.stderr, np.float64) ** 2
+        sigma = np.sqrt(se2.sum(axis=(0, 1))) / se2[..., 0].size / np.abs(np.asarray(b.image).mean(axis=(0, 1)))
+        scaled = np.asarray(a.image) * (1 + 3 * sigma)
+        s = compare_images(scaled, np.asarray(a.stderr) * (1 + 3 * sigma), b.image, b.stderr,
                            alpha=ALPHA, a_dof=15, b_dof=15)
         caught += not s.consistent
     # the number of false rejections is Binomial(PAIRS, <= ALPHA): not above its 99.9 % quantile

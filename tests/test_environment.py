@@ -208,6 +208,18 @@ def test_envmap_estimators_agree_with_shadows():
     assert np.median(res["mis"][1]) < np.median(res["path"][1])
 
 
+def test_envmap_albedo_gradients_adjoint_equals_autodiff():
+    # the path-replay adjoint books the environment seen on escape and through NEE like emission
+    from .conftest import adjoint_and_naive
+
+    spec = EnvironmentSpec("envmap", texels=_map(), rotation=parse_to_world(ROTATION, "t")[:3, :3])
+    scene = _sphere_scene("mis", spec, floor=True, size=6).with_settings(max_depth=4)
+    p_adj, g_adj, p_nai, g_nai = adjoint_and_naive(scene, 4, 3, naive_steps=4)
+    assert p_adj == pytest.approx(p_nai, rel=1e-5)
+    np.testing.assert_allclose(g_adj, g_nai, rtol=1e-4, atol=1e-5)
+    assert np.all(np.abs(g_adj) > 0)  # both the sphere's and the floor's albedos matter
+
+
 # ----------------------------------------------------------------------------------------------
 # scene files and bad input
 

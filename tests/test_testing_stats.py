@@ -132,7 +132,10 @@ def test_compare_images_rejects_global_scale_of_three_sigma(heavy):
         rng = np.random.default_rng(20_000 + seed)
         truth, se_a, se_b = synthetic_scene(rng, heavy=heavy)
         a, b = noisy(rng, truth, se_a), noisy(rng, truth, se_b)
-        sigma = compare_images(a, se_a, b, se_b).channel_rel_stderr
+        # the relative stderr of the image-mean difference, from the known truth and stderrs (not
+        # from the function under test)
+        p = truth.shape[0] * truth.shape[1]
+        sigma = np.sqrt(np.sum(se_a**2 + se_b**2, axis=(0, 1))) / p / np.abs(truth.mean(axis=(0, 1)))
         rejected.append(not compare_images(a, se_a, b * (1 + 3 * sigma), se_b, ALPHA).consistent)
     assert np.mean(rejected) >= 0.85
 
