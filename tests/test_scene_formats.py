@@ -59,3 +59,40 @@ def test_cli_define_and_lenient(tmp_path, capsys):
     assert np.load(out).shape == (8, 8, 3)
     assert main([*common, "-D", "novalue"]) == 2
     assert "expected NAME=VALUE" in capsys.readouterr().err
+
+
+def _planes(scene) -> list:
+    """The set of (normal, offset, material, emission) of a scene's triangles, rounded: the same
+    surfaces whatever their triangulation."""
+    tris = np.asarray(scene.accel.tris, np.float64).T.reshape(-1, 3, 3)
+    n = np.asarray(scene.normals, np.float64)
+    keys = {(tuple(np.round(n[i], 4) + 0.0), round(float(n[i] @ tris[i].mean(0)), 4) + 0.0,
+             int(scene.tri_material[i]), tuple(np.round(np.asarray(scene.emission[i]), 4))) for i in range(len(n))}
+    return sorted(keys)
+
+
+def test_mitsubas_own_cornell_box_dictionary_loads_as_the_bundled_box():
+    # cornell_box_mitsuba.xml is mi.cornell_box() (Mitsuba 3.9.1's dictionary) written with its
+    # built-in rectangles and cubes, their float32 to_world matrices and its camera (fov_axis
+    # "smaller", a mirrored-x camera frame): independent of the OBJ files the refdata was made from
+    from jaxpt.formats.mitsuba_xml import mitsuba_xml_to_dict
+    from jaxpt.scene import parse_scene_dict
+
+    data, notes = mitsuba_xml_to_dict(CORNELL / "cornell_box_mitsuba.xml")
+    assert any("near_clip is ignored" in n for n in notes)
+    meshes, materials, camera, _ = parse_scene_dict(data, CORNELL, "xml")
+    ref_meshes, ref_materials, ref_camera, _ = parse_scene_dict(
+        __import__("json").loads((CORNELL / "scene.json").read_text()), CORNELL, "json")
+    for m, r in zip(meshes, ref_meshes, strict=True):  # same extents, mesh by mesh
+        a, b = m.vertices[m.faces].reshape(-1, 3), r.vertices[r.faces].reshape(-1, 3)
+        np.testing.assert_allclose([a.min(0), a.max(0)], [b.min(0), b.max(0)], atol=2e-6)
+        assert m.emission == r.emission
+    assert {k: v.albedo for k, v in materials.items()} == {k: v.albedo for k, v in ref_materials.items()}
+    np.testing.assert_allclose([camera.eye, np.subtract(camera.target, camera.eye)],
+                               [ref_camera.eye, np.subtract(ref_camera.target, ref_camera.eye) / 3.9], atol=1e-6)
+    assert (camera.fov, camera.fov_axis) == (ref_camera.fov, "x")
+    with pytest.warns(jaxpt.JaxptWarning):
+        xml = jaxpt.load_scene(CORNELL / "cornell_box_mitsuba.xml")
+    ref = jaxpt.load_scene(CORNELL / "scene.json")
+    assert _planes(xml) == _planes(ref)  # the same surfaces, fronts, materials and emission
+    assert xml.max_depth == -1 and xml.rr_depth == 5 and xml.sampler == "independent"
