@@ -288,3 +288,22 @@ def test_sppm_refuses_environment(tmp_path):
 def test_parse_environment_names_the_file(tmp_path):
     with pytest.raises(SceneError, match="my.json: environment.type"):
         parse_environment({"type": None}, tmp_path, "my.json")
+
+
+def test_shadow_rays_to_the_sky_on_the_grid():
+    # shadow rays towards the environment have tmax = inf: the grid's any-hit agrees with brute force
+    from jaxpt.accel import any_hit, build_accel
+
+    v, f = sphere(3)
+    fv = np.array([[-3, -1, -3], [3, -1, -3], [3, -1, 3], [-3, -1, 3]], float)
+    tris = np.concatenate([v[f], fv[np.array([[0, 2, 1], [0, 3, 2]])]]).astype(np.float32)
+    rng = np.random.default_rng(0)
+    origin = np.c_[rng.uniform(-2, 2, 4096), np.full(4096, -0.999), rng.uniform(-2, 2, 4096)].astype(np.float32)
+    d = rng.normal(size=(4096, 3))
+    d[:, 1] = np.abs(d[:, 1])
+    d = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
+    args = (jnp.asarray(origin), jnp.asarray(d), jnp.full((4096,), jnp.inf), jnp.full((4096,), -1, jnp.int32))
+    grid = np.asarray(any_hit(build_accel(tris, kind="grid"), *args))
+    brute = np.asarray(any_hit(build_accel(tris, kind="bruteforce"), *args))
+    assert 0.05 < grid.mean() < 0.95  # some rays are blocked by the sphere, some reach the sky
+    np.testing.assert_array_equal(grid, brute)
