@@ -189,38 +189,44 @@ def _nondelta_cases():
     return [(LAMBERTIAN, 0.2, c) for c in (1.0, 0.05)] + [(GGX, a, c) for a in GGX_ALPHAS for c in COS_WI]
 
 
-def test_sample_weight_is_eval_over_pdf_pointwise():
+NONDELTA = _nondelta_cases()
+NONDELTA_IDS = [f"{'lambertian' if m == LAMBERTIAN else 'ggx'}-a{a}-cos{c}" for m, a, c in NONDELTA]
+
+
+@pytest.mark.parametrize("i", range(len(NONDELTA)), ids=NONDELTA_IDS)
+def test_sample_weight_is_eval_over_pdf_pointwise(i):
+    mtype, alpha, cos = NONDELTA[i]
     albedo = np.array([0.9, 0.5, 0.2])
-    for i, (mtype, alpha, cos) in enumerate(_nondelta_cases()):
-        s, lanes = _draw(jax.random.PRNGKey(40 + i), N, mtype=mtype, alpha=alpha, wi=_wi(cos), albedo=albedo)
-        e = np.asarray(_eval(ALL, wo=s.wo, **lanes))
-        p = np.asarray(_pdf(ALL, wo=s.wo, **lanes))
-        w, sp = np.asarray(s.weight), np.asarray(s.pdf)
-        ok = sp > 0
-        assert ok.mean() > 0.7 and not np.any(np.asarray(s.is_delta))
-        np.testing.assert_allclose(p[ok], sp[ok], rtol=2e-4, err_msg=f"{mtype} {alpha} {cos}")
-        np.testing.assert_allclose(w[ok], e[ok] / p[ok, None], rtol=2e-4, atol=1e-6)
-        assert np.all(w[~ok] == 0) and np.all(p[~ok] == 0) and np.all(e[~ok] == 0)
+    s, lanes = _draw(jax.random.PRNGKey(40 + i), N, mtype=mtype, alpha=alpha, wi=_wi(cos), albedo=albedo)
+    e = np.asarray(_eval(ALL, wo=s.wo, **lanes))
+    p = np.asarray(_pdf(ALL, wo=s.wo, **lanes))
+    w, sp = np.asarray(s.weight), np.asarray(s.pdf)
+    ok = sp > 0
+    assert ok.mean() > 0.7 and not np.any(np.asarray(s.is_delta))
+    np.testing.assert_allclose(p[ok], sp[ok], rtol=2e-4, err_msg=f"{mtype} {alpha} {cos}")
+    np.testing.assert_allclose(w[ok], e[ok] / p[ok, None], rtol=2e-4, atol=1e-6)
+    assert np.all(w[~ok] == 0) and np.all(p[~ok] == 0) and np.all(e[~ok] == 0)
 
 
-def test_mean_weight_equals_integral_of_eval():
+@pytest.mark.parametrize("i", range(len(NONDELTA)), ids=NONDELTA_IDS)
+def test_mean_weight_equals_integral_of_eval(i):
     """E[weight] over samples == integral of eval over the sphere (deterministic quadrature), per wi:
-    the directional albedo two ways. Lambertian: weight == albedo exactly, quadrature 1 to 1e-4."""
-    cases = _nondelta_cases()
-    for i, (mtype, alpha, cos) in enumerate(cases):
-        s, _ = _draw(jax.random.PRNGKey(60 + i), N, mtype=mtype, alpha=alpha, wi=_wi(cos))
-        w = np.asarray(s.weight[:, 0], np.float64)
-        kw = {"mtype": mtype, "alpha": alpha, "wi": _wi(cos)}
-        ev = lambda d, kw=kw: _eval(ALL, wo=d, **_lanes(d.shape[0], **kw))[:, 0]
-        q = float(_quad(ev))
-        if mtype == LAMBERTIAN:
-            assert np.all(w == 1.0)
-            assert abs(q - 1.0) < 1e-4
-            continue
-        q2 = float(_quad(ev, 512, 512))
-        se = np.hypot(w.std(ddof=1) / np.sqrt(N), q - q2)  # MC error and a bound on the quadrature error
-        r = mean_test_from_stats(w.mean(), se, q, alpha=ALPHA_MEAN / len(cases))
-        assert r.consistent, f"alpha {alpha} cos {cos}: quadrature {q} (coarse {q2})\n{r}"
+    the directional albedo two ways. Lambertian: weight == albedo exactly, quadrature 1 to 1e-4.
+    The level is Sidak-shared over the cases."""
+    mtype, alpha, cos = NONDELTA[i]
+    s, _ = _draw(jax.random.PRNGKey(60 + i), N, mtype=mtype, alpha=alpha, wi=_wi(cos))
+    w = np.asarray(s.weight[:, 0], np.float64)
+    kw = {"mtype": mtype, "alpha": alpha, "wi": _wi(cos)}
+    ev = lambda d, kw=kw: _eval(ALL, wo=d, **_lanes(d.shape[0], **kw))[:, 0]
+    q = float(_quad(ev))
+    if mtype == LAMBERTIAN:
+        assert np.all(w == 1.0)
+        assert abs(q - 1.0) < 1e-4
+        return
+    q2 = float(_quad(ev, 512, 512))
+    se = np.hypot(w.std(ddof=1) / np.sqrt(N), q - q2)  # MC error and a bound on the quadrature error
+    r = mean_test_from_stats(w.mean(), se, q, alpha=ALPHA_MEAN / len(NONDELTA))
+    assert r.consistent, f"alpha {alpha} cos {cos}: quadrature {q} (coarse {q2})\n{r}"
 
 
 def test_white_furnace_energy():

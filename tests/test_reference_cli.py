@@ -293,16 +293,8 @@ def test_reference_command_bad_input(tmp_path, capsys):
     assert not (tmp_path / "x.npz").exists()
 
 
-def _cli_has(command: str) -> bool:
-    from jaxpt.cli import build_parser
-
-    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
-    return command in sub.choices
-
-
-@pytest.mark.skipif(not (_cli_has("reference") and _cli_has("compare")),
-                    reason="reference/compare not wired into jaxpt.cli yet")
 def test_python_m_jaxpt_cli(tmp_path):
+    # `python -m jaxpt.cli` in a fresh process: reference, then compare it with itself
     out = tmp_path / "r.npz"
     cmd = [sys.executable, "-m", "jaxpt.cli", "reference", str(CORNELL), "--stderr", "10", "--max-spp", "64",
            "--batch-spp", "8", "--width", "4", "--height", "4", "--no-progress", "-o", str(out)]
