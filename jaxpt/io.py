@@ -71,15 +71,10 @@ def load_image(path: str | Path) -> np.ndarray:
             raw = matplotlib.image.imread(path)
             img = srgb_decode(raw[..., :3])
         elif ext == ".exr":
-            exr = _openexr(path)
-            with exr.File(str(path)) as f:
-                ch = f.channels()
-                if "RGB" in ch:
-                    img = ch["RGB"].pixels
-                elif all(c in ch for c in "RGB"):
-                    img = np.stack([ch[c].pixels for c in "RGB"], axis=-1)
-                else:
-                    raise ImageFileError(f"{path}: EXR has no R, G, B channels (has {sorted(ch)})")
+            ch = read_exr_channels(path)
+            if not all(c in ch for c in "RGB"):
+                raise ImageFileError(f"{path}: EXR has no R, G, B channels (has {sorted(ch)})")
+            img = np.stack([ch[c] for c in "RGB"], axis=-1)
         else:
             raise ImageFileError(f"{path}: unknown image format {ext!r}; use one of {', '.join(IMAGE_FORMATS)}")
     except ImageFileError:
@@ -92,6 +87,28 @@ def load_image(path: str | Path) -> np.ndarray:
     if not np.all(np.isfinite(img)):
         raise ImageFileError(f"{path}: image has non-finite values")
     return img
+
+
+def read_exr_channels(path: str | Path) -> dict[str, np.ndarray]:
+    """Every channel of an ``.exr`` file as ``name -> (H, W)`` array (``R``, ``G``, ``B``,
+    ``stderr.R`` ...), with the OpenEXR package (its ``File`` API, or the older ``InputFile``);
+    raises :class:`ImageFileError` naming the file."""
+    path = Path(path)
+    exr = _openexr(path)
+    try:
+        if hasattr(exr, "File"):  # OpenEXR >= 3.3
+            with exr.File(str(path), separate_channels=True) as f:
+                return {k: np.asarray(v.pixels) for k, v in f.channels().items()}
+        import Imath  # type: ignore[import-not-found]  # the older API
+
+        f = exr.InputFile(str(path))
+        header = f.header()
+        dw = header["dataWindow"]
+        h, w = dw.max.y - dw.min.y + 1, dw.max.x - dw.min.x + 1
+        pt = Imath.PixelType(Imath.PixelType.FLOAT)
+        return {k: np.frombuffer(f.channel(k, pt), dtype=np.float32).reshape(h, w) for k in header["channels"]}
+    except Exception as exc:  # any reader error is a bad file
+        raise ImageFileError(f"{path}: cannot read .exr file ({exc})") from exc
 
 
 def estimate_note_path(path: str | Path) -> Path:

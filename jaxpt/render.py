@@ -71,12 +71,25 @@ class RenderResult(NamedTuple):
     compile_seconds: float = 0.0
 
 
+ADJOINT_ONLY_ALBEDO = (
+    "reverse-mode gradients with grad_mode='adjoint' (the path-replay adjoint, the default) are "
+    "w.r.t. the albedos only; for another scene parameter (emission, environment radiance, camera, "
+    "...) use grad_mode='naive' (autodiff of the unrolled renderer) or forward mode (jax.jvp with "
+    "grad_mode='forward')")
+
+
 @partial(jax.custom_vjp, nondiff_argnums=(0,))
 def _adjoint_images(work: Work, albedo, scene, root, first_batch):
     return primal_images(scene.with_albedo(albedo), root, first_batch, work)
 
 
 def _adjoint_fwd(work, albedo, scene, root, first_batch):
+    # symbolic zeros: each input arrives as (value, perturbed); a perturbed scene leaf other than
+    # the albedo would silently get a zero gradient from this adjoint, so it is an error
+    if any(leaf.perturbed for leaf in jax.tree_util.tree_leaves(scene)):
+        raise RenderSettingsError(ADJOINT_ONLY_ALBEDO)
+    albedo, scene, root, first_batch = (jax.tree_util.tree_map(lambda x: x.value, a)
+                                        for a in (albedo, scene, root, first_batch))
     return primal_images(scene.with_albedo(albedo), root, first_batch, work), (albedo, scene, root, first_batch)
 
 
@@ -86,14 +99,15 @@ def _adjoint_bwd(work, res, ct):
     return grad, None, None, None
 
 
-_adjoint_images.defvjp(_adjoint_fwd, _adjoint_bwd)
+_adjoint_images.defvjp(_adjoint_fwd, _adjoint_bwd, symbolic_zeros=True)
 
 
 @partial(jax.jit, static_argnames=("work", "grad_mode", "naive_steps"))
 def _group_images(scene: Scene, root, first_batch, work: Work, grad_mode: str, naive_steps: int):
     """(G, H, W, 3) images of batches ``first_batch .. first_batch + G - 1``."""
-    if grad_mode == "adjoint":
-        img = _adjoint_images(work, scene.albedo, scene, root, first_batch)
+    if grad_mode == "adjoint":  # the albedo enters once, as its own argument
+        img = _adjoint_images(work, scene.albedo, scene.with_albedo(jax.lax.stop_gradient(scene.albedo)), root,
+                              first_batch)
     elif grad_mode == "forward":
         img = primal_images(scene, root, first_batch, work)
     else:

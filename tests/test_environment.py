@@ -307,3 +307,35 @@ def test_shadow_rays_to_the_sky_on_the_grid():
     brute = np.asarray(any_hit(build_accel(tris, kind="bruteforce"), *args))
     assert 0.05 < grid.mean() < 0.95  # some rays are blocked by the sphere, some reach the sky
     np.testing.assert_array_equal(grid, brute)
+
+
+def test_environment_radiance_is_differentiable_outside_the_adjoint():
+    # with only the sky emitting, the image is linear in its radiance (and in the map's texels):
+    # forward mode and reverse-mode autodiff of the unrolled renderer give image / Le exactly; the
+    # path-replay adjoint (albedos only) refuses instead of returning a silent zero
+    import equinox as eqx
+
+    from jaxpt.render import ADJOINT_ONLY_ALBEDO
+
+    scene = _sphere_scene("mis", EnvironmentSpec("constant", LE), size=4).with_settings(max_depth=3)
+    le = scene.environment.radiance
+
+    def image(r, mode):
+        return jaxpt.render(eqx.tree_at(lambda s: s.environment.radiance, scene, r), 8, 0, grad_mode=mode,
+                            progress=False)
+
+    img, tangent = jax.jvp(lambda r: image(r, "forward"), (le,), (jnp.array([1.0, 0.0, 0.0]),))
+    np.testing.assert_allclose(np.asarray(tangent)[..., 0], np.asarray(img)[..., 0] / LE[0], rtol=1e-5)
+    assert np.all(np.asarray(tangent)[..., 1:] == 0)
+    g = jax.grad(lambda r: image(r, "naive").sum())(le)
+    np.testing.assert_allclose(np.asarray(g), np.asarray(img).sum(axis=(0, 1)) / np.asarray(LE), rtol=1e-5)
+    with pytest.raises(RenderSettingsError, match="albedos only") as info:
+        jax.grad(lambda r: image(r, "adjoint").sum())(le)
+    assert str(info.value) == ADJOINT_ONLY_ALBEDO
+    # an envmap: scaling every texel by (1 + t) scales the image by (1 + t)
+    env_scene = _sphere_scene("mis", EnvironmentSpec("envmap", texels=_map()), size=4).with_settings(max_depth=3)
+    texels = env_scene.environment.texels
+    f = lambda t: jaxpt.render(eqx.tree_at(lambda s: s.environment.texels, env_scene, t), 8, 0,
+                               grad_mode="forward", progress=False)
+    img, tangent = jax.jvp(f, (texels,), (texels,))
+    np.testing.assert_allclose(np.asarray(tangent), np.asarray(img), rtol=1e-4, atol=1e-7)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxpt.io import estimate_note_path, read_estimate_note
+from jaxpt.io import ImageFileError, estimate_note_path, read_estimate_note, read_exr_channels, srgb_encode
 from jaxpt.testing.stats import ImageComparison, compare_images
 
 __all__ = [
@@ -73,28 +73,9 @@ def _load_npy(path: Path) -> np.ndarray:
 
 def _read_exr(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     try:
-        import OpenEXR  # type: ignore[import-not-found]
-    except ImportError:
-        raise EstimateFileError(
-            f"{path}: reading .exr files needs the OpenEXR package: pip install OpenEXR"
-        ) from None
-    try:
-        if hasattr(OpenEXR, "File"):  # OpenEXR >= 3.3
-            with OpenEXR.File(str(path), separate_channels=True) as f:
-                channels = {k: np.asarray(v.pixels) for k, v in f.channels().items()}
-        else:  # the older InputFile API
-            import Imath  # type: ignore[import-not-found]
-
-            f = OpenEXR.InputFile(str(path))
-            header = f.header()
-            dw = header["dataWindow"]
-            h, w = dw.max.y - dw.min.y + 1, dw.max.x - dw.min.x + 1
-            pt = Imath.PixelType(Imath.PixelType.FLOAT)
-            channels = {
-                k: np.frombuffer(f.channel(k, pt), dtype=np.float32).reshape(h, w) for k in header["channels"]
-            }
-    except Exception as exc:
-        raise EstimateFileError(f"{path}: cannot read .exr file ({exc})") from exc
+        channels = read_exr_channels(path)
+    except ImageFileError as exc:
+        raise EstimateFileError(str(exc)) from None
     missing = [c for c in "RGB" if c not in channels]
     if missing:
         raise EstimateFileError(f"{path}: EXR lacks channel(s) {missing}; has {sorted(channels)}")
@@ -247,13 +228,6 @@ def exact_comparison_lines(a_mean: object, b_mean: object, comparison: ImageComp
                  f"A = {a[worst]:.6g}, B = {b[worst]:.6g}")
     lines.append("VERDICT: INCONSISTENT (two exact images that differ)")
     return lines
-
-
-def srgb_encode(linear: np.ndarray) -> np.ndarray:
-    """sRGB transfer function of linear values, then clipped to [0, 1]."""
-    x = np.maximum(np.asarray(linear, dtype=np.float64), 0.0)
-    enc = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
-    return np.clip(enc, 0.0, 1.0)
 
 
 def plot_comparison(
