@@ -246,6 +246,16 @@ def test_scene_file_environment(tmp_path):
     assert float(scene.environment.select) == 1.0  # no emissive triangles
     scene = jaxpt.load_scene(_write_scene(tmp_path, {"type": "constant", "radiance": list(LE)}))
     np.testing.assert_allclose(np.asarray(scene.environment.radiance), LE)
+    # an OpenEXR map (linear) and an 8-bit PNG (sRGB-decoded to linear)
+    from jaxpt.io import save_image, srgb_decode, srgb_encode
+
+    save_image(tmp_path / "sky.exr", _map())
+    scene = jaxpt.load_scene(_write_scene(tmp_path, {"type": "envmap", "file": "sky.exr"}))
+    np.testing.assert_array_equal(np.asarray(scene.environment.texels), _map())
+    save_image(tmp_path / "sky.png", _map())
+    scene = jaxpt.load_scene(_write_scene(tmp_path, {"type": "envmap", "file": "sky.png"}))
+    expected = srgb_decode(np.round(srgb_encode(_map()) * 255) / 255)  # what 8 bits keep, back to linear
+    np.testing.assert_allclose(np.asarray(scene.environment.texels), expected, atol=1e-6)
 
 
 BAD = [
