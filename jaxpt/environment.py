@@ -130,6 +130,8 @@ class Environment(eqx.Module):
       to_world   (3, 3) rotation map frame -> world
       cell_prob  (C,) probability of each of the C = (H - 1) W cells; cell_cdf (C,) its cumulative sum
       select     () probability that a light sample picks the environment (0 for ``none``)
+      center, radius  (3,), () a sphere around the scene (photons from the environment start on
+                 a disk of this radius outside it; world units)
     """
 
     radiance: jax.Array
@@ -138,6 +140,8 @@ class Environment(eqx.Module):
     cell_prob: jax.Array
     cell_cdf: jax.Array
     select: jax.Array
+    center: jax.Array
+    radius: jax.Array
     kind: str = eqx.field(static=True, default="none")
 
 
@@ -159,8 +163,10 @@ def cell_distribution(texels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return cdf, prob
 
 
-def build_environment(spec: EnvironmentSpec | None, has_triangle_lights: bool) -> Environment:
-    """HOST: the device :class:`Environment` of a spec (``None``: no environment)."""
+def build_environment(spec: EnvironmentSpec | None, has_triangle_lights: bool,
+                      bounds: tuple[np.ndarray, np.ndarray] | None = None) -> Environment:
+    """HOST: the device :class:`Environment` of a spec (``None``: no environment); ``bounds``: the
+    scene's bounding box ``(lo (3,), hi (3,))`` (default the unit cube around the origin)."""
     kind = "none" if spec is None else spec.type
     texels = np.zeros((2, 4, 3), np.float32)
     rotation = np.eye(3)
@@ -174,8 +180,12 @@ def build_environment(spec: EnvironmentSpec | None, has_triangle_lights: bool) -
     cdf, prob = cell_distribution(texels if kind == "envmap" else np.ones((2, 4, 3), np.float32))
     select = 0.0 if kind == "none" else (0.5 if has_triangle_lights else 1.0)
     radiance = np.asarray(spec.radiance if kind == "constant" else (0.0, 0.0, 0.0), np.float32)
+    lo, hi = (np.full(3, -1.0), np.full(3, 1.0)) if bounds is None else (np.asarray(b, np.float64) for b in bounds)
+    center = 0.5 * (lo + hi)
+    radius = 0.5 * float(np.linalg.norm(hi - lo)) * 1.001 + 1e-6 * max(1.0, float(np.abs(center).max()))
     return Environment(jnp.asarray(radiance), jnp.asarray(texels), jnp.asarray(rotation, jnp.float32),
-                       jnp.asarray(prob), jnp.asarray(cdf), jnp.float32(select), kind)
+                       jnp.asarray(prob), jnp.asarray(cdf), jnp.float32(select),
+                       jnp.asarray(center, jnp.float32), jnp.float32(radius), kind)
 
 
 # ----------------------------------------------------------------------------------------------

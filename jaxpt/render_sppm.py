@@ -135,9 +135,6 @@ def sppm_settings(scene: Scene, *, photons: int | None = None, radius: float | N
                   rr_depth: int | None = None, lanes: int | None = None) -> SPPMSettings:
     """The iteration settings: arguments over the scene's
     :class:`jaxpt.scene.SPPMOptions`; raises :class:`RenderSettingsError`."""
-    if scene.environment.kind != "none":
-        raise RenderSettingsError(f"{scene.source}: SPPM does not support environment emitters yet "
-                                  "(photons are emitted from triangles only); render with 'mis', 'nee' or 'path'")
     opt = scene.sppm
     p = opt.photons if photons is None else photons
     if p is None:

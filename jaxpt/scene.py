@@ -749,9 +749,6 @@ def build_scene(
     max_depth = _check_depth(max_depth, "max_depth", src)
     if isinstance(environment, dict):
         environment = parse_environment(environment, Path("."), src)
-    if environment is not None and integrator == "sppm":
-        raise SceneError(f"{src}: integrator 'sppm' does not support environment emitters yet; "
-                         "use 'mis', 'nee' or 'path'")
     for message in black_image_causes(tris, normals, em, mesh_of, [m.name for m in meshes],
                                       np.array([m.type == "dielectric" or m.two_sided for m in mats])[mat], cam,
                                       max_depth, src, environment=emits(environment)):
@@ -759,7 +756,7 @@ def build_scene(
     accel = build_accel(tris.astype(np.float32), kind=accel_kind)
     scale = max(extent, float(np.abs(tris).max()))
     digest = hashlib.sha256()
-    env = build_environment(environment, bool(np.any(em > 0)))
+    env = build_environment(environment, bool(np.any(em > 0)), (tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)))
     for arr in (tris.astype(np.float32), mat, em.astype(np.float32), albedo, env.texels, env.radiance, env.to_world):
         digest.update(np.ascontiguousarray(arr).tobytes())
     return Scene(

@@ -32,11 +32,12 @@ H, W = 8, 16
 ROTATION = [{"rotate": {"axis": [0.3, 1.0, 0.2], "angle": 37.0}}]
 
 
-def _map(seed: int = 0) -> np.ndarray:
-    """A non-uniform map: smooth variation plus one bright texel (a 'sun')."""
+def _map(seed: int = 0, sun: bool = True) -> np.ndarray:
+    """A non-uniform map: random texels in [0.05, 1] plus (``sun``) one bright texel."""
     rng = np.random.default_rng(seed)
     img = rng.uniform(0.05, 1.0, (H, W, 3)).astype(np.float32)
-    img[2, 5] = (40.0, 30.0, 20.0)
+    if sun:
+        img[2, 5] = (40.0, 30.0, 20.0)
     return img
 
 
@@ -287,12 +288,55 @@ def test_environment_bad_input(tmp_path, env, message):
     assert "scene.json" in str(info.value)
 
 
-def test_sppm_refuses_environment(tmp_path):
-    with pytest.raises(SceneError, match="sppm' does not support environment"):
-        jaxpt.load_scene(_write_scene(tmp_path, {"type": "constant", "radiance": [1, 1, 1]}, integrator="sppm"))
-    scene = jaxpt.load_scene(_write_scene(tmp_path, {"type": "constant", "radiance": [1, 1, 1]}))
-    with pytest.raises(RenderSettingsError, match="does not support environment"):
-        jaxpt.render_sppm(scene, 1)
+def _sppm_sphere_means(scene, inside, direct: str, runs: int = 8, iterations: int = 32) -> np.ndarray:
+    """(runs, 3): each independent SPPM run's mean over the pixels that see only the sphere."""
+    from jaxpt.render_sppm import sppm_image
+
+    return np.array([np.asarray(sppm_image(scene, iterations, seed, photons=16384, direct=direct))[inside].mean(0)
+                     for seed in range(runs)], np.float64)
+
+
+@pytest.mark.slow
+def test_sppm_photons_from_a_constant_sky():
+    # photons leave the sky from a disk around the scene: on a convex Lambertian sphere every run's
+    # mean is rho Le up to noise (16 runs: a t-test at 99.9 %, and its tolerance resolves 4 %: a
+    # missing factor of the selection probability, pi or R^2 is far outside)
+    from scipy import stats
+
+    v, f = sphere(2)
+    cam = jaxpt.CameraSpec(eye=(0.0, 0.0, EYE), target=(0.0, 0.0, 0.0), fov=40.0, width=16, height=16)
+    scene = jaxpt.build_scene([jaxpt.MeshSpec(v, f, "s")], {"s": Material("lambertian", RHO)}, cam,
+                              integrator="sppm", environment=EnvironmentSpec("constant", LE), accel_kind="bruteforce")
+    inside, outside = _pixel_classes(scene)
+    expected = np.asarray(RHO) * np.asarray(LE)
+    means = _sppm_sphere_means(scene, inside, "photons", runs=16) / expected
+    se = means.std(0, ddof=1) / np.sqrt(len(means))
+    tol = stats.t.ppf(1 - 0.0005, len(means) - 1) * se
+    assert np.all(np.abs(means.mean(0) - 1.0) < tol), (means.mean(0), tol)
+    assert np.all(tol < 0.04), tol
+    from jaxpt.render_sppm import sppm_image
+
+    img = np.asarray(sppm_image(scene, 2, 0, photons=1024, direct="nee"))
+    np.testing.assert_allclose(img[outside], np.broadcast_to(LE, img[outside].shape), rtol=1e-6)  # the sky itself
+
+
+@pytest.mark.slow
+def test_sppm_envmap_direct_light_agrees_with_mis():
+    # importance-sampled photon directions (flux Le / p): SPPM's photon estimate of direct light on the
+    # sphere (max_depth 2) agrees with MIS's (a difference test over independent runs and batches;
+    # a map without the sun, whose few bright photons would make the test weak)
+    from scipy import stats
+
+    spec = EnvironmentSpec("envmap", texels=_map(sun=False), rotation=parse_to_world(ROTATION, "t")[:3, :3])
+    mis = _sphere_scene("mis", spec).with_settings(max_depth=2)
+    inside, _ = _pixel_classes(mis)
+    batches = np.asarray(jaxpt.render_batches(mis, 64, 5, batches=16, progress=False))[:, inside].mean(1)
+    runs = _sppm_sphere_means(mis.with_settings(integrator="sppm"), inside, "photons", runs=16, iterations=16)
+    d = runs.mean(0) - batches.mean(0)
+    se = np.sqrt(runs.var(0, ddof=1) / len(runs) + batches.var(0, ddof=1) / len(batches))
+    tol = stats.t.ppf(1 - 0.0005, len(runs) - 1) * se
+    assert np.all(np.abs(d) < tol), (runs.mean(0), batches.mean(0), tol)
+    assert np.all(tol < 0.06 * batches.mean(0)), tol  # resolves a 6 % error
 
 
 def test_parse_environment_names_the_file(tmp_path):

@@ -191,6 +191,16 @@ def _light_point(lights, u: jax.Array) -> tuple[jax.Array, jax.Array]:
     return i, y
 
 
+def pick_environment(env, u: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Choose the environment (probability ``env.select``) or the emissive triangles with
+    ``u[:, 0]``, and rescale ``u[:, 0]`` so that it stays uniform in either branch: ``(picked (L,)
+    bool, u (L, K))``."""
+    s = env.select
+    pick = u[:, 0] < s
+    u0 = jnp.where(pick, u[:, 0] / s, (u[:, 0] - s) / jnp.where(s < 1.0, 1.0 - s, 1.0))
+    return pick, jnp.concatenate([jnp.clip(u0, 0.0, 1.0 - 2.0**-24)[:, None], u[:, 1:]], axis=1)
+
+
 def sample_light(scene, x: jax.Array, u: jax.Array):
     """Sample a point on an emissive triangle (chosen by area x mean emission, then uniform), or,
     with probability ``scene.environment.select``, a direction of the environment (see
@@ -201,11 +211,9 @@ def sample_light(scene, x: jax.Array, u: jax.Array):
     the back of the emitter; distance ``inf`` and triangle -1 for the environment.
     """
     env = scene.environment
-    if env.kind != "none":  # reuse u[:, 0] for the choice: rescaled, it stays uniform in either branch
+    if env.kind != "none":
+        pick_env, u = pick_environment(env, u)
         s = env.select
-        pick_env = u[:, 0] < s
-        u0 = jnp.where(pick_env, u[:, 0] / s, (u[:, 0] - s) / jnp.where(s < 1.0, 1.0 - s, 1.0))
-        u = jnp.concatenate([jnp.clip(u0, 0.0, 1.0 - 2.0**-24)[:, None], u[:, 1:]], axis=1)
     i, y = _light_point(scene.lights, u)
     tri = scene.lights.tri[i]
     dvec = y - x

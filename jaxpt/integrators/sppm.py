@@ -11,7 +11,8 @@ Each iteration (:func:`sppm_iteration`):
 2. **Photons.** ``photons`` photons leave the emitters: a triangle chosen by power (area x mean
    emission, the light-sampling table), a uniform point on it, a cosine-distributed direction on
    its front side; flux ``Le pi / p_area`` (so the flux of all photons averages the emitted power
-   ``sum pi A Le``). They bounce with the path tracer's BSDF sampling in importance transport (a
+   ``sum pi A Le``). With an environment emitter, photons come from it as light samples do
+   (:func:`emit_photons`), and camera paths that leave the scene see it. They bounce with the path tracer's BSDF sampling in importance transport (a
    refraction's radiance scaling ``1 / eta^2`` is not applied) and continue with probability
    ``min(1, max-channel(new flux) / max-channel(old flux))``, dividing by it (unbiased). A photon is
    deposited where it meets a non-delta surface at segment ``m`` (``m >= 2`` with
@@ -50,18 +51,28 @@ import jax.numpy as jnp
 from jaxpt.accel import closest_hit
 from jaxpt.bsdfs import DIELECTRIC, bsdf_eval, bsdf_sample
 from jaxpt.camera import generate_rays
+from jaxpt.environment import radiance_at as env_radiance
+from jaxpt.environment import sample_direction as env_sample_direction
 from jaxpt.integrators.path import (
     RR_MAX_PROBABILITY,
     continuation_origin,
     emitter_point,
     light_sample_unblocked,
+    pick_environment,
     roulette,
     segment_limit,
     select_lanes,
     surface_at,
 )
 from jaxpt.integrators.photon_map import DEFAULT_CHUNK, build_photon_grid, gather, table_size
-from jaxpt.sampling import CAMERA_STREAM, sample_key, square_to_cosine_hemisphere, stream_uniforms, to_world
+from jaxpt.sampling import (
+    CAMERA_STREAM,
+    orthonormal_basis,
+    sample_key,
+    square_to_cosine_hemisphere,
+    stream_uniforms,
+    to_world,
+)
 from jaxpt.vector import dot3, max3
 
 Array = jax.Array
@@ -145,6 +156,9 @@ def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork) -> tuple[Vi
         valid = alive & (hit.tri >= 0) & ((surf.cos_in > 0.0) | surf.two_sided) & (depth <= limit)
         front = valid & surf.front
         direct = direct + jnp.where(front[:, None], beta * scene.emission[tri], 0.0)
+        if scene.environment.kind != "none":  # camera paths (through delta vertices) that leave the scene
+            escaped = alive & (hit.tri < 0) & ~hit.exceeded & (depth <= limit)
+            direct = direct + jnp.where(escaped[:, None], beta * env_radiance(scene.environment, direction), 0.0)
         position = origin + hit.t[:, None] * direction
         wi = -direction
         albedo = scene.albedo[material]
@@ -199,14 +213,37 @@ class Deposits(NamedTuple):
 
 def emit_photons(scene, keys: Array) -> tuple[Array, Array, Array, Array]:
     """Photons for keys (L, 2): ``(origin (L, 3), direction (L, 3), flux (L, 3), triangle (L,))``
-    with ``flux = Le pi / p_area`` (0 in a scene without emitters)."""
+    with ``flux = Le pi / p_area`` (0 in a scene without emitters).
+
+    With an environment, a photon comes from it with probability ``select`` (as light samples do):
+    a direction ``d`` from its sampler (density ``p(d)``), then a uniform point on the disk of the
+    scene's bounding sphere's radius ``R`` facing ``d`` outside the sphere, travelling along ``-d``,
+    with flux ``Le(d) pi R^2 / (p(d) select)``; triangle photons' flux is divided by
+    ``1 - select``. Environment photons have triangle -1."""
     u = stream_uniforms(keys, CAMERA_STREAM, 5)
+    env = scene.environment
+    if env.kind != "none":
+        from_env, u = pick_environment(env, u)
     tri, y = emitter_point(scene, u[:, :3])
     n = scene.normals[tri]
     direction = to_world(square_to_cosine_hemisphere(u[:, 3:5]), n)
     pa = scene.lights.pdf_area[tri]
+    if env.kind != "none":
+        pa = pa * (1.0 - env.select)
     flux = scene.emission[tri] * jnp.where(pa > 0.0, jnp.pi / jnp.where(pa > 0.0, pa, 1.0), 0.0)[:, None]
-    return y + scene.ray_epsilon * n, direction, flux, tri
+    origin = y + scene.ray_epsilon * n
+    if env.kind == "none":
+        return origin, direction, flux, tri
+    d, pdf = env_sample_direction(env, u[:, :3])
+    e1, e2 = orthonormal_basis(d)
+    r, phi = env.radius * jnp.sqrt(u[:, 3]), 2.0 * jnp.pi * u[:, 4]
+    start = env.center + env.radius * d + (r * jnp.cos(phi))[:, None] * e1 + (r * jnp.sin(phi))[:, None] * e2
+    ok = pdf > 0.0
+    scale = jnp.where(ok, jnp.pi * env.radius**2 / jnp.where(ok, pdf * env.select, 1.0), 0.0)
+    flux_env = env_radiance(env, d) * scale[:, None]
+    pick = from_env[:, None]
+    return (jnp.where(pick, start, origin), jnp.where(pick, -d, direction), jnp.where(pick, flux_env, flux),
+            jnp.where(from_env, -1, tri))
 
 
 def _photon_step(scene, ph: _Photons, work: SPPMWork) -> tuple[_Photons, Array, Array, Array]:
