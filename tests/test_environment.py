@@ -320,7 +320,7 @@ def test_sppm_photons_from_a_constant_sky():
     np.testing.assert_allclose(img[outside], np.broadcast_to(LE, img[outside].shape), rtol=1e-6)  # the sky itself
 
 
-@pytest.mark.slow
+@pytest.mark.heavy  # ~30 s alone, 50 s in the suite: run with -m heavy
 def test_sppm_envmap_direct_light_agrees_with_mis():
     # importance-sampled photon directions (flux Le / p): SPPM's photon estimate of direct light on the
     # sphere (max_depth 2) agrees with MIS's (a difference test over independent runs and batches;
