@@ -64,12 +64,17 @@ class EnvironmentSpec:
     rotation: np.ndarray | None = None
 
 
+def _is_rotation(r: np.ndarray) -> bool:
+    """``r`` is a (3, 3) proper rotation (orthonormal, determinant +1) to 1e-6."""
+    return r.shape == (3, 3) and np.allclose(r @ r.T, np.eye(3), atol=1e-6) and np.linalg.det(r) > 0
+
+
 def _rotation(value: Any, where: str) -> np.ndarray:
     from jaxpt.transforms import parse_to_world
 
     m = parse_to_world(value, where)
     r = m[:3, :3]
-    if not (np.allclose(r @ r.T, np.eye(3), atol=1e-6) and np.linalg.det(r) > 0) or np.any(m[:3, 3] != 0.0):
+    if not _is_rotation(r) or np.any(m[:3, 3] != 0.0):
         raise SceneError(f"{where}: an environment's to_world must be a rotation (no translation, scale, "
                          "shear or mirror: directions only rotate)")
     return r
@@ -174,8 +179,7 @@ def build_environment(spec: EnvironmentSpec | None, has_triangle_lights: bool,
         texels = envmap_texels(spec.texels, "environment")
         if spec.rotation is not None:
             rotation = np.asarray(spec.rotation, np.float64)
-            if rotation.shape != (3, 3) or not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6) \
-                    or np.linalg.det(rotation) <= 0:
+            if not _is_rotation(rotation):
                 raise SceneError("environment: rotation must be a (3, 3) rotation matrix")
     cdf, prob = cell_distribution(texels if kind == "envmap" else np.ones((2, 4, 3), np.float32))
     select = 0.0 if kind == "none" else (0.5 if has_triangle_lights else 1.0)
