@@ -2,7 +2,9 @@
 
 Public API: :func:`load_scene` / :func:`build_scene` (scene loading), :func:`render` (images and
 standard errors), :func:`render_batches`, :func:`render_and_grad` / :func:`albedo_gradient_batches`
-(path-replay gradients w.r.t. albedo), :func:`fit` (optimistix fits of albedos to target images),
+(path-replay gradients w.r.t. albedo), :func:`param_gradient_batches` (w.r.t. named parameters,
+albedo textures included: :meth:`Scene.params`), :class:`Texture` / :func:`load_texture` (bitmap
+albedos), :func:`fit` (optimistix fits of albedos to target images),
 :func:`render_sppm` (stochastic progressive photon mapping: consistent, not unbiased).
 """
 
@@ -15,11 +17,13 @@ from jaxpt.render import (
     RenderResult,
     albedo_gradient_batches,
     batch_stderr,
+    param_gradient_batches,
     render,
     render_batches,
 )
 from jaxpt.render_sppm import SPPMResult, render_sppm, sppm_image
-from jaxpt.scene import CameraSpec, MeshSpec, Scene, SPPMOptions, build_scene, load_scene
+from jaxpt.scene import CameraSpec, Material, MeshSpec, Scene, SPPMOptions, build_scene, load_scene
+from jaxpt.textures import Texture, load_texture
 
 __version__ = "0.1.0"
 
@@ -30,6 +34,7 @@ __all__ = [
     "FitResult",
     "GradResult",
     "JaxptWarning",
+    "Material",
     "MeshSpec",
     "RenderResult",
     "RenderSettingsError",
@@ -38,6 +43,7 @@ __all__ = [
     "Scene",
     "SceneError",
     "Target",
+    "Texture",
     "TraversalBoundError",
     "albedo_gradient_batches",
     "batch_stderr",
@@ -45,7 +51,9 @@ __all__ = [
     "fit",
     "l2_loss",
     "load_scene",
+    "load_texture",
     "make_camera",
+    "param_gradient_batches",
     "render",
     "render_and_grad",
     "render_batches",

@@ -130,6 +130,10 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str], *, solver: st
         if name not in scene.material_names:
             raise FitError(f"fit: unknown material {name!r}; the scene has {', '.join(scene.material_names)}")
         idx.append(scene.material_names.index(name))
+        if scene.textures and scene.textures[idx[-1]] is not None:
+            raise FitError(f"fit: material {name!r} has an albedo texture; jaxpt.fit fits constant albedos "
+                           "only (for textures use jaxpt.param_gradient_batches or jax.grad of jaxpt.render "
+                           "w.r.t. scene.params() with an optimiser of your choice)")
     if len(set(idx)) != len(idx):
         raise FitError("fit: a material is named twice")
     if fresh_noise and solver != "adam":

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["MeshFileError", "read_mesh", "strips_to_triangles"]
+__all__ = ["MeshFileError", "flips_tex_coords", "read_mesh", "read_mesh_uv", "strips_to_triangles"]
 
 
 class MeshFileError(ValueError):
@@ -189,6 +189,27 @@ def _describe_empty(path: Path, data: bytes, nv: int) -> str:
 def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a mesh file -> ``(vertices (V, 3) float64, faces (F, 3) int64)`` with ``F >= 1`` and
     every face index valid; raises :class:`MeshFileError` (the reason, without the file name)."""
+    vertices, faces, _ = read_mesh_uv(path)
+    return vertices, faces
+
+
+#: Formats whose stored texture v runs up the image (OpenGL): the surface v is ``1 - v`` (Mitsuba's
+#: OBJ loader flips it; trimesh returns an OBJ's ``vt`` as stored and a glTF's ``TEXCOORD_0`` as
+#: ``1 - v``, which the same flip turns back into glTF's own v, Mitsuba's surface v).
+_FLIP_V_FORMATS = (".obj", ".gltf", ".glb")
+
+
+def flips_tex_coords(path: str | Path) -> bool:
+    """Whether :func:`read_mesh_uv` flips the stored v of this file's format (Mitsuba's default
+    ``flip_tex_coords``: true for OBJ, and glTF's own convention; false for PLY)."""
+    return Path(path).suffix.lower() in _FLIP_V_FORMATS
+
+
+def read_mesh_uv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """:func:`read_mesh` and the vertices' surface texture coordinates ``(V, 2)`` float64 (``None``
+    if the file has none), in :mod:`jaxpt.textures`' convention (Mitsuba's: ``v`` down the
+    image): OBJ ``vt`` and glTF ``TEXCOORD_0`` as ``(u, 1 - v)``, PLY ``s, t`` / ``u, v`` /
+    ``texture_u, texture_v`` as stored (Mitsuba's PLY loader does not flip them)."""
     import trimesh
 
     path = Path(path)
@@ -213,7 +234,7 @@ def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             vertices, faces = _read_ply_strips(data, header)
             if len(faces) == 0:
                 raise MeshFileError(f"its {names['tristrips']} triangle strip(s) hold no triangles")
-            return _checked(vertices, faces)
+            return (*_checked(vertices, faces), None)
     try:
         mesh = trimesh.load(str(path), force="mesh", process=False)
     except ImportError as exc:  # trimesh imports optional packages for some files
@@ -232,7 +253,23 @@ def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         raise MeshFileError(_describe_empty(path, data, len(vertices)))
     if faces.shape[1] != 3:
         raise MeshFileError(f"faces have {faces.shape[1]} corners, expected triangles")
-    return _checked(vertices, faces.astype(np.int64))
+    vertices, faces = _checked(vertices, faces.astype(np.int64))
+    return vertices, faces, _surface_uv(mesh, len(vertices), ext)
+
+
+def _surface_uv(mesh, num_vertices: int, ext: str) -> np.ndarray | None:
+    """The surface uv (V, 2) of a trimesh mesh (see :func:`read_mesh_uv`), ``None`` without uv."""
+    uv = getattr(getattr(mesh, "visual", None), "uv", None)
+    if uv is None:
+        return None
+    uv = np.asarray(uv, np.float64)
+    if uv.shape != (num_vertices, 2):
+        raise MeshFileError(f"texture coordinates of shape {uv.shape} for {num_vertices} vertices")
+    if not np.all(np.isfinite(uv)):
+        raise MeshFileError("non-finite texture coordinates")
+    if ext in _FLIP_V_FORMATS:
+        uv = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1)
+    return uv
 
 
 def _checked(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

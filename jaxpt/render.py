@@ -6,8 +6,9 @@ independent batches of ``spp / batches`` samples; the image is their mean and th
 error is ``std(batch images, ddof=1) / sqrt(batches)``. Memory is bounded by the lane count and the
 batches rendered per call (``group``), never by spp.
 
-Differentiation w.r.t. ``scene.albedo`` (``(M, 3)``; geometry, visibility, emission and camera are
-not differentiated), chosen by ``grad_mode``:
+Differentiation w.r.t. ``scene.albedo`` (``(M, 3)``) and the albedo textures' ``scene.texels``
+(``(T, 3)``; see :meth:`jaxpt.Scene.params`; geometry, visibility, emission and camera are not
+differentiated), chosen by ``grad_mode``:
 
 * ``"adjoint"`` (default): reverse mode (``jax.grad``, ``jax.vjp``) through a path-replay adjoint
   (``jax.custom_vjp``): memory independent of spp and of path length. Not usable with ``jax.jvp``.
@@ -45,6 +46,7 @@ from jaxpt.integrators.schedule import (
     primal_running,
     primal_samples_done,
     primal_start,
+    table_rows,
 )
 from jaxpt.sampling import seed_key
 from jaxpt.scene import Scene
@@ -73,30 +75,37 @@ class RenderResult(NamedTuple):
 
 ADJOINT_ONLY_ALBEDO = (
     "reverse-mode gradients with grad_mode='adjoint' (the path-replay adjoint, the default) are "
-    "w.r.t. the albedos only; for another scene parameter (emission, environment radiance, camera, "
+    "w.r.t. the albedos and albedo texels only; for another scene parameter (emission, environment radiance, camera, "
     "...) use grad_mode='naive' (autodiff of the unrolled renderer) or forward mode (jax.jvp with "
     "grad_mode='forward')")
 
 
+def _with_table(scene: Scene, albedo, texels) -> Scene:
+    return scene.with_albedo(albedo).with_texels(texels)
+
+
 @partial(jax.custom_vjp, nondiff_argnums=(0,))
-def _adjoint_images(work: Work, albedo, scene, root, first_batch):
-    return primal_images(scene.with_albedo(albedo), root, first_batch, work)
+def _adjoint_images(work: Work, albedo, texels, scene, root, first_batch):
+    return primal_images(_with_table(scene, albedo, texels), root, first_batch, work)
 
 
-def _adjoint_fwd(work, albedo, scene, root, first_batch):
+def _adjoint_fwd(work, albedo, texels, scene, root, first_batch):
     # symbolic zeros: each input arrives as (value, perturbed); a perturbed scene leaf other than
-    # the albedo would silently get a zero gradient from this adjoint, so it is an error
+    # the albedos and texels would silently get a zero gradient from this adjoint, so it is an error
     if any(leaf.perturbed for leaf in jax.tree_util.tree_leaves(scene)):
         raise RenderSettingsError(ADJOINT_ONLY_ALBEDO)
-    albedo, scene, root, first_batch = (jax.tree_util.tree_map(lambda x: x.value, a)
-                                        for a in (albedo, scene, root, first_batch))
-    return primal_images(scene.with_albedo(albedo), root, first_batch, work), (albedo, scene, root, first_batch)
+    albedo, texels, scene, root, first_batch = (jax.tree_util.tree_map(lambda x: x.value, a)
+                                                for a in (albedo, texels, scene, root, first_batch))
+    images = primal_images(_with_table(scene, albedo, texels), root, first_batch, work)
+    return images, (albedo, texels, scene, root, first_batch)
 
 
 def _adjoint_bwd(work, res, ct):
-    albedo, scene, root, first_batch = res
-    grad = adjoint_gradients(scene.with_albedo(albedo), root, first_batch, work, ct).sum(axis=0)
-    return grad, None, None, None
+    albedo, texels, scene, root, first_batch = res
+    grad = adjoint_gradients(_with_table(scene, albedo, texels), root, first_batch, work, ct).sum(axis=0)
+    num_mat = albedo.shape[0]
+    grad_texels = grad[num_mat:] if grad.shape[0] > num_mat else jnp.zeros_like(texels)
+    return grad[:num_mat], grad_texels, None, None, None
 
 
 _adjoint_images.defvjp(_adjoint_fwd, _adjoint_bwd, symbolic_zeros=True)
@@ -105,9 +114,9 @@ _adjoint_images.defvjp(_adjoint_fwd, _adjoint_bwd, symbolic_zeros=True)
 @partial(jax.jit, static_argnames=("work", "grad_mode", "naive_steps"))
 def _group_images(scene: Scene, root, first_batch, work: Work, grad_mode: str, naive_steps: int):
     """(G, H, W, 3) images of batches ``first_batch .. first_batch + G - 1``."""
-    if grad_mode == "adjoint":  # the albedo enters once, as its own argument
-        img = _adjoint_images(work, scene.albedo, scene.with_albedo(jax.lax.stop_gradient(scene.albedo)), root,
-                              first_batch)
+    if grad_mode == "adjoint":  # the albedos and texels enter once, as their own arguments
+        frozen = _with_table(scene, jax.lax.stop_gradient(scene.albedo), jax.lax.stop_gradient(scene.texels))
+        img = _adjoint_images(work, scene.albedo, scene.texels, frozen, root, first_batch)
     elif grad_mode == "forward":
         img = primal_images(scene, root, first_batch, work)
     else:
@@ -488,8 +497,55 @@ def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, s
     ``cotangent`` is ``(H, W, 3)`` (d loss / d image); the mean over the batches is the gradient of
     ``<cotangent, render(scene, spp, seed, batches=B)>``, their spread gives its standard error.
     A ``seed`` other than the primal render's gives a decorrelated gradient estimate. ``devices``
-    and ``distributed`` spread the work as in :func:`render_batches`.
+    and ``distributed`` spread the work as in :func:`render_batches`. The row of a textured
+    material is the sum of its texels' gradients: the derivative w.r.t. adding the same amount
+    to every texel (per channel); :func:`param_gradient_batches` gives the texels' own.
     """
+    table = table_gradient_batches(scene, cotangent, spp, seed, batches=batches, max_depth=max_depth,
+                                   rr_depth=rr_depth, lanes=lanes, group=group, progress=progress,
+                                   sampler=sampler, devices=devices, distributed=distributed)
+    return _per_material(scene, table)
+
+
+def _per_material(scene: Scene, table: jax.Array) -> jax.Array:
+    """(B, M, 3) rows of the albedos from the joint-table gradients ``table`` (B, R, 3)."""
+    num_mat = scene.albedo.shape[0]
+    out = table[:, :num_mat]
+    for m, slot in enumerate(scene.textures):
+        if slot is not None:
+            start = num_mat + slot.start
+            out = out.at[:, m].set(table[:, start:start + slot.size].sum(axis=1))
+    return out
+
+
+def param_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, seed: int = 0, *,
+                           names=None, **kw) -> dict[str, jax.Array]:
+    """Per-batch path-replay gradients of ``<cotangent, image>`` w.r.t. the named parameters
+    (:meth:`jaxpt.Scene.params`; default all): ``{name: (B, *shape)}``, e.g. ``(B, 3)`` for a
+    constant albedo and ``(B, H, W, 3)`` for a texture. Keywords as in :func:`albedo_gradient_batches`."""
+    names = scene.param_names() if names is None else tuple(names)
+    scene.check_param_names(names)
+    table = table_gradient_batches(scene, cotangent, spp, seed, **kw)
+    num_mat = scene.albedo.shape[0]
+    out = {}
+    for name in names:
+        m = scene.material_names.index(name[: -len(".albedo")])
+        slot = scene.textures[m] if scene.textures else None
+        if slot is None:
+            out[name] = table[:, m]
+        else:
+            start = num_mat + slot.start
+            out[name] = table[:, start:start + slot.size].reshape(-1, slot.height, slot.width, 3)
+    return out
+
+
+def table_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, seed: int = 0, *,
+                           batches: int | None = None, max_depth: int | None = None,
+                           rr_depth: int | None = None, lanes: int | None = None,
+                           group: int | None = None, progress: bool | None = None,
+                           sampler: str | None = None, devices=None, distributed: bool = False) -> jax.Array:
+    """Per-batch path-replay gradients ``(B, R, 3)`` w.r.t. the rows of the joint albedo table
+    (the ``M`` albedos, then the texels of a textured scene; see :mod:`jaxpt.textures`)."""
     plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
                        group=group, sampler=sampler, spread=_spread(devices, distributed),
                        platform=_devices(devices)[0].platform)
@@ -503,7 +559,7 @@ def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, s
     run = lambda sc, rt, ct, first: _group_adjoint(sc, rt, first, plan.work, ct)
     sharded = lambda sc, rt, ct, firsts, mesh: _sharded_adjoint(sc, rt, ct, firsts, plan.work, mesh)
     parts = _run_calls(run, sharded, (scene, root, flat), plan, devices, distributed, progress, "gradient")
-    shape = (plan.work.num_batches, scene.albedo.shape[0], 3)
+    shape = (plan.work.num_batches, table_rows(scene), 3)
     return jnp.asarray(_check_finite(_gather(parts, plan.calls, distributed, shape), scene, "gradient"))
 
 
@@ -512,5 +568,17 @@ def samples_per_second(result: RenderResult, scene: Scene) -> float:
     return result.spp * scene.camera.num_pixels / max(result.seconds - result.compile_seconds, 1e-12)
 
 
-__all__ = ["GRAD_MODES", "Plan", "RenderResult", "albedo_gradient_batches", "batch_stderr",
-           "default_batches", "plan_render", "render", "render_batches", "samples_per_second"]
+__all__ = [
+    "GRAD_MODES",
+    "Plan",
+    "RenderResult",
+    "albedo_gradient_batches",
+    "batch_stderr",
+    "default_batches",
+    "param_gradient_batches",
+    "plan_render",
+    "render",
+    "render_batches",
+    "samples_per_second",
+    "table_gradient_batches",
+]

@@ -1,14 +1,16 @@
 """Scene loading: JSON + trimesh meshes -> a validated :class:`Scene` pytree.
 
 Host side (numpy): parsing, validation, mesh loading and the acceleration-structure build.
-The resulting :class:`Scene` holds device arrays only; its material albedos ``(M, 3)`` are the
-differentiable leaf. Geometry, emission and camera are not differentiated.
+The resulting :class:`Scene` holds device arrays only; its material albedos ``(M, 3)`` and the
+texels of its albedo textures ``(T, 3)`` are the differentiable leaves (:meth:`Scene.params`).
+Geometry, emission and camera are not differentiated.
 
 Scene file (paths relative to the file)::
 
     {"camera": {"eye": [0, 0, 3.9], "target": [0, 0, 0], "up": [0, 1, 0],
                 "fov": 39.3077, "fov_axis": "x", "width": 64, "height": 64},
-     "materials": {"white": {"albedo": [0.885809, 0.698859, 0.666422]}},
+     "materials": {"white": {"albedo": [0.885809, 0.698859, 0.666422]},
+                   "wood": {"albedo": {"texture": "wood.png", "wrap": "repeat"}}},
      "meshes": [{"file": "light.obj", "material": "white", "emission": [18.387, 13.9873, 6.75357]},
                 {"shape": "sphere", "subdivisions": 3, "material": "white",
                  "to_world": [{"scale": 0.3}, {"translate": [0, -0.7, 0]}]}],
@@ -28,6 +30,12 @@ order, see :mod:`jaxpt.transforms`); a file may be instanced several times. Mesh
 file raises :class:`SceneError` saying what is wrong with it. Valid but suspicious scenes warn with
 :class:`jaxpt.diagnostics.JaxptWarning`: dropped zero-area triangles, and the causes of a black image
 that :func:`black_image_causes` checks (no emitter, ``max_depth`` 0, nothing in view ...).
+
+An ``albedo`` may be a bitmap texture, ``{"texture": file, "wrap": "repeat" | "clamp", "raw":
+false}`` (PNG/JPEG sRGB-decoded unless ``raw``, EXR/.npy linear; see :mod:`jaxpt.textures` for the
+uv and filtering conventions, which are Mitsuba's). The meshes using it need texture
+coordinates: OBJ ``vt``, PLY ``s, t``/``u, v``, glTF ``TEXCOORD_0``, the built-in ``rectangle``
+(a mesh file's ``"flip_tex_coords"``, as Mitsuba's: default true for OBJ and glTF, false for PLY).
 
 Conventions: triangles are used as given (no merging, no re-orientation); the front side of a face is
 the side of its geometric normal ``normalize(cross(v1 - v0, v2 - v0))``; surfaces are one-sided
@@ -55,7 +63,8 @@ from jaxpt.diagnostics import warn
 from jaxpt.environment import Environment, EnvironmentSpec, build_environment, emits, parse_environment
 from jaxpt.errors import SceneError
 from jaxpt.integrators.sppm import DIRECT_MODES
-from jaxpt.shapes import SHAPES, make_shape
+from jaxpt.shapes import SHAPES, make_shape, shape_uv
+from jaxpt.textures import Texture, TextureSlot, is_texture_value, pack_textures, parse_texture
 from jaxpt.transforms import apply as apply_transform
 from jaxpt.transforms import parse_to_world
 
@@ -67,7 +76,8 @@ _CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
                 "aperture_radius", "focus_distance", "shutter_motion"}
 _MATERIAL_KEYS = {"lambertian": {"type", "albedo", "two_sided"}, "mirror": {"type", "albedo", "two_sided"},
                   "dielectric": {"type", "albedo", "ior"}, "ggx": {"type", "albedo", "alpha", "two_sided"}}
-_MESH_KEYS = {"file", "shape", "segments", "subdivisions", "material", "emission", "to_world", "flip_normals"}
+_MESH_KEYS = {"file", "shape", "segments", "subdivisions", "material", "emission", "to_world", "flip_normals",
+              "flip_tex_coords"}
 _SHAPE_KEYS = {"disk": {"segments"}, "sphere": {"subdivisions"}}  # shape parameters
 _INTEGRATOR_KEYS = {"type", "max_depth", "rr_depth", "sampler"}
 _SPPM_KEYS = {"iterations", "photons", "radius", "alpha", "direct"}
@@ -159,7 +169,13 @@ class Scene(eqx.Module):
     """A render-ready scene (device pytree).
 
     Fields (N triangles, M materials):
-      albedo        (M, 3) float32, linear RGB reflectance in [0, 1] -- differentiable
+      albedo        (M, 3) float32, linear RGB reflectance in [0, 1] -- differentiable; for a
+                    textured material the mean of its texture (not rendered)
+      texels        (T, 3) float32, the texels of all albedo textures -- differentiable
+                    (one dummy row when no material is textured; see :mod:`jaxpt.textures`)
+      mat_texture   (M, 4) int32 ``(offset, width, height, wrap)`` of each material's albedo
+      tri_uv        (N, 3, 2) float32 surface uv of each triangle's corners ((1, 3, 2) zeros
+                    when no material is textured)
       tri_material  (N,) int32 material index per triangle
       emission      (N, 3) float32 emitted radiance of each triangle's front side
       normals       (N, 3) float32 unit geometric normals (front side)
@@ -172,10 +188,14 @@ class Scene(eqx.Module):
                     side shades like the front); static ``material_types``: ids present
     Static: ``material_names``, ``max_depth`` (-1 = unbounded), ``rr_depth``, ``integrator``,
     ``sppm`` (:class:`SPPMOptions`), ``ray_epsilon`` and ``extent`` (the bounding-box diagonal;
-    world units), ``source`` (file or description), ``digest`` (content hash).
+    world units), ``source`` (file or description), ``digest`` (content hash), ``textures`` (per
+    material, the :class:`jaxpt.textures.TextureSlot` of its albedo texture or ``None``).
     """
 
     albedo: jax.Array
+    texels: jax.Array
+    mat_texture: jax.Array
+    tri_uv: jax.Array
     tri_material: jax.Array
     emission: jax.Array
     normals: jax.Array
@@ -198,10 +218,63 @@ class Scene(eqx.Module):
     extent: float = eqx.field(static=True, default=1.0)
     source: str = eqx.field(static=True, default="<arrays>")
     digest: str = eqx.field(static=True, default="")
+    textures: tuple[TextureSlot | None, ...] = eqx.field(static=True, default=())
 
     @property
     def num_triangles(self) -> int:
         return int(self.tri_material.shape[0])
+
+    @property
+    def textured(self) -> bool:
+        """Whether some material's albedo is a texture (the renderer then reads texture coordinates)."""
+        return any(t is not None for t in self.textures)
+
+    def params(self) -> dict[str, jax.Array]:
+        """The differentiable parameters by name: ``"<material>.albedo"`` -> ``(3,)`` for a constant
+        albedo, ``(H, W, 3)`` for a texture (row 0 = top). Pass (a subset of) it, changed, to
+        :meth:`with_params`; ``jax.grad``/``jax.jvp`` w.r.t. it reach the renderer."""
+        out = {}
+        for m, name in enumerate(self.material_names):
+            slot = self.textures[m] if self.textures else None
+            if slot is None:
+                out[f"{name}.albedo"] = self.albedo[m]
+            else:
+                out[f"{name}.albedo"] = self.texels[slot.start:slot.start + slot.size].reshape(slot.height, slot.width, 3)
+        return out
+
+    def param_names(self) -> tuple[str, ...]:
+        return tuple(f"{n}.albedo" for n in self.material_names)
+
+    def check_param_names(self, names) -> None:
+        """Raise :class:`SceneError` for a name that is not a parameter, listing the known ones."""
+        known = self.param_names()
+        for name in names:
+            if name not in known:
+                raise SceneError(f"{self.source}: unknown parameter {name!r}; known: {', '.join(known)}")
+
+    def with_params(self, params: dict[str, jax.Array]) -> Scene:
+        """The scene with the named parameters (:meth:`params`) replaced; differentiable. A texture
+        must keep its shape."""
+        self.check_param_names(params)
+        albedo, texels = self.albedo, self.texels
+        for name, value in params.items():
+            m = self.material_names.index(name[: -len(".albedo")])
+            slot = self.textures[m] if self.textures else None
+            value = jnp.asarray(value, jnp.float32)
+            if slot is None:
+                if value.shape != (3,):
+                    raise SceneError(f"{self.source}: parameter {name!r}: expected shape (3,), got {value.shape}")
+                albedo = albedo.at[m].set(value)
+            else:
+                if value.shape != (slot.height, slot.width, 3):
+                    raise SceneError(f"{self.source}: parameter {name!r}: expected shape "
+                                     f"{(slot.height, slot.width, 3)}, got {value.shape}")
+                texels = jax.lax.dynamic_update_slice(texels, value.reshape(-1, 3), (slot.start, 0))
+        return self.with_albedo(albedo).with_texels(texels)
+
+    def with_texels(self, texels: jax.Array) -> Scene:
+        """The same scene with another ``(T, 3)`` texel table (differentiable)."""
+        return eqx.tree_at(lambda s: s.texels, self, jnp.asarray(texels, jnp.float32))
 
     def material_index(self, name: str) -> int:
         """Index of material ``name``; raises :class:`SceneError` listing the known names."""
@@ -248,8 +321,14 @@ class Scene(eqx.Module):
         return scene
 
     def albedo_dict(self) -> dict[str, list[float]]:
+        """``{material: [r, g, b]}``; a textured material gives its texture's mean."""
         a = np.asarray(self.albedo)
-        return {n: a[i].tolist() for i, n in enumerate(self.material_names)}
+        texels = np.asarray(self.texels)
+        out = {}
+        for i, n in enumerate(self.material_names):
+            slot = self.textures[i] if self.textures else None
+            out[n] = (a[i] if slot is None else texels[slot.start:slot.start + slot.size].mean(axis=0)).tolist()
+        return out
 
 
 def _replace_static(scene: Scene, **kw: Any) -> Scene:
@@ -260,13 +339,16 @@ def _replace_static(scene: Scene, **kw: Any) -> Scene:
 
 @dataclass
 class MeshSpec:
-    """One mesh of a scene built from arrays: ``vertices`` (V, 3), ``faces`` (F, 3) int."""
+    """One mesh of a scene built from arrays: ``vertices`` (V, 3), ``faces`` (F, 3) int, optional
+    surface texture coordinates ``uv`` (V, 2) per vertex (:mod:`jaxpt.textures`' convention;
+    needed by a textured material)."""
 
     vertices: np.ndarray
     faces: np.ndarray
     material: str
     emission: tuple[float, float, float] = (0.0, 0.0, 0.0)
     name: str = "mesh"
+    uv: np.ndarray | None = None
 
 
 @dataclass
@@ -359,26 +441,33 @@ class Material:
     """One material: ``type`` (a name of :data:`MATERIAL_TYPES`), linear-RGB ``albedo`` in [0, 1],
     GGX roughness ``alpha`` (Mitsuba's alpha, used as is), ``ior`` (inside over outside) for glass,
     ``two_sided``: an opaque material whose back side shades like its front (Mitsuba's ``twosided``;
-    dielectrics are two-sided by nature)."""
+    dielectrics are two-sided by nature). ``texture``: a bitmap albedo (:class:`jaxpt.Texture`),
+    then ``albedo`` is its mean (for display; the texels are what is rendered)."""
 
     type: str = "lambertian"
     albedo: tuple[float, float, float] = (0.5, 0.5, 0.5)
     alpha: float = 0.2
     ior: float = 1.5
     two_sided: bool = False
+    texture: Texture | None = None
 
 
-def parse_material(name: str, m: Any, src: str) -> Material:
+def parse_material(name: str, m: Any, src: str, base_dir: Path | None = None) -> Material:
     """Validate a material: an albedo list (Lambertian) or an object with ``type`` and its parameters:
     ``lambertian``/``mirror``: ``albedo``; ``dielectric``: ``ior`` (default 1.5), optional ``albedo``
     (default 1); ``ggx``: ``albedo``, ``alpha`` (default 0.2). Opaque types take ``two_sided``
-    (default false)."""
+    (default false). Any ``albedo`` may be a texture: ``{"texture": file, "wrap", "raw"}`` (the
+    file relative to ``base_dir``), a :class:`jaxpt.Texture` or an ``(H, W, 3)`` array (see
+    :mod:`jaxpt.textures`)."""
     where = f"materials.{name}"
     if isinstance(m, Material):
-        m = {"type": m.type, "albedo": list(m.albedo), "alpha": m.alpha, "ior": m.ior, "two_sided": m.two_sided}
+        m = {"type": m.type, "albedo": m.texture if m.texture is not None else list(m.albedo), "alpha": m.alpha,
+             "ior": m.ior, "two_sided": m.two_sided}
         m = {k: v for k, v in m.items() if k in _MATERIAL_KEYS[m["type"]] or (k == "two_sided" and v)}
     if isinstance(m, (list, tuple)):
         m = {"albedo": list(m)}
+    if isinstance(m, Texture) or (is_texture_value(m) and not isinstance(m, dict)):
+        m = {"albedo": m}
     if not isinstance(m, dict):
         raise SceneError(f"{src}: {where}: expected an object, got {type(m).__name__}")
     mtype = m.get("type", "lambertian")
@@ -388,7 +477,12 @@ def parse_material(name: str, m: Any, src: str) -> Material:
     if mtype == "dielectric" and "two_sided" in m:
         raise SceneError(f"{src}: {where}.two_sided: a dielectric is two-sided by nature; remove the key")
     _check_keys(m, _MATERIAL_KEYS[mtype], src, where, required=() if mtype == "dielectric" else ("albedo",))
-    albedo = _vec(m.get("albedo", [1.0, 1.0, 1.0]), 3, src, f"{where}.albedo", lo=0.0, hi=1.0)
+    texture = None
+    if is_texture_value(m.get("albedo")):
+        texture = parse_texture(m["albedo"], Path(".") if base_dir is None else base_dir, f"{src}: {where}.albedo")
+        albedo = texture.image.reshape(-1, 3).mean(axis=0).astype(np.float64).tolist()
+    else:
+        albedo = _vec(m.get("albedo", [1.0, 1.0, 1.0]), 3, src, f"{where}.albedo", lo=0.0, hi=1.0)
     alpha, ior = 0.2, 1.5
     if mtype == "ggx":
         alpha = _number(m.get("alpha", 0.2), src, f"{where}.alpha")
@@ -401,7 +495,7 @@ def parse_material(name: str, m: Any, src: str) -> Material:
     two_sided = m.get("two_sided", False)
     if not isinstance(two_sided, bool):
         raise SceneError(f"{src}: {where}.two_sided: expected true or false, got {two_sided!r}")
-    return Material(mtype, tuple(albedo), float(alpha), float(ior), two_sided)
+    return Material(mtype, tuple(albedo), float(alpha), float(ior), two_sided, texture)
 
 
 def _check_integrator(value: Any, src: str) -> str:
@@ -422,28 +516,31 @@ def _check_rr_depth(value: Any, src: str) -> int:
 # loading
 
 
-def load_mesh_triangles(path: Path, src: str, where: str) -> np.ndarray:
-    """Load a mesh file as given (no processing; see :func:`jaxpt.mesh_io.read_mesh`) ->
-    ``(F, 3, 3)`` float64 triangles; raises :class:`SceneError` saying what is wrong with the file."""
-    from jaxpt.mesh_io import MeshFileError, read_mesh
+def load_mesh_triangles(path: Path, src: str, where: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """Load a mesh file as given (no processing; see :func:`jaxpt.mesh_io.read_mesh_uv`) ->
+    ``(F, 3, 3)`` float64 triangles and their corners' surface uv ``(F, 3, 2)`` (``None`` if the
+    file has none); raises :class:`SceneError` saying what is wrong with the file."""
+    from jaxpt.mesh_io import MeshFileError, read_mesh_uv
 
     if not path.is_file():
         raise SceneError(f"{src}: {where}: mesh file not found: {path}")
     try:
-        vertices, faces = read_mesh(path)
+        vertices, faces, uv = read_mesh_uv(path)
     except MeshFileError as exc:
         raise SceneError(f"{src}: {where}: cannot read mesh {path}: {exc}") from None
-    return vertices[faces]
+    return vertices[faces], None if uv is None else uv[faces]
 
 
-def _mesh_geometry(m: dict, base_dir: Path, src: str, where: str,
-                   loaded: dict[Path, np.ndarray]) -> tuple[np.ndarray, np.ndarray, str]:
-    """The object-space ``(vertices, faces, name)`` of a mesh entry: a ``file`` or a built-in
-    ``shape`` (:mod:`jaxpt.shapes`) with its parameters."""
+def _mesh_geometry(m: dict, base_dir: Path, src: str, where: str, loaded: dict[Path, tuple]
+                   ) -> tuple[np.ndarray, np.ndarray, str, np.ndarray | None]:
+    """The object-space ``(vertices, faces, name, uv)`` of a mesh entry: a ``file`` or a built-in
+    ``shape`` (:mod:`jaxpt.shapes`) with its parameters; ``uv`` (V, 2) or ``None``."""
     if ("file" in m) == ("shape" in m):
         raise SceneError(f"{src}: {where}: give either 'file' (a mesh file) or 'shape' "
                          f"({', '.join(SHAPES)}), not {'both' if 'file' in m else 'neither'}")
     if "file" in m:
+        from jaxpt.mesh_io import flips_tex_coords
+
         extra = sorted({"segments", "subdivisions"} & set(m))
         if extra:
             raise SceneError(f"{src}: {where}: unknown key(s) {', '.join(map(repr, extra))} for a mesh file")
@@ -452,10 +549,17 @@ def _mesh_geometry(m: dict, base_dir: Path, src: str, where: str,
         path = (base_dir / m["file"]).resolve()
         if path not in loaded:
             loaded[path] = load_mesh_triangles(base_dir / m["file"], src, f"{where}.file")
-        tris = loaded[path]
+        tris, uv = loaded[path]
         n = tris.shape[0]
-        return tris.reshape(-1, 3), np.arange(3 * n).reshape(n, 3), m["file"]
+        flip_tex = m.get("flip_tex_coords", flips_tex_coords(path))
+        if not isinstance(flip_tex, bool):
+            raise SceneError(f"{src}: {where}.flip_tex_coords: expected true or false, got {flip_tex!r}")
+        if uv is not None and flip_tex != flips_tex_coords(path):  # undo the format's default
+            uv = np.stack([uv[..., 0], 1.0 - uv[..., 1]], axis=-1)
+        return tris.reshape(-1, 3), np.arange(3 * n).reshape(n, 3), m["file"], None if uv is None else uv.reshape(-1, 2)
     kind = m["shape"]
+    if "flip_tex_coords" in m:
+        raise SceneError(f"{src}: {where}.flip_tex_coords: applies to mesh files only")
     if kind not in SHAPES:
         raise SceneError(f"{src}: {where}.shape: unknown shape {kind!r}; built-in shapes: {', '.join(SHAPES)}")
     extra = sorted(({"segments", "subdivisions"} & set(m)) - _SHAPE_KEYS.get(kind, set()))
@@ -471,7 +575,7 @@ def _mesh_geometry(m: dict, base_dir: Path, src: str, where: str,
         if not 0 <= kw["subdivisions"] <= 7:
             raise SceneError(f"{src}: {where}.subdivisions: must be in [0, 7], got {kw['subdivisions']}")
     vertices, faces = make_shape(kind, **kw)
-    return vertices, faces, kind
+    return vertices, faces, kind, shape_uv(kind, vertices)
 
 
 def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec], dict, CameraSpec, _Settings]:
@@ -499,7 +603,7 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
     mats = data["materials"]
     if not isinstance(mats, dict) or not mats:
         raise SceneError(f"{src}: materials: expected a non-empty object of name -> material")
-    materials = {name: parse_material(name, m, src) for name, m in mats.items()}
+    materials = {name: parse_material(name, m, src, base_dir) for name, m in mats.items()}
 
     meshes_in = data["meshes"]
     if not isinstance(meshes_in, list):
@@ -515,7 +619,7 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
             raise SceneError(f"{src}: {where}.material: unknown material {m['material']!r}; "
                              f"defined: {', '.join(materials)}")
         emission = _vec(m.get("emission", [0.0, 0.0, 0.0]), 3, src, f"{where}.emission", lo=0.0)
-        vertices, faces, name = _mesh_geometry(m, base_dir, src, where, loaded)
+        vertices, faces, name, uv = _mesh_geometry(m, base_dir, src, where, loaded)
         if "to_world" in m:
             matrix = parse_to_world(m["to_world"], f"{src}: {where}.to_world")
             vertices, faces = apply_transform(matrix, vertices, faces)
@@ -525,7 +629,7 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
         if flip:  # the other side becomes the front: swap the winding
             faces = faces[:, [0, 2, 1]]
         meshes.append(MeshSpec(vertices=vertices, faces=faces, material=m["material"],
-                               emission=tuple(emission), name=name))
+                               emission=tuple(emission), name=name, uv=uv))
 
     settings = _Settings()
     if "environment" in data:
@@ -701,7 +805,8 @@ def build_scene(
         raise SceneError(f"{src}: no materials defined")
     mats = [parse_material(n, materials[n], src) for n in names]
     albedo = np.array([m.albedo for m in mats], np.float32)
-    tris_all, mat_all, em_all, mesh_all = [], [], [], []
+    textured = [m.texture is not None for m in mats]
+    tris_all, mat_all, em_all, mesh_all, uv_all = [], [], [], [], []
     for i, m in enumerate(meshes):
         if m.material not in materials:
             raise SceneError(f"{src}: meshes[{i}].material: unknown material {m.material!r}; "
@@ -718,6 +823,18 @@ def build_scene(
         tris = v[f]
         if not np.all(np.isfinite(tris)):
             raise SceneError(f"{src}: meshes[{i}] ({m.name}): non-finite vertex coordinates")
+        if textured[names.index(m.material)]:
+            if m.uv is None:
+                raise SceneError(f"{src}: meshes[{i}] ({m.name}) has no texture coordinates, but its material "
+                                 f"{m.material!r} has an albedo texture (add uv to the mesh: OBJ vt, PLY s/t, "
+                                 "glTF TEXCOORD_0, or use a constant albedo)")
+            uv = np.asarray(m.uv, np.float64)
+            if uv.shape != (len(v), 2) or not np.all(np.isfinite(uv)):
+                raise SceneError(f"{src}: meshes[{i}] ({m.name}): uv must be ({len(v)}, 2) finite numbers, "
+                                 f"got shape {uv.shape}")
+            uv_all.append(uv[f])
+        else:
+            uv_all.append(np.zeros((len(f), 3, 2)))
         tris_all.append(tris)
         mat_all.append(np.full(len(tris), names.index(m.material), np.int32))
         em_all.append(np.broadcast_to(np.asarray(em, np.float32), (len(tris), 3)))
@@ -726,6 +843,7 @@ def build_scene(
     mat = np.concatenate(mat_all)
     em = np.concatenate(em_all)
     mesh_of = np.concatenate(mesh_all)
+    tri_uv = np.concatenate(uv_all)
     cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     length = np.linalg.norm(cross, axis=1)
     extent = float(np.linalg.norm(tris.reshape(-1, 3).max(0) - tris.reshape(-1, 3).min(0)))
@@ -735,7 +853,7 @@ def build_scene(
         warn(f"{src}: dropped {int(degenerate.sum())} zero-area triangle(s)")
         keep = ~degenerate
         tris, mat, em, cross, length = tris[keep], mat[keep], em[keep], cross[keep], length[keep]
-        mesh_of = mesh_of[keep]
+        mesh_of, tri_uv = mesh_of[keep], tri_uv[keep]
     if len(tris) == 0:
         raise SceneError(f"{src}: the scene is empty (no triangles with non-zero area)")
     normals = cross / length[:, None]
@@ -757,10 +875,18 @@ def build_scene(
     scale = max(extent, float(np.abs(tris).max()))
     digest = hashlib.sha256()
     env = build_environment(environment, bool(np.any(em > 0)), (tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)))
-    for arr in (tris.astype(np.float32), mat, em.astype(np.float32), albedo, env.texels, env.radiance, env.to_world):
+    texels, mat_texture, slots = pack_textures([m.texture for m in mats])
+    if not any(textured):
+        tri_uv = np.zeros((1, 3, 2))
+    tri_uv = tri_uv.astype(np.float32)
+    for arr in (tris.astype(np.float32), mat, em.astype(np.float32), albedo, env.texels, env.radiance, env.to_world,
+                texels, mat_texture, tri_uv):
         digest.update(np.ascontiguousarray(arr).tobytes())
     return Scene(
         albedo=jnp.asarray(albedo),
+        texels=jnp.asarray(texels),
+        mat_texture=jnp.asarray(mat_texture),
+        tri_uv=jnp.asarray(tri_uv),
         tri_material=jnp.asarray(mat),
         emission=jnp.asarray(em, jnp.float32),
         normals=jnp.asarray(normals, jnp.float32),
@@ -783,4 +909,5 @@ def build_scene(
         extent=extent,
         source=src,
         digest=digest.hexdigest()[:16],
+        textures=slots,
     )

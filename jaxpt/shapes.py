@@ -8,7 +8,9 @@ faces (F, 3) int)``, front sides (``cross(v1 - v0, v2 - v0)``) as Mitsuba's norm
 * ``sphere``: the unit sphere at the origin, fronts outwards; an icosphere of ``subdivisions``
   (default 3: 1,280 triangles, vertices on the sphere).
 
-Place and size them with ``to_world`` (:mod:`jaxpt.transforms`).
+Place and size them with ``to_world`` (:mod:`jaxpt.transforms`). Texture coordinates
+(:func:`shape_uv`): the rectangle has Mitsuba's ``uv = ((x + 1) / 2, (y + 1) / 2)``; the other
+shapes have none (a texture on them is an error).
 """
 
 from __future__ import annotations
@@ -71,4 +73,12 @@ def make_shape(kind: str, *, segments: int = DEFAULT_SEGMENTS,
     raise ValueError(f"unknown shape {kind!r}; built-in shapes: {', '.join(SHAPES)}")
 
 
-__all__ = ["SHAPES", "cube", "disk", "make_shape", "rectangle", "sphere"]
+def shape_uv(kind: str, vertices: np.ndarray) -> np.ndarray | None:
+    """The surface uv ``(V, 2)`` of the vertices of built-in shape ``kind`` (see the module docs),
+    ``None`` for shapes without texture coordinates."""
+    if kind == "rectangle":
+        return (np.asarray(vertices, np.float64)[:, :2] + 1.0) / 2.0
+    return None
+
+
+__all__ = ["SHAPES", "cube", "disk", "make_shape", "rectangle", "shape_uv", "sphere"]

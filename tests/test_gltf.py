@@ -258,7 +258,7 @@ def test_dict_is_a_jaxpt_scene_once_the_meshes_are_files(tmp_path):
     scene_in, _, _ = _trimesh_scene()
     path = _export(scene_in, tmp_path, "glb")
     data, _, arrays = gltf_to_dict(path, width=32, height=24)
-    for key, (v, f) in arrays.items():
+    for key, (v, f, _uv) in arrays.items():
         trimesh.Trimesh(vertices=v, faces=f, process=False).export(tmp_path / key)
     (tmp_path / "scene.json").write_text(json.dumps(data))  # JSON-serialisable as is
     with warnings.catch_warnings():
@@ -307,7 +307,7 @@ def test_hierarchy_instancing_strip_and_camera(tmp_path, suffix):
     normals = np.cross(got[:, 1] - got[:, 0], got[:, 2] - got[:, 0])
     np.testing.assert_allclose(normals[2:] / np.linalg.norm(normals[2:], axis=1, keepdims=True),
                                [[0, 0, 1]] * 2, atol=1e-12)
-    assert all(v.dtype == np.float64 for v, _ in arrays.values())
+    assert all(v.dtype == np.float64 for v, _, _ in arrays.values())
 
     assert data["materials"] == {"paint": {"type": "lambertian", "albedo": [0.2, 0.4, 0.6], "two_sided": True}}
     assert all(m["material"] == "paint" and "emission" not in m for m in data["meshes"])
@@ -336,7 +336,7 @@ def test_quantized_positions_are_dequantized(tmp_path):
     path = tmp_path / "q.glb"
     g.write(path)
     _, _, arrays = gltf_to_dict(path)
-    (v, f), = arrays.values()
+    (v, f, _uv), = arrays.values()
     want = np.array([[0, 0, -3], [2, 0, -3], [0, 2 * 16384 / 32767, -5]])
     np.testing.assert_allclose(v[f[0]], want, rtol=1e-12)
 
@@ -350,7 +350,7 @@ def test_external_buffer_with_a_percent_encoded_uri(tmp_path):
     header["buffers"][0]["uri"] = "my%20data.bin"
     p.write_text(json.dumps(header))
     _, _, arrays = gltf_to_dict(p)
-    (v, f), = arrays.values()
+    (v, f, _uv), = arrays.values()
     np.testing.assert_allclose(v[f[0]], np.add(TRIANGLE, [0, 0, -3]), rtol=1e-12)
 
 
@@ -389,7 +389,8 @@ def test_textures_emission_transmission_and_lights(tmp_path):
 
     m = data["materials"]
     assert m["textured"]["type"] == "lambertian"
-    np.testing.assert_allclose(m["textured"]["albedo"], np.array([1.0, 0.5, 1.0]) * TEXTURE_MEAN, rtol=1e-12)
+    # the mesh has no TEXCOORD_0, so the texture is averaged (over its float32 texels)
+    np.testing.assert_allclose(m["textured"]["albedo"], np.array([1.0, 0.5, 1.0]) * TEXTURE_MEAN, rtol=1e-6)
     assert m["glass"] == {"type": "dielectric", "albedo": [0.9, 0.95, 1.0], "ior": 1.33}
     emission = {e["material"]: e.get("emission") for e in data["meshes"]}
     np.testing.assert_allclose(emission["lamp"], [8.0, 4.0, 2.0], rtol=1e-12)

@@ -4,12 +4,13 @@
 format (``camera``, ``materials``, ``meshes``), ``notes`` lists what was mapped, approximated or dropped
 (each string starts with ``"mapped: "``, ``"approximated: "`` or ``"dropped: "``; see
 :func:`describe_gltf_import`), and ``arrays`` maps each mesh entry's ``file`` key (e.g.
-``"node3_mesh1_prim0.ply"``) to its ``(vertices (V, 3) float64, faces (F, 3) int)`` in WORLD space:
+``"node3_mesh1_prim0.ply"``) to its ``(vertices (V, 3) float64, faces (F, 3) int, uv (V, 2) | None)`` in WORLD space:
 the node transforms are applied, and a mirroring transform (negative determinant) swaps the winding, as
 :func:`jaxpt.transforms.apply` does, so the mesh entries carry no ``to_world``. The keys are not files
 on disk: :func:`load_gltf` builds the :class:`Scene` from the arrays directly with
 :func:`jaxpt.scene.build_scene`; writing each array pair as a PLY file named by its key next to a JSON
-file holding ``data`` gives an equivalent jaxpt JSON scene.
+file holding ``data`` gives an equivalent jaxpt JSON scene (a bitmap albedo is a :class:`jaxpt.Texture`
+in ``data``; save its image next to the JSON file and refer to it).
 
 How the file is read: the glTF JSON (the file itself, or the JSON chunk of a ``.glb``) is read and
 checked here (node hierarchy, cameras, materials and their extensions, punctual lights, the byte ranges
@@ -36,9 +37,11 @@ Mapping rules (units and conventions of glTF: metres, +Y up, linear-RGB factors,
   and albedo = base colour. ``doubleSided``: ``"two_sided": true`` (not for dielectrics, which are
   two-sided anyway). A primitive without material gets glTF's default material (white, metallic 1,
   roughness 1): "ggx" with alpha 1 and albedo 1, named ``gltf_default``.
-* textures: jaxpt has no textures; a texture becomes its mean over all texels (not over the surface;
-  texture coordinates and ``KHR_texture_transform`` are ignored), sRGB-decoded for base colour and
-  emission, linear for ``metallicRoughnessTexture`` (roughness *= mean G, metallic *= mean B).
+* textures: ``baseColorTexture`` on ``TEXCOORD_0`` (without ``KHR_texture_transform``) becomes a
+  bitmap albedo (:mod:`jaxpt.textures`): sRGB-decoded, times ``baseColorFactor``, clipped to [0, 1],
+  bilinear, wrap = the sampler's ``wrapS`` (REPEAT, CLAMP_TO_EDGE; MIRRORED_REPEAT approximated by
+  repeat). Other textures become their mean over all texels (not over the surface), sRGB-decoded
+  for emission, linear for ``metallicRoughnessTexture`` (roughness *= mean G, metallic *= mean B).
   Normal and occlusion textures are dropped.
 * emission: ``emissiveFactor`` x ``KHR_materials_emissive_strength`` (x the mean emissive texture) is
   the radiance of the mesh's front side (jaxpt's area emitters are one-sided, also for doubleSided).
@@ -69,6 +72,7 @@ import numpy as np
 
 from jaxpt.diagnostics import warn
 from jaxpt.errors import SceneError
+from jaxpt.textures import Texture
 from jaxpt.transforms import apply as apply_transform
 
 if TYPE_CHECKING:
@@ -626,18 +630,65 @@ def _surface(pbr: dict, ext: dict, base: np.ndarray, tmat: Any, label: str, src:
     return entry
 
 
-def _material(i: int, mat: dict, tmat: Any, src: str, notes: list[str]) -> tuple[dict, np.ndarray]:
+#: glTF sampler wrap modes -> jaxpt's (MIRRORED_REPEAT is approximated by repeat, with a note)
+_WRAPS = {10497: "repeat", 33071: "clamp", 33648: "repeat"}
+
+
+def _base_color_bitmap(header: dict, pbr: dict, tmat: Any, factor: np.ndarray, label: str, src: str,
+                       where: str, notes: list[str]) -> Texture | None:
+    """The base colour texture as a jaxpt bitmap albedo (sRGB-decoded, times ``baseColorFactor``,
+    clipped to [0, 1]; wrap from its sampler's ``wrapS``), or ``None`` when the material has none,
+    it cannot be decoded, or it uses texture coordinates other than ``TEXCOORD_0`` or a
+    ``KHR_texture_transform`` (then its mean is used, with a note)."""
+    info = _object(pbr, "baseColorTexture", src, f"{where}.pbrMetallicRoughness")
+    image = getattr(tmat, "baseColorTexture", None) if tmat is not None else None
+    if not info or image is None:
+        return None
+    if info.get("texCoord", 0) != 0 or "KHR_texture_transform" in _object(info, "extensions", src, where):
+        why = "uses TEXCOORD_" + str(info.get("texCoord")) if info.get("texCoord", 0) != 0 else \
+            "has a KHR_texture_transform"
+        _note(notes, APPROXIMATED, f"{label}: baseColorTexture {why} (jaxpt reads TEXCOORD_0 as it is): "
+                                   "its mean is used")
+        return None
+    rgb = _srgb_to_linear(np.asarray(image.convert("RGB"), np.float64) / 255.0) * np.asarray(factor)[:3]
+    if rgb.max() > 1.0:
+        _note(notes, APPROXIMATED, f"{label}: baseColorTexture x baseColorFactor exceeds 1: clipped to [0, 1]")
+    wrap = "repeat"
+    textures = _items(header, "textures", src)
+    t = info.get("index")
+    sampler_index = textures[t].get("sampler") if isinstance(t, int) and 0 <= t < len(textures) else None
+    samplers = _items(header, "samplers", src)
+    if isinstance(sampler_index, int) and 0 <= sampler_index < len(samplers):
+        sampler = samplers[sampler_index]
+        ws, wt = sampler.get("wrapS", 10497), sampler.get("wrapT", 10497)
+        wrap = _WRAPS.get(ws, "repeat")
+        if ws != wt or ws == 33648 or ws not in _WRAPS:
+            _note(notes, APPROXIMATED, f"{label}: baseColorTexture sampler wrapS {ws} / wrapT {wt}: jaxpt wraps "
+                                       f"both axes alike and has no mirrored repeat: {wrap}")
+    h, w = rgb.shape[:2]
+    _note(notes, MAPPED, f"{label}: baseColorTexture -> {w}x{h} bitmap albedo (bilinear, {wrap}, TEXCOORD_0)")
+    return Texture(np.clip(rgb, 0.0, 1.0).astype(np.float32), wrap, f"{src}: {label} baseColorTexture")
+
+
+def _material(i: int, mat: dict, tmat: Any, src: str, notes: list[str], header: dict | None = None
+              ) -> tuple[dict, np.ndarray]:
     """``(jaxpt material entry, emission (3,))`` of glTF material ``i`` (see the module docs)."""
     where, label = f"materials[{i}]", _label(mat, f"materials[{i}]")
     pbr = _object(mat, "pbrMetallicRoughness", src, where)
     ext = _object(mat, "extensions", src, where)
     base = _numbers(pbr, "baseColorFactor", [1.0, 1.0, 1.0, 1.0], src, f"{where}.pbrMetallicRoughness")[:3]
-    texture = _texture(pbr, "baseColorTexture", tmat, label, notes, srgb=True)
-    if texture is not None:
-        base = base * texture
+    bitmap = _base_color_bitmap(header, pbr, tmat, base, label, src, where, notes)
+    if bitmap is None:
+        texture = _texture(pbr, "baseColorTexture", tmat, label, notes, srgb=True)
+        if texture is not None:
+            base = base * texture
+    else:
+        base = bitmap.image.reshape(-1, 3).mean(axis=0)
     if np.any((base < 0) | (base > 1)):
         _note(notes, APPROXIMATED, f"{label}: base colour {_fmt(base)} clipped to [0, 1]")
     entry = _surface(pbr, ext, base, tmat, label, src, where, notes)
+    if bitmap is not None:
+        entry["albedo"] = bitmap
     for key in ("normalTexture", "occlusionTexture"):
         if key in mat:
             _note(notes, DROPPED, f"{label}: {key} ignored")
@@ -653,7 +704,8 @@ def _material(i: int, mat: dict, tmat: Any, src: str, notes: list[str]) -> tuple
         if emission.any():
             _note(notes, APPROXIMATED, f"{label}: doubleSided emitter emits from its front side only")
     kind = entry["type"] + (f" alpha {entry['alpha']:.4g}" if "alpha" in entry else "")
-    _note(notes, MAPPED, f"{label} -> {kind}, albedo {_fmt(entry['albedo'])}"
+    albedo = "a texture" if isinstance(entry["albedo"], Texture) else _fmt(entry["albedo"])
+    _note(notes, MAPPED, f"{label} -> {kind}, albedo {albedo}"
                          + (f", emission {_fmt(emission)}" if emission.any() else ""))
     return entry, emission
 
@@ -677,7 +729,7 @@ class _Materials:
 
     def __init__(self, header: dict, src: str, notes: list[str]) -> None:
         self.items = _items(header, "materials", src)
-        self.src, self.notes = src, notes
+        self.src, self.notes, self.header = src, notes, header
         self.entries: dict[str, dict] = {}
         self._done: dict[int | None, tuple[str, np.ndarray]] = {}
         self._lambertian: list[str] = []
@@ -692,7 +744,7 @@ class _Materials:
                                           "albedo 1")
                 name = self._unique(DEFAULT_MATERIAL)
             else:
-                entry, emission = _material(index, self.items[index], tmat, self.src, self.notes)
+                entry, emission = _material(index, self.items[index], tmat, self.src, self.notes, self.header)
                 if entry["type"] == "lambertian":
                     self._lambertian.append(_label(self.items[index], f"materials[{index}]"))
                 name = self.items[index].get("name")
@@ -725,6 +777,7 @@ class _Primitive:
     vertices: np.ndarray
     faces: np.ndarray
     material: Any
+    uv: np.ndarray | None = None  # (V, 2) surface uv: TEXCOORD_0 as stored (see jaxpt.textures)
 
 
 def _resolver(path: Path) -> Any:
@@ -821,7 +874,11 @@ def _decode_primitives(source: _Source) -> dict[tuple[int, int], _Primitive]:
             raise SceneError(f"{src}: {where}: vertex index {int(faces.max())} out of range "
                              f"({len(vertices)} vertices)")
         visual = entry.get("visual")
-        out[(m, p)] = _Primitive(vertices, faces, getattr(visual, "material", None))
+        uv = getattr(visual, "uv", None)
+        if uv is not None:  # trimesh returns 1 - TEXCOORD_0.v; glTF's own v is Mitsuba's surface v
+            uv = np.asarray(uv, np.float64).reshape(-1, 2)
+            uv = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1) if len(uv) == len(vertices) else None
+        out[(m, p)] = _Primitive(vertices, faces, getattr(visual, "material", None), uv)
     return out
 
 
@@ -850,12 +907,13 @@ def _instances(header: dict, world: dict[int, np.ndarray], prims: dict[tuple[int
             mat = _ref(prim, "material", materials.items, "materials", src, where)
             name, emission = materials.get(mat, decoded.material)
             key = f"node{n}_mesh{m}_prim{p}.ply"
-            arrays[key] = apply_transform(matrix, decoded.vertices, decoded.faces)
+            arrays[key] = (*apply_transform(matrix, decoded.vertices, decoded.faces), decoded.uv)
             entry = {"file": key, "material": name}
             if emission.any():
                 entry["emission"] = emission.tolist()
             entries.append(entry)
     materials.note_dropped_specular()
+    _average_textures_without_uv(materials.entries, entries, arrays, notes)
     for kind, where in skipped.items():
         what = "empty triangle primitives" if kind == "empty" else f"{kind} primitives (jaxpt renders triangles)"
         _note(notes, DROPPED, f"{len(where)} {what}: {', '.join(sorted(set(where)))}")
@@ -863,10 +921,23 @@ def _instances(header: dict, world: dict[int, np.ndarray], prims: dict[tuple[int
         found = "; ".join(f"{len(w)} {k}" for k, w in skipped.items()) or "no mesh primitives"
         raise SceneError(f"{src}: no triangles: the scene's nodes have no TRIANGLES or TRIANGLE_STRIP "
                          f"primitives ({found}); jaxpt renders triangle meshes only")
-    count = sum(len(f) for _, f in arrays.values())
+    count = sum(len(a[1]) for a in arrays.values())
     _note(notes, MAPPED, f"geometry: {len(entries)} triangle primitive instance(s), {count} triangles, in world "
                          "space (node transforms applied; mirroring transforms swap the winding)")
     return materials.entries, entries, arrays
+
+
+def _average_textures_without_uv(materials: dict, entries: list[dict], arrays: dict, notes: list[str]) -> None:
+    """A bitmap albedo used by a primitive without TEXCOORD_0 (which glTF forbids) becomes its mean."""
+    for name, entry in materials.items():
+        if not isinstance(entry.get("albedo"), Texture):
+            continue
+        missing = [e["file"] for e in entries if e["material"] == name and arrays[e["file"]][2] is None]
+        if missing:
+            mean = entry["albedo"].image.reshape(-1, 3).mean(axis=0)
+            entry["albedo"] = mean.astype(np.float64).tolist()
+            _note(notes, APPROXIMATED, f"{name}: baseColorTexture averaged to its mean linear colour {_fmt(mean)}: "
+                                       f"primitive(s) {', '.join(missing)} using it have no TEXCOORD_0")
 
 
 def _note_node_features(header: dict, world: dict[int, np.ndarray], src: str, notes: list[str]) -> None:
@@ -904,7 +975,7 @@ def gltf_to_dict(path: str | Path, *, width: int | None = None,
                  height: int | None = None) -> tuple[dict, list[str], dict]:
     """Read a glTF 2.0 file (``.gltf`` or ``.glb``) into ``(data, notes, arrays)``: jaxpt's scene
     dictionary, the notes on what was mapped / approximated / dropped, and the world-space
-    ``{file key: (vertices (V, 3) float64, faces (F, 3) int)}`` its mesh entries refer to (see the
+    ``{file key: (vertices (V, 3) float64, faces (F, 3) int, uv (V, 2) or None)}`` its mesh entries refer to (see the
     module docs). ``width`` / ``height``: the image size in pixels (default: from the camera's aspect
     ratio, height 256). Raises :class:`SceneError` naming the file and the glTF element."""
     path = Path(path)
@@ -935,8 +1006,8 @@ def load_gltf(path: str | Path, *, accel_kind: str = "auto", width: int | None =
     for note in notes:
         if not note.startswith(MAPPED):
             warn(f"{src}: {note}")
-    meshes = [MeshSpec(*arrays[m["file"]], material=m["material"],
-                       emission=tuple(m.get("emission", (0.0, 0.0, 0.0))), name=m["file"])
+    meshes = [MeshSpec(arrays[m["file"]][0], arrays[m["file"]][1], material=m["material"],
+                       emission=tuple(m.get("emission", (0.0, 0.0, 0.0))), name=m["file"], uv=arrays[m["file"]][2])
               for m in data["meshes"]]
     cam = data["camera"]
     camera = CameraSpec(eye=tuple(cam["eye"]), target=tuple(cam["target"]), up=tuple(cam["up"]),

@@ -98,6 +98,7 @@ _SENSOR_PARAMS = {"perspective": _CAMERA | {"principal_point_offset_x", "princip
 _FILM_PARAMS = {"hdrfilm": {"width", "height", "file_format", "pixel_format", "component_format",
                             "crop_offset_x", "crop_offset_y", "crop_width", "crop_height", "sample_border"}}
 _INTEGRATOR_PARAMS = {"path": {"max_depth", "rr_depth", "hide_emitters"}}
+_BITMAP_PARAMS = {"filename", "wrap_mode", "raw", "filter_type", "to_uv"}
 _FOV_AXES = ("x", "y", "diagonal", "smaller", "larger")
 _NEAR_CLIP, _FAR_CLIP = 1e-2, 1e4  # Mitsuba's defaults
 _FILM_DIAGONAL_MM = math.hypot(36.0, 24.0)  # focal lengths refer to a 35 mm film (Mitsuba)
@@ -589,15 +590,20 @@ class _Importer:
         return default if p is None else str(p.value)
 
     def get_color(self, props: dict[str, Prop], name: str, default: float, *,
-                  hi: float | None) -> list[float]:
+                  hi: float | None, texture: bool = False) -> list[float] | dict:
         """A colour parameter (``<rgb>``, constant ``<spectrum>`` or ``<float>``), checked to lie in
-        ``[0, hi]``; a texture is not supported yet (lenient: the default)."""
+        ``[0, hi]``; with ``texture``, a ``<texture type="bitmap">`` gives a jaxpt texture object
+        (:meth:`bitmap`); other textures are not supported (lenient: the default)."""
         p = props.get(name)
         if p is None:
             return [default] * 3
         if p.kind == "texture":
-            self.unsupported(p.node, f"{name}: {p.value!r} textures are not supported yet (jaxpt has no "
-                                     "textures); use a constant <rgb>", f"using grey {default}")
+            if texture and p.value == "bitmap":
+                return self.bitmap(p.node, name)
+            what = "bitmap textures are supported only for albedos" if p.value == "bitmap" else \
+                "only 'bitmap' textures are supported"
+            self.unsupported(p.node, f"{name}: {p.value!r} texture: {what}; use a constant <rgb>",
+                             f"using grey {default}")
             return [default] * 3
         p = self.get(props, name, ("rgb", "float", "integer"), "a colour (<rgb>, <spectrum> or <float>)")
         c = [float(p.value)] * 3 if p.kind in ("float", "integer") else list(p.value)
@@ -605,6 +611,29 @@ class _Importer:
             bounds = ">= 0" if hi is None else f"in [0, {hi:g}]"
             raise self.error(p.node, f"{name}: must be {bounds}, got {c}")
         return c
+
+    def bitmap(self, node: Node, name: str) -> dict:
+        """The jaxpt texture object (see :mod:`jaxpt.textures`) of a ``<texture type="bitmap">``:
+        ``filename`` (relative to the XML file), ``wrap_mode`` (repeat, clamp; mirror is not
+        supported), ``raw``; ``filter_type`` nearest and ``to_uv`` are not supported."""
+        props, objects = self.props(node, _BITMAP_PARAMS)
+        if objects:
+            raise self.error(objects[0], f"{node.label} (line {node.line}) takes no nested objects")
+        filename = self.get_string(props, "filename", None)
+        if filename is None:
+            raise self.error(node, f'{name}: a bitmap texture needs <string name="filename" value="..."/>')
+        wrap = self.get_string(props, "wrap_mode", "repeat")
+        if wrap not in ("repeat", "clamp"):
+            self.unsupported(props["wrap_mode"].node, f"wrap_mode {wrap!r} is not supported (repeat, clamp)",
+                             "using repeat")
+            wrap = "repeat"
+        if self.get_string(props, "filter_type", "bilinear") != "bilinear":
+            self.unsupported(props["filter_type"].node, "filter_type nearest is not supported (jaxpt filters "
+                                                        "bilinearly)", "using bilinear")
+        if "to_uv" in props:
+            self.unsupported(props["to_uv"].node, "a texture transform (to_uv) is not supported",
+                             "using the mesh's uv as they are")
+        return {"texture": filename, "wrap": wrap, "raw": self.get_bool(props, "raw", False)}
 
     def get_matrix(self, props: dict[str, Prop], name: str) -> np.ndarray | None:
         p = self.get(props, name, ("transform",), "a <transform>")
@@ -632,7 +661,7 @@ class _Importer:
         if objects:
             raise self.error(objects[0], f"{node.label} (line {node.line}) takes no nested objects")
         if kind == "diffuse":
-            return {"type": "lambertian", "albedo": self.get_color(props, "reflectance", 0.5, hi=1.0)}
+            return {"type": "lambertian", "albedo": self.get_color(props, "reflectance", 0.5, hi=1.0, texture=True)}
         if kind == "dielectric":
             return self._dielectric(node, props)
         return self._conductor(node, props, rough=kind == "roughconductor")
@@ -653,7 +682,7 @@ class _Importer:
         return {**material, "two_sided": True}
 
     def _conductor(self, node: Node, props: dict[str, Prop], *, rough: bool) -> dict | None:
-        albedo = self.get_color(props, "specular_reflectance", 1.0, hi=1.0)
+        albedo = self.get_color(props, "specular_reflectance", 1.0, hi=1.0, texture=True)
         preset = self.get_string(props, "material", "none")
         if preset not in CONDUCTOR_PRESETS:
             raise self.error(props["material"].node, f"unknown conductor material {preset!r}; Mitsuba's "
@@ -785,6 +814,8 @@ class _Importer:
         if kind in ("obj", "ply"):
             mesh["file"] = self.mesh_file(node, props)
             flip ^= self.mirrored_mesh(node, props, to_world)
+            if "flip_tex_coords" in props:  # Mitsuba's default: true for OBJ, false for PLY (jaxpt's too)
+                mesh["flip_tex_coords"] = self.get_bool(props, "flip_tex_coords", kind == "obj")
         else:
             mesh["shape"] = kind
         if kind == "sphere":

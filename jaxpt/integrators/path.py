@@ -39,6 +39,7 @@ from jaxpt.environment import direction_pdf as env_direction_pdf
 from jaxpt.environment import radiance_at as env_radiance
 from jaxpt.environment import sample_direction as env_sample_direction
 from jaxpt.sampling import CAMERA_STREAM, stratified_2d, stream_uniforms
+from jaxpt.textures import TexelReads, hit_uv, lookup, texel_reads
 from jaxpt.vector import dot3, max3
 
 UNBOUNDED_SEGMENT_CAP = 1024
@@ -70,7 +71,8 @@ class Vertex(NamedTuple):
     emitted: jax.Array     # (L, 3) throughput_in x emission
     light: jax.Array       # (L, 3) next-event estimate divided by the albedo (0 if none)
     material: jax.Array    # (L,) int32 material of the vertex
-    albedo: jax.Array      # (L, 3) that material's albedo
+    albedo: jax.Array      # (L, 3) the albedo at the vertex (of its material, or its texture's lookup)
+    reads: TexelReads      # the rows of the joint albedo table the albedo was read from (see jaxpt.textures)
     factor: jax.Array      # (L, 3) BSDF sample weight per unit albedo (weight = albedo * factor)
     scattered: jax.Array   # (L,) bool the path continues from this vertex
     inv_q: jax.Array       # (L,) 1/q of the roulette at this vertex (1 without roulette)
@@ -163,6 +165,18 @@ def surface_at(scene, tri: jax.Array, direction: jax.Array) -> SurfaceHit:
     return SurfaceHit(jnp.where(flip[:, None], -n, n), jnp.where(flip, -cos_geo, cos_geo), cos_geo > 0.0,
                       material, mtype, jnp.asarray(TWO_SIDED)[mtype] | scene.mat_two_sided[material],
                       jnp.asarray(DELTA)[mtype])
+
+
+def surface_albedo(scene, material: jax.Array, tri: jax.Array, b1: jax.Array, b2: jax.Array
+                   ) -> tuple[jax.Array, TexelReads]:
+    """The albedo ``(L, 3)`` at barycentrics ``b1, b2`` (L,) of triangles ``tri`` of ``material``
+    (L,), and the :class:`TexelReads` it came from (one read of the material's row in a scene
+    without textures)."""
+    uv = hit_uv(scene.tri_uv, tri, b1, b2) if scene.textured else None
+    reads = texel_reads(scene.mat_texture, material, uv)
+    if not scene.textured:
+        return scene.albedo[material], reads
+    return lookup(scene.albedo, scene.texels, reads), reads
 
 
 def continuation_origin(scene, position: jax.Array, n: jax.Array, wo: jax.Array) -> jax.Array:
@@ -287,7 +301,7 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
         emission = jnp.where(escaped[:, None], le_env, emission)
     emitted = st.throughput * emission
 
-    albedo = scene.albedo[material]
+    albedo, reads = surface_albedo(scene, material, tri, hit.u, hit.v)
     alpha = scene.mat_alpha[material]
     ior = scene.mat_ior[material]
     unit = jnp.ones_like(albedo)
@@ -343,5 +357,5 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
         pdf=jnp.where(scattered, bs.pdf, st.pdf), specular=jnp.where(scattered, bs.is_delta, st.specular),
         alive=scattered, key=st.key, sample=st.sample, stratum=st.stratum,
     )
-    return new, Vertex(emission, emitted, light, material, albedo, factor, scattered, inv_q, st.throughput,
-                       shadow_ray, exceeded)
+    return new, Vertex(emission, emitted, light, material, albedo, reads, factor, scattered, inv_q,
+                       st.throughput, shadow_ray, exceeded)

@@ -18,7 +18,10 @@ is ``fold_in(fold_in(fold_in(root, batch), pixel), j)``, so results do not depen
   ``dC/d albedo_m += R / albedo_m`` (per channel), and the vertex's next-event estimate, linear in
   ``albedo_m``, adds its own derivative directly. Where an albedo channel is exactly 0 that division
   is undefined; the lane then carries the throughput that skips that vertex's factor and adds the
-  emission it meets later directly, so the adjoint stays exact there too.
+  emission it meets later directly, so the adjoint stays exact there too. With albedo textures
+  the derivative is w.r.t. the joint table ``[albedo; texels]`` (``(G, M + T, 3)``): a vertex's
+  albedo is a bilinear combination of the rows it read, and each row gets its weight times the
+  vertex's albedo derivative (:mod:`jaxpt.textures`).
 """
 
 from __future__ import annotations
@@ -189,27 +192,38 @@ class _Adjoint(NamedTuple):
     replay: jax.Array     # (L,) bool lane is in its replay pass
     remaining: jax.Array  # (L, 3) radiance still to come on the replayed path
     delta: jax.Array      # (L, 3) cotangent of the lane's pixel / spp
-    alt_mat: jax.Array    # (L, 3) int32 first vertex material with a 0 albedo channel (-1 none)
+    alt_index: jax.Array  # (L, 3, K) int32 the table rows the first vertex with a 0 albedo channel read (-1 none)
+    alt_weight: jax.Array  # (L, 3, K) their weights
     alt_tp: jax.Array     # (L, 3) throughput that skips that vertex's factor
+
+
+def table_rows(scene) -> int:
+    """Rows of the joint albedo table the adjoint differentiates: ``M`` albedos, then the ``T``
+    texels when the scene has textures (see :mod:`jaxpt.textures`)."""
+    return scene.albedo.shape[0] + (scene.texels.shape[0] if scene.textured else 0)
 
 
 def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work,
                       cotangent: jax.Array) -> jax.Array:
-    """Path-replay adjoint: ``d <cotangent, primal_images> / d albedo`` per batch, ``(G, M, 3)``.
+    """Path-replay adjoint: ``d <cotangent, primal_images> / d table`` per batch, ``(G, R, 3)``,
+    w.r.t. the rows of the joint albedo table (:func:`table_rows`: the ``M`` albedos, then the
+    texels of a textured scene). A vertex whose albedo is ``sum_k w_k row_k`` (bilinear
+    weights) passes ``w_k`` times its albedo derivative to each row it read.
 
     ``cotangent`` has the shape of :func:`primal_images`' output, ``(G, P, 3)``.
     """
     num_pixels, total, lanes = _sizes(scene, work)
-    num_mat = scene.albedo.shape[0]
-    albedo = jax.lax.stop_gradient(scene.albedo)
-    scene = scene.with_albedo(albedo)
+    num_rows = table_rows(scene)
+    k = 4 if scene.textured else 1
+    scene = scene.with_albedo(jax.lax.stop_gradient(scene.albedo)).with_texels(jax.lax.stop_gradient(scene.texels))
     ct = jnp.reshape(cotangent, (work.num_batches * num_pixels, 3)) / work.spp
     z3 = jnp.zeros((lanes, 3), jnp.float32)
     init = _Adjoint(
         _Refill(_empty_state(lanes), jnp.zeros((lanes,), jnp.int32), jnp.zeros((lanes,), jnp.int32),
                 jnp.int32(0)),
-        jnp.zeros((lanes,), bool), z3, z3, jnp.full((lanes, 3), -1, jnp.int32), z3)
-    grad = jnp.zeros((work.num_batches * num_mat * 3,), jnp.float32)
+        jnp.zeros((lanes,), bool), z3, z3, jnp.full((lanes, 3, k), -1, jnp.int32),
+        jnp.zeros((lanes, 3, k), jnp.float32), z3)
+    grad = jnp.zeros((work.num_batches * num_rows * 3,), jnp.float32)
     bkeys = _call_keys(root, first_batch, work)
     channel = jnp.arange(3, dtype=jnp.int32)[None, :]
 
@@ -226,7 +240,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         a = jax.lax.cond(_should_refill(a.r.st, a.r.next, total, lanes), refill, lambda a: a, a)
         st, v = bounce(scene, a.r.st, work.max_depth, work.rr_depth, work.strata)
         rep = a.replay & a.r.st.alive
-        base = (a.r.batch * num_mat)[:, None]
+        base = a.r.batch * num_rows
         # the radiance this vertex added: emission + throughput_in * albedo * light; the light term is
         # linear in this vertex's albedo, the rest to come (R) carries it once if the path scattered
         nee = v.throughput_in * v.albedo * v.light
@@ -234,18 +248,20 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         safe = jnp.where(v.albedo > 0.0, v.albedo, 1.0)
         g_main = jnp.where(rep[:, None], a.delta * v.throughput_in * v.light, 0.0)
         g_main += jnp.where((rep & v.scattered)[:, None] & (v.albedo > 0.0), a.delta * remaining / safe, 0.0)
-        idx_main = (base + v.material[:, None]) * 3 + channel
+        # the rows read (L, K) -> flat indices (L, K, 3); each gets weight x the albedo derivative
+        idx_main = (base[:, None, None] + v.reads.index[:, :, None]) * 3 + channel[:, None, :]
         # zero-albedo channels: what the path gathers after the first such vertex, without its factor
-        alt_on = (a.alt_mat >= 0) & rep[:, None]
+        alt_on = (a.alt_index[:, :, 0] >= 0) & rep[:, None]
         g_alt = jnp.where(alt_on, a.delta * a.alt_tp * (v.emission + v.albedo * v.light), 0.0)
-        idx_alt = (base + jnp.maximum(a.alt_mat, 0)) * 3 + channel
-        grad = grad.at[idx_main.reshape(-1)].add(g_main.reshape(-1))
-        grad = grad.at[idx_alt.reshape(-1)].add(g_alt.reshape(-1))
+        idx_alt = (base[:, None, None] + jnp.maximum(a.alt_index, 0)) * 3 + channel[:, :, None]
+        grad = grad.at[idx_main.reshape(-1)].add((v.reads.weight[:, :, None] * g_main[:, None, :]).reshape(-1))
+        grad = grad.at[idx_alt.reshape(-1)].add((a.alt_weight * g_alt[:, :, None]).reshape(-1))
         scat = (rep & v.scattered)[:, None]
         alt_tp = jnp.where(alt_on & scat, a.alt_tp * v.albedo * v.factor * v.inv_q[:, None], a.alt_tp)
-        start = scat & (a.alt_mat < 0) & (v.albedo == 0.0) & (v.throughput_in != 0.0)
+        start = scat & (a.alt_index[:, :, 0] < 0) & (v.albedo == 0.0) & (v.throughput_in != 0.0)
         alt_tp = jnp.where(start, v.throughput_in * v.factor * v.inv_q[:, None], alt_tp)
-        alt_mat = jnp.where(start, v.material[:, None], a.alt_mat)
+        alt_index = jnp.where(start[:, :, None], v.reads.index[:, None, :], a.alt_index)
+        alt_weight = jnp.where(start[:, :, None], v.reads.weight[:, None, :], a.alt_weight)
 
         # lanes whose primal pass just ended start their replay from the camera
         ended = a.r.st.alive & ~st.alive & ~a.replay
@@ -257,10 +273,11 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
             replay=jnp.where(ended, True, a.replay),
             remaining=jnp.where(ended[:, None], st.radiance, remaining),
             delta=jnp.where(ended[:, None], ct[slot], a.delta),
-            alt_mat=jnp.where(ended[:, None], -1, alt_mat),
+            alt_index=jnp.where(ended[:, None, None], -1, alt_index),
+            alt_weight=jnp.where(ended[:, None, None], 0.0, alt_weight),
             alt_tp=jnp.where(ended[:, None], 0.0, alt_tp),
         )
         return a, grad
 
     _, grad = jax.lax.while_loop(cond, body, (init, grad))
-    return grad.reshape(work.num_batches, num_mat, 3)
+    return grad.reshape(work.num_batches, num_rows, 3)

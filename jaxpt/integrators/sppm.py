@@ -62,6 +62,7 @@ from jaxpt.integrators.path import (
     roulette,
     segment_limit,
     select_lanes,
+    surface_albedo,
     surface_at,
 )
 from jaxpt.integrators.photon_map import DEFAULT_CHUNK, build_photon_grid, gather, table_size
@@ -100,6 +101,7 @@ class VisiblePoints(NamedTuple):
     normal: Array     # (Q, 3) geometric normal (front side)
     wi: Array         # (Q, 3) unit direction towards the camera side
     material: Array   # (Q,) int32
+    albedo: Array     # (Q, 3) the albedo there (its material's, or its texture's lookup)
     beta: Array       # (Q, 3) camera path weight up to the vertex
     segments: Array   # (Q,) int32 camera segments k
     valid: Array      # (Q,) bool there is a visible point that can gather (k < max_depth)
@@ -141,7 +143,7 @@ def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork) -> tuple[Vi
     q = pixel.shape[0]
     origin, direction = generate_rays(scene.camera, pixel, stream_uniforms(keys, CAMERA_STREAM, 5))
     zeros3 = jnp.zeros((q, 3), jnp.float32)
-    vp0 = VisiblePoints(zeros3, zeros3, zeros3, jnp.zeros((q,), jnp.int32), zeros3,
+    vp0 = VisiblePoints(zeros3, zeros3, zeros3, jnp.zeros((q,), jnp.int32), zeros3, zeros3,
                         jnp.zeros((q,), jnp.int32), jnp.zeros((q,), bool))
     init = (origin, direction, jnp.ones((q, 3), jnp.float32), jnp.full((q,), -1, jnp.int32),
             jnp.zeros((q,), jnp.int32), jnp.ones((q,), bool), vp0, zeros3, jnp.zeros((q,), bool))
@@ -161,7 +163,7 @@ def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork) -> tuple[Vi
             direct = direct + jnp.where(escaped[:, None], beta * env_radiance(scene.environment, direction), 0.0)
         position = origin + hit.t[:, None] * direction
         wi = -direction
-        albedo = scene.albedo[material]
+        albedo = surface_albedo(scene, material, tri, hit.u, hit.v)[0]
         alpha, ior = scene.mat_alpha[material], scene.mat_ior[material]
         unit = jnp.ones_like(albedo)
         u = stream_uniforms(keys, depth, 7)
@@ -173,7 +175,7 @@ def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork) -> tuple[Vi
             f = bsdf_eval(types, mtype, albedo, alpha, ior, n, wi, wl)
             direct = direct + jnp.where(ok[:, None], beta * le * f / jnp.where(ok, pdf_l, 1.0)[:, None], 0.0)
             bad = bad | (alive & shadow_bad)
-        here = VisiblePoints(position, n, wi, material, beta, depth, vp.valid | gathers)
+        here = VisiblePoints(position, n, wi, material, albedo, beta, depth, vp.valid | gathers)
         vp = select_lanes(at_vp, here, vp)  # valid stays vp.valid off the visible points
         # continue through delta vertices only
         bs = bsdf_sample(types, mtype, unit, alpha, ior, n, wi, jnp.concatenate([u[:, :2], u[:, 6:7]], axis=1))
@@ -263,7 +265,7 @@ def _photon_step(scene, ph: _Photons, work: SPPMWork) -> tuple[_Photons, Array, 
     deposit = valid & ~delta & (seg >= first)
     position = ph.origin + hit.t[:, None] * ph.direction
     wi = -ph.direction
-    albedo = scene.albedo[material]
+    albedo = surface_albedo(scene, material, tri, hit.u, hit.v)[0]
     u = stream_uniforms(ph.key, seg, 4)
     bs = bsdf_sample(types, mtype, jnp.ones_like(albedo), scene.mat_alpha[material], scene.mat_ior[material],
                      n, wi, jnp.concatenate([u[:, :2], u[:, 3:4]], axis=1))
@@ -308,7 +310,7 @@ def gather_deposits(scene, vp: VisiblePoints, radius: Array, buf: Deposits, work
         ok = inside & vp.valid[qi] & (vp.segments[qi] + buf.segments[p] <= limit)
         n, wp = vp.normal[qi], buf.wi[p]
         m = vp.material[qi]
-        f_cos = bsdf_eval(types, mtype[qi], scene.albedo[m], scene.mat_alpha[m], scene.mat_ior[m], n,
+        f_cos = bsdf_eval(types, mtype[qi], vp.albedo[qi], scene.mat_alpha[m], scene.mat_ior[m], n,
                           vp.wi[qi], wp)
         cos = dot3(n, wp)
         ok = ok & (cos > 0.0)
