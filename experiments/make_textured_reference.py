@@ -27,7 +27,8 @@ def main() -> None:
     ap.add_argument("--res", type=int, default=32)
     ap.add_argument("--spp", type=int, default=1024)
     ap.add_argument("--batches", type=int, default=64)
-    # llvm_ad_rgb 3.9.1 fails to compile bitmap lookups on this CPU ("Cannot select: fminimum")
+    # scalar_rgb needs no libLLVM (llvm_ad_rgb aborts with "Cannot select: fminimum" on LLVM 15, see
+    # experiments/bench_peers.py); 64 x 1024 spp at 32x32 took 62 s on 2 cores
     ap.add_argument("--variant", default="scalar_rgb")
     args = ap.parse_args()
     import mitsuba as mi

@@ -103,6 +103,7 @@ positive_int = int_at_least(1, "a positive integer")
 nonnegative_int = int_at_least(0, "a non-negative integer")
 depth_int = int_at_least(-1, "-1 (unbounded) or >= 0")
 positive_float = float_in(0.0, math.inf, "a positive finite number")
+nonnegative_float = float_in(-math.ulp(0.0), math.inf, "a finite number >= 0")
 
 
 def check_output(path: str | None, flag: str, what: str, suffixes: tuple[str, ...]) -> None:
@@ -343,25 +344,38 @@ def _cmd_fit(args) -> int:
     if args.mask_emitters:
         direct = np.asarray(render(scene, 16, 0, max_depth=1, progress=False)).max(-1) > 0
         targets = [Target(t.image, weights=(~direct).astype(np.float32)) for t in targets]
-    materials = [m.strip() for m in args.materials.split(",") if m.strip()]
+    from jaxpt.fit import parameter_names
+
+    listed = args.materials if args.params is None else args.params
+    names = parameter_names(scene, [m.strip() for m in listed.split(",") if m.strip()])
     start = None if args.start is None else float(args.start)
-    res = fit(scene, targets, materials, solver=args.solver, spp=args.spp, seed=args.seed, steps=args.steps,
+    res = fit(scene, targets, params=names, solver=args.solver, spp=args.spp, seed=args.seed, steps=args.steps,
               start=start, fresh_noise=args.fresh_noise, learning_rate=args.learning_rate,
-              batches=args.batches or 1, progress=not args.no_progress)
-    _write_json(args.output, {"albedo": {m: res.albedo[m] for m in scene.material_names}, "loss": res.loss,
-                              "status": res.status, "steps": res.steps, "history": res.history,
-                              "materials": list(materials), "solver": args.solver, "spp": args.spp,
+              batches=args.batches or 1, smoothness=args.smoothness, progress=not args.no_progress)
+    values = {}
+    for name, value in res.params.items():  # textures go to .npy files next to the JSON file
+        if value.ndim == 3:
+            path = Path(args.output).with_suffix(f".{name}.npy")
+            np.save(path, value.astype(np.float32))
+            values[name] = {"file": str(path), "shape": list(value.shape), "mean": value.reshape(-1, 3).mean(0).tolist()}
+        else:
+            values[name] = value.tolist()
+    _write_json(args.output, {"albedo": {m: res.albedo[m] for m in scene.material_names}, "params": values,
+                              "loss": res.loss, "status": res.status, "steps": res.steps, "history": res.history,
+                              "materials": list(res.materials), "solver": args.solver, "spp": args.spp,
                               "seconds": res.seconds})
     if args.figure:
-        start_scene = scene if start is None else scene.with_albedo(
-            scene.albedo.at[np.array([scene.material_index(m) for m in materials])].set(start))
+        start_scene = scene if start is None else scene.with_params(
+            {n: np.full(np.shape(v), start, np.float32) for n, v in scene.params().items() if n in names})
         start_img = [np.asarray(render(start_scene, args.spp, args.seed, progress=False))]
-        fit_img = [np.asarray(render(scene.with_albedo(res.albedo_table), args.spp, args.seed, progress=False))]
+        fit_img = [np.asarray(render(scene.with_params(res.params), args.spp, args.seed, progress=False))]
         plot_fit(res, targets[:1], start_img, fit_img, args.figure)
     print(f"fit ({args.solver}) {res.status} after {res.steps} steps, loss {res.loss:.6g}, "
           f"{res.seconds:.1f} s -> {args.output}")
-    for m in materials:
-        print(f"  {m}: " + ", ".join(f"{x:.4f}" for x in res.albedo[m]))
+    for name, value in values.items():
+        shown = value if isinstance(value, list) else value["mean"]
+        print(f"  {name}{'' if isinstance(value, list) else ' (mean; texels in ' + value['file'] + ')'}: "
+              + ", ".join(f"{x:.4f}" for x in shown))
     return 0
 
 
@@ -410,14 +424,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="output JSON file (.json)")
     p.set_defaults(func=_cmd_grad)
 
-    p = sub.add_parser("fit", help="fit material albedos to target images (optimistix)",
-                       description="Fit the albedos of the named materials to one or more target images. "
-                                   "Materials not named keep their scene values. Albedos stay in (0, 1) "
-                                   f"(logistic parametrisation). {MKDIR_NOTE.capitalize()}.")
+    p = sub.add_parser("fit", help="fit albedos (constants or textures) to target images (optimistix)",
+                       description="Fit the named albedos (--params, or --materials) to one or more target "
+                                   "images. Parameters not named keep their scene values. lm/gn/bfgs keep "
+                                   "albedos in (0, 1) (logistic parametrisation); adam steps on the albedos "
+                                   "and clips them to [0, 1]. Fitted textures are written as .npy files "
+                                   f"next to the JSON output. {MKDIR_NOTE.capitalize()}.")
     add_scene_args(p, spp=16, lanes=False,
                    batches_help="batches each objective evaluation renders; must divide --spp (default 1)")
     p.add_argument("--target", action="append", required=True, help="target image; repeat for several")
-    p.add_argument("--materials", required=True, help="comma-separated material names to fit, e.g. red,green")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--params", help="comma-separated parameter names to fit, e.g. red.albedo,back.albedo "
+                                        "(a textured material's albedo is its texture)")
+    which.add_argument("--materials", help="comma-separated material names: their albedos (red = red.albedo)")
+    p.add_argument("--smoothness", type=nonnegative_float, default=0.0,
+                   help="weight of a smoothness prior on fitted textures: lambda/2 x sum of squared "
+                        "neighbour differences (default 0)")
     p.add_argument("--solver", choices=["lm", "gn", "bfgs", "adam"], default="lm",
                    help="lm/gn: least squares, forward-mode Jacobian; bfgs/adam: reverse mode (default lm)")
     p.add_argument("--steps", type=positive_int, default=50, help="maximum solver steps (default 50)")
@@ -427,7 +449,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fresh-noise", action="store_true",
                    help="new samples every step (stochastic; adam only); default: a fixed seed")
     p.add_argument("--learning-rate", type=positive_float, default=0.05,
-                   help="adam learning rate, in logit space (default 0.05)")
+                   help="adam learning rate, in albedo units per step (default 0.05)")
     p.add_argument("--mask-emitters", action="store_true",
                    help="give zero weight to pixels that see an emitter directly")
     p.add_argument("--figure", default=None,

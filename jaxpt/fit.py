@@ -1,15 +1,19 @@
-"""Inverse rendering: fit material albedos to target images with optimistix.
+"""Inverse rendering: fit albedos (constants and textures) to target images with optimistix / optax.
 
-The parameters are the logits of the chosen materials' albedos (``albedo = sigmoid(y)``, so albedos
-stay in (0, 1)); materials not named keep their scene values. The objective is
+The parameters are named as in :meth:`jaxpt.Scene.params` (``"red.albedo"``, a texture
+``"back.albedo"``); those not named keep their scene values. LM, GN and BFGS fit their logits
+(``albedo = sigmoid(y)``, so albedos stay in (0, 1)); Adam steps on the albedos and clips them to
+[0, 1] (projected Adam, as in Mitsuba 3's tutorials). The objective is
 ``0.5 * sum_t sum_pixels w_t (render_t - target_t)^2`` over one or more targets, each optionally seen
 by its own camera and weighted per pixel (default ``w = 1``; e.g. 0 on pixels that see an emitter
-directly, whose box-filter noise does not depend on the albedos but dominates the residual). Solvers:
+directly, whose box-filter noise does not depend on the albedos but dominates the residual), plus an
+optional smoothness prior on textures (``smoothness``). Solvers:
 
 * ``"lm"`` (Levenberg-Marquardt) and ``"gn"`` (Gauss-Newton): ``optimistix.least_squares`` with a
   forward-mode Jacobian (the renderer in ``grad_mode="forward"``); few parameters.
-* ``"bfgs"``: ``optimistix.minimise`` with BFGS; ``"adam"``: ``optimistix.OptaxMinimiser(optax.adam)``;
-  both reverse mode through the path-replay adjoint (``grad_mode="adjoint"``); many parameters.
+* ``"bfgs"``: ``optimistix.minimise`` with BFGS; ``"adam"``: ``optimistix.OptaxMinimiser(optax.adam)``
+  (projected to [0, 1]); both reverse mode through the path-replay adjoint (``grad_mode="adjoint"``);
+  many parameters (textures: Adam with ``fresh_noise=True``).
 
 ``fresh_noise=False`` (default) renders every evaluation with the same seed: a deterministic objective,
 as LM, GN and BFGS need. ``fresh_noise=True`` (only for ``"adam"``) draws new samples at every step:
@@ -21,8 +25,9 @@ Each solve is traced and compiled once (no retracing per step); a progress bar s
 
 from __future__ import annotations
 
+import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -50,10 +55,12 @@ class Target:
 
 @dataclass(repr=False)
 class FitResult:
-    """Fitted albedos (per material name and as the full ``(M, 3)`` table), the final loss,
-    the loss at every objective evaluation (``history``), the albedos after every step of the
-    optax loop or at the evaluations (``trajectory``, (n, k, 3) for the k fitted materials),
-    the optimistix solution (``None`` for the stochastic loop), its status, the step count, seconds."""
+    """Fitted albedos (per material name, a texture as its mean, and as the full ``(M, 3)``
+    table), the final loss, the loss at every objective evaluation (``history``), the mean value
+    of each fitted parameter after every step of the optax loop or at the evaluations
+    (``trajectory``, (n, k, 3) for the k fitted parameters), the fitted materials' names, the
+    optimistix solution (``None`` for the stochastic loop), its status, the step count, seconds,
+    and the fitted ``params`` (name -> value, e.g. ``(H, W, 3)`` for a texture)."""
 
     albedo: dict[str, list[float]]
     albedo_table: np.ndarray
@@ -66,6 +73,7 @@ class FitResult:
     seconds: float
     solution: Any = None
     extra: dict = field(default_factory=dict)
+    params: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __repr__(self) -> str:
         """A summary: status, steps, loss, the fitted albedos (not the optimistix solution)."""
@@ -107,15 +115,86 @@ def _check_targets(scene: Scene, targets: Sequence) -> list[tuple[Scene, jax.Arr
     return out
 
 
-def fit(scene: Scene, targets: Sequence, materials: Sequence[str], *, solver: str = "lm",
-        spp: int = 16, seed: int = 0, steps: int = 50, start: Any = None, fresh_noise: bool = False,
-        learning_rate: float = 0.05, rtol: float = 1e-4, atol: float = 1e-6, batches: int = 1,
-        progress: bool | None = None) -> FitResult:
-    """Fit the albedos of ``materials`` so that renders of ``scene`` match ``targets``.
+def parameter_names(scene: Scene, names: Sequence[str]) -> tuple[str, ...]:
+    """Full parameter names (:meth:`jaxpt.Scene.params`) of ``names``: a material name ``red``
+    means ``red.albedo``. Raises :class:`FitError` for an unknown or repeated name."""
+    known = scene.param_names()
+    out = []
+    for name in names:
+        full = name if "." in name else f"{name}.albedo"
+        if full not in known:
+            if "." not in name:
+                raise FitError(f"fit: unknown material {name!r}; the scene has {', '.join(scene.material_names)}")
+            raise FitError(f"fit: unknown parameter {name!r}; the scene's parameters: {', '.join(known)}")
+        out.append(full)
+    if len(set(out)) != len(out):
+        raise FitError("fit: a parameter is named twice")
+    return tuple(out)
 
-    ``targets``: images ``(H, W, 3)`` or :class:`Target` (image + camera). ``start``: initial albedo,
-    a scalar / (3,) / (k, 3) for the k materials (default: their scene values). ``spp`` samples per
-    pixel per objective evaluation, ``steps`` the most solver steps. Returns a :class:`FitResult`.
+
+def _start_values(scene: Scene, names: tuple[str, ...], start: Any) -> dict[str, jax.Array]:
+    """The initial parameter values: the scene's, or ``start`` (a scalar, (3,), (k, 3) for the k
+    parameters, or a dict name -> value) broadcast to each parameter's shape."""
+    current = scene.params()
+    if start is None:
+        return {n: current[n] for n in names}
+    if isinstance(start, dict):
+        unknown = sorted(set(start) - set(names))
+        if unknown:
+            raise FitError(f"fit: start for parameter(s) not fitted: {', '.join(unknown)}")
+        return {n: jnp.broadcast_to(jnp.asarray(start.get(n, current[n]), jnp.float32), current[n].shape)
+                for n in names}
+    a = jnp.asarray(start, jnp.float32)
+    if a.ndim == 2:
+        if a.shape != (len(names), 3):
+            raise FitError(f"fit: start of shape {a.shape}; expected a scalar, (3,) or ({len(names)}, 3)")
+        return {n: jnp.broadcast_to(a[i], current[n].shape) for i, n in enumerate(names)}
+    return {n: jnp.broadcast_to(a, current[n].shape) for n in names}
+
+
+def smoothness_residuals(params: dict[str, jax.Array]) -> jax.Array:
+    """Differences of neighbouring texels (both axes) of every texture-shaped parameter
+    ``(H, W, 3)``, flattened: ``0.5 sum r^2`` is the smoothness prior's energy per unit weight."""
+    parts = [jnp.zeros((0,), jnp.float32)]
+    for value in params.values():
+        if value.ndim == 3:
+            parts += [(value[1:] - value[:-1]).ravel(), (value[:, 1:] - value[:, :-1]).ravel()]
+    return jnp.concatenate(parts)
+
+
+def _project(lo: float, hi: float):
+    """An optax transformation that keeps the parameters in [lo, hi] (projected gradient steps)."""
+    import optax
+
+    def update(updates, state, params):
+        new = jax.tree_util.tree_map(lambda p, u: jnp.clip(p + u, lo, hi) - p, params, updates)
+        return new, state
+
+    return optax.GradientTransformation(lambda params: optax.EmptyState(), update)
+
+
+def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None, *,
+        params: Sequence[str] | None = None, solver: str = "lm", spp: int = 16, seed: int = 0, steps: int = 50,
+        start: Any = None, fresh_noise: bool = False, learning_rate: float = 0.05, rtol: float = 1e-4,
+        atol: float = 1e-6, batches: int = 1, smoothness: float = 0.0,
+        callback: Callable[[int, dict[str, np.ndarray]], None] | None = None,
+        progress: bool | None = None) -> FitResult:
+    """Fit scene parameters so that renders of ``scene`` match ``targets``.
+
+    ``params``: parameter names of :meth:`jaxpt.Scene.params` (``"red.albedo"``, or a texture
+    ``"back.albedo"``); ``materials``: material names, short for their albedos (give one of the
+    two). ``targets``: images ``(H, W, 3)`` or :class:`Target` (image + camera: several views).
+    ``start``: initial value, a scalar / (3,) / (k, 3) for the k parameters or a dict name ->
+    value (default: the scene's values). ``spp`` samples per pixel per objective evaluation,
+    ``steps`` the most solver steps. ``smoothness`` ``lambda >= 0`` adds ``lambda / 2`` times the
+    sum of squared differences of neighbouring texels of every fitted texture to the loss.
+    ``callback(step, values)`` is called with the parameter values (numpy) after every step of
+    the stochastic loop, or at every objective evaluation of the optimistix solvers.
+
+    Parametrisation: LM, GN and BFGS fit logits (``albedo = sigmoid(y)``, inside (0, 1)); Adam
+    steps on the albedos themselves and clips them to [0, 1] after every step (projected Adam, as
+    Mitsuba 3's optimisation tutorials do), so it moves at ``learning_rate`` per step from any start.
+    Returns a :class:`FitResult`.
     """
     import optax
     import optimistix as optx
@@ -123,38 +202,36 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str], *, solver: st
 
     if solver not in SOLVERS:
         raise FitError(f"fit: unknown solver {solver!r}; choose from {', '.join(SOLVERS)}")
-    if not materials:
-        raise FitError("fit: no materials to fit")
-    idx = []
-    for name in materials:
-        if name not in scene.material_names:
-            raise FitError(f"fit: unknown material {name!r}; the scene has {', '.join(scene.material_names)}")
-        idx.append(scene.material_names.index(name))
-        if scene.textures and scene.textures[idx[-1]] is not None:
-            raise FitError(f"fit: material {name!r} has an albedo texture; jaxpt.fit fits constant albedos "
-                           "only (for textures use jaxpt.param_gradient_batches or jax.grad of jaxpt.render "
-                           "w.r.t. scene.params() with an optimiser of your choice)")
-    if len(set(idx)) != len(idx):
-        raise FitError("fit: a material is named twice")
+    if (materials is None) == (params is None):
+        raise FitError("fit: give the parameters to fit, either as materials (names) or as params "
+                       "(e.g. red.albedo)" + ("" if materials is None else ", not both"))
+    names = parameter_names(scene, materials if params is None else params)
+    if not names:
+        raise FitError("fit: no parameters to fit")
     if fresh_noise and solver != "adam":
         raise FitError("fit: fresh_noise needs a stochastic first-order solver (adam); lm, gn and bfgs "
                        "need a deterministic objective")
+    if not (isinstance(smoothness, (int, float)) and math.isfinite(smoothness) and smoothness >= 0):
+        raise FitError(f"fit: smoothness must be a finite number >= 0, got {smoothness!r}")
     pairs = _check_targets(scene, targets)
-    idx_arr = jnp.asarray(idx)
-    k = len(idx)
-    a0 = scene.albedo[idx_arr] if start is None else jnp.broadcast_to(jnp.asarray(start, jnp.float32), (k, 3))
-    if not bool(jnp.all((a0 > 0) & (a0 < 1))):
-        raise FitError("fit: start albedos must lie strictly inside (0, 1)")
-    y0 = _logit(a0)
+    x0 = _start_values(scene, names, start)
+    logistic = solver != "adam"
+    for n, value in x0.items():
+        ok = (value > 0) & (value < 1) if logistic else (value >= 0) & (value <= 1)
+        if not bool(jnp.all(ok)):
+            raise FitError(f"fit: start values of {n} must lie {'strictly inside (0, 1)' if logistic else 'in [0, 1]'}")
+    y0 = {n: _logit(v) for n, v in x0.items()} if logistic else dict(x0)
     grad_mode = "forward" if solver in ("lm", "gn") else "adjoint"
 
-    def albedo_of(y):
-        return scene.albedo.at[idx_arr].set(jax.nn.sigmoid(y))
+    def values_of(y):
+        return {n: jax.nn.sigmoid(v) for n, v in y.items()} if logistic else y
 
     def residuals(y, seed_):
-        table = albedo_of(y)
-        res = [sw * (render(s.with_albedo(table), spp, seed_, batches=batches, grad_mode=grad_mode,
+        values = values_of(y)
+        res = [sw * (render(s.with_params(values), spp, seed_, batches=batches, grad_mode=grad_mode,
                             progress=False) - img) for s, img, sw in pairs]
+        if smoothness > 0:
+            res.append(math.sqrt(smoothness) * smoothness_residuals(values))
         return jnp.concatenate([r.ravel() for r in res])
 
     history: list[float] = []
@@ -165,24 +242,26 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str], *, solver: st
                disable=not (progress if progress is not None else True), leave=False)
 
     def record(loss, y):
+        values = {n: np.asarray(v) for n, v in values_of(y).items()}
         history.append(float(loss))
-        trajectory.append(np.asarray(jax.nn.sigmoid(y)))
+        trajectory.append(np.stack([v.reshape(-1, 3).mean(axis=0) for v in values.values()]))
         bar.set_postfix(loss=f"{float(loss):.4g}")
+        if callback is not None:
+            callback(len(history) - 1, values)
         if not fresh_noise:
             bar.update(1)
 
     t0 = time.perf_counter()
     solution = None
+    adam = optax.chain(optax.adam(learning_rate), _project(0.0, 1.0))
     if fresh_noise:
-        opt = optax.adam(learning_rate)
-
         @jax.jit
         def step(y, state, seed_):
             loss, g = jax.value_and_grad(lambda y: 0.5 * jnp.sum(residuals(y, seed_) ** 2))(y)
-            updates, state = opt.update(g, state, y)
+            updates, state = adam.update(g, state, y)
             return optax.apply_updates(y, updates), state, loss
 
-        y, state = y0, opt.init(y0)
+        y, state = y0, adam.init(y0)
         for i in range(steps):
             y_prev = y
             y, state, loss = step(y, state, jnp.int32(seed + i))
@@ -211,21 +290,21 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str], *, solver: st
             sol = optx.minimise(objective_scalar, optx.BFGS(rtol=rtol, atol=atol), y0, max_steps=steps,
                                 throw=False)
         else:
-            sol = optx.minimise(objective_scalar, optx.OptaxMinimiser(optax.adam(learning_rate), rtol=rtol,
-                                                                      atol=atol),
+            sol = optx.minimise(objective_scalar, optx.OptaxMinimiser(adam, rtol=rtol, atol=atol),
                                 y0, max_steps=steps, throw=False)
         y = sol.value
         n_steps = int(sol.stats["num_steps"])
         status = _status(sol.result)
         solution = sol
     bar.close()
-    table = np.asarray(albedo_of(y))
+    fitted = scene.with_params(values_of(y))
     final = float(0.5 * jnp.sum(residuals(y, seed) ** 2))
     return FitResult(
-        albedo={n: table[i].tolist() for i, n in enumerate(scene.material_names)},
-        albedo_table=table, loss=final, history=history,
-        trajectory=np.asarray(trajectory).reshape(-1, k, 3), materials=tuple(materials),
-        status=status, steps=n_steps, seconds=time.perf_counter() - t0, solution=solution,
+        albedo=fitted.albedo_dict(), albedo_table=np.asarray(fitted.albedo), loss=final, history=history,
+        trajectory=np.asarray(trajectory).reshape(-1, len(names), 3),
+        materials=tuple(n[: -len(".albedo")] for n in names), status=status, steps=n_steps,
+        seconds=time.perf_counter() - t0, solution=solution,
+        params={n: np.asarray(v) for n, v in values_of(y).items()},
     )
 
 

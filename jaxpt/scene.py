@@ -791,8 +791,9 @@ def build_scene(
 ) -> Scene:
     """Build a :class:`Scene` from in-memory meshes (host side; validates like :func:`load_scene`).
 
-    ``materials`` maps name -> albedo (3 numbers in [0, 1], Lambertian), a :class:`Material` or a
-    material object as in the JSON file; ``camera`` a :class:`CameraSpec`; ``environment`` an
+    ``materials`` maps name -> albedo (3 numbers in [0, 1], Lambertian, or an ``(H, W, 3)`` texture
+    array), a :class:`Material` or a material object as in the JSON file (texture files relative to
+    the working directory); a textured material's meshes need ``uv``; ``camera`` a :class:`CameraSpec`; ``environment`` an
     :class:`jaxpt.environment.EnvironmentSpec` (or the JSON file's ``"environment"`` object).
     Zero-area triangles are dropped with a :class:`jaxpt.JaxptWarning`; a scene that can only render
     black warns too (see :func:`black_image_causes`).

@@ -76,6 +76,9 @@ def load_texture(path: str | Path, *, raw: bool = False) -> np.ndarray:
 
         try:
             with Image.open(path) as im:
+                if im.mode not in ("1", "L", "LA", "P", "RGB", "RGBA", "CMYK", "YCbCr"):
+                    raise ValueError(f"texture {path}: image mode {im.mode!r} (not 8 bits per channel) is not "
+                                     "supported: save it as 8-bit sRGB PNG/JPEG, or as linear EXR / .npy")
                 img = np.asarray(im.convert("RGB"), np.float32) / 255.0
         except (UnidentifiedImageError, OSError) as exc:
             raise ValueError(f"cannot read texture {path}: {exc}") from None

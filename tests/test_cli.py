@@ -53,6 +53,24 @@ def test_fit_json_and_figure(tmp_path):
     assert abs(r["albedo"]["red"][0] - 0.570068) < abs(0.5 - 0.570068)
 
 
+def test_fit_a_texture_with_params(tmp_path, capsys):
+    textured = str(CORNELL.parent / "textured" / "textured.xml")
+    np.save(tmp_path / "t.npy", np.full((8, 8, 3), 0.1, np.float32))
+    out = tmp_path / "f.json"
+    bad = ["fit", textured, "--target", str(tmp_path / "t.npy"), *SMALL, "-o", str(out)]
+    assert main([*bad, "--params", "back.emission"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown parameter 'back.emission'; the scene's parameters: white.albedo" in err
+    errors = [line for line in err.strip().splitlines() if ": warning: " not in line]  # the XML's notes warn
+    assert len(errors) == 1 and not out.exists()
+    assert main([*bad, "--params", "back.albedo,red.albedo", "--solver", "adam", "--fresh-noise", "--spp", "2",
+                 "--steps", "3", "--smoothness", "0.1"]) == 0
+    r = json.loads(out.read_text())
+    texels = np.load(r["params"]["back.albedo"]["file"])
+    assert texels.shape == (12, 16, 3) and len(r["params"]["red.albedo"]) == 3 and len(r["history"]) == 3
+    np.testing.assert_allclose(r["params"]["back.albedo"]["mean"], texels.reshape(-1, 3).mean(0), rtol=1e-5)
+
+
 def test_bad_input_exits_2(tmp_path, capsys):
     assert main(["render", str(tmp_path / "missing.json"), "-o", str(tmp_path / "x.png")]) == 2
     assert "scene file not found" in capsys.readouterr().err

@@ -366,7 +366,7 @@ def test_shadow_rays_to_the_sky_on_the_grid():
 def test_environment_radiance_is_differentiable_outside_the_adjoint():
     # with only the sky emitting, the image is linear in its radiance (and in the map's texels):
     # forward mode and reverse-mode autodiff of the unrolled renderer give image / Le exactly; the
-    # path-replay adjoint (albedos only) refuses instead of returning a silent zero
+    # path-replay adjoint (albedos and their texels only) refuses instead of returning a silent zero
     import equinox as eqx
 
     from jaxpt.render import ADJOINT_ONLY_ALBEDO
@@ -383,7 +383,7 @@ def test_environment_radiance_is_differentiable_outside_the_adjoint():
     assert np.all(np.asarray(tangent)[..., 1:] == 0)
     g = jax.grad(lambda r: image(r, "naive").sum())(le)
     np.testing.assert_allclose(np.asarray(g), np.asarray(img).sum(axis=(0, 1)) / np.asarray(LE), rtol=1e-5)
-    with pytest.raises(RenderSettingsError, match="albedos only") as info:
+    with pytest.raises(RenderSettingsError, match="albedos and albedo texels only") as info:
         jax.grad(lambda r: image(r, "adjoint").sum())(le)
     assert str(info.value) == ADJOINT_ONLY_ALBEDO
     # an envmap: scaling every texel by (1 + t) scales the image by (1 + t)

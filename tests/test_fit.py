@@ -46,11 +46,11 @@ def test_reverse_mode_solvers_reduce_the_loss(small):
                      progress=False)
     assert bfgs.loss <= truth * (1 + 2e-2) < 0.7 * bfgs.history[0], (bfgs.loss, truth, bfgs.history[0])
     adam = jaxpt.fit(scene, [target], ["red"], solver="adam", spp=16, seed=1, steps=25, start=0.5,
-                     learning_rate=0.3, progress=False)
+                     progress=False)
     assert adam.loss < adam.history[0]
     assert abs(adam.albedo["red"][1] - TRUE["red"][1]) < abs(0.5 - TRUE["red"][1])
     res = jaxpt.fit(scene, [target], ["red"], solver="adam", spp=8, seed=1, steps=10, start=0.5,
-                    fresh_noise=True, learning_rate=0.3, progress=False)
+                    fresh_noise=True, progress=False)
     assert len(res.history) == 10 and res.loss < res.history[0]
 
 
@@ -80,3 +80,41 @@ def test_bad_fit_inputs(cornell):
         jaxpt.fit(scene, [good], ["red"], solver="lm", fresh_noise=True, progress=False)
     with pytest.raises(FitError, match="weights"):
         jaxpt.fit(scene, [Target(good, weights=-np.ones((8, 8)))], ["red"], progress=False)
+    with pytest.raises(FitError, match="unknown parameter 'red.emission'; the scene's parameters: white.albedo"):
+        jaxpt.fit(scene, [good], params=["red.emission"], progress=False)
+    with pytest.raises(FitError, match="named twice"):
+        jaxpt.fit(scene, [good], params=["red", "red.albedo"], progress=False)
+    with pytest.raises(FitError, match="smoothness"):
+        jaxpt.fit(scene, [good], params=["red"], smoothness=-1.0, progress=False)
+    with pytest.raises(FitError, match="either as materials"):
+        jaxpt.fit(scene, [good], progress=False)
+
+
+def test_adam_recovers_a_texture_from_two_views():
+    # a smooth 12x16 texture on the textured box's back wall (~20 pixels wide in 32x32 views), seen
+    # from the front and obliquely, started grey: projected Adam with fresh noise and a smoothness
+    # prior. Measured: texel RMSE 0.161 -> 0.094 (0.58x) by step 20, then a plateau (the noise
+    # floor of constant-rate Adam at 4 spp); a texture recovered mirrored or shifted would not get below 0.7x
+    import warnings
+
+    from .test_textures import TEXTURED
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jaxpt.JaxptWarning)
+        scene = jaxpt.load_scene(TEXTURED / "textured.xml").with_settings(width=32, height=32, max_depth=3)
+    y, x = (np.mgrid[0:12, 0:16] + 0.5) / np.array([12, 16])[:, None, None]
+    truth = np.stack([0.2 + 0.6 * x, 0.8 - 0.6 * y, 0.3 + 0.4 * x * y], -1).astype(np.float32)
+    scene = scene.with_params({"back.albedo": truth})
+    side = jaxpt.make_camera([1.2, 0.3, 3.5], [0, 0, -1], [0, 1, 0], 39.3, 32, 32)
+    targets = [np.asarray(jaxpt.render(scene, 256, 7, progress=False)),
+               Target(np.asarray(jaxpt.render(scene.with_camera(side), 256, 7, progress=False)), camera=side)]
+    seen = []
+    res = jaxpt.fit(scene, targets, params=["back.albedo"], solver="adam", fresh_noise=True, spp=4, steps=40,
+                    start=0.5, smoothness=1e-2, progress=False,
+                    callback=lambda i, v: seen.append(float(np.sqrt(np.mean((v["back.albedo"] - truth) ** 2)))))
+    rmse0 = float(np.sqrt(np.mean((0.5 - truth) ** 2)))
+    fitted = res.params["back.albedo"]
+    assert fitted.shape == (12, 16, 3) and fitted.min() >= 0 and fitted.max() <= 1
+    assert len(seen) == 40 and seen[0] == pytest.approx(rmse0, rel=1e-6)
+    rmse = float(np.sqrt(np.mean((fitted - truth) ** 2)))
+    assert rmse < 0.7 * rmse0, (rmse, rmse0)

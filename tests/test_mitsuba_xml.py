@@ -415,9 +415,11 @@ UNSUPPORTED = [
     *[(f'<shape type="cube"><bsdf type="{t}"/></shape>', f'type="{t}"',
        f"unsupported BSDF '{t}'; supported: diffuse, twosided, conductor, roughconductor, dielectric")
       for t in ("plastic", "thindielectric", "roughdielectric", "principled", "blendbsdf", "mask")],
+    (('<shape type="cube"><bsdf type="diffuse"><texture type="checkerboard" name="reflectance"/>'
+      '</bsdf></shape>'), 'type="checkerboard"', "'checkerboard' texture: only 'bitmap' textures are supported"),
     (('<shape type="cube"><bsdf type="diffuse"><texture type="bitmap" name="reflectance">'
-      '<string name="filename" value="wood.png"/></texture></bsdf></shape>'), 'type="bitmap"',
-     "'bitmap' textures are not supported yet"),
+      '<string name="filename" value="wood.png"/><string name="wrap_mode" value="mirror"/></texture></bsdf>'
+      '</shape>'), "wrap_mode", "wrap_mode 'mirror' is not supported (repeat, clamp)"),
     (('<shape type="cube"><bsdf type="diffuse">\n<spectrum name="reflectance" value="400:0.1, 700:0.5"/>'
       "</bsdf></shape>"), "400:0.1", "only constant spectra are supported"),
     ('<shape type="cube"><bsdf type="roughconductor"/></shape>', "roughconductor", "Mitsuba's default is beckmann"),

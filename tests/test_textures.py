@@ -293,12 +293,17 @@ def test_bad_textures_raise_one_line_errors(albedo, match):
     assert "\n" not in str(err.value) and str(err.value).startswith("t.json: ")
 
 
-def test_unreadable_texture_file(tmp_path):
+def test_unreadable_texture_files(tmp_path):
+    from PIL import Image
+
     (tmp_path / "broken.png").write_bytes(b"not a png")
-    with pytest.raises(SceneError, match=r"cannot read texture .*broken\.png"):
-        jaxpt.build_scene([jaxpt.MeshSpec(*_quad(), "m", (1, 1, 1), uv=_quad()[0][:, :2])],
-                          {"m": {"albedo": {"texture": str(tmp_path / "broken.png")}}},
-                          jaxpt.CameraSpec((0, 0, 3), (0, 0, 0)))
+    Image.fromarray(np.full((2, 3), 40000, np.uint16)).save(tmp_path / "deep.png")  # 16 bits: not sRGB 8-bit
+    for name, match in (("broken.png", r"cannot read texture .*broken\.png"),
+                        ("deep.png", r"deep\.png: image mode 'I;16' \(not 8 bits per channel\) is not supported")):
+        with pytest.raises(SceneError, match=match):
+            jaxpt.build_scene([jaxpt.MeshSpec(*_quad(), "m", (1, 1, 1), uv=_quad()[0][:, :2])],
+                              {"m": {"albedo": {"texture": str(tmp_path / name)}}},
+                              jaxpt.CameraSpec((0, 0, 3), (0, 0, 0)))
 
 
 def _quad():
