@@ -31,12 +31,18 @@ def run_jaxpt() -> tuple[list[float], float]:
     target = np.asarray(jaxpt.render(scene, 512, 12345, progress=False))
     t_fit = time.perf_counter()
     errors: list[float] = []
+    stamps: list[float] = []
+
+    def record(i: int, values: dict) -> None:
+        errors.append(float(np.sum((values["red.albedo"] - TRUE_RED) ** 2)))
+        stamps.append(time.perf_counter())
+
     res = jaxpt.fit(scene, [target], params=["red.albedo"], solver="adam", fresh_noise=True, start=START,
-                    spp=SPP, steps=STEPS, progress=False,
-                    callback=lambda i, v: errors.append(float(np.sum((v["red.albedo"] - TRUE_RED) ** 2))))
+                    spp=SPP, steps=STEPS, progress=False, callback=record)
     seconds = time.perf_counter() - t_fit
     errors.append(float(np.sum((res.params["red.albedo"] - TRUE_RED) ** 2)))  # after the last step
-    print(f"jaxpt: reference render + load {t_fit - start:.1f} s; fit {seconds:.1f} s (compile included)")
+    print(f"jaxpt: reference render + load {t_fit - start:.1f} s; fit {seconds:.1f} s: first step (compile "
+          f"included) {stamps[0] - t_fit:.1f} s, then {np.median(np.diff(stamps)):.3f} s per step (median)")
     return errors, seconds
 
 
@@ -61,6 +67,7 @@ def run_mitsuba() -> tuple[list[float], float] | None:
     opt[key] = mi.Color3f(*START)
     params.update(opt)
     errors: list[float] = []
+    stamps: list[float] = []
     for it in range(STEPS):
         # the error of the parameters this iteration renders with (as jaxpt's callback reports)
         errors.append(float(np.sum((np.array(params[key]).ravel() - TRUE_RED) ** 2)))
@@ -70,9 +77,11 @@ def run_mitsuba() -> tuple[list[float], float] | None:
         opt.step()
         opt[key] = dr.clip(opt[key], 0.0, 1.0)
         params.update(opt)
+        stamps.append(time.perf_counter())
     seconds = time.perf_counter() - start
     errors.append(float(np.sum((np.array(params[key]).ravel() - TRUE_RED) ** 2)))  # after the last step
-    print(f"mitsuba {mi.__version__} {mi.variant()}: fit {seconds:.1f} s")
+    print(f"mitsuba {mi.__version__} {mi.variant()}: fit {seconds:.1f} s: first step (kernel compile included "
+          f"unless cached on disk) {stamps[0] - start:.1f} s, then {np.median(np.diff(stamps)):.3f} s per step")
     return errors, seconds
 
 

@@ -17,8 +17,10 @@ optional smoothness prior on textures (``smoothness``). Solvers:
 
 ``fresh_noise=False`` (default) renders every evaluation with the same seed: a deterministic objective,
 as LM, GN and BFGS need. ``fresh_noise=True`` (only for ``"adam"``) draws new samples at every step:
-stochastic gradient descent on the expected loss; it runs an optax loop with a new seed per step
-(the primal and the gradient of a step then share that seed).
+stochastic gradient descent on the expected image's squared error; it runs an optax loop whose step
+``i`` renders the residuals with seed ``seed + i`` and replays independent paths (seed ``seed + i +
+2^30``) for their gradient, as Mitsuba's ``mi.render(..., seed_grad=...)`` does: with the same
+samples for both, the step would also descend on the image's variance (biased albedos).
 
 Each solve is traced and compiled once (no retracing per step); a progress bar shows the loss.
 """
@@ -37,10 +39,13 @@ import numpy as np
 
 from jaxpt.camera import Camera
 from jaxpt.errors import FitError
-from jaxpt.render import render
+from jaxpt.render import render, table_vjp
 from jaxpt.scene import Scene
 
 SOLVERS = ("lm", "gn", "bfgs", "adam")
+#: With ``fresh_noise``, step i renders its residuals with seed + i and its gradient with
+#: seed + i + GRADIENT_SEED_OFFSET (independent samples: an unbiased gradient of the expected loss).
+GRADIENT_SEED_OFFSET = 1 << 30
 
 
 @dataclass
@@ -255,9 +260,31 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
     solution = None
     adam = optax.chain(optax.adam(learning_rate), _project(0.0, 1.0))
     if fresh_noise:
+        def tables(y):
+            fitted = scene.with_params(values_of(y))
+            return fitted.albedo, fitted.texels
+
         @jax.jit
         def step(y, state, seed_):
-            loss, g = jax.value_and_grad(lambda y: 0.5 * jnp.sum(residuals(y, seed_) ** 2))(y)
+            # the residuals of step i at seed + i, their gradient by the adjoint at seed + i + 2^30:
+            # decorrelated, so the step follows the gradient of the expected image's squared error
+            # (the same seed for both would add the gradient of the image variance, a bias)
+            values = jax.lax.stop_gradient(values_of(y))
+            g_albedo, g_texels = jnp.zeros_like(scene.albedo), jnp.zeros_like(scene.texels)
+            loss = jnp.float32(0.0)
+            for s, img, sw in pairs:
+                sv = s.with_params(values)
+                r = sw * (render(sv, spp, seed_, batches=batches, progress=False) - img)
+                loss = loss + 0.5 * jnp.sum(r**2)
+                ga, gt = table_vjp(sv, sw * r, spp, seed_ + GRADIENT_SEED_OFFSET, batches=batches)
+                g_albedo, g_texels = g_albedo + ga, g_texels + gt
+            _, pull = jax.vjp(tables, y)
+            g = pull((g_albedo, g_texels))[0]
+            if smoothness > 0:
+                prior = lambda y: 0.5 * smoothness * jnp.sum(smoothness_residuals(values_of(y)) ** 2)
+                p_val, p_grad = jax.value_and_grad(prior)(y)
+                loss = loss + p_val
+                g = jax.tree_util.tree_map(jnp.add, g, p_grad)
             updates, state = adam.update(g, state, y)
             return optax.apply_updates(y, updates), state, loss
 

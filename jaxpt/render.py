@@ -563,6 +563,26 @@ def table_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
     return jnp.asarray(_check_finite(_gather(parts, plan.calls, distributed, shape), scene, "gradient"))
 
 
+def table_vjp(scene: Scene, cotangent: jax.Array, spp: int, seed, *, batches: int | None = None,
+              max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
+              group: int | None = None, sampler: str | None = None) -> tuple[jax.Array, jax.Array]:
+    """``d <cotangent, render(scene, spp, seed, batches=...)> / d (scene.albedo, scene.texels)``
+    by the path-replay adjoint alone (no primal image is rendered): ``(albedo (M, 3), texels
+    (T, 3))``. Traceable (``seed`` may be a traced integer), e.g. inside a jitted optimiser step
+    that takes the residual from a render with another seed (a decorrelated gradient)."""
+    plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
+                       group=group, sampler=sampler)
+    h, w = scene.camera.height, scene.camera.width
+    ct = jnp.broadcast_to(jnp.reshape(jnp.asarray(cotangent, jnp.float32), (1, h * w, 3)),
+                          (plan.work.num_batches, h * w, 3))
+    root = seed_key(seed)
+    table = sum(adjoint_gradients(scene, root, jnp.int32(c * plan.work.num_batches), plan.work, ct).sum(axis=0)
+                for c in range(plan.calls)) / plan.batches
+    num_mat = scene.albedo.shape[0]
+    texels = table[num_mat:] if table.shape[0] > num_mat else jnp.zeros_like(scene.texels)
+    return table[:num_mat], texels
+
+
 def samples_per_second(result: RenderResult, scene: Scene) -> float:
     """Path samples per second of a finished render, compile time excluded."""
     return result.spp * scene.camera.num_pixels / max(result.seconds - result.compile_seconds, 1e-12)
