@@ -196,9 +196,10 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
     ``callback(step, values)`` is called with the parameter values (numpy) after every step of
     the stochastic loop, or at every objective evaluation of the optimistix solvers.
 
-    Parametrisation: LM, GN and BFGS fit logits (``albedo = sigmoid(y)``, inside (0, 1)); Adam
-    steps on the albedos themselves and clips them to [0, 1] after every step (projected Adam, as
-    Mitsuba 3's optimisation tutorials do), so it moves at ``learning_rate`` per step from any start.
+    Parametrisation: LM, GN and BFGS fit logits (``albedo = sigmoid(y)``, inside (0, 1)) and
+    log radiances (``environment.radiance = exp(y)``, LM and GN only: forward mode); Adam steps on
+    the albedos themselves and clips them to [0, 1] after every step (projected Adam, as Mitsuba 3's
+    optimisation tutorials do), so it moves at ``learning_rate`` per step from any start.
     Returns a :class:`FitResult`.
     """
     import optax
@@ -218,18 +219,31 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
                        "need a deterministic objective")
     if not (isinstance(smoothness, (int, float)) and math.isfinite(smoothness) and smoothness >= 0):
         raise FitError(f"fit: smoothness must be a finite number >= 0, got {smoothness!r}")
+    radiance = [n for n in names if not n.endswith(".albedo")]
+    if radiance and solver not in ("lm", "gn"):
+        raise FitError(f"fit: {', '.join(radiance)} differentiates in forward mode only (the path-replay "
+                       "adjoint is for albedos): use solver lm or gn")
     pairs = _check_targets(scene, targets)
     x0 = _start_values(scene, names, start)
-    logistic = solver != "adam"
+    bounded = solver != "adam"  # lm/gn/bfgs: albedo = sigmoid(y), radiance = exp(y)
     for n, value in x0.items():
-        ok = (value > 0) & (value < 1) if logistic else (value >= 0) & (value <= 1)
+        albedo = n.endswith(".albedo")
+        if bounded:
+            ok, what = ((value > 0) & (value < 1), "strictly inside (0, 1)") if albedo else (value > 0, "> 0")
+        else:
+            ok, what = (value >= 0) & (value <= 1), "in [0, 1]"
         if not bool(jnp.all(ok)):
-            raise FitError(f"fit: start values of {n} must lie {'strictly inside (0, 1)' if logistic else 'in [0, 1]'}")
-    y0 = {n: _logit(v) for n, v in x0.items()} if logistic else dict(x0)
+            raise FitError(f"fit: start values of {n} must be {what}")
+    if bounded:
+        y0 = {n: _logit(v) if n.endswith(".albedo") else jnp.log(v) for n, v in x0.items()}
+    else:
+        y0 = dict(x0)
     grad_mode = "forward" if solver in ("lm", "gn") else "adjoint"
 
     def values_of(y):
-        return {n: jax.nn.sigmoid(v) for n, v in y.items()} if logistic else y
+        if not bounded:
+            return y
+        return {n: jax.nn.sigmoid(v) if n.endswith(".albedo") else jnp.exp(v) for n, v in y.items()}
 
     def residuals(y, seed_):
         values = values_of(y)
@@ -329,7 +343,7 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
     return FitResult(
         albedo=fitted.albedo_dict(), albedo_table=np.asarray(fitted.albedo), loss=final, history=history,
         trajectory=np.asarray(trajectory).reshape(-1, len(names), 3),
-        materials=tuple(n[: -len(".albedo")] for n in names), status=status, steps=n_steps,
+        materials=tuple(n.removesuffix(".albedo") for n in names), status=status, steps=n_steps,
         seconds=time.perf_counter() - t0, solution=solution,
         params={n: np.asarray(v) for n, v in values_of(y).items()},
     )

@@ -521,10 +521,14 @@ def _per_material(scene: Scene, table: jax.Array) -> jax.Array:
 def param_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, seed: int = 0, *,
                            names=None, **kw) -> dict[str, jax.Array]:
     """Per-batch path-replay gradients of ``<cotangent, image>`` w.r.t. the named parameters
-    (:meth:`jaxpt.Scene.params`; default all): ``{name: (B, *shape)}``, e.g. ``(B, 3)`` for a
-    constant albedo and ``(B, H, W, 3)`` for a texture. Keywords as in :func:`albedo_gradient_batches`."""
-    names = scene.param_names() if names is None else tuple(names)
+    (:meth:`jaxpt.Scene.params`; default: all albedos): ``{name: (B, *shape)}``, e.g. ``(B, 3)`` for
+    a constant albedo and ``(B, H, W, 3)`` for a texture. Keywords as in
+    :func:`albedo_gradient_batches`. The environment's radiance is not differentiated by the
+    adjoint (an error; use ``jax.jvp`` with ``grad_mode="forward"``)."""
+    names = tuple(n for n in scene.param_names() if n.endswith(".albedo")) if names is None else tuple(names)
     scene.check_param_names(names)
+    if not all(n.endswith(".albedo") for n in names):
+        raise RenderSettingsError(f"{scene.source}: param_gradient_batches: {ADJOINT_ONLY_ALBEDO}")
     table = table_gradient_batches(scene, cotangent, spp, seed, **kw)
     num_mat = scene.albedo.shape[0]
     out = {}

@@ -10,10 +10,13 @@ Uniforms have 24 random bits, in [0, 1).
 
 Stratified sampling (``sampler="stratified"``, the default): within a batch of ``n`` samples per
 pixel, sample ``j`` jitters its film position inside stratum ``j`` of an ``nx x ny = n`` grid over the
-pixel, and its first bounce direction inside stratum ``(j + shift) mod n`` of the BSDF sample square,
-with a random shift per pixel and batch. Each sample is still uniformly distributed (the shift
-decorrelates the two), so every batch mean stays unbiased and batches stay independent: the batch
-standard errors remain valid and simply get smaller. ``sampler="independent"`` uses plain uniforms.
+pixel, and its first bounce direction inside stratum ``pi(j)`` of the BSDF sample square, where
+``pi`` is a pseudo-random permutation of ``[0, n)`` drawn per pixel and batch
+(:func:`permute_index`). Each sample is still uniformly distributed, so every batch mean stays
+unbiased and batches stay independent: the batch standard errors remain valid and simply get
+smaller. (A cyclic shift ``j + c`` in place of ``pi`` ties film rows to bounce rows: for a pixel on
+a silhouette edge the batch spread then grew with ``n``, to 6x that of independent samples at
+1024 spp.) ``sampler="independent"`` uses plain uniforms.
 """
 
 from __future__ import annotations
@@ -40,16 +43,48 @@ def sample_key_in_batch(keys_of_batch: jax.Array, pixel: jax.Array, sample: jax.
     return jax.vmap(lambda k, p, s: jax.random.fold_in(jax.random.fold_in(k, p), s))(keys_of_batch, pixel, sample)
 
 
-def sample_keys_and_shift(keys_of_batch: jax.Array, pixel: jax.Array, sample: jax.Array, n: int
-                          ) -> tuple[jax.Array, jax.Array]:
-    """Sample keys (R, 2) as :func:`sample_key_in_batch`, and each pixel's random stratum shift in
-    [0, n) (R,) int32 (from the pixel's key, so the same for all samples of a pixel in a batch)."""
+def sample_keys_and_strata(keys_of_batch: jax.Array, pixel: jax.Array, sample: jax.Array, n: int
+                           ) -> tuple[jax.Array, jax.Array]:
+    """Sample keys (R, 2) as :func:`sample_key_in_batch`, and the first-bounce stratum of each
+    sample, ``pi(sample)`` (R,) int32 in [0, n), where ``pi`` is the :func:`permute_index`
+    permutation keyed by the pixel's key (the same for all samples of a pixel in a batch)."""
     def one(k, p, s):
         kp = jax.random.fold_in(k, p)
-        return jax.random.fold_in(kp, s), kp[0] % jnp.uint32(max(n, 1))
+        return jax.random.fold_in(kp, s), kp[1]
 
-    keys, shift = jax.vmap(one)(keys_of_batch, pixel, sample)
-    return keys, shift.astype(jnp.int32)
+    keys, pixel_word = jax.vmap(one)(keys_of_batch, pixel, sample)
+    return keys, permute_index(sample, n, pixel_word)
+
+
+def _permute_round(x: jax.Array, seed: jax.Array, bits: int) -> jax.Array:
+    """One keyed bijection of ``[0, 2**bits)`` (uint32): xor, odd multiply, xorshift, add, odd
+    multiply, xorshift, all modulo ``2**bits`` (each step is invertible there)."""
+    mask = jnp.uint32((1 << bits) - 1)
+    m1 = _fmix32(seed ^ jnp.uint32(0x68E31DA4)) | jnp.uint32(1)
+    m2 = _fmix32(seed ^ jnp.uint32(0xB5297A4D)) | jnp.uint32(1)
+    a = _fmix32(seed ^ jnp.uint32(0x1B56C4E9))
+    x = (x ^ (seed & mask)) & mask
+    x = (x * m1) & mask
+    x = x ^ (x >> max(1, bits // 2))
+    x = (x + a) & mask
+    x = (x * m2) & mask
+    return x ^ (x >> max(1, (bits + 2) // 3))
+
+
+def permute_index(i: jax.Array, n: int, seed: jax.Array) -> jax.Array:
+    """``pi_seed(i)`` (R,) int32: a pseudo-random permutation of ``[0, n)`` chosen by ``seed`` (R,)
+    uint32, applied to ``i`` (R,) in [0, n). A keyed bijection of the next power of two
+    (:func:`_permute_round`), restricted to ``[0, n)`` by cycle walking (applied again while the
+    result is ``>= n``: fewer than 2 rounds on average), so it is exactly a permutation."""
+    i = jnp.asarray(i)
+    if n <= 1:
+        return jnp.zeros(i.shape, jnp.int32)
+    bits = (n - 1).bit_length()
+    seed = jnp.asarray(seed, jnp.uint32)
+    x = _permute_round(i.astype(jnp.uint32), seed, bits)
+    x = jax.lax.while_loop(lambda x: jnp.any(x >= n),
+                           lambda x: jnp.where(x >= n, _permute_round(x, seed, bits), x), x)
+    return x.astype(jnp.int32)
 
 
 def strata_grid(n: int) -> tuple[int, int]:

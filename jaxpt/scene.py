@@ -82,6 +82,8 @@ _SHAPE_KEYS = {"disk": {"segments"}, "sphere": {"subdivisions"}}  # shape parame
 _INTEGRATOR_KEYS = {"type", "max_depth", "rr_depth", "sampler"}
 _SPPM_KEYS = {"iterations", "photons", "radius", "alpha", "direct"}
 SAMPLERS = ("stratified", "independent")
+#: The parameter name of the environment's radiance (see :meth:`Scene.params`).
+ENVIRONMENT_PARAM = "environment.radiance"
 
 
 def _is_number(x: Any) -> bool:
@@ -231,8 +233,11 @@ class Scene(eqx.Module):
 
     def params(self) -> dict[str, jax.Array]:
         """The differentiable parameters by name: ``"<material>.albedo"`` -> ``(3,)`` for a constant
-        albedo, ``(H, W, 3)`` for a texture (row 0 = top). Pass (a subset of) it, changed, to
-        :meth:`with_params`; ``jax.grad``/``jax.jvp`` w.r.t. it reach the renderer."""
+        albedo, ``(H, W, 3)`` for a texture (row 0 = top); ``"environment.radiance"`` -> ``(3,)``
+        for a constant environment, ``(H, W, 3)`` for an envmap (its texels, scale applied). Pass
+        (a subset of) it, changed, to :meth:`with_params`; ``jax.grad``/``jax.jvp`` w.r.t. it reach
+        the renderer (the path-replay adjoint differentiates the albedos only: the environment's
+        radiance differentiates in ``grad_mode="forward"`` and ``"naive"``)."""
         out = {}
         for m, name in enumerate(self.material_names):
             slot = self.textures[m] if self.textures else None
@@ -240,10 +245,15 @@ class Scene(eqx.Module):
                 out[f"{name}.albedo"] = self.albedo[m]
             else:
                 out[f"{name}.albedo"] = self.texels[slot.start:slot.start + slot.size].reshape(slot.height, slot.width, 3)
+        if self.environment.kind == "constant":
+            out[ENVIRONMENT_PARAM] = self.environment.radiance
+        elif self.environment.kind == "envmap":
+            out[ENVIRONMENT_PARAM] = self.environment.texels
         return out
 
     def param_names(self) -> tuple[str, ...]:
-        return tuple(f"{n}.albedo" for n in self.material_names)
+        names = tuple(f"{n}.albedo" for n in self.material_names)
+        return names + ((ENVIRONMENT_PARAM,) if self.environment.kind != "none" else ())
 
     def check_param_names(self, names) -> None:
         """Raise :class:`SceneError` for a name that is not a parameter, listing the known ones."""
@@ -254,23 +264,28 @@ class Scene(eqx.Module):
 
     def with_params(self, params: dict[str, jax.Array]) -> Scene:
         """The scene with the named parameters (:meth:`params`) replaced; differentiable. A texture
-        must keep its shape."""
+        or an envmap must keep its shape; the light-sampling distributions stay those of the scene
+        as built (still unbiased with ``mis`` and ``path``; with ``nee``, an emitter that was black
+        when built is never light-sampled)."""
         self.check_param_names(params)
-        albedo, texels = self.albedo, self.texels
+        current = self.params()
+        albedo, texels, scene = self.albedo, self.texels, self
         for name, value in params.items():
+            value = jnp.asarray(value, jnp.float32)
+            if value.shape != current[name].shape:
+                raise SceneError(f"{self.source}: parameter {name!r}: expected shape {tuple(current[name].shape)}, "
+                                 f"got {tuple(value.shape)}")
+            if name == ENVIRONMENT_PARAM:
+                field = "radiance" if self.environment.kind == "constant" else "texels"
+                scene = eqx.tree_at(lambda s, f=field: getattr(s.environment, f), scene, value)
+                continue
             m = self.material_names.index(name[: -len(".albedo")])
             slot = self.textures[m] if self.textures else None
-            value = jnp.asarray(value, jnp.float32)
             if slot is None:
-                if value.shape != (3,):
-                    raise SceneError(f"{self.source}: parameter {name!r}: expected shape (3,), got {value.shape}")
                 albedo = albedo.at[m].set(value)
             else:
-                if value.shape != (slot.height, slot.width, 3):
-                    raise SceneError(f"{self.source}: parameter {name!r}: expected shape "
-                                     f"{(slot.height, slot.width, 3)}, got {value.shape}")
                 texels = jax.lax.dynamic_update_slice(texels, value.reshape(-1, 3), (slot.start, 0))
-        return self.with_albedo(albedo).with_texels(texels)
+        return scene.with_albedo(albedo).with_texels(texels)
 
     def with_texels(self, texels: jax.Array) -> Scene:
         """The same scene with another ``(T, 3)`` texel table (differentiable)."""

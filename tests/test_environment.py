@@ -393,3 +393,28 @@ def test_environment_radiance_is_differentiable_outside_the_adjoint():
                                grad_mode="forward", progress=False)
     img, tangent = jax.jvp(f, (texels,), (texels,))
     np.testing.assert_allclose(np.asarray(tangent), np.asarray(img), rtol=1e-4, atol=1e-7)
+
+
+def test_environment_radiance_in_the_parameter_tree():
+    # "environment.radiance" is a parameter of scene.params(): with_params, forward mode and a
+    # Gauss-Newton fit (log parametrisation) recover a constant sky from a same-seed target exactly
+    scene = _sphere_scene("mis", EnvironmentSpec("constant", LE), size=4).with_settings(max_depth=3)
+    assert scene.param_names()[-1] == "environment.radiance"
+    np.testing.assert_allclose(np.asarray(scene.params()["environment.radiance"]), LE)
+    brighter = scene.with_params({"environment.radiance": 2.0 * np.asarray(LE)})
+    a = np.asarray(jaxpt.render(scene, 8, 0, progress=False))
+    b = np.asarray(jaxpt.render(brighter, 8, 0, progress=False))
+    np.testing.assert_allclose(b, 2.0 * a, rtol=1e-5)  # only the sky emits: the image is linear in it
+    target = np.asarray(jaxpt.render(scene, 16, 3, batches=1, progress=False))  # the fit's own samples
+    res = jaxpt.fit(scene, [target], params=["environment.radiance"], solver="gn", spp=16, seed=3, steps=20,
+                    start=1.0, progress=False)
+    np.testing.assert_allclose(res.params["environment.radiance"], LE, rtol=1e-4)
+    with pytest.raises(jaxpt.FitError, match="forward mode only"):
+        jaxpt.fit(scene, [target], params=["environment.radiance"], solver="adam", progress=False)
+    with pytest.raises(RenderSettingsError, match="albedos and albedo texels only"):
+        jaxpt.param_gradient_batches(scene, jnp.ones((4, 4, 3)), 4, names=["environment.radiance"])
+    env_scene = _sphere_scene("mis", EnvironmentSpec("envmap", texels=_map()), size=4)
+    texels = env_scene.params()["environment.radiance"]
+    assert texels.shape == env_scene.environment.texels.shape
+    with pytest.raises(SceneError, match="expected shape"):
+        env_scene.with_params({"environment.radiance": np.ones(3)})

@@ -138,3 +138,32 @@ def test_light_sampling_pdf_integrates_to_one_below_a_light():
     pdf = _light_pdf_at(scene, x)
 
     check_pdf_normalised(pdf, n=4_000_000, key=jax.random.PRNGKey(5))
+
+
+def test_permute_index_is_a_permutation_without_order():
+    from jaxpt.sampling import permute_index
+
+    for n in (1, 3, 100, 1024):
+        perm = jax.jit(jax.vmap(lambda s, n=n: permute_index(jnp.arange(n), n, jnp.full((n,), s, jnp.uint32))))
+        for seed, p in zip((0, 1, 12345, 2**31 + 7), np.asarray(perm(jnp.array([0, 1, 12345, 2**31 + 7], jnp.uint32)))):
+            assert sorted(p.tolist()) == list(range(n)), (n, seed)
+    # no order survives: ranks of i and pi(i), and their rows of a 32 x 32 grid, are uncorrelated
+    # (|r| < 4 / sqrt(n) fails by chance with probability 6e-5)
+    i = np.arange(1024)
+    for seed in (5, 6, 7):
+        p = np.asarray(permute_index(jnp.asarray(i), 1024, jnp.full((1024,), seed, jnp.uint32)))
+        assert abs(np.corrcoef(i, p)[0, 1]) < 4 / 32 and abs(np.corrcoef(i // 32, p // 32)[0, 1]) < 4 / 32
+
+
+def test_stratified_sampler_is_not_worse_than_independent_on_an_edge():
+    # the top row of the 16x16 box sees a sliver of the walls' front edges: with film and bounce
+    # strata tied together (a cyclic shift), the spread of its 128-spp batch means was ~4x that of
+    # independent samples; with a random permutation per pixel it must not exceed it beyond chance:
+    # each sum of variances has at least 23 dof, so its ratio exceeds F(23, 23)^0.999 = 3.85 by
+    # chance with probability below 0.001
+    scene = jaxpt.load_scene(CORNELL / "scene.json").with_settings(width=16, height=16)
+    spread = {}
+    for sampler in ("stratified", "independent"):
+        b = np.asarray(jaxpt.render_batches(scene, 128 * 24, 3, batches=24, sampler=sampler, progress=False))
+        spread[sampler] = b[:, 0, 4:12].var(axis=0, ddof=1).sum()  # 8 edge pixels, 3 channels
+    assert spread["stratified"] < stats.f.ppf(0.999, 23, 23) * spread["independent"], spread

@@ -177,8 +177,9 @@ def test_textured_cornell_matches_mitsuba():
     result = jaxpt.render(scene, 512, 2027, batches=32, return_stderr=True, progress=False)
     report = compare_images(np.asarray(result.image), np.asarray(result.stderr), ref_mean, ref_se, alpha=1e-3,
                             a_dof=31, b_dof=63)
-    # per 8x8 pixel blocks and per channel (the image's top row sees slivers of the box's front
-    # edges: heavy-tailed pixels whose 16-sample batch means are far from normal, so no per-pixel verdict)
+    # the verdict is on 8x8 pixel blocks and channels: pixels on the box's front edges (rows 0-1,
+    # slivers of geometry) have 16-sample batch means far from normal, so no per-pixel count here
+    # (at 32 samples per batch, 1024 spp, |z| > 4 fell to 0.03 %, the t_31 rate)
     assert report.consistent, str(report)
     assert np.all(np.abs(report.channel_z) < 4), str(report)
     # sharp enough: a 2.5 % error of a channel's mean would show at 4 standard errors

@@ -395,7 +395,7 @@ def test_version(capsys):
 def test_fit_help_shows_the_defaults(capsys):
     assert main(["fit", "--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())
-    assert "adam learning rate, in logit space (default 0.05)" in text
+    assert "adam learning rate, in albedo units per step (default 0.05)" in text
     assert "(default: the materials' albedos in the scene)" in text
 
 

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 
 from jaxpt.integrators.path import bounce, segment_limit, start_paths
 from jaxpt.integrators.schedule import Work, _decode
-from jaxpt.sampling import batch_keys, sample_keys_and_shift
+from jaxpt.sampling import batch_keys, sample_keys_and_strata
 
 
 def naive_images(scene, root: jax.Array, first_batch: jax.Array, work: Work, steps: int = 64) -> jax.Array:
@@ -28,8 +28,8 @@ def naive_images(scene, root: jax.Array, first_batch: jax.Array, work: Work, ste
         sid = c * chunk + jnp.arange(chunk, dtype=jnp.int32)
         valid = sid < total
         g, p, j = _decode(jnp.where(valid, sid, 0), work.spp, num_pixels)
-        keys, shift = sample_keys_and_shift(batch_keys(root, first_batch + g), p, j, work.spp)
-        st = start_paths(scene, keys, p, valid, j, (j + shift) % work.spp, work.strata)
+        keys, stratum = sample_keys_and_strata(batch_keys(root, first_batch + g), p, j, work.spp)
+        st = start_paths(scene, keys, p, valid, j, stratum, work.strata)
         st, _ = jax.lax.scan(lambda s, _: (bounce(scene, s, work.max_depth, work.rr_depth, work.strata)[0], None),
                              st, None, length=n_steps)
         return g * num_pixels + p, jnp.where(valid[:, None], st.radiance, 0.0)

@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxpt.integrators.path import PathState, bounce, select_lanes, start_paths
-from jaxpt.sampling import batch_keys, sample_keys_and_shift
+from jaxpt.sampling import batch_keys, sample_keys_and_strata
 
 
 class Work(NamedTuple):
@@ -74,8 +74,8 @@ def _refill(scene, keys_of_batches, work: Work, total: int, r: _Refill) -> tuple
     take = free & (sid < total)
     sid = jnp.where(take, sid, 0)
     g, p, j = _decode(sid, work.spp, num_pixels)
-    keys, shift = sample_keys_and_shift(jnp.take(keys_of_batches, g, axis=0), p, j, work.spp)
-    fresh = start_paths(scene, keys, p, take, j, (j + shift) % work.spp, work.strata)
+    keys, stratum = sample_keys_and_strata(jnp.take(keys_of_batches, g, axis=0), p, j, work.spp)
+    fresh = start_paths(scene, keys, p, take, j, stratum, work.strata)
     st = select_lanes(take, fresh, r.st)
     nxt = jnp.minimum(r.next + jnp.sum(free.astype(jnp.int32)), total)
     return _Refill(st, jnp.where(take, g, r.batch), jnp.where(take, p, r.pixel), nxt), take
