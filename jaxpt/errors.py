@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class SceneError(ValueError):
     """A scene file, mesh or scene value is invalid.
@@ -24,3 +26,17 @@ class TraversalBoundError(RuntimeError):
     (``Accel.max_steps``, which holds by construction, so this is a bug to report with the
     scene), or a value overflowed. Raised instead of returning a silently wrong image."""
 
+
+
+def check_keys(obj: Any, allowed: set[str], where: str, required: tuple[str, ...] = ()) -> None:
+    """Raise :class:`SceneError` prefixed with ``where`` unless ``obj`` is a dict whose keys are in
+    ``allowed`` and include ``required``."""
+    if not isinstance(obj, dict):
+        raise SceneError(f"{where}: expected an object, got {type(obj).__name__}")
+    unknown = sorted(set(obj) - allowed)
+    if unknown:
+        raise SceneError(f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; "
+                         f"allowed: {', '.join(sorted(allowed))}")
+    for key in required:
+        if key not in obj:
+            raise SceneError(f"{where}: missing required key {key!r}")

@@ -61,7 +61,7 @@ from jaxpt.accel import Accel, build_accel
 from jaxpt.camera import Camera, make_camera
 from jaxpt.diagnostics import warn
 from jaxpt.environment import Environment, EnvironmentSpec, build_environment, emits, parse_environment
-from jaxpt.errors import SceneError
+from jaxpt.errors import SceneError, check_keys
 from jaxpt.integrators.sppm import DIRECT_MODES
 from jaxpt.shapes import SHAPES, make_shape, shape_uv
 from jaxpt.textures import Texture, TextureSlot, is_texture_value, pack_textures, parse_texture
@@ -433,15 +433,7 @@ def _integer(value: Any, src: str, path: str) -> int:
 
 
 def _check_keys(obj: Any, allowed: set[str], src: str, path: str, required: tuple[str, ...] = ()) -> None:
-    if not isinstance(obj, dict):
-        raise SceneError(f"{_where(src, path)}: expected an object, got {type(obj).__name__}")
-    unknown = sorted(set(obj) - allowed)
-    if unknown:
-        raise SceneError(f"{_where(src, path)}: unknown key(s) {', '.join(map(repr, unknown))}; "
-                         f"allowed: {', '.join(sorted(allowed))}")
-    for key in required:
-        if key not in obj:
-            raise SceneError(f"{_where(src, path)}: missing required key {key!r}")
+    check_keys(obj, allowed, _where(src, path), required)
 
 
 def _check_depth(value: Any, name: str, src: str) -> int:

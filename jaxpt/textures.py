@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxpt.errors import SceneError
+from jaxpt.errors import SceneError, check_keys
 
 WRAP_MODES = ("repeat", "clamp")  # index = the wrap id in ``mat_texture``
 TEXTURE_FORMATS = (".png", ".jpg", ".jpeg", ".exr", ".npy")
@@ -126,10 +126,7 @@ def parse_texture(value: Any, base_dir: Path, where: str) -> Texture:
         return Texture(checked_image(np.asarray(value), where))
     if not isinstance(value, dict):
         raise SceneError(f"{where}: expected 3 numbers or a texture object, got {type(value).__name__}")
-    unknown = sorted(set(value) - _TEXTURE_KEYS)
-    if unknown:
-        raise SceneError(f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; "
-                         f"a texture takes {', '.join(sorted(_TEXTURE_KEYS))}")
+    check_keys(value, _TEXTURE_KEYS, where, required=("texture",))
     if not isinstance(value.get("texture"), str):
         raise SceneError(f"{where}.texture: expected an image file name, got {value.get('texture')!r}")
     raw = value.get("raw", False)

@@ -21,13 +21,38 @@ def small(cornell):
     return scene, Target(target, weights=(~direct).astype(np.float32))
 
 
+def _fit_stderr(scene, target, names, spp: int, target_spp: int) -> np.ndarray:
+    """Standard errors ``(k, 3)`` of albedos fitted by weighted least squares to ``target`` with
+    ``spp``-sample renders: the linearised (sandwich) covariance ``A^-1 J^T W S W J A^-1``,
+    ``A = J^T W J``, with J the forward-mode Jacobian at the scene's albedos, W the weights and S
+    the per-pixel variance of the fit's render plus the target's (from a 16-batch render)."""
+    import jax
+    import jax.numpy as jnp
+
+    idx = jnp.array([scene.material_index(n) for n in names])
+    a0 = scene.albedo[idx].ravel()
+    img = lambda a: jaxpt.render(scene.with_albedo(scene.albedo.at[idx].set(a.reshape(-1, 3))), spp, 5,
+                                 batches=1, grad_mode="forward", progress=False)
+    jac = np.asarray(jax.jacfwd(img)(a0)).reshape(-1, a0.size)
+    se = np.asarray(jaxpt.render(scene, spp, 6, batches=16, return_stderr=True, progress=False).stderr)
+    var = (se**2 * (1.0 + spp / target_spp)).ravel()
+    w = np.broadcast_to(np.asarray(target.weights)[..., None], se.shape).ravel()
+    a_inv = np.linalg.inv(jac.T @ (w[:, None] * jac))
+    cov = a_inv @ (jac.T @ ((w * w * var)[:, None] * jac)) @ a_inv
+    return np.sqrt(np.diag(cov)).reshape(-1, 3)
+
+
 @pytest.mark.slow
 def test_levenberg_marquardt_recovers_albedos_from_grey(small):
     scene, target = small
     res = jaxpt.fit(scene, [target], ["red", "green"], solver="lm", spp=64, seed=1, steps=40, start=0.5,
                     progress=False)
-    for name, true in TRUE.items():
-        np.testing.assert_allclose(res.albedo[name], true, atol=0.02, err_msg=f"{name}: {res.albedo[name]}")
+    # within 4 standard errors of the fitted albedos (the noise of the fit's own 64-spp renders)
+    stderr = _fit_stderr(scene, target, ["red", "green"], 64, 2048)
+    for k, (name, true) in enumerate(TRUE.items()):
+        err = np.abs(np.asarray(res.albedo[name]) - true)
+        assert np.all(err < 4 * stderr[k]), f"{name}: {res.albedo[name]}, |error| {err}, stderr {stderr[k]}"
+    assert np.all(stderr < 0.02), stderr  # and they are sharp: a 0.08 error would show
     # the optimum of the fixed-seed objective is at least as good as the true albedos
     truth = 0.5 * float(np.sum(target.weights[..., None] * (np.asarray(
         jaxpt.render(scene, spp=64, seed=1, batches=1, progress=False)) - target.image) ** 2))
