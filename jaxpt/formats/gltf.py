@@ -72,6 +72,7 @@ import numpy as np
 
 from jaxpt.diagnostics import warn
 from jaxpt.errors import SceneError
+from jaxpt.io import srgb_decode
 from jaxpt.textures import Texture
 from jaxpt.transforms import apply as apply_transform
 
@@ -563,15 +564,10 @@ def pbr_to_material(base_color: Any, metallic: float, roughness: float) -> dict:
     return {"type": "ggx", "albedo": albedo, "alpha": min(alpha, 1.0)}
 
 
-def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
-    """sRGB-encoded values in [0, 1] -> linear (the IEC 61966-2-1 transfer function)."""
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
 def _mean_texture(image: Any, *, srgb: bool) -> np.ndarray:
     """The mean RGB of a PIL image over its texels, decoded from sRGB to linear first if ``srgb``."""
     rgb = np.asarray(image.convert("RGB"), np.float64).reshape(-1, 3) / 255.0
-    return (_srgb_to_linear(rgb) if srgb else rgb).mean(axis=0)
+    return (srgb_decode(rgb) if srgb else rgb).mean(axis=0)
 
 
 def _texture(pbr: dict, key: str, tmat: Any, label: str, notes: list[str], *, srgb: bool) -> np.ndarray | None:
@@ -650,7 +646,7 @@ def _base_color_bitmap(header: dict, pbr: dict, tmat: Any, factor: np.ndarray, l
         _note(notes, APPROXIMATED, f"{label}: baseColorTexture {why} (jaxpt reads TEXCOORD_0 as it is): "
                                    "its mean is used")
         return None
-    rgb = _srgb_to_linear(np.asarray(image.convert("RGB"), np.float64) / 255.0) * np.asarray(factor)[:3]
+    rgb = srgb_decode(np.asarray(image.convert("RGB"), np.float64) / 255.0) * np.asarray(factor)[:3]
     if rgb.max() > 1.0:
         _note(notes, APPROXIMATED, f"{label}: baseColorTexture x baseColorFactor exceeds 1: clipped to [0, 1]")
     wrap = "repeat"

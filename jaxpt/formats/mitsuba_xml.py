@@ -41,6 +41,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from jaxpt.errors import SceneError
+from jaxpt.io import srgb_decode
 from jaxpt.transforms import look_at, rotate, scale, translate
 
 if TYPE_CHECKING:
@@ -239,11 +240,6 @@ def _register_ids(root: Node, src: str) -> dict[str, Node]:
                                  f"line {ids[key].line}); give each object its own id")
             ids[key] = node
     return ids
-
-
-def _srgb_to_linear(c: float) -> float:
-    """The sRGB transfer function inverted (0..1 encoded -> linear)."""
-    return c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4
 
 
 def _coordinate_up(d: np.ndarray) -> np.ndarray:
@@ -463,7 +459,7 @@ class _Importer:
         else:
             c = self.numbers(node, text, (1, 3), "value")
             c = c * 3 if len(c) == 1 else c
-        return [_srgb_to_linear(x) for x in c] if srgb else c
+        return [float(x) for x in srgb_decode(np.asarray(c))] if srgb else c
 
     def spectrum(self, node: Node) -> Prop | None:
         if "type" in node.attrs:
