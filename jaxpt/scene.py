@@ -191,7 +191,9 @@ class Scene(eqx.Module):
     Static: ``material_names``, ``max_depth`` (-1 = unbounded), ``rr_depth``, ``integrator``,
     ``sppm`` (:class:`SPPMOptions`), ``ray_epsilon`` and ``extent`` (the bounding-box diagonal;
     world units), ``source`` (file or description), ``digest`` (content hash), ``textures`` (per
-    material, the :class:`jaxpt.textures.TextureSlot` of its albedo texture or ``None``).
+    material, the :class:`jaxpt.textures.TextureSlot` of its albedo texture or ``None``),
+    ``emitters`` (``(name, first, end)`` per emissive mesh: its triangles ``first:end``; the name
+    is the mesh file's stem or the shape, made unique with ``_1``, ``_2`` ...).
     """
 
     albedo: jax.Array
@@ -221,6 +223,7 @@ class Scene(eqx.Module):
     source: str = eqx.field(static=True, default="<arrays>")
     digest: str = eqx.field(static=True, default="")
     textures: tuple[TextureSlot | None, ...] = eqx.field(static=True, default=())
+    emitters: tuple[tuple[str, int, int], ...] = eqx.field(static=True, default=())
 
     @property
     def num_triangles(self) -> int:
@@ -235,9 +238,11 @@ class Scene(eqx.Module):
         """The differentiable parameters by name: ``"<material>.albedo"`` -> ``(3,)`` for a constant
         albedo, ``(H, W, 3)`` for a texture (row 0 = top); ``"environment.radiance"`` -> ``(3,)``
         for a constant environment, ``(H, W, 3)`` for an envmap (its texels, scale applied). Pass
-        (a subset of) it, changed, to :meth:`with_params`; ``jax.grad``/``jax.jvp`` w.r.t. it reach
-        the renderer (the path-replay adjoint differentiates the albedos only: the environment's
-        radiance differentiates in ``grad_mode="forward"`` and ``"naive"``)."""
+        ``"<emitter>.emission"`` -> ``(3,)`` the front-side radiance of each emissive mesh
+        (:attr:`emitters`). Pass (a subset of) it, changed, to :meth:`with_params`;
+        ``jax.grad``/``jax.jvp`` w.r.t. it reach the renderer (the path-replay adjoint
+        differentiates the albedos only: emission and the environment's radiance differentiate in
+        ``grad_mode="forward"`` and ``"naive"``)."""
         out = {}
         for m, name in enumerate(self.material_names):
             slot = self.textures[m] if self.textures else None
@@ -245,6 +250,8 @@ class Scene(eqx.Module):
                 out[f"{name}.albedo"] = self.albedo[m]
             else:
                 out[f"{name}.albedo"] = self.texels[slot.start:slot.start + slot.size].reshape(slot.height, slot.width, 3)
+        for name, first, _ in self.emitters:
+            out[f"{name}.emission"] = self.emission[first]
         if self.environment.kind == "constant":
             out[ENVIRONMENT_PARAM] = self.environment.radiance
         elif self.environment.kind == "envmap":
@@ -253,6 +260,7 @@ class Scene(eqx.Module):
 
     def param_names(self) -> tuple[str, ...]:
         names = tuple(f"{n}.albedo" for n in self.material_names)
+        names += tuple(f"{name}.emission" for name, _, _ in self.emitters)
         return names + ((ENVIRONMENT_PARAM,) if self.environment.kind != "none" else ())
 
     def check_param_names(self, names) -> None:
@@ -269,7 +277,8 @@ class Scene(eqx.Module):
         when built is never light-sampled)."""
         self.check_param_names(params)
         current = self.params()
-        albedo, texels, scene = self.albedo, self.texels, self
+        albedo, texels, emission, scene = self.albedo, self.texels, self.emission, self
+        emitters = {f"{n}.emission": (first, end) for n, first, end in self.emitters}
         for name, value in params.items():
             value = jnp.asarray(value, jnp.float32)
             if value.shape != current[name].shape:
@@ -279,12 +288,18 @@ class Scene(eqx.Module):
                 field = "radiance" if self.environment.kind == "constant" else "texels"
                 scene = eqx.tree_at(lambda s, f=field: getattr(s.environment, f), scene, value)
                 continue
+            if name in emitters:
+                first, end = emitters[name]
+                emission = jax.lax.dynamic_update_slice(emission, jnp.broadcast_to(value, (end - first, 3)), (first, 0))
+                continue
             m = self.material_names.index(name[: -len(".albedo")])
             slot = self.textures[m] if self.textures else None
             if slot is None:
                 albedo = albedo.at[m].set(value)
             else:
                 texels = jax.lax.dynamic_update_slice(texels, value.reshape(-1, 3), (slot.start, 0))
+        if emission is not self.emission:
+            scene = eqx.tree_at(lambda s: s.emission, scene, emission)
         return scene.with_albedo(albedo).with_texels(texels)
 
     def with_texels(self, texels: jax.Array) -> Scene:
@@ -884,6 +899,17 @@ def build_scene(
     digest = hashlib.sha256()
     env = build_environment(environment, bool(np.any(em > 0)), (tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)))
     texels, mat_texture, slots = pack_textures([m.texture for m in mats])
+    emitters, used = [], set()
+    for i, m in enumerate(meshes):
+        rows = np.flatnonzero(mesh_of == i)
+        if rows.size == 0 or not np.any(em[rows[0]] > 0):
+            continue
+        base = Path(m.name).stem or "mesh"
+        name, k = base, 1
+        while name in used:
+            name, k = f"{base}_{k}", k + 1
+        used.add(name)
+        emitters.append((name, int(rows[0]), int(rows[-1]) + 1))
     if not any(textured):
         tri_uv = np.zeros((1, 3, 2))
     tri_uv = tri_uv.astype(np.float32)
@@ -918,4 +944,5 @@ def build_scene(
         source=src,
         digest=digest.hexdigest()[:16],
         textures=slots,
+        emitters=tuple(emitters),
     )

@@ -143,3 +143,26 @@ def test_adam_recovers_a_texture_from_two_views():
     assert len(seen) == 40 and seen[0] == pytest.approx(rmse0, rel=1e-6)
     rmse = float(np.sqrt(np.mean((fitted - truth) ** 2)))
     assert rmse < 0.7 * rmse0, (rmse, rmse0)
+
+
+def test_emission_in_the_parameter_tree(cornell):
+    # "light.emission" (the emissive mesh light.obj): with one emitter the image is linear in its
+    # radiance, so forward mode gives image / Le per channel, and a Levenberg-Marquardt fit (log
+    # parametrisation) recovers it exactly from a same-seed target
+    import jax
+    import jax.numpy as jnp
+
+    scene = cornell.with_settings(width=8, height=8, max_depth=3)
+    assert "light.emission" in scene.param_names()
+    le = np.asarray(scene.params()["light.emission"])
+    img, tangent = jax.jvp(lambda e: jaxpt.render(scene.with_params({"light.emission": e}), 8, 2,
+                                                  grad_mode="forward", progress=False),
+                           (jnp.asarray(le),), (jnp.array([0.0, 1.0, 0.0]),))
+    np.testing.assert_allclose(np.asarray(tangent)[..., 1], np.asarray(img)[..., 1] / le[1], rtol=1e-4, atol=1e-7)
+    assert np.all(np.asarray(tangent)[..., [0, 2]] == 0)
+    target = np.asarray(jaxpt.render(scene, 16, 4, batches=1, progress=False))
+    res = jaxpt.fit(scene, [target], params=["light.emission"], solver="lm", spp=16, seed=4, steps=30,
+                    start={"light.emission": [10.0, 10.0, 10.0]}, progress=False)
+    np.testing.assert_allclose(res.params["light.emission"], le, rtol=1e-3)
+    with pytest.raises(FitError, match="forward mode only"):
+        jaxpt.fit(scene, [target], params=["light.emission"], solver="bfgs", progress=False)
