@@ -167,12 +167,13 @@ def smoothness_residuals(params: dict[str, jax.Array]) -> jax.Array:
     return jnp.concatenate(parts)
 
 
-def _project(lo: float, hi: float):
-    """An optax transformation that keeps the parameters in [lo, hi] (projected gradient steps)."""
+def _project(bounds: dict[str, tuple[float, float]]):
+    """An optax transformation that keeps each named parameter in its ``[lo, hi]`` (projected
+    gradient steps)."""
     import optax
 
     def update(updates, state, params):
-        new = jax.tree_util.tree_map(lambda p, u: jnp.clip(p + u, lo, hi) - p, params, updates)
+        new = {n: jnp.clip(params[n] + u, *bounds[n]) - params[n] for n, u in updates.items()}
         return new, state
 
     return optax.GradientTransformation(lambda params: optax.EmptyState(), update)
@@ -197,9 +198,10 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
     the stochastic loop, or at every objective evaluation of the optimistix solvers.
 
     Parametrisation: LM, GN and BFGS fit logits (``albedo = sigmoid(y)``, inside (0, 1)) and
-    log radiances (``environment.radiance = exp(y)``, LM and GN only: forward mode); Adam steps on
-    the albedos themselves and clips them to [0, 1] after every step (projected Adam, as Mitsuba 3's
-    optimisation tutorials do), so it moves at ``learning_rate`` per step from any start.
+    log radiances (``"<emitter>.emission"``, and ``environment.radiance`` with LM/GN only: forward
+    mode); Adam steps on the values themselves and clips albedos to [0, 1] and emission to
+    [0, inf) after every step (projected Adam, as Mitsuba 3's optimisation tutorials do), so it
+    moves at ``learning_rate`` per step from any start.
     Returns a :class:`FitResult`.
     """
     import optax
@@ -219,10 +221,11 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
                        "need a deterministic objective")
     if not (isinstance(smoothness, (int, float)) and math.isfinite(smoothness) and smoothness >= 0):
         raise FitError(f"fit: smoothness must be a finite number >= 0, got {smoothness!r}")
-    radiance = [n for n in names if not n.endswith(".albedo")]
-    if radiance and solver not in ("lm", "gn"):
-        raise FitError(f"fit: {', '.join(radiance)} differentiates in forward mode only (the path-replay "
-                       "adjoint is for albedos): use solver lm or gn")
+    forward_only = [n for n in names if not n.endswith((".albedo", ".emission"))]
+    if forward_only and solver not in ("lm", "gn"):
+        raise FitError(f"fit: {', '.join(forward_only)} differentiates in forward mode only (the path-replay "
+                       "adjoint is for albedos and emission): use solver lm or gn")
+    with_emission = any(n.endswith(".emission") for n in names)
     pairs = _check_targets(scene, targets)
     x0 = _start_values(scene, names, start)
     bounded = solver != "adam"  # lm/gn/bfgs: albedo = sigmoid(y), radiance = exp(y)
@@ -230,8 +233,10 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
         albedo = n.endswith(".albedo")
         if bounded:
             ok, what = ((value > 0) & (value < 1), "strictly inside (0, 1)") if albedo else (value > 0, "> 0")
-        else:
+        elif albedo:
             ok, what = (value >= 0) & (value <= 1), "in [0, 1]"
+        else:
+            ok, what = value >= 0, ">= 0"
         if not bool(jnp.all(ok)):
             raise FitError(f"fit: start values of {n} must be {what}")
     if bounded:
@@ -272,11 +277,12 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
 
     t0 = time.perf_counter()
     solution = None
-    adam = optax.chain(optax.adam(learning_rate), _project(0.0, 1.0))
+    adam = optax.chain(optax.adam(learning_rate),
+                       _project({n: (0.0, 1.0) if n.endswith(".albedo") else (0.0, jnp.inf) for n in names}))
     if fresh_noise:
         def tables(y):
             fitted = scene.with_params(values_of(y))
-            return fitted.albedo, fitted.texels
+            return fitted.albedo, fitted.texels, fitted.emission
 
         @jax.jit
         def step(y, state, seed_):
@@ -284,16 +290,17 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
             # decorrelated, so the step follows the gradient of the expected image's squared error
             # (the same seed for both would add the gradient of the image variance, a bias)
             values = jax.lax.stop_gradient(values_of(y))
-            g_albedo, g_texels = jnp.zeros_like(scene.albedo), jnp.zeros_like(scene.texels)
+            g_tables = (jnp.zeros_like(scene.albedo), jnp.zeros_like(scene.texels), jnp.zeros_like(scene.emission))
             loss = jnp.float32(0.0)
             for s, img, sw in pairs:
                 sv = s.with_params(values)
                 r = sw * (render(sv, spp, seed_, batches=batches, progress=False) - img)
                 loss = loss + 0.5 * jnp.sum(r**2)
-                ga, gt = table_vjp(sv, sw * r, spp, seed_ + GRADIENT_SEED_OFFSET, batches=batches)
-                g_albedo, g_texels = g_albedo + ga, g_texels + gt
+                g = table_vjp(sv, sw * r, spp, seed_ + GRADIENT_SEED_OFFSET, batches=batches,
+                              with_emission=with_emission)
+                g_tables = tuple(a + b for a, b in zip(g_tables, g))
             _, pull = jax.vjp(tables, y)
-            g = pull((g_albedo, g_texels))[0]
+            g = pull(g_tables)[0]
             if smoothness > 0:
                 prior = lambda y: 0.5 * smoothness * jnp.sum(smoothness_residuals(values_of(y)) ** 2)
                 p_val, p_grad = jax.value_and_grad(prior)(y)

@@ -29,6 +29,7 @@ import time
 from functools import partial
 from typing import NamedTuple
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -40,6 +41,7 @@ from jaxpt.integrators.naive import naive_images
 from jaxpt.integrators.schedule import (
     Work,
     adjoint_gradients,
+    emission_rows,
     primal_advance,
     primal_images,
     primal_result,
@@ -75,37 +77,56 @@ class RenderResult(NamedTuple):
 
 ADJOINT_ONLY_ALBEDO = (
     "reverse-mode gradients with grad_mode='adjoint' (the path-replay adjoint, the default) are "
-    "w.r.t. the albedos and albedo texels only; for another scene parameter (emission, environment radiance, camera, "
-    "...) use grad_mode='naive' (autodiff of the unrolled renderer) or forward mode (jax.jvp with "
-    "grad_mode='forward')")
+    "w.r.t. the albedos, albedo texels and triangle emission only; for another scene parameter "
+    "(environment radiance, camera, ...) use grad_mode='naive' (autodiff of the unrolled renderer) "
+    "or forward mode (jax.jvp with grad_mode='forward')")
 
 
-def _with_table(scene: Scene, albedo, texels) -> Scene:
-    return scene.with_albedo(albedo).with_texels(texels)
+def _with_table(scene: Scene, albedo, texels, emission) -> Scene:
+    return eqx.tree_at(lambda s: s.emission, scene.with_albedo(albedo).with_texels(texels), emission)
+
+
+class _Flag(eqx.Module):
+    """A static bool carried through a custom_vjp's residuals (no array leaves)."""
+
+    value: bool = eqx.field(static=True)
+
+
+def split_table(scene: Scene, grad: jax.Array, with_emission: bool) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The adjoint's joint-table gradient ``(..., R, 3)`` as ``(albedo (..., M, 3), texels (..., T, 3),
+    emission (..., N, 3))`` (zeros for the parts it does not hold)."""
+    lead = grad.shape[:-2]
+    num_mat, num_table = scene.albedo.shape[0], table_rows(scene)
+    texels = grad[..., num_mat:num_table, :] if scene.textured else jnp.zeros(lead + scene.texels.shape)
+    emission = jnp.zeros(lead + scene.emission.shape, jnp.float32)
+    if with_emission and scene.lights.count:
+        emission = emission.at[..., scene.lights.tri, :].add(grad[..., num_table:, :])
+    return grad[..., :num_mat, :], texels, emission
 
 
 @partial(jax.custom_vjp, nondiff_argnums=(0,))
-def _adjoint_images(work: Work, albedo, texels, scene, root, first_batch):
-    return primal_images(_with_table(scene, albedo, texels), root, first_batch, work)
+def _adjoint_images(work: Work, albedo, texels, emission, scene, root, first_batch):
+    return primal_images(_with_table(scene, albedo, texels, emission), root, first_batch, work)
 
 
-def _adjoint_fwd(work, albedo, texels, scene, root, first_batch):
+def _adjoint_fwd(work, albedo, texels, emission, scene, root, first_batch):
     # symbolic zeros: each input arrives as (value, perturbed); a perturbed scene leaf other than
-    # the albedos and texels would silently get a zero gradient from this adjoint, so it is an error
+    # the albedos, texels and emission would silently get a zero gradient from this adjoint, so it
+    # is an error. The emission gradients are computed only when emission is differentiated.
     if any(leaf.perturbed for leaf in jax.tree_util.tree_leaves(scene)):
         raise RenderSettingsError(ADJOINT_ONLY_ALBEDO)
-    albedo, texels, scene, root, first_batch = (jax.tree_util.tree_map(lambda x: x.value, a)
-                                                for a in (albedo, texels, scene, root, first_batch))
-    images = primal_images(_with_table(scene, albedo, texels), root, first_batch, work)
-    return images, (albedo, texels, scene, root, first_batch)
+    with_emission = _Flag(bool(emission.perturbed))
+    albedo, texels, emission, scene, root, first_batch = (
+        jax.tree_util.tree_map(lambda x: x.value, a) for a in (albedo, texels, emission, scene, root, first_batch))
+    images = primal_images(_with_table(scene, albedo, texels, emission), root, first_batch, work)
+    return images, (albedo, texels, emission, scene, root, first_batch, with_emission)
 
 
 def _adjoint_bwd(work, res, ct):
-    albedo, texels, scene, root, first_batch = res
-    grad = adjoint_gradients(_with_table(scene, albedo, texels), root, first_batch, work, ct).sum(axis=0)
-    num_mat = albedo.shape[0]
-    grad_texels = grad[num_mat:] if grad.shape[0] > num_mat else jnp.zeros_like(texels)
-    return grad[:num_mat], grad_texels, None, None, None
+    albedo, texels, emission, scene, root, first_batch, with_emission = res
+    scene = _with_table(scene, albedo, texels, emission)
+    grad = adjoint_gradients(scene, root, first_batch, work, ct, with_emission.value).sum(axis=0)
+    return (*split_table(scene, grad, with_emission.value), None, None, None)
 
 
 _adjoint_images.defvjp(_adjoint_fwd, _adjoint_bwd, symbolic_zeros=True)
@@ -114,9 +135,9 @@ _adjoint_images.defvjp(_adjoint_fwd, _adjoint_bwd, symbolic_zeros=True)
 @partial(jax.jit, static_argnames=("work", "grad_mode", "naive_steps"))
 def _group_images(scene: Scene, root, first_batch, work: Work, grad_mode: str, naive_steps: int):
     """(G, H, W, 3) images of batches ``first_batch .. first_batch + G - 1``."""
-    if grad_mode == "adjoint":  # the albedos and texels enter once, as their own arguments
-        frozen = _with_table(scene, jax.lax.stop_gradient(scene.albedo), jax.lax.stop_gradient(scene.texels))
-        img = _adjoint_images(work, scene.albedo, scene.texels, frozen, root, first_batch)
+    if grad_mode == "adjoint":  # the albedos, texels and emission enter once, as their own arguments
+        frozen = _with_table(scene, *(jax.lax.stop_gradient(x) for x in (scene.albedo, scene.texels, scene.emission)))
+        img = _adjoint_images(work, scene.albedo, scene.texels, scene.emission, frozen, root, first_batch)
     elif grad_mode == "forward":
         img = primal_images(scene, root, first_batch, work)
     else:
@@ -124,9 +145,9 @@ def _group_images(scene: Scene, root, first_batch, work: Work, grad_mode: str, n
     return img.reshape(work.num_batches, scene.camera.height, scene.camera.width, 3)
 
 
-@partial(jax.jit, static_argnames=("work",))
-def _group_adjoint(scene: Scene, root, first_batch, work: Work, cotangent):
-    return adjoint_gradients(scene, root, first_batch, work, cotangent)
+@partial(jax.jit, static_argnames=("work", "with_emission"))
+def _group_adjoint(scene: Scene, root, first_batch, work: Work, cotangent, with_emission: bool = False):
+    return adjoint_gradients(scene, root, first_batch, work, cotangent, with_emission)
 
 
 @partial(jax.jit, static_argnames=("work",))
@@ -202,10 +223,10 @@ def _sharded_images(scene: Scene, root, firsts, work: Work, grad_mode: str, naiv
                          check_vma=False)(scene, root, firsts)
 
 
-@partial(jax.jit, static_argnames=("work", "mesh"))
-def _sharded_adjoint(scene: Scene, root, cotangent, firsts, work: Work, mesh):
-    """Like :func:`_sharded_images` for the path-replay gradients: (D G, M, 3)."""
-    body = lambda sc, rt, ct, f: _group_adjoint(sc, rt, f[0], work, ct)
+@partial(jax.jit, static_argnames=("work", "mesh", "with_emission"))
+def _sharded_adjoint(scene: Scene, root, cotangent, firsts, work: Work, mesh, with_emission: bool = False):
+    """Like :func:`_sharded_images` for the path-replay gradients: (D G, R, 3)."""
+    body = lambda sc, rt, ct, f: _group_adjoint(sc, rt, f[0], work, ct, with_emission)
     return jax.shard_map(body, mesh=mesh, in_specs=(P(), P(), P(), P(CALLS_AXIS)),
                          out_specs=P(CALLS_AXIS), check_vma=False)(scene, root, cotangent, firsts)
 
@@ -523,16 +544,26 @@ def param_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
     """Per-batch path-replay gradients of ``<cotangent, image>`` w.r.t. the named parameters
     (:meth:`jaxpt.Scene.params`; default: all albedos): ``{name: (B, *shape)}``, e.g. ``(B, 3)`` for
     a constant albedo and ``(B, H, W, 3)`` for a texture. Keywords as in
-    :func:`albedo_gradient_batches`. The environment's radiance is not differentiated by the
-    adjoint (an error; use ``jax.jvp`` with ``grad_mode="forward"``)."""
-    names = tuple(n for n in scene.param_names() if n.endswith(".albedo")) if names is None else tuple(names)
+    :func:`albedo_gradient_batches`; ``"<emitter>.emission"`` gives ``(B, 3)``, the sum over the
+    mesh's triangles. The environment's radiance is not differentiated by the adjoint (an error;
+    use ``jax.jvp`` with ``grad_mode="forward"``)."""
+    default = [n for n in scene.param_names() if n.endswith((".albedo", ".emission"))]
+    names = tuple(default) if names is None else tuple(names)
     scene.check_param_names(names)
-    if not all(n.endswith(".albedo") for n in names):
+    if not all(n.endswith((".albedo", ".emission")) for n in names):
         raise RenderSettingsError(f"{scene.source}: param_gradient_batches: {ADJOINT_ONLY_ALBEDO}")
-    table = table_gradient_batches(scene, cotangent, spp, seed, **kw)
+    emitters = {f"{n}.emission": (first, end) for n, first, end in scene.emitters}
+    with_emission = any(n in emitters for n in names)
+    table = table_gradient_batches(scene, cotangent, spp, seed, with_emission=with_emission, **kw)
     num_mat = scene.albedo.shape[0]
+    if with_emission:
+        emission = split_table(scene, table, True)[2]
     out = {}
     for name in names:
+        if name in emitters:
+            first, end = emitters[name]
+            out[name] = emission[:, first:end].sum(axis=1)
+            continue
         m = scene.material_names.index(name[: -len(".albedo")])
         slot = scene.textures[m] if scene.textures else None
         if slot is None:
@@ -547,9 +578,11 @@ def table_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
                            batches: int | None = None, max_depth: int | None = None,
                            rr_depth: int | None = None, lanes: int | None = None,
                            group: int | None = None, progress: bool | None = None,
-                           sampler: str | None = None, devices=None, distributed: bool = False) -> jax.Array:
+                           sampler: str | None = None, devices=None, distributed: bool = False,
+                           with_emission: bool = False) -> jax.Array:
     """Per-batch path-replay gradients ``(B, R, 3)`` w.r.t. the rows of the joint albedo table
-    (the ``M`` albedos, then the texels of a textured scene; see :mod:`jaxpt.textures`)."""
+    (the ``M`` albedos, then the texels of a textured scene; see :mod:`jaxpt.textures`), and
+    ``with_emission`` then the emission of each emissive triangle (:func:`split_table`)."""
     plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
                        group=group, sampler=sampler, spread=_spread(devices, distributed),
                        platform=_devices(devices)[0].platform)
@@ -560,31 +593,32 @@ def table_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
     flat = jnp.broadcast_to(ct.reshape(1, h * w, 3), (plan.work.num_batches, h * w, 3))
     root = seed_key(seed)
     # d <ct, mean_b image_b> / d albedo = mean over batches of d <ct, image_b> / d albedo
-    run = lambda sc, rt, ct, first: _group_adjoint(sc, rt, first, plan.work, ct)
-    sharded = lambda sc, rt, ct, firsts, mesh: _sharded_adjoint(sc, rt, ct, firsts, plan.work, mesh)
+    run = lambda sc, rt, ct, first: _group_adjoint(sc, rt, first, plan.work, ct, with_emission)
+    sharded = lambda sc, rt, ct, firsts, mesh: _sharded_adjoint(sc, rt, ct, firsts, plan.work, mesh, with_emission)
     parts = _run_calls(run, sharded, (scene, root, flat), plan, devices, distributed, progress, "gradient")
-    shape = (plan.work.num_batches, table_rows(scene), 3)
+    shape = (plan.work.num_batches, table_rows(scene) + emission_rows(scene, with_emission), 3)
     return jnp.asarray(_check_finite(_gather(parts, plan.calls, distributed, shape), scene, "gradient"))
 
 
 def table_vjp(scene: Scene, cotangent: jax.Array, spp: int, seed, *, batches: int | None = None,
               max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
-              group: int | None = None, sampler: str | None = None) -> tuple[jax.Array, jax.Array]:
-    """``d <cotangent, render(scene, spp, seed, batches=...)> / d (scene.albedo, scene.texels)``
-    by the path-replay adjoint alone (no primal image is rendered): ``(albedo (M, 3), texels
-    (T, 3))``. Traceable (``seed`` may be a traced integer), e.g. inside a jitted optimiser step
-    that takes the residual from a render with another seed (a decorrelated gradient)."""
+              group: int | None = None, sampler: str | None = None, with_emission: bool = False
+              ) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """``d <cotangent, render(scene, spp, seed, batches=...)> / d (scene.albedo, scene.texels,
+    scene.emission)`` by the path-replay adjoint alone (no primal image is rendered): ``(albedo
+    (M, 3), texels (T, 3), emission (N, 3))`` (emission zeros unless ``with_emission``). Traceable
+    (``seed`` may be a traced integer), e.g. inside a jitted optimiser step that takes the residual
+    from a render with another seed (a decorrelated gradient)."""
     plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
                        group=group, sampler=sampler)
     h, w = scene.camera.height, scene.camera.width
     ct = jnp.broadcast_to(jnp.reshape(jnp.asarray(cotangent, jnp.float32), (1, h * w, 3)),
                           (plan.work.num_batches, h * w, 3))
     root = seed_key(seed)
-    table = sum(adjoint_gradients(scene, root, jnp.int32(c * plan.work.num_batches), plan.work, ct).sum(axis=0)
+    table = sum(adjoint_gradients(scene, root, jnp.int32(c * plan.work.num_batches), plan.work, ct,
+                                  with_emission).sum(axis=0)
                 for c in range(plan.calls)) / plan.batches
-    num_mat = scene.albedo.shape[0]
-    texels = table[num_mat:] if table.shape[0] > num_mat else jnp.zeros_like(scene.texels)
-    return table[:num_mat], texels
+    return split_table(scene, table, with_emission)
 
 
 def samples_per_second(result: RenderResult, scene: Scene) -> float:

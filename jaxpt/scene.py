@@ -136,6 +136,8 @@ class Lights(eqx.Module):
       cdf       (K,) float32 cumulative selection probability (area x mean emission), cdf[-1] = 1
       pdf_area  (N,) float32 per triangle: selection probability / area (0 if not emissive), i.e.
                 the area density of a light sample landing on it
+      slot      (N,) int32 per triangle: its entry in ``tri`` (-1 if not emissive); the rows of the
+                adjoint's emission gradients
     """
 
     tri: jax.Array
@@ -144,6 +146,7 @@ class Lights(eqx.Module):
     e2: jax.Array
     cdf: jax.Array
     pdf_area: jax.Array
+    slot: jax.Array
     count: int = eqx.field(static=True)
 
 
@@ -163,8 +166,12 @@ def build_lights(tris: np.ndarray, emission: np.ndarray) -> Lights:
         pdf_area[idx] = p / area[idx]
     t = tris[idx]
     f32 = lambda a: jnp.asarray(a, jnp.float32)
+    count = int(idx.size if weight.max(initial=0) > 0 else 0)
+    slot = np.full(len(tris), -1, np.int32)
+    if count:
+        slot[idx] = np.arange(count, dtype=np.int32)
     return Lights(jnp.asarray(idx, jnp.int32), f32(t[:, 0]), f32(t[:, 1] - t[:, 0]), f32(t[:, 2] - t[:, 0]),
-                  f32(cdf), f32(pdf_area), int(idx.size if weight.max(initial=0) > 0 else 0))
+                  f32(cdf), f32(pdf_area), jnp.asarray(slot), count)
 
 
 class Scene(eqx.Module):
@@ -236,13 +243,12 @@ class Scene(eqx.Module):
 
     def params(self) -> dict[str, jax.Array]:
         """The differentiable parameters by name: ``"<material>.albedo"`` -> ``(3,)`` for a constant
-        albedo, ``(H, W, 3)`` for a texture (row 0 = top); ``"environment.radiance"`` -> ``(3,)``
-        for a constant environment, ``(H, W, 3)`` for an envmap (its texels, scale applied). Pass
-        ``"<emitter>.emission"`` -> ``(3,)`` the front-side radiance of each emissive mesh
-        (:attr:`emitters`). Pass (a subset of) it, changed, to :meth:`with_params`;
-        ``jax.grad``/``jax.jvp`` w.r.t. it reach the renderer (the path-replay adjoint
-        differentiates the albedos only: emission and the environment's radiance differentiate in
-        ``grad_mode="forward"`` and ``"naive"``)."""
+        albedo, ``(H, W, 3)`` for a texture (row 0 = top); ``"<emitter>.emission"`` -> ``(3,)``
+        the front-side radiance of each emissive mesh (:attr:`emitters`); ``"environment.radiance"``
+        -> ``(3,)`` for a constant environment, ``(H, W, 3)`` for an envmap (its texels, scale
+        applied). Pass (a subset of) it, changed, to :meth:`with_params`; ``jax.grad``/``jax.jvp``
+        w.r.t. it reach the renderer (the path-replay adjoint differentiates albedos and emission;
+        the environment's radiance differentiates in ``grad_mode="forward"`` and ``"naive"``)."""
         out = {}
         for m, name in enumerate(self.material_names):
             slot = self.textures[m] if self.textures else None

@@ -164,5 +164,8 @@ def test_emission_in_the_parameter_tree(cornell):
     res = jaxpt.fit(scene, [target], params=["light.emission"], solver="lm", spp=16, seed=4, steps=30,
                     start={"light.emission": [10.0, 10.0, 10.0]}, progress=False)
     np.testing.assert_allclose(res.params["light.emission"], le, rtol=1e-3)
-    with pytest.raises(FitError, match="forward mode only"):
-        jaxpt.fit(scene, [target], params=["light.emission"], solver="bfgs", progress=False)
+    # reverse mode too (the adjoint differentiates emission): projected Adam with fresh noise moves
+    # the light from 10 towards its true radiance
+    res = jaxpt.fit(scene, [target], params=["light.emission"], solver="adam", fresh_noise=True, spp=4, steps=20,
+                    start={"light.emission": [10.0, 10.0, 10.0]}, learning_rate=1.0, progress=False)
+    assert np.all(np.abs(res.params["light.emission"] - le) < 0.5 * np.abs(10.0 - le)), res.params

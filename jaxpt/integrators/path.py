@@ -79,6 +79,10 @@ class Vertex(NamedTuple):
     throughput_in: jax.Array  # (L, 3) throughput arriving at the vertex
     shadow_ray: jax.Array  # (L,) bool a shadow ray was cast (next-event estimation)
     exceeded: jax.Array    # (L,) bool a ray of this bounce hit the traversal bound: radiance NaN
+    hit_slot: jax.Array    # (L,) int32 light slot (Lights.slot) of the emitter the ray hit and counted (-1 none)
+    hit_weight: jax.Array  # (L,) its MIS weight: emission = Le[hit_slot] * hit_weight
+    nee_slot: jax.Array    # (L,) int32 light slot of the next-event sample (-1 none)
+    nee_coef: jax.Array    # (L, 3) light = Le[nee_slot] * nee_coef
 
 
 def segment_limit(max_depth: int) -> int:
@@ -256,14 +260,14 @@ def light_sample_unblocked(scene, position: jax.Array, n: jax.Array, tri: jax.Ar
     normal ``n``, for lanes where ``gate`` (L,): the sample (:func:`sample_light` from the point
     offset to the front) and its shadow ray. Returns ``(direction, pdf, emission, cast (L,) bool: a
     shadow ray was traced, visible (L,) bool, exceeded (L,) bool: the shadow ray hit the
-    traversal bound)``."""
+    traversal bound, emitter triangle (L,) int32, -1 for the environment)``."""
     origin_front = position + scene.ray_epsilon * n
-    wl, dist, pdf_l, le, _ = sample_light(scene, origin_front, u)
+    wl, dist, pdf_l, le, light_tri = sample_light(scene, origin_front, u)
     cast = gate & (pdf_l > 0.0) & (dot3(n, wl) > 0.0)
     # lanes without a light sample get tmax -1: the grid queues only rays that can hit
     blocked, exceeded = any_hit(scene.accel, origin_front, wl, jnp.where(cast, dist - 4.0 * scene.ray_epsilon, -1.0),
                                 jnp.where(cast, tri, -1), return_exceeded=True)
-    return wl, pdf_l, le, cast, cast & ~blocked, exceeded
+    return wl, pdf_l, le, cast, cast & ~blocked, exceeded, light_tri
 
 
 def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0) -> tuple[PathState, Vertex]:
@@ -293,6 +297,8 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
         p_light = light_pdf(scene, tri, hit.t, jnp.where(front, cos_in, 0.0))
         w_bsdf = jnp.where(unweighted, 1.0, _power_heuristic(st.pdf, p_light))
     emission = jnp.where(front[:, None], scene.emission[tri] * w_bsdf[:, None], 0.0)
+    hit_slot = jnp.where(front, scene.lights.slot[tri], -1)
+    hit_weight = jnp.where(front, w_bsdf, 0.0)
     if scene.environment.kind != "none":  # rays that leave the scene see the environment
         escaped = st.alive & (hit.tri < 0) & ~hit.exceeded & (depth <= limit)
         if integrator == "mis":
@@ -316,8 +322,9 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
         light = jnp.zeros_like(emission)
         shadow_ray = jnp.zeros_like(can_continue)
         shadow_exceeded = shadow_ray
+        nee_slot, nee_coef = jnp.full_like(hit_slot, -1), jnp.zeros_like(emission)
     else:
-        wl, pdf_l, le, shadow_ray, ok, shadow_exceeded = light_sample_unblocked(
+        wl, pdf_l, le, shadow_ray, ok, shadow_exceeded, light_tri = light_sample_unblocked(
             scene, position, n, hit.tri, u[:, 3:6], can_continue & ~delta & (cos_in > 0.0))
         f_unit = bsdf_eval(types, mtype, unit, alpha, ior, n, wi, wl)
         if integrator == "nee":
@@ -325,7 +332,9 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
         else:
             w_light = _power_heuristic(pdf_l, bsdf_pdf(types, mtype, unit, alpha, ior, n, wi, wl))
         scale = jnp.where(ok, w_light / jnp.where(ok, pdf_l, 1.0), 0.0)
-        light = le * f_unit * scale[:, None]
+        nee_coef = f_unit * scale[:, None]
+        light = le * nee_coef
+        nee_slot = jnp.where(ok & (light_tri >= 0), scene.lights.slot[jnp.maximum(light_tri, 0)], -1)
     radiance = st.radiance + emitted + st.throughput * albedo * light
     # a ray stopped by the traversal bound (`Accel.max_steps`; a bug if it happens) poisons its
     # sample with NaN and ends the path, so no image is silently wrong (the renderer raises).
@@ -358,4 +367,4 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
         alive=scattered, key=st.key, sample=st.sample, stratum=st.stratum,
     )
     return new, Vertex(emission, emitted, light, material, albedo, reads, factor, scattered, inv_q,
-                       st.throughput, shadow_ray, exceeded)
+                       st.throughput, shadow_ray, exceeded, hit_slot, hit_weight, nee_slot, nee_coef)

@@ -203,17 +203,27 @@ def table_rows(scene) -> int:
     return scene.albedo.shape[0] + (scene.texels.shape[0] if scene.textured else 0)
 
 
+def emission_rows(scene, with_emission: bool) -> int:
+    """Rows of the adjoint's emission gradients: one per emissive triangle (``Lights.slot``)."""
+    return scene.lights.count if with_emission else 0
+
+
 def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work,
-                      cotangent: jax.Array) -> jax.Array:
+                      cotangent: jax.Array, with_emission: bool = False) -> jax.Array:
     """Path-replay adjoint: ``d <cotangent, primal_images> / d table`` per batch, ``(G, R, 3)``,
     w.r.t. the rows of the joint albedo table (:func:`table_rows`: the ``M`` albedos, then the
-    texels of a textured scene). A vertex whose albedo is ``sum_k w_k row_k`` (bilinear
-    weights) passes ``w_k`` times its albedo derivative to each row it read.
+    texels of a textured scene) and, ``with_emission``, then the emitted radiance of each of the
+    ``K`` emissive triangles (``R = table_rows + K``, rows in ``scene.lights.tri`` order). A vertex
+    whose albedo is ``sum_k w_k row_k`` (bilinear weights) passes ``w_k`` times its albedo
+    derivative to each row it read. Emission enters linearly: a vertex adds ``throughput_in x``
+    its MIS weight to the emitter its ray hit, and ``throughput_in x albedo x`` the light sample's
+    coefficient to the emitter its next-event sample chose.
 
     ``cotangent`` has the shape of :func:`primal_images`' output, ``(G, P, 3)``.
     """
     num_pixels, total, lanes = _sizes(scene, work)
-    num_rows = table_rows(scene)
+    num_table = table_rows(scene)
+    num_rows = num_table + emission_rows(scene, with_emission)
     k = 4 if scene.textured else 1
     scene = scene.with_albedo(jax.lax.stop_gradient(scene.albedo)).with_texels(jax.lax.stop_gradient(scene.texels))
     ct = jnp.reshape(cotangent, (work.num_batches * num_pixels, 3)) / work.spp
@@ -262,6 +272,16 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         alt_tp = jnp.where(start, v.throughput_in * v.factor * v.inv_q[:, None], alt_tp)
         alt_index = jnp.where(start[:, :, None], v.reads.index[:, None, :], a.alt_index)
         alt_weight = jnp.where(start[:, :, None], v.reads.weight[:, None, :], a.alt_weight)
+        if with_emission:  # linear in the emitted radiance of the triangle hit / light-sampled
+            e_base = (base + num_table)[:, None]
+            hit = (rep & (v.hit_slot >= 0))[:, None]
+            g_hit = jnp.where(hit, a.delta * v.throughput_in * v.hit_weight[:, None], 0.0)
+            nee = (rep & (v.nee_slot >= 0))[:, None]
+            g_nee = jnp.where(nee, a.delta * v.throughput_in * v.albedo * v.nee_coef, 0.0)
+            grad = grad.at[((e_base + jnp.maximum(v.hit_slot, 0)[:, None]) * 3 + channel).reshape(-1)].add(
+                g_hit.reshape(-1))
+            grad = grad.at[((e_base + jnp.maximum(v.nee_slot, 0)[:, None]) * 3 + channel).reshape(-1)].add(
+                g_nee.reshape(-1))
 
         # lanes whose primal pass just ended start their replay from the camera
         ended = a.r.st.alive & ~st.alive & ~a.replay

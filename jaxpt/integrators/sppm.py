@@ -171,7 +171,8 @@ def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork) -> tuple[Vi
         gathers = at_vp & (depth < limit)
         bad = alive & _exceeded(scene, hit)
         if work.direct == "nee":
-            wl, pdf_l, le, _, ok, shadow_bad = light_sample_unblocked(scene, position, n, hit.tri, u[:, 3:6], gathers)
+            wl, pdf_l, le, _, ok, shadow_bad, _ = light_sample_unblocked(scene, position, n, hit.tri, u[:, 3:6],
+                                                                         gathers)
             f = bsdf_eval(types, mtype, albedo, alpha, ior, n, wi, wl)
             direct = direct + jnp.where(ok[:, None], beta * le * f / jnp.where(ok, pdf_l, 1.0)[:, None], 0.0)
             bad = bad | (alive & shadow_bad)
