@@ -119,7 +119,8 @@ def test_adam_recovers_a_texture_from_two_views():
     # a smooth 12x16 texture on the textured box's back wall (~20 pixels wide in 32x32 views), seen
     # from the front and obliquely, started grey: projected Adam with fresh noise and a smoothness
     # prior. Measured: texel RMSE 0.161 -> 0.094 (0.58x) by step 20, then a plateau (the noise
-    # floor of constant-rate Adam at 4 spp); a texture recovered mirrored or shifted would not get below 0.7x
+    # floor of constant-rate Adam at 4 spp); a texture recovered mirrored or shifted would not get
+    # below 0.7x
     import warnings
 
     from .test_textures import TEXTURED
@@ -134,13 +135,13 @@ def test_adam_recovers_a_texture_from_two_views():
     targets = [np.asarray(jaxpt.render(scene, 256, 7, progress=False)),
                Target(np.asarray(jaxpt.render(scene.with_camera(side), 256, 7, progress=False)), camera=side)]
     seen = []
-    res = jaxpt.fit(scene, targets, params=["back.albedo"], solver="adam", fresh_noise=True, spp=4, steps=40,
+    res = jaxpt.fit(scene, targets, params=["back.albedo"], solver="adam", fresh_noise=True, spp=4, steps=25,
                     start=0.5, smoothness=1e-2, progress=False,
                     callback=lambda i, v: seen.append(float(np.sqrt(np.mean((v["back.albedo"] - truth) ** 2)))))
     rmse0 = float(np.sqrt(np.mean((0.5 - truth) ** 2)))
     fitted = res.params["back.albedo"]
     assert fitted.shape == (12, 16, 3) and fitted.min() >= 0 and fitted.max() <= 1
-    assert len(seen) == 40 and seen[0] == pytest.approx(rmse0, rel=1e-6)
+    assert len(seen) == 25 and seen[0] == pytest.approx(rmse0, rel=1e-6)
     rmse = float(np.sqrt(np.mean((fitted - truth) ** 2)))
     assert rmse < 0.7 * rmse0, (rmse, rmse0)
 

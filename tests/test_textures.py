@@ -146,6 +146,14 @@ def test_rectangle_uv_and_mesh_without_uv_error():
     data["meshes"][4]["material"] = "back"  # the green wall's OBJ has no vt
     with pytest.raises(SceneError, match=r"meshes\[4\] \(\.\./cornell/green-wall\.obj\) has no texture coordinates"):
         scene_from_dict(data, TEXTURED, "t.json")
+    data, _ = mitsuba_xml_to_dict(TEXTURED / "textured.xml")
+    data["meshes"][3]["flip_tex_coords"] = True  # the rectangle
+    with pytest.raises(SceneError, match=r"meshes\[3\]\.flip_tex_coords: applies to mesh files only"):
+        scene_from_dict(data, TEXTURED, "t.json")
+    data["meshes"][3].pop("flip_tex_coords")
+    data["meshes"][1]["flip_tex_coords"] = "yes"  # the floor's OBJ
+    with pytest.raises(SceneError, match=r"meshes\[1\]\.flip_tex_coords: expected true or false"):
+        scene_from_dict(data, TEXTURED, "t.json")
 
 
 # ----------------------------------------------------------------------------------------------
