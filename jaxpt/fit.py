@@ -31,7 +31,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -95,6 +95,23 @@ class FitResult:
 def _logit(x):
     x = jnp.clip(x, 1e-4, 1 - 1e-4)
     return jnp.log(x) - jnp.log1p(-x)
+
+
+class _Kind(NamedTuple):
+    """A kind of parameter: its bounds, and the bijection onto them that LM, GN and BFGS fit through."""
+
+    lo: float
+    hi: float
+    to_value: Callable[[jax.Array], jax.Array]
+    from_value: Callable[[jax.Array], jax.Array]
+
+
+_ALBEDO = _Kind(0.0, 1.0, jax.nn.sigmoid, _logit)
+_RADIANCE = _Kind(0.0, math.inf, jnp.exp, jnp.log)  # emission, environment radiance
+
+
+def _kind(name: str) -> _Kind:
+    return _ALBEDO if name.endswith(".albedo") else _RADIANCE
 
 
 def _check_targets(scene: Scene, targets: Sequence) -> list[tuple[Scene, jax.Array, jax.Array]]:
@@ -228,27 +245,20 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
     with_emission = any(n.endswith(".emission") for n in names)
     pairs = _check_targets(scene, targets)
     x0 = _start_values(scene, names, start)
-    bounded = solver != "adam"  # lm/gn/bfgs: albedo = sigmoid(y), radiance = exp(y)
+    bounded = solver != "adam"  # lm/gn/bfgs fit y with value = to_value(y), strictly inside the bounds
     for n, value in x0.items():
-        albedo = n.endswith(".albedo")
+        kind = _kind(n)
         if bounded:
-            ok, what = ((value > 0) & (value < 1), "strictly inside (0, 1)") if albedo else (value > 0, "> 0")
-        elif albedo:
-            ok, what = (value >= 0) & (value <= 1), "in [0, 1]"
+            ok, what = (value > kind.lo) & (value < kind.hi), f"strictly inside ({kind.lo:g}, {kind.hi:g})"
         else:
-            ok, what = value >= 0, ">= 0"
+            ok, what = (value >= kind.lo) & (value <= kind.hi), f"in [{kind.lo:g}, {kind.hi:g}]"
         if not bool(jnp.all(ok)):
             raise FitError(f"fit: start values of {n} must be {what}")
-    if bounded:
-        y0 = {n: _logit(v) if n.endswith(".albedo") else jnp.log(v) for n, v in x0.items()}
-    else:
-        y0 = dict(x0)
+    y0 = {n: _kind(n).from_value(v) for n, v in x0.items()} if bounded else dict(x0)
     grad_mode = "forward" if solver in ("lm", "gn") else "adjoint"
 
     def values_of(y):
-        if not bounded:
-            return y
-        return {n: jax.nn.sigmoid(v) if n.endswith(".albedo") else jnp.exp(v) for n, v in y.items()}
+        return {n: _kind(n).to_value(v) for n, v in y.items()} if bounded else y
 
     def residuals(y, seed_):
         values = values_of(y)
@@ -277,13 +287,8 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
 
     t0 = time.perf_counter()
     solution = None
-    adam = optax.chain(optax.adam(learning_rate),
-                       _project({n: (0.0, 1.0) if n.endswith(".albedo") else (0.0, jnp.inf) for n in names}))
+    adam = optax.chain(optax.adam(learning_rate), _project({n: (_kind(n).lo, _kind(n).hi) for n in names}))
     if fresh_noise:
-        def tables(y):
-            fitted = scene.with_params(values_of(y))
-            return fitted.albedo, fitted.texels, fitted.emission
-
         @jax.jit
         def step(y, state, seed_):
             # the residuals of step i at seed + i, their gradient by the adjoint at seed + i + 2^30:
@@ -299,7 +304,7 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
                 g = table_vjp(sv, sw * r, spp, seed_ + GRADIENT_SEED_OFFSET, batches=batches,
                               with_emission=with_emission)
                 g_tables = tuple(a + b for a, b in zip(g_tables, g))
-            _, pull = jax.vjp(tables, y)
+            _, pull = jax.vjp(lambda y: scene.param_tables(values_of(y)), y)
             g = pull(g_tables)[0]
             if smoothness > 0:
                 prior = lambda y: 0.5 * smoothness * jnp.sum(smoothness_residuals(values_of(y)) ** 2)

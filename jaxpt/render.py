@@ -522,56 +522,32 @@ def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, s
     material is the sum of its texels' gradients: the derivative w.r.t. adding the same amount
     to every texel (per channel); :func:`param_gradient_batches` gives the texels' own.
     """
-    table = table_gradient_batches(scene, cotangent, spp, seed, batches=batches, max_depth=max_depth,
+    names = [f"{n}.albedo" for n in scene.material_names]
+    grads = param_gradient_batches(scene, cotangent, spp, seed, names=names, batches=batches, max_depth=max_depth,
                                    rr_depth=rr_depth, lanes=lanes, group=group, progress=progress,
                                    sampler=sampler, devices=devices, distributed=distributed)
-    return _per_material(scene, table)
-
-
-def _per_material(scene: Scene, table: jax.Array) -> jax.Array:
-    """(B, M, 3) rows of the albedos from the joint-table gradients ``table`` (B, R, 3)."""
-    num_mat = scene.albedo.shape[0]
-    out = table[:, :num_mat]
-    for m, slot in enumerate(scene.textures):
-        if slot is not None:
-            start = num_mat + slot.start
-            out = out.at[:, m].set(table[:, start:start + slot.size].sum(axis=1))
-    return out
+    return jnp.stack([grads[n].reshape(grads[n].shape[0], -1, 3).sum(axis=1) for n in names], axis=1)
 
 
 def param_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, seed: int = 0, *,
                            names=None, **kw) -> dict[str, jax.Array]:
     """Per-batch path-replay gradients of ``<cotangent, image>`` w.r.t. the named parameters
-    (:meth:`jaxpt.Scene.params`; default: all albedos): ``{name: (B, *shape)}``, e.g. ``(B, 3)`` for
-    a constant albedo and ``(B, H, W, 3)`` for a texture. Keywords as in
+    (:meth:`jaxpt.Scene.params`; default: all albedos and emitters): ``{name: (B, *shape)}``, e.g.
+    ``(B, 3)`` for a constant albedo and ``(B, H, W, 3)`` for a texture. Keywords as in
     :func:`albedo_gradient_batches`; ``"<emitter>.emission"`` gives ``(B, 3)``, the sum over the
     mesh's triangles. The environment's radiance is not differentiated by the adjoint (an error;
-    use ``jax.jvp`` with ``grad_mode="forward"``)."""
+    use ``jax.jvp`` with ``grad_mode="forward"``). The gradients w.r.t. the adjoint's tables are
+    mapped to the parameters by the ``jax.vjp`` of :meth:`jaxpt.Scene.param_tables`."""
     default = [n for n in scene.param_names() if n.endswith((".albedo", ".emission"))]
     names = tuple(default) if names is None else tuple(names)
     scene.check_param_names(names)
     if not all(n.endswith((".albedo", ".emission")) for n in names):
         raise RenderSettingsError(f"{scene.source}: param_gradient_batches: {ADJOINT_ONLY_ALBEDO}")
-    emitters = {f"{n}.emission": (first, end) for n, first, end in scene.emitters}
-    with_emission = any(n in emitters for n in names)
+    with_emission = any(n.endswith(".emission") for n in names)
     table = table_gradient_batches(scene, cotangent, spp, seed, with_emission=with_emission, **kw)
-    num_mat = scene.albedo.shape[0]
-    if with_emission:
-        emission = split_table(scene, table, True)[2]
-    out = {}
-    for name in names:
-        if name in emitters:
-            first, end = emitters[name]
-            out[name] = emission[:, first:end].sum(axis=1)
-            continue
-        m = scene.material_names.index(name[: -len(".albedo")])
-        slot = scene.textures[m] if scene.textures else None
-        if slot is None:
-            out[name] = table[:, m]
-        else:
-            start = num_mat + slot.start
-            out[name] = table[:, start:start + slot.size].reshape(-1, slot.height, slot.width, 3)
-    return out
+    current = scene.params()
+    _, pull = jax.vjp(scene.param_tables, {n: current[n] for n in names})
+    return jax.vmap(lambda *g: pull(g)[0])(*split_table(scene, table, with_emission))
 
 
 def table_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, seed: int = 0, *,

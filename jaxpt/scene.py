@@ -251,7 +251,7 @@ class Scene(eqx.Module):
         the environment's radiance differentiates in ``grad_mode="forward"`` and ``"naive"``)."""
         out = {}
         for m, name in enumerate(self.material_names):
-            slot = self.textures[m] if self.textures else None
+            slot = self.texture_slot(m)
             if slot is None:
                 out[f"{name}.albedo"] = self.albedo[m]
             else:
@@ -263,6 +263,17 @@ class Scene(eqx.Module):
         elif self.environment.kind == "envmap":
             out[ENVIRONMENT_PARAM] = self.environment.texels
         return out
+
+    def texture_slot(self, m: int) -> TextureSlot | None:
+        """The :class:`jaxpt.textures.TextureSlot` of material ``m``'s albedo texture, or ``None``."""
+        return self.textures[m] if self.textures else None
+
+    def param_tables(self, params: dict[str, jax.Array]) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """The tables the path-replay adjoint differentiates, ``(albedo (M, 3), texels (T, 3),
+        emission (N, 3))``, with the named parameters replaced (:meth:`with_params`); its
+        ``jax.vjp`` maps gradients w.r.t. the tables back to the parameters."""
+        scene = self.with_params(params)
+        return scene.albedo, scene.texels, scene.emission
 
     def param_names(self) -> tuple[str, ...]:
         names = tuple(f"{n}.albedo" for n in self.material_names)
@@ -299,7 +310,7 @@ class Scene(eqx.Module):
                 emission = jax.lax.dynamic_update_slice(emission, jnp.broadcast_to(value, (end - first, 3)), (first, 0))
                 continue
             m = self.material_names.index(name[: -len(".albedo")])
-            slot = self.textures[m] if self.textures else None
+            slot = self.texture_slot(m)
             if slot is None:
                 albedo = albedo.at[m].set(value)
             else:
@@ -358,13 +369,8 @@ class Scene(eqx.Module):
 
     def albedo_dict(self) -> dict[str, list[float]]:
         """``{material: [r, g, b]}``; a textured material gives its texture's mean."""
-        a = np.asarray(self.albedo)
-        texels = np.asarray(self.texels)
-        out = {}
-        for i, n in enumerate(self.material_names):
-            slot = self.textures[i] if self.textures else None
-            out[n] = (a[i] if slot is None else texels[slot.start:slot.start + slot.size].mean(axis=0)).tolist()
-        return out
+        params = self.params()
+        return {n: np.asarray(params[f"{n}.albedo"]).reshape(-1, 3).mean(axis=0).tolist() for n in self.material_names}
 
 
 def _replace_static(scene: Scene, **kw: Any) -> Scene:
@@ -852,7 +858,7 @@ def build_scene(
         tris = v[f]
         if not np.all(np.isfinite(tris)):
             raise SceneError(f"{src}: meshes[{i}] ({m.name}): non-finite vertex coordinates")
-        if textured[names.index(m.material)]:
+        if any(textured) and textured[names.index(m.material)]:
             if m.uv is None:
                 raise SceneError(f"{src}: meshes[{i}] ({m.name}) has no texture coordinates, but its material "
                                  f"{m.material!r} has an albedo texture (add uv to the mesh: OBJ vt, PLY s/t, "
@@ -862,7 +868,7 @@ def build_scene(
                 raise SceneError(f"{src}: meshes[{i}] ({m.name}): uv must be ({len(v)}, 2) finite numbers, "
                                  f"got shape {uv.shape}")
             uv_all.append(uv[f])
-        else:
+        elif any(textured):
             uv_all.append(np.zeros((len(f), 3, 2)))
         tris_all.append(tris)
         mat_all.append(np.full(len(tris), names.index(m.material), np.int32))
@@ -872,7 +878,7 @@ def build_scene(
     mat = np.concatenate(mat_all)
     em = np.concatenate(em_all)
     mesh_of = np.concatenate(mesh_all)
-    tri_uv = np.concatenate(uv_all)
+    tri_uv = np.concatenate(uv_all) if any(textured) else np.zeros((1, 3, 2))  # a dummy when untextured
     cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     length = np.linalg.norm(cross, axis=1)
     extent = float(np.linalg.norm(tris.reshape(-1, 3).max(0) - tris.reshape(-1, 3).min(0)))
@@ -882,7 +888,9 @@ def build_scene(
         warn(f"{src}: dropped {int(degenerate.sum())} zero-area triangle(s)")
         keep = ~degenerate
         tris, mat, em, cross, length = tris[keep], mat[keep], em[keep], cross[keep], length[keep]
-        mesh_of, tri_uv = mesh_of[keep], tri_uv[keep]
+        mesh_of = mesh_of[keep]
+        if any(textured):
+            tri_uv = tri_uv[keep]
     if len(tris) == 0:
         raise SceneError(f"{src}: the scene is empty (no triangles with non-zero area)")
     normals = cross / length[:, None]
@@ -905,19 +913,19 @@ def build_scene(
     digest = hashlib.sha256()
     env = build_environment(environment, bool(np.any(em > 0)), (tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)))
     texels, mat_texture, slots = pack_textures([m.texture for m in mats])
+    # each mesh's triangles are one run of mesh_of (meshes are concatenated in order)
+    firsts = np.searchsorted(mesh_of, np.arange(len(meshes)), side="left")
+    ends = np.searchsorted(mesh_of, np.arange(len(meshes)), side="right")
     emitters, used = [], set()
-    for i, m in enumerate(meshes):
-        rows = np.flatnonzero(mesh_of == i)
-        if rows.size == 0 or not np.any(em[rows[0]] > 0):
+    for m, first, end in zip(meshes, firsts, ends):
+        if first == end or not np.any(em[first] > 0):
             continue
         base = Path(m.name).stem or "mesh"
         name, k = base, 1
         while name in used:
             name, k = f"{base}_{k}", k + 1
         used.add(name)
-        emitters.append((name, int(rows[0]), int(rows[-1]) + 1))
-    if not any(textured):
-        tri_uv = np.zeros((1, 3, 2))
+        emitters.append((name, int(first), int(end)))
     tri_uv = tri_uv.astype(np.float32)
     for arr in (tris.astype(np.float32), mat, em.astype(np.float32), albedo, env.texels, env.radiance, env.to_world,
                 texels, mat_texture, tri_uv):

@@ -250,8 +250,6 @@ def combine(values: jax.Array, weight: jax.Array) -> jax.Array:
 def read_rows(albedo: jax.Array, texels: jax.Array, index: jax.Array) -> jax.Array:
     """Rows ``index`` (any shape) of the joint table ``[albedo (M, 3); texels (T, 3)]`` -> ``(..., 3)``."""
     num_mat = albedo.shape[0]
-    if texels.shape[0] == 0:
-        return albedo[index]
     from_albedo = albedo[jnp.minimum(index, num_mat - 1)]
     from_texels = texels[jnp.clip(index - num_mat, 0, texels.shape[0] - 1)]
     return jnp.where((index < num_mat)[..., None], from_albedo, from_texels)
