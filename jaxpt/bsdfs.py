@@ -235,13 +235,18 @@ def _ggx_sample(albedo: Array, alpha: Array, n: Array, wi: Array, u: Array) -> t
     wi_l = jnp.stack([dot3(wi, s), dot3(wi, t), dot3(wi, n)], axis=-1)
     front = wi_l[:, 2] > 0.0
     wi_up = wi_l * jnp.where(front, 1.0, -1.0)[:, None]  # keep the math finite on back-side lanes
-    h = _ggx_sample_visible_normal(alpha, wi_up, u[:, :2])
+    # the sampled half vector and direction carry no gradient: a derivative w.r.t. alpha is that of
+    # f cos / pdf at the fixed direction, with the pdf held fixed (path replay's convention), i.e.
+    # weight x d log(D(h) G1(wi) G1(wo)); pdf / stop_gradient(pdf) is exactly 1 in value
+    h = jax.lax.stop_gradient(_ggx_sample_visible_normal(alpha, wi_up, u[:, :2]))
     wo_l = _reflect(wi_up, h)
     ok = front & (wo_l[:, 2] > 0.0)
     pdf = jnp.where(ok, 0.25 * _g1_over_cos(alpha, wi_up) * ggx_d(alpha, h), 0.0)
-    g1o = jnp.where(ok, ggx_g1(alpha, wo_l, h), 0.0)
+    fixed = jax.lax.stop_gradient(pdf)
+    moved = jnp.where(fixed > 0.0, pdf / jnp.where(fixed > 0.0, fixed, 1.0), 1.0)
+    g1o = jnp.where(ok, ggx_g1(alpha, wo_l, h), 0.0) * moved
     wo = _normalize(wo_l[:, :1] * s + wo_l[:, 1:2] * t + wo_l[:, 2:3] * n)
-    return wo, albedo * g1o[:, None], pdf
+    return wo, albedo * g1o[:, None], fixed
 
 
 # ---------------------------------------------------------------------------------------------------

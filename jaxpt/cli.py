@@ -424,18 +424,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="output JSON file (.json)")
     p.set_defaults(func=_cmd_grad)
 
-    p = sub.add_parser("fit", help="fit albedos (constants or textures) to target images (optimistix)",
-                       description="Fit the named albedos (--params, or --materials) to one or more target "
-                                   "images. Parameters not named keep their scene values. lm/gn/bfgs keep "
-                                   "albedos in (0, 1) (logistic parametrisation); adam steps on the albedos "
-                                   "and clips them to [0, 1]. Fitted textures are written as .npy files "
+    p = sub.add_parser("fit", help="fit albedos (constants or textures), emission or roughness to target "
+                                   "images (optimistix)",
+                       description="Fit the named parameters (--params: albedos, emission, GGX roughness; or "
+                                   "--materials: albedos) to one or more target images. Parameters not named "
+                                   "keep their scene values. lm/gn/bfgs keep albedos in (0, 1) (logistic "
+                                   "parametrisation), emission > 0 and roughness > 1e-4 (log); adam steps on "
+                                   "the values and clips them to their ranges. Fitted textures are written as "
+                                   ".npy files "
                                    f"next to the JSON output. {MKDIR_NOTE.capitalize()}.")
     add_scene_args(p, spp=16, lanes=False,
                    batches_help="batches each objective evaluation renders; must divide --spp (default 1)")
     p.add_argument("--target", action="append", required=True, help="target image; repeat for several")
     which = p.add_mutually_exclusive_group(required=True)
-    which.add_argument("--params", help="comma-separated parameter names to fit, e.g. red.albedo,back.albedo "
-                                        "(a textured material's albedo is its texture)")
+    which.add_argument("--params", help="comma-separated parameter names to fit, e.g. "
+                                        "red.albedo,back.albedo,light.emission,gold.alpha (a textured "
+                                        "material's albedo is its texture)")
     which.add_argument("--materials", help="comma-separated material names: their albedos (red = red.albedo)")
     p.add_argument("--smoothness", type=nonnegative_float, default=0.0,
                    help="weight of a smoothness prior on fitted textures: lambda/2 x sum of squared "

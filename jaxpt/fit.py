@@ -1,4 +1,5 @@
-"""Inverse rendering: fit albedos (constants and textures) to target images with optimistix / optax.
+"""Inverse rendering: fit albedos (constants and textures), emission and GGX roughness to target
+images with optimistix / optax.
 
 The parameters are named as in :meth:`jaxpt.Scene.params` (``"red.albedo"``, a texture
 ``"back.albedo"``); those not named keep their scene values. LM, GN and BFGS fit their logits
@@ -37,9 +38,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxpt.bsdfs import ALPHA_MIN
 from jaxpt.camera import Camera
 from jaxpt.errors import FitError
-from jaxpt.render import render, table_vjp
+from jaxpt.render import ADJOINT_SUFFIXES, adjoint_flags, render, scene_tables, table_vjp
 from jaxpt.scene import Scene
 
 SOLVERS = ("lm", "gn", "bfgs", "adam")
@@ -108,10 +110,13 @@ class _Kind(NamedTuple):
 
 _ALBEDO = _Kind(0.0, 1.0, jax.nn.sigmoid, _logit)
 _RADIANCE = _Kind(0.0, math.inf, jnp.exp, jnp.log)  # emission, environment radiance
+_ALPHA = _Kind(ALPHA_MIN, math.inf, lambda y: ALPHA_MIN + jnp.exp(y), lambda x: jnp.log(x - ALPHA_MIN))
 
 
 def _kind(name: str) -> _Kind:
-    return _ALBEDO if name.endswith(".albedo") else _RADIANCE
+    if name.endswith(".albedo"):
+        return _ALBEDO
+    return _ALPHA if name.endswith(".alpha") else _RADIANCE
 
 
 def _check_targets(scene: Scene, targets: Sequence) -> list[tuple[Scene, jax.Array, jax.Array]]:
@@ -164,14 +169,27 @@ def _start_values(scene: Scene, names: tuple[str, ...], start: Any) -> dict[str,
         unknown = sorted(set(start) - set(names))
         if unknown:
             raise FitError(f"fit: start for parameter(s) not fitted: {', '.join(unknown)}")
-        return {n: jnp.broadcast_to(jnp.asarray(start.get(n, current[n]), jnp.float32), current[n].shape)
-                for n in names}
+        return {n: _broadcast(start.get(n, current[n]), current[n].shape, n) for n in names}
     a = jnp.asarray(start, jnp.float32)
     if a.ndim == 2:
         if a.shape != (len(names), 3):
             raise FitError(f"fit: start of shape {a.shape}; expected a scalar, (3,) or ({len(names)}, 3)")
-        return {n: jnp.broadcast_to(a[i], current[n].shape) for i, n in enumerate(names)}
-    return {n: jnp.broadcast_to(a, current[n].shape) for n in names}
+        return {n: _broadcast(a[i], current[n].shape, n) for i, n in enumerate(names)}
+    return {n: _broadcast(a, current[n].shape, n) for n in names}
+
+
+def _broadcast(value, shape: tuple, name: str) -> jax.Array:
+    a = jnp.asarray(value, jnp.float32)
+    try:
+        return jnp.broadcast_to(a, shape)
+    except ValueError:
+        raise FitError(f"fit: start value of shape {a.shape} does not fit {name} of shape {shape} "
+                       "(give a dict name -> value)") from None
+
+
+def _summary(value: np.ndarray) -> np.ndarray:
+    """(3,) per-channel mean of a parameter value (a scalar, e.g. a roughness, in every channel)."""
+    return np.full(3, float(value)) if np.ndim(value) == 0 else value.reshape(-1, 3).mean(axis=0)
 
 
 def smoothness_residuals(params: dict[str, jax.Array]) -> jax.Array:
@@ -214,10 +232,11 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
     ``callback(step, values)`` is called with the parameter values (numpy) after every step of
     the stochastic loop, or at every objective evaluation of the optimistix solvers.
 
-    Parametrisation: LM, GN and BFGS fit logits (``albedo = sigmoid(y)``, inside (0, 1)) and
-    log radiances (``"<emitter>.emission"``, and ``environment.radiance`` with LM/GN only: forward
-    mode); Adam steps on the values themselves and clips albedos to [0, 1] and emission to
-    [0, inf) after every step (projected Adam, as Mitsuba 3's optimisation tutorials do), so it
+    Parametrisation: LM, GN and BFGS fit logits (``albedo = sigmoid(y)``, inside (0, 1)), log
+    radiances (``"<emitter>.emission"``, and ``environment.radiance`` with LM/GN only: forward
+    mode) and log roughness above the floor (``"<material>.alpha" = 1e-4 + exp(y)``); Adam steps on
+    the values themselves and clips albedos to [0, 1], emission to [0, inf) and roughness to
+    [1e-4, inf) after every step (projected Adam, as Mitsuba 3's optimisation tutorials do), so it
     moves at ``learning_rate`` per step from any start.
     Returns a :class:`FitResult`.
     """
@@ -238,11 +257,11 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
                        "need a deterministic objective")
     if not (isinstance(smoothness, (int, float)) and math.isfinite(smoothness) and smoothness >= 0):
         raise FitError(f"fit: smoothness must be a finite number >= 0, got {smoothness!r}")
-    forward_only = [n for n in names if not n.endswith((".albedo", ".emission"))]
+    forward_only = [n for n in names if not n.endswith(ADJOINT_SUFFIXES)]
     if forward_only and solver not in ("lm", "gn"):
         raise FitError(f"fit: {', '.join(forward_only)} differentiates in forward mode only (the path-replay "
-                       "adjoint is for albedos and emission): use solver lm or gn")
-    with_emission = any(n.endswith(".emission") for n in names)
+                       "adjoint is for albedos, emission and roughness): use solver lm or gn")
+    flags = adjoint_flags(names)
     pairs = _check_targets(scene, targets)
     x0 = _start_values(scene, names, start)
     bounded = solver != "adam"  # lm/gn/bfgs fit y with value = to_value(y), strictly inside the bounds
@@ -278,7 +297,7 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
     def record(loss, y):
         values = {n: np.asarray(v) for n, v in values_of(y).items()}
         history.append(float(loss))
-        trajectory.append(np.stack([v.reshape(-1, 3).mean(axis=0) for v in values.values()]))
+        trajectory.append(np.stack([_summary(v) for v in values.values()]))
         bar.set_postfix(loss=f"{float(loss):.4g}")
         if callback is not None:
             callback(len(history) - 1, values)
@@ -295,17 +314,16 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
             # decorrelated, so the step follows the gradient of the expected image's squared error
             # (the same seed for both would add the gradient of the image variance, a bias)
             values = jax.lax.stop_gradient(values_of(y))
-            g_tables = (jnp.zeros_like(scene.albedo), jnp.zeros_like(scene.texels), jnp.zeros_like(scene.emission))
+            g_tables = jax.tree_util.tree_map(jnp.zeros_like, scene_tables(scene))
             loss = jnp.float32(0.0)
             for s, img, sw in pairs:
                 sv = s.with_params(values)
                 r = sw * (render(sv, spp, seed_, batches=batches, progress=False) - img)
                 loss = loss + 0.5 * jnp.sum(r**2)
-                g = table_vjp(sv, sw * r, spp, seed_ + GRADIENT_SEED_OFFSET, batches=batches,
-                              with_emission=with_emission)
-                g_tables = tuple(a + b for a, b in zip(g_tables, g))
+                g = table_vjp(sv, sw * r, spp, seed_ + GRADIENT_SEED_OFFSET, batches=batches, **flags)
+                g_tables = jax.tree_util.tree_map(jnp.add, g_tables, g)
             _, pull = jax.vjp(lambda y: scene.param_tables(values_of(y)), y)
-            g = pull(g_tables)[0]
+            g = pull(tuple(g_tables))[0]
             if smoothness > 0:
                 prior = lambda y: 0.5 * smoothness * jnp.sum(smoothness_residuals(values_of(y)) ** 2)
                 p_val, p_grad = jax.value_and_grad(prior)(y)

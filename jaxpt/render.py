@@ -41,9 +41,11 @@ from jaxpt.integrators.naive import naive_images
 from jaxpt.integrators.schedule import (
     Work,
     adjoint_gradients,
+    alpha_rows,
     emission_rows,
     primal_advance,
     primal_images,
+    primal_images_and_samples,
     primal_result,
     primal_running,
     primal_samples_done,
@@ -77,13 +79,26 @@ class RenderResult(NamedTuple):
 
 ADJOINT_ONLY_ALBEDO = (
     "reverse-mode gradients with grad_mode='adjoint' (the path-replay adjoint, the default) are "
-    "w.r.t. the albedos, albedo texels and triangle emission only; for another scene parameter "
+    "w.r.t. the albedos, albedo texels, triangle emission and GGX roughness only; for another scene parameter "
     "(environment radiance, camera, ...) use grad_mode='naive' (autodiff of the unrolled renderer) "
     "or forward mode (jax.jvp with grad_mode='forward')")
 
 
-def _with_table(scene: Scene, albedo, texels, emission) -> Scene:
-    return eqx.tree_at(lambda s: s.emission, scene.with_albedo(albedo).with_texels(texels), emission)
+class Tables(NamedTuple):
+    """The scene tables the path-replay adjoint differentiates (:meth:`jaxpt.Scene.param_tables`)."""
+
+    albedo: jax.Array    # (M, 3)
+    texels: jax.Array    # (T, 3)
+    emission: jax.Array  # (N, 3) per triangle
+    alpha: jax.Array     # (M,) GGX roughness
+
+
+def scene_tables(scene: Scene) -> Tables:
+    return Tables(scene.albedo, scene.texels, scene.emission, scene.mat_alpha)
+
+
+def _with_tables(scene: Scene, tables: Tables) -> Scene:
+    return eqx.tree_at(lambda s: (s.albedo, s.texels, s.emission, s.mat_alpha), scene, tuple(tables))
 
 
 class _Flag(eqx.Module):
@@ -92,52 +107,72 @@ class _Flag(eqx.Module):
     value: bool = eqx.field(static=True)
 
 
-def split_table(scene: Scene, grad: jax.Array, with_emission: bool) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """The adjoint's joint-table gradient ``(..., R, 3)`` as ``(albedo (..., M, 3), texels (..., T, 3),
-    emission (..., N, 3))`` (zeros for the parts it does not hold)."""
+def split_table(scene: Scene, grad: jax.Array, with_emission: bool, with_alpha: bool = False) -> Tables:
+    """The adjoint's joint-table gradient ``(..., R, 3)`` (rows as in
+    :func:`jaxpt.integrators.schedule.adjoint_gradients`) as :class:`Tables` with leading axes
+    ``...`` (zeros for the parts it does not hold)."""
     lead = grad.shape[:-2]
     num_mat, num_table = scene.albedo.shape[0], table_rows(scene)
     texels = grad[..., num_mat:num_table, :] if scene.textured else jnp.zeros(lead + scene.texels.shape)
     emission = jnp.zeros(lead + scene.emission.shape, jnp.float32)
-    if with_emission and scene.lights.count:
-        emission = emission.at[..., scene.lights.tri, :].add(grad[..., num_table:, :])
-    return grad[..., :num_mat, :], texels, emission
+    num_emission = emission_rows(scene, with_emission)
+    if num_emission:
+        emission = emission.at[..., scene.lights.tri, :].add(grad[..., num_table:num_table + num_emission, :])
+    first = num_table + num_emission
+    alpha = grad[..., first:first + num_mat, 0] if with_alpha else jnp.zeros(lead + (num_mat,), jnp.float32)
+    return Tables(grad[..., :num_mat, :], texels, emission, alpha)
 
 
-@partial(jax.custom_vjp, nondiff_argnums=(0,))
-def _adjoint_images(work: Work, albedo, texels, emission, scene, root, first_batch):
-    return primal_images(_with_table(scene, albedo, texels, emission), root, first_batch, work)
+@partial(jax.custom_vjp, nondiff_argnums=(0, 1))
+def _adjoint_images(work: Work, keep: bool, tables: Tables, scene, root, first_batch):
+    return primal_images(_with_tables(scene, tables), root, first_batch, work)
 
 
-def _adjoint_fwd(work, albedo, texels, emission, scene, root, first_batch):
+def _adjoint_fwd(work, keep, tables, scene, root, first_batch):
     # symbolic zeros: each input arrives as (value, perturbed); a perturbed scene leaf other than
-    # the albedos, texels and emission would silently get a zero gradient from this adjoint, so it
-    # is an error. The emission gradients are computed only when emission is differentiated.
+    # the tables would silently get a zero gradient from this adjoint, so it is an error. The
+    # emission and roughness gradients are computed only when they are differentiated. ``keep``:
+    # the forward pass keeps each sample's radiance (12 bytes a sample), so that the adjoint
+    # replays each path once instead of tracing it again first
     if any(leaf.perturbed for leaf in jax.tree_util.tree_leaves(scene)):
         raise RenderSettingsError(ADJOINT_ONLY_ALBEDO)
-    with_emission = _Flag(bool(emission.perturbed))
-    albedo, texels, emission, scene, root, first_batch = (
-        jax.tree_util.tree_map(lambda x: x.value, a) for a in (albedo, texels, emission, scene, root, first_batch))
-    images = primal_images(_with_table(scene, albedo, texels, emission), root, first_batch, work)
-    return images, (albedo, texels, emission, scene, root, first_batch, with_emission)
+    flags = (_Flag(bool(tables.emission.perturbed)), _Flag(bool(tables.alpha.perturbed)))
+    tables, scene, root, first_batch = (
+        jax.tree_util.tree_map(lambda x: x.value, a) for a in (tables, scene, root, first_batch))
+    full = _with_tables(scene, tables)
+    if keep:
+        images, samples = primal_images_and_samples(full, root, first_batch, work)
+    else:
+        images, samples = primal_images(full, root, first_batch, work), None
+    return images, (tables, scene, root, first_batch, samples, flags)
 
 
-def _adjoint_bwd(work, res, ct):
-    albedo, texels, emission, scene, root, first_batch, with_emission = res
-    scene = _with_table(scene, albedo, texels, emission)
-    grad = adjoint_gradients(scene, root, first_batch, work, ct, with_emission.value).sum(axis=0)
-    return (*split_table(scene, grad, with_emission.value), None, None, None)
+def _adjoint_bwd(work, keep, res, ct):
+    tables, scene, root, first_batch, samples, (with_emission, with_alpha) = res
+    scene = _with_tables(scene, tables)
+    grad = adjoint_gradients(scene, root, first_batch, work, ct, with_emission.value, with_alpha.value,
+                             radiance=samples).sum(axis=0)
+    return (split_table(scene, grad, with_emission.value, with_alpha.value), None, None, None)
 
 
 _adjoint_images.defvjp(_adjoint_fwd, _adjoint_bwd, symbolic_zeros=True)
 
 
-@partial(jax.jit, static_argnames=("work", "grad_mode", "naive_steps"))
-def _group_images(scene: Scene, root, first_batch, work: Work, grad_mode: str, naive_steps: int):
-    """(G, H, W, 3) images of batches ``first_batch .. first_batch + G - 1``."""
-    if grad_mode == "adjoint":  # the albedos, texels and emission enter once, as their own arguments
-        frozen = _with_table(scene, *(jax.lax.stop_gradient(x) for x in (scene.albedo, scene.texels, scene.emission)))
-        img = _adjoint_images(work, scene.albedo, scene.texels, scene.emission, frozen, root, first_batch)
+#: Reverse mode keeps each sample's radiance from the forward pass (12 bytes a sample) when a
+#: render has at most this many samples; larger renders trace each path again in the adjoint, so
+#: that memory stays independent of spp.
+KEEP_SAMPLES = 1 << 22
+
+
+@partial(jax.jit, static_argnames=("work", "grad_mode", "naive_steps", "keep"))
+def _group_images(scene: Scene, root, first_batch, work: Work, grad_mode: str, naive_steps: int,
+                  keep: bool = False):
+    """(G, H, W, 3) images of batches ``first_batch .. first_batch + G - 1``; ``keep``: see
+    :data:`KEEP_SAMPLES`."""
+    if grad_mode == "adjoint":  # the differentiated tables enter once, as their own argument
+        tables = scene_tables(scene)
+        frozen = _with_tables(scene, jax.tree_util.tree_map(jax.lax.stop_gradient, tables))
+        img = _adjoint_images(work, keep, tables, frozen, root, first_batch)
     elif grad_mode == "forward":
         img = primal_images(scene, root, first_batch, work)
     else:
@@ -145,9 +180,10 @@ def _group_images(scene: Scene, root, first_batch, work: Work, grad_mode: str, n
     return img.reshape(work.num_batches, scene.camera.height, scene.camera.width, 3)
 
 
-@partial(jax.jit, static_argnames=("work", "with_emission"))
-def _group_adjoint(scene: Scene, root, first_batch, work: Work, cotangent, with_emission: bool = False):
-    return adjoint_gradients(scene, root, first_batch, work, cotangent, with_emission)
+@partial(jax.jit, static_argnames=("work", "with_emission", "with_alpha"))
+def _group_adjoint(scene: Scene, root, first_batch, work: Work, cotangent, with_emission: bool = False,
+                   with_alpha: bool = False):
+    return adjoint_gradients(scene, root, first_batch, work, cotangent, with_emission, with_alpha)
 
 
 @partial(jax.jit, static_argnames=("work",))
@@ -224,9 +260,10 @@ def _sharded_images(scene: Scene, root, firsts, work: Work, grad_mode: str, naiv
 
 
 @partial(jax.jit, static_argnames=("work", "mesh", "with_emission"))
-def _sharded_adjoint(scene: Scene, root, cotangent, firsts, work: Work, mesh, with_emission: bool = False):
+def _sharded_adjoint(scene: Scene, root, cotangent, firsts, work: Work, mesh, with_emission: bool = False,
+                     with_alpha: bool = False):
     """Like :func:`_sharded_images` for the path-replay gradients: (D G, R, 3)."""
-    body = lambda sc, rt, ct, f: _group_adjoint(sc, rt, f[0], work, ct, with_emission)
+    body = lambda sc, rt, ct, f: _group_adjoint(sc, rt, f[0], work, ct, with_emission, with_alpha)
     return jax.shard_map(body, mesh=mesh, in_specs=(P(), P(), P(), P(CALLS_AXIS)),
                          out_specs=P(CALLS_AXIS), check_vma=False)(scene, root, cotangent, firsts)
 
@@ -444,8 +481,9 @@ def _render_batches(scene: Scene, spp: int, seed: int, *, batches, max_depth, rr
     root = seed_key(seed)
     if tracing:
         # inside jit / grad / jvp: one device, the calls traced in sequence
+        keep = plan.calls * plan.work.num_batches * plan.work.spp * scene.camera.num_pixels <= KEEP_SAMPLES
         images = [_group_images(scene, root, jnp.int32(c * plan.work.num_batches), plan.work, grad_mode,
-                                naive_steps) for c in range(plan.calls)]
+                                naive_steps, keep) for c in range(plan.calls)]
         return (jnp.concatenate(images, axis=0) if len(images) > 1 else images[0]), 0.0
     devs = _devices(devices)
     shape = (plan.work.num_batches, scene.camera.height, scene.camera.width, 3)
@@ -532,22 +570,33 @@ def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, s
 def param_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, seed: int = 0, *,
                            names=None, **kw) -> dict[str, jax.Array]:
     """Per-batch path-replay gradients of ``<cotangent, image>`` w.r.t. the named parameters
-    (:meth:`jaxpt.Scene.params`; default: all albedos and emitters): ``{name: (B, *shape)}``, e.g.
-    ``(B, 3)`` for a constant albedo and ``(B, H, W, 3)`` for a texture. Keywords as in
-    :func:`albedo_gradient_batches`; ``"<emitter>.emission"`` gives ``(B, 3)``, the sum over the
-    mesh's triangles. The environment's radiance is not differentiated by the adjoint (an error;
-    use ``jax.jvp`` with ``grad_mode="forward"``). The gradients w.r.t. the adjoint's tables are
-    mapped to the parameters by the ``jax.vjp`` of :meth:`jaxpt.Scene.param_tables`."""
-    default = [n for n in scene.param_names() if n.endswith((".albedo", ".emission"))]
+    (:meth:`jaxpt.Scene.params`; default: all albedos, emitters and GGX roughnesses):
+    ``{name: (B, *shape)}``, e.g. ``(B, 3)`` for a constant albedo, ``(B, H, W, 3)`` for a
+    texture, ``(B,)`` for a roughness. Keywords as in :func:`albedo_gradient_batches`;
+    ``"<emitter>.emission"`` gives ``(B, 3)``, the sum over the mesh's triangles. The environment's
+    radiance is not differentiated by the adjoint (an error; use ``jax.jvp`` with
+    ``grad_mode="forward"``). The gradients w.r.t. the adjoint's tables are mapped to the
+    parameters by the ``jax.vjp`` of :meth:`jaxpt.Scene.param_tables`."""
+    default = [n for n in scene.param_names() if n.endswith(ADJOINT_SUFFIXES)]
     names = tuple(default) if names is None else tuple(names)
     scene.check_param_names(names)
-    if not all(n.endswith((".albedo", ".emission")) for n in names):
+    if not all(n.endswith(ADJOINT_SUFFIXES) for n in names):
         raise RenderSettingsError(f"{scene.source}: param_gradient_batches: {ADJOINT_ONLY_ALBEDO}")
-    with_emission = any(n.endswith(".emission") for n in names)
-    table = table_gradient_batches(scene, cotangent, spp, seed, with_emission=with_emission, **kw)
+    flags = adjoint_flags(names)
+    table = table_gradient_batches(scene, cotangent, spp, seed, **flags, **kw)
     current = scene.params()
     _, pull = jax.vjp(scene.param_tables, {n: current[n] for n in names})
-    return jax.vmap(lambda *g: pull(g)[0])(*split_table(scene, table, with_emission))
+    return jax.vmap(lambda *g: pull(g)[0])(*split_table(scene, table, **flags))
+
+
+#: Parameter name suffixes the path-replay adjoint differentiates.
+ADJOINT_SUFFIXES = (".albedo", ".emission", ".alpha")
+
+
+def adjoint_flags(names) -> dict[str, bool]:
+    """The adjoint's ``with_emission``/``with_alpha`` for parameter names."""
+    return {"with_emission": any(n.endswith(".emission") for n in names),
+            "with_alpha": any(n.endswith(".alpha") for n in names)}
 
 
 def table_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, seed: int = 0, *,
@@ -555,10 +604,11 @@ def table_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
                            rr_depth: int | None = None, lanes: int | None = None,
                            group: int | None = None, progress: bool | None = None,
                            sampler: str | None = None, devices=None, distributed: bool = False,
-                           with_emission: bool = False) -> jax.Array:
+                           with_emission: bool = False, with_alpha: bool = False) -> jax.Array:
     """Per-batch path-replay gradients ``(B, R, 3)`` w.r.t. the rows of the joint albedo table
-    (the ``M`` albedos, then the texels of a textured scene; see :mod:`jaxpt.textures`), and
-    ``with_emission`` then the emission of each emissive triangle (:func:`split_table`)."""
+    (the ``M`` albedos, then the texels of a textured scene; see :mod:`jaxpt.textures`),
+    ``with_emission`` then the emission of each emissive triangle, ``with_alpha`` then each
+    material's GGX roughness (:func:`split_table`)."""
     plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
                        group=group, sampler=sampler, spread=_spread(devices, distributed),
                        platform=_devices(devices)[0].platform)
@@ -569,22 +619,24 @@ def table_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
     flat = jnp.broadcast_to(ct.reshape(1, h * w, 3), (plan.work.num_batches, h * w, 3))
     root = seed_key(seed)
     # d <ct, mean_b image_b> / d albedo = mean over batches of d <ct, image_b> / d albedo
-    run = lambda sc, rt, ct, first: _group_adjoint(sc, rt, first, plan.work, ct, with_emission)
-    sharded = lambda sc, rt, ct, firsts, mesh: _sharded_adjoint(sc, rt, ct, firsts, plan.work, mesh, with_emission)
+    run = lambda sc, rt, ct, first: _group_adjoint(sc, rt, first, plan.work, ct, with_emission, with_alpha)
+    sharded = lambda sc, rt, ct, firsts, mesh: _sharded_adjoint(sc, rt, ct, firsts, plan.work, mesh, with_emission,
+                                                                with_alpha)
     parts = _run_calls(run, sharded, (scene, root, flat), plan, devices, distributed, progress, "gradient")
-    shape = (plan.work.num_batches, table_rows(scene) + emission_rows(scene, with_emission), 3)
+    rows = table_rows(scene) + emission_rows(scene, with_emission) + alpha_rows(scene, with_alpha)
+    shape = (plan.work.num_batches, rows, 3)
     return jnp.asarray(_check_finite(_gather(parts, plan.calls, distributed, shape), scene, "gradient"))
 
 
 def table_vjp(scene: Scene, cotangent: jax.Array, spp: int, seed, *, batches: int | None = None,
               max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
-              group: int | None = None, sampler: str | None = None, with_emission: bool = False
-              ) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """``d <cotangent, render(scene, spp, seed, batches=...)> / d (scene.albedo, scene.texels,
-    scene.emission)`` by the path-replay adjoint alone (no primal image is rendered): ``(albedo
-    (M, 3), texels (T, 3), emission (N, 3))`` (emission zeros unless ``with_emission``). Traceable
-    (``seed`` may be a traced integer), e.g. inside a jitted optimiser step that takes the residual
-    from a render with another seed (a decorrelated gradient)."""
+              group: int | None = None, sampler: str | None = None, with_emission: bool = False,
+              with_alpha: bool = False) -> Tables:
+    """``d <cotangent, render(scene, spp, seed, batches=...)> / d`` :class:`Tables` by the
+    path-replay adjoint alone (no primal image is rendered); emission and roughness zeros unless
+    ``with_emission`` / ``with_alpha``. Traceable (``seed`` may be a traced integer), e.g. inside a
+    jitted optimiser step that takes the residual from a render with another seed (a decorrelated
+    gradient)."""
     plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
                        group=group, sampler=sampler)
     h, w = scene.camera.height, scene.camera.width
@@ -592,9 +644,9 @@ def table_vjp(scene: Scene, cotangent: jax.Array, spp: int, seed, *, batches: in
                           (plan.work.num_batches, h * w, 3))
     root = seed_key(seed)
     table = sum(adjoint_gradients(scene, root, jnp.int32(c * plan.work.num_batches), plan.work, ct,
-                                  with_emission).sum(axis=0)
+                                  with_emission, with_alpha).sum(axis=0)
                 for c in range(plan.calls)) / plan.batches
-    return split_table(scene, table, with_emission)
+    return split_table(scene, table, with_emission, with_alpha)
 
 
 def samples_per_second(result: RenderResult, scene: Scene) -> float:

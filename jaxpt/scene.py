@@ -200,7 +200,8 @@ class Scene(eqx.Module):
     world units), ``source`` (file or description), ``digest`` (content hash), ``textures`` (per
     material, the :class:`jaxpt.textures.TextureSlot` of its albedo texture or ``None``),
     ``emitters`` (``(name, first, end)`` per emissive mesh: its triangles ``first:end``; the name
-    is the mesh file's stem or the shape, made unique with ``_1``, ``_2`` ...).
+    is the mesh file's stem or the shape, made unique with ``_1``, ``_2`` ...), ``rough`` (the
+    indices of the GGX materials, whose ``alpha`` is a parameter).
     """
 
     albedo: jax.Array
@@ -231,6 +232,7 @@ class Scene(eqx.Module):
     digest: str = eqx.field(static=True, default="")
     textures: tuple[TextureSlot | None, ...] = eqx.field(static=True, default=())
     emitters: tuple[tuple[str, int, int], ...] = eqx.field(static=True, default=())
+    rough: tuple[int, ...] = eqx.field(static=True, default=())
 
     @property
     def num_triangles(self) -> int:
@@ -246,9 +248,10 @@ class Scene(eqx.Module):
         albedo, ``(H, W, 3)`` for a texture (row 0 = top); ``"<emitter>.emission"`` -> ``(3,)``
         the front-side radiance of each emissive mesh (:attr:`emitters`); ``"environment.radiance"``
         -> ``(3,)`` for a constant environment, ``(H, W, 3)`` for an envmap (its texels, scale
-        applied). Pass (a subset of) it, changed, to :meth:`with_params`; ``jax.grad``/``jax.jvp``
-        w.r.t. it reach the renderer (the path-replay adjoint differentiates albedos and emission;
-        the environment's radiance differentiates in ``grad_mode="forward"`` and ``"naive"``)."""
+        applied); ``"<material>.alpha"`` -> ``()`` the roughness of a GGX material. Pass (a subset
+        of) it, changed, to :meth:`with_params`; ``jax.grad``/``jax.jvp`` w.r.t. it reach the
+        renderer (the path-replay adjoint differentiates albedos, emission and roughness; the
+        environment's radiance differentiates in ``grad_mode="forward"`` and ``"naive"``)."""
         out = {}
         for m, name in enumerate(self.material_names):
             slot = self.texture_slot(m)
@@ -258,6 +261,8 @@ class Scene(eqx.Module):
                 out[f"{name}.albedo"] = self.texels[slot.start:slot.start + slot.size].reshape(slot.height, slot.width, 3)
         for name, first, _ in self.emitters:
             out[f"{name}.emission"] = self.emission[first]
+        for m in self.rough:
+            out[f"{self.material_names[m]}.alpha"] = self.mat_alpha[m]
         if self.environment.kind == "constant":
             out[ENVIRONMENT_PARAM] = self.environment.radiance
         elif self.environment.kind == "envmap":
@@ -268,16 +273,18 @@ class Scene(eqx.Module):
         """The :class:`jaxpt.textures.TextureSlot` of material ``m``'s albedo texture, or ``None``."""
         return self.textures[m] if self.textures else None
 
-    def param_tables(self, params: dict[str, jax.Array]) -> tuple[jax.Array, jax.Array, jax.Array]:
+    def param_tables(self, params: dict[str, jax.Array]) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
         """The tables the path-replay adjoint differentiates, ``(albedo (M, 3), texels (T, 3),
-        emission (N, 3))``, with the named parameters replaced (:meth:`with_params`); its
-        ``jax.vjp`` maps gradients w.r.t. the tables back to the parameters."""
+        emission (N, 3), mat_alpha (M,))``, with the named parameters replaced
+        (:meth:`with_params`); its ``jax.vjp`` maps gradients w.r.t. the tables back to the
+        parameters."""
         scene = self.with_params(params)
-        return scene.albedo, scene.texels, scene.emission
+        return scene.albedo, scene.texels, scene.emission, scene.mat_alpha
 
     def param_names(self) -> tuple[str, ...]:
         names = tuple(f"{n}.albedo" for n in self.material_names)
         names += tuple(f"{name}.emission" for name, _, _ in self.emitters)
+        names += tuple(f"{self.material_names[m]}.alpha" for m in self.rough)
         return names + ((ENVIRONMENT_PARAM,) if self.environment.kind != "none" else ())
 
     def check_param_names(self, names) -> None:
@@ -294,7 +301,7 @@ class Scene(eqx.Module):
         when built is never light-sampled)."""
         self.check_param_names(params)
         current = self.params()
-        albedo, texels, emission, scene = self.albedo, self.texels, self.emission, self
+        albedo, texels, emission, alpha, scene = self.albedo, self.texels, self.emission, self.mat_alpha, self
         emitters = {f"{n}.emission": (first, end) for n, first, end in self.emitters}
         for name, value in params.items():
             value = jnp.asarray(value, jnp.float32)
@@ -309,6 +316,9 @@ class Scene(eqx.Module):
                 first, end = emitters[name]
                 emission = jax.lax.dynamic_update_slice(emission, jnp.broadcast_to(value, (end - first, 3)), (first, 0))
                 continue
+            if name.endswith(".alpha"):
+                alpha = alpha.at[self.material_names.index(name[: -len(".alpha")])].set(value)
+                continue
             m = self.material_names.index(name[: -len(".albedo")])
             slot = self.texture_slot(m)
             if slot is None:
@@ -317,6 +327,8 @@ class Scene(eqx.Module):
                 texels = jax.lax.dynamic_update_slice(texels, value.reshape(-1, 3), (slot.start, 0))
         if emission is not self.emission:
             scene = eqx.tree_at(lambda s: s.emission, scene, emission)
+        if alpha is not self.mat_alpha:
+            scene = eqx.tree_at(lambda s: s.mat_alpha, scene, alpha)
         return scene.with_albedo(albedo).with_texels(texels)
 
     def with_texels(self, texels: jax.Array) -> Scene:
@@ -959,4 +971,5 @@ def build_scene(
         digest=digest.hexdigest()[:16],
         textures=slots,
         emitters=tuple(emitters),
+        rough=tuple(m for m, mat in enumerate(mats) if mat.type == "ggx"),
     )

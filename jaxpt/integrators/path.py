@@ -63,28 +63,6 @@ class PathState(NamedTuple):
     stratum: jax.Array     # (L,) int32 stratum of the first bounce direction
 
 
-class Vertex(NamedTuple):
-    """What one bounce did, for the adjoint: per lane. The radiance the bounce added is
-    ``emitted + throughput_in * albedo * light``."""
-
-    emission: jax.Array    # (L, 3) MIS-weighted emission of the hit front face, or of the environment on a miss
-    emitted: jax.Array     # (L, 3) throughput_in x emission
-    light: jax.Array       # (L, 3) next-event estimate divided by the albedo (0 if none)
-    material: jax.Array    # (L,) int32 material of the vertex
-    albedo: jax.Array      # (L, 3) the albedo at the vertex (of its material, or its texture's lookup)
-    reads: TexelReads      # the rows of the joint albedo table the albedo was read from (see jaxpt.textures)
-    factor: jax.Array      # (L, 3) BSDF sample weight per unit albedo (weight = albedo * factor)
-    scattered: jax.Array   # (L,) bool the path continues from this vertex
-    inv_q: jax.Array       # (L,) 1/q of the roulette at this vertex (1 without roulette)
-    throughput_in: jax.Array  # (L, 3) throughput arriving at the vertex
-    shadow_ray: jax.Array  # (L,) bool a shadow ray was cast (next-event estimation)
-    exceeded: jax.Array    # (L,) bool a ray of this bounce hit the traversal bound: radiance NaN
-    hit_slot: jax.Array    # (L,) int32 light slot (Lights.slot) of the emitter the ray hit and counted (-1 none)
-    hit_weight: jax.Array  # (L,) its MIS weight: emission = Le[hit_slot] * hit_weight
-    nee_slot: jax.Array    # (L,) int32 light slot of the next-event sample (-1 none)
-    nee_coef: jax.Array    # (L, 3) light = Le[nee_slot] * nee_coef
-
-
 def segment_limit(max_depth: int) -> int:
     """The largest number of segments a path may have."""
     return UNBOUNDED_SEGMENT_CAP if max_depth < 0 else max_depth
@@ -270,18 +248,81 @@ def light_sample_unblocked(scene, position: jax.Array, n: jax.Array, tri: jax.Ar
     return wl, pdf_l, le, cast, cast & ~blocked, exceeded, light_tri
 
 
-def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0) -> tuple[PathState, Vertex]:
-    """Trace one segment for every alive lane, add (MIS-weighted) emission and the next-event
-    estimate, then sample the next direction and apply the roulette. ``strata > 1``: the first
-    bounce direction is stratified (see :func:`start_paths`)."""
+class Segment(NamedTuple):
+    """One traced segment and everything about its vertex that no differentiable parameter changes,
+    per lane (L,): found by :func:`trace_segment`, read by :func:`read_params`, :func:`shade` and
+    :func:`advance`."""
+
+    tri: jax.Array         # (L,) int32 triangle hit (-1: none)
+    surf: SurfaceHit
+    position: jax.Array    # (L, 3) hit point
+    wi: jax.Array          # (L, 3) unit direction back along the ray
+    depth: jax.Array       # (L,) int32 segments traced, this one included
+    valid: jax.Array       # (L,) bool a hit that can scatter
+    can_continue: jax.Array  # (L,) bool valid and below the depth limit
+    front: jax.Array       # (L,) bool valid and on the front (emitting) side
+    escaped: jax.Array     # (L,) bool the ray left the scene and sees the environment
+    w_hit: jax.Array       # (L,) MIS weight of the radiance the ray met (0: not counted)
+    hit_slot: jax.Array    # (L,) int32 light slot (Lights.slot) of the emitter hit and counted (-1 none)
+    u: jax.Array           # (L, 7) the vertex's uniforms
+    u_dir: jax.Array       # (L, 3) the BSDF sample's uniforms (first bounce stratified)
+    wl: jax.Array          # (L, 3) next-event direction
+    pdf_l: jax.Array       # (L,) its solid-angle pdf
+    visible: jax.Array     # (L,) bool a next-event sample was cast and is unblocked
+    light_tri: jax.Array   # (L,) int32 its emitter triangle (-1: the environment)
+    nee_slot: jax.Array    # (L,) int32 light slot of the next-event sample (-1 none)
+    shadow_ray: jax.Array  # (L,) bool a shadow ray was cast
+    exceeded: jax.Array    # (L,) bool a ray of this bounce hit the traversal bound: radiance NaN
+    texels: TexelReads     # the rows of the joint albedo table the albedo is read from
+
+
+class Reads(NamedTuple):
+    """The differentiable scene parameters one vertex reads, per lane: what the path-replay adjoint
+    differentiates the vertex's local contribution with respect to (:func:`shade`), before
+    scattering the result to the rows they came from (:class:`Segment` has the indices)."""
+
+    albedo: jax.Array      # (L, 3) the material's albedo, or its texture's bilinear lookup
+    alpha: jax.Array       # (L,) the material's GGX roughness
+    le_hit: jax.Array      # (L, 3) radiance the ray met: the front face's emission, or the environment's on escape
+    le_light: jax.Array    # (L, 3) radiance of the next-event sample's emitter
+
+
+class Shaded(NamedTuple):
+    """What :func:`shade` computes from the :class:`Reads`, per lane. The radiance the vertex adds
+    is ``emitted + nee``; ``throughput`` is the weight the path continues with (after the roulette)."""
+
+    emitted: jax.Array     # (L, 3) throughput_in x emission
+    nee: jax.Array         # (L, 3) throughput_in x albedo x light
+    throughput: jax.Array  # (L, 3) throughput_in x albedo x factor / q
+    emission: jax.Array    # (L, 3) the MIS-weighted radiance met
+    light: jax.Array       # (L, 3) next-event estimate per unit albedo (0 if none)
+    factor: jax.Array      # (L, 3) BSDF sample weight per unit albedo (weight = albedo x factor)
+    inv_q: jax.Array       # (L,) 1/q of the roulette (1 without roulette)
+    survive: jax.Array     # (L,) bool the roulette kept the path
+    wo: jax.Array          # (L, 3) sampled direction (no gradient)
+    pdf: jax.Array         # (L,) its solid-angle pdf (no gradient)
+    is_delta: jax.Array    # (L,) bool sampled from a delta lobe
+
+
+class Vertex(NamedTuple):
+    """What one bounce did, for the adjoint and the counters."""
+
+    seg: Segment
+    reads: Reads
+    shaded: Shaded
+    scattered: jax.Array   # (L,) bool the path continues from this vertex
+
+
+def trace_segment(scene, st: PathState, max_depth: int, strata: int = 0) -> Segment:
+    """Trace one segment for every alive lane, find what it hit, the MIS weight of the radiance it
+    met, and cast the next-event shadow ray. Nothing here depends on a differentiable parameter."""
     limit = segment_limit(max_depth)
     integrator = scene.integrator
-    types = scene.material_types
     hit = closest_hit(scene.accel, st.origin, st.direction,
                       jnp.full(st.depth.shape, jnp.inf, jnp.float32), st.skip)
     tri = jnp.maximum(hit.tri, 0)
     surf = surface_at(scene, tri, st.direction)
-    n, cos_in, material, mtype, delta = surf.normal, surf.cos_in, surf.material, surf.mtype, surf.delta
+    n, cos_in, material, delta = surf.normal, surf.cos_in, surf.material, surf.delta
     depth = st.depth + st.alive.astype(jnp.int32)
     # a hit that can scatter: front faces, and back faces of two-sided surfaces (glass, two_sided)
     valid = st.alive & (hit.tri >= 0) & ((cos_in > 0.0) | surf.two_sided) & (depth <= limit)  # max_depth 0: black
@@ -296,75 +337,122 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0)
     else:
         p_light = light_pdf(scene, tri, hit.t, jnp.where(front, cos_in, 0.0))
         w_bsdf = jnp.where(unweighted, 1.0, _power_heuristic(st.pdf, p_light))
-    emission = jnp.where(front[:, None], scene.emission[tri] * w_bsdf[:, None], 0.0)
+    w_hit = jnp.where(front, w_bsdf, 0.0)
     hit_slot = jnp.where(front, scene.lights.slot[tri], -1)
-    hit_weight = jnp.where(front, w_bsdf, 0.0)
+    escaped = jnp.zeros_like(front)
     if scene.environment.kind != "none":  # rays that leave the scene see the environment
         escaped = st.alive & (hit.tri < 0) & ~hit.exceeded & (depth <= limit)
         if integrator == "mis":
             w_bsdf = jnp.where(unweighted, 1.0, _power_heuristic(st.pdf, environment_light_pdf(scene, st.direction)))
-        le_env = env_radiance(scene.environment, st.direction) * w_bsdf[:, None]
-        emission = jnp.where(escaped[:, None], le_env, emission)
-    emitted = st.throughput * emission
+        w_hit = jnp.where(escaped, w_bsdf, w_hit)
 
-    albedo, reads = surface_albedo(scene, material, tri, hit.u, hit.v)
-    alpha = scene.mat_alpha[material]
-    ior = scene.mat_ior[material]
-    unit = jnp.ones_like(albedo)
     u = stream_uniforms(st.key, depth, 7)
     position = st.origin + hit.t[:, None] * st.direction
-    wi = -st.direction
     can_continue = valid & (depth < limit)
-
-    # next-event estimation at non-delta (one-sided, so front-facing) vertices: one light sample,
-    # a shadow ray, MIS with the BSDF pdf. ``light`` is the estimate per unit albedo.
+    # next-event estimation at non-delta (one-sided, so front-facing) vertices: one light sample
+    # and its shadow ray
     if integrator == "path":
-        light = jnp.zeros_like(emission)
-        shadow_ray = jnp.zeros_like(can_continue)
-        shadow_exceeded = shadow_ray
-        nee_slot, nee_coef = jnp.full_like(hit_slot, -1), jnp.zeros_like(emission)
+        wl, pdf_l = jnp.zeros_like(position), jnp.zeros_like(cos_in)
+        visible = shadow_ray = shadow_exceeded = jnp.zeros_like(can_continue)
+        light_tri = nee_slot = jnp.full_like(hit_slot, -1)
     else:
-        wl, pdf_l, le, shadow_ray, ok, shadow_exceeded, light_tri = light_sample_unblocked(
+        wl, pdf_l, _, shadow_ray, visible, shadow_exceeded, light_tri = light_sample_unblocked(
             scene, position, n, hit.tri, u[:, 3:6], can_continue & ~delta & (cos_in > 0.0))
-        f_unit = bsdf_eval(types, mtype, unit, alpha, ior, n, wi, wl)
-        if integrator == "nee":
-            w_light = 1.0
-        else:
-            w_light = _power_heuristic(pdf_l, bsdf_pdf(types, mtype, unit, alpha, ior, n, wi, wl))
-        scale = jnp.where(ok, w_light / jnp.where(ok, pdf_l, 1.0), 0.0)
-        nee_coef = f_unit * scale[:, None]
-        light = le * nee_coef
-        nee_slot = jnp.where(ok & (light_tri >= 0), scene.lights.slot[jnp.maximum(light_tri, 0)], -1)
-    radiance = st.radiance + emitted + st.throughput * albedo * light
+        nee_slot = jnp.where(visible & (light_tri >= 0), scene.lights.slot[jnp.maximum(light_tri, 0)], -1)
     # a ray stopped by the traversal bound (`Accel.max_steps`; a bug if it happens) poisons its
     # sample with NaN and ends the path, so no image is silently wrong (the renderer raises).
     # Brute force has no bound: the check is left out of its program (measured: the extra
     # selects cost the Cornell box ~20 % on XLA:CPU)
     if scene.accel.kind == "grid":
         exceeded = st.alive & (hit.exceeded | shadow_exceeded)
-        radiance = jnp.where(exceeded[:, None], jnp.nan, radiance)
     else:
         exceeded = jnp.zeros_like(st.alive)
 
     u_dir = u[:, :2]
     if strata > 1:
         u_dir = jnp.where((depth == 1)[:, None], stratified_2d(st.stratum, strata, u_dir), u_dir)
-    bs = bsdf_sample(types, mtype, unit, alpha, ior, n, wi, jnp.concatenate([u_dir, u[:, 6:7]], axis=1))
-    factor = bs.weight  # the sample weight per unit albedo
-    throughput = st.throughput * albedo * factor
-    survive, inv_q = roulette(throughput, depth, rr_depth, u[:, 2])
-    throughput = throughput * inv_q[:, None]
-    nonzero = max3(jax.lax.stop_gradient(throughput)) > 0.0
-    scattered = can_continue & survive & nonzero & ~exceeded
-    origin = continuation_origin(scene, position, n, bs.wo)
+    uv = hit_uv(scene.tri_uv, tri, hit.u, hit.v) if scene.textured else None
+    return Segment(hit.tri, surf, position, -st.direction, depth, valid, can_continue, front, escaped, w_hit, hit_slot, u,
+                   jnp.concatenate([u_dir, u[:, 6:7]], axis=1), wl, pdf_l, visible, light_tri, nee_slot,
+                   shadow_ray, exceeded, texel_reads(scene.mat_texture, material, uv))
 
-    new = PathState(
-        origin=jnp.where(scattered[:, None], origin, st.origin),
-        direction=jnp.where(scattered[:, None], bs.wo, st.direction),
-        throughput=jnp.where(scattered[:, None], throughput, st.throughput),
-        radiance=radiance, depth=depth, skip=jnp.where(scattered, hit.tri, st.skip),
-        pdf=jnp.where(scattered, bs.pdf, st.pdf), specular=jnp.where(scattered, bs.is_delta, st.specular),
-        alive=scattered, key=st.key, sample=st.sample, stratum=st.stratum,
+
+def read_params(scene, seg: Segment, direction: jax.Array) -> Reads:
+    """The parameters the vertex of ``seg`` reads (:class:`Reads`); ``direction`` (L, 3) is the
+    traced ray's (for the environment seen on escape)."""
+    tri = jnp.maximum(seg.tri, 0)
+    material = seg.surf.material
+    albedo = lookup(scene.albedo, scene.texels, seg.texels) if scene.textured else scene.albedo[material]
+    le_hit = jnp.where(seg.front[:, None], scene.emission[tri], 0.0)
+    le_light = scene.emission[jnp.maximum(seg.light_tri, 0)]
+    env = scene.environment
+    if env.kind != "none":
+        le_hit = jnp.where(seg.escaped[:, None], env_radiance(env, direction), le_hit)
+        if scene.integrator != "path":
+            le_light = jnp.where((seg.light_tri < 0)[:, None], env_radiance(env, seg.wl), le_light)
+    return Reads(albedo, scene.mat_alpha[material], le_hit, le_light)
+
+
+def shade(scene, seg: Segment, reads: Reads, throughput: jax.Array, rr_depth: int) -> Shaded:
+    """The vertex's local contribution from the parameters it read: the (MIS-weighted) emission it
+    met, its next-event estimate, its BSDF sample and the roulette, for paths arriving with
+    ``throughput`` (L, 3). Differentiable in ``reads``, with the sampled direction, its pdf and the
+    MIS weights held fixed (so a derivative w.r.t. ``alpha`` is that of the BSDF value at the
+    sampled direction, as in path replay; the roulette's ``q`` carries no gradient either)."""
+    integrator = scene.integrator
+    types = scene.material_types
+    surf = seg.surf
+    n, mtype, ior = surf.normal, surf.mtype, scene.mat_ior[surf.material]
+    wi = seg.wi
+    unit = jnp.ones_like(reads.albedo)
+    emission = reads.le_hit * seg.w_hit[:, None]
+    emitted = throughput * emission
+    if integrator == "path":
+        light = jnp.zeros_like(emission)
+    else:
+        f_unit = bsdf_eval(types, mtype, unit, reads.alpha, ior, n, wi, seg.wl)
+        if integrator == "nee":
+            w_light = 1.0
+        else:
+            p_bsdf = jax.lax.stop_gradient(bsdf_pdf(types, mtype, unit, reads.alpha, ior, n, wi, seg.wl))
+            w_light = _power_heuristic(seg.pdf_l, p_bsdf)
+        scale = jnp.where(seg.visible, w_light / jnp.where(seg.visible, seg.pdf_l, 1.0), 0.0)
+        light = reads.le_light * (f_unit * scale[:, None])
+    bs = bsdf_sample(types, mtype, unit, reads.alpha, ior, n, wi, seg.u_dir)
+    factor = bs.weight  # the sample weight per unit albedo
+    tp = throughput * reads.albedo * factor
+    survive, inv_q = roulette(tp, seg.depth, rr_depth, seg.u[:, 2])
+    return Shaded(emitted, throughput * reads.albedo * light, tp * inv_q[:, None], emission, light, factor, inv_q,
+                  survive, jax.lax.stop_gradient(bs.wo), jax.lax.stop_gradient(bs.pdf), bs.is_delta)
+
+
+def advance(scene, st: PathState, seg: Segment, sh: Shaded) -> PathState:
+    """The path state after the vertex: radiance added, and the continuation ray for the lanes
+    that scatter (NaN radiance for a lane stopped by the traversal bound)."""
+    radiance = st.radiance + sh.emitted + sh.nee
+    if scene.accel.kind == "grid":
+        radiance = jnp.where(seg.exceeded[:, None], jnp.nan, radiance)
+    nonzero = max3(jax.lax.stop_gradient(sh.throughput)) > 0.0
+    scattered = seg.can_continue & sh.survive & nonzero & ~seg.exceeded
+    origin = continuation_origin(scene, seg.position, seg.surf.normal, sh.wo)
+    s3 = scattered[:, None]
+    return PathState(
+        origin=jnp.where(s3, origin, st.origin), direction=jnp.where(s3, sh.wo, st.direction),
+        throughput=jnp.where(s3, sh.throughput, st.throughput), radiance=radiance, depth=seg.depth,
+        skip=jnp.where(scattered, seg.tri, st.skip), pdf=jnp.where(scattered, sh.pdf, st.pdf),
+        specular=jnp.where(scattered, sh.is_delta, st.specular), alive=scattered, key=st.key, sample=st.sample,
+        stratum=st.stratum,
     )
-    return new, Vertex(emission, emitted, light, material, albedo, reads, factor, scattered, inv_q,
-                       st.throughput, shadow_ray, exceeded, hit_slot, hit_weight, nee_slot, nee_coef)
+
+
+def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0) -> tuple[PathState, Vertex]:
+    """Trace one segment for every alive lane, add (MIS-weighted) emission and the next-event
+    estimate, then sample the next direction and apply the roulette. ``strata > 1``: the first
+    bounce direction is stratified (see :func:`start_paths`). The composition
+    ``trace_segment -> read_params -> shade -> advance``; the adjoint runs the same four with a
+    ``jax.vjp`` around :func:`shade`."""
+    seg = trace_segment(scene, st, max_depth, strata)
+    reads = read_params(scene, seg, st.direction)
+    sh = shade(scene, seg, reads, st.throughput, rr_depth)
+    new = advance(scene, st, seg, sh)
+    return new, Vertex(seg, reads, sh, new.alive)

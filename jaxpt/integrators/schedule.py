@@ -10,18 +10,22 @@ is ``fold_in(fold_in(fold_in(root, batch), pixel), j)``, so results do not depen
 
 * :func:`primal_images` returns the per-batch images ``(G, P, 3)`` (mean over the batch's samples);
   it is differentiable in forward mode (``jax.jvp``: the while_loop carries the tangents).
-* :func:`adjoint_gradients` is the path-replay adjoint (Vicini et al. 2021, PRB) for the albedos:
-  given the cotangent of the per-batch images it returns ``d<ct, images>/d albedo`` per batch,
-  ``(G, M, 3)``, in memory independent of the path length: each lane first traces its path to get
-  its radiance ``C``, then replays it from the same random numbers; at a scattering vertex of
-  material ``m`` the radiance still to come, ``R``, carries the factor ``albedo_m`` exactly once, so
-  ``dC/d albedo_m += R / albedo_m`` (per channel), and the vertex's next-event estimate, linear in
-  ``albedo_m``, adds its own derivative directly. Where an albedo channel is exactly 0 that division
-  is undefined; the lane then carries the throughput that skips that vertex's factor and adds the
-  emission it meets later directly, so the adjoint stays exact there too. With albedo textures
-  the derivative is w.r.t. the joint table ``[albedo; texels]`` (``(G, M + T, 3)``): a vertex's
-  albedo is a bilinear combination of the rows it read, and each row gets its weight times the
-  vertex's albedo derivative (:mod:`jaxpt.textures`).
+* :func:`adjoint_gradients` is the path-replay adjoint (Vicini et al. 2021, PRB): given the
+  cotangent of the per-batch images it returns their gradient per batch w.r.t. the albedo table,
+  the texels, the emitters' radiance and the GGX roughness, in memory independent of the path
+  length. Each lane replays its path from the same random numbers, knowing its radiance ``C``
+  (from the forward pass, :func:`primal_images_and_samples`, or from tracing the path once more
+  first), and runs the same bounce as the primal (:func:`jaxpt.integrators.path.bounce`'s four
+  steps) with a ``jax.vjp`` around its shading step: the vertex's derivative comes from autodiff
+  of its local contribution w.r.t. the parameters it read, with cotangent ``delta`` for the
+  radiance it adds and ``delta x R / throughput`` for the throughput it passes on (``R``, the
+  radiance still to come, is linear in it). Nothing is derived by hand per parameter, except
+  where an albedo channel is exactly 0: there ``R / throughput`` is undefined, so the lane
+  carries the throughput that skips that vertex's factor and adds the radiance it gathers later
+  directly, and the adjoint stays exact there too. With albedo textures the derivative is
+  w.r.t. the joint table ``[albedo; texels]``: a vertex's albedo is a bilinear combination of the
+  rows it read, and each row gets its weight times the vertex's albedo cotangent
+  (:mod:`jaxpt.textures`).
 """
 
 from __future__ import annotations
@@ -31,7 +35,17 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxpt.integrators.path import PathState, bounce, select_lanes, start_paths
+from jaxpt.integrators.path import (
+    PathState,
+    Reads,
+    advance,
+    bounce,
+    read_params,
+    select_lanes,
+    shade,
+    start_paths,
+    trace_segment,
+)
 from jaxpt.sampling import batch_keys, sample_keys_and_strata
 
 
@@ -115,15 +129,22 @@ class PrimalCarry(NamedTuple):
     r: _Refill
     acc: jax.Array
     counts: jax.Array
+    samples: jax.Array  # (S, 3) radiance of each sample id, kept for the adjoint (S = 0: not kept)
 
 
-def primal_start(scene, work: Work) -> PrimalCarry:
-    """The state before the first bounce of a scheduler call."""
-    num_pixels, _, lanes = _sizes(scene, work)
+def primal_start(scene, work: Work, keep_samples: bool = False) -> PrimalCarry:
+    """The state before the first bounce of a scheduler call; ``keep_samples``: also record each
+    sample's radiance (:func:`primal_images_and_samples`)."""
+    num_pixels, total, lanes = _sizes(scene, work)
     init = _Refill(_empty_state(lanes), jnp.zeros((lanes,), jnp.int32), jnp.zeros((lanes,), jnp.int32),
                    jnp.int32(0))
     return PrimalCarry(init, jnp.zeros((work.num_batches * num_pixels, 3), jnp.float32),
-                       jnp.zeros((4,), jnp.int32))
+                       jnp.zeros((4,), jnp.int32), jnp.zeros((total if keep_samples else 0, 3), jnp.float32))
+
+
+def _sample_ids(r: _Refill, work: Work, num_pixels: int) -> jax.Array:
+    """(L,) int32 the sample id of each lane's path (module docs)."""
+    return (r.batch * work.spp + r.st.sample) * num_pixels + r.pixel
 
 
 def primal_running(scene, work: Work, c: PrimalCarry) -> jax.Array:
@@ -135,17 +156,20 @@ def _primal_step(scene, bkeys, work: Work, c: PrimalCarry) -> PrimalCarry:
     """One loop iteration: refill free lanes (when a quarter is free), trace one segment for
     every lane, add the radiance of the paths that ended to their pixels."""
     num_pixels, total, lanes = _sizes(scene, work)
-    r, acc, counts = c
+    r, acc, counts, samples = c
     r = jax.lax.cond(_should_refill(r.st, r.next, total, lanes),
                      lambda r: _refill(scene, bkeys, work, total, r)[0], lambda r: r, r)
     st, v = bounce(scene, r.st, work.max_depth, work.rr_depth, work.strata)
     finished = r.st.alive & ~st.alive
     acc = acc.at[r.batch * num_pixels + r.pixel].add(jnp.where(finished[:, None], st.radiance, 0.0))
     n_rays = jnp.sum(r.st.alive.astype(jnp.int32))
-    n_shadow = jnp.sum(v.shadow_ray.astype(jnp.int32))
-    n_over = jnp.sum(v.exceeded.astype(jnp.int32))
+    n_shadow = jnp.sum(v.seg.shadow_ray.astype(jnp.int32))
+    n_over = jnp.sum(v.seg.exceeded.astype(jnp.int32))
     counts = counts + jnp.stack([jnp.int32(1), n_rays, n_shadow, n_over])
-    return PrimalCarry(r._replace(st=st), acc, counts)
+    if samples.shape[0]:
+        at = jnp.where(finished, _sample_ids(r, work, num_pixels), samples.shape[0])
+        samples = samples.at[at].set(st.radiance, mode="drop")
+    return PrimalCarry(r._replace(st=st), acc, counts, samples)
 
 
 def _call_keys(root: jax.Array, first_batch: jax.Array, work: Work) -> jax.Array:
@@ -181,10 +205,22 @@ def primal_images_and_counts(scene, root: jax.Array, first_batch: jax.Array, wor
     """:func:`primal_images` and the counts ``(4,)`` int32 of loop iterations, path segments traced
     (closest-hit rays), shadow rays (any-hit queries of next-event estimation) and samples
     stopped by the traversal bound (NaN in the image; see :class:`jaxpt.accel.Accel`)."""
-    bkeys = _call_keys(root, first_batch, work)
-    carry = jax.lax.while_loop(lambda c: primal_running(scene, work, c),
-                               lambda c: _primal_step(scene, bkeys, work, c), primal_start(scene, work))
+    carry = _primal_loop(scene, root, first_batch, work, primal_start(scene, work))
     return primal_result(scene, work, carry)
+
+
+def _primal_loop(scene, root, first_batch, work: Work, carry: PrimalCarry) -> PrimalCarry:
+    bkeys = _call_keys(root, first_batch, work)
+    return jax.lax.while_loop(lambda c: primal_running(scene, work, c),
+                              lambda c: _primal_step(scene, bkeys, work, c), carry)
+
+
+def primal_images_and_samples(scene, root: jax.Array, first_batch: jax.Array, work: Work
+                              ) -> tuple[jax.Array, jax.Array]:
+    """:func:`primal_images` and the radiance ``(S, 3)`` of each of the call's ``S`` samples (by
+    sample id), which :func:`adjoint_gradients` can start its replay from."""
+    carry = _primal_loop(scene, root, first_batch, work, primal_start(scene, work, keep_samples=True))
+    return primal_result(scene, work, carry)[0], carry.samples
 
 
 class _Adjoint(NamedTuple):
@@ -208,24 +244,50 @@ def emission_rows(scene, with_emission: bool) -> int:
     return scene.lights.count if with_emission else 0
 
 
+def alpha_rows(scene, with_alpha: bool) -> int:
+    """Rows of the adjoint's GGX roughness gradients: one per material (channel 0 holds it)."""
+    return scene.albedo.shape[0] if with_alpha else 0
+
+
+def _local(scene, seg, reads: Reads, throughput: jax.Array, rr_depth: int):
+    """:func:`shade` as ``(radiance added, throughput onward)``, with the rest as aux (for jax.vjp)."""
+    sh = shade(scene, seg, reads, throughput, rr_depth)
+    return (sh.emitted, sh.nee, sh.throughput), sh
+
+
+def _safe_div(a: jax.Array, b: jax.Array) -> jax.Array:
+    ok = b != 0.0
+    return jnp.where(ok, a / jnp.where(ok, b, 1.0), 0.0)
+
+
 def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work,
-                      cotangent: jax.Array, with_emission: bool = False) -> jax.Array:
+                      cotangent: jax.Array, with_emission: bool = False, with_alpha: bool = False,
+                      radiance: jax.Array | None = None) -> jax.Array:
     """Path-replay adjoint: ``d <cotangent, primal_images> / d table`` per batch, ``(G, R, 3)``,
     w.r.t. the rows of the joint albedo table (:func:`table_rows`: the ``M`` albedos, then the
-    texels of a textured scene) and, ``with_emission``, then the emitted radiance of each of the
-    ``K`` emissive triangles (``R = table_rows + K``, rows in ``scene.lights.tri`` order). A vertex
-    whose albedo is ``sum_k w_k row_k`` (bilinear weights) passes ``w_k`` times its albedo
-    derivative to each row it read. Emission enters linearly: a vertex adds ``throughput_in x``
-    its MIS weight to the emitter its ray hit, and ``throughput_in x albedo x`` the light sample's
-    coefficient to the emitter its next-event sample chose.
+    texels of a textured scene), then, ``with_emission``, the emitted radiance of each of the ``K``
+    emissive triangles (rows in ``scene.lights.tri`` order), then, ``with_alpha``, the GGX
+    roughness of each of the ``M`` materials (in channel 0; ``R = table_rows + K + M``).
 
-    ``cotangent`` has the shape of :func:`primal_images`' output, ``(G, P, 3)``.
+    Each replayed vertex takes its derivative from the ``jax.vjp`` of :func:`shade` w.r.t. the
+    parameters it read (:class:`Reads`): the cotangent of the radiance it adds is the lane's
+    pixel cotangent ``delta``, that of the throughput it passes on is ``delta x R / throughput``
+    (per channel), ``R`` being the radiance still to come, which is linear in it. The per-lane
+    results go to the rows the vertex read: an albedo read as ``sum_k w_k row_k`` (bilinear
+    weights) passes ``w_k`` times its cotangent to each row, emission to the emitter hit or
+    light-sampled, roughness to the material.
+
+    ``cotangent`` has the shape of :func:`primal_images`' output, ``(G, P, 3)``. ``radiance``: each
+    sample's radiance ``(S, 3)`` from :func:`primal_images_and_samples` (same arguments); a lane
+    then replays its path at once, else it first traces it to find its radiance.
     """
     num_pixels, total, lanes = _sizes(scene, work)
     num_table = table_rows(scene)
-    num_rows = num_table + emission_rows(scene, with_emission)
+    e_first = num_table
+    a_first = e_first + emission_rows(scene, with_emission)
+    num_rows = a_first + alpha_rows(scene, with_alpha)
     k = 4 if scene.textured else 1
-    scene = scene.with_albedo(jax.lax.stop_gradient(scene.albedo)).with_texels(jax.lax.stop_gradient(scene.texels))
+    scene = jax.tree_util.tree_map(jax.lax.stop_gradient, scene)
     ct = jnp.reshape(cotangent, (work.num_batches * num_pixels, 3)) / work.spp
     z3 = jnp.zeros((lanes, 3), jnp.float32)
     init = _Adjoint(
@@ -243,55 +305,69 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
 
     def refill(a: _Adjoint) -> _Adjoint:
         r, take = _refill(scene, bkeys, work, total, a.r)
-        return a._replace(r=r, replay=jnp.where(take, False, a.replay))
+        if radiance is None:  # trace first, then replay
+            return a._replace(r=r, replay=jnp.where(take, False, a.replay))
+        t3 = take[:, None]
+        return a._replace(r=r, replay=jnp.where(take, True, a.replay),
+                          remaining=jnp.where(t3, radiance[_sample_ids(r, work, num_pixels)], a.remaining),
+                          delta=jnp.where(t3, ct[r.batch * num_pixels + r.pixel], a.delta),
+                          alt_index=jnp.where(t3[:, :, None], -1, a.alt_index),
+                          alt_weight=jnp.where(t3[:, :, None], 0.0, a.alt_weight),
+                          alt_tp=jnp.where(t3, 0.0, a.alt_tp))
+
+    def add_rows(grad, first: jax.Array, rows: jax.Array, values: jax.Array, on: jax.Array):
+        """Add ``values`` (L, 3) to rows ``first + rows`` (L,) where ``on`` (L,)."""
+        idx = ((first + jnp.maximum(rows, 0))[:, None] * 3 + channel).reshape(-1)
+        return grad.at[idx].add(jnp.where(on[:, None], values, 0.0).reshape(-1))
 
     def body(carry):
         a, grad = carry
         a = jax.lax.cond(_should_refill(a.r.st, a.r.next, total, lanes), refill, lambda a: a, a)
-        st, v = bounce(scene, a.r.st, work.max_depth, work.rr_depth, work.strata)
-        rep = a.replay & a.r.st.alive
+        st = a.r.st
+        seg = trace_segment(scene, st, work.max_depth, work.strata)
+        reads = read_params(scene, seg, st.direction)
+        _, pull, sh = jax.vjp(lambda r: _local(scene, seg, r, st.throughput, work.rr_depth), reads, has_aux=True)
+        new = advance(scene, st, seg, sh)
+        rep = a.replay & st.alive
+        scat = (rep & new.alive)[:, None]
+        remaining = a.remaining - sh.emitted - sh.nee
+        ct_added = jnp.where(rep[:, None], a.delta, 0.0)
+        ct_onward = jnp.where(scat, _safe_div(a.delta * remaining, sh.throughput), 0.0)
+        g = pull((ct_added, ct_added, ct_onward))[0]
         base = a.r.batch * num_rows
-        # the radiance this vertex added: emission + throughput_in * albedo * light; the light term is
-        # linear in this vertex's albedo, the rest to come (R) carries it once if the path scattered
-        nee = v.throughput_in * v.albedo * v.light
-        remaining = a.remaining - v.emitted - nee
-        safe = jnp.where(v.albedo > 0.0, v.albedo, 1.0)
-        g_main = jnp.where(rep[:, None], a.delta * v.throughput_in * v.light, 0.0)
-        g_main += jnp.where((rep & v.scattered)[:, None] & (v.albedo > 0.0), a.delta * remaining / safe, 0.0)
-        # the rows read (L, K) -> flat indices (L, K, 3); each gets weight x the albedo derivative
-        idx_main = (base[:, None, None] + v.reads.index[:, :, None]) * 3 + channel[:, None, :]
-        # zero-albedo channels: what the path gathers after the first such vertex, without its factor
+        # the albedo rows read (L, K) -> flat indices (L, K, 3); each gets its weight x the cotangent
+        g_albedo = jnp.where(rep[:, None], g.albedo, 0.0)
+        idx_main = (base[:, None, None] + seg.texels.index[:, :, None]) * 3 + channel[:, None, :]
+        grad = grad.at[idx_main.reshape(-1)].add((seg.texels.weight[:, :, None] * g_albedo[:, None, :]).reshape(-1))
+        # zero albedo channels, where the throughput onward is 0 and ``R / throughput`` undefined:
+        # after the first such vertex the lane carries the throughput that skips its factor and
+        # adds what it gathers later to the rows that vertex read
         alt_on = (a.alt_index[:, :, 0] >= 0) & rep[:, None]
-        g_alt = jnp.where(alt_on, a.delta * a.alt_tp * (v.emission + v.albedo * v.light), 0.0)
+        g_alt = jnp.where(alt_on, a.delta * a.alt_tp * (sh.emission + reads.albedo * sh.light), 0.0)
         idx_alt = (base[:, None, None] + jnp.maximum(a.alt_index, 0)) * 3 + channel[:, :, None]
-        grad = grad.at[idx_main.reshape(-1)].add((v.reads.weight[:, :, None] * g_main[:, None, :]).reshape(-1))
-        grad = grad.at[idx_alt.reshape(-1)].add((a.alt_weight * g_alt[:, :, None]).reshape(-1))
-        scat = (rep & v.scattered)[:, None]
-        alt_tp = jnp.where(alt_on & scat, a.alt_tp * v.albedo * v.factor * v.inv_q[:, None], a.alt_tp)
-        start = scat & (a.alt_index[:, :, 0] < 0) & (v.albedo == 0.0) & (v.throughput_in != 0.0)
-        alt_tp = jnp.where(start, v.throughput_in * v.factor * v.inv_q[:, None], alt_tp)
-        alt_index = jnp.where(start[:, :, None], v.reads.index[:, None, :], a.alt_index)
-        alt_weight = jnp.where(start[:, :, None], v.reads.weight[:, None, :], a.alt_weight)
-        if with_emission:  # linear in the emitted radiance of the triangle hit / light-sampled
-            e_base = (base + num_table)[:, None]
-            hit = (rep & (v.hit_slot >= 0))[:, None]
-            g_hit = jnp.where(hit, a.delta * v.throughput_in * v.hit_weight[:, None], 0.0)
-            nee = (rep & (v.nee_slot >= 0))[:, None]
-            g_nee = jnp.where(nee, a.delta * v.throughput_in * v.albedo * v.nee_coef, 0.0)
-            grad = grad.at[((e_base + jnp.maximum(v.hit_slot, 0)[:, None]) * 3 + channel).reshape(-1)].add(
-                g_hit.reshape(-1))
-            grad = grad.at[((e_base + jnp.maximum(v.nee_slot, 0)[:, None]) * 3 + channel).reshape(-1)].add(
-                g_nee.reshape(-1))
+        grad = jax.lax.cond(jnp.any(alt_on), lambda g: g.at[idx_alt.reshape(-1)].add(
+            (a.alt_weight * g_alt[:, :, None]).reshape(-1)), lambda g: g, grad)  # rare: skip the scatter
+        alt_tp = jnp.where(alt_on & scat, a.alt_tp * reads.albedo * sh.factor * sh.inv_q[:, None], a.alt_tp)
+        start = scat & (a.alt_index[:, :, 0] < 0) & (reads.albedo == 0.0) & (st.throughput != 0.0)
+        alt_tp = jnp.where(start, st.throughput * sh.factor * sh.inv_q[:, None], alt_tp)
+        alt_index = jnp.where(start[:, :, None], seg.texels.index[:, None, :], a.alt_index)
+        alt_weight = jnp.where(start[:, :, None], seg.texels.weight[:, None, :], a.alt_weight)
+        if with_emission:  # the emitter the ray hit, and the one the next-event sample chose
+            grad = add_rows(grad, base + e_first, seg.hit_slot, g.le_hit, rep & (seg.hit_slot >= 0))
+            grad = add_rows(grad, base + e_first, seg.nee_slot, g.le_light, rep & (seg.nee_slot >= 0))
+        if with_alpha:
+            g_alpha = jnp.stack([g.alpha, jnp.zeros_like(g.alpha), jnp.zeros_like(g.alpha)], axis=1)
+            grad = add_rows(grad, base + a_first, seg.surf.material, g_alpha, rep & seg.valid)
 
         # lanes whose primal pass just ended start their replay from the camera
-        ended = a.r.st.alive & ~st.alive & ~a.replay
-        restart = start_paths(scene, st.key, a.r.pixel, ended, st.sample, st.stratum, work.strata)
-        st_next = select_lanes(ended, restart, st)
+        ended = st.alive & ~new.alive & ~a.replay
+        restart = start_paths(scene, new.key, a.r.pixel, ended, new.sample, new.stratum, work.strata)
+        st_next = select_lanes(ended, restart, new)
         slot = a.r.batch * num_pixels + a.r.pixel
         a = _Adjoint(
             a.r._replace(st=st_next),
             replay=jnp.where(ended, True, a.replay),
-            remaining=jnp.where(ended[:, None], st.radiance, remaining),
+            remaining=jnp.where(ended[:, None], new.radiance, remaining),
             delta=jnp.where(ended[:, None], ct[slot], a.delta),
             alt_index=jnp.where(ended[:, None, None], -1, alt_index),
             alt_weight=jnp.where(ended[:, None, None], 0.0, alt_weight),
