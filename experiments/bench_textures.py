@@ -2,9 +2,10 @@
 
 Scenes: the bundled Cornell box (constant albedos) and the textured box of ``data/textured``
 (three 16x12 bitmap albedos; the same geometry), at ``--res`` x ``--res``, MIS, unbounded depth.
-For each: compile time (first call's extra time), primal samples/s, the time of ``jax.grad`` of
-``sum(w * image)`` through the path-replay adjoint (primal pass + adjoint pass) and its ratio to
-the primal, and the process's peak memory (max RSS).
+For each: compile time (first call's extra time), primal samples/s (``jaxpt.render``), the time of
+``jax.grad`` of ``sum(w * image)`` through the path-replay adjoint (forward pass + replay), called
+eagerly (it re-traces the render's Python each call) and jitted (as ``jaxpt.fit`` runs it), with
+their ratios to the primal, and the process's peak memory (max RSS).
 
     python experiments/bench_textures.py [--res 128] [--spp 16]
 """
@@ -47,12 +48,15 @@ def bench(name: str, scene: jaxpt.Scene, spp: int) -> None:
         return jnp.sum(w * jaxpt.render(scene.with_albedo(albedo).with_texels(texels), spp, 1, progress=False))
 
     grad = jax.grad(loss, argnums=(0, 1))
+    jitted = jax.jit(grad)
     first_p, t_p = timed(primal)
     first_g, t_g = timed(lambda: grad(scene.albedo, scene.texels))
+    first_j, t_j = timed(lambda: jitted(scene.albedo, scene.texels))
     samples = spp * scene.camera.num_pixels
     print(f"{name:10s} textured={scene.textured!s:5s} texels {scene.texels.shape[0]:5d}: primal {t_p:.3f} s "
-          f"({samples / t_p / 1e6:.2f} M samples/s, compile {first_p - t_p:.1f} s); reverse mode {t_g:.3f} s "
-          f"= {t_g / t_p:.2f} x primal (compile {first_g - t_g:.1f} s)")
+          f"({samples / t_p / 1e6:.2f} M samples/s, compile {first_p - t_p:.1f} s); reverse mode: "
+          f"jax.grad {t_g:.3f} s = {t_g / t_p:.2f} x primal (compile {first_g - t_g:.1f} s), "
+          f"jax.jit(jax.grad) {t_j:.3f} s = {t_j / t_p:.2f} x primal (compile {first_j - t_j:.1f} s)")
 
 
 def main() -> None:

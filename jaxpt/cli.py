@@ -353,8 +353,8 @@ def _cmd_fit(args) -> int:
               start=start, fresh_noise=args.fresh_noise, learning_rate=args.learning_rate,
               batches=args.batches or 1, smoothness=args.smoothness, progress=not args.no_progress)
     values = {}
-    for name, value in res.params.items():  # textures go to .npy files next to the JSON file
-        if value.ndim == 3:
+    for name, value in res.params.items():  # textures and vertex colours go to .npy files next to the JSON file
+        if value.ndim >= 2:
             path = Path(args.output).with_suffix(f".{name}.npy")
             np.save(path, value.astype(np.float32))
             values[name] = {"file": str(path), "shape": list(value.shape), "mean": value.reshape(-1, 3).mean(0).tolist()}

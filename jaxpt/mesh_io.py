@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["MeshFileError", "flips_tex_coords", "read_mesh", "read_mesh_uv", "strips_to_triangles"]
+__all__ = ["MeshFileError", "flips_tex_coords", "read_mesh", "read_mesh_uv", "read_vertex_colors", "strips_to_triangles"]
 
 
 class MeshFileError(ValueError):
@@ -280,3 +280,40 @@ def _checked(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.nd
     if not np.all(np.isfinite(vertices[faces])):
         raise MeshFileError("non-finite vertex coordinates")
     return vertices, faces
+
+
+_COLOR_NAMES = (("red", "green", "blue"), ("r", "g", "b"), ("diffuse_red", "diffuse_green", "diffuse_blue"))
+
+
+def read_vertex_colors(path: str | Path, *, raw: bool = False) -> np.ndarray | None:
+    """The per-vertex colours ``(V, 3)`` float64 linear RGB of a PLY file, in the vertex order of
+    :func:`read_mesh_uv` (``None`` if it has none, or is not a PLY). Integer properties (``uchar``,
+    ``ushort``) are divided by their maximum and sRGB-decoded unless ``raw``; float properties are
+    taken as linear, as stored. (Mitsuba 3.9.1's PLY loader keeps integer colours as stored, 0-255,
+    and warns: it expects floats in [0, 1].)"""
+    import trimesh
+
+    path = Path(path)
+    if path.suffix.lower() != ".ply":
+        return None
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # noqa: BLE001 -- read_mesh_uv has already said what is wrong
+        raise MeshFileError(f"cannot read vertex colours ({type(exc).__name__}: {exc})") from None
+    element = (getattr(mesh, "metadata", {}) or {}).get("_ply_raw", {}).get("vertex", {})
+    data = element.get("data", {})
+    for names in _COLOR_NAMES:
+        if all(n in data for n in names):
+            cols = [np.asarray(data[n]).reshape(-1) for n in names]
+            break
+    else:
+        return None
+    dtype = cols[0].dtype
+    rgb = np.stack(cols, axis=1).astype(np.float64)
+    if np.issubdtype(dtype, np.integer):
+        rgb = rgb / float(np.iinfo(dtype).max)
+        if not raw:
+            from jaxpt.io import srgb_decode
+
+            rgb = np.asarray(srgb_decode(rgb), np.float64)
+    return rgb

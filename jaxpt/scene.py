@@ -64,7 +64,15 @@ from jaxpt.environment import Environment, EnvironmentSpec, build_environment, e
 from jaxpt.errors import SceneError, check_keys
 from jaxpt.integrators.sppm import DIRECT_MODES
 from jaxpt.shapes import SHAPES, make_shape, shape_uv
-from jaxpt.textures import Texture, TextureSlot, is_texture_value, pack_textures, parse_texture
+from jaxpt.textures import (
+    VERTEX,
+    Texture,
+    TextureSlot,
+    VertexColors,
+    is_texture_value,
+    pack_textures,
+    parse_albedo_map,
+)
 from jaxpt.transforms import apply as apply_transform
 from jaxpt.transforms import parse_to_world
 
@@ -185,6 +193,8 @@ class Scene(eqx.Module):
       mat_texture   (M, 4) int32 ``(offset, width, height, wrap)`` of each material's albedo
       tri_uv        (N, 3, 2) float32 surface uv of each triangle's corners ((1, 3, 2) zeros
                     when no material is textured)
+      tri_corners   (N, 3) int32 rows of each triangle's corners among its material's vertex
+                    colours (zeros for other materials; (1, 3) when none has vertex colours)
       tri_material  (N,) int32 material index per triangle
       emission      (N, 3) float32 emitted radiance of each triangle's front side
       normals       (N, 3) float32 unit geometric normals (front side)
@@ -208,6 +218,7 @@ class Scene(eqx.Module):
     texels: jax.Array
     mat_texture: jax.Array
     tri_uv: jax.Array
+    tri_corners: jax.Array
     tri_material: jax.Array
     emission: jax.Array
     normals: jax.Array
@@ -240,12 +251,19 @@ class Scene(eqx.Module):
 
     @property
     def textured(self) -> bool:
-        """Whether some material's albedo is a texture (the renderer then reads texture coordinates)."""
+        """Whether some material's albedo is a texture or per-vertex colours (the renderer then
+        reads texture coordinates and barycentrics)."""
         return any(t is not None for t in self.textures)
+
+    @property
+    def vertex_colored(self) -> bool:
+        """Whether some material's albedo is per-vertex colours."""
+        return any(t is not None and t.wrap == VERTEX for t in self.textures)
 
     def params(self) -> dict[str, jax.Array]:
         """The differentiable parameters by name: ``"<material>.albedo"`` -> ``(3,)`` for a constant
-        albedo, ``(H, W, 3)`` for a texture (row 0 = top); ``"<emitter>.emission"`` -> ``(3,)``
+        albedo, ``(H, W, 3)`` for a texture (row 0 = top), ``(V, 3)`` for per-vertex colours (the
+        vertices of the material's meshes, in mesh order); ``"<emitter>.emission"`` -> ``(3,)``
         the front-side radiance of each emissive mesh (:attr:`emitters`); ``"environment.radiance"``
         -> ``(3,)`` for a constant environment, ``(H, W, 3)`` for an envmap (its texels, scale
         applied); ``"<material>.alpha"`` -> ``()`` the roughness of a GGX material. Pass (a subset
@@ -258,7 +276,8 @@ class Scene(eqx.Module):
             if slot is None:
                 out[f"{name}.albedo"] = self.albedo[m]
             else:
-                out[f"{name}.albedo"] = self.texels[slot.start:slot.start + slot.size].reshape(slot.height, slot.width, 3)
+                rows = self.texels[slot.start:slot.start + slot.size]
+                out[f"{name}.albedo"] = rows if slot.wrap == VERTEX else rows.reshape(slot.height, slot.width, 3)
         for name, first, _ in self.emitters:
             out[f"{name}.emission"] = self.emission[first]
         for m in self.rough:
@@ -395,7 +414,8 @@ def _replace_static(scene: Scene, **kw: Any) -> Scene:
 class MeshSpec:
     """One mesh of a scene built from arrays: ``vertices`` (V, 3), ``faces`` (F, 3) int, optional
     surface texture coordinates ``uv`` (V, 2) per vertex (:mod:`jaxpt.textures`' convention;
-    needed by a textured material)."""
+    needed by a textured material), optional linear RGB ``colors`` (V, 3) in [0, 1] per vertex
+    (needed by a material whose albedo is ``"vertex_colors"``)."""
 
     vertices: np.ndarray
     faces: np.ndarray
@@ -403,6 +423,7 @@ class MeshSpec:
     emission: tuple[float, float, float] = (0.0, 0.0, 0.0)
     name: str = "mesh"
     uv: np.ndarray | None = None
+    colors: np.ndarray | None = None
 
 
 @dataclass
@@ -488,14 +509,15 @@ class Material:
     GGX roughness ``alpha`` (Mitsuba's alpha, used as is), ``ior`` (inside over outside) for glass,
     ``two_sided``: an opaque material whose back side shades like its front (Mitsuba's ``twosided``;
     dielectrics are two-sided by nature). ``texture``: a bitmap albedo (:class:`jaxpt.Texture`),
-    then ``albedo`` is its mean (for display; the texels are what is rendered)."""
+    then ``albedo`` is its mean (for display; the texels are what is rendered), or per-vertex
+    colours (:class:`jaxpt.textures.VertexColors`; ``albedo`` becomes their mean)."""
 
     type: str = "lambertian"
     albedo: tuple[float, float, float] = (0.5, 0.5, 0.5)
     alpha: float = 0.2
     ior: float = 1.5
     two_sided: bool = False
-    texture: Texture | None = None
+    texture: Texture | VertexColors | None = None
 
 
 def parse_material(name: str, m: Any, src: str, base_dir: Path | None = None) -> Material:
@@ -504,7 +526,8 @@ def parse_material(name: str, m: Any, src: str, base_dir: Path | None = None) ->
     (default 1); ``ggx``: ``albedo``, ``alpha`` (default 0.2). Opaque types take ``two_sided``
     (default false). Any ``albedo`` may be a texture: ``{"texture": file, "wrap", "raw"}`` (the
     file relative to ``base_dir``), a :class:`jaxpt.Texture` or an ``(H, W, 3)`` array (see
-    :mod:`jaxpt.textures`)."""
+    :mod:`jaxpt.textures`), or per-vertex colours: ``"vertex_colors"`` or ``{"vertex_colors": true,
+    "raw": false}`` (read from the meshes' PLY files)."""
     where = f"materials.{name}"
     if isinstance(m, Material):
         m = {"type": m.type, "albedo": m.texture if m.texture is not None else list(m.albedo), "alpha": m.alpha,
@@ -525,8 +548,9 @@ def parse_material(name: str, m: Any, src: str, base_dir: Path | None = None) ->
     _check_keys(m, _MATERIAL_KEYS[mtype], src, where, required=() if mtype == "dielectric" else ("albedo",))
     texture = None
     if is_texture_value(m.get("albedo")):
-        texture = parse_texture(m["albedo"], Path(".") if base_dir is None else base_dir, f"{src}: {where}.albedo")
-        albedo = texture.image.reshape(-1, 3).mean(axis=0).astype(np.float64).tolist()
+        texture = parse_albedo_map(m["albedo"], Path(".") if base_dir is None else base_dir, f"{src}: {where}.albedo")
+        albedo = ([0.5, 0.5, 0.5] if isinstance(texture, VertexColors)
+                  else texture.image.reshape(-1, 3).mean(axis=0).astype(np.float64).tolist())
     else:
         albedo = _vec(m.get("albedo", [1.0, 1.0, 1.0]), 3, src, f"{where}.albedo", lo=0.0, hi=1.0)
     alpha, ior = 0.2, 1.5
@@ -566,21 +590,30 @@ def load_mesh_triangles(path: Path, src: str, where: str) -> tuple[np.ndarray, n
     """Load a mesh file as given (no processing; see :func:`jaxpt.mesh_io.read_mesh_uv`) ->
     ``(F, 3, 3)`` float64 triangles and their corners' surface uv ``(F, 3, 2)`` (``None`` if the
     file has none); raises :class:`SceneError` saying what is wrong with the file."""
+
+    vertices, faces, uv = _read_mesh_file(path, src, where)
+    return vertices[faces], None if uv is None else uv[faces]
+
+
+def _read_mesh_file(path: Path, src: str, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """``(vertices (V, 3), faces (F, 3), uv (V, 2) or None)`` of a mesh file, as given."""
     from jaxpt.mesh_io import MeshFileError, read_mesh_uv
 
     if not path.is_file():
         raise SceneError(f"{src}: {where}: mesh file not found: {path}")
     try:
-        vertices, faces, uv = read_mesh_uv(path)
+        return read_mesh_uv(path)
     except MeshFileError as exc:
         raise SceneError(f"{src}: {where}: cannot read mesh {path}: {exc}") from None
-    return vertices[faces], None if uv is None else uv[faces]
 
 
-def _mesh_geometry(m: dict, base_dir: Path, src: str, where: str, loaded: dict[Path, tuple]
-                   ) -> tuple[np.ndarray, np.ndarray, str, np.ndarray | None]:
-    """The object-space ``(vertices, faces, name, uv)`` of a mesh entry: a ``file`` or a built-in
-    ``shape`` (:mod:`jaxpt.shapes`) with its parameters; ``uv`` (V, 2) or ``None``."""
+def _mesh_geometry(m: dict, base_dir: Path, src: str, where: str, loaded: dict[Path, tuple],
+                   colors: VertexColors | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, str, np.ndarray | None, np.ndarray | None]:
+    """The object-space ``(vertices, faces, name, uv, colors)`` of a mesh entry: a ``file`` or a
+    built-in ``shape`` (:mod:`jaxpt.shapes`) with its parameters; ``uv`` (V, 2) or ``None``;
+    ``colors`` (V, 3), read when the material asks for vertex colours (``None`` if the file has
+    none)."""
     if ("file" in m) == ("shape" in m):
         raise SceneError(f"{src}: {where}: give either 'file' (a mesh file) or 'shape' "
                          f"({', '.join(SHAPES)}), not {'both' if 'file' in m else 'neither'}")
@@ -594,15 +627,22 @@ def _mesh_geometry(m: dict, base_dir: Path, src: str, where: str, loaded: dict[P
             raise SceneError(f"{src}: {where}.file: expected a path string, got {m['file']!r}")
         path = (base_dir / m["file"]).resolve()
         if path not in loaded:
-            loaded[path] = load_mesh_triangles(base_dir / m["file"], src, f"{where}.file")
-        tris, uv = loaded[path]
-        n = tris.shape[0]
+            loaded[path] = _read_mesh_file(base_dir / m["file"], src, f"{where}.file")
+        vertices, faces, uv = loaded[path]
         flip_tex = m.get("flip_tex_coords", flips_tex_coords(path))
         if not isinstance(flip_tex, bool):
             raise SceneError(f"{src}: {where}.flip_tex_coords: expected true or false, got {flip_tex!r}")
         if uv is not None and flip_tex != flips_tex_coords(path):  # undo the format's default
             uv = np.stack([uv[..., 0], 1.0 - uv[..., 1]], axis=-1)
-        return tris.reshape(-1, 3), np.arange(3 * n).reshape(n, 3), m["file"], None if uv is None else uv.reshape(-1, 2)
+        rgb = None
+        if colors is not None:
+            from jaxpt.mesh_io import MeshFileError, read_vertex_colors
+
+            try:
+                rgb = read_vertex_colors(path, raw=colors.raw)
+            except MeshFileError as exc:
+                raise SceneError(f"{src}: {where}.file: {exc}") from None
+        return vertices, faces, m["file"], uv, rgb
     kind = m["shape"]
     if "flip_tex_coords" in m:
         raise SceneError(f"{src}: {where}.flip_tex_coords: applies to mesh files only")
@@ -621,7 +661,7 @@ def _mesh_geometry(m: dict, base_dir: Path, src: str, where: str, loaded: dict[P
         if not 0 <= kw["subdivisions"] <= 7:
             raise SceneError(f"{src}: {where}.subdivisions: must be in [0, 7], got {kw['subdivisions']}")
     vertices, faces = make_shape(kind, **kw)
-    return vertices, faces, kind, shape_uv(kind, vertices)
+    return vertices, faces, kind, shape_uv(kind, vertices), None
 
 
 def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec], dict, CameraSpec, _Settings]:
@@ -657,7 +697,7 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
     if not meshes_in:
         raise SceneError(f"{src}: meshes: the scene is empty (no meshes)")
     meshes: list[MeshSpec] = []
-    loaded: dict[Path, np.ndarray] = {}  # a file instanced several times is read once
+    loaded: dict[Path, tuple] = {}  # a file instanced several times is read once
     for i, m in enumerate(meshes_in):
         where = f"meshes[{i}]"
         _check_keys(m, _MESH_KEYS, src, where, required=("material",))
@@ -665,7 +705,9 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
             raise SceneError(f"{src}: {where}.material: unknown material {m['material']!r}; "
                              f"defined: {', '.join(materials)}")
         emission = _vec(m.get("emission", [0.0, 0.0, 0.0]), 3, src, f"{where}.emission", lo=0.0)
-        vertices, faces, name, uv = _mesh_geometry(m, base_dir, src, where, loaded)
+        tex = materials[m["material"]].texture
+        vertices, faces, name, uv, colors = _mesh_geometry(m, base_dir, src, where, loaded,
+                                                           tex if isinstance(tex, VertexColors) else None)
         if "to_world" in m:
             matrix = parse_to_world(m["to_world"], f"{src}: {where}.to_world")
             vertices, faces = apply_transform(matrix, vertices, faces)
@@ -675,7 +717,7 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
         if flip:  # the other side becomes the front: swap the winding
             faces = faces[:, [0, 2, 1]]
         meshes.append(MeshSpec(vertices=vertices, faces=faces, material=m["material"],
-                               emission=tuple(emission), name=name, uv=uv))
+                               emission=tuple(emission), name=name, uv=uv, colors=colors))
 
     settings = _Settings()
     if "environment" in data:
@@ -853,7 +895,10 @@ def build_scene(
     mats = [parse_material(n, materials[n], src) for n in names]
     albedo = np.array([m.albedo for m in mats], np.float32)
     textured = [m.texture is not None for m in mats]
-    tris_all, mat_all, em_all, mesh_all, uv_all = [], [], [], [], []
+    bitmap = [isinstance(m.texture, Texture) for m in mats]
+    by_vertex = [isinstance(m.texture, VertexColors) for m in mats]
+    colors: dict[int, list[np.ndarray]] = {k: [] for k, v in enumerate(by_vertex) if v}
+    tris_all, mat_all, em_all, mesh_all, uv_all, corner_all = [], [], [], [], [], []
     for i, m in enumerate(meshes):
         if m.material not in materials:
             raise SceneError(f"{src}: meshes[{i}].material: unknown material {m.material!r}; "
@@ -870,7 +915,24 @@ def build_scene(
         tris = v[f]
         if not np.all(np.isfinite(tris)):
             raise SceneError(f"{src}: meshes[{i}] ({m.name}): non-finite vertex coordinates")
-        if any(textured) and textured[names.index(m.material)]:
+        k = names.index(m.material)
+        if by_vertex[k]:
+            rgb = None if m.colors is None else np.asarray(m.colors, np.float64)
+            if rgb is None:
+                raise SceneError(f"{src}: meshes[{i}] ({m.name}) has no vertex colours, but its material "
+                                 f"{m.material!r} takes its albedo from them (PLY red/green/blue vertex "
+                                 "properties, or MeshSpec.colors)")
+            if rgb.shape != (len(v), 3) or not np.all(np.isfinite(rgb)):
+                raise SceneError(f"{src}: meshes[{i}] ({m.name}): vertex colours must be ({len(v)}, 3) finite "
+                                 f"numbers, got shape {rgb.shape}")
+            if rgb.min() < 0.0 or rgb.max() > 1.0:
+                raise SceneError(f"{src}: meshes[{i}] ({m.name}): vertex colours (albedos) must lie in [0, 1], "
+                                 f"found [{rgb.min():.4g}, {rgb.max():.4g}]")
+            corner_all.append(f + sum(len(c) for c in colors[k]))
+            colors[k].append(rgb)
+        elif any(by_vertex):
+            corner_all.append(np.zeros((len(f), 3), np.int64))
+        if bitmap[k]:
             if m.uv is None:
                 raise SceneError(f"{src}: meshes[{i}] ({m.name}) has no texture coordinates, but its material "
                                  f"{m.material!r} has an albedo texture (add uv to the mesh: OBJ vt, PLY s/t, "
@@ -891,6 +953,7 @@ def build_scene(
     em = np.concatenate(em_all)
     mesh_of = np.concatenate(mesh_all)
     tri_uv = np.concatenate(uv_all) if any(textured) else np.zeros((1, 3, 2))  # a dummy when untextured
+    tri_corners = np.concatenate(corner_all) if any(by_vertex) else np.zeros((1, 3), np.int64)
     cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     length = np.linalg.norm(cross, axis=1)
     extent = float(np.linalg.norm(tris.reshape(-1, 3).max(0) - tris.reshape(-1, 3).min(0)))
@@ -903,6 +966,8 @@ def build_scene(
         mesh_of = mesh_of[keep]
         if any(textured):
             tri_uv = tri_uv[keep]
+        if any(by_vertex):
+            tri_corners = tri_corners[keep]
     if len(tris) == 0:
         raise SceneError(f"{src}: the scene is empty (no triangles with non-zero area)")
     normals = cross / length[:, None]
@@ -924,7 +989,11 @@ def build_scene(
     scale = max(extent, float(np.abs(tris).max()))
     digest = hashlib.sha256()
     env = build_environment(environment, bool(np.any(em > 0)), (tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)))
-    texels, mat_texture, slots = pack_textures([m.texture for m in mats])
+    vertex_rgb = {k: np.concatenate(c) for k, c in colors.items() if c}
+    for k, rgb in vertex_rgb.items():  # the material's display albedo: the mean of its colours
+        albedo[k] = rgb.mean(axis=0)
+    texels, mat_texture, slots = pack_textures([m.texture if not by_vertex[k] or k in vertex_rgb else None
+                                                for k, m in enumerate(mats)], vertex_rgb)
     # each mesh's triangles are one run of mesh_of (meshes are concatenated in order)
     firsts = np.searchsorted(mesh_of, np.arange(len(meshes)), side="left")
     ends = np.searchsorted(mesh_of, np.arange(len(meshes)), side="right")
@@ -940,13 +1009,14 @@ def build_scene(
         emitters.append((name, int(first), int(end)))
     tri_uv = tri_uv.astype(np.float32)
     for arr in (tris.astype(np.float32), mat, em.astype(np.float32), albedo, env.texels, env.radiance, env.to_world,
-                texels, mat_texture, tri_uv):
+                texels, mat_texture, tri_uv, *([tri_corners] if any(by_vertex) else [])):
         digest.update(np.ascontiguousarray(arr).tobytes())
     return Scene(
         albedo=jnp.asarray(albedo),
         texels=jnp.asarray(texels),
         mat_texture=jnp.asarray(mat_texture),
         tri_uv=jnp.asarray(tri_uv),
+        tri_corners=jnp.asarray(tri_corners, jnp.int32),
         tri_material=jnp.asarray(mat),
         emission=jnp.asarray(em, jnp.float32),
         normals=jnp.asarray(normals, jnp.float32),

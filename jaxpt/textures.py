@@ -60,6 +60,20 @@ class Texture:
         return int(self.image.shape[0]), int(self.image.shape[1])
 
 
+@dataclass(frozen=True)
+class VertexColors:
+    """A per-vertex-colour albedo: each vertex of the material's meshes carries a linear RGB albedo
+    (:attr:`jaxpt.MeshSpec.colors`; from PLY ``red, green, blue`` vertex properties), interpolated
+    with the hit's barycentrics. ``raw``: 8-bit PLY colours are used as stored / 255 instead of
+    sRGB-decoded."""
+
+    raw: bool = False
+
+
+#: ``mat_texture``'s wrap id of a per-vertex-colour material (after the bitmaps' :data:`WRAP_MODES`).
+VERTEX_COLORS_ID = len(WRAP_MODES)
+
+
 def load_texture(path: str | Path, *, raw: bool = False) -> np.ndarray:
     """Read an image file as a linear ``(H, W, 3)`` float32 array: PNG/JPEG sRGB-decoded (``raw``:
     as stored, divided by 255), EXR and ``.npy`` as stored. Raises ``ValueError`` with the reason."""
@@ -142,20 +156,42 @@ def parse_texture(value: Any, base_dir: Path, where: str) -> Texture:
 
 
 def is_texture_value(value: Any) -> bool:
-    """Whether a material's ``albedo`` value is a texture (object, :class:`Texture` or an image array)."""
-    if isinstance(value, (dict, Texture)):
+    """Whether a material's ``albedo`` value is a texture (object, :class:`Texture` or an image
+    array) or per-vertex colours (``"vertex_colors"``, :class:`VertexColors`)."""
+    if isinstance(value, (dict, Texture, VertexColors)) or (isinstance(value, str) and value == "vertex_colors"):
         return True
     return isinstance(value, (np.ndarray, jax.Array)) and np.ndim(value) >= 2
 
 
-def pack_textures(textures: list[Texture | None]) -> tuple[np.ndarray, np.ndarray, tuple[TextureSlot | None, ...]]:
+def parse_albedo_map(value: Any, base_dir: Path, where: str) -> Texture | VertexColors:
+    """A bitmap (:func:`parse_texture`) or per-vertex colours: ``"vertex_colors"``,
+    ``{"vertex_colors": true, "raw": false}`` or a :class:`VertexColors`."""
+    if isinstance(value, str) and value == "vertex_colors":
+        return VertexColors()
+    if isinstance(value, VertexColors):
+        return value
+    if isinstance(value, dict) and "vertex_colors" in value:
+        check_keys(value, {"vertex_colors", "raw"}, where)
+        if value["vertex_colors"] is not True:
+            raise SceneError(f"{where}.vertex_colors: expected true, got {value['vertex_colors']!r}")
+        raw = value.get("raw", False)
+        if not isinstance(raw, bool):
+            raise SceneError(f"{where}.raw: expected true or false, got {raw!r}")
+        return VertexColors(raw)
+    return parse_texture(value, base_dir, where)
+
+
+def pack_textures(textures: list[Texture | VertexColors | None], colors: dict[int, np.ndarray] | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, tuple[TextureSlot | None, ...]]:
     """HOST: the texel table of ``M`` materials, ``textures[m]`` ``None`` for a constant albedo.
 
     Returns ``(texels (T, 3) float32, mat_texture (M, 4) int32, slots)``: the textured materials'
     texels in row-major order one after the other (T = 1, a dummy row, when none is textured);
     ``mat_texture[m] = (offset, width, height, wrap id)`` where ``offset`` indexes the joint table
     ``[albedo (M, 3); texels (T, 3)]``: ``m`` itself (a 1x1 texture: the constant row) for a
-    constant material, ``M + start`` for a textured one; ``slots[m]`` the :class:`TextureSlot`."""
+    constant material, ``M + start`` for a textured one; ``slots[m]`` the :class:`TextureSlot`.
+    A :class:`VertexColors` material owns the rows ``colors[m]`` ``(V_m, 3)`` (the vertices of its
+    meshes, in mesh order), with width ``V_m``, height 1 and wrap id :data:`VERTEX_COLORS_ID`."""
     num_mat = len(textures)
     rows, info, slots = [], [], []
     start = 0
@@ -164,18 +200,28 @@ def pack_textures(textures: list[Texture | None]) -> tuple[np.ndarray, np.ndarra
             info.append((m, 1, 1, 0))
             slots.append(None)
             continue
-        h, w = tex.shape
-        rows.append(tex.image.reshape(-1, 3))
-        info.append((num_mat + start, w, h, WRAP_MODES.index(tex.wrap)))
-        slots.append(TextureSlot(start, h, w, tex.wrap, tex.source))
+        if isinstance(tex, VertexColors):
+            image = np.asarray((colors or {})[m], np.float32).reshape(1, -1, 3)
+            wrap, source = VERTEX, "vertex colours"
+        else:
+            image, wrap, source = tex.image, tex.wrap, tex.source
+        h, w = image.shape[:2]
+        rows.append(image.reshape(-1, 3))
+        info.append((num_mat + start, w, h, VERTEX_COLORS_ID if wrap == VERTEX else WRAP_MODES.index(wrap)))
+        slots.append(TextureSlot(start, h, w, wrap, source))
         start += h * w
     texels = np.concatenate(rows) if rows else np.zeros((1, 3), np.float32)
     return texels.astype(np.float32), np.asarray(info, np.int32).reshape(num_mat, 4), tuple(slots)
 
 
+#: :attr:`TextureSlot.wrap` of per-vertex colours.
+VERTEX = "vertex"
+
+
 class TextureSlot(NamedTuple):
     """Where a material's texture sits in the texel table: rows ``start .. start + height width``
-    (row-major, row 0 = top), its wrap mode and source file (static scene metadata)."""
+    (row-major, row 0 = top), its wrap mode and source file (static scene metadata). Per-vertex
+    colours: height 1, width the vertex count, wrap :data:`VERTEX`."""
 
     start: int
     height: int
@@ -212,13 +258,28 @@ def _wrap_index(i: jax.Array, n: jax.Array, repeat: jax.Array) -> jax.Array:
     return jnp.where(repeat, jnp.mod(i, n), jnp.clip(i, 0, n - 1))
 
 
-def texel_reads(mat_texture: jax.Array, material: jax.Array, uv: jax.Array | None) -> TexelReads:
+def texel_reads(mat_texture: jax.Array, material: jax.Array, uv: jax.Array | None,
+                corners: jax.Array | None = None, b1: jax.Array | None = None,
+                b2: jax.Array | None = None) -> TexelReads:
     """The :class:`TexelReads` of materials ``material`` (L,) at surface ``uv`` (L, 2); ``uv=None``
-    when the scene has no textures (one read of weight 1: the constant row)."""
+    when the scene has no textures (one read of weight 1: the constant row). ``corners`` (L, 3)
+    int32: for per-vertex-colour materials, the rows of the hit triangle's corners (relative to
+    the material's first row), read with the barycentric weights ``(1 - b1 - b2, b1, b2)``."""
     info = mat_texture[material]
     offset = info[:, 0]
     if uv is None:
         return TexelReads(offset[:, None], jnp.ones(offset.shape + (1,), jnp.float32))
+    bitmap = _bilinear_reads(info, uv)
+    if corners is None:
+        return bitmap
+    vertex = (info[:, 3] == VERTEX_COLORS_ID)[:, None]
+    index = jnp.concatenate([offset[:, None] + corners, offset[:, None]], axis=1)
+    weight = jnp.stack([1.0 - b1 - b2, b1, b2, jnp.zeros_like(b1)], axis=1)
+    return TexelReads(jnp.where(vertex, index, bitmap.index), jnp.where(vertex, weight, bitmap.weight))
+
+
+def _bilinear_reads(info: jax.Array, uv: jax.Array) -> TexelReads:
+    offset = info[:, 0]
     w, h, repeat = info[:, 1], info[:, 2], info[:, 3] == 0
     u = jnp.where(jnp.isfinite(uv[:, 0]), uv[:, 0], 0.0)
     v = jnp.where(jnp.isfinite(uv[:, 1]), uv[:, 1], 0.0)
@@ -262,10 +323,13 @@ def lookup(albedo: jax.Array, texels: jax.Array, reads: TexelReads) -> jax.Array
 
 __all__ = [
     "TEXTURE_FORMATS",
+    "VERTEX",
+    "VERTEX_COLORS_ID",
     "WRAP_MODES",
     "TexelReads",
     "Texture",
     "TextureSlot",
+    "VertexColors",
     "check_wrap",
     "checked_image",
     "combine",
@@ -274,6 +338,7 @@ __all__ = [
     "load_texture",
     "lookup",
     "pack_textures",
+    "parse_albedo_map",
     "parse_texture",
     "read_rows",
     "texel_reads",

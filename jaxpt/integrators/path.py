@@ -154,11 +154,22 @@ def surface_albedo(scene, material: jax.Array, tri: jax.Array, b1: jax.Array, b2
     """The albedo ``(L, 3)`` at barycentrics ``b1, b2`` (L,) of triangles ``tri`` of ``material``
     (L,), and the :class:`TexelReads` it came from (one read of the material's row in a scene
     without textures)."""
-    uv = hit_uv(scene.tri_uv, tri, b1, b2) if scene.textured else None
-    reads = texel_reads(scene.mat_texture, material, uv)
+    reads = surface_reads(scene, material, tri, b1, b2)
     if not scene.textured:
         return scene.albedo[material], reads
     return lookup(scene.albedo, scene.texels, reads), reads
+
+
+def surface_reads(scene, material: jax.Array, tri: jax.Array, b1: jax.Array, b2: jax.Array) -> TexelReads:
+    """The rows of the joint albedo table the albedo at barycentrics ``b1, b2`` (L,) of triangles
+    ``tri`` of ``material`` (L,) reads: a bitmap's bilinear texels at the hit's uv, per-vertex
+    colours' three corners, or the material's constant row (:mod:`jaxpt.textures`)."""
+    if not scene.textured:
+        return texel_reads(scene.mat_texture, material, None)
+    uv = hit_uv(scene.tri_uv, tri, b1, b2)
+    if not scene.vertex_colored:
+        return texel_reads(scene.mat_texture, material, uv)
+    return texel_reads(scene.mat_texture, material, uv, scene.tri_corners[tri], b1, b2)
 
 
 def continuation_origin(scene, position: jax.Array, n: jax.Array, wo: jax.Array) -> jax.Array:
@@ -371,10 +382,9 @@ def trace_segment(scene, st: PathState, max_depth: int, strata: int = 0) -> Segm
     u_dir = u[:, :2]
     if strata > 1:
         u_dir = jnp.where((depth == 1)[:, None], stratified_2d(st.stratum, strata, u_dir), u_dir)
-    uv = hit_uv(scene.tri_uv, tri, hit.u, hit.v) if scene.textured else None
     return Segment(hit.tri, surf, position, -st.direction, depth, valid, can_continue, front, escaped, w_hit, hit_slot, u,
                    jnp.concatenate([u_dir, u[:, 6:7]], axis=1), wl, pdf_l, visible, light_tri, nee_slot,
-                   shadow_ray, exceeded, texel_reads(scene.mat_texture, material, uv))
+                   shadow_ray, exceeded, surface_reads(scene, material, tri, hit.u, hit.v))
 
 
 def read_params(scene, seg: Segment, direction: jax.Array) -> Reads:
