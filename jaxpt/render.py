@@ -91,14 +91,15 @@ class Tables(NamedTuple):
     texels: jax.Array    # (T, 3)
     emission: jax.Array  # (N, 3) per triangle
     alpha: jax.Array     # (M,) GGX roughness
+    emit_texels: jax.Array  # (E, 3) emission textures' texels
 
 
 def scene_tables(scene: Scene) -> Tables:
-    return Tables(scene.albedo, scene.texels, scene.emission, scene.mat_alpha)
+    return Tables(scene.albedo, scene.texels, scene.emission, scene.mat_alpha, scene.emit_texels)
 
 
 def _with_tables(scene: Scene, tables: Tables) -> Scene:
-    return eqx.tree_at(lambda s: (s.albedo, s.texels, s.emission, s.mat_alpha), scene, tuple(tables))
+    return eqx.tree_at(lambda s: (s.albedo, s.texels, s.emission, s.mat_alpha, s.emit_texels), scene, tuple(tables))
 
 
 class _Flag(eqx.Module):
@@ -115,12 +116,16 @@ def split_table(scene: Scene, grad: jax.Array, with_emission: bool, with_alpha: 
     num_mat, num_table = scene.albedo.shape[0], table_rows(scene)
     texels = grad[..., num_mat:num_table, :] if scene.textured else jnp.zeros(lead + scene.texels.shape)
     emission = jnp.zeros(lead + scene.emission.shape, jnp.float32)
+    emit_texels = jnp.zeros(lead + scene.emit_texels.shape, jnp.float32)
     num_emission = emission_rows(scene, with_emission)
     if num_emission:
-        emission = emission.at[..., scene.lights.tri, :].add(grad[..., num_table:num_table + num_emission, :])
+        k = scene.lights.count
+        emission = emission.at[..., scene.lights.tri, :].add(grad[..., num_table:num_table + k, :])
+        if scene.emission_textured:
+            emit_texels = grad[..., num_table + k:num_table + num_emission, :]
     first = num_table + num_emission
     alpha = grad[..., first:first + num_mat, 0] if with_alpha else jnp.zeros(lead + (num_mat,), jnp.float32)
-    return Tables(grad[..., :num_mat, :], texels, emission, alpha)
+    return Tables(grad[..., :num_mat, :], texels, emission, alpha, emit_texels)
 
 
 @partial(jax.custom_vjp, nondiff_argnums=(0, 1))
@@ -136,7 +141,7 @@ def _adjoint_fwd(work, keep, tables, scene, root, first_batch):
     # replays each path once instead of tracing it again first
     if any(leaf.perturbed for leaf in jax.tree_util.tree_leaves(scene)):
         raise RenderSettingsError(ADJOINT_ONLY_ALBEDO)
-    flags = (_Flag(bool(tables.emission.perturbed)), _Flag(bool(tables.alpha.perturbed)))
+    flags = (_Flag(bool(tables.emission.perturbed or tables.emit_texels.perturbed)), _Flag(bool(tables.alpha.perturbed)))
     tables, scene, root, first_batch = (
         jax.tree_util.tree_map(lambda x: x.value, a) for a in (tables, scene, root, first_batch))
     full = _with_tables(scene, tables)

@@ -177,6 +177,9 @@ def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, p
     """
     from jaxpt.render import _progress  # the one progress-bar helper
 
+    if scene.emission_textured:
+        raise RenderSettingsError(f"{scene.source}: sppm does not support emission textures (photons leave "
+                                  "emitters with constant radiance); use the mis, nee or path integrator")
     n_it = _integer("iterations", scene.sppm.iterations if iterations is None else iterations, 1)
     runs = _integer("runs", runs, 1)
     keep = sorted({int(k) for k in snapshots})

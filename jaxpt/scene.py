@@ -66,12 +66,14 @@ from jaxpt.integrators.sppm import DIRECT_MODES
 from jaxpt.shapes import SHAPES, make_shape, shape_uv
 from jaxpt.textures import (
     VERTEX,
+    WRAP_MODES,
     Texture,
     TextureSlot,
     VertexColors,
     is_texture_value,
     pack_textures,
     parse_albedo_map,
+    parse_texture,
 )
 from jaxpt.transforms import apply as apply_transform
 from jaxpt.transforms import parse_to_world
@@ -196,7 +198,13 @@ class Scene(eqx.Module):
       tri_corners   (N, 3) int32 rows of each triangle's corners among its material's vertex
                     colours (zeros for other materials; (1, 3) when none has vertex colours)
       tri_material  (N,) int32 material index per triangle
-      emission      (N, 3) float32 emitted radiance of each triangle's front side
+      emission      (N, 3) float32 emitted radiance of each triangle's front side (an emission
+                    texture's mean for its triangles: their light-sampling weight, not rendered)
+      emit_texels   (E, 3) float32 the texels of all emission textures -- differentiable (one
+                    dummy row without emission textures)
+      tri_emit      (N, 4) int32 ``(offset, width, height, wrap)`` of each triangle's emission in
+                    the joint table ``[emission (N, 3); emit_texels (E, 3)]`` ((1, 4) without
+                    emission textures)
       normals       (N, 3) float32 unit geometric normals (front side)
       accel         ray-query structure (see :mod:`jaxpt.accel`)
       camera        :class:`jaxpt.camera.Camera`
@@ -211,7 +219,9 @@ class Scene(eqx.Module):
     material, the :class:`jaxpt.textures.TextureSlot` of its albedo texture or ``None``),
     ``emitters`` (``(name, first, end)`` per emissive mesh: its triangles ``first:end``; the name
     is the mesh file's stem or the shape, made unique with ``_1``, ``_2`` ...), ``rough`` (the
-    indices of the GGX materials, whose ``alpha`` is a parameter).
+    indices of the GGX materials, whose ``alpha`` is a parameter), ``emitter_textures`` (per
+    emitter, the :class:`jaxpt.textures.TextureSlot` of its emission texture in ``emit_texels``,
+    or ``None``).
     """
 
     albedo: jax.Array
@@ -219,6 +229,8 @@ class Scene(eqx.Module):
     mat_texture: jax.Array
     tri_uv: jax.Array
     tri_corners: jax.Array
+    emit_texels: jax.Array
+    tri_emit: jax.Array
     tri_material: jax.Array
     emission: jax.Array
     normals: jax.Array
@@ -244,6 +256,7 @@ class Scene(eqx.Module):
     textures: tuple[TextureSlot | None, ...] = eqx.field(static=True, default=())
     emitters: tuple[tuple[str, int, int], ...] = eqx.field(static=True, default=())
     rough: tuple[int, ...] = eqx.field(static=True, default=())
+    emitter_textures: tuple[TextureSlot | None, ...] = eqx.field(static=True, default=())
 
     @property
     def num_triangles(self) -> int:
@@ -256,6 +269,11 @@ class Scene(eqx.Module):
         return any(t is not None for t in self.textures)
 
     @property
+    def emission_textured(self) -> bool:
+        """Whether some emitter's radiance is a texture."""
+        return any(t is not None for t in self.emitter_textures)
+
+    @property
     def vertex_colored(self) -> bool:
         """Whether some material's albedo is per-vertex colours."""
         return any(t is not None and t.wrap == VERTEX for t in self.textures)
@@ -264,7 +282,8 @@ class Scene(eqx.Module):
         """The differentiable parameters by name: ``"<material>.albedo"`` -> ``(3,)`` for a constant
         albedo, ``(H, W, 3)`` for a texture (row 0 = top), ``(V, 3)`` for per-vertex colours (the
         vertices of the material's meshes, in mesh order); ``"<emitter>.emission"`` -> ``(3,)``
-        the front-side radiance of each emissive mesh (:attr:`emitters`); ``"environment.radiance"``
+        the front-side radiance of each emissive mesh (:attr:`emitters`), ``(H, W, 3)`` for an
+        emission texture; ``"environment.radiance"``
         -> ``(3,)`` for a constant environment, ``(H, W, 3)`` for an envmap (its texels, scale
         applied); ``"<material>.alpha"`` -> ``()`` the roughness of a GGX material. Pass (a subset
         of) it, changed, to :meth:`with_params`; ``jax.grad``/``jax.jvp`` w.r.t. it reach the
@@ -278,8 +297,12 @@ class Scene(eqx.Module):
             else:
                 rows = self.texels[slot.start:slot.start + slot.size]
                 out[f"{name}.albedo"] = rows if slot.wrap == VERTEX else rows.reshape(slot.height, slot.width, 3)
-        for name, first, _ in self.emitters:
-            out[f"{name}.emission"] = self.emission[first]
+        for (name, first, _), slot in zip(self.emitters, self._emitter_slots()):
+            if slot is None:
+                out[f"{name}.emission"] = self.emission[first]
+            else:
+                out[f"{name}.emission"] = self.emit_texels[slot.start:slot.start + slot.size].reshape(
+                    slot.height, slot.width, 3)
         for m in self.rough:
             out[f"{self.material_names[m]}.alpha"] = self.mat_alpha[m]
         if self.environment.kind == "constant":
@@ -288,17 +311,21 @@ class Scene(eqx.Module):
             out[ENVIRONMENT_PARAM] = self.environment.texels
         return out
 
+    def _emitter_slots(self) -> tuple[TextureSlot | None, ...]:
+        return self.emitter_textures or tuple(None for _ in self.emitters)
+
     def texture_slot(self, m: int) -> TextureSlot | None:
         """The :class:`jaxpt.textures.TextureSlot` of material ``m``'s albedo texture, or ``None``."""
         return self.textures[m] if self.textures else None
 
-    def param_tables(self, params: dict[str, jax.Array]) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    def param_tables(self, params: dict[str, jax.Array]
+                     ) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
         """The tables the path-replay adjoint differentiates, ``(albedo (M, 3), texels (T, 3),
-        emission (N, 3), mat_alpha (M,))``, with the named parameters replaced
+        emission (N, 3), mat_alpha (M,), emit_texels (E, 3))``, with the named parameters replaced
         (:meth:`with_params`); its ``jax.vjp`` maps gradients w.r.t. the tables back to the
         parameters."""
         scene = self.with_params(params)
-        return scene.albedo, scene.texels, scene.emission, scene.mat_alpha
+        return scene.albedo, scene.texels, scene.emission, scene.mat_alpha, scene.emit_texels
 
     def param_names(self) -> tuple[str, ...]:
         names = tuple(f"{n}.albedo" for n in self.material_names)
@@ -321,7 +348,9 @@ class Scene(eqx.Module):
         self.check_param_names(params)
         current = self.params()
         albedo, texels, emission, alpha, scene = self.albedo, self.texels, self.emission, self.mat_alpha, self
-        emitters = {f"{n}.emission": (first, end) for n, first, end in self.emitters}
+        emit_texels = self.emit_texels
+        emitters = {f"{n}.emission": (first, end, slot)
+                    for (n, first, end), slot in zip(self.emitters, self._emitter_slots())}
         for name, value in params.items():
             value = jnp.asarray(value, jnp.float32)
             if value.shape != current[name].shape:
@@ -332,8 +361,12 @@ class Scene(eqx.Module):
                 scene = eqx.tree_at(lambda s, f=field: getattr(s.environment, f), scene, value)
                 continue
             if name in emitters:
-                first, end = emitters[name]
-                emission = jax.lax.dynamic_update_slice(emission, jnp.broadcast_to(value, (end - first, 3)), (first, 0))
+                first, end, slot = emitters[name]
+                if slot is None:
+                    emission = jax.lax.dynamic_update_slice(emission, jnp.broadcast_to(value, (end - first, 3)),
+                                                            (first, 0))
+                else:
+                    emit_texels = jax.lax.dynamic_update_slice(emit_texels, value.reshape(-1, 3), (slot.start, 0))
                 continue
             if name.endswith(".alpha"):
                 alpha = alpha.at[self.material_names.index(name[: -len(".alpha")])].set(value)
@@ -348,6 +381,8 @@ class Scene(eqx.Module):
             scene = eqx.tree_at(lambda s: s.emission, scene, emission)
         if alpha is not self.mat_alpha:
             scene = eqx.tree_at(lambda s: s.mat_alpha, scene, alpha)
+        if emit_texels is not self.emit_texels:
+            scene = eqx.tree_at(lambda s: s.emit_texels, scene, emit_texels)
         return scene.with_albedo(albedo).with_texels(texels)
 
     def with_texels(self, texels: jax.Array) -> Scene:
@@ -415,12 +450,14 @@ class MeshSpec:
     """One mesh of a scene built from arrays: ``vertices`` (V, 3), ``faces`` (F, 3) int, optional
     surface texture coordinates ``uv`` (V, 2) per vertex (:mod:`jaxpt.textures`' convention;
     needed by a textured material), optional linear RGB ``colors`` (V, 3) in [0, 1] per vertex
-    (needed by a material whose albedo is ``"vertex_colors"``)."""
+    (needed by a material whose albedo is ``"vertex_colors"``). ``emission``: 3 numbers (the
+    front side's radiance) or an emission texture (:class:`jaxpt.Texture`, an ``(H, W, 3)``
+    array >= 0, or ``{"texture": file, "wrap", "raw", "scale"}``; needs ``uv``)."""
 
     vertices: np.ndarray
     faces: np.ndarray
     material: str
-    emission: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    emission: tuple[float, float, float] | Texture = (0.0, 0.0, 0.0)
     name: str = "mesh"
     uv: np.ndarray | None = None
     colors: np.ndarray | None = None
@@ -704,7 +741,10 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
         if m["material"] not in materials:
             raise SceneError(f"{src}: {where}.material: unknown material {m['material']!r}; "
                              f"defined: {', '.join(materials)}")
-        emission = _vec(m.get("emission", [0.0, 0.0, 0.0]), 3, src, f"{where}.emission", lo=0.0)
+        if isinstance(m.get("emission"), dict):
+            emission = parse_texture(m["emission"], base_dir, f"{src}: {where}.emission", radiance=True)
+        else:
+            emission = tuple(_vec(m.get("emission", [0.0, 0.0, 0.0]), 3, src, f"{where}.emission", lo=0.0))
         tex = materials[m["material"]].texture
         vertices, faces, name, uv, colors = _mesh_geometry(m, base_dir, src, where, loaded,
                                                            tex if isinstance(tex, VertexColors) else None)
@@ -717,7 +757,7 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
         if flip:  # the other side becomes the front: swap the winding
             faces = faces[:, [0, 2, 1]]
         meshes.append(MeshSpec(vertices=vertices, faces=faces, material=m["material"],
-                               emission=tuple(emission), name=name, uv=uv, colors=colors))
+                               emission=emission, name=name, uv=uv, colors=colors))
 
     settings = _Settings()
     if "environment" in data:
@@ -871,6 +911,36 @@ def _fmt_vec(v) -> str:
     return "[" + ", ".join(f"{float(x):.4g}" for x in v) + "]"
 
 
+def _emission_texture(value: Any, src: str, where: str) -> Texture | None:
+    """A mesh's emission as a texture (:func:`jaxpt.textures.parse_texture` with ``radiance``), or
+    ``None`` for a constant (3 numbers)."""
+    if isinstance(value, (Texture, dict)) or (isinstance(value, (np.ndarray, jax.Array)) and np.ndim(value) >= 2):
+        return parse_texture(value, Path("."), f"{src}: {where}", radiance=True)
+    return None
+
+
+def pack_emission_textures(num_tris: int, ranges: list[tuple[int, int]], textures: list[Texture | None]
+                           ) -> tuple[np.ndarray, np.ndarray, tuple[TextureSlot | None, ...]]:
+    """HOST: ``(emit_texels (E, 3), tri_emit (N, 4), slots)`` for emitters with triangle ``ranges``
+    and emission ``textures`` (``None``: constant). A constant triangle ``t`` reads row ``t`` of the
+    joint table ``[emission (N, 3); emit_texels]`` (a 1x1 texture); a textured emitter's triangles
+    read its texels from row ``N + start`` (as :func:`jaxpt.textures.pack_textures` does for albedos)."""
+    if all(t is None for t in textures):
+        return np.zeros((1, 3), np.float32), np.zeros((1, 4), np.int32), tuple(None for _ in textures)
+    info = np.stack([np.arange(num_tris), np.ones(num_tris), np.ones(num_tris), np.zeros(num_tris)], 1).astype(np.int32)
+    rows, slots, start = [], [], 0
+    for (first, end), tex in zip(ranges, textures):
+        if tex is None:
+            slots.append(None)
+            continue
+        h, w = tex.shape
+        rows.append(tex.image.reshape(-1, 3))
+        info[first:end] = (num_tris + start, w, h, WRAP_MODES.index(tex.wrap))
+        slots.append(TextureSlot(start, h, w, tex.wrap, tex.source))
+        start += h * w
+    return np.concatenate(rows).astype(np.float32), info, tuple(slots)
+
+
 def build_scene(
     meshes: list[MeshSpec], materials: dict[str, Any], camera: CameraSpec | Camera, *,
     max_depth: int = -1, rr_depth: int = 5, integrator: str = DEFAULT_INTEGRATOR, source: str = "<arrays>",
@@ -898,12 +968,17 @@ def build_scene(
     bitmap = [isinstance(m.texture, Texture) for m in mats]
     by_vertex = [isinstance(m.texture, VertexColors) for m in mats]
     colors: dict[int, list[np.ndarray]] = {k: [] for k, v in enumerate(by_vertex) if v}
+    etex = [_emission_texture(m.emission, src, f"meshes[{i}].emission") for i, m in enumerate(meshes)]
+    need_uv = any(textured) or any(t is not None for t in etex)
     tris_all, mat_all, em_all, mesh_all, uv_all, corner_all = [], [], [], [], [], []
     for i, m in enumerate(meshes):
         if m.material not in materials:
             raise SceneError(f"{src}: meshes[{i}].material: unknown material {m.material!r}; "
                              f"defined: {', '.join(names)}")
-        em = _vec(list(m.emission), 3, src, f"meshes[{i}].emission", lo=0.0)
+        if etex[i] is None:
+            em = _vec(list(m.emission), 3, src, f"meshes[{i}].emission", lo=0.0)
+        else:  # the light-sampling weight and display value: the texture's mean
+            em = etex[i].image.reshape(-1, 3).mean(axis=0).astype(np.float64).tolist()
         v = np.asarray(m.vertices, np.float64)
         f = np.asarray(m.faces)
         if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
@@ -932,17 +1007,18 @@ def build_scene(
             colors[k].append(rgb)
         elif any(by_vertex):
             corner_all.append(np.zeros((len(f), 3), np.int64))
-        if bitmap[k]:
+        if bitmap[k] or etex[i] is not None:
             if m.uv is None:
-                raise SceneError(f"{src}: meshes[{i}] ({m.name}) has no texture coordinates, but its material "
-                                 f"{m.material!r} has an albedo texture (add uv to the mesh: OBJ vt, PLY s/t, "
-                                 "glTF TEXCOORD_0, or use a constant albedo)")
+                what = (f"its material {m.material!r} has an albedo texture" if bitmap[k]
+                        else "its emission is a texture")
+                raise SceneError(f"{src}: meshes[{i}] ({m.name}) has no texture coordinates, but {what} "
+                                 "(add uv to the mesh: OBJ vt, PLY s/t, glTF TEXCOORD_0, or use a constant)")
             uv = np.asarray(m.uv, np.float64)
             if uv.shape != (len(v), 2) or not np.all(np.isfinite(uv)):
                 raise SceneError(f"{src}: meshes[{i}] ({m.name}): uv must be ({len(v)}, 2) finite numbers, "
                                  f"got shape {uv.shape}")
             uv_all.append(uv[f])
-        elif any(textured):
+        elif need_uv:
             uv_all.append(np.zeros((len(f), 3, 2)))
         tris_all.append(tris)
         mat_all.append(np.full(len(tris), names.index(m.material), np.int32))
@@ -952,7 +1028,7 @@ def build_scene(
     mat = np.concatenate(mat_all)
     em = np.concatenate(em_all)
     mesh_of = np.concatenate(mesh_all)
-    tri_uv = np.concatenate(uv_all) if any(textured) else np.zeros((1, 3, 2))  # a dummy when untextured
+    tri_uv = np.concatenate(uv_all) if need_uv else np.zeros((1, 3, 2))  # a dummy when untextured
     tri_corners = np.concatenate(corner_all) if any(by_vertex) else np.zeros((1, 3), np.int64)
     cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     length = np.linalg.norm(cross, axis=1)
@@ -964,7 +1040,7 @@ def build_scene(
         keep = ~degenerate
         tris, mat, em, cross, length = tris[keep], mat[keep], em[keep], cross[keep], length[keep]
         mesh_of = mesh_of[keep]
-        if any(textured):
+        if need_uv:
             tri_uv = tri_uv[keep]
         if any(by_vertex):
             tri_corners = tri_corners[keep]
@@ -997,10 +1073,11 @@ def build_scene(
     # each mesh's triangles are one run of mesh_of (meshes are concatenated in order)
     firsts = np.searchsorted(mesh_of, np.arange(len(meshes)), side="left")
     ends = np.searchsorted(mesh_of, np.arange(len(meshes)), side="right")
-    emitters, used = [], set()
-    for m, first, end in zip(meshes, firsts, ends):
+    emitters, used, emitter_tex = [], set(), []
+    for j, (m, first, end) in enumerate(zip(meshes, firsts, ends)):
         if first == end or not np.any(em[first] > 0):
             continue
+        emitter_tex.append(etex[j])
         base = Path(m.name).stem or "mesh"
         name, k = base, 1
         while name in used:
@@ -1008,8 +1085,12 @@ def build_scene(
         used.add(name)
         emitters.append((name, int(first), int(end)))
     tri_uv = tri_uv.astype(np.float32)
+    emit_texels, tri_emit, emit_slots = pack_emission_textures(len(tris), [(first, end) for _, first, end in emitters],
+                                                               emitter_tex)
+    extra = [tri_corners] if any(by_vertex) else []
+    extra += [emit_texels, tri_emit] if any(t is not None for t in emit_slots) else []
     for arr in (tris.astype(np.float32), mat, em.astype(np.float32), albedo, env.texels, env.radiance, env.to_world,
-                texels, mat_texture, tri_uv, *([tri_corners] if any(by_vertex) else [])):
+                texels, mat_texture, tri_uv, *extra):
         digest.update(np.ascontiguousarray(arr).tobytes())
     return Scene(
         albedo=jnp.asarray(albedo),
@@ -1017,6 +1098,8 @@ def build_scene(
         mat_texture=jnp.asarray(mat_texture),
         tri_uv=jnp.asarray(tri_uv),
         tri_corners=jnp.asarray(tri_corners, jnp.int32),
+        emit_texels=jnp.asarray(emit_texels),
+        tri_emit=jnp.asarray(tri_emit),
         tri_material=jnp.asarray(mat),
         emission=jnp.asarray(em, jnp.float32),
         normals=jnp.asarray(normals, jnp.float32),
@@ -1041,5 +1124,6 @@ def build_scene(
         digest=digest.hexdigest()[:16],
         textures=slots,
         emitters=tuple(emitters),
+        emitter_textures=emit_slots,
         rough=tuple(m for m, mat in enumerate(mats) if mat.type == "ggx"),
     )

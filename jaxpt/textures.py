@@ -106,9 +106,9 @@ def load_texture(path: str | Path, *, raw: bool = False) -> np.ndarray:
     return img
 
 
-def checked_image(image: Any, where: str) -> np.ndarray:
-    """Validate a texture image: ``(H, W, 3)`` (or ``(H, W)``: grey), non-empty, finite, in [0, 1];
-    returns it as float32. Raises :class:`SceneError` prefixed with ``where``."""
+def checked_image(image: Any, where: str, radiance: bool = False) -> np.ndarray:
+    """Validate a texture image: ``(H, W, 3)`` (or ``(H, W)``: grey), non-empty, finite, in [0, 1]
+    (``radiance``: >= 0); returns it as float32. Raises :class:`SceneError` prefixed with ``where``."""
     img = np.asarray(image, np.float32)
     if img.ndim == 2:
         img = np.repeat(img[..., None], 3, axis=2)
@@ -119,7 +119,9 @@ def checked_image(image: Any, where: str) -> np.ndarray:
     bad = ~np.isfinite(img)
     if bad.any():
         raise SceneError(f"{where}: {int(bad.any(axis=2).sum())} texel(s) are not finite")
-    if img.min() < 0.0 or img.max() > 1.0:
+    if radiance and img.min() < 0.0:
+        raise SceneError(f"{where}: radiance texels must be >= 0, found {img.min():.4g}")
+    if not radiance and (img.min() < 0.0 or img.max() > 1.0):
         raise SceneError(f"{where}: albedo texels must lie in [0, 1], found [{img.min():.4g}, {img.max():.4g}]")
     return np.ascontiguousarray(img)
 
@@ -130,17 +132,22 @@ def check_wrap(wrap: Any, where: str) -> str:
     return str(wrap)
 
 
-def parse_texture(value: Any, base_dir: Path, where: str) -> Texture:
+def parse_texture(value: Any, base_dir: Path, where: str, radiance: bool = False) -> Texture:
     """A texture from the scene file's ``{"texture": file, "wrap": "repeat"|"clamp", "raw": bool}``,
     a :class:`Texture`, or an image array (``(H, W, 3)``). Raises :class:`SceneError` naming
-    ``where`` (``"scene.json: materials.back.albedo"``)."""
+    ``where`` (``"scene.json: materials.back.albedo"``). ``radiance``: an emission texture, texels
+    >= 0, with an optional ``"scale"`` (default 1) multiplying the image."""
     if isinstance(value, Texture):
-        return Texture(checked_image(value.image, where), check_wrap(value.wrap, f"{where}.wrap"), value.source)
+        return Texture(checked_image(value.image, where, radiance), check_wrap(value.wrap, f"{where}.wrap"),
+                       value.source)
     if isinstance(value, (np.ndarray, jax.Array)):
-        return Texture(checked_image(np.asarray(value), where))
+        return Texture(checked_image(np.asarray(value), where, radiance))
     if not isinstance(value, dict):
         raise SceneError(f"{where}: expected 3 numbers or a texture object, got {type(value).__name__}")
-    check_keys(value, _TEXTURE_KEYS, where, required=("texture",))
+    check_keys(value, _TEXTURE_KEYS | ({"scale"} if radiance else set()), where, required=("texture",))
+    scale = value.get("scale", 1.0)
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (np.isfinite(scale) and scale >= 0):
+        raise SceneError(f"{where}.scale: expected a finite number >= 0, got {scale!r}")
     if not isinstance(value.get("texture"), str):
         raise SceneError(f"{where}.texture: expected an image file name, got {value.get('texture')!r}")
     raw = value.get("raw", False)
@@ -152,7 +159,8 @@ def parse_texture(value: Any, base_dir: Path, where: str) -> Texture:
         image = load_texture(path, raw=raw)
     except ValueError as exc:
         raise SceneError(f"{where}.texture: {exc}") from None
-    return Texture(checked_image(image, f"{where}.texture ({path})"), wrap, str(path))
+    image = checked_image(image, f"{where}.texture ({path})", radiance) * np.float32(scale)
+    return Texture(image.astype(np.float32), wrap, str(path))
 
 
 def is_texture_value(value: Any) -> bool:

@@ -369,3 +369,48 @@ def test_mitsuba_bitmap_textures_map_to_texture_objects(tmp_path):
         path.write_text(xml.replace(clamp, changed, 1))
         with pytest.raises(SceneError, match=match):
             mitsuba_xml_to_dict(path)
+
+
+def test_textured_furnace_at_depth_two_has_the_known_mean():
+    # a closed box whose every wall emits Le = 1 on its inside: with max_depth 2 a visible point x
+    # sees Le in every direction, so L(x) = Le (1 + rho(x)) exactly, whatever the geometry. The
+    # camera sees only the textured back wall (z = -1, uv affine in x, y), so each pixel's mean is
+    # Le (1 + the texture averaged over the pixel's footprint), found here by a 24x24 midpoint rule
+    # over the film with the camera's own rays and a per-point numpy lookup
+    from jaxpt.camera import generate_rays
+    from jaxpt.testing import mean_test
+
+    rng = np.random.default_rng(7)
+    tex = rng.uniform(0.2, 0.9, (4, 5, 3)).astype(np.float32)
+    quad = lambda pts: (np.asarray(pts, float), np.array([[0, 1, 2], [0, 2, 3]]))
+    back_v, back_f = quad([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1]])  # faces +z (inside)
+    back_uv = np.stack([(back_v[:, 0] + 1) / 2, (1 - back_v[:, 1]) / 2], axis=1)
+    box = __import__("trimesh").creation.box(extents=(2.0, 2.0, 2.0))
+    bv, bf = np.asarray(box.vertices), np.asarray(box.faces)[:, ::-1]
+    keep = ~np.all(np.isclose(bv[bf][:, :, 2], -1.0), axis=1)  # the box without its back face
+    meshes = [jaxpt.MeshSpec(back_v, back_f, "tex", (1.0, 1.0, 1.0), name="back", uv=back_uv),
+              jaxpt.MeshSpec(bv, bf[keep], "grey", (1.0, 1.0, 1.0), name="rest")]
+    n = 8
+    cam = jaxpt.CameraSpec(eye=(0.0, 0.0, 0.9), target=(0.0, 0.0, -1.0), fov=40.0, width=n, height=n)
+    scene = jaxpt.build_scene(meshes, {"tex": tex, "grey": [0.5, 0.5, 0.5]}, cam, max_depth=2,
+                              accel_kind="bruteforce")
+    images = jaxpt.render_batches(scene, 256, 1, batches=16, progress=False)
+
+    k = 24
+    sub = (np.arange(k) + 0.5) / k
+    xi = np.zeros((n * n * k * k, 5), np.float32)
+    pixel = np.repeat(np.arange(n * n), k * k)
+    xi[:, 0] = np.tile(np.repeat(sub, k), n * n)
+    xi[:, 1] = np.tile(np.tile(sub, k), n * n)
+    o, d = (np.asarray(a, np.float64) for a in generate_rays(scene.camera, jnp.asarray(pixel, jnp.int32),
+                                                              jnp.asarray(xi)))
+    t = (-1.0 - o[:, 2]) / d[:, 2]
+    x, y = o[:, 0] + t * d[:, 0], o[:, 1] + t * d[:, 1]
+    assert np.abs(x).max() < 1 and np.abs(y).max() < 1  # only the back wall is seen
+    rho = np.array([_bilinear_reference(tex, (a + 1) / 2, (1 - b) / 2, "repeat") for a, b in zip(x, y)])
+    expected = 1.0 + rho.reshape(n, n, k * k, 3).mean(axis=2)
+    test = mean_test(np.asarray(images), expected, alpha=1e-3)
+    assert test.consistent, str(test)
+    # sharp enough to tell the texture from its mean
+    flat = 1.0 + tex.reshape(-1, 3).mean(axis=0)
+    assert not mean_test(np.asarray(images), np.broadcast_to(flat, expected.shape), alpha=1e-3).consistent

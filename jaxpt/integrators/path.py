@@ -172,6 +172,13 @@ def surface_reads(scene, material: jax.Array, tri: jax.Array, b1: jax.Array, b2:
     return texel_reads(scene.mat_texture, material, uv, scene.tri_corners[tri], b1, b2)
 
 
+def emission_reads(scene, tri: jax.Array, b1: jax.Array, b2: jax.Array) -> TexelReads:
+    """The rows of the joint emission table ``[emission (N, 3); emit_texels (E, 3)]`` the radiance
+    at barycentrics ``b1, b2`` (L,) of triangles ``tri`` (L,) reads (a scene with emission
+    textures; see :func:`jaxpt.scene.pack_emission_textures`)."""
+    return texel_reads(scene.tri_emit, tri, hit_uv(scene.tri_uv, tri, b1, b2))
+
+
 def continuation_origin(scene, position: jax.Array, n: jax.Array, wo: jax.Array) -> jax.Array:
     """The origin (L, 3) of a ray leaving ``position`` along ``wo``: offset by ``ray_epsilon`` along
     the geometric normal ``n`` on the side ``wo`` leaves to."""
@@ -193,9 +200,16 @@ def _light_point(lights, u: jax.Array) -> tuple[jax.Array, jax.Array]:
     """An emitter entry (chosen with ``lights.cdf``) and a uniform point on it: ``(entry (L,),
     point (L, 3))`` from uniforms ``u`` (L, 3)."""
     i = jnp.minimum(jnp.searchsorted(lights.cdf, u[:, 0], side="right"), lights.cdf.shape[0] - 1)
-    su = jnp.sqrt(u[:, 1])
-    y = lights.v0[i] + (su * (1.0 - u[:, 2]))[:, None] * lights.e1[i] + (su * u[:, 2])[:, None] * lights.e2[i]
+    b1, b2 = light_barycentrics(u)
+    y = lights.v0[i] + b1[:, None] * lights.e1[i] + b2[:, None] * lights.e2[i]
     return i, y
+
+
+def light_barycentrics(u: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The barycentrics ``(b1, b2)`` (L,) of vertices 1 and 2 of the uniform point
+    :func:`sample_light` puts on the chosen emitter triangle, from its uniforms ``u`` (L, 3)."""
+    su = jnp.sqrt(u[:, 1])
+    return su * (1.0 - u[:, 2]), su * u[:, 2]
 
 
 def pick_environment(env, u: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -285,6 +299,8 @@ class Segment(NamedTuple):
     shadow_ray: jax.Array  # (L,) bool a shadow ray was cast
     exceeded: jax.Array    # (L,) bool a ray of this bounce hit the traversal bound: radiance NaN
     texels: TexelReads     # the rows of the joint albedo table the albedo is read from
+    emit_hit: TexelReads | None    # with emission textures: the rows of [emission; emit_texels] the hit reads
+    emit_light: TexelReads | None  # ... and those the next-event sample's point reads
 
 
 class Reads(NamedTuple):
@@ -382,9 +398,14 @@ def trace_segment(scene, st: PathState, max_depth: int, strata: int = 0) -> Segm
     u_dir = u[:, :2]
     if strata > 1:
         u_dir = jnp.where((depth == 1)[:, None], stratified_2d(st.stratum, strata, u_dir), u_dir)
+    emit_hit = emit_light = None
+    if scene.emission_textured:
+        emit_hit = emission_reads(scene, tri, hit.u, hit.v)
+        if integrator != "path":
+            emit_light = emission_reads(scene, jnp.maximum(light_tri, 0), *light_barycentrics(u[:, 3:6]))
     return Segment(hit.tri, surf, position, -st.direction, depth, valid, can_continue, front, escaped, w_hit, hit_slot, u,
                    jnp.concatenate([u_dir, u[:, 6:7]], axis=1), wl, pdf_l, visible, light_tri, nee_slot,
-                   shadow_ray, exceeded, surface_reads(scene, material, tri, hit.u, hit.v))
+                   shadow_ray, exceeded, surface_reads(scene, material, tri, hit.u, hit.v), emit_hit, emit_light)
 
 
 def read_params(scene, seg: Segment, direction: jax.Array) -> Reads:
@@ -393,8 +414,13 @@ def read_params(scene, seg: Segment, direction: jax.Array) -> Reads:
     tri = jnp.maximum(seg.tri, 0)
     material = seg.surf.material
     albedo = lookup(scene.albedo, scene.texels, seg.texels) if scene.textured else scene.albedo[material]
-    le_hit = jnp.where(seg.front[:, None], scene.emission[tri], 0.0)
-    le_light = scene.emission[jnp.maximum(seg.light_tri, 0)]
+    if scene.emission_textured:
+        le_hit = jnp.where(seg.front[:, None], lookup(scene.emission, scene.emit_texels, seg.emit_hit), 0.0)
+        le_light = (lookup(scene.emission, scene.emit_texels, seg.emit_light) if seg.emit_light is not None
+                    else jnp.zeros_like(le_hit))
+    else:
+        le_hit = jnp.where(seg.front[:, None], scene.emission[tri], 0.0)
+        le_light = scene.emission[jnp.maximum(seg.light_tri, 0)]
     env = scene.environment
     if env.kind != "none":
         le_hit = jnp.where(seg.escaped[:, None], env_radiance(env, direction), le_hit)

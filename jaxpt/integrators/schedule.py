@@ -240,8 +240,19 @@ def table_rows(scene) -> int:
 
 
 def emission_rows(scene, with_emission: bool) -> int:
-    """Rows of the adjoint's emission gradients: one per emissive triangle (``Lights.slot``)."""
-    return scene.lights.count if with_emission else 0
+    """Rows of the adjoint's emission gradients: one per emissive triangle (``Lights.slot``), then
+    the emission textures' texels (``scene.emit_texels``) when the scene has them."""
+    if not with_emission:
+        return 0
+    return scene.lights.count + (scene.emit_texels.shape[0] if scene.emission_textured else 0)
+
+
+def _emission_gradient_rows(scene, index: jax.Array) -> jax.Array:
+    """The adjoint's emission gradient rows (:func:`emission_rows`) of rows ``index`` of the joint
+    emission table ``[emission (N, 3); emit_texels (E, 3)]``."""
+    n = scene.emission.shape[0]
+    slot = jnp.maximum(scene.lights.slot[jnp.clip(index, 0, n - 1)], 0)
+    return jnp.where(index < n, slot, scene.lights.count + index - n)
 
 
 def alpha_rows(scene, with_alpha: bool) -> int:
@@ -320,6 +331,12 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         idx = ((first + jnp.maximum(rows, 0))[:, None] * 3 + channel).reshape(-1)
         return grad.at[idx].add(jnp.where(on[:, None], values, 0.0).reshape(-1))
 
+    def add_reads(grad, first: jax.Array, rows: jax.Array, weight: jax.Array, values: jax.Array, on: jax.Array):
+        """Add ``weight`` (L, K) x ``values`` (L, 3) to rows ``first + rows`` (L, K) where ``on`` (L,)."""
+        idx = (first[:, None, None] + rows[:, :, None]) * 3 + channel[:, None, :]
+        add = weight[:, :, None] * jnp.where(on[:, None], values, 0.0)[:, None, :]
+        return grad.at[idx.reshape(-1)].add(add.reshape(-1))
+
     def body(carry):
         a, grad = carry
         a = jax.lax.cond(_should_refill(a.r.st, a.r.next, total, lanes), refill, lambda a: a, a)
@@ -336,9 +353,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         g = pull((ct_added, ct_added, ct_onward))[0]
         base = a.r.batch * num_rows
         # the albedo rows read (L, K) -> flat indices (L, K, 3); each gets its weight x the cotangent
-        g_albedo = jnp.where(rep[:, None], g.albedo, 0.0)
-        idx_main = (base[:, None, None] + seg.texels.index[:, :, None]) * 3 + channel[:, None, :]
-        grad = grad.at[idx_main.reshape(-1)].add((seg.texels.weight[:, :, None] * g_albedo[:, None, :]).reshape(-1))
+        grad = add_reads(grad, base, seg.texels.index, seg.texels.weight, g.albedo, rep)
         # zero albedo channels, where the throughput onward is 0 and ``R / throughput`` undefined:
         # after the first such vertex the lane carries the throughput that skips its factor and
         # adds what it gathers later to the rows that vertex read
@@ -352,9 +367,17 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         alt_tp = jnp.where(start, st.throughput * sh.factor * sh.inv_q[:, None], alt_tp)
         alt_index = jnp.where(start[:, :, None], seg.texels.index[:, None, :], a.alt_index)
         alt_weight = jnp.where(start[:, :, None], seg.texels.weight[:, None, :], a.alt_weight)
-        if with_emission:  # the emitter the ray hit, and the one the next-event sample chose
+        if with_emission and not scene.emission_textured:  # the emitter the ray hit, and the one light-sampled
             grad = add_rows(grad, base + e_first, seg.hit_slot, g.le_hit, rep & (seg.hit_slot >= 0))
             grad = add_rows(grad, base + e_first, seg.nee_slot, g.le_light, rep & (seg.nee_slot >= 0))
+        elif with_emission:  # the same, through the texels (or constant rows) each read
+            e = seg.emit_hit
+            grad = add_reads(grad, base + e_first, _emission_gradient_rows(scene, e.index), e.weight, g.le_hit,
+                             rep & (seg.hit_slot >= 0))
+            if seg.emit_light is not None:
+                e = seg.emit_light
+                grad = add_reads(grad, base + e_first, _emission_gradient_rows(scene, e.index), e.weight, g.le_light,
+                                 rep & (seg.nee_slot >= 0))
         if with_alpha:
             g_alpha = jnp.stack([g.alpha, jnp.zeros_like(g.alpha), jnp.zeros_like(g.alpha)], axis=1)
             grad = add_rows(grad, base + a_first, seg.surf.material, g_alpha, rep & seg.valid)
