@@ -27,6 +27,7 @@ leaves from.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -338,6 +339,7 @@ class Vertex(NamedTuple):
     reads: Reads
     shaded: Shaded
     scattered: jax.Array   # (L,) bool the path continues from this vertex
+    pull: Callable | None  # with_vjp: the vjp of (emitted, nee, throughput) w.r.t. ``reads``
 
 
 def trace_segment(scene, st: PathState, max_depth: int, strata: int = 0) -> Segment:
@@ -481,14 +483,25 @@ def advance(scene, st: PathState, seg: Segment, sh: Shaded) -> PathState:
     )
 
 
-def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0) -> tuple[PathState, Vertex]:
+def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0,
+           with_vjp: bool = False) -> tuple[PathState, Vertex]:
     """Trace one segment for every alive lane, add (MIS-weighted) emission and the next-event
     estimate, then sample the next direction and apply the roulette. ``strata > 1``: the first
     bounce direction is stratified (see :func:`start_paths`). The composition
-    ``trace_segment -> read_params -> shade -> advance``; the adjoint runs the same four with a
-    ``jax.vjp`` around :func:`shade`."""
+    ``trace_segment -> read_params -> shade -> advance``, for the primal, forward mode (tangents
+    flow through ``read_params``) and the path-replay adjoint (``with_vjp``: :func:`shade` runs
+    under ``jax.vjp`` w.r.t. the :class:`Reads`, and :attr:`Vertex.pull` maps cotangents of the
+    radiance added and of the throughput onward to cotangents of the values read)."""
     seg = trace_segment(scene, st, max_depth, strata)
     reads = read_params(scene, seg, st.direction)
-    sh = shade(scene, seg, reads, st.throughput, rr_depth)
+    pull = None
+    if with_vjp:
+        def local(r: Reads):
+            sh = shade(scene, seg, r, st.throughput, rr_depth)
+            return (sh.emitted, sh.nee, sh.throughput), sh
+
+        _, pull, sh = jax.vjp(local, reads, has_aux=True)
+    else:
+        sh = shade(scene, seg, reads, st.throughput, rr_depth)
     new = advance(scene, st, seg, sh)
-    return new, Vertex(seg, reads, sh, new.alive)
+    return new, Vertex(seg, reads, sh, new.alive, pull)

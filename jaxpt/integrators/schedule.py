@@ -35,17 +35,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxpt.integrators.path import (
-    PathState,
-    Reads,
-    advance,
-    bounce,
-    read_params,
-    select_lanes,
-    shade,
-    start_paths,
-    trace_segment,
-)
+from jaxpt.integrators.path import PathState, bounce, select_lanes, start_paths
 from jaxpt.sampling import batch_keys, sample_keys_and_strata
 
 
@@ -260,12 +250,6 @@ def alpha_rows(scene, with_alpha: bool) -> int:
     return scene.albedo.shape[0] if with_alpha else 0
 
 
-def _local(scene, seg, reads: Reads, throughput: jax.Array, rr_depth: int):
-    """:func:`shade` as ``(radiance added, throughput onward)``, with the rest as aux (for jax.vjp)."""
-    sh = shade(scene, seg, reads, throughput, rr_depth)
-    return (sh.emitted, sh.nee, sh.throughput), sh
-
-
 def _safe_div(a: jax.Array, b: jax.Array) -> jax.Array:
     ok = b != 0.0
     return jnp.where(ok, a / jnp.where(ok, b, 1.0), 0.0)
@@ -341,16 +325,14 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         a, grad = carry
         a = jax.lax.cond(_should_refill(a.r.st, a.r.next, total, lanes), refill, lambda a: a, a)
         st = a.r.st
-        seg = trace_segment(scene, st, work.max_depth, work.strata)
-        reads = read_params(scene, seg, st.direction)
-        _, pull, sh = jax.vjp(lambda r: _local(scene, seg, r, st.throughput, work.rr_depth), reads, has_aux=True)
-        new = advance(scene, st, seg, sh)
+        new, v = bounce(scene, st, work.max_depth, work.rr_depth, work.strata, with_vjp=True)
+        seg, reads, sh = v.seg, v.reads, v.shaded
         rep = a.replay & st.alive
         scat = (rep & new.alive)[:, None]
         remaining = a.remaining - sh.emitted - sh.nee
         ct_added = jnp.where(rep[:, None], a.delta, 0.0)
         ct_onward = jnp.where(scat, _safe_div(a.delta * remaining, sh.throughput), 0.0)
-        g = pull((ct_added, ct_added, ct_onward))[0]
+        g = v.pull((ct_added, ct_added, ct_onward))[0]
         base = a.r.batch * num_rows
         # the albedo rows read (L, K) -> flat indices (L, K, 3); each gets its weight x the cotangent
         grad = add_reads(grad, base, seg.texels.index, seg.texels.weight, g.albedo, rep)
