@@ -164,8 +164,8 @@ _adjoint_images.defvjp(_adjoint_fwd, _adjoint_bwd, symbolic_zeros=True)
 
 
 #: Reverse mode keeps each sample's radiance from the forward pass (12 bytes a sample) when a
-#: render has at most this many samples; larger renders trace each path again in the adjoint, so
-#: that memory stays independent of spp.
+#: render has at most this many samples; for larger renders the adjoint runs each call's primal
+#: again (one call at a time), so that memory stays independent of spp.
 KEEP_SAMPLES = 1 << 22
 
 

@@ -14,8 +14,8 @@ is ``fold_in(fold_in(fold_in(root, batch), pixel), j)``, so results do not depen
   cotangent of the per-batch images it returns their gradient per batch w.r.t. the albedo table,
   the texels, the emitters' radiance and the GGX roughness, in memory independent of the path
   length. Each lane replays its path from the same random numbers, knowing its radiance ``C``
-  (from the forward pass, :func:`primal_images_and_samples`, or from tracing the path once more
-  first), and runs the same bounce as the primal (:func:`jaxpt.integrators.path.bounce`'s four
+  from a primal pass (:func:`primal_images_and_samples`: the custom_vjp's forward pass, or one
+  the adjoint runs first), and runs the same bounce as the primal (:func:`jaxpt.integrators.path.bounce`'s four
   steps) with a ``jax.vjp`` around its shading step: the vertex's derivative comes from autodiff
   of its local contribution w.r.t. the parameters it read, with cotangent ``delta`` for the
   radiance it adds and ``delta x R / throughput`` for the throughput it passes on (``R``, the
@@ -215,7 +215,6 @@ def primal_images_and_samples(scene, root: jax.Array, first_batch: jax.Array, wo
 
 class _Adjoint(NamedTuple):
     r: _Refill
-    replay: jax.Array     # (L,) bool lane is in its replay pass
     remaining: jax.Array  # (L, 3) radiance still to come on the replayed path
     delta: jax.Array      # (L, 3) cotangent of the lane's pixel / spp
     alt_index: jax.Array  # (L, 3, K) int32 the table rows the first vertex with a 0 albedo channel read (-1 none)
@@ -273,10 +272,13 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
     light-sampled, roughness to the material.
 
     ``cotangent`` has the shape of :func:`primal_images`' output, ``(G, P, 3)``. ``radiance``: each
-    sample's radiance ``(S, 3)`` from :func:`primal_images_and_samples` (same arguments); a lane
-    then replays its path at once, else it first traces it to find its radiance.
+    sample's radiance ``(S, 3)`` from :func:`primal_images_and_samples` (same arguments); without
+    it, that primal pass runs first (12 bytes a sample of the call, at most ``2^20`` samples). Each
+    lane then replays its path once.
     """
     num_pixels, total, lanes = _sizes(scene, work)
+    if radiance is None:
+        radiance = primal_images_and_samples(jax.lax.stop_gradient(scene), root, first_batch, work)[1]
     num_table = table_rows(scene)
     e_first = num_table
     a_first = e_first + emission_rows(scene, with_emission)
@@ -288,7 +290,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
     init = _Adjoint(
         _Refill(_empty_state(lanes), jnp.zeros((lanes,), jnp.int32), jnp.zeros((lanes,), jnp.int32),
                 jnp.int32(0)),
-        jnp.zeros((lanes,), bool), z3, z3, jnp.full((lanes, 3, k), -1, jnp.int32),
+        z3, z3, jnp.full((lanes, 3, k), -1, jnp.int32),
         jnp.zeros((lanes, 3, k), jnp.float32), z3)
     grad = jnp.zeros((work.num_batches * num_rows * 3,), jnp.float32)
     bkeys = _call_keys(root, first_batch, work)
@@ -300,11 +302,8 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
 
     def refill(a: _Adjoint) -> _Adjoint:
         r, take = _refill(scene, bkeys, work, total, a.r)
-        if radiance is None:  # trace first, then replay
-            return a._replace(r=r, replay=jnp.where(take, False, a.replay))
         t3 = take[:, None]
-        return a._replace(r=r, replay=jnp.where(take, True, a.replay),
-                          remaining=jnp.where(t3, radiance[_sample_ids(r, work, num_pixels)], a.remaining),
+        return a._replace(r=r, remaining=jnp.where(t3, radiance[_sample_ids(r, work, num_pixels)], a.remaining),
                           delta=jnp.where(t3, ct[r.batch * num_pixels + r.pixel], a.delta),
                           alt_index=jnp.where(t3[:, :, None], -1, a.alt_index),
                           alt_weight=jnp.where(t3[:, :, None], 0.0, a.alt_weight),
@@ -327,7 +326,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         st = a.r.st
         new, v = bounce(scene, st, work.max_depth, work.rr_depth, work.strata, with_vjp=True)
         seg, reads, sh = v.seg, v.reads, v.shaded
-        rep = a.replay & st.alive
+        rep = st.alive
         scat = (rep & new.alive)[:, None]
         remaining = a.remaining - sh.emitted - sh.nee
         ct_added = jnp.where(rep[:, None], a.delta, 0.0)
@@ -364,21 +363,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
             g_alpha = jnp.stack([g.alpha, jnp.zeros_like(g.alpha), jnp.zeros_like(g.alpha)], axis=1)
             grad = add_rows(grad, base + a_first, seg.surf.material, g_alpha, rep & seg.valid)
 
-        # lanes whose primal pass just ended start their replay from the camera
-        ended = st.alive & ~new.alive & ~a.replay
-        restart = start_paths(scene, new.key, a.r.pixel, ended, new.sample, new.stratum, work.strata)
-        st_next = select_lanes(ended, restart, new)
-        slot = a.r.batch * num_pixels + a.r.pixel
-        a = _Adjoint(
-            a.r._replace(st=st_next),
-            replay=jnp.where(ended, True, a.replay),
-            remaining=jnp.where(ended[:, None], new.radiance, remaining),
-            delta=jnp.where(ended[:, None], ct[slot], a.delta),
-            alt_index=jnp.where(ended[:, None, None], -1, alt_index),
-            alt_weight=jnp.where(ended[:, None, None], 0.0, alt_weight),
-            alt_tp=jnp.where(ended[:, None], 0.0, alt_tp),
-        )
-        return a, grad
+        return _Adjoint(a.r._replace(st=new), remaining, a.delta, alt_index, alt_weight, alt_tp), grad
 
     _, grad = jax.lax.while_loop(cond, body, (init, grad))
     return grad.reshape(work.num_batches, num_rows, 3)
