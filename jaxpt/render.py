@@ -141,7 +141,8 @@ def _adjoint_fwd(work, keep, tables, scene, root, first_batch):
     # replays each path once instead of tracing it again first
     if any(leaf.perturbed for leaf in jax.tree_util.tree_leaves(scene)):
         raise RenderSettingsError(ADJOINT_ONLY_ALBEDO)
-    flags = (_Flag(bool(tables.emission.perturbed or tables.emit_texels.perturbed)), _Flag(bool(tables.alpha.perturbed)))
+    flags = (_Flag(bool(tables.emission.perturbed or tables.emit_texels.perturbed)), _Flag(bool(tables.alpha.perturbed)),
+             _Flag(bool(tables.albedo.perturbed or tables.texels.perturbed)))
     tables, scene, root, first_batch = (
         jax.tree_util.tree_map(lambda x: x.value, a) for a in (tables, scene, root, first_batch))
     full = _with_tables(scene, tables)
@@ -153,10 +154,10 @@ def _adjoint_fwd(work, keep, tables, scene, root, first_batch):
 
 
 def _adjoint_bwd(work, keep, res, ct):
-    tables, scene, root, first_batch, samples, (with_emission, with_alpha) = res
+    tables, scene, root, first_batch, samples, (with_emission, with_alpha, with_albedo) = res
     scene = _with_tables(scene, tables)
     grad = adjoint_gradients(scene, root, first_batch, work, ct, with_emission.value, with_alpha.value,
-                             radiance=samples).sum(axis=0)
+                             radiance=samples, with_albedo=with_albedo.value).sum(axis=0)
     return (split_table(scene, grad, with_emission.value, with_alpha.value), None, None, None)
 
 
@@ -185,10 +186,11 @@ def _group_images(scene: Scene, root, first_batch, work: Work, grad_mode: str, n
     return img.reshape(work.num_batches, scene.camera.height, scene.camera.width, 3)
 
 
-@partial(jax.jit, static_argnames=("work", "with_emission", "with_alpha"))
+@partial(jax.jit, static_argnames=("work", "with_emission", "with_alpha", "with_albedo"))
 def _group_adjoint(scene: Scene, root, first_batch, work: Work, cotangent, with_emission: bool = False,
-                   with_alpha: bool = False):
-    return adjoint_gradients(scene, root, first_batch, work, cotangent, with_emission, with_alpha)
+                   with_alpha: bool = False, with_albedo: bool = True):
+    return adjoint_gradients(scene, root, first_batch, work, cotangent, with_emission, with_alpha,
+                             with_albedo=with_albedo)
 
 
 @partial(jax.jit, static_argnames=("work",))
@@ -266,9 +268,9 @@ def _sharded_images(scene: Scene, root, firsts, work: Work, grad_mode: str, naiv
 
 @partial(jax.jit, static_argnames=("work", "mesh", "with_emission"))
 def _sharded_adjoint(scene: Scene, root, cotangent, firsts, work: Work, mesh, with_emission: bool = False,
-                     with_alpha: bool = False):
+                     with_alpha: bool = False, with_albedo: bool = True):
     """Like :func:`_sharded_images` for the path-replay gradients: (D G, R, 3)."""
-    body = lambda sc, rt, ct, f: _group_adjoint(sc, rt, f[0], work, ct, with_emission, with_alpha)
+    body = lambda sc, rt, ct, f: _group_adjoint(sc, rt, f[0], work, ct, with_emission, with_alpha, with_albedo)
     return jax.shard_map(body, mesh=mesh, in_specs=(P(), P(), P(), P(CALLS_AXIS)),
                          out_specs=P(CALLS_AXIS), check_vma=False)(scene, root, cotangent, firsts)
 
@@ -591,7 +593,7 @@ def param_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
     table = table_gradient_batches(scene, cotangent, spp, seed, **flags, **kw)
     current = scene.params()
     _, pull = jax.vjp(scene.param_tables, {n: current[n] for n in names})
-    return jax.vmap(lambda *g: pull(g)[0])(*split_table(scene, table, **flags))
+    return jax.vmap(lambda *g: pull(g)[0])(*split_table(scene, table, flags["with_emission"], flags["with_alpha"]))
 
 
 #: Parameter name suffixes the path-replay adjoint differentiates.
@@ -599,9 +601,10 @@ ADJOINT_SUFFIXES = (".albedo", ".emission", ".alpha")
 
 
 def adjoint_flags(names) -> dict[str, bool]:
-    """The adjoint's ``with_emission``/``with_alpha`` for parameter names."""
+    """The adjoint's ``with_emission``/``with_alpha``/``with_albedo`` for parameter names."""
     return {"with_emission": any(n.endswith(".emission") for n in names),
-            "with_alpha": any(n.endswith(".alpha") for n in names)}
+            "with_alpha": any(n.endswith(".alpha") for n in names),
+            "with_albedo": any(n.endswith(".albedo") for n in names)}
 
 
 def table_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, seed: int = 0, *,
@@ -609,7 +612,8 @@ def table_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
                            rr_depth: int | None = None, lanes: int | None = None,
                            group: int | None = None, progress: bool | None = None,
                            sampler: str | None = None, devices=None, distributed: bool = False,
-                           with_emission: bool = False, with_alpha: bool = False) -> jax.Array:
+                           with_emission: bool = False, with_alpha: bool = False,
+                           with_albedo: bool = True) -> jax.Array:
     """Per-batch path-replay gradients ``(B, R, 3)`` w.r.t. the rows of the joint albedo table
     (the ``M`` albedos, then the texels of a textured scene; see :mod:`jaxpt.textures`),
     ``with_emission`` then the emission of each emissive triangle, ``with_alpha`` then each
@@ -624,9 +628,10 @@ def table_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
     flat = jnp.broadcast_to(ct.reshape(1, h * w, 3), (plan.work.num_batches, h * w, 3))
     root = seed_key(seed)
     # d <ct, mean_b image_b> / d albedo = mean over batches of d <ct, image_b> / d albedo
-    run = lambda sc, rt, ct, first: _group_adjoint(sc, rt, first, plan.work, ct, with_emission, with_alpha)
+    run = lambda sc, rt, ct, first: _group_adjoint(sc, rt, first, plan.work, ct, with_emission, with_alpha,
+                                                   with_albedo)
     sharded = lambda sc, rt, ct, firsts, mesh: _sharded_adjoint(sc, rt, ct, firsts, plan.work, mesh, with_emission,
-                                                                with_alpha)
+                                                                with_alpha, with_albedo)
     parts = _run_calls(run, sharded, (scene, root, flat), plan, devices, distributed, progress, "gradient")
     rows = table_rows(scene) + emission_rows(scene, with_emission) + alpha_rows(scene, with_alpha)
     shape = (plan.work.num_batches, rows, 3)
@@ -636,7 +641,7 @@ def table_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
 def table_vjp(scene: Scene, cotangent: jax.Array, spp: int, seed, *, batches: int | None = None,
               max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
               group: int | None = None, sampler: str | None = None, with_emission: bool = False,
-              with_alpha: bool = False) -> Tables:
+              with_alpha: bool = False, with_albedo: bool = True) -> Tables:
     """``d <cotangent, render(scene, spp, seed, batches=...)> / d`` :class:`Tables` by the
     path-replay adjoint alone (no primal image is rendered); emission and roughness zeros unless
     ``with_emission`` / ``with_alpha``. Traceable (``seed`` may be a traced integer), e.g. inside a
@@ -649,7 +654,7 @@ def table_vjp(scene: Scene, cotangent: jax.Array, spp: int, seed, *, batches: in
                           (plan.work.num_batches, h * w, 3))
     root = seed_key(seed)
     table = sum(adjoint_gradients(scene, root, jnp.int32(c * plan.work.num_batches), plan.work, ct,
-                                  with_emission, with_alpha).sum(axis=0)
+                                  with_emission, with_alpha, with_albedo=with_albedo).sum(axis=0)
                 for c in range(plan.calls)) / plan.batches
     return split_table(scene, table, with_emission, with_alpha)
 

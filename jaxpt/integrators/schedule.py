@@ -256,7 +256,7 @@ def _safe_div(a: jax.Array, b: jax.Array) -> jax.Array:
 
 def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work,
                       cotangent: jax.Array, with_emission: bool = False, with_alpha: bool = False,
-                      radiance: jax.Array | None = None) -> jax.Array:
+                      radiance: jax.Array | None = None, with_albedo: bool = True) -> jax.Array:
     """Path-replay adjoint: ``d <cotangent, primal_images> / d table`` per batch, ``(G, R, 3)``,
     w.r.t. the rows of the joint albedo table (:func:`table_rows`: the ``M`` albedos, then the
     texels of a textured scene), then, ``with_emission``, the emitted radiance of each of the ``K``
@@ -274,7 +274,8 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
     ``cotangent`` has the shape of :func:`primal_images`' output, ``(G, P, 3)``. ``radiance``: each
     sample's radiance ``(S, 3)`` from :func:`primal_images_and_samples` (same arguments); without
     it, that primal pass runs first (12 bytes a sample of the call, at most ``2^20`` samples). Each
-    lane then replays its path once.
+    lane then replays its path once. ``with_albedo=False`` leaves the albedo and texel rows zero and
+    skips their work (when only emission or roughness is differentiated).
     """
     num_pixels, total, lanes = _sizes(scene, work)
     if radiance is None:
@@ -334,17 +335,18 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         g = v.pull((ct_added, ct_added, ct_onward))[0]
         base = a.r.batch * num_rows
         # the albedo rows read (L, K) -> flat indices (L, K, 3); each gets its weight x the cotangent
-        grad = add_reads(grad, base, seg.texels.index, seg.texels.weight, g.albedo, rep)
+        if with_albedo:
+            grad = add_reads(grad, base, seg.texels.index, seg.texels.weight, g.albedo, rep)
         # zero albedo channels, where the throughput onward is 0 and ``R / throughput`` undefined:
         # after the first such vertex the lane carries the throughput that skips its factor and
         # adds what it gathers later to the rows that vertex read
-        alt_on = (a.alt_index[:, :, 0] >= 0) & rep[:, None]
+        alt_on = (a.alt_index[:, :, 0] >= 0) & rep[:, None] & with_albedo
         g_alt = jnp.where(alt_on, a.delta * a.alt_tp * (sh.emission + reads.albedo * sh.light), 0.0)
         idx_alt = (base[:, None, None] + jnp.maximum(a.alt_index, 0)) * 3 + channel[:, :, None]
         grad = jax.lax.cond(jnp.any(alt_on), lambda g: g.at[idx_alt.reshape(-1)].add(
             (a.alt_weight * g_alt[:, :, None]).reshape(-1)), lambda g: g, grad)  # rare: skip the scatter
         alt_tp = jnp.where(alt_on & scat, a.alt_tp * reads.albedo * sh.factor * sh.inv_q[:, None], a.alt_tp)
-        start = scat & (a.alt_index[:, :, 0] < 0) & (reads.albedo == 0.0) & (st.throughput != 0.0)
+        start = scat & (a.alt_index[:, :, 0] < 0) & (reads.albedo == 0.0) & (st.throughput != 0.0) & with_albedo
         alt_tp = jnp.where(start, st.throughput * sh.factor * sh.inv_q[:, None], alt_tp)
         alt_index = jnp.where(start[:, :, None], seg.texels.index[:, None, :], a.alt_index)
         alt_weight = jnp.where(start[:, :, None], seg.texels.weight[:, None, :], a.alt_weight)
