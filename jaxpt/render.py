@@ -266,7 +266,7 @@ def _sharded_images(scene: Scene, root, firsts, work: Work, grad_mode: str, naiv
                          check_vma=False)(scene, root, firsts)
 
 
-@partial(jax.jit, static_argnames=("work", "mesh", "with_emission"))
+@partial(jax.jit, static_argnames=("work", "mesh", "with_emission", "with_alpha", "with_albedo"))
 def _sharded_adjoint(scene: Scene, root, cotangent, firsts, work: Work, mesh, with_emission: bool = False,
                      with_alpha: bool = False, with_albedo: bool = True):
     """Like :func:`_sharded_images` for the path-replay gradients: (D G, R, 3)."""

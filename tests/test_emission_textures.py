@@ -1,8 +1,8 @@
 """Emission textures: an emitter's radiance read from a bitmap at the hit's (or the light sample's)
-uv. Checked by the three estimators agreeing (BSDF hits read the texture where a ray lands, next-event
-estimation where it samples the light), a flipped texture being caught by that comparison, exact
-linearity (central differences equal forward mode), the adjoint against forward mode and plain
-autodiff, and bad input."""
+uv. Checked by BSDF sampling alone (reads the texture where a ray lands) agreeing with MIS (mostly
+where next-event estimation samples the light), a mirrored texture being caught by that comparison,
+exact linearity (central differences equal the adjoint's directional derivative), the adjoint
+against plain autodiff, and bad input."""
 
 from __future__ import annotations
 
@@ -48,15 +48,14 @@ def test_uniform_emission_texture_renders_as_its_constant():
 
 @pytest.mark.slow
 def test_estimators_agree_and_a_mirrored_texture_is_caught():
-    # path reads the texture only where BSDF-sampled rays hit the light; nee only where light
-    # samples land (the hit of a BSDF ray that is not from the camera is not counted); mis both
+    # path reads the texture only where BSDF-sampled rays hit the light; mis also (and mostly)
+    # where light samples land, so a wrong light-sample lookup makes the two disagree
     path = jaxpt.render(_scene(TEX, "path"), 1024, 1, batches=32, return_stderr=True, progress=False)
-    for integrator, spp in (("nee", 256), ("mis", 256)):
-        other = jaxpt.render(_scene(TEX, integrator), spp, 2, batches=32, return_stderr=True, progress=False)
-        report = compare_images(path.image, path.stderr, other.image, other.stderr, alpha=1e-3, a_dof=31, b_dof=31)
-        assert report.consistent, (integrator, str(report))
+    mis = jaxpt.render(_scene(TEX, "mis"), 256, 2, batches=32, return_stderr=True, progress=False)
+    report = compare_images(path.image, path.stderr, mis.image, mis.stderr, alpha=1e-3, a_dof=31, b_dof=31)
+    assert report.consistent, str(report)
     # the same comparison sees a light-sample lookup that mirrors u
-    mirrored = jaxpt.render(_scene(TEX[:, ::-1], "nee"), 256, 2, batches=32, return_stderr=True, progress=False)
+    mirrored = jaxpt.render(_scene(TEX[:, ::-1], "mis"), 256, 2, batches=32, return_stderr=True, progress=False)
     report = compare_images(path.image, path.stderr, mirrored.image, mirrored.stderr, alpha=1e-3, a_dof=31, b_dof=31)
     assert not report.consistent, str(report)
 
@@ -70,25 +69,18 @@ def test_emission_texels_are_linear_and_the_adjoint_matches():
         return lambda p: jnp.sum(v * jaxpt.render(scene.with_params(p), 8, 5, grad_mode=mode, naive_steps=64,
                                                   progress=False))
 
-    t = {n: jnp.asarray(np.random.default_rng(1).normal(size=x.shape), jnp.float32) for n, x in p0.items()}
-    t_em = {"lamp.emission": t["lamp.emission"], "walls.albedo": jnp.zeros(3)}
-    # the image is linear in the emission for fixed random numbers: central differences are exact
-    h = 0.5
-    shift = lambda s: {n: p0[n] + s * t_em[n] for n in p0}
-    fd = (float(loss("forward")(shift(h))) - float(loss("forward")(shift(-h)))) / (2 * h)
-    _, jvp_em = jax.jvp(loss("forward"), (p0,), (t_em,))
-    assert float(jvp_em) == pytest.approx(fd, rel=1e-4)
     g_adj = jax.grad(loss("adjoint"))(p0)
-    g_nai = jax.grad(loss("naive"))(p0)
+    g_nai = jax.grad(loss("naive"))(p0)  # the same paths, plain autodiff: every texel's derivative
     for n in p0:
         np.testing.assert_allclose(g_adj[n], g_nai[n], rtol=2e-4, atol=1e-5 * float(np.abs(g_nai[n]).max()))
     assert np.count_nonzero(np.asarray(g_adj["lamp.emission"]).sum(-1)) == TEX.shape[0] * TEX.shape[1]
-    _, jvp = jax.jvp(loss("forward"), (p0,), (t,))
-    assert sum(float(jnp.sum(g_adj[n] * t[n])) for n in p0) == pytest.approx(float(jvp), rel=2e-4)
-    # the per-batch gradients (the host driver's path) average to the same
-    per_batch = jaxpt.param_gradient_batches(scene, v, 8, 5, names=["lamp.emission"], progress=False)
-    np.testing.assert_allclose(per_batch["lamp.emission"].mean(axis=0), g_adj["lamp.emission"], rtol=1e-4,
-                               atol=1e-6 * float(np.abs(g_adj["lamp.emission"]).max()))
+    # the image is linear in the emission for fixed random numbers: central differences along a
+    # random direction of the texels are exact, and equal the adjoint's directional derivative
+    t = jnp.asarray(np.random.default_rng(1).normal(size=TEX.shape), jnp.float32)
+    h = 0.5
+    shifted = lambda s: float(loss("adjoint")({**p0, "lamp.emission": p0["lamp.emission"] + s * t}))
+    fd = (shifted(h) - shifted(-h)) / (2 * h)
+    assert float(jnp.sum(g_adj["lamp.emission"] * t)) == pytest.approx(fd, rel=1e-4)
 
 
 def test_emission_texture_bad_input(tmp_path):

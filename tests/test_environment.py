@@ -296,7 +296,7 @@ def _sppm_sphere_means(scene, inside, direct: str, runs: int = 8, iterations: in
                      for seed in range(runs)], np.float64)
 
 
-@pytest.mark.slow
+@pytest.mark.heavy  # ~50 s in the suite, like its envmap sibling below: run with -m heavy
 def test_sppm_photons_from_a_constant_sky():
     # photons leave the sky from a disk around the scene: on a convex Lambertian sphere every run's
     # mean is rho Le up to noise (16 runs: a t-test at 99.9 %, and its tolerance resolves 4 %: a

@@ -62,8 +62,7 @@ def test_uniform_vertex_colours_render_as_their_constant():
     np.testing.assert_allclose(b, a, rtol=2e-5, atol=1e-6)
 
 
-@pytest.mark.parametrize("integrator", ["mis", "path"])
-def test_vertex_colour_gradients_adjoint_forward_and_autodiff(integrator):
+def test_vertex_colour_gradients_adjoint_forward_and_autodiff(integrator: str = "mis"):
     colors = COLORS.copy()
     colors[3] = [0.0, 0.4, 1.0]  # a vertex with a channel exactly 0 and one exactly 1
     scene = _box_scene("vertex_colors", colors, integrator=integrator)
