@@ -373,9 +373,10 @@ def _cmd_fit(args) -> int:
     print(f"fit ({args.solver}) {res.status} after {res.steps} steps, loss {res.loss:.6g}, "
           f"{res.seconds:.1f} s -> {args.output}")
     for name, value in values.items():
-        shown = value if isinstance(value, list) else value["mean"]
-        print(f"  {name}{'' if isinstance(value, list) else ' (mean; texels in ' + value['file'] + ')'}: "
-              + ", ".join(f"{x:.4f}" for x in shown))
+        if isinstance(value, dict):  # a texture or vertex colours: their mean, the values in a file
+            print(f"  {name} (mean; values in {value['file']}): " + ", ".join(f"{x:.4f}" for x in value["mean"]))
+        else:  # (3,) or a scalar (a roughness)
+            print(f"  {name}: " + ", ".join(f"{x:.4f}" for x in np.atleast_1d(value)))
     return 0
 
 

@@ -53,6 +53,34 @@ def test_fit_json_and_figure(tmp_path):
     assert abs(r["albedo"]["red"][0] - 0.570068) < abs(0.5 - 0.570068)
 
 
+def test_fit_roughness_and_albedo_by_name(tmp_path, capsys):
+    # a GGX floor under a small light: the target rendered at alpha 0.3, the fit (LM) from 0.1
+    def scene(alpha):
+        return {"camera": {"eye": [0, 0.6, 1.2], "target": [0, 0, -0.3], "up": [0, 1, 0], "fov": 50,
+                           "width": 8, "height": 8},
+                "materials": {"gold": {"type": "ggx", "albedo": [0.9, 0.7, 0.4], "alpha": alpha}, "lamp": [0, 0, 0]},
+                "meshes": [{"shape": "rectangle", "material": "gold",
+                            "to_world": [{"scale": [2, 2, 1]}, {"rotate": {"axis": [1, 0, 0], "angle": -90}}]},
+                           {"shape": "rectangle", "material": "lamp", "emission": [20, 20, 20],
+                            "to_world": [{"scale": [0.15, 0.15, 1]}, {"rotate": {"axis": [1, 0, 0], "angle": 90}},
+                                         {"translate": [0, 1, 0]}]}],
+                "integrator": {"type": "mis", "max_depth": 2}}
+
+    for name, alpha in (("truth", 0.3), ("start", 0.1)):
+        (tmp_path / f"{name}.json").write_text(json.dumps(scene(alpha)))
+    target = tmp_path / "target.npy"
+    assert main(["render", str(tmp_path / "truth.json"), "--spp", "256", "-o", str(target), "--no-progress"]) == 0
+    out = tmp_path / "res.json"
+    assert main(["fit", str(tmp_path / "start.json"), "--target", str(target), "--params", "gold.alpha,gold.albedo",
+                 "--spp", "64", "--steps", "20", "-o", str(out), "--no-progress"]) == 0
+    res = json.loads(out.read_text())
+    assert isinstance(res["params"]["gold.alpha"], float)
+    # plumbing, not statistics (tests/test_roughness_gradients.py holds the fit to its standard
+    # error): the roughness must leave its start 0.1 for the truth (0.299 measured at 16x16)
+    assert abs(res["params"]["gold.alpha"] - 0.3) < 0.03
+    assert f"  gold.alpha: {res['params']['gold.alpha']:.4f}" in capsys.readouterr().out
+
+
 def test_fit_a_texture_with_params(tmp_path, capsys):
     textured = str(CORNELL.parent / "textured" / "textured.xml")
     np.save(tmp_path / "t.npy", np.full((8, 8, 3), 0.1, np.float32))
