@@ -394,7 +394,8 @@ def test_textures_emission_transmission_and_lights(tmp_path):
     assert m["glass"] == {"type": "dielectric", "albedo": [0.9, 0.95, 1.0], "ior": 1.33}
     emission = {e["material"]: e.get("emission") for e in data["meshes"]}
     np.testing.assert_allclose(emission["lamp"], [8.0, 4.0, 2.0], rtol=1e-12)
-    np.testing.assert_allclose(emission["screen"], 2.0 * TEXTURE_MEAN, rtol=1e-12)
+    # the same for the emissive texture: mapped as an emission texture, then averaged for want of uv
+    np.testing.assert_allclose(emission["screen"], 2.0 * TEXTURE_MEAN, rtol=1e-6)
     assert emission["textured"] is None and emission["glass"] is None
 
     summary = describe_gltf_import(notes)

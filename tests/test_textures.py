@@ -414,3 +414,34 @@ def test_textured_furnace_at_depth_two_has_the_known_mean():
     # sharp enough to tell the texture from its mean
     flat = 1.0 + tex.reshape(-1, 3).mean(axis=0)
     assert not mean_test(np.asarray(images), np.broadcast_to(flat, expected.shape), alpha=1e-3).consistent
+
+
+def test_gltf_emissive_texture_becomes_an_emission_texture(tmp_path):
+    import io
+
+    from PIL import Image
+
+    from .test_gltf import Gltf
+
+    levels = np.random.default_rng(6).integers(0, 256, (2, 3, 3)).astype(np.uint8)
+    png = io.BytesIO()
+    Image.fromarray(levels, "RGB").save(png, format="PNG")
+    uv = np.array([[0.1, 0.2], [0.7, 0.3], [0.4, 0.9]], np.float32)
+    g = Gltf()
+    tex = g.texture(png.getvalue())
+    mat = g.material(name="glow", pbrMetallicRoughness={"metallicFactor": 0.0}, emissiveTexture={"index": tex},
+                     emissiveFactor=[1.0, 0.5, 0.25],
+                     extensions={"KHR_materials_emissive_strength": {"emissiveStrength": 4.0}})
+    prim = g.primitive([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [0, 1, 2], material=mat)
+    prim["attributes"]["TEXCOORD_0"] = g.accessor(uv, 5126, "VEC2")
+    g.node(mesh=g.mesh(prim), translation=[0, 0, -3])
+    g.node(camera=g.camera())
+    g.write(tmp_path / "e.glb")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jaxpt.JaxptWarning)
+        scene = load_gltf(tmp_path / "e.glb", width=4, height=4)
+    assert scene.emission_textured
+    c = levels / 255.0
+    expected = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4) * np.array([1.0, 0.5, 0.25]) * 4.0
+    (name,) = [n for n in scene.param_names() if n.endswith(".emission")]
+    np.testing.assert_allclose(np.asarray(scene.params()[name]), expected, rtol=1e-5, atol=1e-7)

@@ -40,11 +40,15 @@ Mapping rules (units and conventions of glTF: metres, +Y up, linear-RGB factors,
 * textures: ``baseColorTexture`` on ``TEXCOORD_0`` (without ``KHR_texture_transform``) becomes a
   bitmap albedo (:mod:`jaxpt.textures`): sRGB-decoded, times ``baseColorFactor``, clipped to [0, 1],
   bilinear, wrap = the sampler's ``wrapS`` (REPEAT, CLAMP_TO_EDGE; MIRRORED_REPEAT approximated by
-  repeat). Other textures become their mean over all texels (not over the surface), sRGB-decoded
-  for emission, linear for ``metallicRoughnessTexture`` (roughness *= mean G, metallic *= mean B).
-  Normal and occlusion textures are dropped.
-* emission: ``emissiveFactor`` x ``KHR_materials_emissive_strength`` (x the mean emissive texture) is
-  the radiance of the mesh's front side (jaxpt's area emitters are one-sided, also for doubleSided).
+  repeat); ``emissiveTexture`` on ``TEXCOORD_0`` likewise becomes an emission texture (below).
+  Other textures, and those two where they cannot be mapped, become their mean over all texels
+  (not over the surface), sRGB-decoded for colour and emission, linear for
+  ``metallicRoughnessTexture`` (roughness *= mean G, metallic *= mean B). Normal and occlusion
+  textures are dropped.
+* emission: ``emissiveFactor`` x ``KHR_materials_emissive_strength`` is the radiance of the mesh's
+  front side (jaxpt's area emitters are one-sided, also for doubleSided), times the
+  ``emissiveTexture``: on ``TEXCOORD_0`` an emission texture (sRGB-decoded, wrap as for the base
+  colour), else its mean.
 * dropped with a note: ``alphaMode`` MASK / BLEND (rendered opaque), vertex colours, skins and morph
   targets (the rest pose is used), ``KHR_lights_punctual`` lights, other material or node extensions,
   cameras after the first perspective one.
@@ -636,19 +640,28 @@ def _base_color_bitmap(header: dict, pbr: dict, tmat: Any, factor: np.ndarray, l
     clipped to [0, 1]; wrap from its sampler's ``wrapS``), or ``None`` when the material has none,
     it cannot be decoded, or it uses texture coordinates other than ``TEXCOORD_0`` or a
     ``KHR_texture_transform`` (then its mean is used, with a note)."""
-    info = _object(pbr, "baseColorTexture", src, f"{where}.pbrMetallicRoughness")
-    image = getattr(tmat, "baseColorTexture", None) if tmat is not None else None
+    return _bitmap(header, pbr, "baseColorTexture", tmat, factor, label, src, f"{where}.pbrMetallicRoughness",
+                   notes, albedo=True)
+
+
+def _bitmap(header: dict, owner: dict, key: str, tmat: Any, factor: np.ndarray, label: str, src: str,
+            where: str, notes: list[str], *, albedo: bool) -> Texture | None:
+    """Texture ``key`` of ``owner`` (a material or its pbrMetallicRoughness) as a jaxpt bitmap:
+    sRGB-decoded times ``factor`` (clipped to [0, 1] for an ``albedo``), wrap from its sampler's
+    ``wrapS``; ``None`` as described in :func:`_base_color_bitmap`."""
+    info = _object(owner, key, src, where)
+    image = getattr(tmat, key, None) if tmat is not None else None
     if not info or image is None:
         return None
     if info.get("texCoord", 0) != 0 or "KHR_texture_transform" in _object(info, "extensions", src, where):
         why = "uses TEXCOORD_" + str(info.get("texCoord")) if info.get("texCoord", 0) != 0 else \
             "has a KHR_texture_transform"
-        _note(notes, APPROXIMATED, f"{label}: baseColorTexture {why} (jaxpt reads TEXCOORD_0 as it is): "
+        _note(notes, APPROXIMATED, f"{label}: {key} {why} (jaxpt reads TEXCOORD_0 as it is): "
                                    "its mean is used")
         return None
     rgb = srgb_decode(np.asarray(image.convert("RGB"), np.float64) / 255.0) * np.asarray(factor)[:3]
-    if rgb.max() > 1.0:
-        _note(notes, APPROXIMATED, f"{label}: baseColorTexture x baseColorFactor exceeds 1: clipped to [0, 1]")
+    if albedo and rgb.max() > 1.0:
+        _note(notes, APPROXIMATED, f"{label}: {key} x baseColorFactor exceeds 1: clipped to [0, 1]")
     wrap = "repeat"
     textures = _items(header, "textures", src)
     t = info.get("index")
@@ -659,16 +672,19 @@ def _base_color_bitmap(header: dict, pbr: dict, tmat: Any, factor: np.ndarray, l
         ws, wt = sampler.get("wrapS", 10497), sampler.get("wrapT", 10497)
         wrap = _WRAPS.get(ws, "repeat")
         if ws != wt or ws == 33648 or ws not in _WRAPS:
-            _note(notes, APPROXIMATED, f"{label}: baseColorTexture sampler wrapS {ws} / wrapT {wt}: jaxpt wraps "
+            _note(notes, APPROXIMATED, f"{label}: {key} sampler wrapS {ws} / wrapT {wt}: jaxpt wraps "
                                        f"both axes alike and has no mirrored repeat: {wrap}")
     h, w = rgb.shape[:2]
-    _note(notes, MAPPED, f"{label}: baseColorTexture -> {w}x{h} bitmap albedo (bilinear, {wrap}, TEXCOORD_0)")
-    return Texture(np.clip(rgb, 0.0, 1.0).astype(np.float32), wrap, f"{src}: {label} baseColorTexture")
+    what = "albedo" if albedo else "emission"
+    _note(notes, MAPPED, f"{label}: {key} -> {w}x{h} bitmap {what} (bilinear, {wrap}, TEXCOORD_0)")
+    rgb = np.clip(rgb, 0.0, 1.0) if albedo else np.maximum(rgb, 0.0)
+    return Texture(rgb.astype(np.float32), wrap, f"{src}: {label} {key}")
 
 
 def _material(i: int, mat: dict, tmat: Any, src: str, notes: list[str], header: dict | None = None
-              ) -> tuple[dict, np.ndarray]:
-    """``(jaxpt material entry, emission (3,))`` of glTF material ``i`` (see the module docs)."""
+              ) -> tuple[dict, np.ndarray | Texture]:
+    """``(jaxpt material entry, emission)`` of glTF material ``i`` (see the module docs): the
+    emission is (3,), or a :class:`jaxpt.Texture` for an emissive texture on TEXCOORD_0."""
     where, label = f"materials[{i}]", _label(mat, f"materials[{i}]")
     pbr = _object(mat, "pbrMetallicRoughness", src, where)
     ext = _object(mat, "extensions", src, where)
@@ -694,25 +710,32 @@ def _material(i: int, mat: dict, tmat: Any, src: str, notes: list[str], header: 
     other = sorted(set(ext) - set(_MATERIAL_EXTENSIONS))
     if other:
         _note(notes, DROPPED, f"{label}: extension(s) {', '.join(other)} ignored")
-    emission = _emission(mat, ext, tmat, label, src, where, notes)
+    emission = _emission(mat, ext, tmat, label, src, where, notes, header)
+    emits = isinstance(emission, Texture) or bool(emission.any())
     if mat.get("doubleSided") is True and entry["type"] != "dielectric":
         entry["two_sided"] = True
-        if emission.any():
+        if emits:
             _note(notes, APPROXIMATED, f"{label}: doubleSided emitter emits from its front side only")
     kind = entry["type"] + (f" alpha {entry['alpha']:.4g}" if "alpha" in entry else "")
     albedo = "a texture" if isinstance(entry["albedo"], Texture) else _fmt(entry["albedo"])
-    _note(notes, MAPPED, f"{label} -> {kind}, albedo {albedo}"
-                         + (f", emission {_fmt(emission)}" if emission.any() else ""))
+    shown = "a texture" if isinstance(emission, Texture) else _fmt(emission)
+    _note(notes, MAPPED, f"{label} -> {kind}, albedo {albedo}" + (f", emission {shown}" if emits else ""))
     return entry, emission
 
 
 def _emission(mat: dict, ext: dict, tmat: Any, label: str, src: str, where: str,
-              notes: list[str]) -> np.ndarray:
-    """Front-side radiance: emissiveFactor x emissive strength (x the mean emissive texture)."""
+              notes: list[str], header: dict | None = None) -> np.ndarray | Texture:
+    """Front-side radiance: emissiveFactor x emissive strength, times the emissive texture (an
+    emission texture on TEXCOORD_0; its mean where it cannot be mapped)."""
     factor = _numbers(mat, "emissiveFactor", [0.0, 0.0, 0.0], src, where)
     strength_ext = _object(ext, "KHR_materials_emissive_strength", src, f"{where}.extensions")
     strength = _number(strength_ext, "emissiveStrength", 1.0, src,
                        f"{where}.extensions.KHR_materials_emissive_strength")
+    if header is not None and np.all(np.asarray(factor) >= 0) and np.any(np.asarray(factor) > 0):
+        bitmap = _bitmap(header, mat, "emissiveTexture", tmat, np.asarray(factor) * strength, label, src, where,
+                         notes, albedo=False)
+        if bitmap is not None:
+            return bitmap
     texture = _texture(mat, "emissiveTexture", tmat, label, notes, srgb=True)
     emission = factor * strength * (1.0 if texture is None else texture)
     if np.any(emission < 0):
@@ -905,7 +928,9 @@ def _instances(header: dict, world: dict[int, np.ndarray], prims: dict[tuple[int
             key = f"node{n}_mesh{m}_prim{p}.ply"
             arrays[key] = (*apply_transform(matrix, decoded.vertices, decoded.faces), decoded.uv)
             entry = {"file": key, "material": name}
-            if emission.any():
+            if isinstance(emission, Texture):
+                entry["emission"] = emission
+            elif emission.any():
                 entry["emission"] = emission.tolist()
             entries.append(entry)
     materials.note_dropped_specular()
@@ -924,7 +949,14 @@ def _instances(header: dict, world: dict[int, np.ndarray], prims: dict[tuple[int
 
 
 def _average_textures_without_uv(materials: dict, entries: list[dict], arrays: dict, notes: list[str]) -> None:
-    """A bitmap albedo used by a primitive without TEXCOORD_0 (which glTF forbids) becomes its mean."""
+    """A bitmap albedo or emission used by a primitive without TEXCOORD_0 (which glTF forbids)
+    becomes its mean."""
+    for e in entries:
+        if isinstance(e.get("emission"), Texture) and arrays[e["file"]][2] is None:
+            mean = e["emission"].image.reshape(-1, 3).mean(axis=0)
+            e["emission"] = mean.astype(np.float64).tolist()
+            _note(notes, APPROXIMATED, f"{e['file']}: emissiveTexture averaged to its mean linear colour "
+                                       f"{_fmt(mean)}: the primitive has no TEXCOORD_0")
     for name, entry in materials.items():
         if not isinstance(entry.get("albedo"), Texture):
             continue
@@ -1002,8 +1034,9 @@ def load_gltf(path: str | Path, *, accel_kind: str = "auto", width: int | None =
     for note in notes:
         if not note.startswith(MAPPED):
             warn(f"{src}: {note}")
+    emission = lambda m: m["emission"] if isinstance(m.get("emission"), Texture) else tuple(m.get("emission", (0, 0, 0)))
     meshes = [MeshSpec(arrays[m["file"]][0], arrays[m["file"]][1], material=m["material"],
-                       emission=tuple(m.get("emission", (0.0, 0.0, 0.0))), name=m["file"], uv=arrays[m["file"]][2])
+                       emission=emission(m), name=m["file"], uv=arrays[m["file"]][2])
               for m in data["meshes"]]
     cam = data["camera"]
     camera = CameraSpec(eye=tuple(cam["eye"]), target=tuple(cam["target"]), up=tuple(cam["up"]),
