@@ -371,6 +371,27 @@ def test_mitsuba_bitmap_textures_map_to_texture_objects(tmp_path):
             mitsuba_xml_to_dict(path)
 
 
+def test_mitsuba_area_radiance_bitmap_becomes_an_emission_texture(tmp_path):
+    import shutil
+
+    shutil.copy(TEXTURED / "texture.png", tmp_path / "le.png")
+    (tmp_path / "lamp.xml").write_text("""<scene version="3.0.0">
+  <sensor type="perspective"><float name="fov" value="40"/>
+    <transform name="to_world"><lookat origin="0, 0, 3" target="0, 0, 0" up="0, 1, 0"/></transform>
+    <film type="hdrfilm"><integer name="width" value="4"/><integer name="height" value="4"/></film></sensor>
+  <shape type="rectangle"><bsdf type="diffuse"/>
+    <emitter type="area"><texture type="bitmap" name="radiance"><string name="filename" value="le.png"/>
+      <string name="wrap_mode" value="clamp"/></texture></emitter></shape>
+</scene>""")
+    data, _ = mitsuba_xml_to_dict(tmp_path / "lamp.xml")
+    (mesh,) = data["meshes"]
+    assert mesh["emission"] == {"texture": "le.png", "wrap": "clamp", "raw": False}
+    scene = jaxpt.load_scene(tmp_path / "lamp.xml")
+    assert scene.emission_textured
+    (name,) = [n for n in scene.param_names() if n.endswith(".emission")]
+    np.testing.assert_allclose(scene.params()[name], load_texture(TEXTURED / "texture.png"), rtol=1e-6)
+
+
 def test_textured_furnace_at_depth_two_has_the_known_mean():
     # a closed box whose every wall emits Le = 1 on its inside: with max_depth 2 a visible point x
     # sees Le in every direction, so L(x) = Le (1 + rho(x)) exactly, whatever the geometry. The

@@ -18,7 +18,8 @@ a note says so):
   default (diffuse 0.5, or black for an emitter).
 * BSDFs ``diffuse``, ``twosided``, ``conductor``/``roughconductor`` (GGX; the metal's Fresnel term
   is dropped with a note), smooth ``dielectric`` (Mitsuba's named IORs).
-* emitters ``area``, ``constant``, ``envmap`` (at most one environment); sensors ``perspective``
+* emitters ``area`` (``radiance`` a colour or a ``bitmap``: an emission texture), ``constant``,
+  ``envmap`` (at most one environment); sensors ``perspective``
   and ``thinlens`` with an ``hdrfilm`` and a ``box`` filter; any sampler; the ``path`` integrator.
 
 Conventions: the camera's ``to_world`` maps camera space (x left, y up, z forward) to the world:
@@ -596,7 +597,7 @@ class _Importer:
         if p.kind == "texture":
             if texture and p.value == "bitmap":
                 return self.bitmap(p.node, name)
-            what = "bitmap textures are supported only for albedos" if p.value == "bitmap" else \
+            what = "bitmap textures are supported only for albedos and area radiance" if p.value == "bitmap" else \
                 "only 'bitmap' textures are supported"
             self.unsupported(p.node, f"{name}: {p.value!r} texture: {what}; use a constant <rgb>",
                              f"using grey {default}")
@@ -872,14 +873,16 @@ class _Importer:
                              "it is rendered as an ellipsoid")
         return m
 
-    def area_emitter(self, node: Node) -> list[float]:
+    def area_emitter(self, node: Node) -> list[float] | dict:
+        """The emission of an ``area`` emitter: a colour, or a ``bitmap`` radiance texture (an
+        emission texture object, read at the surface uv like an albedo bitmap)."""
         kind = self.plugin_type(node)
         if kind != "area":
             raise self.error(node, f"only an 'area' emitter can be attached to a shape, got {kind!r}")
         props, objects = self.props(node, _EMITTER_PARAMS["area"])
         if objects:
             raise self.error(objects[0], "an area emitter takes no nested objects")
-        return self.get_color(props, "radiance", 1.0, hi=None)
+        return self.get_color(props, "radiance", 1.0, hi=None, texture=True)
 
     # emitters, sensor, integrator -----------------------------------------------------------
 
