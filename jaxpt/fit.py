@@ -412,9 +412,10 @@ def plot_fit(result: FitResult, targets: Sequence, start_images: Sequence, fit_i
             ax.plot(result.trajectory[:, j, c], style, color=colors[c], label=f"{name} {'RGB'[c]}")
             if true_albedo and name in true_albedo:
                 ax.axhline(true_albedo[name][c], color=colors[c], lw=0.6, ls=style, alpha=0.6)
-    ax.set_ylim(0, 1)
+    top = float(np.nanmax(result.trajectory)) if np.size(result.trajectory) else 1.0
+    ax.set_ylim(0, max(1.0, 1.05 * top))  # emission and roughness may leave [0, 1]
     ax.set_xlabel("objective evaluation")
-    ax.set_title("albedo (thin lines: true values)")
+    ax.set_title("parameters, mean per channel (thin lines: true values)")
     ax.legend(fontsize=6, ncol=3)
     for i in range(n):
         tgt = np.asarray(targets[i].image if isinstance(targets[i], Target) else targets[i])

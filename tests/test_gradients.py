@@ -165,3 +165,20 @@ def test_emission_gradients_by_the_adjoint(cornell, integrator):
     np.testing.assert_allclose(np.asarray(per["light.emission"].mean(0)), np.asarray(g), rtol=2e-5)
     albedo_only = jaxpt.albedo_gradient_batches(scene, v, 8, 2, progress=False)  # no emission rows
     np.testing.assert_allclose(np.asarray(per["red.albedo"]), np.asarray(albedo_only[:, 2]), rtol=1e-6)
+
+
+def test_adjoint_without_kept_radiance_traces_then_replays_to_the_same_gradient(cornell):
+    # calls above REPLAY_SAMPLES do not keep each sample's radiance: each lane traces its path, then
+    # replays it. Both ways give the same gradient (the same paths) to float rounding
+    from jaxpt.integrators.schedule import adjoint_gradients
+    from jaxpt.render import plan_render
+    from jaxpt.sampling import seed_key
+
+    scene = _cornell_small(cornell)
+    plan = plan_render(scene, 8, batches=2)
+    ct = jnp.asarray(np.random.default_rng(3).random((2, 64, 3)), jnp.float32)
+    run = jax.jit(lambda s, limit: adjoint_gradients(s, seed_key(4), jnp.int32(0), plan.work, ct, True, False,
+                                                     replay_samples=limit), static_argnums=1)
+    kept, traced = np.asarray(run(scene, 1 << 22)), np.asarray(run(scene, 0))
+    assert np.abs(kept).max() > 0
+    np.testing.assert_allclose(traced, kept, rtol=1e-5, atol=1e-6 * np.abs(kept).max())

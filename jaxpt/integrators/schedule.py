@@ -215,11 +215,17 @@ def primal_images_and_samples(scene, root: jax.Array, first_batch: jax.Array, wo
 
 class _Adjoint(NamedTuple):
     r: _Refill
+    replay: jax.Array     # (L,) bool the lane is replaying its path (else: tracing it to find its radiance)
     remaining: jax.Array  # (L, 3) radiance still to come on the replayed path
     delta: jax.Array      # (L, 3) cotangent of the lane's pixel / spp
     alt_index: jax.Array  # (L, 3, K) int32 the table rows the first vertex with a 0 albedo channel read (-1 none)
     alt_weight: jax.Array  # (L, 3, K) their weights
     alt_tp: jax.Array     # (L, 3) throughput that skips that vertex's factor
+
+
+#: The largest scheduler call whose adjoint first runs a primal pass to keep each sample's
+#: radiance (12 bytes a sample: 48 MiB); larger calls trace each path again instead.
+REPLAY_SAMPLES = 1 << 22
 
 
 def table_rows(scene) -> int:
@@ -256,7 +262,8 @@ def _safe_div(a: jax.Array, b: jax.Array) -> jax.Array:
 
 def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work,
                       cotangent: jax.Array, with_emission: bool = False, with_alpha: bool = False,
-                      radiance: jax.Array | None = None, with_albedo: bool = True) -> jax.Array:
+                      radiance: jax.Array | None = None, with_albedo: bool = True,
+                      replay_samples: int = REPLAY_SAMPLES) -> jax.Array:
     """Path-replay adjoint: ``d <cotangent, primal_images> / d table`` per batch, ``(G, R, 3)``,
     w.r.t. the rows of the joint albedo table (:func:`table_rows`: the ``M`` albedos, then the
     texels of a textured scene), then, ``with_emission``, the emitted radiance of each of the ``K``
@@ -273,12 +280,13 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
 
     ``cotangent`` has the shape of :func:`primal_images`' output, ``(G, P, 3)``. ``radiance``: each
     sample's radiance ``(S, 3)`` from :func:`primal_images_and_samples` (same arguments); without
-    it, that primal pass runs first (12 bytes a sample of the call, at most ``2^20`` samples). Each
-    lane then replays its path once. ``with_albedo=False`` leaves the albedo and texel rows zero and
+    it, that primal pass runs first for calls of up to ``replay_samples`` (:data:`REPLAY_SAMPLES`)
+    samples (12 bytes a sample), and each lane replays its path once. Larger calls keep memory independent of spp
+    instead: each lane traces its path (with the replay's vjp'd bounce, masked) and then replays it. ``with_albedo=False`` leaves the albedo and texel rows zero and
     skips their work (when only emission or roughness is differentiated).
     """
     num_pixels, total, lanes = _sizes(scene, work)
-    if radiance is None:
+    if radiance is None and total <= replay_samples:
         radiance = primal_images_and_samples(jax.lax.stop_gradient(scene), root, first_batch, work)[1]
     num_table = table_rows(scene)
     e_first = num_table
@@ -291,7 +299,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
     init = _Adjoint(
         _Refill(_empty_state(lanes), jnp.zeros((lanes,), jnp.int32), jnp.zeros((lanes,), jnp.int32),
                 jnp.int32(0)),
-        z3, z3, jnp.full((lanes, 3, k), -1, jnp.int32),
+        jnp.zeros((lanes,), bool), z3, z3, jnp.full((lanes, 3, k), -1, jnp.int32),
         jnp.zeros((lanes, 3, k), jnp.float32), z3)
     grad = jnp.zeros((work.num_batches * num_rows * 3,), jnp.float32)
     bkeys = _call_keys(root, first_batch, work)
@@ -303,8 +311,10 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
 
     def refill(a: _Adjoint) -> _Adjoint:
         r, take = _refill(scene, bkeys, work, total, a.r)
+        if radiance is None:  # trace first, then replay
+            return a._replace(r=r, replay=jnp.where(take, False, a.replay))
         t3 = take[:, None]
-        return a._replace(r=r, remaining=jnp.where(t3, radiance[_sample_ids(r, work, num_pixels)], a.remaining),
+        return a._replace(r=r, replay=jnp.where(take, True, a.replay), remaining=jnp.where(t3, radiance[_sample_ids(r, work, num_pixels)], a.remaining),
                           delta=jnp.where(t3, ct[r.batch * num_pixels + r.pixel], a.delta),
                           alt_index=jnp.where(t3[:, :, None], -1, a.alt_index),
                           alt_weight=jnp.where(t3[:, :, None], 0.0, a.alt_weight),
@@ -327,7 +337,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         st = a.r.st
         new, v = bounce(scene, st, work.max_depth, work.rr_depth, work.strata, with_vjp=True)
         seg, reads, sh = v.seg, v.reads, v.shaded
-        rep = st.alive
+        rep = a.replay & st.alive
         scat = (rep & new.alive)[:, None]
         remaining = a.remaining - sh.emitted - sh.nee
         ct_added = jnp.where(rep[:, None], a.delta, 0.0)
@@ -365,7 +375,17 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
             g_alpha = jnp.stack([g.alpha, jnp.zeros_like(g.alpha), jnp.zeros_like(g.alpha)], axis=1)
             grad = add_rows(grad, base + a_first, seg.surf.material, g_alpha, rep & seg.valid)
 
-        return _Adjoint(a.r._replace(st=new), remaining, a.delta, alt_index, alt_weight, alt_tp), grad
+        if radiance is not None:
+            return _Adjoint(a.r._replace(st=new), a.replay, remaining, a.delta, alt_index, alt_weight, alt_tp), grad
+        # lanes whose tracing pass just ended start their replay from the camera
+        ended = st.alive & ~new.alive & ~a.replay
+        restart = start_paths(scene, new.key, a.r.pixel, ended, new.sample, new.stratum, work.strata)
+        e3 = ended[:, None]
+        return _Adjoint(a.r._replace(st=select_lanes(ended, restart, new)), a.replay | ended,
+                        jnp.where(e3, new.radiance, remaining), jnp.where(e3, ct[a.r.batch * num_pixels + a.r.pixel],
+                                                                           a.delta),
+                        jnp.where(e3[:, :, None], -1, alt_index), jnp.where(e3[:, :, None], 0.0, alt_weight),
+                        jnp.where(e3, 0.0, alt_tp)), grad
 
     _, grad = jax.lax.while_loop(cond, body, (init, grad))
     return grad.reshape(work.num_batches, num_rows, 3)
