@@ -17,7 +17,7 @@ NAMES = ("metal.alpha", "metal.albedo", "walls.albedo")
 
 
 def _scene(alpha: float = 0.2, **kw):
-    return _ggx_box("mis", alpha).with_settings(width=6, height=6, **kw)
+    return _ggx_box("mis", alpha).with_settings(width=6, height=6, **{"max_depth": 6, **kw})
 
 
 def _loss(scene, v, spp: int, seed: int, mode: str):
@@ -40,26 +40,28 @@ def test_roughness_is_a_parameter_of_ggx_materials_only():
         scene.with_params({"walls.alpha": 0.3})
 
 
-@pytest.mark.parametrize("alpha", [0.2, 1e-3])
-def test_roughness_adjoint_equals_forward_mode_and_autodiff(alpha):
+def test_roughness_adjoint_equals_forward_mode_and_autodiff():
     # the same paths in all three modes, so the same estimator of d/d alpha (the BSDF value's
     # derivative at the sampled direction, pdf and MIS weights held fixed): equal to float precision.
-    # alpha = 1e-3, near the 1e-4 floor, must stay finite
-    scene = _scene(alpha)
-    v = jnp.asarray(np.random.default_rng(3).random((6, 6, 3)), jnp.float32)
-    p0 = {n: scene.params()[n] for n in NAMES}
-    g_adj = jax.grad(_loss(scene, v, 8, 5, "adjoint"))(p0)
-    g_nai = jax.grad(_loss(scene, v, 8, 5, "naive"))(p0)
-    for n in NAMES:
-        assert np.all(np.isfinite(np.asarray(g_adj[n]))), n
-        np.testing.assert_allclose(g_adj[n], g_nai[n], rtol=2e-4, atol=1e-5 * float(np.abs(g_nai[n]).max()), err_msg=n)
-    assert abs(float(g_adj["metal.alpha"])) > 1e-3  # the roughness matters in this image
-    # dot-product test: <grad (adjoint), t> = jvp (forward mode) along a random t of all three
-    rng = np.random.default_rng(4)
-    t = {n: jnp.asarray(rng.normal(size=np.shape(p0[n])), jnp.float32) for n in NAMES}
-    _, jvp = jax.jvp(_loss(scene, v, 8, 5, "forward"), (p0,), (t,))
-    dot = sum(float(jnp.sum(g_adj[n] * t[n])) for n in NAMES)
-    assert dot == pytest.approx(float(jvp), rel=2e-4)
+    # alpha = 1e-3, near the 1e-4 floor, must stay finite. (One test for both values: alpha is
+    # data, so the second reuses the first's compiled programs.)
+    for alpha in (0.2, 1e-3):
+        scene = _scene(alpha)
+        v = jnp.asarray(np.random.default_rng(3).random((6, 6, 3)), jnp.float32)
+        p0 = {n: scene.params()[n] for n in NAMES}
+        g_adj = jax.grad(_loss(scene, v, 8, 5, "adjoint"))(p0)
+        g_nai = jax.grad(_loss(scene, v, 8, 5, "naive"))(p0)
+        for n in NAMES:
+            assert np.all(np.isfinite(np.asarray(g_adj[n]))), (alpha, n)
+            np.testing.assert_allclose(g_adj[n], g_nai[n], rtol=2e-4, atol=1e-5 * float(np.abs(g_nai[n]).max()),
+                                       err_msg=f"{alpha} {n}")
+        assert abs(float(g_adj["metal.alpha"])) > 1e-3  # the roughness matters in this image
+        # dot-product test: <grad (adjoint), t> = jvp (forward mode) along a random t of all three
+        rng = np.random.default_rng(4)
+        t = {n: jnp.asarray(rng.normal(size=np.shape(p0[n])), jnp.float32) for n in NAMES}
+        _, jvp = jax.jvp(_loss(scene, v, 8, 5, "forward"), (p0,), (t,))
+        dot = sum(float(jnp.sum(g_adj[n] * t[n])) for n in NAMES)
+        assert dot == pytest.approx(float(jvp), rel=2e-4), alpha
 
 
 def _glossy_floor():
@@ -115,10 +117,13 @@ def test_fit_recovers_roughness_within_its_standard_error():
     alpha = float(fit.params["floor.alpha"])
     _, jac = jax.jvp(lambda a: jaxpt.render(scene.with_params({"floor.alpha": a}), 64, 3, grad_mode="forward",
                                             progress=False), (jnp.float32(alpha),), (jnp.float32(1.0),))
-    at_fit = jaxpt.render(scene.with_params({"floor.alpha": alpha}), 64, 3, batches=16, return_stderr=True,
+    # the noise of a 64-spp render at the fit: that of a 1024-spp one (the same program as the
+    # target's) times 4
+    at_fit = jaxpt.render(scene.with_params({"floor.alpha": alpha}), 1024, 12, batches=16, return_stderr=True,
                           progress=False)
     j = np.asarray(jac, np.float64).ravel()
-    var = np.asarray(truth.stderr, np.float64).ravel() ** 2 + np.asarray(at_fit.stderr, np.float64).ravel() ** 2
+    var = (np.asarray(truth.stderr, np.float64).ravel() ** 2
+           + 16.0 * np.asarray(at_fit.stderr, np.float64).ravel() ** 2)
     sigma = np.sqrt(np.sum(j * j * var)) / np.sum(j * j)
     assert abs(alpha - 0.2) < 4 * sigma + 1e-3, (alpha, sigma)
     assert abs(0.08 - 0.2) > 20 * sigma  # the start was far outside the fit's noise
