@@ -319,39 +319,50 @@ def _quad():
     return np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], float), np.array([[0, 1, 2], [0, 2, 3]])
 
 
-def test_gltf_base_color_texture_becomes_a_bitmap_albedo(tmp_path):
+def _textured_triangle_glb(path: Path, levels: np.ndarray, material, sampler: dict | None = None):
+    """Write a GLB of one triangle with TEXCOORD_0 (``TRI_UV``) and a camera; ``material(g, tex)``
+    returns the material index given the ``Gltf`` builder and the PNG texture of ``levels``."""
     import io
 
     from PIL import Image
 
     from .test_gltf import Gltf
 
-    levels = np.random.default_rng(4).integers(0, 256, (3, 4, 3)).astype(np.uint8)
     png = io.BytesIO()
     Image.fromarray(levels, "RGB").save(png, format="PNG")
-    uv = np.array([[0.1, 0.2], [0.7, 0.3], [0.4, 0.9]], np.float32)
     g = Gltf()
     tex = g.texture(png.getvalue())
-    g.h["samplers"] = [{"wrapS": 33071, "wrapT": 33071}]  # CLAMP_TO_EDGE
-    g.h["textures"][tex]["sampler"] = 0
-    mat = g.material(name="tex", pbrMetallicRoughness={"baseColorTexture": {"index": tex}, "metallicFactor": 0.0,
-                                                       "baseColorFactor": [1.0, 0.5, 1.0, 1.0]},
-                     emissiveFactor=[1.0, 1.0, 1.0])
-    prim = g.primitive([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [0, 1, 2], material=mat)
-    prim["attributes"]["TEXCOORD_0"] = g.accessor(uv, 5126, "VEC2")
+    if sampler is not None:
+        g.h["samplers"] = [sampler]
+        g.h["textures"][tex]["sampler"] = 0
+    prim = g.primitive([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [0, 1, 2], material=material(g, tex))
+    prim["attributes"]["TEXCOORD_0"] = g.accessor(TRI_UV, 5126, "VEC2")
     g.node(mesh=g.mesh(prim), translation=[0, 0, -3])
     g.node(camera=g.camera())
-    g.write(tmp_path / "t.glb")
+    g.write(path)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jaxpt.JaxptWarning)
-        scene = load_gltf(tmp_path / "t.glb", width=4, height=4)
+        return load_gltf(path, width=4, height=4)
+
+
+TRI_UV = np.array([[0.1, 0.2], [0.7, 0.3], [0.4, 0.9]], np.float32)
+
+
+def test_gltf_base_color_texture_becomes_a_bitmap_albedo(tmp_path):
+    levels = np.random.default_rng(4).integers(0, 256, (3, 4, 3)).astype(np.uint8)
+    scene = _textured_triangle_glb(
+        tmp_path / "t.glb", levels,
+        lambda g, tex: g.material(name="tex", pbrMetallicRoughness={
+            "baseColorTexture": {"index": tex}, "metallicFactor": 0.0, "baseColorFactor": [1.0, 0.5, 1.0, 1.0]},
+            emissiveFactor=[1.0, 1.0, 1.0]),
+        sampler={"wrapS": 33071, "wrapT": 33071})  # CLAMP_TO_EDGE
     (slot,) = [s for s in scene.textures if s is not None]
     assert (slot.height, slot.width, slot.wrap) == (3, 4, "clamp")
     c = levels / 255.0
     srgb = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4) * [1.0, 0.5, 1.0]
     np.testing.assert_allclose(np.asarray(scene.params()["tex.albedo"]), srgb, rtol=1e-5, atol=1e-7)
     # glTF's uv origin is the image's top-left corner, as Mitsuba's surface uv: TEXCOORD_0 as stored
-    np.testing.assert_allclose(np.asarray(scene.tri_uv)[0], uv, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(scene.tri_uv)[0], TRI_UV, atol=1e-6)
 
 
 def test_mitsuba_bitmap_textures_map_to_texture_objects(tmp_path):
@@ -438,29 +449,12 @@ def test_textured_furnace_at_depth_two_has_the_known_mean():
 
 
 def test_gltf_emissive_texture_becomes_an_emission_texture(tmp_path):
-    import io
-
-    from PIL import Image
-
-    from .test_gltf import Gltf
-
     levels = np.random.default_rng(6).integers(0, 256, (2, 3, 3)).astype(np.uint8)
-    png = io.BytesIO()
-    Image.fromarray(levels, "RGB").save(png, format="PNG")
-    uv = np.array([[0.1, 0.2], [0.7, 0.3], [0.4, 0.9]], np.float32)
-    g = Gltf()
-    tex = g.texture(png.getvalue())
-    mat = g.material(name="glow", pbrMetallicRoughness={"metallicFactor": 0.0}, emissiveTexture={"index": tex},
-                     emissiveFactor=[1.0, 0.5, 0.25],
-                     extensions={"KHR_materials_emissive_strength": {"emissiveStrength": 4.0}})
-    prim = g.primitive([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [0, 1, 2], material=mat)
-    prim["attributes"]["TEXCOORD_0"] = g.accessor(uv, 5126, "VEC2")
-    g.node(mesh=g.mesh(prim), translation=[0, 0, -3])
-    g.node(camera=g.camera())
-    g.write(tmp_path / "e.glb")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", jaxpt.JaxptWarning)
-        scene = load_gltf(tmp_path / "e.glb", width=4, height=4)
+    scene = _textured_triangle_glb(
+        tmp_path / "e.glb", levels,
+        lambda g, tex: g.material(name="glow", pbrMetallicRoughness={"metallicFactor": 0.0},
+                                  emissiveTexture={"index": tex}, emissiveFactor=[1.0, 0.5, 0.25],
+                                  extensions={"KHR_materials_emissive_strength": {"emissiveStrength": 4.0}}))
     assert scene.emission_textured
     c = levels / 255.0
     expected = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4) * np.array([1.0, 0.5, 0.25]) * 4.0
