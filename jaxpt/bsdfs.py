@@ -52,7 +52,7 @@ import jax.numpy as jnp
 
 from jaxpt.materials import lambertian_eval, lambertian_pdf, lambertian_sample
 from jaxpt.sampling import orthonormal_basis
-from jaxpt.vector import dot3
+from jaxpt.vector import dot3, safe_div
 
 Array = jax.Array
 
@@ -111,11 +111,6 @@ def _sqrt0(x: Array) -> Array:
 def _normalize(v: Array) -> Array:
     """v / |v| (0 for v = 0; the 1e-20 floor keeps the gradient of rsqrt finite in float32)."""
     return v * jax.lax.rsqrt(jnp.maximum(dot3(v, v), 1e-20))[..., None]
-
-
-def _safe_div(a: Array, b: Array) -> Array:
-    ok = b != 0.0
-    return jnp.where(ok, a / jnp.where(ok, b, 1.0), 0.0)
 
 
 def _reflect(w: Array, n: Array) -> Array:
@@ -269,8 +264,8 @@ def fresnel_dielectric(cos_i: Array, ior: Array) -> tuple[Array, Array, Array]:
     cos2_t_eta2 = c * c + (eta * eta - 1.0)
     tir = cos2_t_eta2 <= 0.0
     cos_t = jnp.where(tir, 0.0, _sqrt0(cos2_t_eta2) / eta)
-    r_s = _safe_div(c - eta * cos_t, c + eta * cos_t)
-    r_p = _safe_div(eta * c - cos_t, eta * c + cos_t)
+    r_s = safe_div(c - eta * cos_t, c + eta * cos_t)
+    r_p = safe_div(eta * c - cos_t, eta * c + cos_t)
     f = jnp.where(tir, 1.0, jnp.clip(0.5 * (r_s * r_s + r_p * r_p), 0.0, 1.0))
     return f, cos_t, eta
 

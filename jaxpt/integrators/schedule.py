@@ -37,6 +37,7 @@ import jax.numpy as jnp
 
 from jaxpt.integrators.path import PathState, bounce, select_lanes, start_paths
 from jaxpt.sampling import batch_keys, sample_keys_and_strata
+from jaxpt.vector import safe_div
 
 
 class Work(NamedTuple):
@@ -255,11 +256,6 @@ def alpha_rows(scene, with_alpha: bool) -> int:
     return scene.albedo.shape[0] if with_alpha else 0
 
 
-def _safe_div(a: jax.Array, b: jax.Array) -> jax.Array:
-    ok = b != 0.0
-    return jnp.where(ok, a / jnp.where(ok, b, 1.0), 0.0)
-
-
 def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work,
                       cotangent: jax.Array, with_emission: bool = False, with_alpha: bool = False,
                       radiance: jax.Array | None = None, with_albedo: bool = True,
@@ -281,9 +277,10 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
     ``cotangent`` has the shape of :func:`primal_images`' output, ``(G, P, 3)``. ``radiance``: each
     sample's radiance ``(S, 3)`` from :func:`primal_images_and_samples` (same arguments); without
     it, that primal pass runs first for calls of up to ``replay_samples`` (:data:`REPLAY_SAMPLES`)
-    samples (12 bytes a sample), and each lane replays its path once. Larger calls keep memory independent of spp
-    instead: each lane traces its path (with the replay's vjp'd bounce, masked) and then replays it. ``with_albedo=False`` leaves the albedo and texel rows zero and
-    skips their work (when only emission or roughness is differentiated).
+    samples (12 bytes a sample), and each lane replays its path once. Larger calls keep memory
+    independent of spp instead: each lane traces its path (with the replay's vjp'd bounce, masked)
+    and then replays it. ``with_albedo=False`` leaves the albedo and texel rows zero and skips
+    their work (when only emission or roughness is differentiated).
     """
     num_pixels, total, lanes = _sizes(scene, work)
     if radiance is None and total <= replay_samples:
@@ -313,12 +310,17 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         r, take = _refill(scene, bkeys, work, total, a.r)
         if radiance is None:  # trace first, then replay
             return a._replace(r=r, replay=jnp.where(take, False, a.replay))
-        t3 = take[:, None]
-        return a._replace(r=r, replay=jnp.where(take, True, a.replay), remaining=jnp.where(t3, radiance[_sample_ids(r, work, num_pixels)], a.remaining),
-                          delta=jnp.where(t3, ct[r.batch * num_pixels + r.pixel], a.delta),
-                          alt_index=jnp.where(t3[:, :, None], -1, a.alt_index),
-                          alt_weight=jnp.where(t3[:, :, None], 0.0, a.alt_weight),
-                          alt_tp=jnp.where(t3, 0.0, a.alt_tp))
+        return start_replay(a._replace(r=r), take, radiance[_sample_ids(r, work, num_pixels)])
+
+    def start_replay(a: _Adjoint, on: jax.Array, radiance_of: jax.Array) -> _Adjoint:
+        """Lanes ``on`` (L,) begin replaying the path of radiance ``radiance_of`` (L, 3): its pixel's
+        cotangent, no vertex with a zero albedo channel yet."""
+        o3 = on[:, None]
+        return a._replace(replay=a.replay | on, remaining=jnp.where(o3, radiance_of, a.remaining),
+                          delta=jnp.where(o3, ct[a.r.batch * num_pixels + a.r.pixel], a.delta),
+                          alt_index=jnp.where(o3[:, :, None], -1, a.alt_index),
+                          alt_weight=jnp.where(o3[:, :, None], 0.0, a.alt_weight),
+                          alt_tp=jnp.where(o3, 0.0, a.alt_tp))
 
     def add_rows(grad, first: jax.Array, rows: jax.Array, values: jax.Array, on: jax.Array):
         """Add ``values`` (L, 3) to rows ``first + rows`` (L,) where ``on`` (L,)."""
@@ -341,7 +343,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         scat = (rep & new.alive)[:, None]
         remaining = a.remaining - sh.emitted - sh.nee
         ct_added = jnp.where(rep[:, None], a.delta, 0.0)
-        ct_onward = jnp.where(scat, _safe_div(a.delta * remaining, sh.throughput), 0.0)
+        ct_onward = jnp.where(scat, safe_div(a.delta * remaining, sh.throughput), 0.0)
         g = v.pull((ct_added, ct_added, ct_onward))[0]
         base = a.r.batch * num_rows
         # the albedo rows read (L, K) -> flat indices (L, K, 3); each gets its weight x the cotangent
@@ -375,17 +377,14 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
             g_alpha = jnp.stack([g.alpha, jnp.zeros_like(g.alpha), jnp.zeros_like(g.alpha)], axis=1)
             grad = add_rows(grad, base + a_first, seg.surf.material, g_alpha, rep & seg.valid)
 
+        a = _Adjoint(a.r._replace(st=new), a.replay, remaining, a.delta, alt_index, alt_weight, alt_tp)
         if radiance is not None:
-            return _Adjoint(a.r._replace(st=new), a.replay, remaining, a.delta, alt_index, alt_weight, alt_tp), grad
+            return a, grad
         # lanes whose tracing pass just ended start their replay from the camera
         ended = st.alive & ~new.alive & ~a.replay
         restart = start_paths(scene, new.key, a.r.pixel, ended, new.sample, new.stratum, work.strata)
-        e3 = ended[:, None]
-        return _Adjoint(a.r._replace(st=select_lanes(ended, restart, new)), a.replay | ended,
-                        jnp.where(e3, new.radiance, remaining), jnp.where(e3, ct[a.r.batch * num_pixels + a.r.pixel],
-                                                                           a.delta),
-                        jnp.where(e3[:, :, None], -1, alt_index), jnp.where(e3[:, :, None], 0.0, alt_weight),
-                        jnp.where(e3, 0.0, alt_tp)), grad
+        a = a._replace(r=a.r._replace(st=select_lanes(ended, restart, new)))
+        return start_replay(a, ended, new.radiance), grad
 
     _, grad = jax.lax.while_loop(cond, body, (init, grad))
     return grad.reshape(work.num_batches, num_rows, 3)
