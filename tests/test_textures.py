@@ -443,7 +443,8 @@ def test_textured_furnace_at_depth_two_has_the_known_mean():
     expected = 1.0 + rho.reshape(n, n, k * k, 3).mean(axis=2)
     test = mean_test(np.asarray(images), expected, alpha=1e-3)
     assert test.consistent, str(test)
-    # sharp enough to tell the texture from its mean
+    # sharp enough to see a 1 % bias, and to tell the texture from its mean
+    assert not mean_test(np.asarray(images), 1.01 * expected, alpha=1e-3).consistent
     flat = 1.0 + tex.reshape(-1, 3).mean(axis=0)
     assert not mean_test(np.asarray(images), np.broadcast_to(flat, expected.shape), alpha=1e-3).consistent
 
