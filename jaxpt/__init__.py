@@ -13,6 +13,7 @@ from jaxpt.diagnostics import JaxptWarning
 from jaxpt.errors import FitError, RenderSettingsError, SceneError, TraversalBoundError
 from jaxpt.fit import FitResult, Target, fit
 from jaxpt.gradients import GradResult, l2_loss, render_and_grad, sum_loss
+from jaxpt.media import Medium
 from jaxpt.render import (
     RenderResult,
     albedo_gradient_batches,
@@ -35,6 +36,7 @@ __all__ = [
     "GradResult",
     "JaxptWarning",
     "Material",
+    "Medium",
     "MeshSpec",
     "RenderResult",
     "RenderSettingsError",

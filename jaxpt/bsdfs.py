@@ -7,7 +7,7 @@ Conventions (all functions, device side, float32):
   ``wo`` points away from the surface towards the next vertex. ``n`` is the unit GEOMETRIC normal;
   its direction is the front side.
 - ``types`` is a static tuple of the material types present (a subset of
-  ``(LAMBERTIAN, MIRROR, DIELECTRIC, GGX)``); only those branches are traced and they are combined per
+  ``(LAMBERTIAN, MIRROR, DIELECTRIC, GGX, NULL)``); only those branches are traced and they are combined per
   lane with ``jnp.where(mtype == T, ...)``. Lanes whose ``mtype`` is not in ``types`` get weight 0,
   pdf 0, eval 0, ``wo = n``. The parameters of a lane that its type does not use may hold anything.
 - ``bsdf_eval`` returns ``f(wi, wo) * |cos(n, wo)|`` (L, 3), unit 1/sr; ``bsdf_pdf`` the solid-angle
@@ -40,6 +40,10 @@ The types follow Mitsuba 3 so that scenes can be checked against it:
   and :func:`bsdf_pdf` is 0 below the surface, so ``bsdf_pdf`` integrates over the sphere to
   ``1 - P(sample below the surface)``. ``alpha`` is clamped to >= 1e-4 (as Mitsuba does).
 
+- ``NULL`` (Mitsuba's ``null``): an index-matched boundary that light passes straight through,
+  ``wo = -wi`` with weight 1, two-sided. The path integrators do not make a vertex of it (it
+  bounds a medium, see :mod:`jaxpt.media`); it is here so that every type has a sample.
+
 ``u[:, 2]`` is currently unused (reserved for lobe selection of future multi-lobe types).
 """
 
@@ -56,10 +60,10 @@ from jaxpt.vector import dot3, safe_div
 
 Array = jax.Array
 
-LAMBERTIAN, MIRROR, DIELECTRIC, GGX = 0, 1, 2, 3
-TWO_SIDED = (False, False, True, False)  # indexed by type
-DELTA = (False, True, True, False)  # indexed by type
-N_TYPES = 4
+LAMBERTIAN, MIRROR, DIELECTRIC, GGX, NULL = 0, 1, 2, 3, 4
+TWO_SIDED = (False, False, True, False, True)  # indexed by type
+DELTA = (False, True, True, False, True)  # indexed by type
+N_TYPES = 5
 
 ALPHA_MIN = 1e-4  # GGX roughness floor (Mitsuba clamps alpha to 1e-4 too)
 _TINY = 1e-30  # floor of squared norms / radicands: keeps values and gradients finite
@@ -70,6 +74,7 @@ __all__ = [
     "GGX",
     "LAMBERTIAN",
     "MIRROR",
+    "NULL",
     "TWO_SIDED",
     "BSDFSample",
     "bsdf_eval",
@@ -325,6 +330,8 @@ def bsdf_sample(types: tuple[int, ...], mtype: Array, albedo: Array, alpha: Arra
             put(t, _reflect(wi, n), jnp.where(front[:, None], albedo, 0.0), zero)
         elif t == DIELECTRIC:
             put(t, *_dielectric_sample(albedo, ior, n, wi, u), zero)
+        elif t == NULL:
+            put(t, -wi, jnp.ones_like(albedo), zero)
         else:  # GGX
             put(t, *_ggx_sample(albedo, alpha, n, wi, u))
     return BSDFSample(wo=wo, weight=weight, pdf=pdf, is_delta=is_delta)

@@ -80,7 +80,7 @@ class RenderResult(NamedTuple):
 ADJOINT_ONLY_ALBEDO = (
     "reverse-mode gradients with grad_mode='adjoint' (the path-replay adjoint, the default) are "
     "w.r.t. the albedos, albedo texels, triangle emission and GGX roughness only; for another scene parameter "
-    "(environment radiance, camera, ...) use grad_mode='naive' (autodiff of the unrolled renderer) "
+    "(environment radiance, a medium's albedo or sigma_t, camera, ...) use grad_mode='naive' (autodiff of the unrolled renderer) "
     "or forward mode (jax.jvp with grad_mode='forward')")
 
 
@@ -567,11 +567,13 @@ def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, s
     material is the sum of its texels' gradients: the derivative w.r.t. adding the same amount
     to every texel (per channel); :func:`param_gradient_batches` gives the texels' own.
     """
-    names = [f"{n}.albedo" for n in scene.material_names]
+    names = [f"{n}.albedo" for m, n in enumerate(scene.material_names) if m not in scene.null_materials]
     grads = param_gradient_batches(scene, cotangent, spp, seed, names=names, batches=batches, max_depth=max_depth,
                                    rr_depth=rr_depth, lanes=lanes, group=group, progress=progress,
                                    sampler=sampler, devices=devices, distributed=distributed)
-    return jnp.stack([grads[n].reshape(grads[n].shape[0], -1, 3).sum(axis=1) for n in names], axis=1)
+    rows = {n: grads[n].reshape(grads[n].shape[0], -1, 3).sum(axis=1) for n in names}
+    zero = jnp.zeros_like(next(iter(rows.values())))  # a null material has no albedo: gradient 0
+    return jnp.stack([rows.get(f"{n}.albedo", zero) for n in scene.material_names], axis=1)
 
 
 def param_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, seed: int = 0, *,
@@ -584,10 +586,10 @@ def param_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
     radiance is not differentiated by the adjoint (an error; use ``jax.jvp`` with
     ``grad_mode="forward"``). The gradients w.r.t. the adjoint's tables are mapped to the
     parameters by the ``jax.vjp`` of :meth:`jaxpt.Scene.param_tables`."""
-    default = [n for n in scene.param_names() if n.endswith(ADJOINT_SUFFIXES)]
-    names = tuple(default) if names is None else tuple(names)
+    adjoint = [n for n in scene.param_names() if n.endswith(ADJOINT_SUFFIXES) and n.rpartition(".")[0] not in scene.media]
+    names = tuple(adjoint) if names is None else tuple(names)
     scene.check_param_names(names)
-    if not all(n.endswith(ADJOINT_SUFFIXES) for n in names):
+    if not all(n in adjoint for n in names):
         raise RenderSettingsError(f"{scene.source}: param_gradient_batches: {ADJOINT_ONLY_ALBEDO}")
     flags = adjoint_flags(names)
     table = table_gradient_batches(scene, cotangent, spp, seed, **flags, **kw)

@@ -63,6 +63,7 @@ from jaxpt.diagnostics import warn
 from jaxpt.environment import Environment, EnvironmentSpec, build_environment, emits, parse_environment
 from jaxpt.errors import SceneError, check_keys
 from jaxpt.integrators.sppm import DIRECT_MODES
+from jaxpt.media import is_closed, parse_medium, point_inside
 from jaxpt.shapes import SHAPES, make_shape, shape_uv
 from jaxpt.textures import (
     VERTEX,
@@ -78,20 +79,23 @@ from jaxpt.textures import (
 from jaxpt.transforms import apply as apply_transform
 from jaxpt.transforms import parse_to_world
 
-MATERIAL_TYPES = ("lambertian", "mirror", "dielectric", "ggx")  # index = type id (see jaxpt.bsdfs)
+MATERIAL_TYPES = ("lambertian", "mirror", "dielectric", "ggx", "null")  # index = type id (see jaxpt.bsdfs)
 INTEGRATOR_TYPES = ("mis", "nee", "path", "sppm")
 DEFAULT_INTEGRATOR = "mis"
-_TOP_KEYS = {"camera", "materials", "meshes", "integrator", "environment"}
+_TOP_KEYS = {"camera", "materials", "meshes", "integrator", "environment", "media"}
 _CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
                 "aperture_radius", "focus_distance", "shutter_motion"}
 _MATERIAL_KEYS = {"lambertian": {"type", "albedo", "two_sided"}, "mirror": {"type", "albedo", "two_sided"},
-                  "dielectric": {"type", "albedo", "ior"}, "ggx": {"type", "albedo", "alpha", "two_sided"}}
+                  "dielectric": {"type", "albedo", "ior"}, "ggx": {"type", "albedo", "alpha", "two_sided"},
+                  "null": {"type"}}
 _MESH_KEYS = {"file", "shape", "segments", "subdivisions", "material", "emission", "to_world", "flip_normals",
-              "flip_tex_coords"}
+              "flip_tex_coords", "interior"}
 _SHAPE_KEYS = {"disk": {"segments"}, "sphere": {"subdivisions"}}  # shape parameters
 _INTEGRATOR_KEYS = {"type", "max_depth", "rr_depth", "sampler"}
 _SPPM_KEYS = {"iterations", "photons", "radius", "alpha", "direct"}
 SAMPLERS = ("stratified", "independent")
+#: The parameters of each medium, ``"<medium>.albedo"`` and ``"<medium>.sigma_t"``, both ``(3,)``.
+MEDIUM_PARAMS = ("albedo", "sigma_t")
 #: The parameter name of the environment's radiance (see :meth:`Scene.params`).
 ENVIRONMENT_PARAM = "environment.radiance"
 
@@ -213,6 +217,11 @@ class Scene(eqx.Module):
       mat_type      (M,) int32 BSDF type id (index into ``MATERIAL_TYPES``); ``mat_alpha`` (M,) GGX
                     roughness, ``mat_ior`` (M,) dielectric IOR, ``mat_two_sided`` (M,) bool (the back
                     side shades like the front); static ``material_types``: ids present
+      med_sigma_t   (K, 3) float32 extinction of each medium (1/world unit, scale applied) --
+                    differentiable; ``med_albedo`` (K, 3) its single-scattering albedo --
+                    differentiable; ``med_g`` (K,) its Henyey-Greenstein ``g`` (one dummy row each
+                    without media)
+      tri_interior  (N,) int32 the medium inside each triangle's mesh (-1: none; (1,) without media)
     Static: ``material_names``, ``max_depth`` (-1 = unbounded), ``rr_depth``, ``integrator``,
     ``sppm`` (:class:`SPPMOptions`), ``ray_epsilon`` and ``extent`` (the bounding-box diagonal;
     world units), ``source`` (file or description), ``digest`` (content hash), ``textures`` (per
@@ -221,7 +230,8 @@ class Scene(eqx.Module):
     is the mesh file's stem or the shape, made unique with ``_1``, ``_2`` ...), ``rough`` (the
     indices of the GGX materials, whose ``alpha`` is a parameter), ``emitter_textures`` (per
     emitter, the :class:`jaxpt.textures.TextureSlot` of its emission texture in ``emit_texels``,
-    or ``None``).
+    or ``None``), ``media`` (the media's names, in ``med_*`` row order), ``null_triangles`` (how many
+    triangles have a ``null`` material: the bound of a shadow ray's null crossings).
     """
 
     albedo: jax.Array
@@ -242,6 +252,10 @@ class Scene(eqx.Module):
     mat_alpha: jax.Array
     mat_ior: jax.Array
     mat_two_sided: jax.Array
+    med_sigma_t: jax.Array
+    med_albedo: jax.Array
+    med_g: jax.Array
+    tri_interior: jax.Array
     material_types: tuple[int, ...] = eqx.field(static=True)
     material_names: tuple[str, ...] = eqx.field(static=True)
     max_depth: int = eqx.field(static=True, default=-1)
@@ -257,6 +271,15 @@ class Scene(eqx.Module):
     emitters: tuple[tuple[str, int, int], ...] = eqx.field(static=True, default=())
     rough: tuple[int, ...] = eqx.field(static=True, default=())
     emitter_textures: tuple[TextureSlot | None, ...] = eqx.field(static=True, default=())
+    media: tuple[str, ...] = eqx.field(static=True, default=())
+    null_triangles: int = eqx.field(static=True, default=0)
+    null_materials: tuple[int, ...] = eqx.field(static=True, default=())
+
+    @property
+    def has_media(self) -> bool:
+        """Whether the scene has media or null surfaces (the path integrators then track the
+        medium each ray travels in, see :mod:`jaxpt.media`)."""
+        return bool(self.media) or self.null_triangles > 0
 
     @property
     def num_triangles(self) -> int:
@@ -285,12 +308,16 @@ class Scene(eqx.Module):
         the front-side radiance of each emissive mesh (:attr:`emitters`), ``(H, W, 3)`` for an
         emission texture; ``"environment.radiance"``
         -> ``(3,)`` for a constant environment, ``(H, W, 3)`` for an envmap (its texels, scale
-        applied); ``"<material>.alpha"`` -> ``()`` the roughness of a GGX material. Pass (a subset
+        applied); ``"<material>.alpha"`` -> ``()`` the roughness of a GGX material; ``"<medium>.albedo"``
+        and ``"<medium>.sigma_t"`` -> ``(3,)`` a medium's single-scattering albedo and extinction
+        (differentiated in ``grad_mode="forward"`` and ``"naive"``). Pass (a subset
         of) it, changed, to :meth:`with_params`; ``jax.grad``/``jax.jvp`` w.r.t. it reach the
         renderer (the path-replay adjoint differentiates albedos, emission and roughness; the
         environment's radiance differentiates in ``grad_mode="forward"`` and ``"naive"``)."""
         out = {}
         for m, name in enumerate(self.material_names):
+            if m in self._null_materials():
+                continue
             slot = self.texture_slot(m)
             if slot is None:
                 out[f"{name}.albedo"] = self.albedo[m]
@@ -309,7 +336,14 @@ class Scene(eqx.Module):
             out[ENVIRONMENT_PARAM] = self.environment.radiance
         elif self.environment.kind == "envmap":
             out[ENVIRONMENT_PARAM] = self.environment.texels
+        for k, name in enumerate(self.media):
+            out[f"{name}.albedo"] = self.med_albedo[k]
+            out[f"{name}.sigma_t"] = self.med_sigma_t[k]
         return out
+
+    def _null_materials(self) -> tuple[int, ...]:
+        """Indices of the ``null`` materials (no parameters: nothing of them is rendered)."""
+        return self.null_materials
 
     def _emitter_slots(self) -> tuple[TextureSlot | None, ...]:
         return self.emitter_textures or tuple(None for _ in self.emitters)
@@ -328,10 +362,12 @@ class Scene(eqx.Module):
         return scene.albedo, scene.texels, scene.emission, scene.mat_alpha, scene.emit_texels
 
     def param_names(self) -> tuple[str, ...]:
-        names = tuple(f"{n}.albedo" for n in self.material_names)
+        null = self._null_materials()
+        names = tuple(f"{n}.albedo" for m, n in enumerate(self.material_names) if m not in null)
         names += tuple(f"{name}.emission" for name, _, _ in self.emitters)
         names += tuple(f"{self.material_names[m]}.alpha" for m in self.rough)
-        return names + ((ENVIRONMENT_PARAM,) if self.environment.kind != "none" else ())
+        names += (ENVIRONMENT_PARAM,) if self.environment.kind != "none" else ()
+        return names + tuple(f"{n}.{p}" for n in self.media for p in MEDIUM_PARAMS)
 
     def check_param_names(self, names) -> None:
         """Raise :class:`SceneError` for a name that is not a parameter, listing the known ones."""
@@ -348,7 +384,7 @@ class Scene(eqx.Module):
         self.check_param_names(params)
         current = self.params()
         albedo, texels, emission, alpha, scene = self.albedo, self.texels, self.emission, self.mat_alpha, self
-        emit_texels = self.emit_texels
+        emit_texels, med = self.emit_texels, {"albedo": self.med_albedo, "sigma_t": self.med_sigma_t}
         emitters = {f"{n}.emission": (first, end, slot)
                     for (n, first, end), slot in zip(self.emitters, self._emitter_slots())}
         for name, value in params.items():
@@ -368,6 +404,10 @@ class Scene(eqx.Module):
                 else:
                     emit_texels = jax.lax.dynamic_update_slice(emit_texels, value.reshape(-1, 3), (slot.start, 0))
                 continue
+            base, _, kind = name.rpartition(".")
+            if base in self.media:
+                med[kind] = med[kind].at[self.media.index(base)].set(value)
+                continue
             if name.endswith(".alpha"):
                 alpha = alpha.at[self.material_names.index(name[: -len(".alpha")])].set(value)
                 continue
@@ -383,6 +423,8 @@ class Scene(eqx.Module):
             scene = eqx.tree_at(lambda s: s.mat_alpha, scene, alpha)
         if emit_texels is not self.emit_texels:
             scene = eqx.tree_at(lambda s: s.emit_texels, scene, emit_texels)
+        if med["albedo"] is not self.med_albedo or med["sigma_t"] is not self.med_sigma_t:
+            scene = eqx.tree_at(lambda s: (s.med_albedo, s.med_sigma_t), scene, (med["albedo"], med["sigma_t"]))
         return scene.with_albedo(albedo).with_texels(texels)
 
     def with_texels(self, texels: jax.Array) -> Scene:
@@ -425,6 +467,9 @@ class Scene(eqx.Module):
             kw["rr_depth"] = _check_rr_depth(rr_depth, self.source)
         if integrator is not None:
             kw["integrator"] = _check_integrator(integrator, self.source)
+            if kw["integrator"] == "sppm" and self.has_media:
+                raise SceneError(f"{self.source}: the 'sppm' integrator does not render media or null surfaces; "
+                                 "use 'mis', 'nee' or 'path'")
         if sampler is not None:
             if sampler not in SAMPLERS:
                 raise SceneError(f"{self.source}: unknown sampler {sampler!r}; supported: {', '.join(SAMPLERS)}")
@@ -436,7 +481,8 @@ class Scene(eqx.Module):
     def albedo_dict(self) -> dict[str, list[float]]:
         """``{material: [r, g, b]}``; a textured material gives its texture's mean."""
         params = self.params()
-        return {n: np.asarray(params[f"{n}.albedo"]).reshape(-1, 3).mean(axis=0).tolist() for n in self.material_names}
+        return {n: np.asarray(params[f"{n}.albedo"]).reshape(-1, 3).mean(axis=0).tolist()
+                for n in self.material_names if f"{n}.albedo" in params}
 
 
 def _replace_static(scene: Scene, **kw: Any) -> Scene:
@@ -452,7 +498,8 @@ class MeshSpec:
     needed by a textured material), optional linear RGB ``colors`` (V, 3) in [0, 1] per vertex
     (needed by a material whose albedo is ``"vertex_colors"``). ``emission``: 3 numbers (the
     front side's radiance) or an emission texture (:class:`jaxpt.Texture`, an ``(H, W, 3)``
-    array >= 0, or ``{"texture": file, "wrap", "raw", "scale"}``; needs ``uv``)."""
+    array >= 0, or ``{"texture": file, "wrap", "raw", "scale"}``; needs ``uv``). ``interior``:
+    the name of the medium that fills the (closed) mesh (:mod:`jaxpt.media`), or ``None``."""
 
     vertices: np.ndarray
     faces: np.ndarray
@@ -461,6 +508,7 @@ class MeshSpec:
     name: str = "mesh"
     uv: np.ndarray | None = None
     colors: np.ndarray | None = None
+    interior: str | None = None
 
 
 @dataclass
@@ -487,6 +535,7 @@ class _Settings:
     sampler: str = "stratified"
     sppm: SPPMOptions = field(default_factory=SPPMOptions)
     environment: EnvironmentSpec | None = None
+    media: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
 
 
@@ -560,7 +609,8 @@ class Material:
 def parse_material(name: str, m: Any, src: str, base_dir: Path | None = None) -> Material:
     """Validate a material: an albedo list (Lambertian) or an object with ``type`` and its parameters:
     ``lambertian``/``mirror``: ``albedo``; ``dielectric``: ``ior`` (default 1.5), optional ``albedo``
-    (default 1); ``ggx``: ``albedo``, ``alpha`` (default 0.2). Opaque types take ``two_sided``
+    (default 1); ``ggx``: ``albedo``, ``alpha`` (default 0.2); ``null``: nothing (an invisible,
+    index-matched medium boundary, see :mod:`jaxpt.media`). Opaque types take ``two_sided``
     (default false). Any ``albedo`` may be a texture: ``{"texture": file, "wrap", "raw"}`` (the
     file relative to ``base_dir``), a :class:`jaxpt.Texture` or an ``(H, W, 3)`` array (see
     :mod:`jaxpt.textures`), or per-vertex colours: ``"vertex_colors"`` or ``{"vertex_colors": true,
@@ -582,7 +632,7 @@ def parse_material(name: str, m: Any, src: str, base_dir: Path | None = None) ->
                          f"supported: {', '.join(MATERIAL_TYPES)}")
     if mtype == "dielectric" and "two_sided" in m:
         raise SceneError(f"{src}: {where}.two_sided: a dielectric is two-sided by nature; remove the key")
-    _check_keys(m, _MATERIAL_KEYS[mtype], src, where, required=() if mtype == "dielectric" else ("albedo",))
+    _check_keys(m, _MATERIAL_KEYS[mtype], src, where, required=() if mtype in ("dielectric", "null") else ("albedo",))
     texture = None
     if is_texture_value(m.get("albedo")):
         texture = parse_albedo_map(m["albedo"], Path(".") if base_dir is None else base_dir, f"{src}: {where}.albedo")
@@ -728,6 +778,11 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
         raise SceneError(f"{src}: materials: expected a non-empty object of name -> material")
     materials = {name: parse_material(name, m, src, base_dir) for name, m in mats.items()}
 
+    media_in = data.get("media", {})
+    if not isinstance(media_in, dict):
+        raise SceneError(f"{src}: media: expected an object of name -> medium")
+    media = {name: parse_medium(name, value, src) for name, value in media_in.items()}
+
     meshes_in = data["meshes"]
     if not isinstance(meshes_in, list):
         raise SceneError(f"{src}: meshes: expected a list")
@@ -756,10 +811,14 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
             raise SceneError(f"{src}: {where}.flip_normals: expected true or false, got {flip!r}")
         if flip:  # the other side becomes the front: swap the winding
             faces = faces[:, [0, 2, 1]]
+        interior = m.get("interior")
+        if interior is not None and interior not in media:
+            known = ", ".join(media) if media else "none (add a 'media' object)"
+            raise SceneError(f"{src}: {where}.interior: unknown medium {interior!r}; defined: {known}")
         meshes.append(MeshSpec(vertices=vertices, faces=faces, material=m["material"],
-                               emission=emission, name=name, uv=uv, colors=colors))
+                               emission=emission, name=name, uv=uv, colors=colors, interior=interior))
 
-    settings = _Settings()
+    settings = _Settings(media=media)
     if "environment" in data:
         settings.environment = parse_environment(data["environment"], base_dir, src)
     if "integrator" in data:
@@ -829,7 +888,7 @@ def scene_from_dict(data: Any, base_dir: str | Path, src: str, *, accel_kind: st
     return build_scene(meshes, materials, camera, max_depth=settings.max_depth,
                        rr_depth=settings.rr_depth, integrator=settings.integrator, source=src,
                        accel_kind=accel_kind, sampler=settings.sampler, sppm=settings.sppm,
-                       environment=settings.environment)
+                       environment=settings.environment, media=settings.media)
 
 
 _DEPTH_ZERO = ("{src}: max_depth 0 traces no path segment: the image will be black "
@@ -945,15 +1004,16 @@ def build_scene(
     meshes: list[MeshSpec], materials: dict[str, Any], camera: CameraSpec | Camera, *,
     max_depth: int = -1, rr_depth: int = 5, integrator: str = DEFAULT_INTEGRATOR, source: str = "<arrays>",
     accel_kind: str = "auto", sampler: str = "stratified", sppm: SPPMOptions | None = None,
-    environment: EnvironmentSpec | None = None,
+    environment: EnvironmentSpec | None = None, media: dict[str, Any] | None = None,
 ) -> Scene:
     """Build a :class:`Scene` from in-memory meshes (host side; validates like :func:`load_scene`).
 
     ``materials`` maps name -> albedo (3 numbers in [0, 1], Lambertian, or an ``(H, W, 3)`` texture
     array), a :class:`Material` or a material object as in the JSON file (texture files relative to
     the working directory); a textured material's meshes need ``uv``; ``camera`` a :class:`CameraSpec`; ``environment`` an
-    :class:`jaxpt.environment.EnvironmentSpec` (or the JSON file's ``"environment"`` object).
-    Zero-area triangles are dropped with a :class:`jaxpt.JaxptWarning`; a scene that can only render
+    :class:`jaxpt.environment.EnvironmentSpec` (or the JSON file's ``"environment"`` object);
+    ``media`` maps name -> :class:`jaxpt.media.Medium` (or the JSON file's medium object), filling
+    the meshes whose ``interior`` names them (:mod:`jaxpt.media`). Zero-area triangles are dropped with a :class:`jaxpt.JaxptWarning`; a scene that can only render
     black warns too (see :func:`black_image_causes`).
     """
     src = source
@@ -963,6 +1023,12 @@ def build_scene(
     if not names:
         raise SceneError(f"{src}: no materials defined")
     mats = [parse_material(n, materials[n], src) for n in names]
+    meds = {n: parse_medium(n, v, src) for n, v in (media or {}).items()}
+    med_names = list(meds)
+    clash = sorted(set(med_names) & set(names))
+    if clash:
+        raise SceneError(f"{src}: media and materials share the name(s) {', '.join(map(repr, clash))}; "
+                         "parameter names ('<name>.albedo') must say which one is meant")
     albedo = np.array([m.albedo for m in mats], np.float32)
     textured = [m.texture is not None for m in mats]
     bitmap = [isinstance(m.texture, Texture) for m in mats]
@@ -970,11 +1036,22 @@ def build_scene(
     colors: dict[int, list[np.ndarray]] = {k: [] for k, v in enumerate(by_vertex) if v}
     etex = [_emission_texture(m.emission, src, f"meshes[{i}].emission") for i, m in enumerate(meshes)]
     need_uv = any(textured) or any(t is not None for t in etex)
-    tris_all, mat_all, em_all, mesh_all, uv_all, corner_all = [], [], [], [], [], []
+    tris_all, mat_all, em_all, mesh_all, uv_all, corner_all, interior_all = [], [], [], [], [], [], []
     for i, m in enumerate(meshes):
         if m.material not in materials:
             raise SceneError(f"{src}: meshes[{i}].material: unknown material {m.material!r}; "
                              f"defined: {', '.join(names)}")
+        mat_type = mats[names.index(m.material)].type
+        if m.interior is not None:
+            if m.interior not in meds:
+                raise SceneError(f"{src}: meshes[{i}] ({m.name}).interior: unknown medium {m.interior!r}; "
+                                 f"defined: {', '.join(med_names) if med_names else 'none'}")
+            if mat_type not in ("dielectric", "null"):
+                raise SceneError(f"{src}: meshes[{i}] ({m.name}) bounds medium {m.interior!r} but its material "
+                                 f"{m.material!r} is {mat_type!r}; a medium's boundary is a 'dielectric' or "
+                                 "'null' material (light must be able to enter it)")
+        if mat_type == "null" and (isinstance(m.emission, Texture) or np.any(np.asarray(m.emission) != 0)):
+            raise SceneError(f"{src}: meshes[{i}] ({m.name}): a 'null' (invisible) surface cannot emit")
         if etex[i] is None:
             em = _vec(list(m.emission), 3, src, f"meshes[{i}].emission", lo=0.0)
         else:  # the light-sampling weight and display value: the texture's mean
@@ -1021,6 +1098,10 @@ def build_scene(
         elif need_uv:
             uv_all.append(np.zeros((len(f), 3, 2)))
         tris_all.append(tris)
+        interior_all.append(np.full(len(tris), -1 if m.interior is None else med_names.index(m.interior), np.int32))
+        if m.interior is not None and not is_closed(v, f):
+            warn(f"{src}: meshes[{i}] ({m.name}) is not closed (some edge is not shared by exactly two faces), "
+                 f"but it bounds medium {m.interior!r}: light may enter or leave it through the holes")
         mat_all.append(np.full(len(tris), names.index(m.material), np.int32))
         em_all.append(np.broadcast_to(np.asarray(em, np.float32), (len(tris), 3)))
         mesh_all.append(np.full(len(tris), i, np.int32))
@@ -1028,6 +1109,7 @@ def build_scene(
     mat = np.concatenate(mat_all)
     em = np.concatenate(em_all)
     mesh_of = np.concatenate(mesh_all)
+    tri_interior = np.concatenate(interior_all)
     tri_uv = np.concatenate(uv_all) if need_uv else np.zeros((1, 3, 2))  # a dummy when untextured
     tri_corners = np.concatenate(corner_all) if any(by_vertex) else np.zeros((1, 3), np.int64)
     cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
@@ -1039,7 +1121,7 @@ def build_scene(
         warn(f"{src}: dropped {int(degenerate.sum())} zero-area triangle(s)")
         keep = ~degenerate
         tris, mat, em, cross, length = tris[keep], mat[keep], em[keep], cross[keep], length[keep]
-        mesh_of = mesh_of[keep]
+        mesh_of, tri_interior = mesh_of[keep], tri_interior[keep]
         if need_uv:
             tri_uv = tri_uv[keep]
         if any(by_vertex):
@@ -1055,6 +1137,15 @@ def build_scene(
                           shutter_motion=camera.shutter_motion,
                           focus_distance=camera.focus_distance, where=f"{src}: camera")
     max_depth = _check_depth(max_depth, "max_depth", src)
+    for k, name in enumerate(med_names):
+        inside = tri_interior == k
+        if inside.any() and point_inside(np.asarray(cam.eye, np.float64), tris[inside]):
+            raise SceneError(f"{src}: the camera at {_fmt_vec(cam.eye)} is inside medium {name!r}; a camera in a "
+                             "medium is not supported (move it outside the mesh)")
+    null_tris = int(np.count_nonzero(np.array([mm.type == "null" for mm in mats])[mat]))
+    if integrator == "sppm" and (tri_interior.max(initial=-1) >= 0 or null_tris):
+        raise SceneError(f"{src}: the 'sppm' integrator does not render media or null surfaces; "
+                         "use 'mis', 'nee' or 'path'")
     if isinstance(environment, dict):
         environment = parse_environment(environment, Path("."), src)
     for message in black_image_causes(tris, normals, em, mesh_of, [m.name for m in meshes],
@@ -1089,6 +1180,11 @@ def build_scene(
                                                                emitter_tex)
     extra = [tri_corners] if any(by_vertex) else []
     extra += [emit_texels, tri_emit] if any(t is not None for t in emit_slots) else []
+    med_sigma = np.array([md.sigma_t for md in meds.values()] or [[0.0] * 3], np.float32)
+    med_albedo = np.array([md.albedo for md in meds.values()] or [[0.0] * 3], np.float32)
+    med_g = np.array([md.g for md in meds.values()] or [0.0], np.float32)
+    if med_names:
+        extra += [med_sigma, med_albedo, med_g, tri_interior]
     for arr in (tris.astype(np.float32), mat, em.astype(np.float32), albedo, env.texels, env.radiance, env.to_world,
                 texels, mat_texture, tri_uv, *extra):
         digest.update(np.ascontiguousarray(arr).tobytes())
@@ -1111,6 +1207,10 @@ def build_scene(
         mat_alpha=jnp.asarray([m.alpha for m in mats], jnp.float32),
         mat_ior=jnp.asarray([m.ior for m in mats], jnp.float32),
         mat_two_sided=jnp.asarray([m.two_sided for m in mats], bool),
+        med_sigma_t=jnp.asarray(med_sigma),
+        med_albedo=jnp.asarray(med_albedo),
+        med_g=jnp.asarray(med_g),
+        tri_interior=jnp.asarray(tri_interior if med_names or null_tris else np.full(1, -1), jnp.int32),
         material_types=tuple(sorted({MATERIAL_TYPES.index(m.type) for m in mats})),
         material_names=tuple(names),
         max_depth=max_depth,
@@ -1126,4 +1226,7 @@ def build_scene(
         emitters=tuple(emitters),
         emitter_textures=emit_slots,
         rough=tuple(m for m, mat in enumerate(mats) if mat.type == "ggx"),
+        media=tuple(med_names),
+        null_triangles=null_tris,
+        null_materials=tuple(k for k, mm in enumerate(mats) if mm.type == "null"),
     )

@@ -439,11 +439,15 @@ UNSUPPORTED = [
       for t in ("point", "spot", "directional")],
     ('<emitter type="constant"/>\n<emitter type="envmap"/>', 'type="envmap"', "a second environment emitter"),
     ('<sensor type="orthographic"/>', "orthographic", "unsupported sensor 'orthographic'"),
-    ('<integrator type="volpath"/>', "volpath", "unsupported integrator 'volpath'"),
+    ('<integrator type="volpathmis"/>', "volpathmis", "unsupported integrator 'volpathmis'"),
     ('<integrator type="path">\n<boolean name="hide_emitters" value="true"/></integrator>', "hide_emitters",
      "hide_emitters is not supported"),
     ('<include filename="other.xml"/>', "include", "<include> is not supported"),
-    ('<medium type="homogeneous"/>', "medium", "participating media"),
+    ('<phase type="hg"/>', "phase", "<phase> at the top level is not supported"),
+    ('<shape type="cube"><bsdf type="null"/><medium type="homogeneous" name="exterior"/></shape>', "exterior",
+     'a shape\'s medium must be name="interior"'),
+    ('<shape type="cube"><bsdf type="null"/><medium type="heterogeneous" name="interior"/></shape>', "heterogeneous",
+     "unsupported medium 'heterogeneous'"),
 ]
 SENSOR_PIECES = [
     ('<film type="ldrfilm"/>', "ldrfilm", "unsupported film 'ldrfilm'"),

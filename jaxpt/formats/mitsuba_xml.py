@@ -17,10 +17,13 @@ a note says so):
   folded into ``to_world``); a nested ``area`` emitter; a nested or referenced BSDF, or Mitsuba's
   default (diffuse 0.5, or black for an emitter).
 * BSDFs ``diffuse``, ``twosided``, ``conductor``/``roughconductor`` (GGX; the metal's Fresnel term
-  is dropped with a note), smooth ``dielectric`` (Mitsuba's named IORs).
+  is dropped with a note), smooth ``dielectric`` (Mitsuba's named IORs), ``null``.
+* ``homogeneous`` media as a shape's ``interior`` (nested or referenced; ``albedo``, ``sigma_t``,
+  ``scale``, a nested ``isotropic`` or ``hg`` phase function), see :mod:`jaxpt.media`.
 * emitters ``area`` (``radiance`` a colour or a ``bitmap``: an emission texture), ``constant``,
   ``envmap`` (at most one environment); sensors ``perspective``
-  and ``thinlens`` with an ``hdrfilm`` and a ``box`` filter; any sampler; the ``path`` integrator.
+  and ``thinlens`` with an ``hdrfilm`` and a ``box`` filter; any sampler; the ``path`` and
+  ``volpath`` integrators (both become jaxpt's ``mis``, which renders media as ``volpath`` does).
 
 Conventions: the camera's ``to_world`` maps camera space (x left, y up, z forward) to the world:
 eye = M (0, 0, 0), target = eye + M (0, 0, 1), up = M (0, 1, 0) (directions); the field of view
@@ -90,7 +93,10 @@ _CONDUCTOR = {"material", "eta", "k", "specular_reflectance"}
 _BSDF_PARAMS = {"diffuse": {"reflectance"}, "twosided": set(), "conductor": _CONDUCTOR,
                 "roughconductor": _CONDUCTOR | {"distribution", "alpha", "alpha_u", "alpha_v",
                                                 "sample_visible"},
-                "dielectric": {"int_ior", "ext_ior", "specular_reflectance", "specular_transmittance"}}
+                "dielectric": {"int_ior", "ext_ior", "specular_reflectance", "specular_transmittance"},
+                "null": set()}
+_MEDIUM_PARAMS = {"homogeneous": {"albedo", "sigma_t", "scale", "sample_emitters"}}
+_PHASE_PARAMS = {"isotropic": set(), "hg": {"g"}}
 _EMITTER_PARAMS = {"area": {"radiance"}, "constant": {"radiance"},
                    "envmap": {"filename", "scale", *_TRANSFORM}}
 _CAMERA = {"fov", "fov_axis", "focal_length", "near_clip", "far_clip", "shutter_open", "shutter_close",
@@ -99,7 +105,8 @@ _SENSOR_PARAMS = {"perspective": _CAMERA | {"principal_point_offset_x", "princip
                   "thinlens": _CAMERA | {"aperture_radius", "focus_distance"}}
 _FILM_PARAMS = {"hdrfilm": {"width", "height", "file_format", "pixel_format", "component_format",
                             "crop_offset_x", "crop_offset_y", "crop_width", "crop_height", "sample_border"}}
-_INTEGRATOR_PARAMS = {"path": {"max_depth", "rr_depth", "hide_emitters"}}
+_INTEGRATOR_PARAMS = {"path": {"max_depth", "rr_depth", "hide_emitters"},
+                      "volpath": {"max_depth", "rr_depth", "hide_emitters"}}
 _BITMAP_PARAMS = {"filename", "wrap_mode", "raw", "filter_type", "to_uv"}
 _FOV_AXES = ("x", "y", "diagonal", "smaller", "larger")
 _NEAR_CLIP, _FAR_CLIP = 1e-2, 1e4  # Mitsuba's defaults
@@ -286,6 +293,8 @@ class _Importer:
         self.materials: dict[str, tuple[int, dict, Node]] = {}  # name -> (sort key, material, node)
         self.meshes: list[dict] = []
         self.mesh_nodes: list[Node] = []
+        self.media: dict[str, dict] = {}  # name -> jaxpt medium
+        self._media_names: dict[int, str | None] = {}  # id(node) -> medium name (None: dropped)
         self.environment: tuple[dict, Node] | None = None
         self.sensors: list[Node] = []
         self.integrators: list[Node] = []
@@ -661,6 +670,8 @@ class _Importer:
             return {"type": "lambertian", "albedo": self.get_color(props, "reflectance", 0.5, hi=1.0, texture=True)}
         if kind == "dielectric":
             return self._dielectric(node, props)
+        if kind == "null":
+            return {"type": "null"}
         return self._conductor(node, props, rough=kind == "roughconductor")
 
     def _twosided(self, node: Node, objects: list[Node]) -> dict | None:
@@ -786,6 +797,9 @@ class _Importer:
             self._check_shape_objects(node, objects, bsdfs, emitters)
             if emitters:
                 mesh["emission"] = self.area_emitter(emitters[0])
+            interior = self.shape_medium(node)
+            if interior is not None:
+                mesh["interior"] = interior
             mesh["material"] = self.material_name(bsdfs[0] if bsdfs else None, node, bool(emitters))
         self.meshes.append(mesh)
         self.mesh_nodes.append(node)
@@ -793,7 +807,7 @@ class _Importer:
     def _check_shape_objects(self, node: Node, objects: list[Node], bsdfs: list[Node],
                              emitters: list[Node]) -> None:
         for o in objects:
-            if o.tag not in ("bsdf", "emitter"):
+            if o.tag not in ("bsdf", "emitter", "medium"):
                 self.unsupported(o, f"<{o.tag}> inside a shape is not supported (jaxpt shapes take a <bsdf> "
                                     "and an area <emitter>)")
         if len(bsdfs) > 1:
@@ -801,6 +815,61 @@ class _Importer:
                                        f"another at line {bsdfs[0].line})")
         if len(emitters) > 1:
             raise self.error(emitters[1], "a shape has at most one area emitter")
+
+    # media -----------------------------------------------------------------------------------
+
+    def shape_medium(self, node: Node) -> str | None:
+        """The name of the medium inside a shape (a nested or referenced ``<medium
+        name="interior">``), converted on first use; an exterior medium is not supported."""
+        interior = None
+        for child in node.children:
+            target = self.resolve(child) if child.tag == "ref" else child
+            if target.tag != "medium":
+                continue
+            role = child.attrs.get("name") or target.attrs.get("name")
+            if role != "interior":
+                self.unsupported(child, f"a shape's medium must be name=\"interior\" (got {role!r}): jaxpt "
+                                        "has no exterior media (the camera and the scene are in vacuum)")
+                continue
+            interior = self.medium(target)
+        return interior
+
+    def medium(self, node: Node) -> str | None:
+        """The name under which a ``<medium>`` is in the scene's ``"media"`` (converted once)."""
+        key = id(node)
+        if key not in self._media_names:
+            kind = self.plugin_type(node)
+            if kind not in _MEDIUM_PARAMS:
+                self.unsupported(node, f"unsupported medium {kind!r}; supported: {', '.join(_MEDIUM_PARAMS)}",
+                                 "the shape gets no medium")
+                self._media_names[key] = None
+                return None
+            with self.building(node):
+                props, objects = self.props(node, _MEDIUM_PARAMS[kind])
+                entry: dict[str, Any] = {
+                    "type": "homogeneous",
+                    "albedo": self.get_color(props, "albedo", 0.75, hi=1.0),
+                    "sigma_t": self.get_color(props, "sigma_t", 1.0, hi=None),
+                    "scale": self.get_float(props, "scale", 1.0),
+                }
+                phases = [o for o in objects if o.tag == "phase"]
+                if len(phases) != len(objects) or len(phases) > 1:
+                    raise self.error(node, "a homogeneous medium takes at most one nested <phase>")
+                if phases:
+                    entry["phase"] = self.phase(phases[0])
+            name = node.attrs.get("id") or f"medium_{node.line}"
+            self.media[name] = entry
+            self._media_names[key] = name
+        return self._media_names[key]
+
+    def phase(self, node: Node) -> dict:
+        kind = self.plugin_type(node)
+        if kind not in _PHASE_PARAMS:
+            raise self.error(node, f"unsupported phase function {kind!r}; supported: {', '.join(_PHASE_PARAMS)}")
+        props, objects = self.props(node, _PHASE_PARAMS[kind])
+        if objects:
+            raise self.error(objects[0], "a phase function takes no nested objects")
+        return {"type": "hg", "g": self.get_float(props, "g", 0.8)} if kind == "hg" else {"type": "isotropic"}
 
     def geometry(self, node: Node, kind: str, props: dict[str, Prop]) -> dict:
         """The mesh entry of a shape without material and emission: file or built-in shape,
@@ -1126,6 +1195,11 @@ class _Importer:
         ordered = sorted(self.materials.items(), key=lambda kv: kv[1][0])
         materials = {name: m for name, (_, m, _) in ordered}
         data = {"camera": camera, "materials": materials, "meshes": self.meshes}
+        if self.media:
+            data["media"] = self.media
+            if self.integrators and self.plugin_type(self.integrators[0]) == "path":
+                self.note(self.integrators[0], "Mitsuba's path integrator ignores media; jaxpt renders them "
+                                               "(as Mitsuba's volpath would)")
         if self.environment is not None:
             data["environment"] = self.environment[0]
         data["integrator"] = integ
@@ -1145,8 +1219,11 @@ class _Importer:
             pass  # declarations, converted where they are used
         elif tag == "include":
             self.unsupported(node, "<include> is not supported: paste the included file into this one")
-        elif tag in ("medium", "phase", "volume"):
-            self.unsupported(node, f"participating media (<{tag}>) are not supported")
+        elif tag == "medium":
+            pass  # a declaration, converted where a shape uses it
+        elif tag in ("phase", "volume"):
+            self.unsupported(node, f"<{tag}> at the top level is not supported (put the phase function inside "
+                                   "its <medium>; heterogeneous volumes are not supported)")
         elif tag in _VALUE_TAGS or tag == "ref":
             raise self.error(node, f"<{tag}> at the top level of the scene: put it inside a plugin")
         else:

@@ -22,7 +22,8 @@ def naive_images(scene, root: jax.Array, first_batch: jax.Array, work: Work, ste
     total = work.num_batches * work.spp * num_pixels
     chunk = min(work.lanes, total)
     n_chunks = -(-total // chunk)
-    n_steps = min(steps, segment_limit(work.max_depth))
+    # null crossings (media) take a step without a segment: then every sample gets ``steps``
+    n_steps = steps if scene.null_triangles else min(steps, segment_limit(work.max_depth))
 
     def one_chunk(c):
         sid = c * chunk + jnp.arange(chunk, dtype=jnp.int32)

@@ -62,6 +62,11 @@ class PathState(NamedTuple):
     key: jax.Array         # (L, 2) uint32 the sample's key
     sample: jax.Array      # (L,) int32 the sample's index j in its pixel and batch (film stratum)
     stratum: jax.Array     # (L,) int32 stratum of the first bounce direction
+    medium: jax.Array      # (L,) int32 the medium the ray travels in (-1: none; see jaxpt.media)
+    travel: jax.Array      # (L,) float32 distance from the last scattering vertex to ``origin`` (null crossings)
+    events: jax.Array      # (L,) int32 segments traced so far, null crossings included (the random stream)
+    hero: jax.Array        # (L,) int32 the RGB channel that samples the path's free flights (jaxpt.media)
+    ratio: jax.Array       # (L, 3) the free flights' density had channel k sampled them, over the hero's
 
 
 def segment_limit(max_depth: int) -> int:
@@ -76,8 +81,12 @@ def start_paths(scene, keys: jax.Array, pixel: jax.Array, alive: jax.Array, samp
     With ``strata = n > 1`` the film position is jittered inside stratum ``sample`` of ``n`` and the
     first bounce direction later inside stratum ``stratum`` (see :mod:`jaxpt.sampling`).
     """
-    xi = stream_uniforms(keys, CAMERA_STREAM, 5)
+    xi = stream_uniforms(keys, CAMERA_STREAM, 6 if scene.has_media else 5)
     n = pixel.shape[0]
+    hero = jnp.zeros((n,), jnp.int32)
+    if scene.has_media:
+        hero = jnp.minimum((xi[:, 5] * 3.0).astype(jnp.int32), 2)
+        xi = xi[:, :5]
     sample = jnp.zeros((n,), jnp.int32) if sample is None else sample
     stratum = jnp.zeros((n,), jnp.int32) if stratum is None else stratum
     if strata > 1:
@@ -88,7 +97,8 @@ def start_paths(scene, keys: jax.Array, pixel: jax.Array, alive: jax.Array, samp
         throughput=jnp.ones((n, 3), jnp.float32), radiance=jnp.zeros((n, 3), jnp.float32),
         depth=jnp.zeros((n,), jnp.int32), skip=jnp.full((n,), -1, jnp.int32),
         pdf=jnp.zeros((n,), jnp.float32), specular=jnp.zeros((n,), bool), alive=alive, key=keys,
-        sample=sample, stratum=stratum,
+        sample=sample, stratum=stratum, medium=jnp.full((n,), -1, jnp.int32), travel=jnp.zeros((n,), jnp.float32),
+        events=jnp.zeros((n,), jnp.int32), hero=hero, ratio=jnp.ones((n, 3), jnp.float32),
     )
 
 
@@ -274,6 +284,71 @@ def light_sample_unblocked(scene, position: jax.Array, n: jax.Array, tri: jax.Ar
     return wl, pdf_l, le, cast, cast & ~blocked, exceeded, light_tri
 
 
+def light_sample_in_media(scene, position: jax.Array, n: jax.Array, tri: jax.Array, u: jax.Array,
+                          gate: jax.Array, free: jax.Array, medium: jax.Array):
+    """:func:`light_sample_unblocked` for a scene with media: ``free`` (L,) marks points inside a
+    medium, not on a surface (no offset, no side test), ``medium`` (L,) the medium the shadow ray
+    starts in. The shadow ray passes ``null`` surfaces, changing medium at each (entering through
+    a front face, leaving through a back face), and any other surface blocks it. Returns the same
+    seven values, then ``lengths`` (L, K): the distance the unblocked shadow ray runs in each of
+    the ``K`` media (no gradient; its transmittance is ``exp(-lengths @ sigma_t)``)."""
+    from jaxpt.media import LENGTH_CAP
+
+    origin = jnp.where(free[:, None], position, position + scene.ray_epsilon * n)
+    wl, dist, pdf_l, le, light_tri = sample_light(scene, origin, u)
+    cast = gate & (pdf_l > 0.0) & (free | (dot3(n, wl) > 0.0))
+    tmax = jnp.where(cast, dist - 4.0 * scene.ray_epsilon, -1.0)
+    skip = jnp.where(cast & ~free, tri, -1)
+    k = max(len(scene.media), 1)
+    if scene.null_triangles:
+        blocked, lengths, exceeded = _shadow_through_nulls(scene, origin, wl, tmax, skip, medium)
+    else:  # every boundary blocks: an unblocked shadow ray stays in its medium
+        blocked, exceeded = any_hit(scene.accel, origin, wl, tmax, skip, return_exceeded=True)
+        lengths = jnp.where(jax.nn.one_hot(medium, k, dtype=bool), jnp.minimum(dist, LENGTH_CAP)[:, None], 0.0)
+    visible = cast & ~blocked
+    return wl, pdf_l, le, cast, visible, exceeded, light_tri, jnp.where(visible[:, None], lengths, 0.0)
+
+
+def _shadow_through_nulls(scene, origin: jax.Array, w: jax.Array, tmax: jax.Array, skip: jax.Array,
+                          medium: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Walk shadow rays (tmax < 0: none) through ``null`` surfaces: ``(blocked (L,), lengths (L, K)
+    in each medium, exceeded (L,))``. A line crosses each triangle at most once, so the walk ends
+    after at most ``null_triangles + 1`` queries; a ray still crossing then is flagged
+    ``exceeded`` (a bug if it happens; the renderer raises)."""
+    from jaxpt.bsdfs import NULL
+    from jaxpt.media import LENGTH_CAP
+
+    k = max(len(scene.media), 1)
+    bound = scene.null_triangles + 1
+
+    def cond(c):
+        return jnp.any(c[4]) & (c[8] < bound)
+
+    def body(c):
+        o, remaining, skip, med, active, blocked, lengths, exceeded, i = c
+        hit = closest_hit(scene.accel, o, w, jnp.where(active, remaining, -1.0), skip)
+        got = active & (hit.tri >= 0)
+        t = jnp.minimum(jnp.where(got, hit.t, remaining), LENGTH_CAP)
+        lengths = lengths + jnp.where(active[:, None] & jax.nn.one_hot(med, k, dtype=bool), t[:, None], 0.0)
+        tri = jnp.maximum(hit.tri, 0)
+        through = got & (scene.mat_type[scene.tri_material[tri]] == NULL)
+        entering = dot3(w, scene.normals[tri]) < 0.0
+        med = jnp.where(through, jnp.where(entering, scene.tri_interior[tri], -1), med)
+        # on, then off the surface to the far side (as a continuation ray leaves): a ray through
+        # an edge must not find the neighbouring triangle again at t = 0
+        point = o + jnp.where(through, hit.t, 0.0)[:, None] * w
+        o = jnp.where(through[:, None], continuation_origin(scene, point, scene.normals[tri], w), o)
+        remaining = jnp.where(through, remaining - hit.t, remaining)
+        return (o, remaining, jnp.where(through, hit.tri, skip), med, through, blocked | (got & ~through),
+                lengths, exceeded | (active & hit.exceeded), i + 1)
+
+    n = tmax.shape[0]
+    init = (origin, tmax, skip, medium, tmax > 0.0, jnp.zeros((n,), bool), jnp.zeros((n, k), jnp.float32),
+            jnp.zeros((n,), bool), jnp.int32(0))
+    c = jax.lax.while_loop(cond, body, init)
+    return c[5], c[6], c[7] | c[4]
+
+
 class Segment(NamedTuple):
     """One traced segment and everything about its vertex that no differentiable parameter changes,
     per lane (L,): found by :func:`trace_segment`, read by :func:`read_params`, :func:`shade` and
@@ -302,6 +377,14 @@ class Segment(NamedTuple):
     texels: TexelReads     # the rows of the joint albedo table the albedo is read from
     emit_hit: TexelReads | None    # with emission textures: the rows of [emission; emit_texels] the hit reads
     emit_light: TexelReads | None  # ... and those the next-event sample's point reads
+    scatter: jax.Array | None = None   # with media: (L,) bool the vertex is a scattering event in a medium
+    passing: jax.Array | None = None   # (L,) bool the ray crossed a null surface (no vertex)
+    length: jax.Array | None = None    # (L,) float32 the segment's length (to the event or the surface)
+    shadow_len: jax.Array | None = None  # (L, K) the unblocked shadow ray's length in each medium
+    g: jax.Array | None = None         # (L,) Henyey-Greenstein g of the segment's medium
+    medium: jax.Array | None = None    # (L,) int32 the medium the segment ran in (-1: none)
+    ratio: jax.Array | None = None     # (L, 3) the path's spectral density ratios before the flight
+    ratio_next: jax.Array | None = None  # (L, 3) ... and after it
 
 
 class Reads(NamedTuple):
@@ -313,6 +396,8 @@ class Reads(NamedTuple):
     alpha: jax.Array       # (L,) the material's GGX roughness
     le_hit: jax.Array      # (L, 3) radiance the ray met: the front face's emission, or the environment's on escape
     le_light: jax.Array    # (L, 3) radiance of the next-event sample's emitter
+    sigma: jax.Array | None = None       # with media: (L, 3) extinction of the medium the segment ran in (0: none)
+    shadow_tau: jax.Array | None = None  # (L, 3) optical depth of the next-event shadow ray
 
 
 class Shaded(NamedTuple):
@@ -344,18 +429,47 @@ class Vertex(NamedTuple):
 
 def trace_segment(scene, st: PathState, max_depth: int, strata: int = 0) -> Segment:
     """Trace one segment for every alive lane, find what it hit, the MIS weight of the radiance it
-    met, and cast the next-event shadow ray. Nothing here depends on a differentiable parameter."""
+    met, and cast the next-event shadow ray. Nothing here depends on a differentiable parameter
+    (a medium's free-flight distance is sampled from its detached ``sigma_t``).
+
+    With media (:attr:`jaxpt.Scene.has_media`), a ray in a medium first samples a free-flight
+    distance; if it is shorter than the surface hit, the vertex is a scattering event there
+    (``Segment.scatter``: it counts as a segment, as in Mitsuba's ``volpath``). A ray that hits a
+    ``null`` surface passes it (``Segment.passing``): no vertex, no depth, and the MIS state of
+    the last vertex carries on."""
     limit = segment_limit(max_depth)
     integrator = scene.integrator
+    media = scene.has_media
     hit = closest_hit(scene.accel, st.origin, st.direction,
                       jnp.full(st.depth.shape, jnp.inf, jnp.float32), st.skip)
     tri = jnp.maximum(hit.tri, 0)
     surf = surface_at(scene, tri, st.direction)
     n, cos_in, material, delta = surf.normal, surf.cos_in, surf.material, surf.delta
-    depth = st.depth + st.alive.astype(jnp.int32)
+    if media:
+        from jaxpt.bsdfs import NULL
+        from jaxpt.media import next_ratio, sample_distance
+
+        u = stream_uniforms(st.key, st.events + 1, 8)
+        med = jnp.maximum(st.medium, 0)
+        in_medium = st.alive & (st.medium >= 0)
+        sigma = jnp.where(in_medium[:, None], jax.lax.stop_gradient(scene.med_sigma_t[med]), 0.0)
+        t_free = sample_distance(sigma, st.hero, u[:, 7])
+        scatter = in_medium & (t_free < hit.t)
+        passing = st.alive & (hit.tri >= 0) & ~scatter & (surf.mtype == NULL)
+        length = jnp.where(scatter, t_free, hit.t)
+        ratio_next = next_ratio(sigma, jnp.where(in_medium, length, 0.0), scatter, st.ratio, st.hero)
+        surface = ~scatter
+        depth = st.depth + (st.alive & ~passing).astype(jnp.int32)
+        travel = st.travel + jnp.where(in_medium | (hit.tri >= 0), length, 0.0)
+    else:
+        depth = st.depth + st.alive.astype(jnp.int32)
+        u = stream_uniforms(st.key, depth, 7)
+        surface, travel = True, hit.t
     # a hit that can scatter: front faces, and back faces of two-sided surfaces (glass, two_sided)
     valid = st.alive & (hit.tri >= 0) & ((cos_in > 0.0) | surf.two_sided) & (depth <= limit)  # max_depth 0: black
-    front = valid & surf.front
+    if media:
+        valid = (valid & surface & ~passing) | (scatter & (depth <= limit))
+    front = valid & surf.front & surface
     unweighted = (st.depth == 0) | st.specular  # light sampling cannot produce these rays
 
     # emission found by BSDF sampling (front sides only)
@@ -364,35 +478,43 @@ def trace_segment(scene, st: PathState, max_depth: int, strata: int = 0) -> Segm
     elif integrator == "nee":
         w_bsdf = unweighted.astype(jnp.float32)
     else:
-        p_light = light_pdf(scene, tri, hit.t, jnp.where(front, cos_in, 0.0))
+        p_light = light_pdf(scene, tri, travel, jnp.where(front, cos_in, 0.0))
         w_bsdf = jnp.where(unweighted, 1.0, _power_heuristic(st.pdf, p_light))
     w_hit = jnp.where(front, w_bsdf, 0.0)
     hit_slot = jnp.where(front, scene.lights.slot[tri], -1)
     escaped = jnp.zeros_like(front)
     if scene.environment.kind != "none":  # rays that leave the scene see the environment
-        escaped = st.alive & (hit.tri < 0) & ~hit.exceeded & (depth <= limit)
+        escaped = st.alive & (hit.tri < 0) & ~hit.exceeded & (depth <= limit) & surface
         if integrator == "mis":
             w_bsdf = jnp.where(unweighted, 1.0, _power_heuristic(st.pdf, environment_light_pdf(scene, st.direction)))
         w_hit = jnp.where(escaped, w_bsdf, w_hit)
 
-    u = stream_uniforms(st.key, depth, 7)
-    position = st.origin + hit.t[:, None] * st.direction
+    t_event = length if media else hit.t
+    position = st.origin + t_event[:, None] * st.direction
     can_continue = valid & (depth < limit)
-    # next-event estimation at non-delta (one-sided, so front-facing) vertices: one light sample
-    # and its shadow ray
+    # next-event estimation at non-delta (one-sided, so front-facing) vertices and at scattering
+    # events in media: one light sample and its shadow ray
+    shadow_len = None
     if integrator == "path":
         wl, pdf_l = jnp.zeros_like(position), jnp.zeros_like(cos_in)
         visible = shadow_ray = shadow_exceeded = jnp.zeros_like(can_continue)
         light_tri = nee_slot = jnp.full_like(hit_slot, -1)
+        if media:
+            shadow_len = jnp.zeros((position.shape[0], max(len(scene.media), 1)), jnp.float32)
+    elif media:
+        gate = can_continue & (scatter | (~delta & (cos_in > 0.0)))
+        wl, pdf_l, _, shadow_ray, visible, shadow_exceeded, light_tri, shadow_len = light_sample_in_media(
+            scene, position, n, jnp.where(scatter, -1, hit.tri), u[:, 3:6], gate, scatter, st.medium)
     else:
         wl, pdf_l, _, shadow_ray, visible, shadow_exceeded, light_tri = light_sample_unblocked(
             scene, position, n, hit.tri, u[:, 3:6], can_continue & ~delta & (cos_in > 0.0))
+    if integrator != "path":
         nee_slot = jnp.where(visible & (light_tri >= 0), scene.lights.slot[jnp.maximum(light_tri, 0)], -1)
     # a ray stopped by the traversal bound (`Accel.max_steps`; a bug if it happens) poisons its
     # sample with NaN and ends the path, so no image is silently wrong (the renderer raises).
     # Brute force has no bound: the check is left out of its program (measured: the extra
     # selects cost the Cornell box ~20 % on XLA:CPU)
-    if scene.accel.kind == "grid":
+    if scene.accel.kind == "grid" or scene.null_triangles:
         exceeded = st.alive & (hit.exceeded | shadow_exceeded)
     else:
         exceeded = jnp.zeros_like(st.alive)
@@ -405,9 +527,14 @@ def trace_segment(scene, st: PathState, max_depth: int, strata: int = 0) -> Segm
         emit_hit = emission_reads(scene, tri, hit.u, hit.v)
         if integrator != "path":
             emit_light = emission_reads(scene, jnp.maximum(light_tri, 0), *light_barycentrics(u[:, 3:6]))
+    extra = {}
+    if media:
+        extra = {"scatter": scatter, "passing": passing, "length": length, "shadow_len": shadow_len,
+                 "g": scene.med_g[med], "medium": st.medium, "ratio": st.ratio, "ratio_next": ratio_next}
     return Segment(hit.tri, surf, position, -st.direction, depth, valid, can_continue, front, escaped, w_hit, hit_slot, u,
                    jnp.concatenate([u_dir, u[:, 6:7]], axis=1), wl, pdf_l, visible, light_tri, nee_slot,
-                   shadow_ray, exceeded, surface_reads(scene, material, tri, hit.u, hit.v), emit_hit, emit_light)
+                   shadow_ray, exceeded, surface_reads(scene, material, tri, hit.u, hit.v), emit_hit, emit_light,
+                   **extra)
 
 
 def read_params(scene, seg: Segment, direction: jax.Array) -> Reads:
@@ -428,7 +555,13 @@ def read_params(scene, seg: Segment, direction: jax.Array) -> Reads:
         le_hit = jnp.where(seg.escaped[:, None], env_radiance(env, direction), le_hit)
         if scene.integrator != "path":
             le_light = jnp.where((seg.light_tri < 0)[:, None], env_radiance(env, seg.wl), le_light)
-    return Reads(albedo, scene.mat_alpha[material], le_hit, le_light)
+    if not scene.has_media:
+        return Reads(albedo, scene.mat_alpha[material], le_hit, le_light)
+    # media: the segment's extinction, a scattering event's albedo, the shadow ray's optical depth
+    medium = jnp.maximum(seg.medium, 0)
+    sigma = jnp.where((seg.medium >= 0)[:, None], scene.med_sigma_t[medium], 0.0)
+    albedo = jnp.where(seg.scatter[:, None], scene.med_albedo[medium], albedo)
+    return Reads(albedo, scene.mat_alpha[material], le_hit, le_light, sigma, seg.shadow_len @ scene.med_sigma_t)
 
 
 def shade(scene, seg: Segment, reads: Reads, throughput: jax.Array, rr_depth: int) -> Shaded:
@@ -443,43 +576,84 @@ def shade(scene, seg: Segment, reads: Reads, throughput: jax.Array, rr_depth: in
     n, mtype, ior = surf.normal, surf.mtype, scene.mat_ior[surf.material]
     wi = seg.wi
     unit = jnp.ones_like(reads.albedo)
+    media = scene.has_media
+    if media:  # the free flight's factor (module docs of jaxpt.media) scales everything the vertex does
+        from jaxpt.media import flight_weight, phase_hg, phase_pdf, sample_hg
+
+        flight = flight_weight(reads.sigma, jnp.where(seg.medium >= 0, seg.length, 0.0), seg.scatter, seg.ratio)
     emission = reads.le_hit * seg.w_hit[:, None]
+    if media:
+        emission = emission * flight
     emitted = throughput * emission
     if integrator == "path":
         light = jnp.zeros_like(emission)
     else:
         f_unit = bsdf_eval(types, mtype, unit, reads.alpha, ior, n, wi, seg.wl)
-        if integrator == "nee":
-            w_light = 1.0
-        else:
+        w_light = 1.0
+        if integrator == "mis":
             p_bsdf = jax.lax.stop_gradient(bsdf_pdf(types, mtype, unit, reads.alpha, ior, n, wi, seg.wl))
+            if media:
+                p_bsdf = jnp.where(seg.scatter, jax.lax.stop_gradient(phase_pdf(seg.g, wi, seg.wl)), p_bsdf)
             w_light = _power_heuristic(seg.pdf_l, p_bsdf)
+        if media:  # a scattering event's phase function, the shadow ray's transmittance
+            f_unit = jnp.where(seg.scatter[:, None], phase_hg(seg.g, wi, seg.wl)[:, None], f_unit)
+            f_unit = f_unit * jnp.exp(-reads.shadow_tau) * flight
         scale = jnp.where(seg.visible, w_light / jnp.where(seg.visible, seg.pdf_l, 1.0), 0.0)
         light = reads.le_light * (f_unit * scale[:, None])
     bs = bsdf_sample(types, mtype, unit, reads.alpha, ior, n, wi, seg.u_dir)
-    factor = bs.weight  # the sample weight per unit albedo
-    tp = throughput * reads.albedo * factor
-    survive, inv_q = roulette(tp, seg.depth, rr_depth, seg.u[:, 2])
-    return Shaded(emitted, throughput * reads.albedo * light, tp * inv_q[:, None], emission, light, factor, inv_q,
-                  survive, jax.lax.stop_gradient(bs.wo), jax.lax.stop_gradient(bs.pdf), bs.is_delta)
+    factor, wo, pdf, is_delta, albedo, depth = bs.weight, bs.wo, bs.pdf, bs.is_delta, reads.albedo, seg.depth
+    if media:  # a scattering event samples its phase function; a null crossing passes with weight 1
+        wo_p, w_p, pdf_p = sample_hg(seg.g, wi, seg.u_dir[:, :2])
+        s3 = seg.scatter[:, None]
+        factor = jnp.where(s3, w_p[:, None], factor) * flight
+        wo, pdf, is_delta = jnp.where(s3, wo_p, wo), jnp.where(seg.scatter, pdf_p, pdf), is_delta & ~seg.scatter
+        albedo = jnp.where(seg.passing[:, None], 1.0, albedo)
+        depth = jnp.where(seg.passing, -1, depth)  # no roulette at a null crossing
+    tp = throughput * albedo * factor  # factor: the sample weight per unit albedo
+    survive, inv_q = roulette(tp, depth, rr_depth, seg.u[:, 2])
+    return Shaded(emitted, throughput * albedo * light, tp * inv_q[:, None], emission, light, factor, inv_q,
+                  survive, jax.lax.stop_gradient(wo), jax.lax.stop_gradient(pdf), is_delta)
 
 
-def advance(scene, st: PathState, seg: Segment, sh: Shaded) -> PathState:
+def advance(scene, st: PathState, seg: Segment, sh: Shaded, max_depth: int = -1) -> PathState:
     """The path state after the vertex: radiance added, and the continuation ray for the lanes
     that scatter (NaN radiance for a lane stopped by the traversal bound)."""
     radiance = st.radiance + sh.emitted + sh.nee
-    if scene.accel.kind == "grid":
+    if scene.accel.kind == "grid" or scene.null_triangles:
         radiance = jnp.where(seg.exceeded[:, None], jnp.nan, radiance)
     nonzero = max3(jax.lax.stop_gradient(sh.throughput)) > 0.0
     scattered = seg.can_continue & sh.survive & nonzero & ~seg.exceeded
     origin = continuation_origin(scene, seg.position, seg.surf.normal, sh.wo)
-    s3 = scattered[:, None]
+    if not scene.has_media:
+        s3 = scattered[:, None]
+        return PathState(
+            origin=jnp.where(s3, origin, st.origin), direction=jnp.where(s3, sh.wo, st.direction),
+            throughput=jnp.where(s3, sh.throughput, st.throughput), radiance=radiance, depth=seg.depth,
+            skip=jnp.where(scattered, seg.tri, st.skip), pdf=jnp.where(scattered, sh.pdf, st.pdf),
+            specular=jnp.where(scattered, sh.is_delta, st.specular), alive=scattered, key=st.key, sample=st.sample,
+            stratum=st.stratum, medium=st.medium, travel=st.travel, events=st.events, hero=st.hero, ratio=st.ratio,
+        )
+    # media: a scattering event continues from its point; a null crossing carries the ray on
+    # (same direction, same MIS state, distance travelled kept); a sample that crosses a surface
+    # enters the mesh's medium (through its front) or leaves it (through its back)
+    passing = seg.passing & (seg.depth < segment_limit(max_depth)) & nonzero & ~seg.exceeded
+    alive = scattered | passing
+    origin = jnp.where(seg.scatter[:, None], seg.position, origin)
+    tri = jnp.maximum(seg.tri, 0)
+    n_geo = scene.normals[tri]
+    crossed = ~seg.scatter & ((dot3(sh.wo, n_geo) < 0.0) != (dot3(seg.wi, n_geo) < 0.0))
+    medium = jnp.where(crossed, jnp.where(dot3(sh.wo, n_geo) < 0.0, scene.tri_interior[tri], -1), st.medium)
+    keep = passing & ~scattered
+    a3 = alive[:, None]
     return PathState(
-        origin=jnp.where(s3, origin, st.origin), direction=jnp.where(s3, sh.wo, st.direction),
-        throughput=jnp.where(s3, sh.throughput, st.throughput), radiance=radiance, depth=seg.depth,
-        skip=jnp.where(scattered, seg.tri, st.skip), pdf=jnp.where(scattered, sh.pdf, st.pdf),
-        specular=jnp.where(scattered, sh.is_delta, st.specular), alive=scattered, key=st.key, sample=st.sample,
-        stratum=st.stratum,
+        origin=jnp.where(a3, origin, st.origin), direction=jnp.where(a3, sh.wo, st.direction),
+        throughput=jnp.where(a3, sh.throughput, st.throughput), radiance=radiance, depth=seg.depth,
+        skip=jnp.where(alive, jnp.where(seg.scatter, -1, seg.tri), st.skip),
+        pdf=jnp.where(scattered, sh.pdf, st.pdf), specular=jnp.where(scattered, sh.is_delta, st.specular),
+        alive=alive, key=st.key, sample=st.sample, stratum=st.stratum,
+        medium=jnp.where(alive, medium, st.medium), travel=jnp.where(keep, st.travel + seg.length, 0.0),
+        events=st.events + st.alive.astype(jnp.int32), hero=st.hero,
+        ratio=jnp.where(a3, seg.ratio_next, st.ratio),
     )
 
 
@@ -503,5 +677,5 @@ def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0,
         _, pull, sh = jax.vjp(local, reads, has_aux=True)
     else:
         sh = shade(scene, seg, reads, st.throughput, rr_depth)
-    new = advance(scene, st, seg, sh)
+    new = advance(scene, st, seg, sh, max_depth)
     return new, Vertex(seg, reads, sh, new.alive, pull)

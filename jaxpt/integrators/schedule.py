@@ -95,8 +95,9 @@ def _empty_state(lanes: int) -> PathState:
     z3 = jnp.zeros((lanes, 3), jnp.float32)
     zi = jnp.zeros((lanes,), jnp.int32)
     zb = jnp.zeros((lanes,), bool)
-    return PathState(z3, z3, z3, z3, zi, zi - 1, jnp.zeros((lanes,), jnp.float32), zb, zb,
-                     jnp.zeros((lanes, 2), jnp.uint32), zi, zi)
+    zf = jnp.zeros((lanes,), jnp.float32)
+    return PathState(z3, z3, z3, z3, zi, zi - 1, zf, zb, zb, jnp.zeros((lanes, 2), jnp.uint32), zi, zi, zi - 1, zf, zi,
+                     zi, jnp.ones((lanes, 3), jnp.float32))
 
 
 def _sizes(scene, work: Work) -> tuple[int, int, int]:
@@ -346,9 +347,12 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         ct_onward = jnp.where(scat, safe_div(a.delta * remaining, sh.throughput), 0.0)
         g = v.pull((ct_added, ct_added, ct_onward))[0]
         base = a.r.batch * num_rows
+        # a scattering event in a medium reads the medium's albedo, not the surface's (media are
+        # differentiated in forward mode, not here)
+        on_surface = rep & ~seg.scatter if scene.has_media else rep
         # the albedo rows read (L, K) -> flat indices (L, K, 3); each gets its weight x the cotangent
         if with_albedo:
-            grad = add_reads(grad, base, seg.texels.index, seg.texels.weight, g.albedo, rep)
+            grad = add_reads(grad, base, seg.texels.index, seg.texels.weight, g.albedo, on_surface)
         # zero albedo channels, where the throughput onward is 0 and ``R / throughput`` undefined:
         # after the first such vertex the lane carries the throughput that skips its factor and
         # adds what it gathers later to the rows that vertex read
@@ -358,7 +362,8 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         grad = jax.lax.cond(jnp.any(alt_on), lambda g: g.at[idx_alt.reshape(-1)].add(
             (a.alt_weight * g_alt[:, :, None]).reshape(-1)), lambda g: g, grad)  # rare: skip the scatter
         alt_tp = jnp.where(alt_on & scat, a.alt_tp * reads.albedo * sh.factor * sh.inv_q[:, None], a.alt_tp)
-        start = scat & (a.alt_index[:, :, 0] < 0) & (reads.albedo == 0.0) & (st.throughput != 0.0) & with_albedo
+        start = (scat & (a.alt_index[:, :, 0] < 0) & (reads.albedo == 0.0) & (st.throughput != 0.0) & with_albedo
+                 & on_surface[:, None])
         alt_tp = jnp.where(start, st.throughput * sh.factor * sh.inv_q[:, None], alt_tp)
         alt_index = jnp.where(start[:, :, None], seg.texels.index[:, None, :], a.alt_index)
         alt_weight = jnp.where(start[:, :, None], seg.texels.weight[:, None, :], a.alt_weight)
@@ -375,7 +380,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
                                  rep & (seg.nee_slot >= 0))
         if with_alpha:
             g_alpha = jnp.stack([g.alpha, jnp.zeros_like(g.alpha), jnp.zeros_like(g.alpha)], axis=1)
-            grad = add_rows(grad, base + a_first, seg.surf.material, g_alpha, rep & seg.valid)
+            grad = add_rows(grad, base + a_first, seg.surf.material, g_alpha, on_surface & seg.valid)
 
         a = _Adjoint(a.r._replace(st=new), a.replay, remaining, a.delta, alt_index, alt_weight, alt_tp)
         if radiance is not None:
