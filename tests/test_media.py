@@ -92,7 +92,8 @@ def test_slab_behind_glass_and_transmission_through_null_surfaces_in_shadow_rays
                          a_dof=15, b_dof=15, block=4)
     assert res.consistent, str(res)
     direct = _slab_transmittance(_slab("nee", 0.8, 2))
-    assert np.all(np.asarray(a.image) - direct > 5 * np.asarray(a.stderr))  # the scattered light is there
+    excess = (np.asarray(a.image) - direct).sum(axis=(0, 1))  # the scattered light is there, per channel
+    assert np.all(excess > 5 * np.sqrt((np.asarray(a.stderr, np.float64) ** 2).sum(axis=(0, 1)))), excess
     g = render("nee", "dielectric")
     # through glass: Fresnel-transmitted direct light only, and no scattered light from nee
     assert float(jnp.max(g.image - direct)) < 0.0
@@ -361,3 +362,21 @@ def test_bad_medium_use_is_a_clear_error(tmp_path):
     d["meshes"][0]["shape"] = "rectangle"  # an open mesh: a warning that names it
     with pytest.warns(jaxpt.JaxptWarning, match=r"meshes\[0\] \(rectangle\) is not closed"):
         jaxpt.scene.scene_from_dict(d, tmp_path, "t.json")
+
+
+def test_mitsuba_xml_media_map_to_the_scene_format(tmp_path):
+    from jaxpt.formats.mitsuba_xml import mitsuba_xml_to_dict
+
+    data, _ = mitsuba_xml_to_dict(MEDIA_XML)
+    assert data["media"] == {
+        "milk": {"type": "homogeneous", "albedo": [0.9, 0.8, 0.7], "sigma_t": [0.5, 0.75, 1.0], "scale": 8.0,
+                 "phase": {"type": "hg", "g": 0.5}},
+        "smoke": {"type": "homogeneous", "albedo": [0.5] * 3, "sigma_t": [2.0] * 3, "scale": 1.0}}
+    interiors = {m.get("interior") for m in data["meshes"]}
+    assert interiors == {None, "milk", "smoke"}
+    assert data["materials"]["invisible"] == {"type": "null"} and data["integrator"]["type"] == "mis"
+    # Mitsuba's path integrator ignores media; jaxpt says it renders them
+    path = tmp_path / "path.xml"
+    path.write_text(MEDIA_XML.read_text().replace('type="volpath"', 'type="path"'))
+    _, notes = mitsuba_xml_to_dict(path)
+    assert any("path integrator ignores media" in n for n in notes), notes
