@@ -41,7 +41,7 @@ import numpy as np
 from jaxpt.bsdfs import ALPHA_MIN
 from jaxpt.camera import Camera
 from jaxpt.errors import FitError
-from jaxpt.render import ADJOINT_SUFFIXES, adjoint_flags, render, scene_tables, table_vjp
+from jaxpt.render import adjoint_flags, adjoint_param_names, render, scene_tables, table_vjp
 from jaxpt.scene import Scene
 
 SOLVERS = ("lm", "gn", "bfgs", "adam")
@@ -233,8 +233,9 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
     the stochastic loop, or at every objective evaluation of the optimistix solvers.
 
     Parametrisation: LM, GN and BFGS fit logits (``albedo = sigmoid(y)``, inside (0, 1)), log
-    radiances (``"<emitter>.emission"``, and ``environment.radiance`` with LM/GN only: forward
-    mode) and log roughness above the floor (``"<material>.alpha" = 1e-4 + exp(y)``); Adam steps on
+    radiances (``"<emitter>.emission"``, and ``environment.radiance`` and a medium's
+    ``"<medium>.sigma_t"`` with LM/GN only: forward mode; a medium's albedo is a logit, LM/GN
+    only too) and log roughness above the floor (``"<material>.alpha" = 1e-4 + exp(y)``); Adam steps on
     the values themselves and clips albedos to [0, 1], emission to [0, inf) and roughness to
     [1e-4, inf) after every step (projected Adam, as Mitsuba 3's optimisation tutorials do), so it
     moves at ``learning_rate`` per step from any start.
@@ -257,10 +258,10 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
                        "need a deterministic objective")
     if not (isinstance(smoothness, (int, float)) and math.isfinite(smoothness) and smoothness >= 0):
         raise FitError(f"fit: smoothness must be a finite number >= 0, got {smoothness!r}")
-    forward_only = [n for n in names if not n.endswith(ADJOINT_SUFFIXES)]
+    forward_only = [n for n in names if n not in adjoint_param_names(scene)]
     if forward_only and solver not in ("lm", "gn"):
         raise FitError(f"fit: {', '.join(forward_only)} differentiates in forward mode only (the path-replay "
-                       "adjoint is for albedos, emission and roughness): use solver lm or gn")
+                       "adjoint is for the materials' albedos and roughness and the emission): use solver lm or gn")
     flags = adjoint_flags(names)
     pairs = _check_targets(scene, targets)
     x0 = _start_values(scene, names, start)

@@ -586,8 +586,8 @@ def param_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
     radiance is not differentiated by the adjoint (an error; use ``jax.jvp`` with
     ``grad_mode="forward"``). The gradients w.r.t. the adjoint's tables are mapped to the
     parameters by the ``jax.vjp`` of :meth:`jaxpt.Scene.param_tables`."""
-    adjoint = [n for n in scene.param_names() if n.endswith(ADJOINT_SUFFIXES) and n.rpartition(".")[0] not in scene.media]
-    names = tuple(adjoint) if names is None else tuple(names)
+    adjoint = adjoint_param_names(scene)
+    names = adjoint if names is None else tuple(names)
     scene.check_param_names(names)
     if not all(n in adjoint for n in names):
         raise RenderSettingsError(f"{scene.source}: param_gradient_batches: {ADJOINT_ONLY_ALBEDO}")
@@ -600,6 +600,13 @@ def param_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
 
 #: Parameter name suffixes the path-replay adjoint differentiates.
 ADJOINT_SUFFIXES = (".albedo", ".emission", ".alpha")
+
+
+def adjoint_param_names(scene: Scene) -> tuple[str, ...]:
+    """The parameters of ``scene`` that the path-replay adjoint differentiates: the materials'
+    albedos and roughness and the emitters' radiance (not the environment, not media)."""
+    return tuple(n for n in scene.param_names()
+                 if n.endswith(ADJOINT_SUFFIXES) and n.rpartition(".")[0] not in scene.media)
 
 
 def adjoint_flags(names) -> dict[str, bool]:

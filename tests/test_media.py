@@ -380,3 +380,25 @@ def test_mitsuba_xml_media_map_to_the_scene_format(tmp_path):
     path.write_text(MEDIA_XML.read_text().replace('type="volpath"', 'type="path"'))
     _, notes = mitsuba_xml_to_dict(path)
     assert any("path integrator ignores media" in n for n in notes), notes
+
+
+@pytest.mark.heavy  # 50 s: three forward-mode programs compile (python -m pytest -m heavy)
+def test_levenberg_marquardt_recovers_a_mediums_extinction():
+    # a fit through forward mode (LM) from half the truth; its error is, to first order,
+    # (J^T J)^-1 J^T (noise_target - noise_render): sigma from both renders' standard errors
+    scene = _slab("mis", 0.8)
+    truth = np.array(SIGMA, np.float32)
+    target = jaxpt.render(scene, 1024, 11, batches=16, return_stderr=True, progress=False)
+    fit = jaxpt.fit(scene, [target.image], params=["slab.sigma_t"], solver="lm", spp=256, seed=3,
+                    start={"slab.sigma_t": 0.5 * truth}, steps=8, progress=False)
+    got = np.asarray(fit.params["slab.sigma_t"], np.float64)
+    jac = jax.jacfwd(lambda s: jaxpt.render(scene.with_params({"slab.sigma_t": s}), 256, 3, grad_mode="forward",
+                                            progress=False).ravel())(jnp.asarray(got, jnp.float32))
+    j = np.asarray(jac, np.float64)
+    var = 2.0 * np.asarray(target.stderr, np.float64).ravel() ** 2 * 4.0  # a 256-spp render: 4x the variance
+    pinv = np.linalg.solve(j.T @ j, j.T)
+    sigma = np.sqrt(np.einsum("ij,j,ij->i", pinv, var, pinv))
+    assert np.all(np.abs(got - truth) < 4 * sigma + 1e-3), (got, sigma)
+    assert np.all(0.5 * truth > 8 * sigma)  # the start was far outside the fit's noise
+    with pytest.raises(jaxpt.FitError, match="forward mode only"):
+        jaxpt.fit(scene, [target.image], params=["slab.albedo"], solver="adam", steps=1, progress=False)
