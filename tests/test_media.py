@@ -167,6 +167,7 @@ def test_henyey_greenstein_weight_is_one_and_matches_mitsubas_formula():
         gg = jnp.full((m,), g, jnp.float32)
         wo, weight, pdf = sample_hg(gg, wi, jax.random.uniform(key, (m, 2)))
         np.testing.assert_allclose(np.asarray(weight), 1.0, rtol=1e-5)
+        np.testing.assert_allclose(np.asarray(pdf), np.asarray(phase_pdf(gg, wi, wo)), rtol=1e-6)
         cos = np.asarray(jnp.sum(wi * wo, axis=1), np.float64)
         ref = (1 - g * g) / (4 * np.pi * (1 + g * g + 2 * g * cos) ** 1.5)  # Mitsuba: eval_hg(dot(wo, wi))
         np.testing.assert_allclose(np.asarray(phase_hg(gg, wi, wo)), ref, rtol=1e-4)
