@@ -233,9 +233,8 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
     the stochastic loop, or at every objective evaluation of the optimistix solvers.
 
     Parametrisation: LM, GN and BFGS fit logits (``albedo = sigmoid(y)``, inside (0, 1)), log
-    radiances (``"<emitter>.emission"``, and ``environment.radiance`` and a medium's
-    ``"<medium>.sigma_t"`` with LM/GN only: forward mode; a medium's albedo is a logit, LM/GN
-    only too) and log roughness above the floor (``"<material>.alpha" = 1e-4 + exp(y)``); Adam steps on
+    radiances (``"<emitter>.emission"``, a medium's ``"<medium>.sigma_t"``, and
+    ``environment.radiance`` with LM/GN only: forward mode) and log roughness above the floor (``"<material>.alpha" = 1e-4 + exp(y)``); Adam steps on
     the values themselves and clips albedos to [0, 1], emission to [0, inf) and roughness to
     [1e-4, inf) after every step (projected Adam, as Mitsuba 3's optimisation tutorials do), so it
     moves at ``learning_rate`` per step from any start.

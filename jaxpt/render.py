@@ -43,6 +43,7 @@ from jaxpt.integrators.schedule import (
     adjoint_gradients,
     alpha_rows,
     emission_rows,
+    media_rows,
     primal_advance,
     primal_images,
     primal_images_and_samples,
@@ -79,8 +80,8 @@ class RenderResult(NamedTuple):
 
 ADJOINT_ONLY_ALBEDO = (
     "reverse-mode gradients with grad_mode='adjoint' (the path-replay adjoint, the default) are "
-    "w.r.t. the albedos, albedo texels, triangle emission and GGX roughness only; for another scene parameter "
-    "(environment radiance, a medium's albedo or sigma_t, camera, ...) use grad_mode='naive' (autodiff of the unrolled renderer) "
+    "w.r.t. the albedos, albedo texels, emission, GGX roughness and media only; for another scene parameter "
+    "(environment radiance, camera, ...) use grad_mode='naive' (autodiff of the unrolled renderer) "
     "or forward mode (jax.jvp with grad_mode='forward')")
 
 
@@ -92,14 +93,18 @@ class Tables(NamedTuple):
     emission: jax.Array  # (N, 3) per triangle
     alpha: jax.Array     # (M,) GGX roughness
     emit_texels: jax.Array  # (E, 3) emission textures' texels
+    med_albedo: jax.Array   # (K, 3) media's single-scattering albedo
+    med_sigma_t: jax.Array  # (K, 3) media's extinction
 
 
 def scene_tables(scene: Scene) -> Tables:
-    return Tables(scene.albedo, scene.texels, scene.emission, scene.mat_alpha, scene.emit_texels)
+    return Tables(scene.albedo, scene.texels, scene.emission, scene.mat_alpha, scene.emit_texels, scene.med_albedo,
+                  scene.med_sigma_t)
 
 
 def _with_tables(scene: Scene, tables: Tables) -> Scene:
-    return eqx.tree_at(lambda s: (s.albedo, s.texels, s.emission, s.mat_alpha, s.emit_texels), scene, tuple(tables))
+    return eqx.tree_at(lambda s: (s.albedo, s.texels, s.emission, s.mat_alpha, s.emit_texels, s.med_albedo,
+                                  s.med_sigma_t), scene, tuple(tables))
 
 
 class _Flag(eqx.Module):
@@ -125,7 +130,13 @@ def split_table(scene: Scene, grad: jax.Array, with_emission: bool, with_alpha: 
             emit_texels = grad[..., num_table + k:num_table + num_emission, :]
     first = num_table + num_emission
     alpha = grad[..., first:first + num_mat, 0] if with_alpha else jnp.zeros(lead + (num_mat,), jnp.float32)
-    return Tables(grad[..., :num_mat, :], texels, emission, alpha, emit_texels)
+    k = media_rows(scene) // 2
+    if k:
+        m_first = first + alpha_rows(scene, with_alpha)
+        med_albedo, med_sigma = grad[..., m_first:m_first + k, :], grad[..., m_first + k:m_first + 2 * k, :]
+    else:
+        med_albedo = med_sigma = jnp.zeros(lead + scene.med_albedo.shape, jnp.float32)
+    return Tables(grad[..., :num_mat, :], texels, emission, alpha, emit_texels, med_albedo, med_sigma)
 
 
 @partial(jax.custom_vjp, nondiff_argnums=(0, 1))
@@ -599,14 +610,14 @@ def param_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
 
 
 #: Parameter name suffixes the path-replay adjoint differentiates.
-ADJOINT_SUFFIXES = (".albedo", ".emission", ".alpha")
+ADJOINT_SUFFIXES = (".albedo", ".emission", ".alpha", ".sigma_t")
 
 
 def adjoint_param_names(scene: Scene) -> tuple[str, ...]:
     """The parameters of ``scene`` that the path-replay adjoint differentiates: the materials'
-    albedos and roughness and the emitters' radiance (not the environment, not media)."""
-    return tuple(n for n in scene.param_names()
-                 if n.endswith(ADJOINT_SUFFIXES) and n.rpartition(".")[0] not in scene.media)
+    albedos and roughness, the emitters' radiance and the media's albedo and extinction (not the
+    environment)."""
+    return tuple(n for n in scene.param_names() if n.endswith(ADJOINT_SUFFIXES))
 
 
 def adjoint_flags(names) -> dict[str, bool]:
@@ -642,7 +653,7 @@ def table_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
     sharded = lambda sc, rt, ct, firsts, mesh: _sharded_adjoint(sc, rt, ct, firsts, plan.work, mesh, with_emission,
                                                                 with_alpha, with_albedo)
     parts = _run_calls(run, sharded, (scene, root, flat), plan, devices, distributed, progress, "gradient")
-    rows = table_rows(scene) + emission_rows(scene, with_emission) + alpha_rows(scene, with_alpha)
+    rows = table_rows(scene) + emission_rows(scene, with_emission) + alpha_rows(scene, with_alpha) + media_rows(scene)
     shape = (plan.work.num_batches, rows, 3)
     return jnp.asarray(_check_finite(_gather(parts, plan.calls, distributed, shape), scene, "gradient"))
 

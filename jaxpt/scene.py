@@ -37,6 +37,10 @@ uv and filtering conventions, which are Mitsuba's). The meshes using it need tex
 coordinates: OBJ ``vt``, PLY ``s, t``/``u, v``, glTF ``TEXCOORD_0``, the built-in ``rectangle``
 (a mesh file's ``"flip_tex_coords"``, as Mitsuba's: default true for OBJ and glTF, false for PLY).
 
+``"media"`` (name -> ``{"type": "homogeneous", "albedo", "sigma_t", "scale", "phase"}``) fill the
+closed meshes whose ``"interior"`` names them; their material is a ``dielectric`` or ``null``
+(:mod:`jaxpt.media`).
+
 Conventions: triangles are used as given (no merging, no re-orientation); the front side of a face is
 the side of its geometric normal ``normalize(cross(v1 - v0, v2 - v0))``; surfaces are one-sided
 Lambertian reflectors; emission is radiance (linear RGB) leaving the front side only.
@@ -352,14 +356,14 @@ class Scene(eqx.Module):
         """The :class:`jaxpt.textures.TextureSlot` of material ``m``'s albedo texture, or ``None``."""
         return self.textures[m] if self.textures else None
 
-    def param_tables(self, params: dict[str, jax.Array]
-                     ) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
+    def param_tables(self, params: dict[str, jax.Array]) -> tuple[jax.Array, ...]:
         """The tables the path-replay adjoint differentiates, ``(albedo (M, 3), texels (T, 3),
-        emission (N, 3), mat_alpha (M,), emit_texels (E, 3))``, with the named parameters replaced
-        (:meth:`with_params`); its ``jax.vjp`` maps gradients w.r.t. the tables back to the
-        parameters."""
+        emission (N, 3), mat_alpha (M,), emit_texels (E, 3), med_albedo (K, 3), med_sigma_t (K, 3))``,
+        with the named parameters replaced (:meth:`with_params`); its ``jax.vjp`` maps gradients
+        w.r.t. the tables back to the parameters."""
         scene = self.with_params(params)
-        return scene.albedo, scene.texels, scene.emission, scene.mat_alpha, scene.emit_texels
+        return (scene.albedo, scene.texels, scene.emission, scene.mat_alpha, scene.emit_texels, scene.med_albedo,
+                scene.med_sigma_t)
 
     def param_names(self) -> tuple[str, ...]:
         null = self._null_materials()

@@ -224,12 +224,14 @@ MEDIUM_PARAMS = ("slab.albedo", "slab.sigma_t")
 def test_medium_gradients_forward_mode_equals_reverse_mode_autodiff():
     # the same paths in both: <grad (naive reverse), t> = jvp (forward) along a random t, for the
     # medium's parameters and a surface albedo (the emitter reflects what the slab scatters back);
-    # and the adjoint of the surface albedo in a scene with media equals forward mode
+    # and the path-replay adjoint equals both, elementwise. The medium's red albedo is exactly 0:
+    # that channel's throughput ends at the first scattering event, so "R / throughput" is
+    # undefined there, and the adjoint must still be exact
     meshes = [_mesh("rectangle", [{"scale": 3.0}, {"translate": [0, 0, -1.0]}], "lamp", emission=LE),
               _mesh("cube", [{"scale": [2.0, 2.0, THICKNESS / 2]}], "boundary", interior="slab")]
     cam = jaxpt.CameraSpec(eye=(0.0, 0.0, 6.0), target=(0.0, 0.0, 0.0), fov=20.0, width=4, height=4)
     scene = jaxpt.build_scene(meshes, {"lamp": [0.6, 0.5, 0.4], "boundary": {"type": "null"}}, cam, max_depth=8,
-                              media={"slab": {"albedo": [0.9, 0.7, 0.5], "sigma_t": [1.0, 3.0, 2.0],
+                              media={"slab": {"albedo": [0.0, 0.7, 0.5], "sigma_t": [1.0, 3.0, 2.0],
                                               "phase": {"type": "hg", "g": 0.4}}}, accel_kind="bruteforce")
     v = jnp.asarray(np.random.default_rng(3).random((4, 4, 3)), jnp.float32)
     names = (*MEDIUM_PARAMS, "lamp.albedo")
@@ -251,15 +253,13 @@ def test_medium_gradients_forward_mode_equals_reverse_mode_autodiff():
     assert dot == pytest.approx(float(jvp), rel=1e-3)
     for n in MEDIUM_PARAMS:
         assert float(jnp.max(jnp.abs(g[n]))) > 0.0, n
-    w = {"lamp.albedo": p0["lamp.albedo"]}
-    g_adj = jax.grad(loss("adjoint", ("lamp.albedo",)))(w)["lamp.albedo"]
-    _, jvp_w = jax.jvp(loss("forward", ("lamp.albedo",)), (w,), ({"lamp.albedo": t["lamp.albedo"]},))
-    assert abs(float(jvp_w)) > 0.0
-    assert float(jnp.sum(g_adj * t["lamp.albedo"])) == pytest.approx(float(jvp_w), rel=1e-3)
-    with pytest.raises(jaxpt.RenderSettingsError, match="medium"):
-        jax.grad(loss("adjoint", ("slab.albedo",)))({"slab.albedo": p0["slab.albedo"]})
-    with pytest.raises(jaxpt.RenderSettingsError, match="medium"):
-        jaxpt.param_gradient_batches(scene, v, 8, names=["slab.sigma_t"], progress=False)
+    assert float(g["slab.albedo"][0]) > 0.0  # the zero channel's derivative
+    g_adj = jax.grad(loss("adjoint"))(p0)
+    for n in names:
+        np.testing.assert_allclose(g_adj[n], g[n], rtol=1e-3, atol=1e-5 * float(jnp.max(jnp.abs(g[n]))), err_msg=n)
+    batches = jaxpt.param_gradient_batches(scene, v, 8, 5, names=list(MEDIUM_PARAMS), progress=False)
+    for n in MEDIUM_PARAMS:
+        np.testing.assert_allclose(jnp.mean(batches[n], axis=0), g[n], rtol=1e-3, err_msg=n)
 
 
 @pytest.mark.slow
@@ -401,5 +401,3 @@ def test_levenberg_marquardt_recovers_a_mediums_extinction():
     sigma = np.sqrt(np.einsum("ij,j,ij->i", pinv, var, pinv))
     assert np.all(np.abs(got - truth) < 4 * sigma + 1e-3), (got, sigma)
     assert np.all(0.5 * truth > 8 * sigma)  # the start was far outside the fit's noise
-    with pytest.raises(jaxpt.FitError, match="forward mode only"):
-        jaxpt.fit(scene, [target.image], params=["slab.albedo"], solver="adam", steps=1, progress=False)

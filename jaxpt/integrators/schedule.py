@@ -257,6 +257,12 @@ def alpha_rows(scene, with_alpha: bool) -> int:
     return scene.albedo.shape[0] if with_alpha else 0
 
 
+def media_rows(scene) -> int:
+    """Rows of the adjoint's media gradients: each medium's albedo, then each medium's ``sigma_t``
+    (none without media)."""
+    return 2 * len(scene.media)
+
+
 def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work,
                       cotangent: jax.Array, with_emission: bool = False, with_alpha: bool = False,
                       radiance: jax.Array | None = None, with_albedo: bool = True,
@@ -265,7 +271,8 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
     w.r.t. the rows of the joint albedo table (:func:`table_rows`: the ``M`` albedos, then the
     texels of a textured scene), then, ``with_emission``, the emitted radiance of each of the ``K``
     emissive triangles (rows in ``scene.lights.tri`` order), then, ``with_alpha``, the GGX
-    roughness of each of the ``M`` materials (in channel 0; ``R = table_rows + K + M``).
+    roughness of each of the ``M`` materials (in channel 0), then, in a scene with ``Q`` media, each
+    medium's albedo and then each medium's ``sigma_t`` (``R = table_rows + K + M + 2 Q``).
 
     Each replayed vertex takes its derivative from the ``jax.vjp`` of :func:`shade` w.r.t. the
     parameters it read (:class:`Reads`): the cotangent of the radiance it adds is the lane's
@@ -289,7 +296,9 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
     num_table = table_rows(scene)
     e_first = num_table
     a_first = e_first + emission_rows(scene, with_emission)
-    num_rows = a_first + alpha_rows(scene, with_alpha)
+    m_first = a_first + alpha_rows(scene, with_alpha)
+    num_rows = m_first + media_rows(scene)
+    num_media = len(scene.media)
     k = 4 if scene.textured else 1
     scene = jax.tree_util.tree_map(jax.lax.stop_gradient, scene)
     ct = jnp.reshape(cotangent, (work.num_batches * num_pixels, 3)) / work.spp
@@ -356,17 +365,25 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         # zero albedo channels, where the throughput onward is 0 and ``R / throughput`` undefined:
         # after the first such vertex the lane carries the throughput that skips its factor and
         # adds what it gathers later to the rows that vertex read
-        alt_on = (a.alt_index[:, :, 0] >= 0) & rep[:, None] & with_albedo
+        alt_on = (a.alt_index[:, :, 0] >= 0) & rep[:, None]
         g_alt = jnp.where(alt_on, a.delta * a.alt_tp * (sh.emission + reads.albedo * sh.light), 0.0)
         idx_alt = (base[:, None, None] + jnp.maximum(a.alt_index, 0)) * 3 + channel[:, :, None]
         grad = jax.lax.cond(jnp.any(alt_on), lambda g: g.at[idx_alt.reshape(-1)].add(
             (a.alt_weight * g_alt[:, :, None]).reshape(-1)), lambda g: g, grad)  # rare: skip the scatter
         alt_tp = jnp.where(alt_on & scat, a.alt_tp * reads.albedo * sh.factor * sh.inv_q[:, None], a.alt_tp)
-        start = (scat & (a.alt_index[:, :, 0] < 0) & (reads.albedo == 0.0) & (st.throughput != 0.0) & with_albedo
-                 & on_surface[:, None])
+        rows_read, weights_read = seg.texels.index, seg.texels.weight
+        reads_rows = on_surface & with_albedo
+        if num_media:  # a scattering event reads its medium's albedo row
+            medium = jnp.maximum(seg.medium, 0)
+            one = (jnp.arange(k) == 0)[None, :]
+            rows_read = jnp.where(seg.scatter[:, None], jnp.where(one, m_first + medium[:, None], 0), rows_read)
+            weights_read = jnp.where(seg.scatter[:, None], one.astype(jnp.float32), weights_read)
+            reads_rows = reads_rows | (rep & seg.scatter)
+        start = (scat & (a.alt_index[:, :, 0] < 0) & (reads.albedo == 0.0) & (st.throughput != 0.0)
+                 & reads_rows[:, None])
         alt_tp = jnp.where(start, st.throughput * sh.factor * sh.inv_q[:, None], alt_tp)
-        alt_index = jnp.where(start[:, :, None], seg.texels.index[:, None, :], a.alt_index)
-        alt_weight = jnp.where(start[:, :, None], seg.texels.weight[:, None, :], a.alt_weight)
+        alt_index = jnp.where(start[:, :, None], rows_read[:, None, :], a.alt_index)
+        alt_weight = jnp.where(start[:, :, None], weights_read[:, None, :], a.alt_weight)
         if with_emission and not scene.emission_textured:  # the emitter the ray hit, and the one light-sampled
             grad = add_rows(grad, base + e_first, seg.hit_slot, g.le_hit, rep & (seg.hit_slot >= 0))
             grad = add_rows(grad, base + e_first, seg.nee_slot, g.le_light, rep & (seg.nee_slot >= 0))
@@ -381,6 +398,13 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         if with_alpha:
             g_alpha = jnp.stack([g.alpha, jnp.zeros_like(g.alpha), jnp.zeros_like(g.alpha)], axis=1)
             grad = add_rows(grad, base + a_first, seg.surf.material, g_alpha, on_surface & seg.valid)
+        if num_media:  # the medium's albedo at a scattering event, the extinction of the flight and of
+            # the shadow ray (its optical depth is sum_k length_k sigma_k)
+            grad = add_rows(grad, base + m_first, medium, g.albedo, rep & seg.scatter)
+            grad = add_rows(grad, base + m_first + num_media, medium, g.sigma, rep & (seg.medium >= 0))
+            every = jnp.broadcast_to(jnp.arange(num_media, dtype=jnp.int32), (lanes, num_media))
+            grad = add_reads(grad, base + m_first + num_media, every, seg.shadow_len[:, :num_media], g.shadow_tau,
+                             rep)
 
         a = _Adjoint(a.r._replace(st=new), a.replay, remaining, a.delta, alt_index, alt_weight, alt_tp)
         if radiance is not None:
