@@ -126,24 +126,29 @@ def test_furnace_with_a_conservative_medium(boundary, integrator):
 
 
 HG_G = (-0.7, 0.0, 0.3, 0.9)
-CHI2 = {"n_samples": 200_000, "theta_bins": 32, "phi_bins": 64, "subdivisions": 8, "n_tests": len(HG_G)}
+CHI2 = {"n_samples": 200_000, "theta_bins": 32, "phi_bins": 64, "n_tests": len(HG_G)}
 WI = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
 
 
+@jax.jit
+def _hg_draw(key, g, u_shape_like):
+    m = u_shape_like.shape[0]
+    wi = jnp.broadcast_to(jnp.asarray(WI, jnp.float32), (m, 3))
+    return sample_hg(jnp.full((m,), g, jnp.float32), wi, jax.random.uniform(key, (m, 2)))[0]
+
+
+@jax.jit
+def _hg_density(g, w):
+    wi = jnp.broadcast_to(jnp.asarray(WI, jnp.float32), w.shape)
+    return phase_pdf(jnp.full(w.shape[:1], g, jnp.float32), wi, w)
+
+
 def _hg_sampler(g):
-    def sample(key, m):
-        u = jax.random.uniform(key, (m, 2))
-        wi = jnp.broadcast_to(jnp.asarray(WI, jnp.float32), (m, 3))
-        return sample_hg(jnp.full((m,), g, jnp.float32), wi, u)[0]
-    return sample
+    return lambda key, m: _hg_draw(key, jnp.float32(g), jnp.zeros((m,)))
 
 
 def _hg_pdf(g):
-    def pdf(w):
-        w = jnp.asarray(w, jnp.float32)
-        wi = jnp.broadcast_to(jnp.asarray(WI, jnp.float32), w.shape)
-        return phase_pdf(jnp.full(w.shape[:1], g, jnp.float32), wi, w)
-    return pdf
+    return lambda w: _hg_density(jnp.float32(g), jnp.asarray(w, jnp.float32))
 
 
 @pytest.mark.parametrize("g", HG_G)
