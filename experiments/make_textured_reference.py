@@ -22,8 +22,10 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "data" / "textured" / "textured.xml"
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(scene_path: Path = SCENE, prefix: str = "textured", doc: str = __doc__) -> None:
+    """Render ``scene_path`` (a Mitsuba XML with ``$res``/``$spp`` defaults) in independent batches
+    and write ``<its folder>/<prefix>_<res>_{mean,stderr}.npy``; ``doc`` is the command's help."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--res", type=int, default=32)
     ap.add_argument("--spp", type=int, default=1024)
     ap.add_argument("--batches", type=int, default=64)
@@ -34,14 +36,14 @@ def main() -> None:
     import mitsuba as mi
 
     mi.set_variant(args.variant)
-    scene = mi.load_file(str(SCENE), spp=str(args.spp), res=str(args.res))
+    scene = mi.load_file(str(scene_path), spp=str(args.spp), res=str(args.res))
     start = time.perf_counter()
     images = np.stack([np.asarray(mi.render(scene, seed=b, spp=args.spp), np.float64)[..., :3]
                        for b in range(args.batches)])
     seconds = time.perf_counter() - start
     mean = images.mean(axis=0)
     stderr = images.std(axis=0, ddof=1) / np.sqrt(args.batches)
-    out = SCENE.parent / f"textured_{args.res}"
+    out = scene_path.parent / f"{prefix}_{args.res}"
     np.save(f"{out}_mean.npy", mean.astype(np.float32))
     np.save(f"{out}_stderr.npy", stderr.astype(np.float32))
     print(f"Mitsuba {mi.__version__} {args.variant}: {args.res}x{args.res}, {args.batches} x {args.spp} spp "

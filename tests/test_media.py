@@ -338,34 +338,36 @@ def test_bad_media_are_clear_errors(tmp_path, change, message):
         jaxpt.scene.scene_from_dict(_scene_dict(**change), tmp_path, "t.json")
 
 
-def test_bad_medium_use_is_a_clear_error(tmp_path):
+def _set(path: tuple, value):
+    """A change to the scene dictionary: ``value`` at ``path`` (keys / list indices)."""
+    def change(d):
+        node = d
+        for key in path[:-1]:
+            node = node[key]
+        node[path[-1]] = value
+    return change
+
+
+@pytest.mark.parametrize("changes,message", [
+    ([_set(("meshes", 0, "interior"), "honey")], "interior: unknown medium 'honey'; defined: milk"),
+    ([_set(("materials", "glass"), [0.5, 0.5, 0.5])], "bounds medium 'milk' but its material 'glass' is 'lambertian'"),
+    ([_set(("camera", "eye"), [0.1, 0.2, 0.3])], "camera .* is inside medium 'milk'"),
+    ([_set(("materials", "milk"), [0.5, 0.5, 0.5])], "share the name"),
+    ([_set(("integrator",), {"type": "sppm"})], "'sppm' integrator does not render media"),
+    ([_set(("materials", "glass"), {"type": "null"}), _set(("meshes", 0, "emission"), [1, 1, 1])],
+     "a 'null' .* surface cannot emit"),
+])
+def test_bad_medium_use_is_a_clear_error(tmp_path, changes, message):
     d = _scene_dict()
-    d["meshes"][0]["interior"] = "honey"
-    with pytest.raises(jaxpt.SceneError, match="interior: unknown medium 'honey'; defined: milk"):
+    for change in changes:
+        change(d)
+    with pytest.raises(jaxpt.SceneError, match=message):
         jaxpt.scene.scene_from_dict(d, tmp_path, "t.json")
+
+
+def test_a_medium_in_an_open_mesh_warns_naming_it(tmp_path):
     d = _scene_dict()
-    d["materials"]["glass"] = [0.5, 0.5, 0.5]
-    with pytest.raises(jaxpt.SceneError, match="bounds medium 'milk' but its material 'glass' is 'lambertian'"):
-        jaxpt.scene.scene_from_dict(d, tmp_path, "t.json")
-    d = _scene_dict()
-    d["camera"]["eye"] = [0.1, 0.2, 0.3]
-    with pytest.raises(jaxpt.SceneError, match="camera .* is inside medium 'milk'"):
-        jaxpt.scene.scene_from_dict(d, tmp_path, "t.json")
-    d = _scene_dict()
-    d["materials"]["milk"] = [0.5, 0.5, 0.5]
-    with pytest.raises(jaxpt.SceneError, match="share the name"):
-        jaxpt.scene.scene_from_dict(d, tmp_path, "t.json")
-    d = _scene_dict()
-    d["integrator"] = {"type": "sppm"}
-    with pytest.raises(jaxpt.SceneError, match="'sppm' integrator does not render media"):
-        jaxpt.scene.scene_from_dict(d, tmp_path, "t.json")
-    d = _scene_dict()
-    d["materials"]["glass"] = {"type": "null"}
-    d["meshes"][0]["emission"] = [1, 1, 1]
-    with pytest.raises(jaxpt.SceneError, match="a 'null' .* surface cannot emit"):
-        jaxpt.scene.scene_from_dict(d, tmp_path, "t.json")
-    d = _scene_dict()
-    d["meshes"][0]["shape"] = "rectangle"  # an open mesh: a warning that names it
+    d["meshes"][0]["shape"] = "rectangle"
     with pytest.warns(jaxpt.JaxptWarning, match=r"meshes\[0\] \(rectangle\) is not closed"):
         jaxpt.scene.scene_from_dict(d, tmp_path, "t.json")
 
