@@ -384,7 +384,7 @@ def test_environment_radiance_is_differentiable_outside_the_adjoint():
     assert np.all(np.asarray(tangent)[..., 1:] == 0)
     g = jax.grad(lambda r: image(r, "naive").sum())(le)
     np.testing.assert_allclose(np.asarray(g), np.asarray(img).sum(axis=(0, 1)) / np.asarray(LE), rtol=1e-5)
-    with pytest.raises(RenderSettingsError, match="albedos, albedo texels, triangle emission and GGX roughness only") as info:
+    with pytest.raises(RenderSettingsError, match="albedos, albedo texels, emission, GGX roughness and media only") as info:
         jax.grad(lambda r: image(r, "adjoint").sum())(le)
     assert str(info.value) == ADJOINT_ONLY_ALBEDO
     # an envmap: scaling every texel by (1 + t) scales the image by (1 + t)
@@ -412,7 +412,7 @@ def test_environment_radiance_in_the_parameter_tree():
     np.testing.assert_allclose(res.params["environment.radiance"], LE, rtol=1e-4)
     with pytest.raises(jaxpt.FitError, match="forward mode only"):
         jaxpt.fit(scene, [target], params=["environment.radiance"], solver="adam", progress=False)
-    with pytest.raises(RenderSettingsError, match="albedos, albedo texels, triangle emission and GGX roughness only"):
+    with pytest.raises(RenderSettingsError, match="albedos, albedo texels, emission, GGX roughness and media only"):
         jaxpt.param_gradient_batches(scene, jnp.ones((4, 4, 3)), 4, names=["environment.radiance"])
     env_scene = _sphere_scene("mis", EnvironmentSpec("envmap", texels=_map()), size=4)
     texels = env_scene.params()["environment.radiance"]
