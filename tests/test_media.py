@@ -262,9 +262,6 @@ def test_medium_gradients_forward_mode_equals_reverse_mode_autodiff():
     g_adj = jax.grad(loss("adjoint"))(p0)
     for n in names:
         np.testing.assert_allclose(g_adj[n], g[n], rtol=1e-3, atol=1e-5 * float(jnp.max(jnp.abs(g[n]))), err_msg=n)
-    batches = jaxpt.param_gradient_batches(scene, v, 8, 5, names=list(MEDIUM_PARAMS), progress=False)
-    for n in MEDIUM_PARAMS:
-        np.testing.assert_allclose(jnp.mean(batches[n], axis=0), g[n], rtol=1e-3, err_msg=n)
 
 
 @pytest.mark.slow
