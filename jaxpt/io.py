@@ -150,3 +150,15 @@ def _openexr(path: Path):
         raise ImageFileError(f"{path}: writing/reading .exr needs the OpenEXR package "
                              "(pip install OpenEXR)") from exc
     return OpenEXR
+
+
+def stderr_sibling(path: str | Path) -> Path | None:
+    """The stderr file paired with a mean file: ``mean.X -> stderr.X``, ``A_mean.X -> A_stderr.X``
+    (X = ``exr`` or ``npy``); None for other names."""
+    path = Path(path)
+    name, suffix = path.stem, path.suffix
+    if name == "mean":
+        return path.with_name("stderr" + suffix)
+    if name.endswith("_mean"):
+        return path.with_name(name[: -len("_mean")] + "_stderr" + suffix)
+    return None

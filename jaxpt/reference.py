@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from jaxpt.io import stderr_sibling
 from jaxpt.scene import Scene
 
 STATISTICS = ("mean", "p90")
@@ -211,18 +212,6 @@ def save_reference(path: str | Path, ref: Reference) -> Path:
     with open(path, "wb") as f:  # np.savez(path) would append .npz to other names
         np.savez(f, **arrays)
     return path
-
-
-def stderr_sibling(path: str | Path) -> Path | None:
-    """The stderr file paired with a mean file: ``mean.X -> stderr.X``, ``A_mean.X -> A_stderr.X``
-    (X = ``exr`` or ``npy``); None for other names."""
-    path = Path(path)
-    name, suffix = path.stem, path.suffix
-    if name == "mean":
-        return path.with_name("stderr" + suffix)
-    if name.endswith("_mean"):
-        return path.with_name(name[: -len("_mean")] + "_stderr" + suffix)
-    return None
 
 
 def read_reference_estimate(path: str | Path, stderr_path: str | Path | None = None):

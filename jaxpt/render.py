@@ -53,11 +53,10 @@ from jaxpt.integrators.schedule import (
     primal_start,
     table_rows,
 )
-from jaxpt.sampling import seed_key
+from jaxpt.sampling import SAMPLERS, seed_key
 from jaxpt.scene import Scene
 
 GRAD_MODES = ("adjoint", "forward", "naive")
-SAMPLERS = ("stratified", "independent")
 #: Paths in flight per scheduler call on the CPU, and on accelerators (GPU: wide loops).
 DEFAULT_LANES = 8192
 DEFAULT_LANES_ACCELERATOR = 1 << 18

@@ -26,6 +26,8 @@ import jax.numpy as jnp
 
 # stream numbers inside one sample's key: 0 = camera, k >= 1 = k-th path vertex
 CAMERA_STREAM = 0
+#: The samplers (module docs): stratified film positions and first bounces, or plain uniforms.
+SAMPLERS = ("stratified", "independent")
 
 
 def seed_key(seed: int) -> jax.Array:

@@ -68,6 +68,7 @@ from jaxpt.environment import Environment, EnvironmentSpec, build_environment, e
 from jaxpt.errors import SceneError, check_keys
 from jaxpt.integrators.sppm import DIRECT_MODES
 from jaxpt.media import is_closed, parse_medium, point_inside
+from jaxpt.sampling import SAMPLERS
 from jaxpt.shapes import SHAPES, make_shape, shape_uv
 from jaxpt.textures import (
     VERTEX,
@@ -97,7 +98,6 @@ _MESH_KEYS = {"file", "shape", "segments", "subdivisions", "material", "emission
 _SHAPE_KEYS = {"disk": {"segments"}, "sphere": {"subdivisions"}}  # shape parameters
 _INTEGRATOR_KEYS = {"type", "max_depth", "rr_depth", "sampler"}
 _SPPM_KEYS = {"iterations", "photons", "radius", "alpha", "direct"}
-SAMPLERS = ("stratified", "independent")
 #: The parameters of each medium, ``"<medium>.albedo"`` and ``"<medium>.sigma_t"``, both ``(3,)``.
 MEDIUM_PARAMS = ("albedo", "sigma_t")
 #: The parameter name of the environment's radiance (see :meth:`Scene.params`).

@@ -5,8 +5,8 @@ File formats (arrays (H, W, 3), linear RGB, index [row, col, channel]):
 - ``.npz`` with arrays ``mean`` and ``stderr`` (optional ``dof``: scalar or (H, W, 3), the
   degrees of freedom of the stderr estimate, e.g. number of batches - 1). Write with
   :func:`save_estimate`.
-- ``.npy``: a mean only, exact (stderr 0) - unless the name ends in ``_mean.npy`` and a sibling
-  ``_stderr.npy`` exists (the layout of ``data/cornell/``), which is then the stderr.
+- ``.npy``: a mean only, exact (stderr 0) - unless it is ``mean.npy`` or ``A_mean.npy`` and a sibling
+  ``stderr.npy`` / ``A_stderr.npy`` exists (the layout of ``data/cornell/``), which is then the stderr.
 - ``.exr`` (needs ``pip install OpenEXR``): channels R, G, B are the mean; channels
   ``stderr.R``, ``stderr.G``, ``stderr.B``, if present, the stderr (else exact).
 - An image with a note ``NAME.EXT.json`` saying ``"estimator": "sppm"`` (written by ``jaxpt render
@@ -21,7 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxpt.io import ImageFileError, estimate_note_path, read_estimate_note, read_exr_channels, srgb_encode
+from jaxpt.io import (
+    ImageFileError,
+    estimate_note_path,
+    read_estimate_note,
+    read_exr_channels,
+    srgb_encode,
+    stderr_sibling,
+)
 from jaxpt.testing.stats import ImageComparison, compare_images
 
 __all__ = [
@@ -121,10 +128,9 @@ def read_estimate(path: str | Path) -> Estimate:
             dof = float(d) if d.ndim == 0 else d
     elif suffix == ".npy":
         mean_raw, se_raw = _load_npy(path), None
-        if path.name.endswith("_mean.npy"):
-            sibling = path.with_name(path.name[: -len("_mean.npy")] + "_stderr.npy")
-            if sibling.is_file():
-                se_raw = _load_npy(sibling)
+        sibling = stderr_sibling(path)  # the one pairing rule of jaxpt.io
+        if sibling is not None and sibling.is_file():
+            se_raw = _load_npy(sibling)
     elif suffix == ".exr":
         mean_raw, se_raw = _read_exr(path)
     else:
