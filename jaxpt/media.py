@@ -21,7 +21,8 @@ camera, its hero channel, and samples every free flight exponentially with that 
 ``sigma_t``. The estimator is one-sample spectral MIS over the whole path (balance heuristic, as in
 pbrt-v4's ``volpath``): a path of value ``f`` has weight ``f / mean_k p_k``, ``p_k`` the density of
 its free flights had they been sampled with channel ``k``. The path carries the ratios
-``p_k / p_hero`` (:func:`next_ratio`), so each flight's factor is local (:func:`flight_weight`).
+``p_k / p_hero``, so each flight's factor is local (:func:`flight_value` x the normaliser of
+:func:`spectral_mis`).
 It is unbiased for a chromatic ``sigma_t``, the weight of each channel is at most 3x that of
 sampling with its own ``sigma_t``, and it reduces to plain exponential sampling when ``sigma_t`` is
 grey. (A mixture per flight instead of per path was measured to be heavy-tailed: in a dense
@@ -155,37 +156,27 @@ def sample_distance(sigma_t: jax.Array, hero: jax.Array, u: jax.Array) -> jax.Ar
     return jnp.where(s > 0.0, -jnp.log1p(-u) / jnp.where(s > 0.0, s, 1.0), jnp.inf)
 
 
-def _flight_values(sigma_t: jax.Array, t: jax.Array, scattered: jax.Array) -> jax.Array:
-    """Per channel (L, 3), ``Tr sigma_t`` where the flight of length ``t`` (L,) ``scattered`` in
-    the medium, else ``Tr``: the flight's value, and its density when sampled with that channel."""
+def flight_value(sigma_t: jax.Array, t: jax.Array, scattered: jax.Array) -> jax.Array:
+    """Per channel (L, 3), ``exp(-sigma_t t) sigma_t`` where the flight of length ``t`` (L,)
+    ``scattered`` in the medium (the caller applies the albedo: ``Tr sigma_s``), else
+    ``exp(-sigma_t t)`` (it reached the surface): the flight's value, differentiable in
+    ``sigma_t``, and also its density had channel ``k`` sampled it. 1 in a vacuum (``sigma_t`` 0)."""
     t = jnp.minimum(t, LENGTH_CAP)[:, None]
     tr = jnp.exp(-sigma_t * t)
     return jnp.where(scattered[:, None], tr * sigma_t, tr)
 
 
-def flight_weight(sigma_t: jax.Array, t: jax.Array, scattered: jax.Array, ratio: jax.Array) -> jax.Array:
-    """The throughput factor (L, 3) of a free flight of length ``t`` (L,) through extinction
-    ``sigma_t`` (L, 3), sampled by :func:`sample_distance`: ``f m / mean_k(ratio_k p_k)``, where
-    ``f`` is ``exp(-sigma_t t) sigma_t`` if it ``scattered`` (the albedo is applied by the
-    caller: ``Tr sigma_s``) or ``exp(-sigma_t t)`` (it reached the surface), ``p_k`` is the
-    event's density when sampled with channel ``k``, ``ratio`` (L, 3) the path's
-    :func:`next_ratio` so far and ``m = mean_k ratio_k``. ``f`` carries the gradient w.r.t.
-    ``sigma_t``; the densities are detached (the sampled ``t`` is held fixed, as in path replay).
-    1 in a vacuum (``sigma_t`` 0)."""
-    f = _flight_values(sigma_t, t, scattered)
-    den = jnp.mean(ratio * _flight_values(jax.lax.stop_gradient(sigma_t), t, scattered), axis=1, keepdims=True)
-    m = jnp.mean(ratio, axis=1, keepdims=True)
-    return jnp.where(den > 0.0, f * m / jnp.where(den > 0.0, den, 1.0), 0.0)
-
-
-def next_ratio(sigma_t: jax.Array, t: jax.Array, scattered: jax.Array, ratio: jax.Array,
-               hero: jax.Array) -> jax.Array:
-    """The path's density ratios (L, 3) after a free flight (arguments of :func:`flight_weight`):
-    ``ratio_k`` is the density of the path's free flights so far had they been sampled with
-    channel ``k``, over that with the hero channel (1 at the camera, and always 1 for the hero)."""
-    p = _flight_values(jax.lax.stop_gradient(sigma_t), t, scattered)
-    pc = jnp.take_along_axis(p, hero[:, None], axis=1)
-    return jnp.where(pc > 0.0, ratio * p / jnp.where(pc > 0.0, pc, 1.0), ratio)
+def spectral_mis(density: jax.Array, ratio: jax.Array, hero: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """One-sample spectral MIS of a flight sampled by :func:`sample_distance` (module docs), from
+    its per-channel ``density`` (L, 3) (:func:`flight_value` of the detached ``sigma_t``: no
+    gradient) and the path's ``ratio`` (L, 3) so far (``ratio_k``: the path's free-flight density
+    had channel ``k`` sampled it, over the hero's; 1 at the camera). Returns ``(norm (L,),
+    ratio_next (L, 3))``: the flight's factor is ``flight_value x norm`` with ``norm = mean_k
+    ratio_k / mean_k(ratio_k density_k)``, and ``ratio_next = ratio x density / density_hero``."""
+    den = jnp.mean(ratio * density, axis=1)
+    norm = jnp.where(den > 0.0, jnp.mean(ratio, axis=1) / jnp.where(den > 0.0, den, 1.0), 0.0)
+    pc = jnp.take_along_axis(density, hero[:, None], axis=1)
+    return norm, jnp.where(pc > 0.0, ratio * density / jnp.where(pc > 0.0, pc, 1.0), ratio)
 
 
 def phase_hg(g: jax.Array, wi: jax.Array, wo: jax.Array) -> jax.Array:

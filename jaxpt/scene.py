@@ -277,7 +277,7 @@ class Scene(eqx.Module):
     emitter_textures: tuple[TextureSlot | None, ...] = eqx.field(static=True, default=())
     media: tuple[str, ...] = eqx.field(static=True, default=())
     null_triangles: int = eqx.field(static=True, default=0)
-    null_materials: tuple[int, ...] = eqx.field(static=True, default=())
+    null_materials: tuple[int, ...] = eqx.field(static=True, default=())  # the `null` materials: no parameters
 
     @property
     def has_media(self) -> bool:
@@ -320,7 +320,7 @@ class Scene(eqx.Module):
         environment's radiance differentiates in ``grad_mode="forward"`` and ``"naive"``)."""
         out = {}
         for m, name in enumerate(self.material_names):
-            if m in self._null_materials():
+            if m in self.null_materials:
                 continue
             slot = self.texture_slot(m)
             if slot is None:
@@ -345,10 +345,6 @@ class Scene(eqx.Module):
             out[f"{name}.sigma_t"] = self.med_sigma_t[k]
         return out
 
-    def _null_materials(self) -> tuple[int, ...]:
-        """Indices of the ``null`` materials (no parameters: nothing of them is rendered)."""
-        return self.null_materials
-
     def _emitter_slots(self) -> tuple[TextureSlot | None, ...]:
         return self.emitter_textures or tuple(None for _ in self.emitters)
 
@@ -366,7 +362,7 @@ class Scene(eqx.Module):
                 scene.med_sigma_t)
 
     def param_names(self) -> tuple[str, ...]:
-        null = self._null_materials()
+        null = self.null_materials
         names = tuple(f"{n}.albedo" for m, n in enumerate(self.material_names) if m not in null)
         names += tuple(f"{name}.emission" for name, _, _ in self.emitters)
         names += tuple(f"{self.material_names[m]}.alpha" for m in self.rough)
@@ -472,8 +468,7 @@ class Scene(eqx.Module):
         if integrator is not None:
             kw["integrator"] = _check_integrator(integrator, self.source)
             if kw["integrator"] == "sppm" and self.has_media:
-                raise SceneError(f"{self.source}: the 'sppm' integrator does not render media or null surfaces; "
-                                 "use 'mis', 'nee' or 'path'")
+                raise SceneError(_SPPM_MEDIA.format(src=self.source))
         if sampler is not None:
             if sampler not in SAMPLERS:
                 raise SceneError(f"{self.source}: unknown sampler {sampler!r}; supported: {', '.join(SAMPLERS)}")
@@ -895,6 +890,7 @@ def scene_from_dict(data: Any, base_dir: str | Path, src: str, *, accel_kind: st
                        environment=settings.environment, media=settings.media)
 
 
+_SPPM_MEDIA = "{src}: the 'sppm' integrator does not render media or null surfaces; use 'mis', 'nee' or 'path'"
 _DEPTH_ZERO = ("{src}: max_depth 0 traces no path segment: the image will be black "
                "(1 = emitters seen directly, 2 = direct lighting, -1 = unbounded)")
 
@@ -1148,8 +1144,7 @@ def build_scene(
                              "medium is not supported (move it outside the mesh)")
     null_tris = int(np.count_nonzero(np.array([mm.type == "null" for mm in mats])[mat]))
     if integrator == "sppm" and (tri_interior.max(initial=-1) >= 0 or null_tris):
-        raise SceneError(f"{src}: the 'sppm' integrator does not render media or null surfaces; "
-                         "use 'mis', 'nee' or 'path'")
+        raise SceneError(_SPPM_MEDIA.format(src=src))
     if isinstance(environment, dict):
         environment = parse_environment(environment, Path("."), src)
     for message in black_image_causes(tris, normals, em, mesh_of, [m.name for m in meshes],

@@ -275,13 +275,26 @@ def light_sample_unblocked(scene, position: jax.Array, n: jax.Array, tri: jax.Ar
     offset to the front) and its shadow ray. Returns ``(direction, pdf, emission, cast (L,) bool: a
     shadow ray was traced, visible (L,) bool, exceeded (L,) bool: the shadow ray hit the
     traversal bound, emitter triangle (L,) int32, -1 for the environment)``."""
-    origin_front = position + scene.ray_epsilon * n
-    wl, dist, pdf_l, le, light_tri = sample_light(scene, origin_front, u)
-    cast = gate & (pdf_l > 0.0) & (dot3(n, wl) > 0.0)
-    # lanes without a light sample get tmax -1: the grid queues only rays that can hit
-    blocked, exceeded = any_hit(scene.accel, origin_front, wl, jnp.where(cast, dist - 4.0 * scene.ray_epsilon, -1.0),
-                                jnp.where(cast, tri, -1), return_exceeded=True)
+    origin, wl, _, pdf_l, le, light_tri, cast, tmax, skip = _light_sample(scene, position, n, tri, u, gate)
+    blocked, exceeded = any_hit(scene.accel, origin, wl, tmax, skip, return_exceeded=True)
     return wl, pdf_l, le, cast, cast & ~blocked, exceeded, light_tri
+
+
+def _light_sample(scene, position: jax.Array, n: jax.Array, tri: jax.Array, u: jax.Array, gate: jax.Array,
+                  free: jax.Array | None = None):
+    """The light sample of :func:`light_sample_unblocked` and its shadow ray before it is traced:
+    ``(origin, direction, distance, pdf, emission, emitter triangle, cast, tmax, skip)``. The
+    origin is offset to the front of ``n``, and only samples in front of it are cast, except for
+    the ``free`` (L,) lanes (points in a medium, not on a surface: no offset, any direction, no
+    skipped triangle). Lanes without a sample get tmax -1: the grid queues only rays that can hit."""
+    front = position + scene.ray_epsilon * n
+    origin = front if free is None else jnp.where(free[:, None], position, front)
+    wl, dist, pdf_l, le, light_tri = sample_light(scene, origin, u)
+    facing = dot3(n, wl) > 0.0
+    cast = gate & (pdf_l > 0.0) & (facing if free is None else free | facing)
+    tmax = jnp.where(cast, dist - 4.0 * scene.ray_epsilon, -1.0)
+    skip = jnp.where(cast if free is None else cast & ~free, tri, -1)
+    return origin, wl, dist, pdf_l, le, light_tri, cast, tmax, skip
 
 
 def light_sample_in_media(scene, position: jax.Array, n: jax.Array, tri: jax.Array, u: jax.Array,
@@ -294,11 +307,7 @@ def light_sample_in_media(scene, position: jax.Array, n: jax.Array, tri: jax.Arr
     the ``K`` media (no gradient; its transmittance is ``exp(-lengths @ sigma_t)``)."""
     from jaxpt.media import LENGTH_CAP
 
-    origin = jnp.where(free[:, None], position, position + scene.ray_epsilon * n)
-    wl, dist, pdf_l, le, light_tri = sample_light(scene, origin, u)
-    cast = gate & (pdf_l > 0.0) & (free | (dot3(n, wl) > 0.0))
-    tmax = jnp.where(cast, dist - 4.0 * scene.ray_epsilon, -1.0)
-    skip = jnp.where(cast & ~free, tri, -1)
+    origin, wl, dist, pdf_l, le, light_tri, cast, tmax, skip = _light_sample(scene, position, n, tri, u, gate, free)
     k = max(len(scene.media), 1)
     if scene.null_triangles:
         blocked, lengths, exceeded = _shadow_through_nulls(scene, origin, wl, tmax, skip, medium)
@@ -383,8 +392,8 @@ class Segment(NamedTuple):
     shadow_len: jax.Array | None = None  # (L, K) the unblocked shadow ray's length in each medium
     g: jax.Array | None = None         # (L,) Henyey-Greenstein g of the segment's medium
     medium: jax.Array | None = None    # (L,) int32 the medium the segment ran in (-1: none)
-    ratio: jax.Array | None = None     # (L, 3) the path's spectral density ratios before the flight
-    ratio_next: jax.Array | None = None  # (L, 3) ... and after it
+    flight_norm: jax.Array | None = None  # (L,) the flight's spectral MIS normaliser (jaxpt.media.spectral_mis)
+    ratio_next: jax.Array | None = None  # (L, 3) the path's spectral density ratios after the flight
 
 
 class Reads(NamedTuple):
@@ -447,7 +456,7 @@ def trace_segment(scene, st: PathState, max_depth: int, strata: int = 0) -> Segm
     n, cos_in, material, delta = surf.normal, surf.cos_in, surf.material, surf.delta
     if media:
         from jaxpt.bsdfs import NULL
-        from jaxpt.media import next_ratio, sample_distance
+        from jaxpt.media import flight_value, sample_distance, spectral_mis
 
         u = stream_uniforms(st.key, st.events + 1, 8)
         med = jnp.maximum(st.medium, 0)
@@ -457,7 +466,8 @@ def trace_segment(scene, st: PathState, max_depth: int, strata: int = 0) -> Segm
         scatter = in_medium & (t_free < hit.t)
         passing = st.alive & (hit.tri >= 0) & ~scatter & (surf.mtype == NULL)
         length = jnp.where(scatter, t_free, hit.t)
-        ratio_next = next_ratio(sigma, jnp.where(in_medium, length, 0.0), scatter, st.ratio, st.hero)
+        flight_norm, ratio_next = spectral_mis(flight_value(sigma, jnp.where(in_medium, length, 0.0), scatter),
+                                               st.ratio, st.hero)
         surface = ~scatter
         depth = st.depth + (st.alive & ~passing).astype(jnp.int32)
         travel = st.travel + jnp.where(in_medium | (hit.tri >= 0), length, 0.0)
@@ -530,7 +540,8 @@ def trace_segment(scene, st: PathState, max_depth: int, strata: int = 0) -> Segm
     extra = {}
     if media:
         extra = {"scatter": scatter, "passing": passing, "length": length, "shadow_len": shadow_len,
-                 "g": scene.med_g[med], "medium": st.medium, "ratio": st.ratio, "ratio_next": ratio_next}
+                 "g": scene.med_g[med], "medium": st.medium, "flight_norm": flight_norm,
+                 "ratio_next": ratio_next}
     return Segment(hit.tri, surf, position, -st.direction, depth, valid, can_continue, front, escaped, w_hit, hit_slot, u,
                    jnp.concatenate([u_dir, u[:, 6:7]], axis=1), wl, pdf_l, visible, light_tri, nee_slot,
                    shadow_ray, exceeded, surface_reads(scene, material, tri, hit.u, hit.v), emit_hit, emit_light,
@@ -578,9 +589,10 @@ def shade(scene, seg: Segment, reads: Reads, throughput: jax.Array, rr_depth: in
     unit = jnp.ones_like(reads.albedo)
     media = scene.has_media
     if media:  # the free flight's factor (module docs of jaxpt.media) scales everything the vertex does
-        from jaxpt.media import flight_weight, phase_hg, phase_pdf, sample_hg
+        from jaxpt.media import flight_value, phase_hg, phase_pdf, sample_hg
 
-        flight = flight_weight(reads.sigma, jnp.where(seg.medium >= 0, seg.length, 0.0), seg.scatter, seg.ratio)
+        t = jnp.where(seg.medium >= 0, seg.length, 0.0)
+        flight = flight_value(reads.sigma, t, seg.scatter) * seg.flight_norm[:, None]
     emission = reads.le_hit * seg.w_hit[:, None]
     if media:
         emission = emission * flight

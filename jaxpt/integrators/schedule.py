@@ -403,8 +403,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
             grad = add_rows(grad, base + m_first, medium, g.albedo, rep & seg.scatter)
             grad = add_rows(grad, base + m_first + num_media, medium, g.sigma, rep & (seg.medium >= 0))
             every = jnp.broadcast_to(jnp.arange(num_media, dtype=jnp.int32), (lanes, num_media))
-            grad = add_reads(grad, base + m_first + num_media, every, seg.shadow_len[:, :num_media], g.shadow_tau,
-                             rep)
+            grad = add_reads(grad, base + m_first + num_media, every, seg.shadow_len, g.shadow_tau, rep)
 
         a = _Adjoint(a.r._replace(st=new), a.replay, remaining, a.delta, alt_index, alt_weight, alt_tp)
         if radiance is not None:
