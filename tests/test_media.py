@@ -68,14 +68,14 @@ def _slab_transmittance(scene: jaxpt.Scene, sigma=SIGMA) -> np.ndarray:
     ("mis", 0.8, 1)])
 def test_beer_lambert_through_a_slab_is_exact(integrator, albedo, max_depth):
     scene = _slab(integrator, albedo, max_depth)
-    r = jaxpt.render(scene, 1024, 3, batches=16, return_stderr=True, progress=False)
+    r = jaxpt.render(scene, 4096, 3, batches=16, return_stderr=True, progress=False)
     expected = _slab_transmittance(scene)
     res = compare_images(np.asarray(r.image), np.asarray(r.stderr), expected, None, a_dof=15, block=4)
     assert res.consistent, str(res)
-    # power: a 3 % larger extinction is rejected
-    wrong = compare_images(np.asarray(r.image), np.asarray(r.stderr), _slab_transmittance(scene, 1.03 * np.array(SIGMA)),
-                           None, a_dof=15, block=4)
-    assert not wrong.consistent, str(wrong)
+    # power: a 3 % larger extinction, and an image 1 % brighter, are rejected
+    for alternative in (_slab_transmittance(scene, 1.03 * np.array(SIGMA)), 1.01 * expected):
+        wrong = compare_images(np.asarray(r.image), np.asarray(r.stderr), alternative, None, a_dof=15, block=4)
+        assert not wrong.consistent, str(wrong)
 
 
 def test_slab_behind_glass_and_transmission_through_null_surfaces_in_shadow_rays():
