@@ -20,6 +20,8 @@ pinhole ray hits on the plane at ``focus_distance`` along ``forward``.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -29,8 +31,29 @@ from jaxpt.errors import SceneError
 from jaxpt.vector import dot3
 
 
+class Film(NamedTuple):
+    """The image plane of a camera: ``width`` x ``height`` pixels and the half-extent tangents
+    (module docs). Python numbers on the host (:attr:`Camera.film`), or () arrays where a
+    compiled program must serve every image size (:meth:`traced`)."""
+
+    width: jax.Array | int
+    height: jax.Array | int
+    tan_x: jax.Array | float
+    tan_y: jax.Array | float
+
+    @property
+    def num_pixels(self) -> jax.Array | int:
+        return self.width * self.height
+
+    def traced(self) -> Film:
+        """The same film as () int32 / float32 arrays (a jit argument: no recompilation per size)."""
+        return Film(jnp.int32(self.width), jnp.int32(self.height), jnp.float32(self.tan_x), jnp.float32(self.tan_y))
+
+
 class Camera(eqx.Module):
-    """A camera as a pytree. Vectors are world-space float32 ``(3,)``; the basis is orthonormal."""
+    """A camera as a pytree. Vectors are world-space float32 ``(3,)``; the basis is orthonormal.
+    The film (resolution and field of view tangents) is static: :meth:`without_film` and a traced
+    :class:`Film` let one compiled program render every image size."""
 
     eye: jax.Array
     forward: jax.Array
@@ -47,6 +70,17 @@ class Camera(eqx.Module):
     @property
     def num_pixels(self) -> int:
         return self.width * self.height
+
+    @property
+    def film(self) -> Film:
+        return Film(self.width, self.height, self.tan_x, self.tan_y)
+
+    def without_film(self) -> Camera:
+        """The camera with its static film fields blanked (``width = height = -1``), so that its
+        pytree structure does not depend on the image size; rays then need an explicit
+        :class:`Film` (:func:`generate_rays`)."""
+        return Camera(self.eye, self.forward, self.right, self.up, 0.0, 0.0, self.aperture_radius,
+                      self.focus_distance, -1, -1, self.shutter_motion)
 
     def with_resolution(self, width: int, height: int, *, keep_fov_axis: str = "x") -> Camera:
         """The same camera at another resolution, keeping the field of view along ``keep_fov_axis``."""
@@ -110,20 +144,23 @@ def make_camera(
                   float(aperture_radius), focus, int(width), int(height), motion)
 
 
-def generate_rays(camera: Camera, pixel: jax.Array, xi: jax.Array) -> tuple[jax.Array, jax.Array]:
+def generate_rays(camera: Camera, pixel: jax.Array, xi: jax.Array, film: Film | None = None
+                  ) -> tuple[jax.Array, jax.Array]:
     """Primary rays for flat pixel indices ``pixel`` (R,) int32 (``row * W + col``).
 
     ``xi`` (R, 5) uniform numbers in [0, 1): two for the position inside the pixel, two for the lens,
-    one for the time in the shutter interval (camera motion blur).
+    one for the time in the shutter interval (camera motion blur). ``film``: the image plane
+    (default: the camera's own; a traced one serves every image size).
     Returns origins and unit directions, each (R, 3) float32.
     """
-    w, h = camera.width, camera.height
+    film = camera.film if film is None else film
+    w, h = film.width, film.height
     row = (pixel // w).astype(jnp.float32)
     col = (pixel % w).astype(jnp.float32)
     u = (col + xi[:, 0]) / w
     v = (row + xi[:, 1]) / h
-    sx = (2.0 * u - 1.0) * camera.tan_x
-    sy = (1.0 - 2.0 * v) * camera.tan_y
+    sx = (2.0 * u - 1.0) * film.tan_x
+    sy = (1.0 - 2.0 * v) * film.tan_y
     d = camera.forward[None, :] + sx[:, None] * camera.right[None, :] + sy[:, None] * camera.up[None, :]
     origin = jnp.broadcast_to(camera.eye, d.shape)
     if camera.aperture_radius > 0.0:

@@ -12,7 +12,7 @@ why at least ``min_batches`` batches are rendered first.
 
 File formats: :func:`save_reference` writes ``.npz`` with ``mean``, ``stderr`` (float32),
 ``spp``, ``batches``, ``dof`` (= batches - 1) and ``meta`` (a JSON string) -- readable by
-:func:`jaxpt.testing.read_estimate` and ``jaxpt compare``. :func:`load_reference` also reads an
+:func:`jaxpt.estimates.read_estimate` and ``jaxpt compare``. :func:`load_reference` also reads an
 EXR or ``.npy`` pair (``mean.exr`` + ``stderr.exr``, or ``X_mean.exr`` + ``X_stderr.exr``).
 """
 
@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxpt.io import stderr_sibling
+from jaxpt.estimates import EstimateFileError, read_estimate_pair, save_estimate
 from jaxpt.scene import Scene
 
 STATISTICS = ("mean", "p90")
@@ -41,8 +41,7 @@ SAMPLES_PER_CHECK = 1 << 20
 MAX_BATCHES_PER_CALL = 16
 
 __all__ = ["DEFAULT_BATCH_SPP", "MIN_BATCHES", "STATISTICS", "Reference", "error_statistic",
-           "load_reference", "read_reference_estimate", "render_reference", "save_reference",
-           "stderr_sibling"]
+           "load_reference", "render_reference", "save_reference"]
 
 
 @dataclass(frozen=True)
@@ -195,58 +194,25 @@ def render_reference(scene: Scene, target_stderr: float, *, max_spp: int, seed: 
 def save_reference(path: str | Path, ref: Reference) -> Path:
     """Write ``ref`` to ``path`` (must end in ``.npz``): arrays ``mean``, ``stderr`` (float32,
     (H, W, 3)), ``spp``, ``batches``, ``dof`` (``batches - 1``, omitted if unknown) and ``meta``
-    (a JSON string). Creates the parent folder."""
+    (a JSON string), by :func:`jaxpt.estimates.save_estimate`. Creates the parent folder."""
     path = Path(path)
     if path.suffix.lower() != ".npz":
         raise ValueError(f"{path}: a reference is saved as .npz")
-    arrays: dict[str, np.ndarray] = {
-        "mean": np.asarray(ref.mean, np.float32),
-        "stderr": np.asarray(ref.stderr, np.float32),
+    extra = {
         "spp": np.asarray(int(ref.spp), np.int64),
         "batches": np.asarray(int(ref.batches), np.int64),
         "meta": np.asarray(json.dumps(ref.meta, sort_keys=True)),
     }
-    if ref.dof is not None:
-        arrays["dof"] = np.asarray(float(ref.dof), np.float64)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "wb") as f:  # np.savez(path) would append .npz to other names
-        np.savez(f, **arrays)
-    return path
-
-
-def read_reference_estimate(path: str | Path, stderr_path: str | Path | None = None):
-    """Read an estimate like :func:`jaxpt.testing.read_estimate`, and also an image pair:
-    ``mean.exr`` + ``stderr.exr`` (or ``A_mean.exr`` + ``A_stderr.exr``, the same with ``.npy``, or
-    an explicit ``stderr_path``). A mean file without a stderr file is exact (stderr 0).
-    Returns an :class:`jaxpt.testing.Estimate`; raises :class:`jaxpt.testing.EstimateFileError`."""
-    from jaxpt.testing.compare_io import Estimate, EstimateFileError, read_estimate
-
-    path = Path(path)
-    if stderr_path is None and path.suffix.lower() in (".exr", ".npy"):
-        sib = stderr_sibling(path)
-        if sib is not None and sib.is_file():
-            stderr_path = sib
-    if stderr_path is None:
-        return read_estimate(path)
-    if path.suffix.lower() == ".npz":
-        raise EstimateFileError(f"{path}: an .npz estimate holds its own stderr; no stderr file expected")
-    mean = read_estimate(path)
-    se = read_estimate(stderr_path)
-    if se.mean.shape != mean.mean.shape:
-        raise EstimateFileError(f"{se.path}: stderr has shape {se.mean.shape}, {path} has {mean.mean.shape}")
-    if np.any(se.mean < 0):
-        raise EstimateFileError(f"{se.path}: stderr has {int((se.mean < 0).sum())} negative value(s)")
-    return Estimate(mean=mean.mean, stderr=se.mean, dof=None, path=path)
+    return save_estimate(path, ref.mean, ref.stderr, None if ref.dof is None else float(ref.dof), extra)
 
 
 def load_reference(path: str | Path, stderr_path: str | Path | None = None) -> Reference:
     """Load a reference: an ``.npz`` from :func:`save_reference` (or any ``.npz`` with ``mean`` and
-    ``stderr``), or a mean image with its stderr image (see :func:`read_reference_estimate`).
+    ``stderr``), or a mean image with its stderr image (see :func:`jaxpt.estimates.read_estimate_pair`).
     ``spp``/``batches`` are 0 where the file does not say; ``dof`` stored without ``batches``
-    gives ``batches = dof + 1``. Raises :class:`jaxpt.testing.EstimateFileError`."""
-    from jaxpt.testing.compare_io import EstimateFileError
-
-    est = read_reference_estimate(path, stderr_path)
+    gives ``batches = dof + 1``. Raises :class:`jaxpt.estimates.EstimateFileError`."""
+    est = read_estimate_pair(path, stderr_path)
     spp = batches = 0
     meta: dict[str, Any] = {}
     if Path(path).suffix.lower() == ".npz":

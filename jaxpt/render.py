@@ -39,6 +39,8 @@ from jax.sharding import PartitionSpec as P
 from jaxpt.errors import RenderSettingsError, TraversalBoundError
 from jaxpt.integrators.naive import naive_images
 from jaxpt.integrators.schedule import (
+    Job,
+    Kernel,
     Work,
     adjoint_gradients,
     alpha_rows,
@@ -47,13 +49,13 @@ from jaxpt.integrators.schedule import (
     primal_advance,
     primal_images,
     primal_images_and_samples,
-    primal_result,
     primal_running,
     primal_samples_done,
+    primal_slots,
     primal_start,
     table_rows,
 )
-from jaxpt.sampling import SAMPLERS, seed_key
+from jaxpt.sampling import SAMPLERS, Strata, seed_key
 from jaxpt.scene import Scene
 
 GRAD_MODES = ("adjoint", "forward", "naive")
@@ -61,7 +63,10 @@ GRAD_MODES = ("adjoint", "forward", "naive")
 DEFAULT_LANES = 8192
 DEFAULT_LANES_ACCELERATOR = 1 << 18
 SAMPLES_PER_CALL = 1 << 20
-MAX_ACCUM_PIXELS = 1 << 22
+#: The host driver's accumulator rows: (batch, pixel) slots one scheduler call can hold (12 bytes
+#: each). Calls of whole batches are planned to fit it; a batch of more pixels is split.
+DRIVER_SLOTS = 1 << 18
+MAX_ACCUM_PIXELS = DRIVER_SLOTS
 
 
 class RenderResult(NamedTuple):
@@ -203,63 +208,93 @@ def _group_adjoint(scene: Scene, root, first_batch, work: Work, cotangent, with_
                              with_albedo=with_albedo)
 
 
-@partial(jax.jit, static_argnames=("work",))
-def _call_start(scene: Scene, work: Work):
-    return primal_start(scene, work)
+@partial(jax.jit, static_argnames=("kernel",))
+def _call_start(kernel: Kernel):
+    return primal_start(kernel)
 
 
-@partial(jax.jit, static_argnames=("work",), donate_argnames=("carry",))
-def _call_advance(scene: Scene, root, first_batch, work: Work, carry, iterations):
+@partial(jax.jit, static_argnames=("kernel",), donate_argnames=("carry",))
+def _call_advance(scene: Scene, root, kernel: Kernel, job: Job, carry, iterations):
     """Advance a scheduler call by up to ``iterations`` bounces: (carry, samples done, running)."""
-    carry = primal_advance(scene, root, first_batch, work, carry, iterations)
-    return carry, primal_samples_done(scene, work, carry), primal_running(scene, work, carry)
+    carry = primal_advance(scene, root, kernel, job, carry, iterations)
+    return carry, primal_samples_done(carry), primal_running(job, carry)
 
 
-@partial(jax.jit, static_argnames=("work",))
-def _call_images(scene: Scene, work: Work, carry):
-    img = primal_result(scene, work, carry)[0]
-    return img.reshape(work.num_batches, scene.camera.height, scene.camera.width, 3)
+@jax.jit
+def _call_slots(job: Job, carry):
+    return primal_slots(job, carry)
 
 
 #: Target wall time of one `_call_advance` in the host driver (progress updates this often).
 ADVANCE_SECONDS = 0.5
 
 
+def driver_kernel(plan: Plan) -> Kernel:
+    """The static shape of the host driver's programs for ``plan``: the lane count, depths and
+    sampler, never the image size, spp or batches (those go in traced :class:`Job` values)."""
+    w = plan.work
+    return Kernel(DRIVER_SLOTS, w.lanes, w.max_depth, w.rr_depth, w.stratified)
+
+
+def driver_scene(scene: Scene) -> Scene:
+    """``scene`` with its camera's static film blanked (:meth:`jaxpt.camera.Camera.without_film`):
+    its pytree structure, hence the compiled programs, do not depend on the image size."""
+    return eqx.tree_at(lambda s: s.camera, scene, scene.camera.without_film())
+
+
+def driver_jobs(scene: Scene, plan: Plan, call: int) -> list[Job]:
+    """The traced jobs of scheduler call ``call`` of ``plan``: its whole batches as one job when
+    they fit :data:`DRIVER_SLOTS`, else cut into pieces of at most that many slots."""
+    per_call = plan.work.num_batches * scene.camera.num_pixels
+    film, strata = scene.camera.film.traced(), Strata.of(plan.work.spp).traced()
+    spp = jnp.int32(plan.work.spp)
+    begin = call * per_call
+    return [Job(film, spp, strata, jnp.int32(f), jnp.int32(min(DRIVER_SLOTS, begin + per_call - f)))
+            for f in range(begin, begin + per_call, DRIVER_SLOTS)]
+
+
 def _advanced_calls(scene: Scene, root, plan: Plan, device, progress, desc: str) -> tuple[dict, float]:
-    """Single-device host driver of the primal: each scheduler call is advanced a few hundred
-    bounces at a time (the same iterations in the same order as one `_group_images` call, so
-    the same bits), the progress bar counts finished path samples, and the compile time is
-    measured apart (the first, empty advance compiles). Returns ``({call: (G, H, W, 3)}, compile
-    seconds)``."""
-    work = plan.work
-    per_call = work.num_batches * work.spp * scene.camera.num_pixels
-    scene, root = jax.device_put((scene, root), device)
+    """Single-device host driver of the primal. One compiled program per scene and setting
+    (:func:`driver_kernel`) serves every image size, spp and batch count; each scheduler call is
+    advanced a few hundred bounces at a time (the same iterations in the same order as one
+    `_group_images` call of up to :data:`DRIVER_SLOTS` slots, so the same bits), the progress bar
+    counts finished path samples, and the compile time is measured apart (the first, empty
+    advance compiles; 0 when the programs are already compiled). Returns ``({call: (G, H, W, 3)},
+    compile seconds)``."""
+    kernel = driver_kernel(plan)
+    cam = scene.camera
+    shape = (plan.work.num_batches, cam.height, cam.width, 3)
+    per_call = plan.work.num_batches * plan.work.spp * cam.num_pixels
+    kscene, root = jax.device_put((driver_scene(scene), root), device)
     parts: dict[int, np.ndarray] = {}
     # committed to the device like the carry an advance returns (else the second advance of a
     # call recompiles: the argument shardings differ)
-    start = lambda: jax.device_put(_call_start(scene, work), device)
+    start = lambda: jax.device_put(_call_start(kernel), device)
     iterations = 32
     with _progress(per_call * plan.calls, progress, f"{desc} (compiling)", unit="sample") as bar:
         t0 = time.perf_counter()
-        carry = start()
-        carry, _, _ = _call_advance(scene, root, jnp.int32(0), work, carry, jnp.int32(0))
-        _call_images(scene, work, carry).block_until_ready()
+        jobs = jax.device_put(driver_jobs(scene, plan, 0), device)
+        carry, _, _ = _call_advance(kscene, root, kernel, jobs[0], start(), jnp.int32(0))
+        _call_slots(jobs[0], carry).block_until_ready()
         compile_seconds = time.perf_counter() - t0
         bar.set_description(desc)
+        shown = 0
         for c in range(plan.calls):
-            first = jnp.int32(c * work.num_batches)
             if c:
-                carry = start()
-            shown, running = 0, True
-            while running:
-                t = time.perf_counter()
-                carry, done, running = _call_advance(scene, root, first, work, carry, jnp.int32(iterations))
-                done, running = int(done), bool(running)
-                dt = time.perf_counter() - t
-                bar.update(done - shown)
-                shown = done
-                iterations = int(np.clip(iterations * ADVANCE_SECONDS / max(dt, 1e-3), 8, 1 << 14))
-            parts[c] = np.asarray(_call_images(scene, work, carry))
+                jobs = jax.device_put(driver_jobs(scene, plan, c), device)
+            pieces = []
+            for job in jobs:
+                carry, running, base = start(), True, shown
+                while running:
+                    t = time.perf_counter()
+                    carry, done, running = _call_advance(kscene, root, kernel, job, carry, jnp.int32(iterations))
+                    done, running = base + int(done), bool(running)
+                    dt = time.perf_counter() - t
+                    bar.update(done - shown)
+                    shown = done
+                    iterations = int(np.clip(iterations * ADVANCE_SECONDS / max(dt, 1e-3), 8, 1 << 14))
+                pieces.append(np.asarray(_call_slots(job, carry))[:int(job.count)])
+            parts[c] = np.concatenate(pieces).reshape(shape)
     return parts, compile_seconds
 
 

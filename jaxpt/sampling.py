@@ -21,6 +21,8 @@ a silhouette edge the batch spread then grew with ``n``, to 6x that of independe
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
@@ -45,11 +47,12 @@ def sample_key_in_batch(keys_of_batch: jax.Array, pixel: jax.Array, sample: jax.
     return jax.vmap(lambda k, p, s: jax.random.fold_in(jax.random.fold_in(k, p), s))(keys_of_batch, pixel, sample)
 
 
-def sample_keys_and_strata(keys_of_batch: jax.Array, pixel: jax.Array, sample: jax.Array, n: int
-                           ) -> tuple[jax.Array, jax.Array]:
+def sample_keys_and_strata(keys_of_batch: jax.Array, pixel: jax.Array, sample: jax.Array,
+                           n: jax.Array | int) -> tuple[jax.Array, jax.Array]:
     """Sample keys (R, 2) as :func:`sample_key_in_batch`, and the first-bounce stratum of each
     sample, ``pi(sample)`` (R,) int32 in [0, n), where ``pi`` is the :func:`permute_index`
-    permutation keyed by the pixel's key (the same for all samples of a pixel in a batch)."""
+    permutation keyed by the pixel's key (the same for all samples of a pixel in a batch); ``n``
+    may be traced."""
     def one(k, p, s):
         kp = jax.random.fold_in(k, p)
         return jax.random.fold_in(kp, s), kp[1]
@@ -58,34 +61,39 @@ def sample_keys_and_strata(keys_of_batch: jax.Array, pixel: jax.Array, sample: j
     return keys, permute_index(sample, n, pixel_word)
 
 
-def _permute_round(x: jax.Array, seed: jax.Array, bits: int) -> jax.Array:
+def _permute_round(x: jax.Array, seed: jax.Array, bits: jax.Array | int) -> jax.Array:
     """One keyed bijection of ``[0, 2**bits)`` (uint32): xor, odd multiply, xorshift, add, odd
-    multiply, xorshift, all modulo ``2**bits`` (each step is invertible there)."""
-    mask = jnp.uint32((1 << bits) - 1)
+    multiply, xorshift, all modulo ``2**bits`` (each step is invertible there). ``bits`` may be
+    traced."""
+    bits = jnp.asarray(bits, jnp.uint32)
+    mask = (jnp.uint32(1) << bits) - jnp.uint32(1)
     m1 = _fmix32(seed ^ jnp.uint32(0x68E31DA4)) | jnp.uint32(1)
     m2 = _fmix32(seed ^ jnp.uint32(0xB5297A4D)) | jnp.uint32(1)
     a = _fmix32(seed ^ jnp.uint32(0x1B56C4E9))
     x = (x ^ (seed & mask)) & mask
     x = (x * m1) & mask
-    x = x ^ (x >> max(1, bits // 2))
+    x = x ^ (x >> jnp.maximum(jnp.uint32(1), bits // 2))
     x = (x + a) & mask
     x = (x * m2) & mask
-    return x ^ (x >> max(1, (bits + 2) // 3))
+    return x ^ (x >> jnp.maximum(jnp.uint32(1), (bits + 2) // 3))
 
 
-def permute_index(i: jax.Array, n: int, seed: jax.Array) -> jax.Array:
+def permute_index(i: jax.Array, n: jax.Array | int, seed: jax.Array) -> jax.Array:
     """``pi_seed(i)`` (R,) int32: a pseudo-random permutation of ``[0, n)`` chosen by ``seed`` (R,)
     uint32, applied to ``i`` (R,) in [0, n). A keyed bijection of the next power of two
     (:func:`_permute_round`), restricted to ``[0, n)`` by cycle walking (applied again while the
-    result is ``>= n``: fewer than 2 rounds on average), so it is exactly a permutation."""
+    result is ``>= n``: fewer than 2 rounds on average), so it is exactly a permutation. ``n``
+    may be traced (a () int32; ``n <= 1`` gives zeros)."""
     i = jnp.asarray(i)
-    if n <= 1:
+    if isinstance(n, int) and n <= 1:
         return jnp.zeros(i.shape, jnp.int32)
-    bits = (n - 1).bit_length()
+    n = jnp.maximum(jnp.asarray(n, jnp.int32), 1)  # n = 1: zero bits, x stays 0
+    bits = jnp.uint32(32) - jax.lax.clz((n - 1).astype(jnp.uint32))  # (n - 1).bit_length()
     seed = jnp.asarray(seed, jnp.uint32)
+    limit = n.astype(jnp.uint32)
     x = _permute_round(i.astype(jnp.uint32), seed, bits)
-    x = jax.lax.while_loop(lambda x: jnp.any(x >= n),
-                           lambda x: jnp.where(x >= n, _permute_round(x, seed, bits), x), x)
+    x = jax.lax.while_loop(lambda x: jnp.any(x >= limit),
+                           lambda x: jnp.where(x >= limit, _permute_round(x, seed, bits), x), x)
     return x.astype(jnp.int32)
 
 
@@ -95,9 +103,28 @@ def strata_grid(n: int) -> tuple[int, int]:
     return nx, n // nx
 
 
-def stratified_2d(stratum: jax.Array, n: int, u: jax.Array) -> jax.Array:
-    """Jitter ``u`` (R, 2) into stratum ``stratum`` (R,) of the :func:`strata_grid` of ``n`` strata."""
-    nx, ny = strata_grid(n)
+class Strata(NamedTuple):
+    """The strata of a batch of ``n`` samples per pixel (module docs): an ``nx x (n // nx)``
+    grid (:func:`strata_grid`). The fields are Python ints, or () int32 arrays where the spp is
+    traced (one compiled program for every spp)."""
+
+    n: jax.Array | int
+    nx: jax.Array | int
+
+    @staticmethod
+    def of(n: int) -> Strata:
+        """The strata of ``n`` (a Python int >= 1) samples per pixel."""
+        return Strata(int(n), strata_grid(int(n))[0])
+
+    def traced(self) -> Strata:
+        """The same strata as () int32 arrays (a jit argument that does not recompile per spp)."""
+        return Strata(jnp.int32(self.n), jnp.int32(self.nx))
+
+
+def stratified_2d(stratum: jax.Array, strata: Strata, u: jax.Array) -> jax.Array:
+    """Jitter ``u`` (R, 2) into stratum ``stratum`` (R,) of the grid of ``strata`` (one stratum:
+    ``u`` unchanged)."""
+    nx, ny = strata.nx, strata.n // strata.nx
     sx = (stratum % nx).astype(jnp.float32)
     sy = (stratum // nx).astype(jnp.float32)
     x = (sx + u[:, 0]) / nx

@@ -148,11 +148,12 @@ def test_host_driver_matches_one_call_and_reports_partial_progress(cornell):
                                                        plan.work, "adjoint", 64)) for c in range(plan.calls)])
     driven = np.asarray(jaxpt.render_batches(scene, 4, 5, batches=2, progress=False))
     assert np.array_equal(whole, driven)
-    carry = jax.device_put(r._call_start(scene, plan.work))
+    kernel, job = r.driver_kernel(plan), r.driver_jobs(scene, plan, 0)[0]
+    carry = jax.device_put(r._call_start(kernel))
     seen = []
     running = True
     while running:
-        carry, done, running = r._call_advance(scene, root, jnp.int32(0), plan.work, carry, jnp.int32(3))
+        carry, done, running = r._call_advance(r.driver_scene(scene), root, kernel, job, carry, jnp.int32(3))
         seen.append(int(done))
     total = plan.work.num_batches * plan.work.spp * scene.camera.num_pixels
     assert seen[-1] == total and len(seen) > 3

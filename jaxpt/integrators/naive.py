@@ -12,30 +12,31 @@ import jax
 import jax.numpy as jnp
 
 from jaxpt.integrators.path import bounce, segment_limit, start_paths
-from jaxpt.integrators.schedule import Work, _decode
+from jaxpt.integrators.schedule import Work, _decode, exact_call
 from jaxpt.sampling import batch_keys, sample_keys_and_strata
 
 
 def naive_images(scene, root: jax.Array, first_batch: jax.Array, work: Work, steps: int = 64) -> jax.Array:
     """Per-batch images ``(G, P, 3)`` like :func:`jaxpt.integrators.schedule.primal_images`."""
-    num_pixels = scene.camera.num_pixels
-    total = work.num_batches * work.spp * num_pixels
-    chunk = min(work.lanes, total)
+    kernel, job = exact_call(work, scene.camera.film, first_batch)
+    total = job.total
+    chunk = kernel.lanes
     n_chunks = -(-total // chunk)
+    strata = job.strata if kernel.stratified else None
     # null crossings (media) take a step without a segment: then every sample gets ``steps``
     n_steps = steps if scene.null_triangles else min(steps, segment_limit(work.max_depth))
 
     def one_chunk(c):
         sid = c * chunk + jnp.arange(chunk, dtype=jnp.int32)
         valid = sid < total
-        g, p, j = _decode(jnp.where(valid, sid, 0), work.spp, num_pixels)
-        keys, stratum = sample_keys_and_strata(batch_keys(root, first_batch + g), p, j, work.spp)
-        st = start_paths(scene, keys, p, valid, j, stratum, work.strata)
-        st, _ = jax.lax.scan(lambda s, _: (bounce(scene, s, work.max_depth, work.rr_depth, work.strata)[0], None),
+        slot, batch, p, j = _decode(jnp.where(valid, sid, 0), job)
+        keys, stratum = sample_keys_and_strata(batch_keys(root, batch), p, j, work.spp if kernel.stratified else 1)
+        st = start_paths(scene, keys, p, valid, j, stratum, strata)
+        st, _ = jax.lax.scan(lambda s, _: (bounce(scene, s, work.max_depth, work.rr_depth, strata)[0], None),
                              st, None, length=n_steps)
-        return g * num_pixels + p, jnp.where(valid[:, None], st.radiance, 0.0)
+        return slot, jnp.where(valid[:, None], st.radiance, 0.0)
 
     slots, radiance = jax.lax.map(one_chunk, jnp.arange(n_chunks))
-    acc = jnp.zeros((work.num_batches * num_pixels, 3), jnp.float32)
+    acc = jnp.zeros((kernel.slots, 3), jnp.float32)
     acc = acc.at[slots.reshape(-1)].add(radiance.reshape(-1, 3))
-    return acc.reshape(work.num_batches, num_pixels, 3) / work.spp
+    return acc.reshape(work.num_batches, job.film.num_pixels, 3) / work.spp

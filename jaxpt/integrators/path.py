@@ -35,11 +35,11 @@ import jax.numpy as jnp
 
 from jaxpt.accel import any_hit, closest_hit
 from jaxpt.bsdfs import DELTA, TWO_SIDED, bsdf_eval, bsdf_pdf, bsdf_sample
-from jaxpt.camera import generate_rays
+from jaxpt.camera import Film, generate_rays
 from jaxpt.environment import direction_pdf as env_direction_pdf
 from jaxpt.environment import radiance_at as env_radiance
 from jaxpt.environment import sample_direction as env_sample_direction
-from jaxpt.sampling import CAMERA_STREAM, stratified_2d, stream_uniforms
+from jaxpt.sampling import CAMERA_STREAM, Strata, stratified_2d, stream_uniforms
 from jaxpt.textures import TexelReads, hit_uv, lookup, texel_reads
 from jaxpt.vector import dot3, max3
 
@@ -69,17 +69,27 @@ class PathState(NamedTuple):
     ratio: jax.Array       # (L, 3) the free flights' density had channel k sampled them, over the hero's
 
 
+def stratifies(strata: Strata | None) -> bool:
+    """Whether ``strata`` can jitter anything: not ``None``, and not a static single stratum (a
+    traced count always goes through :func:`jaxpt.sampling.stratified_2d`, which leaves one
+    stratum's numbers unchanged)."""
+    return strata is not None and not (isinstance(strata.n, int) and strata.n <= 1)
+
+
 def segment_limit(max_depth: int) -> int:
     """The largest number of segments a path may have."""
     return UNBOUNDED_SEGMENT_CAP if max_depth < 0 else max_depth
 
 
 def start_paths(scene, keys: jax.Array, pixel: jax.Array, alive: jax.Array, sample: jax.Array | None = None,
-                stratum: jax.Array | None = None, strata: int = 0) -> PathState:
+                stratum: jax.Array | None = None, strata: Strata | None = None, film: Film | None = None
+                ) -> PathState:
     """Camera paths for sample keys (L, 2) at flat pixel indices (L,); ``alive`` (L,) bool.
 
-    With ``strata = n > 1`` the film position is jittered inside stratum ``sample`` of ``n`` and the
-    first bounce direction later inside stratum ``stratum`` (see :mod:`jaxpt.sampling`).
+    With ``strata`` (:class:`jaxpt.sampling.Strata` of ``n`` samples per pixel) the film position
+    is jittered inside stratum ``sample`` of ``n`` and the first bounce direction later inside
+    stratum ``stratum`` (see :mod:`jaxpt.sampling`). ``film``: the image plane (default: the
+    camera's; a traced :class:`jaxpt.camera.Film` serves every image size).
     """
     xi = stream_uniforms(keys, CAMERA_STREAM, 6 if scene.has_media else 5)
     n = pixel.shape[0]
@@ -89,9 +99,9 @@ def start_paths(scene, keys: jax.Array, pixel: jax.Array, alive: jax.Array, samp
         xi = xi[:, :5]
     sample = jnp.zeros((n,), jnp.int32) if sample is None else sample
     stratum = jnp.zeros((n,), jnp.int32) if stratum is None else stratum
-    if strata > 1:
+    if stratifies(strata):
         xi = jnp.concatenate([stratified_2d(sample, strata, xi[:, :2]), xi[:, 2:]], axis=1)
-    origin, direction = generate_rays(scene.camera, pixel, xi)
+    origin, direction = generate_rays(scene.camera, pixel, xi, film)
     return PathState(
         origin=origin, direction=direction,
         throughput=jnp.ones((n, 3), jnp.float32), radiance=jnp.zeros((n, 3), jnp.float32),
@@ -436,7 +446,7 @@ class Vertex(NamedTuple):
     pull: Callable | None  # with_vjp: the vjp of (emitted, nee, throughput) w.r.t. ``reads``
 
 
-def trace_segment(scene, st: PathState, max_depth: int, strata: int = 0) -> Segment:
+def trace_segment(scene, st: PathState, max_depth: int, strata: Strata | None = None) -> Segment:
     """Trace one segment for every alive lane, find what it hit, the MIS weight of the radiance it
     met, and cast the next-event shadow ray. Nothing here depends on a differentiable parameter
     (a medium's free-flight distance is sampled from its detached ``sigma_t``).
@@ -530,7 +540,7 @@ def trace_segment(scene, st: PathState, max_depth: int, strata: int = 0) -> Segm
         exceeded = jnp.zeros_like(st.alive)
 
     u_dir = u[:, :2]
-    if strata > 1:
+    if stratifies(strata):
         u_dir = jnp.where((depth == 1)[:, None], stratified_2d(st.stratum, strata, u_dir), u_dir)
     emit_hit = emit_light = None
     if scene.emission_textured:
@@ -669,10 +679,10 @@ def advance(scene, st: PathState, seg: Segment, sh: Shaded, max_depth: int = -1)
     )
 
 
-def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: int = 0,
+def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: Strata | None = None,
            with_vjp: bool = False) -> tuple[PathState, Vertex]:
     """Trace one segment for every alive lane, add (MIS-weighted) emission and the next-event
-    estimate, then sample the next direction and apply the roulette. ``strata > 1``: the first
+    estimate, then sample the next direction and apply the roulette. ``strata``: the first
     bounce direction is stratified (see :func:`start_paths`). The composition
     ``trace_segment -> read_params -> shade -> advance``, for the primal, forward mode (tangents
     flow through ``read_params``) and the path-replay adjoint (``with_vjp``: :func:`shade` runs

@@ -4,9 +4,15 @@ A vmapped loop over bounces runs until its slowest path ends; here, instead, a `
 one segment for all ``L`` lanes per iteration and hands lanes whose path ended to the next samples of
 the work list (when at least a quarter of the lanes are free), so nearly all lanes do useful work.
 
-Work list: the samples of ``G`` consecutive batches, ``spp`` samples per pixel each. Sample id ``s``
-is batch ``s // (spp P)``, then sample ``j`` of pixel ``p`` with ``s mod (spp P) = j P + p``; its key
-is ``fold_in(fold_in(fold_in(root, batch), pixel), j)``, so results do not depend on ``L``.
+Work list: a call renders ``count`` consecutive slots of the render's ``(batch, pixel)`` pairs
+(slot ``batch P + pixel``, from slot ``first``), ``spp`` samples each (a :class:`Job`). Sample id
+``s`` is sample ``j = s // count`` of slot ``first + s mod count``; its key is
+``fold_in(fold_in(fold_in(root, batch), pixel), j)``, so results do not depend on ``L`` or on how
+the render is cut into calls (up to the order of the float sums). The program's shapes are the
+lane count and the accumulator's rows (a :class:`Kernel`), never the image size, spp or batches:
+the host driver renders every size with one compiled program (:func:`primal_advance` with a
+traced job); inside ``jit``/``grad``/``jvp`` a call holds whole batches, with static sizes
+(:func:`exact_call`).
 
 * :func:`primal_images` returns the per-batch images ``(G, P, 3)`` (mean over the batch's samples);
   it is differentiable in forward mode (``jax.jvp``: the while_loop carries the tangents).
@@ -35,13 +41,16 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxpt.camera import Film
 from jaxpt.integrators.path import PathState, bounce, select_lanes, start_paths
-from jaxpt.sampling import batch_keys, sample_keys_and_strata
+from jaxpt.sampling import Strata, batch_keys, sample_keys_and_strata
 from jaxpt.vector import safe_div
 
 
 class Work(NamedTuple):
-    """Static description of one scheduler call (hashable: used as a jit static argument)."""
+    """Static description of one scheduler call over whole batches (hashable: a jit static
+    argument), as :func:`jaxpt.render.plan_render` makes it. The programs run by the host driver
+    do not depend on it: they take a :class:`Kernel` and a traced :class:`Job`."""
 
     num_batches: int  # G batches in this call
     spp: int          # samples per pixel in each batch
@@ -51,42 +60,91 @@ class Work(NamedTuple):
     stratified: bool = True  # stratified film positions and first bounces (else independent)
 
     @property
-    def strata(self) -> int:
-        return self.spp if self.stratified else 0
+    def strata(self) -> Strata | None:
+        return Strata.of(self.spp) if self.stratified else None
 
 
-def _decode(sid: jax.Array, spp: int, num_pixels: int) -> tuple[jax.Array, jax.Array, jax.Array]:
-    per_batch = spp * num_pixels
-    g = sid // per_batch
-    rem = sid - g * per_batch
-    j = rem // num_pixels
-    return g, rem - j * num_pixels, j
+class Kernel(NamedTuple):
+    """The static shape of a scheduler program: everything a compiled call depends on. Image
+    size, spp and batches are not in it (they are in the traced :class:`Job`), so one program
+    per scene and setting serves every render."""
+
+    slots: int        # rows of the accumulator: (batch, pixel) pairs one call can hold
+    lanes: int        # L lanes
+    max_depth: int
+    rr_depth: int
+    stratified: bool  # stratified film positions and first bounces (else independent)
+
+
+class Job(NamedTuple):
+    """What one scheduler call renders: the slots ``first .. first + count - 1`` of the render's
+    ``(batch, pixel)`` pairs (slot ``batch * P + pixel``), ``spp`` samples each. Fields are
+    Python numbers (a program of exactly that size) or () arrays (traced: one program for all)."""
+
+    film: Film               # the image plane (P = film.num_pixels pixels)
+    spp: jax.Array | int     # samples per pixel in a batch
+    strata: Strata           # the strata of ``spp`` samples (used when the kernel is stratified)
+    first: jax.Array | int   # the call's first slot
+    count: jax.Array | int   # its number of slots (<= Kernel.slots)
+
+    @property
+    def total(self) -> jax.Array | int:
+        """Samples in the call: ``count * spp`` (< 2^31)."""
+        return self.count * self.spp
+
+
+def exact_call(work: Work, film: Film, first_batch: jax.Array) -> tuple[Kernel, Job]:
+    """The kernel and job of a scheduler call that holds exactly batches ``first_batch ..
+    first_batch + G - 1`` (static sizes: the programs traced inside ``jit``/``grad``/``jvp``)."""
+    num_pixels = film.num_pixels
+    slots = work.num_batches * num_pixels
+    total = slots * work.spp
+    if total >= 2**31:
+        raise ValueError("too many samples in one scheduler call (>= 2^31); use more, smaller groups")
+    kernel = Kernel(slots, min(work.lanes, total), work.max_depth, work.rr_depth, work.stratified)
+    return kernel, Job(film, work.spp, Strata.of(work.spp), first_batch * num_pixels, slots)
+
+
+def _decode(sid: jax.Array, job: Job) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """Sample ids (module docs) -> (slot in the call, batch, pixel, sample index ``j``)."""
+    j = sid // job.count
+    slot = sid - j * job.count
+    at = job.first + slot
+    batch = at // job.film.num_pixels
+    return slot, batch, at - batch * job.film.num_pixels, j
+
+
+def pixel_of(job: Job, slot: jax.Array) -> jax.Array:
+    """The flat pixel index of slot ``slot`` of the call."""
+    return (job.first + slot) % job.film.num_pixels
 
 
 class _Refill(NamedTuple):
     st: PathState
-    batch: jax.Array   # (L,) int32 batch within the call
-    pixel: jax.Array   # (L,) int32
+    slot: jax.Array    # (L,) int32 the lane's (batch, pixel) slot within the call
     next: jax.Array    # () int32 next sample id
 
 
-def _refill(scene, keys_of_batches, work: Work, total: int, r: _Refill) -> tuple[_Refill, jax.Array]:
-    """Give free lanes (not alive) the next sample ids; returns the new state and the lanes filled.
-    ``keys_of_batches`` (G, 2): the keys of the call's batches."""
-    num_pixels = scene.camera.num_pixels
+def _strata(kernel: Kernel, job: Job) -> Strata | None:
+    return job.strata if kernel.stratified else None
+
+
+def _refill(scene, root, kernel: Kernel, job: Job, r: _Refill) -> tuple[_Refill, jax.Array]:
+    """Give free lanes (not alive) the next sample ids; returns the new state and the lanes filled."""
     free = ~r.st.alive
     sid = r.next + jnp.cumsum(free.astype(jnp.int32)) - 1
-    take = free & (sid < total)
+    take = free & (sid < job.total)
     sid = jnp.where(take, sid, 0)
-    g, p, j = _decode(sid, work.spp, num_pixels)
-    keys, stratum = sample_keys_and_strata(jnp.take(keys_of_batches, g, axis=0), p, j, work.spp)
-    fresh = start_paths(scene, keys, p, take, j, stratum, work.strata)
+    slot, batch, pixel, j = _decode(sid, job)
+    keys, stratum = sample_keys_and_strata(batch_keys(root, batch), pixel, j,
+                                           job.spp if kernel.stratified else 1)
+    fresh = start_paths(scene, keys, pixel, take, j, stratum, _strata(kernel, job), job.film)
     st = select_lanes(take, fresh, r.st)
-    nxt = jnp.minimum(r.next + jnp.sum(free.astype(jnp.int32)), total)
-    return _Refill(st, jnp.where(take, g, r.batch), jnp.where(take, p, r.pixel), nxt), take
+    nxt = jnp.minimum(r.next + jnp.sum(free.astype(jnp.int32)), job.total)
+    return _Refill(st, jnp.where(take, slot, r.slot), nxt), take
 
 
-def _should_refill(st: PathState, nxt: jax.Array, total: int, lanes: int) -> jax.Array:
+def _should_refill(st: PathState, nxt: jax.Array, total, lanes: int) -> jax.Array:
     n_free = jnp.sum((~st.alive).astype(jnp.int32))
     return (nxt < total) & ((4 * n_free >= lanes) | (n_free == lanes))
 
@@ -100,12 +158,8 @@ def _empty_state(lanes: int) -> PathState:
                      zi, jnp.ones((lanes, 3), jnp.float32))
 
 
-def _sizes(scene, work: Work) -> tuple[int, int, int]:
-    num_pixels = scene.camera.num_pixels
-    total = work.num_batches * work.spp * num_pixels
-    if total >= 2**31:
-        raise ValueError("too many samples in one scheduler call (>= 2^31); use more, smaller groups")
-    return num_pixels, total, min(work.lanes, total)
+def _empty_refill(lanes: int) -> _Refill:
+    return _Refill(_empty_state(lanes), jnp.zeros((lanes,), jnp.int32), jnp.int32(0))
 
 
 def primal_images(scene, root: jax.Array, first_batch: jax.Array, work: Work) -> jax.Array:
@@ -114,7 +168,7 @@ def primal_images(scene, root: jax.Array, first_batch: jax.Array, work: Work) ->
 
 
 class PrimalCarry(NamedTuple):
-    """The primal scheduler's loop state: the lanes, the accumulated radiance ``(G P, 3)`` and
+    """The primal scheduler's loop state: the lanes, the accumulated radiance ``(slots, 3)`` and
     the counts ``(4,)`` (see :func:`primal_images_and_counts`). A render can be advanced a few
     bounces at a time (:func:`primal_advance`) with the same result bit for bit."""
 
@@ -124,72 +178,68 @@ class PrimalCarry(NamedTuple):
     samples: jax.Array  # (S, 3) radiance of each sample id, kept for the adjoint (S = 0: not kept)
 
 
-def primal_start(scene, work: Work, keep_samples: bool = False) -> PrimalCarry:
-    """The state before the first bounce of a scheduler call; ``keep_samples``: also record each
-    sample's radiance (:func:`primal_images_and_samples`)."""
-    num_pixels, total, lanes = _sizes(scene, work)
-    init = _Refill(_empty_state(lanes), jnp.zeros((lanes,), jnp.int32), jnp.zeros((lanes,), jnp.int32),
-                   jnp.int32(0))
-    return PrimalCarry(init, jnp.zeros((work.num_batches * num_pixels, 3), jnp.float32),
-                       jnp.zeros((4,), jnp.int32), jnp.zeros((total if keep_samples else 0, 3), jnp.float32))
+def primal_start(kernel: Kernel, keep_samples: int = 0) -> PrimalCarry:
+    """The state before the first bounce of a scheduler call; ``keep_samples`` = S > 0: also
+    record the radiance of each of the call's S samples (:func:`primal_images_and_samples`)."""
+    return PrimalCarry(_empty_refill(kernel.lanes), jnp.zeros((kernel.slots, 3), jnp.float32),
+                       jnp.zeros((4,), jnp.int32), jnp.zeros((keep_samples, 3), jnp.float32))
 
 
-def _sample_ids(r: _Refill, work: Work, num_pixels: int) -> jax.Array:
+def _sample_ids(r: _Refill, job: Job) -> jax.Array:
     """(L,) int32 the sample id of each lane's path (module docs)."""
-    return (r.batch * work.spp + r.st.sample) * num_pixels + r.pixel
+    return r.st.sample * job.count + r.slot
 
 
-def primal_running(scene, work: Work, c: PrimalCarry) -> jax.Array:
+def primal_running(job: Job, c: PrimalCarry) -> jax.Array:
     """() bool: samples are left to start or paths are still alive."""
-    return jnp.any(c.r.st.alive) | (c.r.next < _sizes(scene, work)[1])
+    return jnp.any(c.r.st.alive) | (c.r.next < job.total)
 
 
-def _primal_step(scene, bkeys, work: Work, c: PrimalCarry) -> PrimalCarry:
+def _primal_step(scene, root, kernel: Kernel, job: Job, c: PrimalCarry) -> PrimalCarry:
     """One loop iteration: refill free lanes (when a quarter is free), trace one segment for
-    every lane, add the radiance of the paths that ended to their pixels."""
-    num_pixels, total, lanes = _sizes(scene, work)
+    every lane, add the radiance of the paths that ended to their slots."""
     r, acc, counts, samples = c
-    r = jax.lax.cond(_should_refill(r.st, r.next, total, lanes),
-                     lambda r: _refill(scene, bkeys, work, total, r)[0], lambda r: r, r)
-    st, v = bounce(scene, r.st, work.max_depth, work.rr_depth, work.strata)
+    r = jax.lax.cond(_should_refill(r.st, r.next, job.total, kernel.lanes),
+                     lambda r: _refill(scene, root, kernel, job, r)[0], lambda r: r, r)
+    st, v = bounce(scene, r.st, kernel.max_depth, kernel.rr_depth, _strata(kernel, job))
     finished = r.st.alive & ~st.alive
-    acc = acc.at[r.batch * num_pixels + r.pixel].add(jnp.where(finished[:, None], st.radiance, 0.0))
+    acc = acc.at[r.slot].add(jnp.where(finished[:, None], st.radiance, 0.0))
     n_rays = jnp.sum(r.st.alive.astype(jnp.int32))
     n_shadow = jnp.sum(v.seg.shadow_ray.astype(jnp.int32))
     n_over = jnp.sum(v.seg.exceeded.astype(jnp.int32))
     counts = counts + jnp.stack([jnp.int32(1), n_rays, n_shadow, n_over])
     if samples.shape[0]:
-        at = jnp.where(finished, _sample_ids(r, work, num_pixels), samples.shape[0])
+        at = jnp.where(finished, _sample_ids(r, job), samples.shape[0])
         samples = samples.at[at].set(st.radiance, mode="drop")
     return PrimalCarry(r._replace(st=st), acc, counts, samples)
 
 
-def _call_keys(root: jax.Array, first_batch: jax.Array, work: Work) -> jax.Array:
-    return batch_keys(root, first_batch + jnp.arange(work.num_batches, dtype=jnp.int32))
-
-
-def primal_advance(scene, root: jax.Array, first_batch: jax.Array, work: Work, carry: PrimalCarry,
+def primal_advance(scene, root: jax.Array, kernel: Kernel, job: Job, carry: PrimalCarry,
                    iterations: jax.Array) -> PrimalCarry:
     """Run at most ``iterations`` (a traced int32: no recompilation) more loop iterations of the
     scheduler call; the same iterations as :func:`primal_images_and_counts`, in the same order."""
-    bkeys = _call_keys(root, first_batch, work)
-
     def cond(ci):
         c, i = ci
-        return (i < iterations) & primal_running(scene, work, c)
+        return (i < iterations) & primal_running(job, c)
 
-    return jax.lax.while_loop(cond, lambda ci: (_primal_step(scene, bkeys, work, ci[0]), ci[1] + 1),
+    return jax.lax.while_loop(cond, lambda ci: (_primal_step(scene, root, kernel, job, ci[0]), ci[1] + 1),
                               (carry, jnp.int32(0)))[0]
 
 
-def primal_result(scene, work: Work, carry: PrimalCarry) -> tuple[jax.Array, jax.Array]:
-    """Per-batch images ``(G, P, 3)`` and counts ``(4,)`` of a finished call."""
-    return carry.acc.reshape(work.num_batches, scene.camera.num_pixels, 3) / work.spp, carry.counts
+def primal_slots(job: Job, carry: PrimalCarry) -> jax.Array:
+    """The mean radiance ``(slots, 3)`` of each slot of a finished call (rows past ``job.count``
+    are 0)."""
+    return carry.acc / job.spp
 
 
-def primal_samples_done(scene, work: Work, carry: PrimalCarry) -> jax.Array:
+def primal_samples_done(carry: PrimalCarry) -> jax.Array:
     """() int32 samples of the call finished so far (started minus still alive)."""
     return carry.r.next - jnp.sum(carry.r.st.alive.astype(jnp.int32))
+
+
+def _primal_loop(scene, root, kernel: Kernel, job: Job, carry: PrimalCarry) -> PrimalCarry:
+    return jax.lax.while_loop(lambda c: primal_running(job, c),
+                              lambda c: _primal_step(scene, root, kernel, job, c), carry)
 
 
 def primal_images_and_counts(scene, root: jax.Array, first_batch: jax.Array, work: Work
@@ -197,22 +247,18 @@ def primal_images_and_counts(scene, root: jax.Array, first_batch: jax.Array, wor
     """:func:`primal_images` and the counts ``(4,)`` int32 of loop iterations, path segments traced
     (closest-hit rays), shadow rays (any-hit queries of next-event estimation) and samples
     stopped by the traversal bound (NaN in the image; see :class:`jaxpt.accel.Accel`)."""
-    carry = _primal_loop(scene, root, first_batch, work, primal_start(scene, work))
-    return primal_result(scene, work, carry)
-
-
-def _primal_loop(scene, root, first_batch, work: Work, carry: PrimalCarry) -> PrimalCarry:
-    bkeys = _call_keys(root, first_batch, work)
-    return jax.lax.while_loop(lambda c: primal_running(scene, work, c),
-                              lambda c: _primal_step(scene, bkeys, work, c), carry)
+    kernel, job = exact_call(work, scene.camera.film, first_batch)
+    carry = _primal_loop(scene, root, kernel, job, primal_start(kernel))
+    return primal_slots(job, carry).reshape(work.num_batches, job.film.num_pixels, 3), carry.counts
 
 
 def primal_images_and_samples(scene, root: jax.Array, first_batch: jax.Array, work: Work
                               ) -> tuple[jax.Array, jax.Array]:
     """:func:`primal_images` and the radiance ``(S, 3)`` of each of the call's ``S`` samples (by
     sample id), which :func:`adjoint_gradients` can start its replay from."""
-    carry = _primal_loop(scene, root, first_batch, work, primal_start(scene, work, keep_samples=True))
-    return primal_result(scene, work, carry)[0], carry.samples
+    kernel, job = exact_call(work, scene.camera.film, first_batch)
+    carry = _primal_loop(scene, root, kernel, job, primal_start(kernel, keep_samples=job.total))
+    return primal_slots(job, carry).reshape(work.num_batches, job.film.num_pixels, 3), carry.samples
 
 
 class _Adjoint(NamedTuple):
@@ -290,7 +336,8 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
     and then replays it. ``with_albedo=False`` leaves the albedo and texel rows zero and skips
     their work (when only emission or roughness is differentiated).
     """
-    num_pixels, total, lanes = _sizes(scene, work)
+    kernel, job = exact_call(work, scene.camera.film, first_batch)
+    num_pixels, total, lanes = job.film.num_pixels, job.total, kernel.lanes
     if radiance is None and total <= replay_samples:
         radiance = primal_images_and_samples(jax.lax.stop_gradient(scene), root, first_batch, work)[1]
     num_table = table_rows(scene)
@@ -304,12 +351,9 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
     ct = jnp.reshape(cotangent, (work.num_batches * num_pixels, 3)) / work.spp
     z3 = jnp.zeros((lanes, 3), jnp.float32)
     init = _Adjoint(
-        _Refill(_empty_state(lanes), jnp.zeros((lanes,), jnp.int32), jnp.zeros((lanes,), jnp.int32),
-                jnp.int32(0)),
-        jnp.zeros((lanes,), bool), z3, z3, jnp.full((lanes, 3, k), -1, jnp.int32),
+        _empty_refill(lanes), jnp.zeros((lanes,), bool), z3, z3, jnp.full((lanes, 3, k), -1, jnp.int32),
         jnp.zeros((lanes, 3, k), jnp.float32), z3)
     grad = jnp.zeros((work.num_batches * num_rows * 3,), jnp.float32)
-    bkeys = _call_keys(root, first_batch, work)
     channel = jnp.arange(3, dtype=jnp.int32)[None, :]
 
     def cond(carry):
@@ -317,17 +361,17 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         return jnp.any(a.r.st.alive) | (a.r.next < total)
 
     def refill(a: _Adjoint) -> _Adjoint:
-        r, take = _refill(scene, bkeys, work, total, a.r)
+        r, take = _refill(scene, root, kernel, job, a.r)
         if radiance is None:  # trace first, then replay
             return a._replace(r=r, replay=jnp.where(take, False, a.replay))
-        return start_replay(a._replace(r=r), take, radiance[_sample_ids(r, work, num_pixels)])
+        return start_replay(a._replace(r=r), take, radiance[_sample_ids(r, job)])
 
     def start_replay(a: _Adjoint, on: jax.Array, radiance_of: jax.Array) -> _Adjoint:
         """Lanes ``on`` (L,) begin replaying the path of radiance ``radiance_of`` (L, 3): its pixel's
         cotangent, no vertex with a zero albedo channel yet."""
         o3 = on[:, None]
         return a._replace(replay=a.replay | on, remaining=jnp.where(o3, radiance_of, a.remaining),
-                          delta=jnp.where(o3, ct[a.r.batch * num_pixels + a.r.pixel], a.delta),
+                          delta=jnp.where(o3, ct[a.r.slot], a.delta),
                           alt_index=jnp.where(o3[:, :, None], -1, a.alt_index),
                           alt_weight=jnp.where(o3[:, :, None], 0.0, a.alt_weight),
                           alt_tp=jnp.where(o3, 0.0, a.alt_tp))
@@ -347,7 +391,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         a, grad = carry
         a = jax.lax.cond(_should_refill(a.r.st, a.r.next, total, lanes), refill, lambda a: a, a)
         st = a.r.st
-        new, v = bounce(scene, st, work.max_depth, work.rr_depth, work.strata, with_vjp=True)
+        new, v = bounce(scene, st, kernel.max_depth, kernel.rr_depth, _strata(kernel, job), with_vjp=True)
         seg, reads, sh = v.seg, v.reads, v.shaded
         rep = a.replay & st.alive
         scat = (rep & new.alive)[:, None]
@@ -355,7 +399,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         ct_added = jnp.where(rep[:, None], a.delta, 0.0)
         ct_onward = jnp.where(scat, safe_div(a.delta * remaining, sh.throughput), 0.0)
         g = v.pull((ct_added, ct_added, ct_onward))[0]
-        base = a.r.batch * num_rows
+        base = (a.r.slot // num_pixels) * num_rows  # the batch within the call
         # a scattering event in a medium reads the medium's albedo, not the surface's (media are
         # differentiated in forward mode, not here)
         on_surface = rep & ~seg.scatter if scene.has_media else rep
@@ -410,7 +454,8 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
             return a, grad
         # lanes whose tracing pass just ended start their replay from the camera
         ended = st.alive & ~new.alive & ~a.replay
-        restart = start_paths(scene, new.key, a.r.pixel, ended, new.sample, new.stratum, work.strata)
+        restart = start_paths(scene, new.key, pixel_of(job, a.r.slot), ended, new.sample, new.stratum,
+                              _strata(kernel, job), job.film)
         a = a._replace(r=a.r._replace(st=select_lanes(ended, restart, new)))
         return start_replay(a, ended, new.radiance), grad
 

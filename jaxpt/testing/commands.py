@@ -126,14 +126,14 @@ def cmd_reference(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     """Run ``jaxpt compare``; prints the report and returns 0 / 1 / 2."""
     from jaxpt.cli import check_figure
-    from jaxpt.reference import read_reference_estimate
+    from jaxpt.estimates import read_estimate_pair
     from jaxpt.testing.compare_io import exact_comparison_lines, plot_comparison
     from jaxpt.testing.stats import compare_images
 
     try:
         check_figure(args.figure)
-        a = read_reference_estimate(args.a)
-        b = read_reference_estimate(args.b)
+        a = read_estimate_pair(args.a)
+        b = read_estimate_pair(args.b)
         if a.mean.shape != b.mean.shape:
             raise ValueError(f"size mismatch: {a.path} is {a.mean.shape[1]}x{a.mean.shape[0]} "
                              f"(W x H), {b.path} is {b.mean.shape[1]}x{b.mean.shape[0]}")

@@ -1,0 +1,51 @@
+"""Compile once per scene: render one scene at several image sizes, spp and batch counts in ONE
+process and print each render's compile and render seconds.
+
+After the first render of a scene, a render at another size, spp or batch count should reuse the
+compiled programs (compile ~0 s). Run from the repository root::
+
+    python experiments/bench_compile.py                                  # the bundled Cornell box
+    python experiments/bench_compile.py --scene data/meshes/spot_cornell.json
+    python experiments/bench_compile.py --settings 16x16x1,64x48x16x4,128x128x16
+
+``--settings``: comma-separated ``WxHxSPP[xBATCHES]`` (default batches: the largest divisor of spp
+up to 16). Compile time is what :class:`jaxpt.RenderResult` reports (``compile_seconds``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jaxpt
+
+DEFAULT_SETTINGS = "32x32x4,48x40x8x2,64x64x16,96x64x2x1,128x128x16"
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scene", default="data/cornell/scene.json")
+    ap.add_argument("--settings", default=DEFAULT_SETTINGS)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    t = time.perf_counter()
+    base = jaxpt.load_scene(args.scene)
+    print(f"{args.scene}: loaded in {time.perf_counter() - t:.2f} s ({base.num_triangles} triangles)")
+    total_compile = 0.0
+    for item in args.settings.split(","):
+        parts = [int(x) for x in item.split("x")]
+        w, h, spp = parts[:3]
+        batches = parts[3] if len(parts) > 3 else None
+        scene = base.with_settings(width=w, height=h)
+        t = time.perf_counter()
+        r = jaxpt.render(scene, spp, args.seed, batches=batches, return_stderr=True, progress=False)
+        wall = time.perf_counter() - t
+        total_compile += r.compile_seconds
+        rate = spp * w * h / max(r.seconds - r.compile_seconds, 1e-9)
+        print(f"{w:4d}x{h:<4d} spp {spp:4d} batches {r.batches:3d}: compile {r.compile_seconds:6.2f} s, "
+              f"render {r.seconds - r.compile_seconds:6.2f} s ({rate / 1e6:.3f} M samples/s), wall {wall:6.2f} s")
+    print(f"total compile {total_compile:.2f} s")
+
+
+if __name__ == "__main__":
+    main()
