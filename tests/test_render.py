@@ -158,3 +158,33 @@ def test_host_driver_matches_one_call_and_reports_partial_progress(cornell):
     total = plan.work.num_batches * plan.work.spp * scene.camera.num_pixels
     assert seen[-1] == total and len(seen) > 3
     assert all(0 <= a <= b for a, b in itertools.pairwise(seen)) and 0 < seen[1] < total
+
+
+def test_one_compile_serves_every_image_size_spp_and_batch_count(cornell, monkeypatch):
+    """The host driver's programs do not depend on the image size, spp or batches: after one
+    render, renders at other sizes compile nothing (the jit caches do not grow), and each equals,
+    bit for bit, the exact-size program of its plan (so the traced film, strata and slots are
+    right); a batch larger than the driver's accumulator is cut into pieces (equal to float
+    rounding: the pieces sum a pixel's samples in another order)."""
+    import importlib
+
+    r = importlib.import_module("jaxpt.render")
+    from jaxpt.sampling import seed_key
+
+    def exact(scene, spp, seed, batches):
+        plan = r.plan_render(scene, spp, batches=batches)
+        return np.concatenate([np.asarray(r._group_images(scene, seed_key(seed), jnp.int32(c * plan.work.num_batches),
+                                                          plan.work, "adjoint", 64)) for c in range(plan.calls)])
+
+    jaxpt.render_batches(cornell.with_settings(width=8, height=8), 2, 0, progress=False)
+    programs = [f._cache_size() for f in (r._call_start, r._call_advance, r._call_slots)]
+    for (w, h), spp, batches in (((16, 12), 6, 3), ((7, 5), 9, 1), ((20, 20), 1, 1)):
+        scene = cornell.with_settings(width=w, height=h)
+        driven = np.asarray(jaxpt.render_batches(scene, spp, 4, batches=batches, progress=False))
+        assert [f._cache_size() for f in (r._call_start, r._call_advance, r._call_slots)] == programs
+        assert np.array_equal(driven, exact(scene, spp, 4, batches)), (w, h, spp)
+    monkeypatch.setattr(r, "DRIVER_SLOTS", 100)
+    scene = cornell.with_settings(width=16, height=16)
+    assert len(r.driver_jobs(scene, r.plan_render(scene, 4, batches=2), 0)) == 6  # 512 slots
+    pieces = np.asarray(jaxpt.render_batches(scene, 4, 4, batches=2, progress=False))
+    np.testing.assert_allclose(pieces, exact(scene, 4, 4, 2), rtol=1e-5, atol=1e-6)

@@ -12,14 +12,14 @@ import jax
 import jax.numpy as jnp
 
 from jaxpt.integrators.path import bounce, segment_limit, start_paths
-from jaxpt.integrators.schedule import Work, _decode, exact_call
+from jaxpt.integrators.schedule import Work, _decode, exact_call, exact_total
 from jaxpt.sampling import batch_keys, sample_keys_and_strata
 
 
 def naive_images(scene, root: jax.Array, first_batch: jax.Array, work: Work, steps: int = 64) -> jax.Array:
     """Per-batch images ``(G, P, 3)`` like :func:`jaxpt.integrators.schedule.primal_images`."""
     kernel, job = exact_call(work, scene.camera.film, first_batch)
-    total = job.total
+    total = exact_total(kernel, work)
     chunk = kernel.lanes
     n_chunks = -(-total // chunk)
     strata = job.strata if kernel.stratified else None
@@ -39,4 +39,4 @@ def naive_images(scene, root: jax.Array, first_batch: jax.Array, work: Work, ste
     slots, radiance = jax.lax.map(one_chunk, jnp.arange(n_chunks))
     acc = jnp.zeros((kernel.slots, 3), jnp.float32)
     acc = acc.at[slots.reshape(-1)].add(radiance.reshape(-1, 3))
-    return acc.reshape(work.num_batches, job.film.num_pixels, 3) / work.spp
+    return acc.reshape(work.num_batches, scene.camera.num_pixels, 3) / job.spp

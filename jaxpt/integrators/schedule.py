@@ -102,7 +102,17 @@ def exact_call(work: Work, film: Film, first_batch: jax.Array) -> tuple[Kernel, 
     if total >= 2**31:
         raise ValueError("too many samples in one scheduler call (>= 2^31); use more, smaller groups")
     kernel = Kernel(slots, min(work.lanes, total), work.max_depth, work.rr_depth, work.stratified)
-    return kernel, Job(film, work.spp, Strata.of(work.spp), first_batch * num_pixels, slots)
+    # the sizes enter as run-time values, as in the host driver's programs: with them as
+    # constants XLA folds them into the arithmetic, and the two programs differed in the last
+    # bits (measured at 16x12, 6 spp: a film divisor that is not a power of two)
+    job = Job(film.traced(), jnp.int32(work.spp), Strata.of(work.spp).traced(),
+              jnp.asarray(first_batch, jnp.int32) * num_pixels, jnp.int32(slots))
+    return kernel, jax.lax.optimization_barrier(job)
+
+
+def exact_total(kernel: Kernel, work: Work) -> int:
+    """The (static) number of samples of an :func:`exact_call`."""
+    return kernel.slots * work.spp
 
 
 def _decode(sid: jax.Array, job: Job) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
@@ -249,7 +259,7 @@ def primal_images_and_counts(scene, root: jax.Array, first_batch: jax.Array, wor
     stopped by the traversal bound (NaN in the image; see :class:`jaxpt.accel.Accel`)."""
     kernel, job = exact_call(work, scene.camera.film, first_batch)
     carry = _primal_loop(scene, root, kernel, job, primal_start(kernel))
-    return primal_slots(job, carry).reshape(work.num_batches, job.film.num_pixels, 3), carry.counts
+    return primal_slots(job, carry).reshape(work.num_batches, scene.camera.num_pixels, 3), carry.counts
 
 
 def primal_images_and_samples(scene, root: jax.Array, first_batch: jax.Array, work: Work
@@ -257,8 +267,8 @@ def primal_images_and_samples(scene, root: jax.Array, first_batch: jax.Array, wo
     """:func:`primal_images` and the radiance ``(S, 3)`` of each of the call's ``S`` samples (by
     sample id), which :func:`adjoint_gradients` can start its replay from."""
     kernel, job = exact_call(work, scene.camera.film, first_batch)
-    carry = _primal_loop(scene, root, kernel, job, primal_start(kernel, keep_samples=job.total))
-    return primal_slots(job, carry).reshape(work.num_batches, job.film.num_pixels, 3), carry.samples
+    carry = _primal_loop(scene, root, kernel, job, primal_start(kernel, keep_samples=exact_total(kernel, work)))
+    return primal_slots(job, carry).reshape(work.num_batches, scene.camera.num_pixels, 3), carry.samples
 
 
 class _Adjoint(NamedTuple):
@@ -337,7 +347,7 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
     their work (when only emission or roughness is differentiated).
     """
     kernel, job = exact_call(work, scene.camera.film, first_batch)
-    num_pixels, total, lanes = job.film.num_pixels, job.total, kernel.lanes
+    num_pixels, total, lanes = scene.camera.num_pixels, exact_total(kernel, work), kernel.lanes
     if radiance is None and total <= replay_samples:
         radiance = primal_images_and_samples(jax.lax.stop_gradient(scene), root, first_batch, work)[1]
     num_table = table_rows(scene)
