@@ -38,9 +38,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxpt.bsdfs import ALPHA_MIN
 from jaxpt.camera import Camera
 from jaxpt.errors import FitError
+from jaxpt.materials import ALPHA_MIN
 from jaxpt.render import adjoint_flags, adjoint_param_names, render, scene_tables, table_vjp
 from jaxpt.scene import Scene
 

@@ -67,6 +67,8 @@ from jaxpt.diagnostics import warn
 from jaxpt.environment import Environment, EnvironmentSpec, build_environment, emits, parse_environment
 from jaxpt.errors import SceneError, check_keys
 from jaxpt.integrators.sppm import DIRECT_MODES
+from jaxpt.materials import MATERIAL_TYPES
+from jaxpt.materials import REGISTRY as BSDF_REGISTRY
 from jaxpt.media import is_closed, parse_medium, point_inside
 from jaxpt.sampling import SAMPLERS
 from jaxpt.shapes import SHAPES, make_shape, shape_uv
@@ -84,15 +86,12 @@ from jaxpt.textures import (
 from jaxpt.transforms import apply as apply_transform
 from jaxpt.transforms import parse_to_world
 
-MATERIAL_TYPES = ("lambertian", "mirror", "dielectric", "ggx", "null")  # index = type id (see jaxpt.bsdfs)
 INTEGRATOR_TYPES = ("mis", "nee", "path", "sppm")
 DEFAULT_INTEGRATOR = "mis"
 _TOP_KEYS = {"camera", "materials", "meshes", "integrator", "environment", "media"}
 _CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
                 "aperture_radius", "focus_distance", "shutter_motion"}
-_MATERIAL_KEYS = {"lambertian": {"type", "albedo", "two_sided"}, "mirror": {"type", "albedo", "two_sided"},
-                  "dielectric": {"type", "albedo", "ior"}, "ggx": {"type", "albedo", "alpha", "two_sided"},
-                  "null": {"type"}}
+_MATERIAL_KEYS = {b.name: {"type", *b.keys} for b in BSDF_REGISTRY}  # from the one registry
 _MESH_KEYS = {"file", "shape", "segments", "subdivisions", "material", "emission", "to_world", "flip_normals",
               "flip_tex_coords", "interior"}
 _SHAPE_KEYS = {"disk": {"segments"}, "sphere": {"subdivisions"}}  # shape parameters
@@ -631,7 +630,7 @@ def parse_material(name: str, m: Any, src: str, base_dir: Path | None = None) ->
                          f"supported: {', '.join(MATERIAL_TYPES)}")
     if mtype == "dielectric" and "two_sided" in m:
         raise SceneError(f"{src}: {where}.two_sided: a dielectric is two-sided by nature; remove the key")
-    _check_keys(m, _MATERIAL_KEYS[mtype], src, where, required=() if mtype in ("dielectric", "null") else ("albedo",))
+    _check_keys(m, _MATERIAL_KEYS[mtype], src, where, required=BSDF_REGISTRY[MATERIAL_TYPES.index(mtype)].required)
     texture = None
     if is_texture_value(m.get("albedo")):
         texture = parse_albedo_map(m["albedo"], Path(".") if base_dir is None else base_dir, f"{src}: {where}.albedo")

@@ -1,4 +1,4 @@
-"""The BSDFs of :mod:`jaxpt.bsdfs`: sampling against pdf (chi-square, with power checks), pdf
+"""The BSDFs of :mod:`jaxpt.materials`: sampling against pdf (chi-square, with power checks), pdf
 normalisation, eval / pdf / weight consistency, energy (white furnace), Fresnel, reflection and
 refraction laws, reciprocity, and finite values / gradients at the numerical extremes.
 
@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from jaxpt.bsdfs import (
+from jaxpt.materials import (
     DELTA,
     DIELECTRIC,
     GGX,

@@ -12,7 +12,7 @@ from scipy import stats
 import jaxpt
 from jaxpt.accel import closest_hit
 from jaxpt.integrators.path import light_pdf, sample_light
-from jaxpt.materials import lambertian_pdf, lambertian_sample
+from jaxpt.materials import lambertian
 from jaxpt.sampling import sample_key, seed_key, stream_uniforms
 from jaxpt.testing import check_pdf_normalised, chi2_direction_test
 
@@ -56,12 +56,12 @@ def test_cosine_hemisphere_sampling_matches_its_pdf():
     def sample(key, m):
         u = jax.random.uniform(key, (m, 2))
         nn = jnp.broadcast_to(n, (m, 3))
-        wo, _, _ = lambertian_sample(jnp.full((m, 3), 0.5), nn, nn, u)
+        wo, _, _ = lambertian.sample(jnp.full((m, 3), 0.5), None, None, nn, nn, u)
         return wo
 
     def pdf(w):
         nn = jnp.broadcast_to(n, w.shape)
-        return lambertian_pdf(nn, nn, jnp.asarray(w, jnp.float32))
+        return lambertian.pdf(None, None, None, nn, nn, jnp.asarray(w, jnp.float32))
 
     res = chi2_direction_test(sample, pdf, jax.random.PRNGKey(0), n_samples=200_000, n_tests=N_TESTS)
     assert res.consistent, str(res)

@@ -34,11 +34,11 @@ import jax
 import jax.numpy as jnp
 
 from jaxpt.accel import any_hit, closest_hit
-from jaxpt.bsdfs import DELTA, TWO_SIDED, bsdf_eval, bsdf_pdf, bsdf_sample
 from jaxpt.camera import Film, generate_rays
 from jaxpt.environment import direction_pdf as env_direction_pdf
 from jaxpt.environment import radiance_at as env_radiance
 from jaxpt.environment import sample_direction as env_sample_direction
+from jaxpt.materials import DELTA, TWO_SIDED, bsdf_eval, bsdf_pdf, bsdf_sample
 from jaxpt.sampling import CAMERA_STREAM, Strata, stratified_2d, stream_uniforms
 from jaxpt.textures import TexelReads, hit_uv, lookup, texel_reads
 from jaxpt.vector import dot3, max3
@@ -334,7 +334,7 @@ def _shadow_through_nulls(scene, origin: jax.Array, w: jax.Array, tmax: jax.Arra
     in each medium, exceeded (L,))``. A line crosses each triangle at most once, so the walk ends
     after at most ``null_triangles + 1`` queries; a ray still crossing then is flagged
     ``exceeded`` (a bug if it happens; the renderer raises)."""
-    from jaxpt.bsdfs import NULL
+    from jaxpt.materials import NULL
     from jaxpt.media import LENGTH_CAP
 
     k = max(len(scene.media), 1)
@@ -465,7 +465,7 @@ def trace_segment(scene, st: PathState, max_depth: int, strata: Strata | None = 
     surf = surface_at(scene, tri, st.direction)
     n, cos_in, material, delta = surf.normal, surf.cos_in, surf.material, surf.delta
     if media:
-        from jaxpt.bsdfs import NULL
+        from jaxpt.materials import NULL
         from jaxpt.media import flight_value, sample_distance, spectral_mis
 
         u = stream_uniforms(st.key, st.events + 1, 8)

@@ -49,7 +49,6 @@ import jax
 import jax.numpy as jnp
 
 from jaxpt.accel import closest_hit
-from jaxpt.bsdfs import DIELECTRIC, bsdf_eval, bsdf_sample
 from jaxpt.camera import generate_rays
 from jaxpt.environment import radiance_at as env_radiance
 from jaxpt.environment import sample_direction as env_sample_direction
@@ -66,6 +65,7 @@ from jaxpt.integrators.path import (
     surface_at,
 )
 from jaxpt.integrators.photon_map import DEFAULT_CHUNK, build_photon_grid, gather, table_size
+from jaxpt.materials import DIELECTRIC, bsdf_eval, bsdf_sample
 from jaxpt.sampling import (
     CAMERA_STREAM,
     orthonormal_basis,
