@@ -10,36 +10,11 @@ import pytest
 
 # The CLI turns on JAX's persistent compilation cache for the whole process (a global config);
 # tests that call `jaxpt.cli.main` would then make every later compile of the session write to
-# ~/.cache. Tests stay hermetic: the CLI's cache is off, and the suite keeps a cache of its own
-# in a temporary folder, shared by its modules and its xdist workers (they inherit the variable
-# from the controller, which sets it first, and the controller deletes the folder at the end).
-# Compiling dominates the suite: a module whose programs an earlier module compiled loads them
-# instead (each module drops its in-memory programs, see below).
+# ~/.cache (and one full run aborted inside jax's cache write). Tests stay hermetic without it.
 os.environ.setdefault("JAXPT_CACHE_DIR", "off")
-_OWN_CACHE = "JAXPT_TEST_CACHE_DIR" not in os.environ
-if _OWN_CACHE:
-    import tempfile
-
-    os.environ["JAXPT_TEST_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxpt-test-xla-")
 
 ROOT = Path(__file__).resolve().parents[1]
 CORNELL = ROOT / "data" / "cornell"
-
-
-def pytest_configure(config):
-    cache = os.environ["JAXPT_TEST_CACHE_DIR"]
-    if cache.lower() not in ("", "0", "off", "none"):
-        import jax
-
-        jax.config.update("jax_compilation_cache_dir", cache)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-
-
-def pytest_unconfigure(config):
-    if _OWN_CACHE and not hasattr(config, "workerinput"):  # the controller, after its workers
-        import shutil
-
-        shutil.rmtree(os.environ["JAXPT_TEST_CACHE_DIR"], ignore_errors=True)
 
 
 @pytest.fixture(autouse=True, scope="module")
