@@ -7,15 +7,20 @@ compiled programs (compile ~0 s). Run from the repository root::
     python experiments/bench_compile.py                                  # the bundled Cornell box
     python experiments/bench_compile.py --scene data/meshes/spot_cornell.json
     python experiments/bench_compile.py --settings 16x16x1,64x48x16x4,128x128x16
+    python experiments/bench_compile.py --grad        # also the path-replay albedo gradients
 
 ``--settings``: comma-separated ``WxHxSPP[xBATCHES]`` (default batches: the largest divisor of spp
-up to 16). Compile time is what :class:`jaxpt.RenderResult` reports (``compile_seconds``).
+up to 16). Compile time is what :class:`jaxpt.RenderResult` reports (``compile_seconds``). With
+``--grad`` each setting also times :func:`jaxpt.albedo_gradient_batches` (a mean-pixel cotangent);
+it reports no compile time of its own, so its wall time is printed (the first includes the compile).
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+
+import numpy as np
 
 import jaxpt
 
@@ -27,6 +32,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--scene", default="data/cornell/scene.json")
     ap.add_argument("--settings", default=DEFAULT_SETTINGS)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--grad", action="store_true", help="also time the albedo gradients")
     args = ap.parse_args(argv)
     t = time.perf_counter()
     base = jaxpt.load_scene(args.scene)
@@ -44,6 +50,11 @@ def main(argv: list[str] | None = None) -> None:
         rate = spp * w * h / max(r.seconds - r.compile_seconds, 1e-9)
         print(f"{w:4d}x{h:<4d} spp {spp:4d} batches {r.batches:3d}: compile {r.compile_seconds:6.2f} s, "
               f"render {r.seconds - r.compile_seconds:6.2f} s ({rate / 1e6:.3f} M samples/s), wall {wall:6.2f} s")
+        if args.grad:
+            ct = np.full((h, w, 3), 1.0 / (h * w), np.float32)
+            t = time.perf_counter()
+            jaxpt.albedo_gradient_batches(scene, ct, spp, args.seed, batches=batches, progress=False)
+            print(f"{'':31s}gradient wall {time.perf_counter() - t:6.2f} s")
     print(f"total compile {total_compile:.2f} s")
 
 

@@ -39,9 +39,11 @@ from jax.sharding import PartitionSpec as P
 from jaxpt.errors import RenderSettingsError, TraversalBoundError
 from jaxpt.integrators.naive import naive_images
 from jaxpt.integrators.schedule import (
+    REPLAY_SAMPLES,
     Job,
     Kernel,
     Work,
+    adjoint_call,
     adjoint_gradients,
     alpha_rows,
     emission_rows,
@@ -296,6 +298,71 @@ def _advanced_calls(scene: Scene, root, plan: Plan, device, progress, desc: str)
                 pieces.append(np.asarray(_call_slots(job, carry))[:int(job.count)])
             parts[c] = np.concatenate(pieces).reshape(shape)
     return parts, compile_seconds
+
+
+#: The host driver's gradient calls hold the gradients of up to this many bytes of batches
+#: (``G x R x 3`` float32, at most :data:`MAX_ADJOINT_BATCHES` batches): a number that depends on
+#: the scene's parameter rows ``R`` only, so that one program serves every image size and spp.
+ADJOINT_GRADIENT_BYTES = 1 << 26
+MAX_ADJOINT_BATCHES = 64
+
+
+def adjoint_batch_rows(rows: int) -> int:
+    """The batches one gradient call of the host driver can hold, for ``rows`` parameter rows."""
+    return int(np.clip(ADJOINT_GRADIENT_BYTES // (12 * max(rows, 1)), 1, MAX_ADJOINT_BATCHES))
+
+
+@partial(jax.jit, static_argnames=("kernel", "num_batches", "flags"))
+def _driver_adjoint(scene: Scene, root, kernel: Kernel, job: Job, cotangent, num_batches: int,
+                    flags: tuple[bool, bool, bool]):
+    """The path-replay gradients ``(num_batches, R, 3)`` of one job (:func:`_adjoint_calls`)."""
+    with_emission, with_alpha, with_albedo = flags
+    return adjoint_call(scene, root, kernel, job, cotangent, num_batches, with_emission, with_alpha, None,
+                        with_albedo, keep_samples=REPLAY_SAMPLES)
+
+
+def _adjoint_jobs(plan: Plan, num_pixels: int, batch_rows: int) -> list[tuple[int, int, int]]:
+    """``(first slot, slots, first batch)`` of the host driver's gradient calls: groups of whole
+    batches (at most the plan's group, ``batch_rows``, :data:`DRIVER_SLOTS` slots and
+    :data:`REPLAY_SAMPLES` samples), or, for a batch larger than that, pieces of it."""
+    per = min(DRIVER_SLOTS, REPLAY_SAMPLES // plan.work.spp)
+    if num_pixels <= per:
+        g = max(1, min(plan.work.num_batches, batch_rows, per // num_pixels))
+        return [(b * num_pixels, min(g, plan.batches - b) * num_pixels, b) for b in range(0, plan.batches, g)]
+    return [(b * num_pixels + f, min(per, num_pixels - f), b) for b in range(plan.batches)
+            for f in range(0, num_pixels, per)]
+
+
+def _adjoint_calls(scene: Scene, root, plan: Plan, cotangent: np.ndarray, device, progress,
+                   flags: tuple[bool, bool, bool]) -> np.ndarray:
+    """Single-device host driver of the path-replay gradients ``(B, R, 3)``: one compiled program
+    per scene, setting and differentiated set (``flags``: with emission, roughness, albedo)
+    serves every image size, spp and batch count (:func:`_adjoint_jobs`; the pieces of a batch
+    add up). A primal pass keeps each sample's radiance, then each lane replays its path.
+    ``cotangent`` ``(P, 3)``: d loss / d image (the same for every batch)."""
+    kernel = driver_kernel(plan)
+    cam, spp, num_pixels = scene.camera, plan.work.spp, scene.camera.num_pixels
+    if spp > REPLAY_SAMPLES:
+        raise RenderSettingsError(f"a batch of {spp} samples per pixel is more than {REPLAY_SAMPLES}; use more "
+                                  "batches")
+    flat = np.asarray(cotangent, np.float32).reshape(num_pixels, 3)
+    rows = table_rows(scene) + emission_rows(scene, flags[0]) + alpha_rows(scene, flags[1]) + media_rows(scene)
+    batch_rows = adjoint_batch_rows(rows)
+    film, strata = cam.film.traced(), Strata.of(spp).traced()
+    kscene, root = jax.device_put((driver_scene(scene), root), device)
+    grads = np.zeros((plan.batches, rows, 3), np.float32)
+    with _progress(plan.batches * spp * num_pixels, progress, "gradient", unit="sample") as bar:
+        for first, count, batch in _adjoint_jobs(plan, num_pixels, batch_rows):
+            at = first - batch * num_pixels  # the first pixel
+            ct = np.zeros((kernel.slots, 3), np.float32)
+            ct[:count] = np.tile(flat, (-(-(at + count) // num_pixels), 1))[at:at + count]
+            job = Job(film, jnp.int32(spp), strata, jnp.int32(first), jnp.int32(count))
+            g = np.asarray(_driver_adjoint(kscene, root, kernel, jax.device_put(job, device),
+                                           jax.device_put(ct, device), batch_rows, flags))
+            n = max(1, count // num_pixels) if at == 0 else 1
+            grads[batch:batch + n] += g[:n]
+            bar.update(count * spp)
+    return grads
 
 
 #: Mesh axis over which the scheduler calls of a render are sharded.
@@ -681,13 +748,17 @@ def table_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, se
         raise RenderSettingsError(f"cotangent must have shape {(h, w, 3)}, got {ct.shape}")
     flat = jnp.broadcast_to(ct.reshape(1, h * w, 3), (plan.work.num_batches, h * w, 3))
     root = seed_key(seed)
+    rows = table_rows(scene) + emission_rows(scene, with_emission) + alpha_rows(scene, with_alpha) + media_rows(scene)
+    if not distributed and len(_devices(devices)) == 1:
+        grads = _adjoint_calls(scene, root, plan, np.asarray(ct).reshape(h * w, 3), _devices(devices)[0], progress,
+                               (with_emission, with_alpha, with_albedo))
+        return jnp.asarray(_check_finite(grads, scene, "gradient"))
     # d <ct, mean_b image_b> / d albedo = mean over batches of d <ct, image_b> / d albedo
     run = lambda sc, rt, ct, first: _group_adjoint(sc, rt, first, plan.work, ct, with_emission, with_alpha,
                                                    with_albedo)
     sharded = lambda sc, rt, ct, firsts, mesh: _sharded_adjoint(sc, rt, ct, firsts, plan.work, mesh, with_emission,
                                                                 with_alpha, with_albedo)
     parts = _run_calls(run, sharded, (scene, root, flat), plan, devices, distributed, progress, "gradient")
-    rows = table_rows(scene) + emission_rows(scene, with_emission) + alpha_rows(scene, with_alpha) + media_rows(scene)
     shape = (plan.work.num_batches, rows, 3)
     return jnp.asarray(_check_finite(_gather(parts, plan.calls, distributed, shape), scene, "gradient"))
 

@@ -347,9 +347,25 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
     their work (when only emission or roughness is differentiated).
     """
     kernel, job = exact_call(work, scene.camera.film, first_batch)
-    num_pixels, total, lanes = scene.camera.num_pixels, exact_total(kernel, work), kernel.lanes
-    if radiance is None and total <= replay_samples:
-        radiance = primal_images_and_samples(jax.lax.stop_gradient(scene), root, first_batch, work)[1]
+    total = exact_total(kernel, work)
+    ct = jnp.reshape(cotangent, (work.num_batches * scene.camera.num_pixels, 3))
+    return adjoint_call(scene, root, kernel, job, ct, work.num_batches, with_emission, with_alpha, radiance,
+                        with_albedo, keep_samples=total if total <= replay_samples else 0)
+
+
+def adjoint_call(scene, root: jax.Array, kernel: Kernel, job: Job, cotangent: jax.Array, num_batches: int,
+                 with_emission: bool = False, with_alpha: bool = False, radiance: jax.Array | None = None,
+                 with_albedo: bool = True, keep_samples: int = 0) -> jax.Array:
+    """:func:`adjoint_gradients` of one scheduler call given by a kernel and a (possibly traced) job:
+    ``cotangent`` ``(kernel.slots, 3)`` per slot of the call, the gradient ``(num_batches, R, 3)``
+    per batch from the call's first batch (``num_batches`` static: the job's slots must lie in
+    those batches). ``keep_samples`` = S > 0 and no ``radiance``: a primal pass first keeps the radiance
+    of each sample (S >= the call's samples) and each lane replays its path once; 0: each lane
+    traces its path, then replays it."""
+    num_pixels, total, lanes = job.film.num_pixels, job.total, kernel.lanes
+    if radiance is None and keep_samples:
+        radiance = _primal_loop(jax.lax.stop_gradient(scene), root, kernel, job,
+                                primal_start(kernel, keep_samples=keep_samples)).samples
     num_table = table_rows(scene)
     e_first = num_table
     a_first = e_first + emission_rows(scene, with_emission)
@@ -358,12 +374,13 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
     num_media = len(scene.media)
     k = 4 if scene.textured else 1
     scene = jax.tree_util.tree_map(jax.lax.stop_gradient, scene)
-    ct = jnp.reshape(cotangent, (work.num_batches * num_pixels, 3)) / work.spp
+    ct = cotangent / job.spp
+    first_batch = job.first // num_pixels
     z3 = jnp.zeros((lanes, 3), jnp.float32)
     init = _Adjoint(
         _empty_refill(lanes), jnp.zeros((lanes,), bool), z3, z3, jnp.full((lanes, 3, k), -1, jnp.int32),
         jnp.zeros((lanes, 3, k), jnp.float32), z3)
-    grad = jnp.zeros((work.num_batches * num_rows * 3,), jnp.float32)
+    grad = jnp.zeros((num_batches * num_rows * 3,), jnp.float32)
     channel = jnp.arange(3, dtype=jnp.int32)[None, :]
 
     def cond(carry):
@@ -409,7 +426,8 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         ct_added = jnp.where(rep[:, None], a.delta, 0.0)
         ct_onward = jnp.where(scat, safe_div(a.delta * remaining, sh.throughput), 0.0)
         g = v.pull((ct_added, ct_added, ct_onward))[0]
-        base = (a.r.slot // num_pixels) * num_rows  # the batch within the call
+        # the batch within the call (the job's slots lie in its first num_batches batches)
+        base = jnp.clip((job.first + a.r.slot) // num_pixels - first_batch, 0, num_batches - 1) * num_rows
         # a scattering event in a medium reads the medium's albedo, not the surface's (media are
         # differentiated in forward mode, not here)
         on_surface = rep & ~seg.scatter if scene.has_media else rep
@@ -470,4 +488,4 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
         return start_replay(a, ended, new.radiance), grad
 
     _, grad = jax.lax.while_loop(cond, body, (init, grad))
-    return grad.reshape(work.num_batches, num_rows, 3)
+    return grad.reshape(num_batches, num_rows, 3)
