@@ -1,5 +1,5 @@
 """``jaxpt.reference`` (render to a target standard error) and the ``reference`` / ``compare``
-subcommands (tested through a local parser; through ``python -m jaxpt.cli`` once wired).
+subcommands (through a local parser of the two, and through ``python -m jaxpt.cli``).
 
 The scene is the white furnace with roulette from the first vertex (``rr_depth=1``) and a grey
 albedo 1/2: each path sample is ``Le K`` with ``K`` geometric (p = 1/2), so the per-sample
@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from jaxpt.cli import compare as compare_command
+from jaxpt.cli import reference as reference_command
 from jaxpt.reference import (
     MIN_BATCHES,
     Reference,
@@ -26,7 +28,6 @@ from jaxpt.reference import (
     save_reference,
 )
 from jaxpt.testing import compare_images, read_estimate, save_estimate
-from jaxpt.testing.commands import add_compare_parser, add_reference_parser
 from jaxpt.testing.scenes import furnace_box
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,8 +51,8 @@ def two_refs(furnace):
 def _run(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="jaxpt")
     sub = parser.add_subparsers(dest="command", required=True)
-    add_reference_parser(sub)
-    add_compare_parser(sub)
+    reference_command.add_parser(sub)
+    compare_command.add_parser(sub)
     args = parser.parse_args([str(a) for a in argv])
     return args.func(args)
 

@@ -1,0 +1,217 @@
+"""What every subcommand shares: argument types that name the flag in their message, output
+checks, the scene argument with its overrides and the one scene-loading path."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from pathlib import Path
+
+from jaxpt.sampling import SAMPLERS
+from jaxpt.scene import INTEGRATOR_TYPES
+
+DEFAULT_SCENE = "data/cornell/scene.json"
+IMAGE_SUFFIXES = (".png", ".exr", ".npy")
+LINEAR_SUFFIXES = (".exr", ".npy")
+MKDIR_NOTE = "missing folders are created"
+
+
+class CommandLineError(ValueError):
+    """A bad value or combination of command-line values; the message names the flags."""
+
+
+def default_scene() -> str:
+    """The bundled Cornell box: ./data/cornell, the source checkout's, or the installed copy."""
+    candidates = [Path(DEFAULT_SCENE), Path(__file__).resolve().parents[2] / DEFAULT_SCENE,
+                  Path(sys.prefix) / "share" / "jaxpt" / "cornell" / "scene.json"]
+    for c in candidates:
+        if c.is_file():
+            return str(c)
+    return DEFAULT_SCENE
+
+
+def version_string() -> str:
+    """The installed package's version (the source tree's ``jaxpt.__version__`` if not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("jaxpt")
+    except PackageNotFoundError:
+        from jaxpt import __version__
+
+        return __version__
+
+
+def enable_compile_cache() -> None:
+    """JAX's persistent compilation cache, so a second run of the same shapes starts fast."""
+    import jax
+
+    cache = os.environ.get("JAXPT_CACHE_DIR", str(Path.home() / ".cache" / "jaxpt" / "xla"))
+    if cache.lower() in ("", "0", "off", "none"):
+        return
+    jax.config.update("jax_compilation_cache_dir", cache)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+# ----------------------------------------------------------------------------------------------
+# argument types: argparse reports their message as "argument --flag: MESSAGE" (exit 2)
+
+
+def int_at_least(low: int, what: str):
+    """An argparse type: an integer >= ``low`` (``what`` describes the range in the message)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {value}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def float_in(low: float, high: float, what: str, *, closed_high: bool = False):
+    """An argparse type: a finite float in ``(low, high)`` (``(low, high]`` with ``closed_high``)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        ok = math.isfinite(value) and low < value and (value <= high if closed_high else value < high)
+        if not ok:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
+
+
+positive_int = int_at_least(1, "a positive integer")
+nonnegative_int = int_at_least(0, "a non-negative integer")
+depth_int = int_at_least(-1, "-1 (unbounded) or >= 0")
+positive_float = float_in(0.0, math.inf, "a positive finite number")
+nonnegative_float = float_in(-math.ulp(0.0), math.inf, "a finite number >= 0")
+
+
+def check_output(path: str | None, flag: str, what: str, suffixes: tuple[str, ...]) -> None:
+    """Raise :class:`CommandLineError` unless ``path`` (if given) ends in one of ``suffixes``
+    and is not a folder."""
+    if path is None:
+        return
+    suffix = Path(path).suffix.lower()
+    if suffix not in suffixes:
+        raise CommandLineError(f"{flag} {path}: {what} must be {' or '.join(suffixes)}, "
+                               f"got {suffix or 'no extension'!r}")
+    if Path(path).is_dir():
+        raise CommandLineError(f"{flag} {path}: is a folder")
+
+
+def figure_suffixes() -> tuple[str, ...]:
+    """The file types matplotlib can save a figure as (``.png``, ``.pdf``, ``.svg`` ...)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    preferred = [".png", ".pdf", ".svg"]
+    others = sorted("." + e for e in FigureCanvasBase.get_supported_filetypes() if "." + e not in preferred)
+    return tuple(preferred + others)
+
+
+def check_figure(path: str | None, flag: str = "--figure") -> None:
+    if path is not None:
+        suffixes = figure_suffixes()
+        if Path(path).suffix.lower() not in suffixes:
+            raise CommandLineError(f"{flag} {path}: a figure must be .png, .pdf, .svg or another type "
+                                   f"matplotlib writes ({', '.join(suffixes[3:])}), "
+                                   f"got {Path(path).suffix.lower() or 'no extension'!r}")
+        check_output(path, flag, "a figure", suffixes)
+
+
+def check_batches(args) -> None:
+    b = getattr(args, "batches", None)
+    if b is not None and args.spp % b:
+        raise CommandLineError(f"--batches {b} must divide --spp {args.spp} (each batch renders "
+                               "spp / batches samples per pixel)")
+
+
+def add_scene_args(p: argparse.ArgumentParser, *, spp: int | None, lanes: bool = True,
+                   batches_help: str | None = None, sppm: bool = False) -> None:
+    """The scene argument and its overrides; ``spp=None``: no ``--spp``/``--batches`` (reference);
+    ``sppm``: ``--integrator`` also offers ``sppm`` (render only)."""
+    p.add_argument("scene", nargs="?", default=None,
+                   help="scene file: jaxpt JSON, Mitsuba 3 XML (.xml) or glTF 2.0 (.gltf, .glb) (default: the "
+                        f"bundled Cornell box, {DEFAULT_SCENE}, or its installed copy)")
+    p.add_argument("-D", "--define", action="append", default=[], metavar="NAME=VALUE", type=_definition,
+                   help="Mitsuba XML: set a <default> parameter, as mitsuba -D (repeatable)")
+    p.add_argument("--lenient", action="store_true",
+                   help="Mitsuba XML: drop unsupported plugins with a warning instead of an error")
+    if spp is not None:
+        p.add_argument("--spp", type=positive_int, default=spp, help=f"samples per pixel (default {spp})")
+        p.add_argument("--batches", type=positive_int, default=None,
+                       help=batches_help or "independent batches for standard errors; must divide --spp "
+                                            "(default: largest divisor of spp <= 16)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed, >= 0 (default 0)")
+    p.add_argument("--width", type=positive_int, default=None, help="override the image width in pixels")
+    p.add_argument("--height", type=positive_int, default=None, help="override the image height in pixels")
+    p.add_argument("--max-depth", type=depth_int, default=None,
+                   help="path segments (Mitsuba convention: 1 = emitters only, 2 = direct, -1 = unbounded; "
+                        "default: the scene's)")
+    p.add_argument("--rr-depth", type=positive_int, default=None,
+                   help="Russian roulette from this depth (default: the scene's, else 5)")
+    if lanes:
+        p.add_argument("--lanes", type=positive_int, default=None,
+                       help="paths in flight (memory bound; default 8192 on CPU, 262144 on GPU/other backends)")
+    p.add_argument("--integrator", choices=[t for t in INTEGRATOR_TYPES if sppm or t != "sppm"],
+                   default=None,
+                   help="estimator (default: the scene's, else mis)" + (
+                       "; sppm = photon mapping, see --iterations" if sppm else ""))
+    p.add_argument("--sampler", choices=SAMPLERS, default=None,
+                   help="stratified or independent film/first-bounce samples (default: the scene's, "
+                        "else stratified)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _definition(text: str) -> tuple[str, str]:
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    return name.strip(), value
+
+
+def load_scene_args(args):
+    """The scene of ``args.scene`` (default: the bundled Cornell box) with every override applied:
+    the one scene-loading path of all commands."""
+    from jaxpt.scene import load_scene
+
+    scene = load_scene(args.scene or default_scene(), params=dict(args.define) or None, lenient=args.lenient,
+                       summary=lambda text: print(text, file=sys.stderr))
+    return scene.with_settings(width=args.width, height=args.height, max_depth=args.max_depth,
+                               rr_depth=args.rr_depth, integrator=args.integrator, sampler=args.sampler)
+
+
+def write_json(path: str, data: dict) -> None:
+    import json
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(data, indent=2) + "\n")
+
+
+def show_warning(command: str, fallback):
+    """``warnings.showwarning`` for the command line: a :class:`JaxptWarning` as one line
+    ``jaxpt COMMAND: warning: MESSAGE`` (no source location); others as Python shows them."""
+    from jaxpt.diagnostics import JaxptWarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, JaxptWarning):
+            print(f"jaxpt {command}: warning: {message}", file=sys.stderr if file is None else file)
+        else:
+            fallback(message, category, filename, lineno, file, line)
+
+    return show
+
+
+def command_error(command: str, message: object) -> int:
+    print(f"jaxpt {command}: error: {message}", file=sys.stderr)
+    return 2
