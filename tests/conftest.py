@@ -17,18 +17,35 @@ ROOT = Path(__file__).resolve().parents[1]
 CORNELL = ROOT / "data" / "cornell"
 
 
+#: Memory mappings of this process above which a finished test module drops JAX's compiled
+#: programs (Linux's default limit, vm.max_map_count, is 65530).
+MAP_BUDGET = 30_000
+
+
+def _memory_mappings() -> int:
+    try:
+        with open("/proc/self/maps", "rb") as f:
+            return sum(1 for _ in f)
+    except OSError:  # not Linux: no such limit to watch
+        return 0
+
+
 @pytest.fixture(autouse=True, scope="module")
 def _free_compiled_programs():
-    """Drop JAX's compiled executables after each test module. Each XLA:CPU executable keeps
-    ~350 memory mappings, and the suite compiles a few hundred programs: without this a full
-    run passed Linux's default vm.max_map_count (65530) and XLA aborted inside a compile."""
+    """Drop JAX's compiled executables after a test module once the process holds more than
+    :data:`MAP_BUDGET` memory mappings. Each XLA:CPU executable keeps ~350 of them, and the
+    suite compiles a few hundred programs: without this a full run passed Linux's default
+    vm.max_map_count (65530) and XLA aborted inside a compile. Below the budget the programs
+    stay, and a later module that renders the same scene with the same settings reuses them
+    (the renderer compiles once per scene, not per image size)."""
     yield
-    import gc
+    if _memory_mappings() > MAP_BUDGET:
+        import gc
 
-    import jax
+        import jax
 
-    jax.clear_caches()
-    gc.collect()
+        jax.clear_caches()
+        gc.collect()
 
 
 @pytest.fixture(scope="session")

@@ -24,34 +24,8 @@ are in flight; every ``STREAM_STEPS`` steps the finished lanes write their resul
 next rays of the queue, which holds only the rays that meet the grid box; once the queue is
 empty the running lanes are compacted into narrower loops (the tail).
 
-Measured effects (XLA:CPU, 2 cores shared with other jobs, so only same-process A/B ratios
-count; ``experiments/bench_accel.py --large``; "bumpy" = 328k-triangle displaced sphere + light,
-"stadium" = the same on a 6x6 floor, "thin" = 262k slivers of a 8192x16 torus; M rays/s at
-R = 8192 camera / secondary / shadow unless noted):
-
-* one gather of a 10-float row per tested triangle (`grid_build.entry_table`) instead of an id
-  then 9 column gathers: 29 -> 18 ns per lane-step (micro-benchmark); together with symmetric
-  skip distances and the tail compaction below (the first rewrite, the old grid resolution):
-  bumpy camera / secondary 0.17 / 0.15 -> 0.75 / 0.66, steps per camera ray 66 -> 30.
-* `_materialize` (pin the moved cell and the region code into one fusion each): 1.6x (0.48 ->
-  0.78 camera); XLA:CPU otherwise evaluated the three cell moves inside 8 fusions.
-* octant skip distances on top of the symmetric ones: +20-30% (0.59 / 0.57 / 0.26 -> 0.75 /
-  0.72 / 0.31); advances per ray 11 -> 7 (camera), 29 -> 22 (shadow).
-* queue of box-hitting rays only: 65536 rays that miss the grid, 17 -> 1.9 ms.
-* tail compaction (``TAIL_SHRINK`` 4 down to ``TAIL_MIN_LANES`` 64): the narrow loops take
-  ~40% of an R = 8192 query; shrink 8 or 16 (fewer loops, 30-45% less compile time) cost 10-30%.
-  ``TAIL_TRIS_PER_STEP`` 4 in loops of <= 256 lanes (latency-bound): +10-20%.
-* ``RAY_CHUNK`` 1024 / 2048 / 4096 / 8192 and ``STREAM_STEPS`` 4 / 6 / 8 / 16: within +-10%
-  (noise) at R = 8192; 1024 lanes lose 25% at R = 65536. Wider loops for large queries (a
-  fixed cost per loop iteration is shared by more lanes): bumpy, R = 65536, 4096 vs 16384
-  lanes: camera 1.32 / 1.32, secondary 0.79 / 1.03, shadow 0.45 / 0.51; `bench_peers.py`'s
-  512^2 pinhole / random rays on the 328k sphere: 4096 / 8192 / 16384 / 32768 / 65536 lanes
-  1.59-1.65 / 1.85 / 1.95-2.01 / 1.96 / 1.79 coherent, 1.04-1.07 / 1.17 / 1.27 / 1.42 / 1.41
-  incoherent; hence R / 4 lanes within [4096, 32768] (the renderer's R = 8192 keeps 4096:
-  16384 lanes there were no faster). ``TRIS_PER_STEP`` 2 in the wide
-  loops: 0.9x (a gather costs per element, and most cells hold few triangles).
-* per lane-step at 4096 lanes (R = 65536, profile): ~32 ns, of which the cell-row gather 10,
-  the triangle-row gather 5, Möller–Trumbore 4, the rest ~20 small fusions.
+The measurements behind these choices (lanes, tail compaction, table layout) are in
+``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -67,7 +41,7 @@ from .structure import Accel, Hit
 from .triangle import intersect
 from .two_level import REFINED
 
-# Tuned with ``experiments/bench_accel.py --large`` / ``--sweep`` (see the module docstring).
+# Tuned with ``experiments/bench_accel.py --large`` / ``--sweep`` (see docs/benchmarks.md).
 #: Grid: rays in flight (lanes of the persistent-lane loop) on the CPU: a quarter of the query's
 #: rays, at least ``RAY_CHUNK`` (all of them if fewer) and at most ``RAY_CHUNK_MAX`` ...
 RAY_CHUNK = 4096

@@ -30,30 +30,7 @@ crossing a cell meets ~m^2 of its m^3 sub-cells); cells are taken densest first 
 estimated total of (cell, triangle) pairs stays within ``ENTRY_BUDGET_PER_TRI`` per triangle
 (bbox counts scaled by the exact/bbox ratio of a binned sample) and the sub-cells within
 ``MAX_SUB_CELLS``; nothing is refined unless the dense cells hold ``REFINE_MIN_SHARE`` of all
-entries. Measured (XLA:CPU, R = 8192, M rays/s camera / secondary / shadow, same-process A/B,
-``experiments/bench_accel.py --large``):
-
-* teapot in a stadium (328k-triangle sphere on a 6x6 floor, top grid capped at 256x73x256):
-  unrefined 0.31 / 1.04 / 0.49, refined 0.71 / 1.44 / 0.89 (2.3x camera); ``TARGET_PER_CELL``
-  2 and 4 alike (4: 1.66M instead of 4.4M sub-cells, K2/N 6.0 instead of 9.0); an entry
-  budget of 8 per triangle instead of 20 (fewer cells refined): 0.51 camera.
-* uniform meshes (the sphere alone, top grid 161x201x162 at 16 cells per triangle): refining
-  the cells above 8 triangles (K2/N 3.2 -> 12) was no faster (0.93 vs 0.90 camera) at 4x the
-  memory and build time: every step of a refined grid pays a second table lookup, so
-  ``DENSE_MIN`` / ``REFINE_MIN_SHARE`` leave such scenes unrefined. A 1.31M-triangle
-  displaced sphere (top grid capped at 256^3, cells of 12-23 triangles) with ``DENSE_MIN``
-  16 refined 79k cells: +30% camera, -5% secondary / shadow rays, but 29 vs 12 s to build;
-  ``DENSE_MIN`` 32 leaves it unrefined, and the stadium's dense cells (p99 67 triangles)
-  are refined either way (same-process A/B: 16 vs 32 within the noise).
-* long thin triangles (262k slivers, 0.14 x 0.0008): refinement never paid within any budget
-  (slivers cross many sub-cells); the entry budget picks the top resolution instead (see
-  `grid_build.build_grid`).
-* the blocked ``top_info`` layout (bricks of 4^3 cells): +20% secondary rays at R = 65536 on
-  the sphere, neutral elsewhere.
-* the skip distances above ``OCTANT_CAP`` from the 2x coarser grid (0.1 instead of 0.45 s at
-  256^3): on the sphere 24% of the empty cells get 1-2 cells less, and the same tables with the
-  exact distances were 3% / 2% / 0% faster (camera / secondary / shadow, alternating runs in
-  one process).
+entries. The measurements behind these thresholds are in ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
