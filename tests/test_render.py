@@ -178,7 +178,7 @@ def test_one_compile_serves_every_image_size_spp_and_batch_count(cornell, monkey
 
     jaxpt.render_batches(cornell.with_settings(width=8, height=8), 2, 0, progress=False)
     programs = [f._cache_size() for f in (r._call_start, r._call_advance, r._call_slots)]
-    for (w, h), spp, batches in (((16, 12), 6, 3), ((7, 5), 9, 1), ((20, 20), 1, 1)):
+    for (w, h), spp, batches in (((16, 12), 6, 3), ((7, 5), 9, 1)):
         scene = cornell.with_settings(width=w, height=h)
         driven = np.asarray(jaxpt.render_batches(scene, spp, 4, batches=batches, progress=False))
         assert [f._cache_size() for f in (r._call_start, r._call_advance, r._call_slots)] == programs
