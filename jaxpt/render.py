@@ -68,6 +68,8 @@ SAMPLES_PER_CALL = 1 << 20
 #: The host driver's accumulator rows: (batch, pixel) slots one scheduler call can hold (12 bytes
 #: each). Calls of whole batches are planned to fit it; a batch of more pixels is split.
 DRIVER_SLOTS = 1 << 18
+#: ... and the most batches one of its calls can span (the rows of the call's batch-key table).
+DRIVER_BATCHES = 1024
 MAX_ACCUM_PIXELS = DRIVER_SLOTS
 
 
@@ -235,7 +237,7 @@ def driver_kernel(plan: Plan) -> Kernel:
     """The static shape of the host driver's programs for ``plan``: the lane count, depths and
     sampler, never the image size, spp or batches (those go in traced :class:`Job` values)."""
     w = plan.work
-    return Kernel(DRIVER_SLOTS, w.lanes, w.max_depth, w.rr_depth, w.stratified)
+    return Kernel(DRIVER_SLOTS, DRIVER_BATCHES, w.lanes, w.max_depth, w.rr_depth, w.stratified)
 
 
 def driver_scene(scene: Scene) -> Scene:
@@ -246,13 +248,16 @@ def driver_scene(scene: Scene) -> Scene:
 
 def driver_jobs(scene: Scene, plan: Plan, call: int) -> list[Job]:
     """The traced jobs of scheduler call ``call`` of ``plan``: its whole batches as one job when
-    they fit :data:`DRIVER_SLOTS`, else cut into pieces of at most that many slots."""
-    per_call = plan.work.num_batches * scene.camera.num_pixels
+    they fit :data:`DRIVER_SLOTS` and :data:`DRIVER_BATCHES`, else groups of whole batches that
+    do, or, for a batch of more than :data:`DRIVER_SLOTS` pixels, pieces of that many slots."""
+    num_pixels = scene.camera.num_pixels
+    per_call = plan.work.num_batches * num_pixels
+    per_job = DRIVER_SLOTS if num_pixels > DRIVER_SLOTS else min(DRIVER_SLOTS // num_pixels, DRIVER_BATCHES) * num_pixels
     film, strata = scene.camera.film.traced(), Strata.of(plan.work.spp).traced()
     spp = jnp.int32(plan.work.spp)
     begin = call * per_call
-    return [Job(film, spp, strata, jnp.int32(f), jnp.int32(min(DRIVER_SLOTS, begin + per_call - f)))
-            for f in range(begin, begin + per_call, DRIVER_SLOTS)]
+    return [Job(film, spp, strata, jnp.int32(f), jnp.int32(min(per_job, begin + per_call - f)))
+            for f in range(begin, begin + per_call, per_job)]
 
 
 def _advanced_calls(scene: Scene, root, plan: Plan, device, progress, desc: str) -> tuple[dict, float]:

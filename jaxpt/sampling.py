@@ -10,7 +10,8 @@ Uniforms have 24 random bits, in [0, 1).
 
 Stratified sampling (``sampler="stratified"``, the default): within a batch of ``n`` samples per
 pixel, sample ``j`` jitters its film position inside stratum ``j`` of an ``nx x ny = n`` grid over the
-pixel, and its first bounce direction inside stratum ``pi(j)`` of the BSDF sample square, where
+pixel (``nx`` the largest power of two that divides ``n`` and is at most ``sqrt(n)``: square for
+``n = 4^k``, ``nx x 2 nx`` for ``n = 2 4^k``), and its first bounce direction inside stratum ``pi(j)`` of the BSDF sample square, where
 ``pi`` is a pseudo-random permutation of ``[0, n)`` drawn per pixel and batch
 (:func:`permute_index`). Each sample is still uniformly distributed, so every batch mean stays
 unbiased and batches stay independent: the batch standard errors remain valid and simply get
@@ -98,35 +99,43 @@ def permute_index(i: jax.Array, n: jax.Array | int, seed: jax.Array) -> jax.Arra
 
 
 def strata_grid(n: int) -> tuple[int, int]:
-    """The (nx, ny) grid of ``n`` strata in the unit square: nx the largest divisor of n <= sqrt(n)."""
-    nx = max(d for d in range(1, int(n**0.5) + 1) if n % d == 0)
+    """The (nx, ny) grid of ``n`` strata in the unit square: nx the largest power of two that
+    divides n and is <= sqrt(n) (a power of two, so that a traced stratum index splits into its
+    column and row by a mask and a shift; for odd n a 1 x n grid of rows)."""
+    nx = 1
+    while n % (2 * nx) == 0 and (2 * nx) ** 2 <= n:
+        nx *= 2
     return nx, n // nx
 
 
 class Strata(NamedTuple):
     """The strata of a batch of ``n`` samples per pixel (module docs): an ``nx x (n // nx)``
-    grid (:func:`strata_grid`). The fields are Python ints, or () int32 arrays where the spp is
-    traced (one compiled program for every spp)."""
+    grid (:func:`strata_grid`), ``nx = 2**shift``. The fields are Python ints, or () int32
+    arrays where the spp is traced (one compiled program for every spp)."""
 
     n: jax.Array | int
     nx: jax.Array | int
+    shift: jax.Array | int
 
     @staticmethod
     def of(n: int) -> Strata:
         """The strata of ``n`` (a Python int >= 1) samples per pixel."""
-        return Strata(int(n), strata_grid(int(n))[0])
+        nx = strata_grid(int(n))[0]
+        return Strata(int(n), nx, nx.bit_length() - 1)
 
     def traced(self) -> Strata:
         """The same strata as () int32 arrays (a jit argument that does not recompile per spp)."""
-        return Strata(jnp.int32(self.n), jnp.int32(self.nx))
+        return Strata(jnp.int32(self.n), jnp.int32(self.nx), jnp.int32(self.shift))
 
 
 def stratified_2d(stratum: jax.Array, strata: Strata, u: jax.Array) -> jax.Array:
     """Jitter ``u`` (R, 2) into stratum ``stratum`` (R,) of the grid of ``strata`` (one stratum:
-    ``u`` unchanged)."""
-    nx, ny = strata.nx, strata.n // strata.nx
-    sx = (stratum % nx).astype(jnp.float32)
-    sy = (stratum // nx).astype(jnp.float32)
+    ``u`` unchanged). Column and row by mask and shift: an integer division by a traced count
+    per lane and bounce cost 10-15 % of a Cornell box render on XLA:CPU
+    (``experiments/bench_render.py``)."""
+    nx, ny = strata.nx, strata.n >> strata.shift
+    sx = (stratum & (nx - 1)).astype(jnp.float32)
+    sy = (stratum >> strata.shift).astype(jnp.float32)
     x = (sx + u[:, 0]) / nx
     y = (sy + u[:, 1]) / ny
     # keep strictly below 1 after rounding

@@ -70,6 +70,7 @@ class Kernel(NamedTuple):
     per scene and setting serves every render."""
 
     slots: int        # rows of the accumulator: (batch, pixel) pairs one call can hold
+    batches: int      # rows of the call's table of batch keys: the batches one call can span
     lanes: int        # L lanes
     max_depth: int
     rr_depth: int
@@ -101,7 +102,8 @@ def exact_call(work: Work, film: Film, first_batch: jax.Array) -> tuple[Kernel, 
     total = slots * work.spp
     if total >= 2**31:
         raise ValueError("too many samples in one scheduler call (>= 2^31); use more, smaller groups")
-    kernel = Kernel(slots, min(work.lanes, total), work.max_depth, work.rr_depth, work.stratified)
+    kernel = Kernel(slots, work.num_batches, min(work.lanes, total), work.max_depth, work.rr_depth,
+                    work.stratified)
     # the sizes enter as run-time values, as in the host driver's programs: with them as
     # constants XLA folds them into the arithmetic, and the two programs differed in the last
     # bits (measured at 16x12, 6 spp: a film divisor that is not a power of two)
@@ -139,14 +141,24 @@ def _strata(kernel: Kernel, job: Job) -> Strata | None:
     return job.strata if kernel.stratified else None
 
 
-def _refill(scene, root, kernel: Kernel, job: Job, r: _Refill) -> tuple[_Refill, jax.Array]:
-    """Give free lanes (not alive) the next sample ids; returns the new state and the lanes filled."""
+def _call_keys(root: jax.Array, kernel: Kernel, job: Job) -> tuple[jax.Array, jax.Array]:
+    """The call's first batch and the keys ``(kernel.batches, 2)`` of it and the batches after it
+    (computed once per loop and gathered per lane: a ``fold_in`` per new sample instead cost
+    ~5 % of a Cornell box render, ``experiments/bench_render.py``)."""
+    first_batch = job.first // job.film.num_pixels
+    return first_batch, batch_keys(root, first_batch + jnp.arange(kernel.batches, dtype=jnp.int32))
+
+
+def _refill(scene, keys, kernel: Kernel, job: Job, r: _Refill) -> tuple[_Refill, jax.Array]:
+    """Give free lanes (not alive) the next sample ids; returns the new state and the lanes filled.
+    ``keys``: :func:`_call_keys`."""
     free = ~r.st.alive
     sid = r.next + jnp.cumsum(free.astype(jnp.int32)) - 1
     take = free & (sid < job.total)
     sid = jnp.where(take, sid, 0)
     slot, batch, pixel, j = _decode(sid, job)
-    keys, stratum = sample_keys_and_strata(batch_keys(root, batch), pixel, j,
+    first_batch, table = keys
+    keys, stratum = sample_keys_and_strata(jnp.take(table, batch - first_batch, axis=0, mode="clip"), pixel, j,
                                            job.spp if kernel.stratified else 1)
     fresh = start_paths(scene, keys, pixel, take, j, stratum, _strata(kernel, job), job.film)
     st = select_lanes(take, fresh, r.st)
@@ -205,12 +217,12 @@ def primal_running(job: Job, c: PrimalCarry) -> jax.Array:
     return jnp.any(c.r.st.alive) | (c.r.next < job.total)
 
 
-def _primal_step(scene, root, kernel: Kernel, job: Job, c: PrimalCarry) -> PrimalCarry:
+def _primal_step(scene, keys, kernel: Kernel, job: Job, c: PrimalCarry) -> PrimalCarry:
     """One loop iteration: refill free lanes (when a quarter is free), trace one segment for
     every lane, add the radiance of the paths that ended to their slots."""
     r, acc, counts, samples = c
     r = jax.lax.cond(_should_refill(r.st, r.next, job.total, kernel.lanes),
-                     lambda r: _refill(scene, root, kernel, job, r)[0], lambda r: r, r)
+                     lambda r: _refill(scene, keys, kernel, job, r)[0], lambda r: r, r)
     st, v = bounce(scene, r.st, kernel.max_depth, kernel.rr_depth, _strata(kernel, job))
     finished = r.st.alive & ~st.alive
     acc = acc.at[r.slot].add(jnp.where(finished[:, None], st.radiance, 0.0))
@@ -228,11 +240,13 @@ def primal_advance(scene, root: jax.Array, kernel: Kernel, job: Job, carry: Prim
                    iterations: jax.Array) -> PrimalCarry:
     """Run at most ``iterations`` (a traced int32: no recompilation) more loop iterations of the
     scheduler call; the same iterations as :func:`primal_images_and_counts`, in the same order."""
+    keys = _call_keys(root, kernel, job)
+
     def cond(ci):
         c, i = ci
         return (i < iterations) & primal_running(job, c)
 
-    return jax.lax.while_loop(cond, lambda ci: (_primal_step(scene, root, kernel, job, ci[0]), ci[1] + 1),
+    return jax.lax.while_loop(cond, lambda ci: (_primal_step(scene, keys, kernel, job, ci[0]), ci[1] + 1),
                               (carry, jnp.int32(0)))[0]
 
 
@@ -248,8 +262,9 @@ def primal_samples_done(carry: PrimalCarry) -> jax.Array:
 
 
 def _primal_loop(scene, root, kernel: Kernel, job: Job, carry: PrimalCarry) -> PrimalCarry:
+    keys = _call_keys(root, kernel, job)
     return jax.lax.while_loop(lambda c: primal_running(job, c),
-                              lambda c: _primal_step(scene, root, kernel, job, c), carry)
+                              lambda c: _primal_step(scene, keys, kernel, job, c), carry)
 
 
 def primal_images_and_counts(scene, root: jax.Array, first_batch: jax.Array, work: Work
@@ -382,13 +397,14 @@ def adjoint_call(scene, root: jax.Array, kernel: Kernel, job: Job, cotangent: ja
         jnp.zeros((lanes, 3, k), jnp.float32), z3)
     grad = jnp.zeros((num_batches * num_rows * 3,), jnp.float32)
     channel = jnp.arange(3, dtype=jnp.int32)[None, :]
+    keys = _call_keys(root, kernel, job)
 
     def cond(carry):
         a, _ = carry
         return jnp.any(a.r.st.alive) | (a.r.next < total)
 
     def refill(a: _Adjoint) -> _Adjoint:
-        r, take = _refill(scene, root, kernel, job, a.r)
+        r, take = _refill(scene, keys, kernel, job, a.r)
         if radiance is None:  # trace first, then replay
             return a._replace(r=r, replay=jnp.where(take, False, a.replay))
         return start_replay(a._replace(r=r), take, radiance[_sample_ids(r, job)])
