@@ -9,7 +9,8 @@ Work list: a call renders ``count`` consecutive slots of the render's ``(batch, 
 ``s`` is sample ``j = s // count`` of slot ``first + s mod count``; its key is
 ``fold_in(fold_in(fold_in(root, batch), pixel), j)``, so results do not depend on ``L`` or on how
 the render is cut into calls (up to the order of the float sums). The program's shapes are the
-lane count and the accumulator's rows (a :class:`Kernel`), never the image size, spp or batches:
+lane count, the accumulator's rows and the batch-key table's rows (a :class:`Kernel`), never the
+image size, spp or batches:
 the host driver renders every size with one compiled program (:func:`primal_advance` with a
 traced job); inside ``jit``/``grad``/``jvp`` a call holds whole batches, with static sizes
 (:func:`exact_call`).
