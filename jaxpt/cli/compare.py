@@ -15,7 +15,6 @@ from jaxpt.cli._common import (
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add ``compare`` to ``subparsers``."""
-
     p = subparsers.add_parser(
         "compare", help="test whether two image estimates agree within their standard errors",
         description="Compare two estimates A and B (.npz with mean/stderr[/dof], or .npy/.exr images, "
