@@ -584,7 +584,9 @@ def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int |
     (default: all local devices) with ``jax.shard_map``, one call per device at a time, and, with
     ``distributed=True`` under ``jax.distributed``, over processes. A call's result does not
     depend on where it runs, so for the same plan (seed, batches, ``group``) the result is
-    identical bit for bit to a single-device render. With ``group=None`` the plan gives every
+    identical bit for bit to a single-device render (except for batches of more than
+    :data:`DRIVER_SLOTS` pixels, which the single-device driver cuts into pieces: equal to float
+    rounding). With ``group=None`` the plan gives every
     device a call (see :func:`plan_render`), which on more devices can mean smaller calls: the
     same samples, summed in another order (equal to float rounding).
     """
