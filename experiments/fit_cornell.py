@@ -19,7 +19,8 @@ import time
 import numpy as np
 
 import jaxpt
-from jaxpt.fit import Target, plot_fit
+from jaxpt.fit import Target
+from jaxpt.plotting import plot_fit
 
 TRUE = {"white": [0.885809, 0.698859, 0.666422], "red": [0.570068, 0.0430135, 0.0443706],
         "green": [0.105421, 0.37798, 0.076425]}

@@ -37,7 +37,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Run ``jaxpt compare``; prints the report and returns 0 / 1 / 2."""
     from jaxpt.estimates import read_estimate_pair
-    from jaxpt.testing.compare_io import exact_comparison_lines, plot_comparison
+    from jaxpt.plotting import plot_comparison
+    from jaxpt.testing.compare_io import exact_comparison_lines
     from jaxpt.testing.stats import compare_images
 
     try:

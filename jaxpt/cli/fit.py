@@ -64,8 +64,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def run(args) -> int:
     import numpy as np
 
-    from jaxpt.fit import Target, fit, plot_fit
+    from jaxpt.fit import Target, fit
     from jaxpt.io import load_image
+    from jaxpt.plotting import plot_fit
     from jaxpt.render import render
 
     check_output(args.output, "-o", "the fit result", (".json",))

@@ -10,6 +10,7 @@ import numpy as np
 
 from jaxpt.estimates import Estimate, EstimateFileError, load_estimate, read_estimate, save_estimate
 from jaxpt.io import srgb_encode
+from jaxpt.plotting import plot_comparison
 from jaxpt.testing.stats import ImageComparison, compare_images
 
 __all__ = [
@@ -86,58 +87,3 @@ def exact_comparison_lines(a_mean: object, b_mean: object, comparison: ImageComp
     return lines
 
 
-def plot_comparison(
-    a_mean: object,
-    b_mean: object,
-    comparison: ImageComparison,
-    path: str | Path,
-    *,
-    z_limit: float = 4.0,
-    labels: tuple[str, str] = ("A", "B"),
-) -> None:
-    """Save a PNG: A and B (sRGB, clipped), the per-pixel z map and the z histogram.
-
-    The map shows, per pixel, the signed z of the channel with the largest |z| (diverging
-    colormap, limits +-``z_limit``, grey where all channels are exact).
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    z = comparison.z
-    finite = np.isfinite(z)
-    absz = np.where(finite, np.abs(z), -1.0)
-    idx = np.argmax(absz, axis=-1)[..., None]
-    zmap = np.take_along_axis(np.where(finite, z, np.nan), idx, axis=-1)[..., 0]
-
-    fig = Figure(figsize=(16, 4.2), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 4)
-    for ax, img, label in ((axes[0], a_mean, labels[0]), (axes[1], b_mean, labels[1])):
-        ax.imshow(srgb_encode(np.asarray(img)), interpolation="nearest")
-        ax.set_title(label)
-        ax.set_axis_off()
-    import matplotlib
-
-    cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="0.6")
-    im = axes[2].imshow(zmap, cmap=cmap, vmin=-z_limit, vmax=z_limit, interpolation="nearest")
-    axes[2].set_title(f"z ({labels[0]} - {labels[1]}), worst channel")
-    axes[2].set_axis_off()
-    fig.colorbar(im, ax=axes[2], shrink=0.85)
-    zt = z[finite]
-    ax = axes[3]
-    if zt.size:
-        lim = max(float(np.max(np.abs(zt))), z_limit)
-        ax.hist(zt, bins=80, range=(-lim, lim), density=True, color="0.5", label="z")
-        xs = np.linspace(-lim, lim, 400)
-        ax.plot(xs, np.exp(-0.5 * xs**2) / np.sqrt(2 * np.pi), "k-", label="N(0, 1)")
-        ax.set_yscale("log")
-        ax.set_ylim(bottom=0.3 / (zt.size * 2 * lim / 80))  # below one count per bin
-        ax.legend()
-    ax.set_title("z histogram")
-    verdict = "consistent" if comparison.consistent else "INCONSISTENT"
-    fig.suptitle(
-        f"{verdict}: p = {comparison.p_value:.3g} (alpha {comparison.alpha:g}),"
-        f" max|z| = {comparison.max_abs_z:.2f}, channel z = "
-        + ", ".join(f"{v:.2f}" for v in comparison.channel_z)
-    )
-    fig.savefig(str(path), dpi=100)

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from scipy import stats as _st
 
+from jaxpt.plotting import plot_chi2
 from jaxpt.testing.stats import MeanTest, mean_test_from_stats
 
 __all__ = [
@@ -304,29 +304,3 @@ def check_pdf_normalised(
     return result
 
 
-def plot_chi2(result: Chi2Result, path: str | Path) -> None:
-    """Save observed, expected and (obs - exp) / sqrt(exp) histograms as a PNG (Agg)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    obs, exp = result.observed.astype(np.float64), result.expected
-    with np.errstate(divide="ignore", invalid="ignore"):
-        resid = np.where(exp > 0, (obs - exp) / np.sqrt(exp), np.nan)
-    fig = Figure(figsize=(13, 4), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 3)
-    extent = (0.0, 2.0 * np.pi, -1.0, 1.0)
-    vmax = float(max(obs.max(), exp.max(), 1.0))
-    for ax, data, title in ((axes[0], obs, "observed"), (axes[1], exp, "expected")):
-        im = ax.imshow(data, origin="lower", extent=extent, aspect="auto", vmin=0, vmax=vmax)
-        ax.set_title(title)
-        fig.colorbar(im, ax=ax)
-    im = axes[2].imshow(resid, origin="lower", extent=extent, aspect="auto", cmap="RdBu_r", vmin=-4, vmax=4)
-    axes[2].set_title("(obs - exp) / sqrt(exp)")
-    fig.colorbar(im, ax=axes[2])
-    for ax in axes:
-        ax.set_xlabel("phi")
-        ax.set_ylabel("cos theta")
-    verdict = "consistent" if result.consistent else "INCONSISTENT"
-    fig.suptitle(f"chi2 = {result.statistic:.1f} / {result.dof}, p = {result.p_value:.3g}: {verdict}")
-    fig.savefig(str(path), dpi=100)
