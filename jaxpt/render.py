@@ -70,7 +70,6 @@ SAMPLES_PER_CALL = 1 << 20
 DRIVER_SLOTS = 1 << 18
 #: ... and the most batches one of its calls can span (the rows of the call's batch-key table).
 DRIVER_BATCHES = 1024
-MAX_ACCUM_PIXELS = DRIVER_SLOTS
 
 
 class RenderResult(NamedTuple):
@@ -246,18 +245,28 @@ def driver_scene(scene: Scene) -> Scene:
     return eqx.tree_at(lambda s: s.camera, scene, scene.camera.without_film())
 
 
+def _call_pieces(plan: Plan, call: int, num_pixels: int, max_slots: int, max_batches: int
+                 ) -> list[tuple[int, int, int]]:
+    """``(first slot, slots, first batch)`` of the host driver's jobs for scheduler call ``call``
+    of ``plan``: groups of its whole batches, at most ``max_batches`` and ``max_slots`` slots each
+    (all of them in one job when they fit), or, for a batch of more than ``max_slots`` pixels,
+    pieces of it of at most that many slots."""
+    g = plan.work.num_batches
+    batches = range(call * g, (call + 1) * g)
+    if num_pixels <= max_slots:
+        step = max(1, min(max_batches, max_slots // num_pixels))
+        return [(b * num_pixels, min(step, batches.stop - b) * num_pixels, b) for b in batches[::step]]
+    return [(b * num_pixels + f, min(max_slots, num_pixels - f), b) for b in batches
+            for f in range(0, num_pixels, max_slots)]
+
+
 def driver_jobs(scene: Scene, plan: Plan, call: int) -> list[Job]:
-    """The traced jobs of scheduler call ``call`` of ``plan``: its whole batches as one job when
-    they fit :data:`DRIVER_SLOTS` and :data:`DRIVER_BATCHES`, else groups of whole batches that
-    do, or, for a batch of more than :data:`DRIVER_SLOTS` pixels, pieces of that many slots."""
-    num_pixels = scene.camera.num_pixels
-    per_call = plan.work.num_batches * num_pixels
-    per_job = DRIVER_SLOTS if num_pixels > DRIVER_SLOTS else min(DRIVER_SLOTS // num_pixels, DRIVER_BATCHES) * num_pixels
+    """The traced jobs of scheduler call ``call`` of ``plan`` (:func:`_call_pieces` within
+    :data:`DRIVER_SLOTS` slots and :data:`DRIVER_BATCHES` batches)."""
     film, strata = scene.camera.film.traced(), Strata.of(plan.work.spp).traced()
     spp = jnp.int32(plan.work.spp)
-    begin = call * per_call
-    return [Job(film, spp, strata, jnp.int32(f), jnp.int32(min(per_job, begin + per_call - f)))
-            for f in range(begin, begin + per_call, per_job)]
+    return [Job(film, spp, strata, jnp.int32(first), jnp.int32(count)) for first, count, _ in
+            _call_pieces(plan, call, scene.camera.num_pixels, DRIVER_SLOTS, DRIVER_BATCHES)]
 
 
 def _advanced_calls(scene: Scene, root, plan: Plan, device, progress, desc: str) -> tuple[dict, float]:
@@ -327,15 +336,11 @@ def _driver_adjoint(scene: Scene, root, kernel: Kernel, job: Job, cotangent, num
 
 
 def _adjoint_jobs(plan: Plan, num_pixels: int, batch_rows: int) -> list[tuple[int, int, int]]:
-    """``(first slot, slots, first batch)`` of the host driver's gradient calls: groups of whole
-    batches (at most the plan's group, ``batch_rows``, :data:`DRIVER_SLOTS` slots and
-    :data:`REPLAY_SAMPLES` samples), or, for a batch larger than that, pieces of it."""
+    """``(first slot, slots, first batch)`` of the host driver's gradient calls: the
+    :func:`_call_pieces` of every scheduler call of ``plan``, within ``batch_rows`` batches,
+    :data:`DRIVER_SLOTS` slots and :data:`REPLAY_SAMPLES` samples."""
     per = min(DRIVER_SLOTS, REPLAY_SAMPLES // plan.work.spp)
-    if num_pixels <= per:
-        g = max(1, min(plan.work.num_batches, batch_rows, per // num_pixels))
-        return [(b * num_pixels, min(g, plan.batches - b) * num_pixels, b) for b in range(0, plan.batches, g)]
-    return [(b * num_pixels + f, min(per, num_pixels - f), b) for b in range(plan.batches)
-            for f in range(0, num_pixels, per)]
+    return [piece for c in range(plan.calls) for piece in _call_pieces(plan, c, num_pixels, per, batch_rows)]
 
 
 def _adjoint_calls(scene: Scene, root, plan: Plan, cotangent: np.ndarray, device, progress,
@@ -444,7 +449,7 @@ def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth
         raise RenderSettingsError("a batch has >= 2^31 samples; use more batches")
     if group is None:
         fits = [g for g in range(1, b + 1) if b % g == 0 and g * per_batch <= max(SAMPLES_PER_CALL, per_batch)
-                and g * scene.camera.num_pixels <= MAX_ACCUM_PIXELS]
+                and g * scene.camera.num_pixels <= DRIVER_SLOTS]
         if spread > 1:
             fits = ([g for g in fits if (b // g) % spread == 0] or [g for g in fits if b // g >= spread]
                     or [1])

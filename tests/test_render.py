@@ -185,6 +185,7 @@ def test_one_compile_serves_every_image_size_spp_and_batch_count(cornell, monkey
         assert np.array_equal(driven, exact(scene, spp, 4, batches)), (w, h, spp)
     monkeypatch.setattr(r, "DRIVER_SLOTS", 100)
     scene = cornell.with_settings(width=16, height=16)
-    assert len(r.driver_jobs(scene, r.plan_render(scene, 4, batches=2), 0)) == 6  # 512 slots
+    plan = r.plan_render(scene, 4, batches=2)
+    assert sum(len(r.driver_jobs(scene, plan, c)) for c in range(plan.calls)) == 6  # 512 slots
     pieces = np.asarray(jaxpt.render_batches(scene, 4, 4, batches=2, progress=False))
     np.testing.assert_allclose(pieces, exact(scene, 4, 4, 2), rtol=1e-5, atol=1e-6)

@@ -11,9 +11,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxpt.integrators.path import bounce, segment_limit, start_paths
-from jaxpt.integrators.schedule import Work, _decode, exact_call, exact_total
-from jaxpt.sampling import batch_keys, sample_keys_and_strata
+from jaxpt.integrators.path import bounce, segment_limit
+from jaxpt.integrators.schedule import Work, call_keys, exact_call, exact_total, start_samples, strata_of
 
 
 def naive_images(scene, root: jax.Array, first_batch: jax.Array, work: Work, steps: int = 64) -> jax.Array:
@@ -22,16 +21,14 @@ def naive_images(scene, root: jax.Array, first_batch: jax.Array, work: Work, ste
     total = exact_total(kernel, work)
     chunk = kernel.lanes
     n_chunks = -(-total // chunk)
-    strata = job.strata if kernel.stratified else None
+    keys, strata = call_keys(root, kernel, job), strata_of(kernel, job)
     # null crossings (media) take a step without a segment: then every sample gets ``steps``
     n_steps = steps if scene.null_triangles else min(steps, segment_limit(work.max_depth))
 
     def one_chunk(c):
         sid = c * chunk + jnp.arange(chunk, dtype=jnp.int32)
         valid = sid < total
-        slot, batch, p, j = _decode(jnp.where(valid, sid, 0), job)
-        keys, stratum = sample_keys_and_strata(batch_keys(root, batch), p, j, work.spp if kernel.stratified else 1)
-        st = start_paths(scene, keys, p, valid, j, stratum, strata)
+        slot, st = start_samples(scene, keys, kernel, job, jnp.where(valid, sid, 0), valid)
         st, _ = jax.lax.scan(lambda s, _: (bounce(scene, s, work.max_depth, work.rr_depth, strata)[0], None),
                              st, None, length=n_steps)
         return slot, jnp.where(valid[:, None], st.radiance, 0.0)

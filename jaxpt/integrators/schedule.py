@@ -60,10 +60,6 @@ class Work(NamedTuple):
     rr_depth: int
     stratified: bool = True  # stratified film positions and first bounces (else independent)
 
-    @property
-    def strata(self) -> Strata | None:
-        return Strata.of(self.spp) if self.stratified else None
-
 
 class Kernel(NamedTuple):
     """The static shape of a scheduler program: everything a compiled call depends on. Image
@@ -138,11 +134,12 @@ class _Refill(NamedTuple):
     next: jax.Array    # () int32 next sample id
 
 
-def _strata(kernel: Kernel, job: Job) -> Strata | None:
+def strata_of(kernel: Kernel, job: Job) -> Strata | None:
+    """The strata the call's paths use (None: independent samples)."""
     return job.strata if kernel.stratified else None
 
 
-def _call_keys(root: jax.Array, kernel: Kernel, job: Job) -> tuple[jax.Array, jax.Array]:
+def call_keys(root: jax.Array, kernel: Kernel, job: Job) -> tuple[jax.Array, jax.Array]:
     """The call's first batch and the keys ``(kernel.batches, 2)`` of it and the batches after it
     (computed once per loop and gathered per lane: a ``fold_in`` per new sample instead cost
     ~5 % of a Cornell box render, ``experiments/bench_render.py``)."""
@@ -150,18 +147,24 @@ def _call_keys(root: jax.Array, kernel: Kernel, job: Job) -> tuple[jax.Array, ja
     return first_batch, batch_keys(root, first_batch + jnp.arange(kernel.batches, dtype=jnp.int32))
 
 
+def start_samples(scene, keys, kernel: Kernel, job: Job, sid: jax.Array, on: jax.Array
+                  ) -> tuple[jax.Array, PathState]:
+    """The camera paths of sample ids ``sid`` (L,) (module docs), alive where ``on`` (L,): their
+    slots in the call and their states. ``keys``: :func:`call_keys`."""
+    slot, batch, pixel, j = _decode(sid, job)
+    first_batch, table = keys
+    sample_keys, stratum = sample_keys_and_strata(jnp.take(table, batch - first_batch, axis=0, mode="clip"),
+                                                  pixel, j, job.spp if kernel.stratified else 1)
+    return slot, start_paths(scene, sample_keys, pixel, on, j, stratum, strata_of(kernel, job), job.film)
+
+
 def _refill(scene, keys, kernel: Kernel, job: Job, r: _Refill) -> tuple[_Refill, jax.Array]:
     """Give free lanes (not alive) the next sample ids; returns the new state and the lanes filled.
-    ``keys``: :func:`_call_keys`."""
+    ``keys``: :func:`call_keys`."""
     free = ~r.st.alive
     sid = r.next + jnp.cumsum(free.astype(jnp.int32)) - 1
     take = free & (sid < job.total)
-    sid = jnp.where(take, sid, 0)
-    slot, batch, pixel, j = _decode(sid, job)
-    first_batch, table = keys
-    keys, stratum = sample_keys_and_strata(jnp.take(table, batch - first_batch, axis=0, mode="clip"), pixel, j,
-                                           job.spp if kernel.stratified else 1)
-    fresh = start_paths(scene, keys, pixel, take, j, stratum, _strata(kernel, job), job.film)
+    slot, fresh = start_samples(scene, keys, kernel, job, jnp.where(take, sid, 0), take)
     st = select_lanes(take, fresh, r.st)
     nxt = jnp.minimum(r.next + jnp.sum(free.astype(jnp.int32)), job.total)
     return _Refill(st, jnp.where(take, slot, r.slot), nxt), take
@@ -224,7 +227,7 @@ def _primal_step(scene, keys, kernel: Kernel, job: Job, c: PrimalCarry) -> Prima
     r, acc, counts, samples = c
     r = jax.lax.cond(_should_refill(r.st, r.next, job.total, kernel.lanes),
                      lambda r: _refill(scene, keys, kernel, job, r)[0], lambda r: r, r)
-    st, v = bounce(scene, r.st, kernel.max_depth, kernel.rr_depth, _strata(kernel, job))
+    st, v = bounce(scene, r.st, kernel.max_depth, kernel.rr_depth, strata_of(kernel, job))
     finished = r.st.alive & ~st.alive
     acc = acc.at[r.slot].add(jnp.where(finished[:, None], st.radiance, 0.0))
     n_rays = jnp.sum(r.st.alive.astype(jnp.int32))
@@ -241,7 +244,7 @@ def primal_advance(scene, root: jax.Array, kernel: Kernel, job: Job, carry: Prim
                    iterations: jax.Array) -> PrimalCarry:
     """Run at most ``iterations`` (a traced int32: no recompilation) more loop iterations of the
     scheduler call; the same iterations as :func:`primal_images_and_counts`, in the same order."""
-    keys = _call_keys(root, kernel, job)
+    keys = call_keys(root, kernel, job)
 
     def cond(ci):
         c, i = ci
@@ -263,7 +266,7 @@ def primal_samples_done(carry: PrimalCarry) -> jax.Array:
 
 
 def _primal_loop(scene, root, kernel: Kernel, job: Job, carry: PrimalCarry) -> PrimalCarry:
-    keys = _call_keys(root, kernel, job)
+    keys = call_keys(root, kernel, job)
     return jax.lax.while_loop(lambda c: primal_running(job, c),
                               lambda c: _primal_step(scene, keys, kernel, job, c), carry)
 
@@ -391,14 +394,14 @@ def adjoint_call(scene, root: jax.Array, kernel: Kernel, job: Job, cotangent: ja
     k = 4 if scene.textured else 1
     scene = jax.tree_util.tree_map(jax.lax.stop_gradient, scene)
     ct = cotangent / job.spp
-    first_batch = job.first // num_pixels
     z3 = jnp.zeros((lanes, 3), jnp.float32)
     init = _Adjoint(
         _empty_refill(lanes), jnp.zeros((lanes,), bool), z3, z3, jnp.full((lanes, 3, k), -1, jnp.int32),
         jnp.zeros((lanes, 3, k), jnp.float32), z3)
     grad = jnp.zeros((num_batches * num_rows * 3,), jnp.float32)
     channel = jnp.arange(3, dtype=jnp.int32)[None, :]
-    keys = _call_keys(root, kernel, job)
+    keys = call_keys(root, kernel, job)
+    first_batch = keys[0]
 
     def cond(carry):
         a, _ = carry
@@ -435,7 +438,7 @@ def adjoint_call(scene, root: jax.Array, kernel: Kernel, job: Job, cotangent: ja
         a, grad = carry
         a = jax.lax.cond(_should_refill(a.r.st, a.r.next, total, lanes), refill, lambda a: a, a)
         st = a.r.st
-        new, v = bounce(scene, st, kernel.max_depth, kernel.rr_depth, _strata(kernel, job), with_vjp=True)
+        new, v = bounce(scene, st, kernel.max_depth, kernel.rr_depth, strata_of(kernel, job), with_vjp=True)
         seg, reads, sh = v.seg, v.reads, v.shaded
         rep = a.replay & st.alive
         scat = (rep & new.alive)[:, None]
@@ -500,7 +503,7 @@ def adjoint_call(scene, root: jax.Array, kernel: Kernel, job: Job, cotangent: ja
         # lanes whose tracing pass just ended start their replay from the camera
         ended = st.alive & ~new.alive & ~a.replay
         restart = start_paths(scene, new.key, pixel_of(job, a.r.slot), ended, new.sample, new.stratum,
-                              _strata(kernel, job), job.film)
+                              strata_of(kernel, job), job.film)
         a = a._replace(r=a.r._replace(st=select_lanes(ended, restart, new)))
         return start_replay(a, ended, new.radiance), grad
 
