@@ -34,6 +34,7 @@ from a directory under a different package name), e.g. the one before the two-le
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import glob
 import os
 import resource
@@ -44,8 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 import trimesh
 
-from jaxpt.accel import any_hit, build_accel, closest_hit
-from jaxpt.accel import traverse as _traverse
+from jaxpt.accel import TraversalConfig, any_hit, build_accel, closest_hit
 from jaxpt.accel.grid_build import build_grid
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -332,18 +332,14 @@ def sweep(tt, cb, n_inc, cam, repeat) -> None:
         report(f"torus incoherent density={dens}", acc, oi, di, repeat)
         report(f"torus coherent density={dens}", acc, oc, dc, repeat)
     acc = build_accel(tt, kind="grid")
-    names = ("RAY_CHUNK", "STREAM_STEPS", "TAIL_SHRINK", "TAIL_TRIS_PER_STEP")
-    saved = tuple(getattr(_traverse, k) for k in names)
+    names = ("ray_chunk", "stream_steps", "tail_shrink", "tail_tris_per_step")
     print("sweep: lanes / steps between refills / tail shrink / tail triangles per step (torus)")
     for cfg in ((4096, 8, 4, 4), (1024, 8, 4, 4), (2048, 8, 4, 4), (8192, 8, 4, 4),
                 (4096, 4, 4, 4), (4096, 16, 4, 4), (4096, 8, 8, 4), (4096, 8, 4, 1)):
-        for k, v in zip(names, cfg, strict=True):
-            setattr(_traverse, k, v)
-        name = " ".join(f"{k.lower()}={v}" for k, v in zip(names, cfg, strict=True))
-        report(f"inc {name}", acc, oi, di, repeat)
-        report(f"cam {name}", acc, oc, dc, repeat)
-    for k, v in zip(names, saved, strict=True):
-        setattr(_traverse, k, v)
+        tuned = dataclasses.replace(acc, traversal=TraversalConfig(**dict(zip(names, cfg, strict=True))))
+        name = " ".join(f"{k}={v}" for k, v in zip(names, cfg, strict=True))
+        report(f"inc {name}", tuned, oi, di, repeat)
+        report(f"cam {name}", tuned, oc, dc, repeat)
     print("sweep: brute force vs grid crossover (incoherent rays)")
     rng = np.random.default_rng(0)
     scenes = [("cornell", cb)]

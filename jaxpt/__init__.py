@@ -14,6 +14,7 @@ from jaxpt.errors import FitError, RenderSettingsError, SceneError, TraversalBou
 from jaxpt.fit import FitResult, Target, fit
 from jaxpt.gradients import GradResult, l2_loss, render_and_grad, sum_loss
 from jaxpt.media import Medium
+from jaxpt.options import RenderOptions, SPPMOptions
 from jaxpt.render import (
     RenderResult,
     albedo_gradient_batches,
@@ -23,7 +24,7 @@ from jaxpt.render import (
     render_batches,
 )
 from jaxpt.render_sppm import SPPMResult, render_sppm, sppm_image
-from jaxpt.scene import CameraSpec, Material, MeshSpec, Scene, SPPMOptions, build_scene, load_scene
+from jaxpt.scene import CameraSpec, Material, MeshSpec, Scene, build_scene, load_scene
 from jaxpt.textures import Texture, load_texture
 
 __version__ = "0.1.0"
@@ -38,6 +39,7 @@ __all__ = [
     "Material",
     "Medium",
     "MeshSpec",
+    "RenderOptions",
     "RenderResult",
     "RenderSettingsError",
     "SPPMOptions",

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from typing import Any
+
+import numpy as np
 
 
 class SceneError(ValueError):
@@ -40,3 +44,8 @@ def check_keys(obj: Any, allowed: set[str], where: str, required: tuple[str, ...
     for key in required:
         if key not in obj:
             raise SceneError(f"{where}: missing required key {key!r}")
+
+
+def is_number(x: Any) -> bool:
+    """Whether ``x`` is a finite real number (Python or NumPy; not a bool)."""
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_)) and math.isfinite(x)

@@ -41,7 +41,8 @@ import numpy as np
 from jaxpt.camera import Camera
 from jaxpt.errors import FitError
 from jaxpt.materials import ALPHA_MIN
-from jaxpt.render import adjoint_flags, adjoint_param_names, render, scene_tables, table_vjp
+from jaxpt.render import adjoint_flags, adjoint_param_names, render
+from jaxpt.render_core import scene_tables, table_vjp
 from jaxpt.scene import Scene
 
 SOLVERS = ("lm", "gn", "bfgs", "adam")

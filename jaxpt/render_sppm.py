@@ -9,7 +9,7 @@ count the image is biased, so it has **no unbiased standard error**. ``runs > 1`
 independent runs and reports their spread (``std(ddof=1) / sqrt(runs)`` of the run images), which
 measures the noise of the mean and says nothing about the bias.
 
-Defaults (per scene, :class:`jaxpt.scene.SPPMOptions`): photons per iteration = the pixel count
+Defaults (per scene, :class:`jaxpt.SPPMOptions`): photons per iteration = the pixel count
 (at least 16,384); initial radius = 1/100 of the scene's bounding-box diagonal; ``alpha = 2/3``;
 direct light at the visible points by next-event estimation.
 
@@ -21,6 +21,7 @@ grows with the photon count or the iterations.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from functools import partial
 from typing import NamedTuple
@@ -30,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpt.errors import RenderSettingsError, TraversalBoundError
-from jaxpt.integrators.sppm import DIRECT_MODES, SPPMWork, estimate, initial_state, sppm_iteration
+from jaxpt.integrators.sppm import SPPMWork, estimate, initial_state, sppm_iteration
 from jaxpt.sampling import seed_key
 from jaxpt.scene import Scene
 
@@ -133,29 +134,17 @@ def sppm_image(scene: Scene, iterations: int, seed: int = 0, **settings) -> jax.
 def sppm_settings(scene: Scene, *, photons: int | None = None, radius: float | None = None,
                   alpha: float | None = None, direct: str | None = None, max_depth: int | None = None,
                   rr_depth: int | None = None, lanes: int | None = None) -> SPPMSettings:
-    """The iteration settings: arguments over the scene's
-    :class:`jaxpt.scene.SPPMOptions`; raises :class:`RenderSettingsError`."""
-    opt = scene.sppm
-    p = opt.photons if photons is None else photons
-    if p is None:
-        p = max(scene.camera.num_pixels, MIN_DEFAULT_PHOTONS)
-    r = opt.radius if radius is None else radius
-    if r is None:
-        r = DEFAULT_RADIUS_FRACTION * scene.extent
-    a = opt.alpha if alpha is None else alpha
-    d = opt.direct if direct is None else direct
-    depth = scene.max_depth if max_depth is None else max_depth
-    rr = scene.rr_depth if rr_depth is None else rr_depth
-    n_lanes = DEFAULT_PHOTON_LANES if lanes is None else lanes
-    p, n_lanes, rr, depth = (_integer(name, v, low) for name, v, low in (
-        ("photons", p, 1), ("lanes", n_lanes, 1), ("rr_depth", rr, 1), ("max_depth", depth, -1)))
-    real = lambda x: isinstance(x, (int, float, np.floating)) and not isinstance(x, bool) and np.isfinite(x)
-    if not (real(r) and r > 0):
-        raise RenderSettingsError(f"radius must be a positive finite number (world units), got {r!r}")
-    if not (real(a) and 0.0 < a <= 1.0):
-        raise RenderSettingsError(f"alpha must be in (0, 1], got {a!r}")
-    if d not in DIRECT_MODES:
-        raise RenderSettingsError(f"direct must be one of {DIRECT_MODES}, got {d!r}")
+    """The iteration settings: arguments over the scene's :class:`jaxpt.RenderOptions` (validated
+    there: raises :class:`RenderSettingsError`); ``lanes`` are photon paths in flight (default
+    :data:`DEFAULT_PHOTON_LANES`)."""
+    options = scene.options.replace(max_depth=max_depth, rr_depth=rr_depth, lanes=lanes, sppm=dataclasses.replace(
+        scene.sppm, **{k: v for k, v in (("photons", photons), ("radius", radius), ("alpha", alpha),
+                                         ("direct", direct)) if v is not None}))
+    opt = options.sppm
+    p = max(scene.camera.num_pixels, MIN_DEFAULT_PHOTONS) if opt.photons is None else opt.photons
+    r = DEFAULT_RADIUS_FRACTION * scene.extent if opt.radius is None else opt.radius
+    a, d, depth, rr = opt.alpha, opt.direct, options.max_depth, options.rr_depth
+    n_lanes = DEFAULT_PHOTON_LANES if lanes is None else options.lanes
     n_lanes = min(n_lanes, p)
     work = SPPMWork(lanes=n_lanes, buffer=BUFFER_PER_LANE * n_lanes, direct=str(d), max_depth=depth, rr_depth=rr)
     return SPPMSettings(work, p, float(a), float(r))
@@ -170,12 +159,12 @@ def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, p
     ``iterations`` (default: the scene's, 64) each trace one camera path per pixel and ``photons``
     photons; run ``r`` of ``runs`` uses keys folded from ``PRNGKey(seed)`` and ``r``, so runs are
     independent and the same arguments give the same image. The other arguments override the
-    scene's :class:`jaxpt.scene.SPPMOptions` and depths. The progress bar counts iterations.
+    scene's :class:`jaxpt.SPPMOptions` and depths. The progress bar counts iterations.
     ``snapshots``: iteration counts (<= ``iterations``) at which the first run's estimate is kept
     (a progressive render's prefix is the render with fewer iterations: the same bits).
     Raises :class:`TraversalBoundError` if a ray hit the traversal bound (a bug).
     """
-    from jaxpt.render import _progress  # the one progress-bar helper
+    from jaxpt.render_driver import progress_bar
 
     if scene.emission_textured:
         raise RenderSettingsError(f"{scene.source}: sppm does not support emission textures (photons leave "
@@ -194,7 +183,7 @@ def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, p
     images, radii = [], []
     compile_seconds = 0.0
     step = None
-    with _progress(n_it * runs, progress, "sppm (compiling)", unit="iteration") as bar:
+    with progress_bar(n_it * runs, progress, "sppm (compiling)", unit="iteration") as bar:
         for r in range(runs):
             root = jax.random.fold_in(seed_key(seed), r)
             state = initial_state(scene.camera.num_pixels, r0)

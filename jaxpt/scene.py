@@ -65,12 +65,11 @@ from jaxpt.accel import Accel, build_accel
 from jaxpt.camera import Camera, make_camera
 from jaxpt.diagnostics import warn
 from jaxpt.environment import Environment, EnvironmentSpec, build_environment, emits, parse_environment
-from jaxpt.errors import SceneError, check_keys
-from jaxpt.integrators.sppm import DIRECT_MODES
+from jaxpt.errors import RenderSettingsError, SceneError, check_keys
 from jaxpt.materials import MATERIAL_TYPES
 from jaxpt.materials import REGISTRY as BSDF_REGISTRY
 from jaxpt.media import is_closed, parse_medium, point_inside
-from jaxpt.sampling import SAMPLERS
+from jaxpt.options import DEFAULT_INTEGRATOR, RenderOptions, SPPMOptions
 from jaxpt.shapes import SHAPES, make_shape, shape_uv
 from jaxpt.textures import (
     VERTEX,
@@ -86,8 +85,6 @@ from jaxpt.textures import (
 from jaxpt.transforms import apply as apply_transform
 from jaxpt.transforms import parse_to_world
 
-INTEGRATOR_TYPES = ("mis", "nee", "path", "sppm")
-DEFAULT_INTEGRATOR = "mis"
 _TOP_KEYS = {"camera", "materials", "meshes", "integrator", "environment", "media"}
 _CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
                 "aperture_radius", "focus_distance", "shutter_motion"}
@@ -101,47 +98,6 @@ _SPPM_KEYS = {"iterations", "photons", "radius", "alpha", "direct"}
 MEDIUM_PARAMS = ("albedo", "sigma_t")
 #: The parameter name of the environment's radiance (see :meth:`Scene.params`).
 ENVIRONMENT_PARAM = "environment.radiance"
-
-
-def _is_number(x: Any) -> bool:
-    """A finite int or float (not a bool)."""
-    return not isinstance(x, bool) and isinstance(x, (int, float)) and math.isfinite(x)
-
-
-@dataclass(frozen=True)
-class SPPMOptions:
-    """Photon-mapping settings of a scene (integrator ``"sppm"``), see :mod:`jaxpt.render_sppm`.
-
-    ``iterations`` (camera samples per pixel), ``photons`` per iteration (``None``: the pixel
-    count, at least 16,384), initial gather ``radius`` in world units (``None``: 1/100 of the
-    scene's bounding-box diagonal), radius reduction ``alpha`` in (0, 1], and where direct light at
-    the visible points comes from: ``"nee"`` (light sampling) or ``"photons"``.
-    """
-
-    iterations: int = 64
-    photons: int | None = None
-    radius: float | None = None
-    alpha: float = 2.0 / 3.0
-    direct: str = "nee"
-
-    def checked(self, src: str) -> SPPMOptions:
-        """These options validated; raises :class:`SceneError` naming ``src`` and the key."""
-        where = f"{src}: integrator"
-        for name in ("iterations", "photons"):
-            v = getattr(self, name)
-            if v is not None and not (_is_number(v) and int(v) == v and v >= 1):
-                raise SceneError(f"{where}.{name}: must be a positive integer, got {v!r}")
-        r = self.radius
-        if r is not None and not (_is_number(r) and r > 0):
-            raise SceneError(f"{where}.radius: must be a positive finite number (world units), got {r!r}")
-        a = self.alpha
-        if not (_is_number(a) and 0.0 < a <= 1.0):
-            raise SceneError(f"{where}.alpha: must be in (0, 1], got {a!r}")
-        if self.direct not in DIRECT_MODES:
-            raise SceneError(f"{where}.direct: must be one of {', '.join(map(repr, DIRECT_MODES))}, "
-                             f"got {self.direct!r}")
-        return SPPMOptions(int(self.iterations), None if self.photons is None else int(self.photons),
-                           None if r is None else float(r), float(a), str(self.direct))
 
 
 class Lights(eqx.Module):
@@ -225,8 +181,9 @@ class Scene(eqx.Module):
                     differentiable; ``med_g`` (K,) its Henyey-Greenstein ``g`` (one dummy row each
                     without media)
       tri_interior  (N,) int32 the medium inside each triangle's mesh (-1: none; (1,) without media)
-    Static: ``material_names``, ``max_depth`` (-1 = unbounded), ``rr_depth``, ``integrator``,
-    ``sppm`` (:class:`SPPMOptions`), ``ray_epsilon`` and ``extent`` (the bounding-box diagonal;
+    Static: ``material_names``, ``options`` (the scene file's :class:`jaxpt.RenderOptions`:
+    integrator, depths, sampler, photon mapping; read also as ``max_depth``, ``rr_depth``,
+    ``integrator``, ``sampler``, ``sppm``), ``ray_epsilon`` and ``extent`` (the bounding-box diagonal;
     world units), ``source`` (file or description), ``digest`` (content hash), ``textures`` (per
     material, the :class:`jaxpt.textures.TextureSlot` of its albedo texture or ``None``),
     ``emitters`` (``(name, first, end)`` per emissive mesh: its triangles ``first:end``; the name
@@ -261,11 +218,7 @@ class Scene(eqx.Module):
     tri_interior: jax.Array
     material_types: tuple[int, ...] = eqx.field(static=True)
     material_names: tuple[str, ...] = eqx.field(static=True)
-    max_depth: int = eqx.field(static=True, default=-1)
-    rr_depth: int = eqx.field(static=True, default=5)
-    integrator: str = eqx.field(static=True, default=DEFAULT_INTEGRATOR)
-    sampler: str = eqx.field(static=True, default="stratified")
-    sppm: SPPMOptions = eqx.field(static=True, default=SPPMOptions())
+    options: RenderOptions = eqx.field(static=True, default=RenderOptions())
     ray_epsilon: float = eqx.field(static=True, default=1e-5)
     extent: float = eqx.field(static=True, default=1.0)
     source: str = eqx.field(static=True, default="<arrays>")
@@ -277,6 +230,31 @@ class Scene(eqx.Module):
     media: tuple[str, ...] = eqx.field(static=True, default=())
     null_triangles: int = eqx.field(static=True, default=0)
     null_materials: tuple[int, ...] = eqx.field(static=True, default=())  # the `null` materials: no parameters
+
+    @property
+    def max_depth(self) -> int:
+        """``options.max_depth``: the most path segments (-1 = unbounded)."""
+        return self.options.max_depth
+
+    @property
+    def rr_depth(self) -> int:
+        """``options.rr_depth``: the segment at which Russian roulette starts."""
+        return self.options.rr_depth
+
+    @property
+    def integrator(self) -> str:
+        """``options.integrator``: ``"mis"``, ``"nee"``, ``"path"`` or ``"sppm"``."""
+        return self.options.integrator
+
+    @property
+    def sampler(self) -> str:
+        """``options.sampler``: ``"stratified"`` or ``"independent"``."""
+        return self.options.sampler
+
+    @property
+    def sppm(self) -> SPPMOptions:
+        """``options.sppm``: the photon-mapping settings."""
+        return self.options.sppm
 
     @property
     def has_media(self) -> bool:
@@ -457,24 +435,15 @@ class Scene(eqx.Module):
             w = self.camera.width if width is None else int(width)
             h = self.camera.height if height is None else int(height)
             scene = scene.with_camera(self.camera.with_resolution(w, h))
-        kw = {}
-        if max_depth is not None:
-            kw["max_depth"] = _check_depth(max_depth, "max_depth", self.source)
-            if kw["max_depth"] == 0:
-                warn(_DEPTH_ZERO.format(src=self.source))
-        if rr_depth is not None:
-            kw["rr_depth"] = _check_rr_depth(rr_depth, self.source)
-        if integrator is not None:
-            kw["integrator"] = _check_integrator(integrator, self.source)
-            if kw["integrator"] == "sppm" and self.has_media:
-                raise SceneError(_SPPM_MEDIA.format(src=self.source))
-        if sampler is not None:
-            if sampler not in SAMPLERS:
-                raise SceneError(f"{self.source}: unknown sampler {sampler!r}; supported: {', '.join(SAMPLERS)}")
-            kw["sampler"] = sampler
-        if kw:
-            scene = _replace_static(scene, **kw)
-        return scene
+        options = checked_options(self.source, lambda: self.options.replace(
+            max_depth=max_depth, rr_depth=rr_depth, integrator=integrator, sampler=sampler))
+        if max_depth is not None and options.max_depth == 0:
+            warn(_DEPTH_ZERO.format(src=self.source))
+        if options == self.options:
+            return scene
+        if integrator is not None and options.integrator == "sppm" and self.has_media:
+            raise SceneError(_SPPM_MEDIA.format(src=self.source))
+        return _replace_static(scene, options=options)
 
     def albedo_dict(self) -> dict[str, list[float]]:
         """``{material: [r, g, b]}``; a textured material gives its texture's mean."""
@@ -525,13 +494,21 @@ class CameraSpec:
     shutter_motion: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
+def checked_options(src: str, make: Callable[[], RenderOptions]) -> RenderOptions:
+    """``make()``, a :class:`RenderOptions` (validated when made), with its
+    :class:`RenderSettingsError` raised as :class:`SceneError` naming ``src`` and the
+    ``integrator`` key of the scene format, e.g. ``scene.json: integrator.max_depth: ...``."""
+    try:
+        return make()
+    except RenderSettingsError as exc:
+        msg = str(exc)
+        key = "type" + msg[len("integrator"):] if msg.startswith("integrator:") else msg
+        raise SceneError(f"{src}: integrator.{key}") from None
+
+
 @dataclass
 class _Settings:
-    max_depth: int = -1
-    rr_depth: int = 5
-    integrator: str = DEFAULT_INTEGRATOR
-    sampler: str = "stratified"
-    sppm: SPPMOptions = field(default_factory=SPPMOptions)
+    options: RenderOptions = field(default_factory=RenderOptions)
     environment: EnvironmentSpec | None = None
     media: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
@@ -578,13 +555,6 @@ def _integer(value: Any, src: str, path: str) -> int:
 
 def _check_keys(obj: Any, allowed: set[str], src: str, path: str, required: tuple[str, ...] = ()) -> None:
     check_keys(obj, allowed, _where(src, path), required)
-
-
-def _check_depth(value: Any, name: str, src: str) -> int:
-    d = _integer(value, src, f"integrator.{name}")
-    if d < -1:
-        raise SceneError(f"{src}: integrator.{name}: must be -1 (unbounded) or >= 0, got {d}")
-    return d
 
 
 @dataclass(frozen=True)
@@ -651,20 +621,6 @@ def parse_material(name: str, m: Any, src: str, base_dir: Path | None = None) ->
     if not isinstance(two_sided, bool):
         raise SceneError(f"{src}: {where}.two_sided: expected true or false, got {two_sided!r}")
     return Material(mtype, tuple(albedo), float(alpha), float(ior), two_sided, texture)
-
-
-def _check_integrator(value: Any, src: str) -> str:
-    if value not in INTEGRATOR_TYPES:
-        raise SceneError(f"{src}: integrator.type: unknown integrator {value!r}; "
-                         f"supported: {', '.join(INTEGRATOR_TYPES)}")
-    return str(value)
-
-
-def _check_rr_depth(value: Any, src: str) -> int:
-    d = _integer(value, src, "integrator.rr_depth")
-    if d < 1:
-        raise SceneError(f"{src}: integrator.rr_depth: must be >= 1, got {d}")
-    return d
 
 
 # ----------------------------------------------------------------------------------------------
@@ -823,19 +779,12 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
         integ = data["integrator"]
         if not isinstance(integ, dict):
             _check_keys(integ, _INTEGRATOR_KEYS, src, "integrator")  # raises: not an object
-        settings.integrator = _check_integrator(integ.get("type", DEFAULT_INTEGRATOR), src)
-        sppm_keys = _SPPM_KEYS if settings.integrator == "sppm" else set()
+        kind = integ.get("type", DEFAULT_INTEGRATOR)
+        sppm_keys = _SPPM_KEYS if kind == "sppm" else set()
         _check_keys(integ, _INTEGRATOR_KEYS | sppm_keys, src, "integrator")
-        if sppm_keys:
-            settings.sppm = SPPMOptions(**{k: integ[k] for k in _SPPM_KEYS if k in integ}).checked(src)
-        settings.sampler = integ.get("sampler", "stratified")
-        if settings.sampler not in SAMPLERS:
-            raise SceneError(f"{src}: integrator.sampler: unknown sampler {settings.sampler!r}; "
-                             f"supported: {', '.join(SAMPLERS)}")
-        if "max_depth" in integ:
-            settings.max_depth = _check_depth(integ["max_depth"], "max_depth", src)
-        if "rr_depth" in integ:
-            settings.rr_depth = _check_rr_depth(integ["rr_depth"], src)
+        given = {k: integ[k] for k in ("max_depth", "rr_depth", "sampler") if k in integ}
+        settings.options = checked_options(src, lambda: RenderOptions(
+            integrator=kind, sppm=SPPMOptions(**{k: integ[k] for k in sppm_keys if k in integ}), **given))
     return meshes, materials, camera, settings
 
 
@@ -883,9 +832,10 @@ def scene_from_dict(data: Any, base_dir: str | Path, src: str, *, accel_kind: st
     what the importers of other formats produce); mesh files are relative to ``base_dir``, and
     errors name ``src``."""
     meshes, materials, camera, settings = parse_scene_dict(data, Path(base_dir), src)
-    return build_scene(meshes, materials, camera, max_depth=settings.max_depth,
-                       rr_depth=settings.rr_depth, integrator=settings.integrator, source=src,
-                       accel_kind=accel_kind, sampler=settings.sampler, sppm=settings.sppm,
+    opts = settings.options
+    return build_scene(meshes, materials, camera, max_depth=opts.max_depth, rr_depth=opts.rr_depth,
+                       integrator=opts.integrator, source=src, accel_kind=accel_kind, sampler=opts.sampler,
+                       sppm=opts.sppm,
                        environment=settings.environment, media=settings.media)
 
 
@@ -1135,7 +1085,10 @@ def build_scene(
                           fov_axis=camera.fov_axis, aperture_radius=camera.aperture_radius,
                           shutter_motion=camera.shutter_motion,
                           focus_distance=camera.focus_distance, where=f"{src}: camera")
-    max_depth = _check_depth(max_depth, "max_depth", src)
+    options = checked_options(src, lambda: RenderOptions(integrator=integrator, max_depth=max_depth,
+                                                         rr_depth=rr_depth, sampler=sampler,
+                                                         sppm=SPPMOptions() if sppm is None else sppm))
+    max_depth, integrator = options.max_depth, options.integrator
     for k, name in enumerate(med_names):
         inside = tri_interior == k
         if inside.any() and point_inside(np.asarray(cam.eye, np.float64), tris[inside]):
@@ -1211,11 +1164,7 @@ def build_scene(
         tri_interior=jnp.asarray(tri_interior if med_names or null_tris else np.full(1, -1), jnp.int32),
         material_types=tuple(sorted({MATERIAL_TYPES.index(m.type) for m in mats})),
         material_names=tuple(names),
-        max_depth=max_depth,
-        rr_depth=_check_rr_depth(rr_depth, src),
-        integrator=_check_integrator(integrator, src),
-        sampler=sampler,
-        sppm=(SPPMOptions() if sppm is None else sppm).checked(src),
+        options=options,
         ray_epsilon=1e-5 * scale,
         extent=extent,
         source=src,

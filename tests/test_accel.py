@@ -6,13 +6,23 @@ clipping for triangle/box overlap, and trimesh's own ray–triangle code.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 import trimesh
 
-from jaxpt.accel import BRUTEFORCE_MAX_TRIANGLES, Hit, any_hit, build_accel, closest_hit, two_level
+from jaxpt.accel import (
+    BRUTEFORCE_MAX_TRIANGLES,
+    GridConfig,
+    Hit,
+    any_hit,
+    build_accel,
+    closest_hit,
+    two_level,
+)
 from jaxpt.accel.grid_build import (
     bin_boxes,
     binning_pad,
@@ -444,16 +454,13 @@ def test_stadium_is_refined_and_equals_bruteforce():
     assert np.mean(occ[clear] != ((hb.tri >= 0) & (hb.t < tmax))[clear]) < 0.002
 
 
-def test_forced_refinement_with_mixed_levels(monkeypatch):
+def test_forced_refinement_with_mixed_levels():
     """Refine nearly every cell (sub-grids of 2, 4 and 8 cells per axis side by side with
     leaves and empty cells), then compare with brute force incl. tmax and skip."""
-    monkeypatch.setattr(two_level, "DENSE_MIN", 1)
-    monkeypatch.setattr(two_level, "TARGET_PER_CELL", 0.5)
-    monkeypatch.setattr(two_level, "REFINE_MIN_SHARE", 0.0)
-    monkeypatch.setattr(two_level, "ENTRY_BUDGET_PER_TRI", 1000.0)
+    forced = GridConfig(dense_min=1, target_per_cell=0.5, refine_min_share=0.0, entry_budget_per_tri=1000.0)
     tris = random_soup(300, seed=7)
-    grid = build_accel(tris, kind="grid", density=2.0)
-    assert grid.sub_shift == two_level.MAX_LG and len(refined_levels(grid)) >= 2
+    grid = build_accel(tris, kind="grid", density=2.0, grid=forced)
+    assert grid.sub_shift == forced.max_lg and len(refined_levels(grid)) >= 2
     assert np.any(np.asarray(grid.cell_info)[:, 1] > 0), "some leaves stay"
     brute = build_accel(tris, kind="bruteforce")
     o, d = make_rays(tris, grid, 3000, seed=5)
@@ -461,9 +468,7 @@ def test_forced_refinement_with_mixed_levels(monkeypatch):
     hg, hb = query(grid, o, d, tmax, skip), query(brute, o, d, tmax, skip)
     assert_same_hits(hg, hb, tris, o, d)
     # without octant distances (symmetric cubes only) and with the plain x-major layout
-    monkeypatch.setattr(two_level, "OCTANTS", False)
-    monkeypatch.setattr(two_level, "TOP_BLOCK", 0)
-    grid0 = build_accel(tris, kind="grid", density=2.0)
+    grid0 = build_accel(tris, kind="grid", density=2.0, grid=dataclasses.replace(forced, octants=False, top_block=0))
     assert grid0.top_block == 0
     assert_same_hits(query(grid0, o, d, tmax, skip), hb, tris, o, d)
 
@@ -643,8 +648,7 @@ def test_long_thin_triangles_coarsen_the_grid():
     compact = random_soup(n, seed=3, size=0.02)
     gs, gc = build_grid(slivers), build_grid(compact)
     assert np.prod(gs.res) < np.prod(gc.res)
-    from jaxpt.accel.grid_build import ENTRY_BUDGET_PER_TRI
-    assert len(gs.cell_tris) <= 1.25 * ENTRY_BUDGET_PER_TRI * n
+    assert len(gs.cell_tris) <= 1.25 * GridConfig().entry_budget_per_tri * n
 
 
 # ------------------------------------------------------------------------------------------

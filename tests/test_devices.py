@@ -15,7 +15,7 @@ from .conftest import ROOT
 
 SCRIPT = r"""
 import numpy as np, jax, jaxpt
-from jaxpt.render import plan_render
+from jaxpt.render_core import plan_render
 assert jax.local_device_count() == 4, jax.devices()
 scene = jaxpt.load_scene("data/cornell/scene.json").with_settings(width=16, height=16)
 devs = jax.local_devices()

@@ -370,7 +370,7 @@ def test_environment_radiance_is_differentiable_outside_the_adjoint():
     # returning a silent zero
     import equinox as eqx
 
-    from jaxpt.render import ADJOINT_ONLY_ALBEDO
+    from jaxpt.render_core import ADJOINT_ONLY_ALBEDO
 
     scene = _sphere_scene("mis", EnvironmentSpec("constant", LE), size=4).with_settings(max_depth=3)
     le = scene.environment.radiance

@@ -171,7 +171,7 @@ def test_adjoint_without_kept_radiance_traces_then_replays_to_the_same_gradient(
     # calls above REPLAY_SAMPLES do not keep each sample's radiance: each lane traces its path, then
     # replays it. Both ways give the same gradient (the same paths) to float rounding
     from jaxpt.integrators.schedule import adjoint_gradients
-    from jaxpt.render import plan_render
+    from jaxpt.render_core import plan_render
     from jaxpt.sampling import seed_key
 
     scene = _cornell_small(cornell)
@@ -191,28 +191,29 @@ def test_gradient_driver_compiles_once_and_equals_the_exact_program(cornell, mon
     rounding)."""
     import importlib
 
-    r = importlib.import_module("jaxpt.render")
+    core = importlib.import_module("jaxpt.render_core")
+    drv = importlib.import_module("jaxpt.render_driver")
     from jaxpt.sampling import seed_key
 
     def both(scene, spp, batches, group):
         h, w = scene.camera.height, scene.camera.width
         ct = np.random.default_rng(h * w).random((h, w, 3)).astype(np.float32)
-        plan = r.plan_render(scene, spp, batches=batches, group=group)
+        plan = core.plan_render(scene, spp, batches=batches, group=group)
         flat = jnp.broadcast_to(jnp.asarray(ct).reshape(1, h * w, 3), (plan.work.num_batches, h * w, 3))
-        exact = np.concatenate([np.asarray(r._group_adjoint(scene, seed_key(7), jnp.int32(c * plan.work.num_batches),
+        exact = np.concatenate([np.asarray(core.group_adjoint(scene, seed_key(7), jnp.int32(c * plan.work.num_batches),
                                                             plan.work, flat)) for c in range(plan.calls)])
         driven = np.asarray(jaxpt.albedo_gradient_batches(scene, ct, spp, 7, batches=batches, group=group,
                                                           progress=False))
         return driven, exact
 
     both(cornell.with_settings(width=6, height=6), 2, 2, None)
-    programs = r._driver_adjoint._cache_size()
+    programs = drv._driver_adjoint._cache_size()
     for (w, h), spp, batches, group in (((9, 7), 12, 4, 2),):  # another size, spp and batches; grouped calls
         driven, exact = both(cornell.with_settings(width=w, height=h), spp, batches, group)
-        assert r._driver_adjoint._cache_size() == programs
+        assert drv._driver_adjoint._cache_size() == programs
         assert np.array_equal(driven, exact), (w, h, spp, np.abs(driven - exact).max())
-    monkeypatch.setattr(r, "DRIVER_SLOTS", 100)
+    monkeypatch.setattr(core, "DRIVER_SLOTS", 100)
     scene = cornell.with_settings(width=16, height=16)
-    assert len(r._adjoint_jobs(r.plan_render(scene, 4, batches=2), 256, 64)) == 6  # 3 pieces a batch
+    assert len(drv._adjoint_jobs(core.plan_render(scene, 4, batches=2), 256, 64)) == 6  # 3 pieces a batch
     driven, exact = both(scene, 4, 2, None)
     np.testing.assert_allclose(driven, exact, rtol=2e-5, atol=1e-7)

@@ -138,22 +138,23 @@ def test_host_driver_matches_one_call_and_reports_partial_progress(cornell):
     render from a hung one)."""
     import importlib
 
-    r = importlib.import_module("jaxpt.render")
+    core = importlib.import_module("jaxpt.render_core")
+    drv = importlib.import_module("jaxpt.render_driver")
     from jaxpt.sampling import seed_key
 
     scene = cornell.with_settings(width=16, height=16)
-    plan = r.plan_render(scene, 4, batches=2)
+    plan = core.plan_render(scene, 4, batches=2)
     root = seed_key(5)
-    whole = np.concatenate([np.asarray(r._group_images(scene, root, jnp.int32(c * plan.work.num_batches),
+    whole = np.concatenate([np.asarray(core.group_images(scene, root, jnp.int32(c * plan.work.num_batches),
                                                        plan.work, "adjoint", 64)) for c in range(plan.calls)])
     driven = np.asarray(jaxpt.render_batches(scene, 4, 5, batches=2, progress=False))
     assert np.array_equal(whole, driven)
-    kernel, job = r.driver_kernel(plan), r.driver_jobs(scene, plan, 0)[0]
-    carry = jax.device_put(r._call_start(kernel))
+    kernel, job = drv.driver_kernel(plan), drv.driver_jobs(scene, plan, 0)[0]
+    carry = jax.device_put(drv._call_start(kernel))
     seen = []
     running = True
     while running:
-        carry, done, running = r._call_advance(r.driver_scene(scene), root, kernel, job, carry, jnp.int32(3))
+        carry, done, running = drv._call_advance(drv.driver_scene(scene), root, kernel, job, carry, jnp.int32(3))
         seen.append(int(done))
     total = plan.work.num_batches * plan.work.spp * scene.camera.num_pixels
     assert seen[-1] == total and len(seen) > 3
@@ -168,24 +169,25 @@ def test_one_compile_serves_every_image_size_spp_and_batch_count(cornell, monkey
     rounding: the pieces sum a pixel's samples in another order)."""
     import importlib
 
-    r = importlib.import_module("jaxpt.render")
+    core = importlib.import_module("jaxpt.render_core")
+    drv = importlib.import_module("jaxpt.render_driver")
     from jaxpt.sampling import seed_key
 
     def exact(scene, spp, seed, batches):
-        plan = r.plan_render(scene, spp, batches=batches)
-        return np.concatenate([np.asarray(r._group_images(scene, seed_key(seed), jnp.int32(c * plan.work.num_batches),
+        plan = core.plan_render(scene, spp, batches=batches)
+        return np.concatenate([np.asarray(core.group_images(scene, seed_key(seed), jnp.int32(c * plan.work.num_batches),
                                                           plan.work, "adjoint", 64)) for c in range(plan.calls)])
 
     jaxpt.render_batches(cornell.with_settings(width=8, height=8), 2, 0, progress=False)
-    programs = [f._cache_size() for f in (r._call_start, r._call_advance, r._call_slots)]
+    programs = [f._cache_size() for f in (drv._call_start, drv._call_advance, drv._call_slots)]
     for (w, h), spp, batches in (((16, 12), 6, 3), ((7, 5), 9, 1)):
         scene = cornell.with_settings(width=w, height=h)
         driven = np.asarray(jaxpt.render_batches(scene, spp, 4, batches=batches, progress=False))
-        assert [f._cache_size() for f in (r._call_start, r._call_advance, r._call_slots)] == programs
+        assert [f._cache_size() for f in (drv._call_start, drv._call_advance, drv._call_slots)] == programs
         assert np.array_equal(driven, exact(scene, spp, 4, batches)), (w, h, spp)
-    monkeypatch.setattr(r, "DRIVER_SLOTS", 100)
+    monkeypatch.setattr(core, "DRIVER_SLOTS", 100)
     scene = cornell.with_settings(width=16, height=16)
-    plan = r.plan_render(scene, 4, batches=2)
-    assert sum(len(r.driver_jobs(scene, plan, c)) for c in range(plan.calls)) == 6  # 512 slots
+    plan = core.plan_render(scene, 4, batches=2)
+    assert sum(len(drv.driver_jobs(scene, plan, c)) for c in range(plan.calls)) == 6  # 512 slots
     pieces = np.asarray(jaxpt.render_batches(scene, 4, 4, batches=2, progress=False))
     np.testing.assert_allclose(pieces, exact(scene, 4, 4, 2), rtol=1e-5, atol=1e-6)

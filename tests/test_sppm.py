@@ -214,7 +214,7 @@ def test_runs_snapshots_reproducibility_and_render_dispatch():
     np.testing.assert_array_equal(a.image, b.image)
     seen = a.spread[a.image.max(-1) > 0]
     assert a.spread.shape == (8, 8, 3) and np.all(seen > 0) and b.snapshots is None
-    scene = jaxpt.scene._replace_static(scene, sppm=jaxpt.SPPMOptions(photons=512))
+    scene = jaxpt.scene._replace_static(scene, options=scene.options.replace(sppm=jaxpt.SPPMOptions(photons=512)))
     one = render_sppm(scene, 4, 1, progress=False)
     assert one.spread is None
     # the snapshot at the full count is the first run's image; 2 iterations is its prefix

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 import jaxpt
-from jaxpt.accel import build_accel, closest_hit, grid_build, traversal_steps, two_level
+from jaxpt.accel import GridConfig, build_accel, closest_hit, traversal_steps, two_level
 from jaxpt.camera import generate_rays
 
 MESHES = Path(__file__).resolve().parents[1] / "data" / "meshes"
@@ -182,12 +182,11 @@ def test_homer_has_subgrids(mesh_scenes):
     assert mesh_scenes["homer"].accel.num_refined > 0
 
 
-def test_entry_budget_on_mesh_in_box(mesh_scenes, monkeypatch):
+def test_entry_budget_on_mesh_in_box(mesh_scenes):
     """A tight entry budget coarsens the top grid (as for long thin triangles); the bound holds."""
     scene = mesh_scenes["spot"]
     tris = triangles_of(scene.accel)
-    monkeypatch.setattr(grid_build, "ENTRY_BUDGET_PER_TRI", 2.5)
-    acc = build_accel(tris, kind="grid")
+    acc = build_accel(tris, kind="grid", grid=GridConfig(entry_budget_per_tri=2.5))
     assert np.prod(acc.res) < 0.5 * np.prod(scene.accel.res)
     o, d, tmax, skip = scene_rays(scene, np.random.default_rng(12), N_RAYS // 2)
     check_bound(acc, o, d, tmax, skip)

@@ -30,28 +30,14 @@ from typing import NamedTuple
 import numpy as np
 
 from . import host_threads, octant_bits
+from .config import DEFAULT_GRID
 from .host_threads import host_map
 from .triangle import BARY_EPS
 
-#: Default target number of cells per (non-degenerate) triangle. With empty-space skipping
-#: (octant distances) fine grids cost little in empty space. Measured (``experiments/
-#: bench_accel.py --large``, XLA:CPU, R = 8192, M camera / secondary / shadow rays/s) on the
-#: 328k-triangle displaced sphere: density 4 / 8 / 16 / 32 (the first two with dense cells
-#: refined) 0.67 / 0.59 / 0.82 / 0.72 camera, 0.56 / 0.54 / 0.56 / 0.63 secondary; unrefined
-#: density 4 vs 16: 0.52 vs 0.93 camera. The old traversal (no skipping) was best at 4 on a
-#: 131k torus. K/N at 16: 3.2 on the sphere; the grid is capped at MAX_RES per axis.
-DEFAULT_DENSITY = 16.0
-#: Default bound on (cell, triangle) pairs per triangle for the automatic resolution: while
-#: the estimate (`estimate_entries`) is above it, the density is lowered (x0.7). Long thin
-#: triangles need it: the 262k-sliver torus gets density 11 (K/N 18; at 16: ~25) and 0.40 M
-#: camera rays/s vs 0.30 at density 4 (K/N 13) and 0.37 at 8 (K/N 16).
-ENTRY_BUDGET_PER_TRI = 20.0
 #: Triangles binned exactly to calibrate `estimate_entries`.
 ESTIMATE_SAMPLE = 5000
 #: `bin_boxes` rasterises triangles whose bbox spans more cells than this (else: the bbox).
 RASTER_MIN_BBOX = 16
-#: Default per-axis resolution clamp.
-MAX_RES = 256
 #: Candidate (triangle, cell) pairs tested per chunk (bounds peak memory to ~100s of MB).
 DEFAULT_CHUNK = 1 << 20
 #: `bin_boxes` splits its items into one block per thread when it has this many per block.
@@ -125,8 +111,8 @@ def grid_bounds(triangles: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, n
 
 
 def grid_resolution(
-    lo: np.ndarray, hi: np.ndarray, num_triangles: int, density: float = DEFAULT_DENSITY,
-    max_res: int = MAX_RES,
+    lo: np.ndarray, hi: np.ndarray, num_triangles: int, density: float = DEFAULT_GRID.density,
+    max_res: int = DEFAULT_GRID.max_res,
 ) -> tuple[int, int, int]:
     """Cubic-ish cells, about ``density * num_triangles`` in total, each axis in ``[1, max_res]``.
 
@@ -493,18 +479,18 @@ def build_grid(
     triangles: np.ndarray,
     *,
     resolution: tuple[int, int, int] | None = None,
-    density: float = DEFAULT_DENSITY,
+    density: float = DEFAULT_GRID.density,
     valid: np.ndarray | None = None,
-    max_res: int = MAX_RES,
+    max_res: int = DEFAULT_GRID.max_res,
     chunk: int = DEFAULT_CHUNK,
-    max_entries: int | None = None,
+    max_entries: float | None = None,
 ) -> GridData:
     """Bin ``triangles`` (N, 3, 3) into a uniform grid (see module docstring).
 
     ``valid`` (N,) bool selects the triangles to bin (default: the non-degenerate ones);
     ``resolution`` overrides the automatic ``density``-based resolution, which is coarsened
     (density x 0.7) while the estimated number of (cell, triangle) pairs exceeds
-    ``max_entries`` (default ``ENTRY_BUDGET_PER_TRI`` per valid triangle).
+    ``max_entries`` (default: ``GridConfig.entry_budget_per_tri`` per valid triangle).
     """
     tri = np.asarray(triangles, dtype=np.float64)
     if tri.ndim != 3 or tri.shape[1:] != (3, 3) or len(tri) < 1:
@@ -518,7 +504,8 @@ def build_grid(
     tri_pad = triangle_pad(vt, lo, hi)
     if resolution is None:
         nv = int(valid.sum())
-        budget = (ENTRY_BUDGET_PER_TRI if max_entries is None else max_entries / max(nv, 1)) * max(nv, 1)
+        per_tri = DEFAULT_GRID.entry_budget_per_tri if max_entries is None else max_entries / max(nv, 1)
+        budget = per_tri * max(nv, 1)
         while True:
             res = grid_resolution(lo, hi, nv, density, max_res)
             pad = cell_pad(tri_pad, (hi - lo) / np.asarray(res))

@@ -8,7 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from .grid_build import DEFAULT_DENSITY, build_grid, degenerate_mask, entry_table, point_bounds
+from .config import DEFAULT_GRID, DEFAULT_TRAVERSAL, GridConfig, TraversalConfig
+from .grid_build import build_grid, degenerate_mask, entry_table, point_bounds
 from .two_level import build_tables, step_bound
 
 #: ``kind="auto"`` uses brute force for at most this many triangles, the grid above.
@@ -59,6 +60,8 @@ class Accel(eqx.Module):
     top_block: int = eqx.field(static=True, default=0)  # log2 brick size of cell_info's layout
     #: iteration bound per grid ray (`two_level.step_bound`); a ray reaching it is flagged
     max_steps: int = eqx.field(static=True, default=0)
+    #: how the device traverses the grid (lanes, refills, tail; never the hits)
+    traversal: TraversalConfig = eqx.field(static=True, default=DEFAULT_TRAVERSAL)
 
 
 class Hit(eqx.Module):
@@ -81,17 +84,20 @@ def build_accel(
     *,
     kind: str = "auto",
     resolution: tuple[int, int, int] | None = None,
-    density: float = DEFAULT_DENSITY,
+    density: float | None = None,
+    grid: GridConfig = DEFAULT_GRID,
+    traversal: TraversalConfig = DEFAULT_TRAVERSAL,
 ) -> Accel:
     """HOST. Build an `Accel` from ``triangles`` (N, 3, 3) float world-space vertices
     ``[tri, vertex, xyz]``, N >= 1.
 
     ``kind``: ``"bruteforce"``, ``"grid"`` or ``"auto"`` (brute force for
     N <= ``BRUTEFORCE_MAX_TRIANGLES``). ``resolution`` (nx, ny, nz) overrides the automatic grid
-    resolution of about ``density`` cells per triangle (cubic-ish cells, axes in [1, 256];
-    lowered while the estimated (cell, triangle) pairs exceed
-    ``grid_build.ENTRY_BUDGET_PER_TRI`` per triangle, as for long thin triangles). Top cells
-    that stay dense (a small object in a big scene) get sub-grids (`two_level`).
+    resolution of about ``density`` (default ``grid.density``) cells per triangle (cubic-ish
+    cells, axes in [1, ``grid.max_res``]; lowered while the estimated (cell, triangle) pairs
+    exceed ``grid.entry_budget_per_tri`` per triangle, as for long thin triangles). Top cells
+    that stay dense (a small object in a big scene) get sub-grids (`two_level`). ``grid`` and
+    ``traversal``: :mod:`jaxpt.accel.config` (the traversal's is kept as ``Accel.traversal``).
     """
     tri = np.asarray(triangles, dtype=np.float64)
     if tri.ndim != 3 or tri.shape[1:] != (3, 3) or len(tri) < 1:
@@ -118,8 +124,10 @@ def build_accel(
                     "entry_tris": None,
                     "res": (1, 1, 1), "num_entries": 0}
     if kind == "grid":
-        g = build_grid(t32, resolution=resolution, density=density, valid=~degen)
-        tb = build_tables(t32, g)
+        g = build_grid(t32, resolution=resolution, density=grid.density if density is None else density,
+                       valid=~degen, max_res=grid.max_res,
+                       max_entries=grid.entry_budget_per_tri * max(int((~degen).sum()), 1))
+        tb = build_tables(t32, g, grid)
         cs = g.cell_size
         fields = {
             "grid_lo": jnp.asarray(g.lo, jnp.float32),
@@ -141,5 +149,6 @@ def build_accel(
         kind=kind,
         num_triangles=n,
         scene_scale=scale,
+        traversal=traversal,
         **fields,
     )

@@ -19,10 +19,11 @@
 
 Scheduling: a vmapped while_loop runs until its slowest lane ends, and on meshes the per-ray
 work is heavy-tailed (a 328k-triangle sphere: 12 steps mean, p99 83, max 234 for camera rays,
-the slowest ones graze the silhouette). So the grid uses persistent lanes: ``RAY_CHUNK`` rays
-are in flight; every ``STREAM_STEPS`` steps the finished lanes write their result and take the
+the slowest ones graze the silhouette). So the grid uses persistent lanes: ``ray_chunk`` rays
+are in flight; every ``stream_steps`` steps the finished lanes write their result and take the
 next rays of the queue, which holds only the rays that meet the grid box; once the queue is
-empty the running lanes are compacted into narrower loops (the tail).
+empty the running lanes are compacted into narrower loops (the tail). The tunables are
+:class:`jaxpt.accel.config.TraversalConfig`, the static ``Accel.traversal``.
 
 The measurements behind these choices (lanes, tail compaction, table layout) are in
 ``docs/benchmarks.md``.
@@ -40,31 +41,6 @@ from jax import Array, lax
 from .structure import Accel, Hit
 from .triangle import intersect
 from .two_level import REFINED
-
-# Tuned with ``experiments/bench_accel.py --large`` / ``--sweep`` (see docs/benchmarks.md).
-#: Grid: rays in flight (lanes of the persistent-lane loop) on the CPU: a quarter of the query's
-#: rays, at least ``RAY_CHUNK`` (all of them if fewer) and at most ``RAY_CHUNK_MAX`` ...
-RAY_CHUNK = 4096
-RAY_CHUNK_MAX = 1 << 15
-#: ... and on other backends (GPU), which need far wider loops to be busy (not tuned: no GPU was
-#: available; the per-lane work does not depend on it). Chosen by ``jax.default_backend()``
-#: when the query is traced; the lanes never exceed the rays of the query.
-RAY_CHUNK_ACCELERATOR = 1 << 18
-#: Grid: traversal steps between refills of finished lanes.
-STREAM_STEPS = 8
-#: Grid tail: once the queue is empty, the running lanes are compacted into a loop this many
-#: times narrower whenever fewer than 1/TAIL_SHRINK of them are active ...
-TAIL_SHRINK = 4
-#: ... down to this many lanes.
-TAIL_MIN_LANES = 64
-#: Grid: triangles tested per traversal step and lane in the wide loops ...
-TRIS_PER_STEP = 1
-#: ... and in the tail loops of at most TAIL_WIDE lanes (latency-bound: more tests a step
-#: cost little there).
-TAIL_WIDE = 256
-TAIL_TRIS_PER_STEP = 4
-#: Pin shared per-step values into one fusion each (see `_materialize`).
-MATERIALIZE = True
 
 _INF = float("inf")
 
@@ -212,14 +188,14 @@ def _runtime_one(acc: Accel) -> Array:
     return (acc.cell_size[0] > -1.0).astype(jnp.float32)
 
 
-def _materialize(x: Array, one: Array) -> Array:
+def _materialize(x: Array, one: Array | None) -> Array:
     """int32 ``x`` (|x| < 2**24) as an exact float32, computed ONCE. XLA:CPU's fusion
     duplicates cheap elementwise producers into every consumer (measured: the three cell moves
     of a step were evaluated in 8 fusions, the region decoding in 6), but never a
     floating-point divide (an "expensive" op): dividing by a runtime 1.0 pins x into one
     fusion."""
     x = x.astype(jnp.float32)
-    return x / one if MATERIALIZE else x
+    return x if one is None else x / one
 
 
 def _fine(acc: Accel) -> tuple[Array, Array]:
@@ -381,7 +357,7 @@ def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
     te = jnp.where(adv, t_exit, 0.0)
     inv_f = _fine(acc)[1]
     code = w.code.astype(jnp.int32)
-    one = _runtime_one(acc)
+    one = _runtime_one(acc) if acc.traversal.materialize else None  # None: not pinned
 
     def move(a, f, on_axis, o, dd, iv):
         fi = f.astype(jnp.int32)
@@ -453,17 +429,18 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int,
     holds up its own lane (chunk-max / mean iterations was 8-13x on a 65k-triangle torus).
     The queue holds only the rays that meet the grid box (the others miss without taking a
     lane). Once it is empty, the lanes still running are compacted into narrower loops
-    (``TAIL_SHRINK``x fewer lanes each time fewer than that fraction is active, down to
-    ``TAIL_MIN_LANES``), so the heavy tail does not run at full width.
+    (``tail_shrink``x fewer lanes each time fewer than that fraction is active, down to
+    ``tail_min_lanes``; ``acc.traversal``), so the heavy tail does not run at full width.
 
     Returns (best t (n,), best id (n,): -1 miss, `EXCEEDED` for a ray stopped by the bound,
     steps per ray (n,) int32 if ``record_steps``, else None)."""
+    cfg = acc.traversal
     n = rays.ox.shape[0]
     live = _clip(acc, rays)[0]
     n_live = jnp.sum(live.astype(jnp.int32))
     queue = jnp.zeros((n,), jnp.int32).at[jnp.where(live, jnp.cumsum(live) - 1, n)].set(
         jnp.arange(n, dtype=jnp.int32), mode="drop")
-    init = (_Ray(*(jnp.zeros((lanes,), x.dtype) for x in rays)), _idle_walk(lanes, TRIS_PER_STEP),
+    init = (_Ray(*(jnp.zeros((lanes,), x.dtype) for x in rays)), _idle_walk(lanes, cfg.tris_per_step),
             jnp.full((lanes,), n, jnp.int32), jnp.int32(0),
             (jnp.full((n,), _INF, jnp.float32), jnp.full((n,), -1, jnp.int32))
             + ((jnp.zeros((n,), jnp.int32),) if record_steps else ()))
@@ -483,7 +460,7 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int,
         got = need & (new < n_live)
         gidx = jnp.take(queue, jnp.where(got, new, 0), mode="clip")
         r_new = _Ray(*(jnp.take(x, gidx, mode="clip") for x in rays))
-        w_new = _setup(acc, r_new, TRIS_PER_STEP)
+        w_new = _setup(acc, r_new, cfg.tris_per_step)
         w_new = w_new._replace(done=w_new.done | ~got)
         r = jax.tree.map(lambda a, b: jnp.where(need, a, b), r_new, r)
         w = jax.tree.map(lambda a, b: jnp.where(need, a, b), w_new, w)
@@ -501,8 +478,8 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int,
     r, w, rid, _, out = lax.while_loop(lambda c: c[3] < n_live, body, init)
     width = lanes
     while True:
-        nxt_width = width // TAIL_SHRINK
-        last = nxt_width < TAIL_MIN_LANES
+        nxt_width = width // cfg.tail_shrink
+        last = nxt_width < cfg.tail_min_lanes
         limit = 0 if last else nxt_width
 
         def tail_cond(c, limit=limit):
@@ -521,8 +498,8 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int,
         got = jnp.arange(nxt_width) < jnp.sum(active.astype(jnp.int32))
         r = jax.tree.map(lambda x, sel=sel: x[sel], r)
         w = jax.tree.map(lambda x, sel=sel: x[sel], w)
-        # narrow loops are latency-bound: there, test TAIL_TRIS_PER_STEP triangles a step
-        per = TRIS_PER_STEP if nxt_width > TAIL_WIDE else TAIL_TRIS_PER_STEP
+        # narrow loops are latency-bound: there, test tail_tris_per_step triangles a step
+        per = cfg.tris_per_step if nxt_width > cfg.tail_wide else cfg.tail_tris_per_step
         bt, bi = _result(w)
         w = w._replace(done=w.done | ~got, best_t=bt, best_id=bi)
         w = w._replace(cand_t=_fresh(bt, bi, per)[0], cand_id=_fresh(bt, bi, per)[1])
@@ -532,13 +509,13 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int,
 
 def _grid(acc: Accel, o, d, tmax, skip, any_mode: bool, record_steps: bool = False):
     rays = _make_rays(o, d, tmax, skip)
-    n = o.shape[0]
+    n, cfg = o.shape[0], acc.traversal
     if jax.default_backend() == "cpu":
-        lanes = min(n, max(RAY_CHUNK, min(RAY_CHUNK_MAX, n // 4)))
-    else:
-        lanes = min(n, RAY_CHUNK_ACCELERATOR)
+        lanes = min(n, max(cfg.ray_chunk, min(cfg.ray_chunk_max, n // 4)))
+    else:  # GPUs need far wider loops to be busy (not tuned: no GPU was available)
+        lanes = min(n, cfg.ray_chunk_accelerator)
     lanes = max(1, lanes)
-    best_t, best_id, steps = _grid_stream(acc, rays, any_mode, lanes, STREAM_STEPS, record_steps)
+    best_t, best_id, steps = _grid_stream(acc, rays, any_mode, lanes, cfg.stream_steps, record_steps)
     result = (best_id >= 0, best_id == EXCEEDED) if any_mode else _finish_hit(acc, o, d, best_t, best_id)
     return (steps, result) if record_steps else result
 
@@ -595,7 +572,7 @@ def traversal_steps(accel: Accel, origins: Array, directions: Array, tmax: Array
                     any_mode: bool = False) -> tuple[Array, Hit | tuple[Array, Array]]:
     """DEVICE, grid only: the traversal steps (R,) int32 each ray of a `closest_hit` (or, with
     ``any_mode``, `any_hit`) query takes, and the query's result (a `Hit`, or the (R,) bool
-    occlusion and exceeded flags). Each step tests one list entry (up to ``TAIL_TRIS_PER_STEP`` in the narrow tail
+    occlusion and exceeded flags). Each step tests one list entry (up to ``tail_tris_per_step`` in the narrow tail
     loops) or moves to the next region; ``accel.max_steps + 1`` marks a ray stopped by the
     bound. For tests and benchmarks."""
     if accel.kind != "grid":

@@ -24,13 +24,13 @@ All sub-grids live in ONE fine lattice of ``2**shift`` cells per top cell and ax
 empty cube of top cells, a sub-grid cell or an empty cube inside a sub-grid) is an
 axis-aligned box of fine cells, and the device walk is one DDA in fine indices.
 
-Refinement: a top cell with more than ``DENSE_MIN`` triangles gets ``m = 2**lg`` with
-``lg = ceil(log2(sqrt(count / TARGET_PER_CELL)))`` clipped to ``[1, MAX_LG]`` (a surface
-crossing a cell meets ~m^2 of its m^3 sub-cells); cells are taken densest first while the
-estimated total of (cell, triangle) pairs stays within ``ENTRY_BUDGET_PER_TRI`` per triangle
-(bbox counts scaled by the exact/bbox ratio of a binned sample) and the sub-cells within
-``MAX_SUB_CELLS``; nothing is refined unless the dense cells hold ``REFINE_MIN_SHARE`` of all
-entries. The measurements behind these thresholds are in ``docs/benchmarks.md``.
+Refinement (thresholds: :class:`jaxpt.accel.config.GridConfig`): a top cell with more than
+``dense_min`` triangles gets ``m = 2**lg`` with ``lg = ceil(log2(sqrt(count / target_per_cell)))``
+clipped to ``[1, max_lg]`` (a surface crossing a cell meets ~m^2 of its m^3 sub-cells); cells are
+taken densest first while the estimated total of (cell, triangle) pairs stays within
+``entry_budget_per_tri`` per triangle (bbox counts scaled by the exact/bbox ratio of a binned
+sample) and the sub-cells within ``max_sub_cells``; nothing is refined unless the dense cells
+hold ``refine_min_share`` of all entries. The measurements behind these thresholds are in ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .config import DEFAULT_GRID, GridConfig
 from .grid_build import (
     GridData,
     bin_boxes,
@@ -52,29 +53,10 @@ from .grid_build import (
     triangle_pad,
 )
 
-#: log2 of the brick size of the blocked ``top_info`` layout (`blocked_rows`; 0: x-major).
-TOP_BLOCK = 2
-#: Refine dense top cells at all (False: a plain uniform grid with empty-space skipping).
-REFINE = True
-#: Store directional (octant) skip distances of empty cells (`grid_build.octant_table`).
-OCTANTS = True
 #: ``top_info[:, 1] <= REFINED`` marks a refined top cell (``REFINED - lg``).
 REFINED = -(1 << 24)
-#: Refine top cells holding more than this many triangles ...
-DENSE_MIN = 32
-#: ... into sub-grids of about this many triangles per (non-empty) sub-cell ...
-TARGET_PER_CELL = 4.0
-#: ... with at most 2**MAX_LG cells per axis.
-MAX_LG = 3
-#: (cell, triangle) pairs allowed in all (leaf lists and sub-grids), per triangle of the scene
-#: (the refinement's share is estimated before binning).
-ENTRY_BUDGET_PER_TRI = 20.0
-#: Refine only if the dense cells hold at least this share of all entries.
-REFINE_MIN_SHARE = 0.1
 #: Entries binned exactly to calibrate the bbox estimate of the refinement's entry count.
 REFINE_SAMPLE = 5000
-#: At most this many sub-grid cells in all.
-MAX_SUB_CELLS = 1 << 24
 
 
 class Tables(NamedTuple):
@@ -192,82 +174,90 @@ def _refine_entries(tb: _TriBounds, g: GridData, cells: np.ndarray, lg: np.ndarr
             "csub": csub, "n": n, "pad": pad, "bbox": span[:, 0] * span[:, 1] * span[:, 2]}
 
 
-def build_tables(
-    triangles: np.ndarray,
-    g: GridData,
-    *,
-    refine: bool | None = None,
-    dense_min: int | None = None,
-    target: float | None = None,
-    max_lg: int | None = None,
-    entry_budget: float | None = None,
-    max_sub_cells: int | None = None,
-) -> Tables:
+def build_tables(triangles: np.ndarray, g: GridData, config: GridConfig = DEFAULT_GRID) -> Tables:
     """Device tables for the top grid ``g`` of ``triangles`` (N, 3, 3) float64 (the
-    float32-rounded vertices the device uses). ``refine=False``: no sub-grids (a plain
-    uniform grid with empty-space skipping). Parameters left ``None`` take the module
-    defaults (``REFINE``, ``DENSE_MIN``, ...) at call time."""
-    refine = REFINE if refine is None else refine
-    dense_min = DENSE_MIN if dense_min is None else dense_min
-    target = TARGET_PER_CELL if target is None else target
-    max_lg = MAX_LG if max_lg is None else max_lg
-    max_sub_cells = MAX_SUB_CELLS if max_sub_cells is None else max_sub_cells
+    float32-rounded vertices the device uses), in three phases: choose the dense cells to refine
+    (:func:`_refinement`), the top table of leaf lists and skip distances (:func:`_top_table`),
+    the refined cells' sub-grids (:func:`_sub_tables`). ``config``: the thresholds
+    (:class:`jaxpt.accel.config.GridConfig`; ``refine=False``: a plain uniform grid with
+    empty-space skipping)."""
     tri = np.asarray(triangles, np.float64)
-    res = g.res
-    nx, ny, nz = res
-    cstart = np.asarray(g.cell_start, np.int64)
-    counts = np.diff(cstart)
-    ncell = len(counts)
-    if entry_budget is None:
-        entry_budget = ENTRY_BUDGET_PER_TRI * max(len(tri), 1)
-
-    lg = np.zeros(ncell, np.int64)
-    refined = np.nonzero(counts > dense_min)[0] if refine and max_lg > 0 else np.zeros(0, np.int64)
-    want = np.ceil(np.log2(np.sqrt(counts[refined] / target)))
-    lg[refined] = np.clip(want, 1, max_lg).astype(np.int64)
-    if counts[refined].sum() < REFINE_MIN_SHARE * counts.sum():
-        lg[:] = 0  # a few dense cells: not worth the sub-grid lookup every step costs
-        refined = refined[:0]
-    tb = _tri_bounds(tri, g) if len(refined) else None  # (refined only shrinks from here)
-    if len(refined):
-        # greedy within the budget, densest cells first: estimated sub-grid entries per cell
-        # (bbox counts scaled by the exact/bbox ratio measured on a sample)
-        refined = refined[np.argsort(-counts[refined], kind="stable")]
-        e = _refine_entries(tb, g, refined, lg)
-        bbox_cell = np.bincount(e["cell_pos"], weights=e["bbox"], minlength=len(refined))
-        take = len(refined)
-        for _ in range(2):  # the exact/bbox ratio, measured on the cells taken so far
-            pool = np.nonzero(e["cell_pos"] < take)[0]
-            sample = pool[np.linspace(0, len(pool) - 1, min(len(pool), REFINE_SAMPLE)).astype(np.int64)]
-            exact = len(bin_boxes(tri[e["tri"][sample]], e["pad"][sample], e["origin"][sample],
-                                  e["csub"][sample], e["n"][sample])[0])
-            est = bbox_cell * (exact / max(float(e["bbox"][sample].sum()), 1.0))
-            # entries if the first j candidates are refined: the others stay leaves
-            total = counts.sum() - np.cumsum(counts[refined]) + np.cumsum(est)
-            fits = ((total <= entry_budget)
-                    & (np.cumsum(np.left_shift(1, 3 * lg[refined])) <= max_sub_cells))
-            take = min(take, int(np.argmin(fits)) if not fits.all() else len(refined))
-            if take == 0:
-                break
-        if counts[refined[:take]].sum() < REFINE_MIN_SHARE * counts.sum():
-            take = 0  # the budget leaves too little to be worth it
-        lg[refined[take:]] = 0
-        refined = refined[:take]
-
+    counts = np.diff(np.asarray(g.cell_start, np.int64))
+    lg, refined, tb = _refinement(tri, g, counts, config)
     shift = int(lg.max()) if len(refined) else 0
-    if max(res) << shift >= 1 << 24:  # the traversal keeps fine cell indices in exact float32
-        raise ValueError(f"grid of {res} cells x 2**{shift} sub-cells is too fine (at most 2**24 per axis)")
+    if max(g.res) << shift >= 1 << 24:  # the traversal keeps fine cell indices in exact float32
+        raise ValueError(f"grid of {g.res} cells x 2**{shift} sub-cells is too fine (at most 2**24 per axis)")
     if counts.sum() >= 2**31 - 1:
         raise ValueError("too many (cell, triangle) pairs for int32 tables; use a coarser grid")
-    # top-level empty-space distances (refined cells count as non-empty: they hold triangles)
+    top_info, leaf_tris = _top_table(g, counts, lg, config)
+    if not len(refined):
+        return Tables(top_info, np.zeros((1, 2), np.int32), leaf_tris.astype(np.int32), 0, 0, config.top_block)
+    sub_info, sub_tris = _sub_tables(tri, g, tb, refined, lg, top_info, len(leaf_tris), config)
+    entry_tris = np.concatenate([leaf_tris, sub_tris])
+    if len(entry_tris) >= 2**31 - 1:
+        raise ValueError("too many (sub-cell, triangle) pairs for int32 tables; lower GridConfig.entry_budget_per_tri")
+    return Tables(top_info, sub_info, entry_tris.astype(np.int32), shift, len(refined), config.top_block)
+
+
+def _refinement(tri: np.ndarray, g: GridData, counts: np.ndarray, config: GridConfig
+                ) -> tuple[np.ndarray, np.ndarray, _TriBounds | None]:
+    """Phase 1: the sub-grid level ``lg`` (C,) of every top cell (0: a leaf), the refined cells
+    and their triangles' bounds. Cells with more than ``dense_min`` triangles are taken densest
+    first while the estimated (cell, triangle) pairs stay within the entry budget (bbox counts
+    scaled by the exact/bbox ratio of a binned sample) and the sub-cells within
+    ``max_sub_cells``; none unless they hold ``refine_min_share`` of all pairs."""
+    lg = np.zeros(len(counts), np.int64)
+    if config.refine and config.max_lg > 0:
+        refined = np.nonzero(counts > config.dense_min)[0]
+    else:
+        refined = np.zeros(0, np.int64)
+    want = np.ceil(np.log2(np.sqrt(counts[refined] / config.target_per_cell)))
+    lg[refined] = np.clip(want, 1, config.max_lg).astype(np.int64)
+    if counts[refined].sum() < config.refine_min_share * counts.sum():
+        lg[:] = 0  # a few dense cells: not worth the sub-grid lookup every step costs
+        return lg, refined[:0], None
+    if not len(refined):
+        return lg, refined, None
+    tb = _tri_bounds(tri, g)  # (refined only shrinks from here)
+    budget = config.entry_budget_per_tri * max(len(tri), 1)
+    refined = refined[np.argsort(-counts[refined], kind="stable")]
+    e = _refine_entries(tb, g, refined, lg)
+    bbox_cell = np.bincount(e["cell_pos"], weights=e["bbox"], minlength=len(refined))
+    take = len(refined)
+    for _ in range(2):  # the exact/bbox ratio, measured on the cells taken so far
+        pool = np.nonzero(e["cell_pos"] < take)[0]
+        sample = pool[np.linspace(0, len(pool) - 1, min(len(pool), REFINE_SAMPLE)).astype(np.int64)]
+        exact = len(bin_boxes(tri[e["tri"][sample]], e["pad"][sample], e["origin"][sample],
+                              e["csub"][sample], e["n"][sample])[0])
+        est = bbox_cell * (exact / max(float(e["bbox"][sample].sum()), 1.0))
+        # entries if the first j candidates are refined: the others stay leaves
+        total = counts.sum() - np.cumsum(counts[refined]) + np.cumsum(est)
+        fits = (total <= budget) & (np.cumsum(np.left_shift(1, 3 * lg[refined])) <= config.max_sub_cells)
+        take = min(take, int(np.argmin(fits)) if not fits.all() else len(refined))
+        if take == 0:
+            break
+    if counts[refined[:take]].sum() < config.refine_min_share * counts.sum():
+        take = 0  # the budget leaves too little to be worth it
+    lg[refined[take:]] = 0
+    return lg, refined[:take], tb
+
+
+def _top_table(g: GridData, counts: np.ndarray, lg: np.ndarray, config: GridConfig
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Phase 2: ``top_info`` (rows, 2) int32 with the leaves' ``(start, count)`` and the empty
+    cells' ``(octants, -d)`` (refined cells count as non-empty and are filled by phase 3), and
+    the leaves' entries (K1,) int64 in row order."""
+    res, block = g.res, config.top_block
+    nx, ny, nz = res
+    cstart = np.asarray(g.cell_start, np.int64)
     nonempty = np.nonzero(counts)[0]
     leaf_cells = nonempty[lg[nonempty] == 0]
-    leaf_rows = block_rows(leaf_cells, res, TOP_BLOCK)
+    leaf_rows = block_rows(leaf_cells, res, block)
     order = stable_argsort(leaf_rows)
     leaf_cells, leaf_rows = leaf_cells[order], leaf_rows[order]
     leaf_ent = _ranges(cstart[leaf_cells], counts[leaf_cells])  # entries in row order
     leaf_tris = np.asarray(g.cell_tris, np.int64)[leaf_ent]
-    if OCTANTS:
+    if config.octants:
         ds = octant_distances((counts > 0).reshape(nz, ny, nx))
         octs = pack_octants(ds)
         near = ds[0].copy()
@@ -276,35 +266,36 @@ def build_tables(
         del ds
         d_top = skip_distance(counts, res, near=near)
     else:
-        octs = np.zeros(ncell, np.int32)
+        octs = np.zeros(len(counts), np.int32)
         d_top = skip_distance(counts, res)
     np.negative(d_top, out=d_top)
-    # empty cells: (octants, -d); the others are set below (rows in the blocked layout)
-    top_info = _blocked_table([octs, d_top], [0, -1], res, TOP_BLOCK)
+    top_info = _blocked_table([octs, d_top], [0, -1], res, block)
     del octs, d_top
-    top_info[block_rows(nonempty, res, TOP_BLOCK), 0] = 0
+    top_info[block_rows(nonempty, res, block), 0] = 0
     top_info[leaf_rows, 0] = np.cumsum(counts[leaf_cells]) - counts[leaf_cells]
     top_info[leaf_rows, 1] = counts[leaf_cells]
-    k_leaf = len(leaf_tris)
+    return top_info, leaf_tris
 
-    if not len(refined):
-        return Tables(top_info, np.zeros((1, 2), np.int32), leaf_tris.astype(np.int32), 0, 0, TOP_BLOCK)
 
-    refined = refined[np.argsort(block_rows(refined, res, TOP_BLOCK), kind="stable")]  # row order
+def _sub_tables(tri: np.ndarray, g: GridData, tb: _TriBounds, refined: np.ndarray, lg: np.ndarray,
+                top_info: np.ndarray, k_leaf: int, config: GridConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Phase 3: bin the refined cells' triangles into their sub-grids; sets the refined rows of
+    ``top_info`` to ``(base, REFINED - lg)`` and returns ``sub_info`` (M, 2) int32 (entries after
+    the ``k_leaf`` leaf entries) and the sub-grid entries (K2 - K1,) int64."""
+    res, block = g.res, config.top_block
+    refined = refined[np.argsort(block_rows(refined, res, block), kind="stable")]  # row order
     e = _refine_entries(tb, g, refined, lg)
     origin, csub, cell_e, tri_e = e["origin"], e["csub"], e["cell"], e["tri"]
-    vt = tri[tri_e]
     block_cells = np.left_shift(1, 3 * lg[refined])
     base = np.concatenate([[0], np.cumsum(block_cells)[:-1]])
-    base_of = np.zeros(ncell, np.int64)
+    base_of = np.zeros(len(lg), np.int64)
     base_of[refined] = base
-    refined_rows = block_rows(refined, res, TOP_BLOCK)
+    refined_rows = block_rows(refined, res, block)
     top_info[refined_rows, 0] = base
     top_info[refined_rows, 1] = REFINED - lg[refined]
     nsub = int(block_cells.sum())
 
-    # bin the refined cells' triangles into their sub-grids
-    item, local = bin_boxes(vt, e["pad"], origin, csub, e["n"])
+    item, local = bin_boxes(tri[tri_e], e["pad"], origin, csub, e["n"])
     sub = base_of[cell_e[item]] + local
     order = stable_argsort(sub)  # items are in (cell, triangle) order
     sub_tris = tri_e[item][order]
@@ -319,18 +310,13 @@ def build_tables(
         blocks = refined[lg[refined] == value]
         rows = base_of[blocks][:, None] + np.arange(m ** 3)[None, :]
         d_sub[rows] = _block_distance(sub_counts[rows] == 0, m)
-        if OCTANTS:
+        if config.octants:
             occ = (sub_counts[rows] > 0).reshape(len(blocks), m, m, m)
             o_sub[rows] = octant_table(occ, outside_empty=False).reshape(len(blocks), m ** 3)
     sub_info = np.zeros((nsub, 2), np.int64)
     sub_info[:, 0] = np.where(sub_counts > 0, k_leaf + sub_start, o_sub)
     sub_info[:, 1] = np.where(sub_counts > 0, sub_counts, -d_sub)
-    entry_tris = np.concatenate([leaf_tris, sub_tris])
-    if len(entry_tris) >= 2**31 - 1:
-        raise ValueError("too many (sub-cell, triangle) pairs for int32 tables; lower ENTRY_BUDGET_PER_TRI")
-    entry_tris = entry_tris.astype(np.int32)
-    return Tables(top_info, sub_info.astype(np.int32), entry_tris, shift,
-                  len(refined), TOP_BLOCK)
+    return sub_info.astype(np.int32), sub_tris
 
 
 #: Cells a ray may cross more than a straight line does (float32 round-off at region corners

@@ -9,8 +9,8 @@ import os
 import sys
 from pathlib import Path
 
+from jaxpt.options import INTEGRATORS
 from jaxpt.sampling import SAMPLERS
-from jaxpt.scene import INTEGRATOR_TYPES
 
 DEFAULT_SCENE = "data/cornell/scene.json"
 IMAGE_SUFFIXES = (".png", ".exr", ".npy")
@@ -163,7 +163,7 @@ def add_scene_args(p: argparse.ArgumentParser, *, spp: int | None, lanes: bool =
     if lanes:
         p.add_argument("--lanes", type=positive_int, default=None,
                        help="paths in flight (memory bound; default 8192 on CPU, 262144 on GPU/other backends)")
-    p.add_argument("--integrator", choices=[t for t in INTEGRATOR_TYPES if sppm or t != "sppm"],
+    p.add_argument("--integrator", choices=[t for t in INTEGRATORS if sppm or t != "sppm"],
                    default=None,
                    help="estimator (default: the scene's, else mis)" + (
                        "; sppm = photon mapping, see --iterations" if sppm else ""))

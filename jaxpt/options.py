@@ -1,0 +1,116 @@
+"""Render options: the settings of a render that are not the scene, in one frozen record.
+
+:class:`RenderOptions` holds the estimator (``integrator``), the path depths, the sampler, the
+photon-mapping settings and the scheduler's ``lanes`` and ``group``. It is validated once, when it
+is made (``RenderOptions(...)`` or :meth:`RenderOptions.replace`), and raises
+:class:`jaxpt.RenderSettingsError` naming the field, e.g. ``max_depth: must be -1 (unbounded) or
+>= 0, got -3``. A scene carries the options its file states (:attr:`jaxpt.Scene.options`; the
+scene loader reports the same messages as :class:`jaxpt.SceneError`, prefixed with the file and
+``integrator.``); the keywords of :func:`jaxpt.render` override them for one render.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from jaxpt.errors import RenderSettingsError, is_number
+from jaxpt.integrators.sppm import DIRECT_MODES
+from jaxpt.sampling import SAMPLERS
+
+#: The estimators: ``"mis"`` (light and BSDF sampling, power heuristic), ``"nee"`` (light sampling),
+#: ``"path"`` (BSDF sampling only) and ``"sppm"`` (stochastic progressive photon mapping).
+INTEGRATORS = ("mis", "nee", "path", "sppm")
+DEFAULT_INTEGRATOR = "mis"
+
+
+def _integer(value: Any, name: str, low: int, rule: str) -> int:
+    """``value`` as an int >= ``low``; else :class:`RenderSettingsError` ``"<name>: <rule>, got ..."``."""
+    if not (is_number(value) and int(value) == value and value >= low):
+        raise RenderSettingsError(f"{name}: {rule}, got {value!r}")
+    return int(value)
+
+
+def _choice(value: Any, name: str, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise RenderSettingsError(f"{name}: unknown {name} {value!r}; supported: {', '.join(choices)}")
+    return str(value)
+
+
+@dataclass(frozen=True)
+class SPPMOptions:
+    """Photon-mapping settings (integrator ``"sppm"``), see :mod:`jaxpt.render_sppm`.
+
+    ``iterations`` (camera samples per pixel), ``photons`` per iteration (``None``: the pixel
+    count, at least 16,384), initial gather ``radius`` in world units (``None``: 1/100 of the
+    scene's bounding-box diagonal), radius reduction ``alpha`` in (0, 1], and where direct light at
+    the visible points comes from: ``"nee"`` (light sampling) or ``"photons"``. Validated when made.
+    """
+
+    iterations: int = 64
+    photons: int | None = None
+    radius: float | None = None
+    alpha: float = 2.0 / 3.0
+    direct: str = "nee"
+
+    def __post_init__(self) -> None:
+        rule = "must be a positive integer"
+        fields = {"iterations": _integer(self.iterations, "iterations", 1, rule),
+                  "photons": None if self.photons is None else _integer(self.photons, "photons", 1, rule)}
+        r = self.radius
+        if r is not None and not (is_number(r) and r > 0):
+            raise RenderSettingsError(f"radius: must be a positive finite number (world units), got {r!r}")
+        a = self.alpha
+        if not (is_number(a) and 0.0 < a <= 1.0):
+            raise RenderSettingsError(f"alpha: must be in (0, 1], got {a!r}")
+        if self.direct not in DIRECT_MODES:
+            raise RenderSettingsError(f"direct: must be one of {', '.join(map(repr, DIRECT_MODES))}, "
+                                      f"got {self.direct!r}")
+        fields.update(radius=None if r is None else float(r), alpha=float(a), direct=str(self.direct))
+        for name, value in fields.items():  # normalised: 3.0 -> 3, so equal options hash equal
+            object.__setattr__(self, name, value)
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    """How to render a scene (static: a change compiles other programs).
+
+    ``integrator``: one of :data:`INTEGRATORS`. ``max_depth``: the most path segments (-1 =
+    unbounded, 1 = emitters seen directly, 2 = direct lighting). ``rr_depth``: Russian roulette
+    starts at this segment (>= 1). ``sampler``: ``"stratified"`` (film positions and first bounces
+    stratified within each batch) or ``"independent"``. ``sppm``: :class:`SPPMOptions`.
+    ``lanes``: paths in flight per scheduler call (memory ~ lanes x 200 bytes; ``None``: 8192 on
+    the CPU, 2^18 on accelerators). ``group``: batches per scheduler call (``None``: as many as
+    memory allows, see :func:`jaxpt.render_core.plan_render`).
+    """
+
+    integrator: str = DEFAULT_INTEGRATOR
+    max_depth: int = -1
+    rr_depth: int = 5
+    sampler: str = "stratified"
+    sppm: SPPMOptions = SPPMOptions()
+    lanes: int | None = None
+    group: int | None = None
+
+    def __post_init__(self) -> None:
+        fields = {
+            "integrator": _choice(self.integrator, "integrator", INTEGRATORS),
+            "max_depth": _integer(self.max_depth, "max_depth", -1, "must be -1 (unbounded) or >= 0"),
+            "rr_depth": _integer(self.rr_depth, "rr_depth", 1, "must be >= 1"),
+            "sampler": _choice(self.sampler, "sampler", SAMPLERS),
+            "lanes": None if self.lanes is None else _integer(self.lanes, "lanes", 1, "must be a positive integer"),
+            "group": None if self.group is None else _integer(self.group, "group", 1, "must be a positive integer"),
+        }
+        if not isinstance(self.sppm, SPPMOptions):
+            raise RenderSettingsError(f"sppm: expected SPPMOptions, got {type(self.sppm).__name__}")
+        for name, value in fields.items():
+            object.__setattr__(self, name, value)
+
+    def replace(self, **overrides: Any) -> RenderOptions:
+        """These options with the given fields changed (``None`` keeps a field), validated."""
+        changed = {k: v for k, v in overrides.items() if v is not None}
+        return dataclasses.replace(self, **changed) if changed else self
+
+
+__all__ = ["DEFAULT_INTEGRATOR", "INTEGRATORS", "RenderOptions", "SPPMOptions"]

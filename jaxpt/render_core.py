@@ -1,0 +1,311 @@
+"""The pure render core: plans and the exact-size programs, traceable everywhere.
+
+Everything here is a function of arrays and static settings with no host side effects (no
+progress, devices, timing or gathering: that is :mod:`jaxpt.render_driver`), so it runs inside
+``jax.jit``, ``jax.grad``, ``jax.jvp`` and ``jax.vmap``:
+
+* :func:`plan_render` validates a render's settings (:class:`jaxpt.RenderOptions` over the
+  scene's, spp, batches) and cuts it into scheduler calls (:class:`Plan`);
+* :func:`group_images` is the exact-size program of one call, ``(G, H, W, 3)``, with the three
+  differentiation modes (``grad_mode``): the path-replay adjoint as a ``jax.custom_vjp``
+  (reverse mode), forward mode through the scheduler, and the unrolled ``"naive"`` check;
+* :func:`render_images` renders all batches of a plan in sequence, ``(B, H, W, 3)``;
+* :func:`group_adjoint` and :func:`table_vjp` give the path-replay gradients w.r.t. the scene's
+  parameter tables (:class:`Tables`) without a primal image.
+
+Shapes: images ``(B, H, W, 3)`` float32 linear RGB, row 0 = top; a cotangent ``(H, W, 3)``.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from jaxpt.errors import RenderSettingsError
+from jaxpt.integrators.naive import naive_images
+from jaxpt.integrators.schedule import (
+    Work,
+    adjoint_gradients,
+    alpha_rows,
+    emission_rows,
+    media_rows,
+    primal_images,
+    primal_images_and_samples,
+    table_rows,
+)
+from jaxpt.sampling import seed_key
+from jaxpt.scene import Scene
+
+GRAD_MODES = ("adjoint", "forward", "naive")
+
+
+#: Paths in flight per scheduler call on the CPU, and on accelerators (GPU: wide loops).
+DEFAULT_LANES = 8192
+
+
+DEFAULT_LANES_ACCELERATOR = 1 << 18
+
+
+SAMPLES_PER_CALL = 1 << 20
+
+
+#: The host driver's accumulator rows: (batch, pixel) slots one scheduler call can hold (12 bytes
+#: each). Calls of whole batches are planned to fit it; a batch of more pixels is split.
+DRIVER_SLOTS = 1 << 18
+
+
+#: ... and the most batches one of its calls can span (the rows of the call's batch-key table).
+DRIVER_BATCHES = 1024
+
+
+ADJOINT_ONLY_ALBEDO = (
+    "reverse-mode gradients with grad_mode='adjoint' (the path-replay adjoint, the default) are "
+    "w.r.t. the albedos, albedo texels, emission, GGX roughness and media only; for another scene parameter "
+    "(environment radiance, camera, ...) use grad_mode='naive' (autodiff of the unrolled renderer) "
+    "or forward mode (jax.jvp with grad_mode='forward')")
+
+
+class Tables(NamedTuple):
+    """The scene tables the path-replay adjoint differentiates (:meth:`jaxpt.Scene.param_tables`)."""
+
+    albedo: jax.Array    # (M, 3)
+    texels: jax.Array    # (T, 3)
+    emission: jax.Array  # (N, 3) per triangle
+    alpha: jax.Array     # (M,) GGX roughness
+    emit_texels: jax.Array  # (E, 3) emission textures' texels
+    med_albedo: jax.Array   # (K, 3) media's single-scattering albedo
+    med_sigma_t: jax.Array  # (K, 3) media's extinction
+
+
+def scene_tables(scene: Scene) -> Tables:
+    return Tables(scene.albedo, scene.texels, scene.emission, scene.mat_alpha, scene.emit_texels, scene.med_albedo,
+                  scene.med_sigma_t)
+
+
+def _with_tables(scene: Scene, tables: Tables) -> Scene:
+    return eqx.tree_at(lambda s: (s.albedo, s.texels, s.emission, s.mat_alpha, s.emit_texels, s.med_albedo,
+                                  s.med_sigma_t), scene, tuple(tables))
+
+
+class _Flag(eqx.Module):
+    """A static bool carried through a custom_vjp's residuals (no array leaves)."""
+
+    value: bool = eqx.field(static=True)
+
+
+def split_table(scene: Scene, grad: jax.Array, with_emission: bool, with_alpha: bool = False) -> Tables:
+    """The adjoint's joint-table gradient ``(..., R, 3)`` (rows as in
+    :func:`jaxpt.integrators.schedule.adjoint_gradients`) as :class:`Tables` with leading axes
+    ``...`` (zeros for the parts it does not hold)."""
+    lead = grad.shape[:-2]
+    num_mat, num_table = scene.albedo.shape[0], table_rows(scene)
+    texels = grad[..., num_mat:num_table, :] if scene.textured else jnp.zeros(lead + scene.texels.shape)
+    emission = jnp.zeros(lead + scene.emission.shape, jnp.float32)
+    emit_texels = jnp.zeros(lead + scene.emit_texels.shape, jnp.float32)
+    num_emission = emission_rows(scene, with_emission)
+    if num_emission:
+        k = scene.lights.count
+        emission = emission.at[..., scene.lights.tri, :].add(grad[..., num_table:num_table + k, :])
+        if scene.emission_textured:
+            emit_texels = grad[..., num_table + k:num_table + num_emission, :]
+    first = num_table + num_emission
+    alpha = grad[..., first:first + num_mat, 0] if with_alpha else jnp.zeros(lead + (num_mat,), jnp.float32)
+    k = media_rows(scene) // 2
+    if k:
+        m_first = first + alpha_rows(scene, with_alpha)
+        med_albedo, med_sigma = grad[..., m_first:m_first + k, :], grad[..., m_first + k:m_first + 2 * k, :]
+    else:
+        med_albedo = med_sigma = jnp.zeros(lead + scene.med_albedo.shape, jnp.float32)
+    return Tables(grad[..., :num_mat, :], texels, emission, alpha, emit_texels, med_albedo, med_sigma)
+
+
+@partial(jax.custom_vjp, nondiff_argnums=(0, 1))
+def _adjoint_images(work: Work, keep: bool, tables: Tables, scene, root, first_batch):
+    return primal_images(_with_tables(scene, tables), root, first_batch, work)
+
+
+def _adjoint_fwd(work, keep, tables, scene, root, first_batch):
+    # symbolic zeros: each input arrives as (value, perturbed); a perturbed scene leaf other than
+    # the tables would silently get a zero gradient from this adjoint, so it is an error. The
+    # emission and roughness gradients are computed only when they are differentiated. ``keep``:
+    # the forward pass keeps each sample's radiance (12 bytes a sample), so that the adjoint
+    # replays each path once instead of tracing it again first
+    if any(leaf.perturbed for leaf in jax.tree_util.tree_leaves(scene)):
+        raise RenderSettingsError(ADJOINT_ONLY_ALBEDO)
+    flags = (_Flag(bool(tables.emission.perturbed or tables.emit_texels.perturbed)), _Flag(bool(tables.alpha.perturbed)),
+             _Flag(bool(tables.albedo.perturbed or tables.texels.perturbed)))
+    tables, scene, root, first_batch = (
+        jax.tree_util.tree_map(lambda x: x.value, a) for a in (tables, scene, root, first_batch))
+    full = _with_tables(scene, tables)
+    if keep:
+        images, samples = primal_images_and_samples(full, root, first_batch, work)
+    else:
+        images, samples = primal_images(full, root, first_batch, work), None
+    return images, (tables, scene, root, first_batch, samples, flags)
+
+
+def _adjoint_bwd(work, keep, res, ct):
+    tables, scene, root, first_batch, samples, (with_emission, with_alpha, with_albedo) = res
+    scene = _with_tables(scene, tables)
+    grad = adjoint_gradients(scene, root, first_batch, work, ct, with_emission.value, with_alpha.value,
+                             radiance=samples, with_albedo=with_albedo.value).sum(axis=0)
+    return (split_table(scene, grad, with_emission.value, with_alpha.value), None, None, None)
+
+
+_adjoint_images.defvjp(_adjoint_fwd, _adjoint_bwd, symbolic_zeros=True)
+
+
+#: Reverse mode keeps each sample's radiance from the forward pass (12 bytes a sample) when a
+#: render has at most this many samples; for larger renders the adjoint runs each call's primal
+#: again (one call at a time), so that memory stays independent of spp.
+KEEP_SAMPLES = 1 << 22
+
+
+@partial(jax.jit, static_argnames=("work", "grad_mode", "naive_steps", "keep"))
+def group_images(scene: Scene, root, first_batch, work: Work, grad_mode: str, naive_steps: int,
+                  keep: bool = False):
+    """(G, H, W, 3) images of batches ``first_batch .. first_batch + G - 1``; ``keep``: see
+    :data:`KEEP_SAMPLES`."""
+    if grad_mode == "adjoint":  # the differentiated tables enter once, as their own argument
+        tables = scene_tables(scene)
+        frozen = _with_tables(scene, jax.tree_util.tree_map(jax.lax.stop_gradient, tables))
+        img = _adjoint_images(work, keep, tables, frozen, root, first_batch)
+    elif grad_mode == "forward":
+        img = primal_images(scene, root, first_batch, work)
+    else:
+        img = naive_images(scene, root, first_batch, work, naive_steps)
+    return img.reshape(work.num_batches, scene.camera.height, scene.camera.width, 3)
+
+
+@partial(jax.jit, static_argnames=("work", "with_emission", "with_alpha", "with_albedo"))
+def group_adjoint(scene: Scene, root, first_batch, work: Work, cotangent, with_emission: bool = False,
+                   with_alpha: bool = False, with_albedo: bool = True):
+    return adjoint_gradients(scene, root, first_batch, work, cotangent, with_emission, with_alpha,
+                             with_albedo=with_albedo)
+
+
+def default_batches(spp: int) -> int:
+    """The largest divisor of ``spp`` that is at most 16."""
+    return max(d for d in range(1, min(spp, 16) + 1) if spp % d == 0)
+
+
+class Plan(NamedTuple):
+    """How a render is cut into scheduler calls: ``calls`` calls of ``work.num_batches`` batches."""
+
+    work: Work
+    batches: int
+    calls: int
+
+
+def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth: int | None = None,
+                rr_depth: int | None = None, lanes: int | None = None, group: int | None = None,
+                sampler: str | None = None, spread: int = 1, platform: str | None = None) -> Plan:
+    """Validate a render's settings and cut it into scheduler calls; raises
+    :class:`RenderSettingsError`.
+
+    ``max_depth``, ``rr_depth``, ``lanes``, ``group`` and ``sampler`` override the scene's
+    :class:`jaxpt.RenderOptions` (``None`` keeps the scene's; validated there). With no ``group``
+    the calls are as large as memory allows but, for ``spread`` devices, at least
+    ``min(spread, batches)`` of them (a multiple of ``spread`` where the batch count allows), so
+    that every device has work. No ``lanes``: ``DEFAULT_LANES`` on ``platform`` ``"cpu"``,
+    ``DEFAULT_LANES_ACCELERATOR`` on others (default: JAX's default backend)."""
+    options = scene.options.replace(max_depth=max_depth, rr_depth=rr_depth, lanes=lanes, group=group,
+                                    sampler=sampler)
+    if options.integrator == "sppm":
+        raise RenderSettingsError(
+            f"{scene.source}: integrator 'sppm' (photon mapping) has no batches, standard errors or "
+            "gradients: render it with jaxpt.render_sppm (render() dispatches to it), or choose "
+            "mis, nee or path")
+    if isinstance(spp, bool) or int(spp) != spp or spp < 1:
+        raise RenderSettingsError(f"spp must be a positive integer, got {spp!r}")
+    spp = int(spp)
+    b = default_batches(spp) if batches is None else batches
+    if isinstance(b, bool) or int(b) != b or b < 1 or spp % b:
+        raise RenderSettingsError(f"batches must be a positive divisor of spp={spp}, got {batches!r}")
+    b = int(b)
+    n_lanes = options.lanes
+    if n_lanes is None:
+        target = jax.default_backend() if platform is None else platform
+        n_lanes = DEFAULT_LANES if target == "cpu" else DEFAULT_LANES_ACCELERATOR
+    per_batch = (spp // b) * scene.camera.num_pixels
+    if per_batch >= 2**31:
+        raise RenderSettingsError("a batch has >= 2^31 samples; use more batches")
+    group = options.group
+    if group is None:
+        fits = [g for g in range(1, b + 1) if b % g == 0 and g * per_batch <= max(SAMPLES_PER_CALL, per_batch)
+                and g * scene.camera.num_pixels <= DRIVER_SLOTS]
+        if spread > 1:
+            fits = ([g for g in fits if (b // g) % spread == 0] or [g for g in fits if b // g >= spread]
+                    or [1])
+        group = max(fits) if fits else 1
+    if b % group:
+        raise RenderSettingsError(f"group must divide batches={b}, got {group}")
+    work = Work(num_batches=group, spp=spp // b, lanes=n_lanes, max_depth=options.max_depth,
+                rr_depth=options.rr_depth, stratified=options.sampler == "stratified")
+    return Plan(work, b, b // group)
+
+
+def check_grad_mode(grad_mode: str) -> str:
+    """``grad_mode`` if it is one of :data:`GRAD_MODES`; else :class:`RenderSettingsError`."""
+    if grad_mode not in GRAD_MODES:
+        raise RenderSettingsError(f"grad_mode must be one of {GRAD_MODES}, got {grad_mode!r}")
+    return grad_mode
+
+
+def render_images(scene: Scene, plan: Plan, seed, grad_mode: str = "adjoint", naive_steps: int = 64) -> jax.Array:
+    """The ``(B, H, W, 3)`` batch images of ``plan`` (:func:`plan_render`), its calls traced in
+    sequence on one device: pure and traceable (``seed`` may be traced). Batch ``b`` uses keys
+    folded from ``PRNGKey(seed)`` and ``b``; the host driver (:mod:`jaxpt.render_driver`) gives the
+    same bits. Reverse mode keeps each sample's radiance when the render has at most
+    :data:`KEEP_SAMPLES` samples (else the adjoint runs each call's primal again)."""
+    check_grad_mode(grad_mode)
+    root = seed_key(seed)
+    g = plan.work.num_batches
+    keep = plan.calls * g * plan.work.spp * scene.camera.num_pixels <= KEEP_SAMPLES
+    images = [group_images(scene, root, jnp.int32(c * g), plan.work, grad_mode, naive_steps, keep)
+              for c in range(plan.calls)]
+    return jnp.concatenate(images, axis=0) if len(images) > 1 else images[0]
+
+
+def table_vjp(scene: Scene, cotangent: jax.Array, spp: int, seed, *, batches: int | None = None,
+              max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
+              group: int | None = None, sampler: str | None = None, with_emission: bool = False,
+              with_alpha: bool = False, with_albedo: bool = True) -> Tables:
+    """``d <cotangent, render(scene, spp, seed, batches=...)> / d`` :class:`Tables` by the
+    path-replay adjoint alone (no primal image is rendered); emission and roughness zeros unless
+    ``with_emission`` / ``with_alpha``. Traceable (``seed`` may be a traced integer), e.g. inside a
+    jitted optimiser step that takes the residual from a render with another seed (a decorrelated
+    gradient)."""
+    plan = plan_render(scene, spp, batches=batches, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
+                       group=group, sampler=sampler)
+    h, w = scene.camera.height, scene.camera.width
+    ct = jnp.broadcast_to(jnp.reshape(jnp.asarray(cotangent, jnp.float32), (1, h * w, 3)),
+                          (plan.work.num_batches, h * w, 3))
+    root = seed_key(seed)
+    table = sum(adjoint_gradients(scene, root, jnp.int32(c * plan.work.num_batches), plan.work, ct,
+                                  with_emission, with_alpha, with_albedo=with_albedo).sum(axis=0)
+                for c in range(plan.calls)) / plan.batches
+    return split_table(scene, table, with_emission, with_alpha)
+
+
+__all__ = [
+    "DRIVER_BATCHES",
+    "DRIVER_SLOTS",
+    "GRAD_MODES",
+    "KEEP_SAMPLES",
+    "Plan",
+    "Tables",
+    "check_grad_mode",
+    "default_batches",
+    "group_adjoint",
+    "group_images",
+    "plan_render",
+    "render_images",
+    "scene_tables",
+    "split_table",
+    "table_vjp",
+]

@@ -1,0 +1,405 @@
+"""The host driver of renders and gradients: devices, progress, gathering and timing.
+
+Not traceable (it runs compiled programs and reads their results on the host); the pure programs
+it runs are in :mod:`jaxpt.render_core`, and :mod:`jaxpt.render` chooses between the two.
+
+* One device (the default on a CPU): one compiled program per scene and setting serves every
+  image size, spp and batch count (:func:`driver_kernel`: the sizes are traced :class:`Job`
+  values); each scheduler call advances a few hundred bounces at a time, so the progress bar
+  counts finished path samples and a slow render is told from a hung one; the compile time is
+  measured apart.
+* Several devices, or processes under ``jax.distributed``: rounds of one exact-size call per
+  device (``jax.shard_map`` over a 1-D mesh), gathered in call order.
+
+A call's result never depends on the device that ran it, so every device count gives the same
+bits for the same plan (except batches of more than :data:`jaxpt.render_core.DRIVER_SLOTS` pixels,
+which the single-device driver cuts into pieces: equal to float rounding).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from functools import partial
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from jaxpt import render_core as core
+from jaxpt.errors import RenderSettingsError, TraversalBoundError
+from jaxpt.integrators.schedule import (
+    REPLAY_SAMPLES,
+    Job,
+    Kernel,
+    Work,
+    adjoint_call,
+    alpha_rows,
+    emission_rows,
+    media_rows,
+    primal_advance,
+    primal_running,
+    primal_samples_done,
+    primal_slots,
+    primal_start,
+    table_rows,
+)
+from jaxpt.sampling import Strata, seed_key
+from jaxpt.scene import Scene
+
+
+def progress_bar(total: int, enabled: bool | None, desc: str, unit: str = "spp"):
+    from tqdm.auto import tqdm
+
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    return tqdm(total=total, desc=desc, unit=unit, unit_scale=unit == "sample", disable=not enabled,
+                leave=False)
+
+
+def _devices(devices) -> list:
+    """The devices to spread scheduler calls over: ``None`` = all local devices; given devices
+    must belong to this process (under ``jax.distributed`` each process passes its own)."""
+    if devices is None:
+        return list(jax.local_devices())
+    devs = list(devices)
+    if not devs:
+        raise RenderSettingsError("devices must not be empty")
+    if any(d.process_index != jax.process_index() for d in devs):
+        raise RenderSettingsError("devices must be local to this process (see jax.local_devices())")
+    return devs
+
+
+def _my_calls(calls: int, distributed: bool) -> list[int]:
+    """The calls this process renders: all, or every ``process_count``-th under ``jax.distributed``."""
+    if not distributed or jax.process_count() == 1:
+        return list(range(calls))
+    return list(range(jax.process_index(), calls, jax.process_count()))
+
+
+def _gather(parts: dict[int, np.ndarray], calls: int, distributed: bool, shape: tuple) -> np.ndarray:
+    """Stack per-call results (each of ``shape``) in call order; under ``jax.distributed``
+    gather them from all processes (a process may have no calls: it sends zeros)."""
+    if distributed and jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        local = np.zeros((calls, *shape), np.float32)
+        mine = np.zeros((calls,), bool)
+        for c, x in parts.items():
+            local[c], mine[c] = x, True
+        everything = np.asarray(multihost_utils.process_allgather(local))
+        owner = np.asarray(multihost_utils.process_allgather(mine))
+        return np.concatenate([everything[np.argmax(owner[:, c]), c] for c in range(calls)], axis=0)
+    return np.concatenate([parts[c] for c in range(calls)], axis=0)
+
+
+def _run_calls(run, sharded, args: tuple, plan: core.Plan, devices, distributed: bool, progress,
+               desc: str) -> dict:
+    """Run this process's scheduler calls; returns ``{call: host array}``.
+
+    One device: ``run(*args, first_batch)`` per call. Several: rounds of one call per device,
+    each round ONE program ``sharded(*args, firsts, mesh)`` over a 1-D `jax.sharding.Mesh` of
+    the devices (``shard_map``: every device runs its own call; a last, partial round repeats
+    its last call on the spare devices and drops those results, so one executable serves all
+    rounds). A call's result depends only on its batches, never on the device that ran it, so
+    any device count gives the same bits for the same plan. Two rounds are in flight at a time
+    (asynchronous dispatch), so the devices never wait for the host."""
+    devs = _devices(devices)
+    mine = _my_calls(plan.calls, distributed)
+    g = plan.work.num_batches
+    pending: list[tuple[list[int], jax.Array]] = []
+    parts: dict[int, np.ndarray] = {}
+    with progress_bar(int(plan.work.spp * g * len(mine)), progress, desc) as bar:
+        def drain(keep: int):
+            while len(pending) > keep:
+                calls, out = pending.pop(0)
+                host = np.asarray(out)
+                for i, c in enumerate(calls):
+                    parts[c] = host[i * g:(i + 1) * g]
+                bar.update(len(calls) * g * plan.work.spp)
+
+        if len(devs) == 1 or len(mine) == 1:
+            placed = jax.device_put(args, devs[0])
+            for c in mine:
+                pending.append(([c], run(*placed, jnp.int32(c * g))))
+                drain(1)
+        else:
+            mesh = Mesh(np.array(devs), (CALLS_AXIS,))
+            placed = jax.device_put(args, NamedSharding(mesh, P()))
+            for r in range(0, len(mine), len(devs)):
+                calls = mine[r:r + len(devs)]
+                padded = calls + [calls[-1]] * (len(devs) - len(calls))
+                firsts = jax.device_put(np.asarray(padded, np.int32) * g, NamedSharding(mesh, P(CALLS_AXIS)))
+                pending.append((calls, sharded(*placed, firsts, mesh)))
+                drain(1)
+        drain(0)
+    return parts
+
+
+def check_finite(values: np.ndarray, scene: Scene, what: str) -> np.ndarray:
+    """Raise :class:`TraversalBoundError` if a rendered ``what`` holds NaN (the samples of rays
+    stopped by the traversal bound are NaN, see `jaxpt.integrators.path.bounce`)."""
+    bad = int(np.isnan(values).sum())
+    if bad:
+        raise TraversalBoundError(
+            f"{bad} {what} value(s) are NaN: a ray was stopped by the traversal bound of "
+            f"{scene.accel.max_steps} steps (a jaxpt bug: please report it with the scene) or a value "
+            "overflowed (check emission and albedo magnitudes)")
+    return values
+
+
+def _spread(devices, distributed: bool) -> int:
+    """How many devices (over all processes, with ``distributed``) the calls are spread over.
+    Every process must compute the same plan: with ``devices=None`` this is the global device
+    count; with explicit devices, each process is assumed to pass as many as this one."""
+    if distributed and jax.process_count() > 1:
+        return jax.device_count() if devices is None else len(_devices(devices)) * jax.process_count()
+    return len(_devices(devices))
+
+
+#: Mesh axis over which the scheduler calls of a render are sharded.
+CALLS_AXIS = "calls"
+
+
+@partial(jax.jit, static_argnames=("work", "grad_mode", "naive_steps", "mesh"))
+def _sharded_images(scene: Scene, root, firsts, work: Work, grad_mode: str, naive_steps: int, mesh):
+    """One scheduler call per device of the 1-D ``mesh``: ``firsts`` (D,) first batches sharded
+    over the devices; returns the (D G, H, W, 3) images sharded the same way (call order)."""
+    body = lambda sc, rt, f: core.group_images(sc, rt, f[0], work, grad_mode, naive_steps)
+    return jax.shard_map(body, mesh=mesh, in_specs=(P(), P(), P(CALLS_AXIS)), out_specs=P(CALLS_AXIS),
+                         check_vma=False)(scene, root, firsts)
+
+
+@partial(jax.jit, static_argnames=("work", "mesh", "with_emission", "with_alpha", "with_albedo"))
+def _sharded_adjoint(scene: Scene, root, cotangent, firsts, work: Work, mesh, with_emission: bool = False,
+                     with_alpha: bool = False, with_albedo: bool = True):
+    """Like :func:`_sharded_images` for the path-replay gradients: (D G, R, 3)."""
+    body = lambda sc, rt, ct, f: core.group_adjoint(sc, rt, f[0], work, ct, with_emission, with_alpha, with_albedo)
+    return jax.shard_map(body, mesh=mesh, in_specs=(P(), P(), P(), P(CALLS_AXIS)),
+                         out_specs=P(CALLS_AXIS), check_vma=False)(scene, root, cotangent, firsts)
+
+
+@partial(jax.jit, static_argnames=("kernel",))
+def _call_start(kernel: Kernel):
+    return primal_start(kernel)
+
+
+@partial(jax.jit, static_argnames=("kernel",), donate_argnames=("carry",))
+def _call_advance(scene: Scene, root, kernel: Kernel, job: Job, carry, iterations):
+    """Advance a scheduler call by up to ``iterations`` bounces: (carry, samples done, running)."""
+    carry = primal_advance(scene, root, kernel, job, carry, iterations)
+    return carry, primal_samples_done(carry), primal_running(job, carry)
+
+
+@jax.jit
+def _call_slots(job: Job, carry):
+    return primal_slots(job, carry)
+
+
+#: Target wall time of one `_call_advance` in the host driver (progress updates this often).
+ADVANCE_SECONDS = 0.5
+
+
+def driver_kernel(plan: core.Plan) -> Kernel:
+    """The static shape of the host driver's programs for ``plan``: the lane count, depths and
+    sampler, never the image size, spp or batches (those go in traced :class:`Job` values)."""
+    w = plan.work
+    return Kernel(core.DRIVER_SLOTS, core.DRIVER_BATCHES, w.lanes, w.max_depth, w.rr_depth, w.stratified)
+
+
+def driver_scene(scene: Scene) -> Scene:
+    """``scene`` with its camera's static film blanked (:meth:`jaxpt.camera.Camera.without_film`):
+    its pytree structure, hence the compiled programs, do not depend on the image size."""
+    return eqx.tree_at(lambda s: s.camera, scene, scene.camera.without_film())
+
+
+def _call_pieces(plan: core.Plan, call: int, num_pixels: int, max_slots: int, max_batches: int
+                 ) -> list[tuple[int, int, int]]:
+    """``(first slot, slots, first batch)`` of the host driver's jobs for scheduler call ``call``
+    of ``plan``: groups of its whole batches, at most ``max_batches`` and ``max_slots`` slots each
+    (all of them in one job when they fit), or, for a batch of more than ``max_slots`` pixels,
+    pieces of it of at most that many slots."""
+    g = plan.work.num_batches
+    batches = range(call * g, (call + 1) * g)
+    if num_pixels <= max_slots:
+        step = max(1, min(max_batches, max_slots // num_pixels))
+        return [(b * num_pixels, min(step, batches.stop - b) * num_pixels, b) for b in batches[::step]]
+    return [(b * num_pixels + f, min(max_slots, num_pixels - f), b) for b in batches
+            for f in range(0, num_pixels, max_slots)]
+
+
+def driver_jobs(scene: Scene, plan: core.Plan, call: int) -> list[Job]:
+    """The traced jobs of scheduler call ``call`` of ``plan`` (:func:`_call_pieces` within
+    :data:`jaxpt.render_core.DRIVER_SLOTS` slots and :data:`jaxpt.render_core.DRIVER_BATCHES` batches)."""
+    film, strata = scene.camera.film.traced(), Strata.of(plan.work.spp).traced()
+    spp = jnp.int32(plan.work.spp)
+    return [Job(film, spp, strata, jnp.int32(first), jnp.int32(count)) for first, count, _ in
+            _call_pieces(plan, call, scene.camera.num_pixels, core.DRIVER_SLOTS, core.DRIVER_BATCHES)]
+
+
+def _advanced_calls(scene: Scene, root, plan: core.Plan, device, progress, desc: str) -> tuple[dict, float]:
+    """Single-device host driver of the primal. One compiled program per scene and setting
+    (:func:`driver_kernel`) serves every image size, spp and batch count; each scheduler call is
+    advanced a few hundred bounces at a time (the same iterations in the same order as one
+    `group_images` call of up to :data:`jaxpt.render_core.DRIVER_SLOTS` slots, so the same
+    bits), the progress bar
+    counts finished path samples, and the compile time is measured apart (the first, empty
+    advance compiles; 0 when the programs are already compiled). Returns ``({call: (G, H, W, 3)},
+    compile seconds)``."""
+    kernel = driver_kernel(plan)
+    cam = scene.camera
+    shape = (plan.work.num_batches, cam.height, cam.width, 3)
+    per_call = plan.work.num_batches * plan.work.spp * cam.num_pixels
+    kscene, root = jax.device_put((driver_scene(scene), root), device)
+    parts: dict[int, np.ndarray] = {}
+    # committed to the device like the carry an advance returns (else the second advance of a
+    # call recompiles: the argument shardings differ)
+    start = lambda: jax.device_put(_call_start(kernel), device)
+    iterations = 32
+    with progress_bar(per_call * plan.calls, progress, f"{desc} (compiling)", unit="sample") as bar:
+        t0 = time.perf_counter()
+        jobs = jax.device_put(driver_jobs(scene, plan, 0), device)
+        carry, _, _ = _call_advance(kscene, root, kernel, jobs[0], start(), jnp.int32(0))
+        _call_slots(jobs[0], carry).block_until_ready()
+        compile_seconds = time.perf_counter() - t0
+        bar.set_description(desc)
+        shown = 0
+        for c in range(plan.calls):
+            if c:
+                jobs = jax.device_put(driver_jobs(scene, plan, c), device)
+            pieces = []
+            for job in jobs:
+                carry, running, base = start(), True, shown
+                while running:
+                    t = time.perf_counter()
+                    carry, done, running = _call_advance(kscene, root, kernel, job, carry, jnp.int32(iterations))
+                    done, running = base + int(done), bool(running)
+                    dt = time.perf_counter() - t
+                    bar.update(done - shown)
+                    shown = done
+                    iterations = int(np.clip(iterations * ADVANCE_SECONDS / max(dt, 1e-3), 8, 1 << 14))
+                pieces.append(np.asarray(_call_slots(job, carry))[:int(job.count)])
+            parts[c] = np.concatenate(pieces).reshape(shape)
+    return parts, compile_seconds
+
+
+#: The host driver's gradient calls hold the gradients of up to this many bytes of batches
+#: (``G x R x 3`` float32, at most :data:`MAX_ADJOINT_BATCHES` batches): a number that depends on
+#: the scene's parameter rows ``R`` only, so that one program serves every image size and spp.
+ADJOINT_GRADIENT_BYTES = 1 << 26
+
+
+MAX_ADJOINT_BATCHES = 64
+
+
+def adjoint_batch_rows(rows: int) -> int:
+    """The batches one gradient call of the host driver can hold, for ``rows`` parameter rows."""
+    return int(np.clip(ADJOINT_GRADIENT_BYTES // (12 * max(rows, 1)), 1, MAX_ADJOINT_BATCHES))
+
+
+@partial(jax.jit, static_argnames=("kernel", "num_batches", "flags"))
+def _driver_adjoint(scene: Scene, root, kernel: Kernel, job: Job, cotangent, num_batches: int,
+                    flags: tuple[bool, bool, bool]):
+    """The path-replay gradients ``(num_batches, R, 3)`` of one job (:func:`_adjoint_calls`)."""
+    with_emission, with_alpha, with_albedo = flags
+    return adjoint_call(scene, root, kernel, job, cotangent, num_batches, with_emission, with_alpha, None,
+                        with_albedo, keep_samples=REPLAY_SAMPLES)
+
+
+def _adjoint_jobs(plan: core.Plan, num_pixels: int, batch_rows: int) -> list[tuple[int, int, int]]:
+    """``(first slot, slots, first batch)`` of the host driver's gradient calls: the
+    :func:`_call_pieces` of every scheduler call of ``plan``, within ``batch_rows`` batches,
+    :data:`jaxpt.render_core.DRIVER_SLOTS` slots and :data:`REPLAY_SAMPLES` samples."""
+    per = min(core.DRIVER_SLOTS, REPLAY_SAMPLES // plan.work.spp)
+    return [piece for c in range(plan.calls) for piece in _call_pieces(plan, c, num_pixels, per, batch_rows)]
+
+
+def _adjoint_calls(scene: Scene, root, plan: core.Plan, cotangent: np.ndarray, device, progress,
+                   flags: tuple[bool, bool, bool]) -> np.ndarray:
+    """Single-device host driver of the path-replay gradients ``(B, R, 3)``: one compiled program
+    per scene, setting and differentiated set (``flags``: with emission, roughness, albedo)
+    serves every image size, spp and batch count (:func:`_adjoint_jobs`; the pieces of a batch
+    add up). A primal pass keeps each sample's radiance, then each lane replays its path.
+    ``cotangent`` ``(P, 3)``: d loss / d image (the same for every batch)."""
+    kernel = driver_kernel(plan)
+    cam, spp, num_pixels = scene.camera, plan.work.spp, scene.camera.num_pixels
+    if spp > REPLAY_SAMPLES:
+        raise RenderSettingsError(f"a batch of {spp} samples per pixel is more than {REPLAY_SAMPLES}; use more "
+                                  "batches")
+    flat = np.asarray(cotangent, np.float32).reshape(num_pixels, 3)
+    rows = table_rows(scene) + emission_rows(scene, flags[0]) + alpha_rows(scene, flags[1]) + media_rows(scene)
+    batch_rows = adjoint_batch_rows(rows)
+    film, strata = cam.film.traced(), Strata.of(spp).traced()
+    kscene, root = jax.device_put((driver_scene(scene), root), device)
+    grads = np.zeros((plan.batches, rows, 3), np.float32)
+    with progress_bar(plan.batches * spp * num_pixels, progress, "gradient", unit="sample") as bar:
+        for first, count, batch in _adjoint_jobs(plan, num_pixels, batch_rows):
+            at = first - batch * num_pixels  # the first pixel
+            ct = np.zeros((kernel.slots, 3), np.float32)
+            ct[:count] = np.tile(flat, (-(-(at + count) // num_pixels), 1))[at:at + count]
+            job = Job(film, jnp.int32(spp), strata, jnp.int32(first), jnp.int32(count))
+            g = np.asarray(_driver_adjoint(kscene, root, kernel, jax.device_put(job, device),
+                                           jax.device_put(ct, device), batch_rows, flags))
+            n = max(1, count // num_pixels) if at == 0 else 1
+            grads[batch:batch + n] += g[:n]
+            bar.update(count * spp)
+    return grads
+
+
+def host_plan(scene: Scene, spp: int, devices=None, distributed: bool = False, **settings) -> core.Plan:
+    """:func:`jaxpt.render_core.plan_render` for ``devices`` (default: all local ones): every
+    device gets a call, and the lanes default to those of the devices' platform."""
+    return core.plan_render(scene, spp, spread=_spread(devices, distributed), platform=_devices(devices)[0].platform,
+                            **settings)
+
+
+def drive_images(scene: Scene, plan: core.Plan, seed: int, grad_mode: str, naive_steps: int, progress, devices,
+                 distributed: bool) -> tuple[np.ndarray, float]:
+    """The ``(B, H, W, 3)`` batch images of ``plan`` on the host's devices, and the seconds spent
+    compiling (measured by the single-device driver; 0 otherwise). Raises
+    :class:`TraversalBoundError` for NaN samples."""
+    root = seed_key(seed)
+    devs = _devices(devices)
+    shape = (plan.work.num_batches, scene.camera.height, scene.camera.width, 3)
+    if grad_mode != "naive" and not distributed and len(devs) == 1:
+        parts, compile_seconds = _advanced_calls(scene, root, plan, devs[0], progress, "render")
+        return check_finite(_gather(parts, plan.calls, False, shape), scene, "image"), compile_seconds
+    run = lambda sc, rt, first: core.group_images(sc, rt, first, plan.work, grad_mode, naive_steps)
+    sharded = lambda sc, rt, firsts, mesh: _sharded_images(sc, rt, firsts, plan.work, grad_mode, naive_steps,
+                                                           mesh)
+    parts = _run_calls(run, sharded, (scene, root), plan, devices, distributed, progress, "render")
+    return check_finite(_gather(parts, plan.calls, distributed, shape), scene, "image"), 0.0
+
+
+def drive_table_gradients(scene: Scene, plan: core.Plan, seed: int, cotangent: np.ndarray,
+                          flags: tuple[bool, bool, bool], progress, devices, distributed: bool) -> np.ndarray:
+    """Per-batch path-replay gradients ``(B, R, 3)`` of ``<cotangent, image_b>`` (``cotangent``
+    ``(H, W, 3)``) w.r.t. the joint parameter table (:func:`jaxpt.render_core.split_table`);
+    ``flags``: with emission, roughness, albedo. Raises :class:`TraversalBoundError` for NaN."""
+    h, w = scene.camera.height, scene.camera.width
+    root = seed_key(seed)
+    if not distributed and len(_devices(devices)) == 1:
+        grads = _adjoint_calls(scene, root, plan, np.asarray(cotangent).reshape(h * w, 3), _devices(devices)[0],
+                               progress, flags)
+        return check_finite(grads, scene, "gradient")
+    flat = jnp.broadcast_to(jnp.asarray(cotangent).reshape(1, h * w, 3), (plan.work.num_batches, h * w, 3))
+    run = lambda sc, rt, ct, first: core.group_adjoint(sc, rt, first, plan.work, ct, *flags)
+    sharded = lambda sc, rt, ct, firsts, mesh: _sharded_adjoint(sc, rt, ct, firsts, plan.work, mesh, *flags)
+    parts = _run_calls(run, sharded, (scene, root, flat), plan, devices, distributed, progress, "gradient")
+    rows = table_rows(scene) + emission_rows(scene, flags[0]) + alpha_rows(scene, flags[1]) + media_rows(scene)
+    return check_finite(_gather(parts, plan.calls, distributed, (plan.work.num_batches, rows, 3)), scene, "gradient")
+
+
+__all__ = [
+    "check_finite",
+    "drive_images",
+    "drive_table_gradients",
+    "driver_jobs",
+    "driver_kernel",
+    "driver_scene",
+    "host_plan",
+    "progress_bar",
+]
