@@ -308,15 +308,26 @@ def bin_boxes(
     return tuple(np.concatenate(x) for x in zip(*outs, strict=True))
 
 
-def _bin_block(
-    vt: np.ndarray, pad: np.ndarray, origin: np.ndarray, cs: np.ndarray, n: np.ndarray,
-    chunk: int = DEFAULT_CHUNK,
-) -> tuple[np.ndarray, np.ndarray]:
-    """`bin_boxes` of one block of items (serial); ``origin``, ``cs``, ``n`` are per item (M, 3)."""
-    m_all = len(vt)
-    empty = np.zeros(0, np.int64)
-    if m_all == 0:
-        return empty, empty
+class _Boxes(NamedTuple):
+    """Per item (M,) of `_bin_block`: lattice coordinates of its vertices ``p`` (M, 3, 3), pad
+    ``pl`` (M, 3) in lattice units, clamped candidate cells ``lo``..``hi`` (M, 3), ``span`` and
+    ``bbox`` (their count per axis and in all), and the binning choices: ``inside`` (meets the
+    lattice), ``need_sat`` (candidates must pass the triangle-box test), ``small`` (all bbox
+    cells; else: the raster) and ``tiny`` (at most 2 cells per axis, tested at once)."""
+
+    p: np.ndarray
+    pl: np.ndarray
+    lo: np.ndarray
+    span: np.ndarray
+    bbox: np.ndarray
+    inside: np.ndarray
+    need_sat: np.ndarray
+    small: np.ndarray
+    tiny: np.ndarray
+
+
+def _lattice_boxes(vt: np.ndarray, pad: np.ndarray, origin: np.ndarray, cs: np.ndarray, n: np.ndarray) -> _Boxes:
+    """Phase 1 of `_bin_block`: every item's candidate cells and how they are binned."""
     p = (vt - origin[:, None, :]) / cs[:, None, :]  # lattice coordinates (M, 3 vertices, 3)
     pl = pad[:, None] / cs  # pad in lattice units per axis (M, 3)
     p_lo, p_hi = tri_bounds(p)
@@ -334,109 +345,163 @@ def _bin_block(
     bbox = span[:, 0] * span[:, 1] * span[:, 2]
     # small triangles: all cells of the bbox (the raster would not prune much); others: raster
     small = bbox <= RASTER_MIN_BBOX
-    # the raster's per-item frame (set for the raster items only, zero elsewhere)
-    rs = np.nonzero(~small)[0]
-    pr = p[rs]
+    # at most 2 cells per axis, inside the lattice: all candidates tested per triangle at once
+    tiny = small & need_sat & ~clipped & (span <= 2).all(axis=1)
+    return _Boxes(p, pl, lo_b, span, bbox, inside, need_sat, small, tiny)
+
+
+class _Frame(NamedTuple):
+    """The raster's per-item frame (set for the raster items only, zero elsewhere): the
+    dominant normal axis ``wa`` and the two others ``ua``, ``va`` (M,); the vertices' ``U``,
+    ``V``, ``W`` coordinates (M, 3); the normal ``nu``, ``nv``, ``nw`` and the pad ``pu``,
+    ``pv``, ``pw`` along them (M,); the plane offset ``dpl`` (M,)."""
+
+    wa: np.ndarray
+    ua: np.ndarray
+    va: np.ndarray
+    U: np.ndarray
+    V: np.ndarray
+    W: np.ndarray
+    nu: np.ndarray
+    nv: np.ndarray
+    nw: np.ndarray
+    pu: np.ndarray
+    pv: np.ndarray
+    pw: np.ndarray
+    dpl: np.ndarray
+
+
+def _raster_frame(bx: _Boxes) -> _Frame:
+    """Phase 2 of `_bin_block`: the frame the raster of the items that are not small walks in."""
+    m_all = len(bx.p)
+    rs = np.nonzero(~bx.small)[0]
+    pr = bx.p[rs]
     nrm_r = np.cross(pr[:, 1] - pr[:, 0], pr[:, 2] - pr[:, 0])
     wa_r = np.argmax(np.abs(nrm_r), axis=1)
     wa = np.zeros(m_all, np.int64)
     wa[rs] = wa_r
-    ua, va = (wa + 1) % 3, (wa + 2) % 3
     uvw = np.zeros((3, m_all, 3))  # U, V, W: (M, 3 vertices) each
     scal = np.zeros((6, m_all))  # the normal and the pad along u, v, w
     rr = np.arange(len(rs))
     for k, axis in enumerate(((wa_r + 1) % 3, (wa_r + 2) % 3, wa_r)):
         uvw[k, rs] = pr[rr, :, axis]
         scal[k, rs] = nrm_r[rr, axis]
-        scal[3 + k, rs] = pl[rs, axis]
-    U, V, Wv = uvw
+        scal[3 + k, rs] = bx.pl[rs, axis]
+    U, V, W = uvw
     nu, nv, nw, pu, pv, pw = scal
-    dpl = nu * U[:, 0] + nv * V[:, 0] + nw * Wv[:, 0]
-    # at most 2 cells per axis, inside the lattice: all candidates tested per triangle at once
-    tiny = small & need_sat & ~clipped & (span <= 2).all(axis=1)
+    dpl = nu * U[:, 0] + nv * V[:, 0] + nw * W[:, 0]
+    return _Frame(wa, (wa + 1) % 3, (wa + 2) % 3, U, V, W, nu, nv, nw, pu, pv, pw, dpl)
 
-    def bbox_cells(items):
-        mi, loc = _expand(bbox[items])
-        mi = items[mi]
-        sx, sy = span[mi, 0], span[mi, 1]
-        cell = np.stack([lo_b[mi, 0] + loc % sx, lo_b[mi, 1] + (loc // sx) % sy,
-                         lo_b[mi, 2] + loc // (sx * sy)], axis=1)
-        return mi, cell
 
-    def raster_cells(items):
-        out_m, out_c = [], []
-        u0, u1 = lo_b[items, ua[items]], hi_b[items, ua[items]]
-        mi, loc = _expand(u1 - u0 + 1)  # (item, u) columns
-        cu = u0[mi] + loc
-        mi = items[mi]
-        s0, s1 = cu - pu[mi], cu + 1 + pu[mi]
-        Ui, Vi = U[mi], V[mi]
-        in_slab = (Ui >= s0[:, None]) & (Ui <= s1[:, None])
-        vmin = _min3(np.where(in_slab, Vi, np.inf))
-        vmax = _max3(np.where(in_slab, Vi, -np.inf))
-        for i, j in ((0, 1), (1, 2), (2, 0)):
-            du = Ui[:, j] - Ui[:, i]
-            safe = np.where(du == 0, 1.0, du)
-            for x in (s0, s1):
-                hit = ((Ui[:, i] - x) * (Ui[:, j] - x) <= 0) & (du != 0)
-                vx = Vi[:, i] + (x - Ui[:, i]) / safe * (Vi[:, j] - Vi[:, i])
-                vmin = np.where(hit, np.minimum(vmin, vx), vmin)
-                vmax = np.where(hit, np.maximum(vmax, vx), vmax)
-        ok = vmin <= vmax
-        nva = n[mi, va[mi]]
-        v0 = _clamp(np.floor(np.where(ok, vmin, 0) - pv[mi]), nva - 1)
-        v1 = _clamp(np.floor(np.where(ok, vmax, 0) + pv[mi]), nva - 1)
-        vcount = np.where(ok, v1 - v0 + 1, 0)
-        for a2, b2 in _pieces(vcount, chunk):
-            ci, loc2 = _expand(vcount[a2:b2])  # (item, u, v) columns
-            ci += a2
-            m2, cu2, cv2 = mi[ci], cu[ci], v0[ci] + loc2
-            cu_lo, cu_hi = cu2 - pu[m2], cu2 + 1 + pu[m2]
-            cv_lo, cv_hi = cv2 - pv[m2], cv2 + 1 + pv[m2]
-            wc = [(dpl[m2] - nu[m2] * x - nv[m2] * y) / nw[m2]
-                  for x in (cu_lo, cu_hi) for y in (cv_lo, cv_hi)]
-            wlo = np.maximum(np.minimum(np.minimum(wc[0], wc[1]), np.minimum(wc[2], wc[3])),
-                             _min3(Wv[m2])) - pw[m2]
-            whi = np.minimum(np.maximum(np.maximum(wc[0], wc[1]), np.maximum(wc[2], wc[3])),
-                             _max3(Wv[m2])) + pw[m2]
-            nwax = n[m2, wa[m2]]
-            w0 = _clamp(np.floor(wlo), nwax - 1)
-            w1 = _clamp(np.floor(whi), nwax - 1)
-            ki, loc3 = _expand(np.where(whi >= wlo, w1 - w0 + 1, 0))
-            m3 = m2[ki]
-            cell = np.zeros((len(ki), 3), np.int64)
-            r3 = np.arange(len(ki))
-            cell[r3, ua[m3]] = cu2[ki]
-            cell[r3, va[m3]] = cv2[ki]
-            cell[r3, wa[m3]] = w0[ki] + loc3
-            out_m.append(m3)
-            out_c.append(cell)
-        if not out_m:
-            return np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
-        return np.concatenate(out_m), np.concatenate(out_c)
+def _bbox_cells(bx: _Boxes, items: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """All cells of the items' candidate boxes: (item, cell (., 3)) in item order."""
+    mi, loc = _expand(bx.bbox[items])
+    mi = items[mi]
+    sx, sy = bx.span[mi, 0], bx.span[mi, 1]
+    cell = np.stack([bx.lo[mi, 0] + loc % sx, bx.lo[mi, 1] + (loc // sx) % sy,
+                     bx.lo[mi, 2] + loc // (sx * sy)], axis=1)
+    return mi, cell
 
-    def tiny_cells(items):
-        ok = _tiny_overlap(p[items] - lo_b[items][:, None, :], 0.5 + pl[items], span[items])
-        mi, j = np.nonzero(ok)  # item order
-        return items[mi], lo_b[items[mi]] + _OFFSETS2[j].astype(np.int64)
+
+def _raster_cells(bx: _Boxes, fr: _Frame, n: np.ndarray, items: np.ndarray, chunk: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The cells the items' (padded) triangles may touch, column by column: the v range of the
+    triangle within each u slab, then the w range of its plane over each (u, v) column."""
+    out_m, out_c = [], []
+    ua, va, wa, U, V, W = fr.ua, fr.va, fr.wa, fr.U, fr.V, fr.W
+    nu, nv, nw, pu, pv, pw, dpl = fr.nu, fr.nv, fr.nw, fr.pu, fr.pv, fr.pw, fr.dpl
+    hi_b = bx.lo + bx.span - 1
+    u0, u1 = bx.lo[items, ua[items]], hi_b[items, ua[items]]
+    mi, loc = _expand(u1 - u0 + 1)  # (item, u) columns
+    cu = u0[mi] + loc
+    mi = items[mi]
+    s0, s1 = cu - pu[mi], cu + 1 + pu[mi]
+    Ui, Vi = U[mi], V[mi]
+    in_slab = (Ui >= s0[:, None]) & (Ui <= s1[:, None])
+    vmin = _min3(np.where(in_slab, Vi, np.inf))
+    vmax = _max3(np.where(in_slab, Vi, -np.inf))
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        du = Ui[:, j] - Ui[:, i]
+        safe = np.where(du == 0, 1.0, du)
+        for x in (s0, s1):
+            hit = ((Ui[:, i] - x) * (Ui[:, j] - x) <= 0) & (du != 0)
+            vx = Vi[:, i] + (x - Ui[:, i]) / safe * (Vi[:, j] - Vi[:, i])
+            vmin = np.where(hit, np.minimum(vmin, vx), vmin)
+            vmax = np.where(hit, np.maximum(vmax, vx), vmax)
+    ok = vmin <= vmax
+    nva = n[mi, va[mi]]
+    v0 = _clamp(np.floor(np.where(ok, vmin, 0) - pv[mi]), nva - 1)
+    v1 = _clamp(np.floor(np.where(ok, vmax, 0) + pv[mi]), nva - 1)
+    vcount = np.where(ok, v1 - v0 + 1, 0)
+    for a2, b2 in _pieces(vcount, chunk):
+        ci, loc2 = _expand(vcount[a2:b2])  # (item, u, v) columns
+        ci += a2
+        m2, cu2, cv2 = mi[ci], cu[ci], v0[ci] + loc2
+        cu_lo, cu_hi = cu2 - pu[m2], cu2 + 1 + pu[m2]
+        cv_lo, cv_hi = cv2 - pv[m2], cv2 + 1 + pv[m2]
+        wc = [(dpl[m2] - nu[m2] * x - nv[m2] * y) / nw[m2]
+              for x in (cu_lo, cu_hi) for y in (cv_lo, cv_hi)]
+        wlo = np.maximum(np.minimum(np.minimum(wc[0], wc[1]), np.minimum(wc[2], wc[3])),
+                         _min3(W[m2])) - pw[m2]
+        whi = np.minimum(np.maximum(np.maximum(wc[0], wc[1]), np.maximum(wc[2], wc[3])),
+                         _max3(W[m2])) + pw[m2]
+        nwax = n[m2, wa[m2]]
+        w0 = _clamp(np.floor(wlo), nwax - 1)
+        w1 = _clamp(np.floor(whi), nwax - 1)
+        ki, loc3 = _expand(np.where(whi >= wlo, w1 - w0 + 1, 0))
+        m3 = m2[ki]
+        cell = np.zeros((len(ki), 3), np.int64)
+        r3 = np.arange(len(ki))
+        cell[r3, ua[m3]] = cu2[ki]
+        cell[r3, va[m3]] = cv2[ki]
+        cell[r3, wa[m3]] = w0[ki] + loc3
+        out_m.append(m3)
+        out_c.append(cell)
+    if not out_m:
+        return np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
+    return np.concatenate(out_m), np.concatenate(out_c)
+
+
+def _tiny_cells(bx: _Boxes, items: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The tiny items' cells that pass the overlap test, all candidates of an item at once."""
+    ok = _tiny_overlap(bx.p[items] - bx.lo[items][:, None, :], 0.5 + bx.pl[items], bx.span[items])
+    mi, j = np.nonzero(ok)  # item order
+    return items[mi], bx.lo[items[mi]] + _OFFSETS2[j].astype(np.int64)
+
+
+def _bin_block(
+    vt: np.ndarray, pad: np.ndarray, origin: np.ndarray, cs: np.ndarray, n: np.ndarray,
+    chunk: int = DEFAULT_CHUNK,
+) -> tuple[np.ndarray, np.ndarray]:
+    """`bin_boxes` of one block of items (serial); ``origin``, ``cs``, ``n`` are per item (M, 3).
+
+    Phases: the candidate boxes (`_lattice_boxes`), the raster frame (`_raster_frame`), then,
+    in pieces of bounded size, the candidate cells (`_bbox_cells`, `_raster_cells`), the
+    triangle-box test where needed, and the tiny items (`_tiny_cells`)."""
+    empty = np.zeros(0, np.int64)
+    if len(vt) == 0:
+        return empty, empty
+    bx = _lattice_boxes(vt, pad, origin, cs, n)
+    fr = _raster_frame(bx)
+    small, tiny = bx.small, bx.tiny
 
     def piece(ab: tuple[int, int]):
         a, b = ab
         items = np.arange(a, b)
-        items = items[inside[a:b]]
-        ms, cs_ = bbox_cells(items[small[items] & ~tiny[items]])
-        ml, cl = raster_cells(items[~small[items]])
+        items = items[bx.inside[a:b]]
+        ms, cs_ = _bbox_cells(bx, items[small[items] & ~tiny[items]])
+        ml, cl = _raster_cells(bx, fr, n, items[~small[items]], chunk)
         mi = np.concatenate([ms, ml])
         cell = np.concatenate([cs_, cl])
         keep = np.ones(len(mi), dtype=bool)
-        sel = np.nonzero(need_sat[mi])[0]
+        sel = np.nonzero(bx.need_sat[mi])[0]
         if len(sel):
             msel = mi[sel]
             centre = origin[msel] + (cell[sel] + 0.5) * cs[msel]
             half = 0.5 * cs[msel] + pad[msel, None]
             keep[sel] = _tri_box_overlap(
                 vt[msel, 0] - centre, vt[msel, 1] - centre, vt[msel, 2] - centre, half)
-        mt, ct = tiny_cells(items[tiny[items]])
+        mt, ct = _tiny_cells(bx, items[tiny[items]])
         mi, cell = np.concatenate([mi[keep], mt]), np.concatenate([cell[keep], ct])
         if (len(ms) > 0) + (len(ml) > 0) + (len(mt) > 0) > 1:  # sorted runs: a stable sort merges them
             order = np.argsort(mi, kind="stable")
@@ -444,7 +509,8 @@ def _bin_block(
         return mi, cell[:, 0] + n[mi, 0] * (cell[:, 1] + n[mi, 1] * cell[:, 2])
 
     # pieces of items by bbox count (raster items count far less; a piece holds >= 1 item)
-    outs = [piece(ab) for ab in _pieces(np.where(small, bbox, np.minimum(bbox, 64 * span.max(axis=1))), chunk)]
+    sizes = np.where(small, bx.bbox, np.minimum(bx.bbox, 64 * bx.span.max(axis=1)))
+    outs = [piece(ab) for ab in _pieces(sizes, chunk)]
     if not outs:
         return empty, empty
     return tuple(np.concatenate(x) for x in zip(*outs, strict=True))
