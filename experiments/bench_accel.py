@@ -46,7 +46,7 @@ import numpy as np
 import trimesh
 
 from jaxpt.accel import TraversalConfig, any_hit, build_accel, closest_hit
-from jaxpt.accel.grid_build import build_grid
+from jaxpt.accel._grid_build import build_grid
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -26,6 +26,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float, Int
 
 from jaxpt.errors import SceneError
 from jaxpt.vector import dot3
@@ -144,8 +145,8 @@ def make_camera(
                   float(aperture_radius), focus, int(width), int(height), motion)
 
 
-def generate_rays(camera: Camera, pixel: jax.Array, xi: jax.Array, film: Film | None = None
-                  ) -> tuple[jax.Array, jax.Array]:
+def generate_rays(camera: Camera, pixel: Int[Array, " R"], xi: Float[Array, "R 5"], film: Film | None = None
+                  ) -> tuple[Float[Array, "R 3"], Float[Array, "R 3"]]:
     """Primary rays for flat pixel indices ``pixel`` (R,) int32 (``row * W + col``).
 
     ``xi`` (R, 5) uniform numbers in [0, 1): two for the position inside the pixel, two for the lens,

@@ -51,7 +51,7 @@ SOLVERS = ("lm", "gn", "bfgs", "adam")
 GRADIENT_SEED_OFFSET = 1 << 30
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class Target:
     """A target image ``(H, W, 3)`` linear RGB, seen by ``camera`` (default: the scene's), with
     optional per-pixel weights ``(H, W)`` or ``(H, W, 3)`` >= 0 on its squared residuals."""
@@ -61,7 +61,7 @@ class Target:
     weights: Any = None
 
 
-@dataclass(repr=False)
+@dataclass(frozen=True, repr=False)
 class FitResult:
     """Fitted albedos (per material name, a texture as its mean, and as the full ``(M, 3)``
     table), the final loss, the loss at every objective evaluation (``history``), the mean value

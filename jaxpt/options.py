@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from jaxpt.errors import RenderSettingsError, is_number
-from jaxpt.integrators.sppm import DIRECT_MODES
+from jaxpt.integrators._sppm import DIRECT_MODES
 from jaxpt.sampling import SAMPLERS
 
 #: The estimators: ``"mis"`` (light and BSDF sampling, power heuristic), ``"nee"`` (light sampling),

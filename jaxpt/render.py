@@ -35,6 +35,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, ArrayLike, Float
 
 from jaxpt.errors import RenderSettingsError
 from jaxpt.render_core import (
@@ -76,7 +77,7 @@ def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int |
                    max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
                    group: int | None = None, grad_mode: str = "adjoint", naive_steps: int = 64,
                    progress: bool | None = None, sampler: str | None = None, devices=None,
-                   distributed: bool = False) -> jax.Array:
+                   distributed: bool = False) -> Float[Array, "B H W 3"]:
     """The independent batch images ``(B, H, W, 3)``, each the mean of ``spp / B`` samples per pixel.
 
     Batch ``b`` uses keys folded from ``PRNGKey(seed)`` and ``b``; see :func:`render`. Inside JAX
@@ -98,7 +99,7 @@ def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int |
 
 
 def _render_batches(scene: Scene, spp: int, seed: int, *, batches, devices, distributed, progress, grad_mode,
-                    naive_steps, **settings) -> tuple[jax.Array, float]:
+                    naive_steps, **settings) -> tuple[Float[Array, "B H W 3"], float]:
     """:func:`render_batches` and the compile seconds measured by the host driver (0 when traced)."""
     check_grad_mode(grad_mode)
     if _traced(scene, seed, devices, distributed, progress):
@@ -109,7 +110,7 @@ def _render_batches(scene: Scene, spp: int, seed: int, *, batches, devices, dist
     return jnp.asarray(images), compile_seconds
 
 
-def batch_stderr(images: jax.Array) -> jax.Array:
+def batch_stderr(images: Float[Array, "B ..."]) -> Float[Array, " ..."]:
     """Standard error of the mean over axis 0: ``std(ddof=1) / sqrt(B)``; NaN for ``B < 2``."""
     images = jax.lax.stop_gradient(images)
     b = images.shape[0]
@@ -158,11 +159,12 @@ def render(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = 
                         time.perf_counter() - start, compile_seconds)
 
 
-def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, seed: int = 0, *,
+def albedo_gradient_batches(scene: Scene, cotangent: Float[ArrayLike, "H W 3"], spp: int = 64, seed: int = 0, *,
                             batches: int | None = None, max_depth: int | None = None,
                             rr_depth: int | None = None, lanes: int | None = None,
                             group: int | None = None, progress: bool | None = None,
-                            sampler: str | None = None, devices=None, distributed: bool = False) -> jax.Array:
+                            sampler: str | None = None, devices=None, distributed: bool = False
+                            ) -> Float[Array, "B M 3"]:
     """Per-batch path-replay gradients ``(B, M, 3)`` of ``<cotangent, image>`` w.r.t. the albedos.
 
     ``cotangent`` is ``(H, W, 3)`` (d loss / d image); the mean over the batches is the gradient of
@@ -181,8 +183,8 @@ def albedo_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, s
     return jnp.stack([rows.get(f"{n}.albedo", zero) for n in scene.material_names], axis=1)
 
 
-def param_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, seed: int = 0, *,
-                           names=None, **kw) -> dict[str, jax.Array]:
+def param_gradient_batches(scene: Scene, cotangent: Float[ArrayLike, "H W 3"], spp: int = 64, seed: int = 0, *,
+                           names=None, **kw) -> dict[str, Float[Array, "B ..."]]:
     """Per-batch path-replay gradients of ``<cotangent, image>`` w.r.t. the named parameters
     (:meth:`jaxpt.Scene.params`; default: all albedos, emitters and GGX roughnesses):
     ``{name: (B, *shape)}``, e.g. ``(B, 3)`` for a constant albedo, ``(B, H, W, 3)`` for a
@@ -221,13 +223,13 @@ def adjoint_flags(names) -> dict[str, bool]:
             "with_albedo": any(n.endswith(".albedo") for n in names)}
 
 
-def table_gradient_batches(scene: Scene, cotangent: jax.Array, spp: int = 64, seed: int = 0, *,
+def table_gradient_batches(scene: Scene, cotangent: Float[ArrayLike, "H W 3"], spp: int = 64, seed: int = 0, *,
                            batches: int | None = None, max_depth: int | None = None,
                            rr_depth: int | None = None, lanes: int | None = None,
                            group: int | None = None, progress: bool | None = None,
                            sampler: str | None = None, devices=None, distributed: bool = False,
                            with_emission: bool = False, with_alpha: bool = False,
-                           with_albedo: bool = True) -> jax.Array:
+                           with_albedo: bool = True) -> Float[Array, "B R 3"]:
     """Per-batch path-replay gradients ``(B, R, 3)`` w.r.t. the rows of the joint albedo table
     (the ``M`` albedos, then the texels of a textured scene; see :mod:`jaxpt.textures`),
     ``with_emission`` then the emission of each emissive triangle, ``with_alpha`` then each

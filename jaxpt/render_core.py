@@ -24,10 +24,11 @@ from typing import NamedTuple
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float, Int, Key
 
 from jaxpt.errors import RenderSettingsError
-from jaxpt.integrators.naive import naive_images
-from jaxpt.integrators.schedule import (
+from jaxpt.integrators._naive import naive_images
+from jaxpt.integrators._schedule import (
     Work,
     adjoint_gradients,
     alpha_rows,
@@ -97,9 +98,10 @@ class _Flag(eqx.Module):
     value: bool = eqx.field(static=True)
 
 
-def split_table(scene: Scene, grad: jax.Array, with_emission: bool, with_alpha: bool = False) -> Tables:
+def split_table(scene: Scene, grad: Float[Array, "*lead R 3"], with_emission: bool, with_alpha: bool = False
+                ) -> Tables:
     """The adjoint's joint-table gradient ``(..., R, 3)`` (rows as in
-    :func:`jaxpt.integrators.schedule.adjoint_gradients`) as :class:`Tables` with leading axes
+    :func:`jaxpt.integrators._schedule.adjoint_gradients`) as :class:`Tables` with leading axes
     ``...`` (zeros for the parts it does not hold)."""
     lead = grad.shape[:-2]
     num_mat, num_table = scene.albedo.shape[0], table_rows(scene)
@@ -166,10 +168,10 @@ KEEP_SAMPLES = 1 << 22
 
 
 @partial(jax.jit, static_argnames=("work", "grad_mode", "naive_steps", "keep"))
-def group_images(scene: Scene, root, first_batch, work: Work, grad_mode: str, naive_steps: int,
-                  keep: bool = False):
-    """(G, H, W, 3) images of batches ``first_batch .. first_batch + G - 1``; ``keep``: see
-    :data:`KEEP_SAMPLES`."""
+def group_images(scene: Scene, root: Key, first_batch: Int[Array, ""], work: Work, grad_mode: str,
+                 naive_steps: int, keep: bool = False) -> Float[Array, "G H W 3"]:
+    """The images of batches ``first_batch .. first_batch + G - 1`` (``G = work.num_batches``);
+    ``keep``: see :data:`KEEP_SAMPLES`."""
     if grad_mode == "adjoint":  # the differentiated tables enter once, as their own argument
         tables = scene_tables(scene)
         frozen = _with_tables(scene, jax.tree_util.tree_map(jax.lax.stop_gradient, tables))
@@ -182,8 +184,11 @@ def group_images(scene: Scene, root, first_batch, work: Work, grad_mode: str, na
 
 
 @partial(jax.jit, static_argnames=("work", "with_emission", "with_alpha", "with_albedo"))
-def group_adjoint(scene: Scene, root, first_batch, work: Work, cotangent, with_emission: bool = False,
-                   with_alpha: bool = False, with_albedo: bool = True):
+def group_adjoint(scene: Scene, root: Key, first_batch: Int[Array, ""], work: Work,
+                  cotangent: Float[Array, "G P 3"], with_emission: bool = False, with_alpha: bool = False,
+                  with_albedo: bool = True) -> Float[Array, "G R 3"]:
+    """The path-replay gradients of batches ``first_batch ..`` w.r.t. the joint parameter table
+    (:func:`split_table`); ``cotangent``: d loss / d image per batch (P pixels)."""
     return adjoint_gradients(scene, root, first_batch, work, cotangent, with_emission, with_alpha,
                              with_albedo=with_albedo)
 
@@ -256,7 +261,8 @@ def check_grad_mode(grad_mode: str) -> str:
     return grad_mode
 
 
-def render_images(scene: Scene, plan: Plan, seed, grad_mode: str = "adjoint", naive_steps: int = 64) -> jax.Array:
+def render_images(scene: Scene, plan: Plan, seed: int | Int[Array, ""], grad_mode: str = "adjoint",
+                  naive_steps: int = 64) -> Float[Array, "B H W 3"]:
     """The ``(B, H, W, 3)`` batch images of ``plan`` (:func:`plan_render`), its calls traced in
     sequence on one device: pure and traceable (``seed`` may be traced). Batch ``b`` uses keys
     folded from ``PRNGKey(seed)`` and ``b``; the host driver (:mod:`jaxpt.render_driver`) gives the
@@ -271,7 +277,8 @@ def render_images(scene: Scene, plan: Plan, seed, grad_mode: str = "adjoint", na
     return jnp.concatenate(images, axis=0) if len(images) > 1 else images[0]
 
 
-def table_vjp(scene: Scene, cotangent: jax.Array, spp: int, seed, *, batches: int | None = None,
+def table_vjp(scene: Scene, cotangent: Float[ArrayLike, "H W 3"], spp: int, seed: int | Int[Array, ""], *,
+              batches: int | None = None,
               max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
               group: int | None = None, sampler: str | None = None, with_emission: bool = False,
               with_alpha: bool = False, with_albedo: bool = True) -> Tables:

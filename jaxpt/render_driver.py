@@ -31,7 +31,7 @@ from jax.sharding import PartitionSpec as P
 
 from jaxpt import render_core as core
 from jaxpt.errors import RenderSettingsError, TraversalBoundError
-from jaxpt.integrators.schedule import (
+from jaxpt.integrators._schedule import (
     REPLAY_SAMPLES,
     Job,
     Kernel,
@@ -141,7 +141,7 @@ def _run_calls(run, sharded, args: tuple, plan: core.Plan, devices, distributed:
 
 def check_finite(values: np.ndarray, scene: Scene, what: str) -> np.ndarray:
     """Raise :class:`TraversalBoundError` if a rendered ``what`` holds NaN (the samples of rays
-    stopped by the traversal bound are NaN, see `jaxpt.integrators.path.bounce`)."""
+    stopped by the traversal bound are NaN, see `jaxpt.integrators._path.bounce`)."""
     bad = int(np.isnan(values).sum())
     if bad:
         raise TraversalBoundError(

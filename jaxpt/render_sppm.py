@@ -1,6 +1,6 @@
 """Photon-mapping renders (host driver): ``render_sppm(scene, iterations, seed)``.
 
-Stochastic progressive photon mapping (:mod:`jaxpt.integrators.sppm`) renders the same quantity as
+Stochastic progressive photon mapping (:mod:`jaxpt.integrators._sppm`) renders the same quantity as
 the path tracer, the ``(H, W, 3)`` linear-RGB box-filtered pixel radiance (row 0 = top, same camera,
 ``max_depth`` and ``rr_depth`` conventions), with a different error: it is **consistent, not
 unbiased**. Its bias (the blur of the density estimate over the gather radius) and its variance
@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpt.errors import RenderSettingsError, TraversalBoundError
-from jaxpt.integrators.sppm import SPPMWork, estimate, initial_state, sppm_iteration
+from jaxpt.integrators._sppm import SPPMWork, estimate, initial_state, sppm_iteration
 from jaxpt.sampling import seed_key
 from jaxpt.scene import Scene
 

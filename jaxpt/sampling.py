@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jaxtyping import Array, Float, Int, Key, UInt32
 
 # stream numbers inside one sample's key: 0 = camera, k >= 1 = k-th path vertex
 CAMERA_STREAM = 0
@@ -33,23 +34,24 @@ CAMERA_STREAM = 0
 SAMPLERS = ("stratified", "independent")
 
 
-def seed_key(seed: int) -> jax.Array:
+def seed_key(seed: int | Int[Array, ""]) -> Key:
     """The root key of a render with integer ``seed``."""
     return jax.random.PRNGKey(seed)
 
 
-def batch_keys(root: jax.Array, batches: jax.Array) -> jax.Array:
+def batch_keys(root: Key, batches: Int[Array, " G"]) -> UInt32[Array, "G 2"]:
     """Keys (G, 2) of batches ``batches`` (G,) int32: ``fold_in(root, batch)``."""
     return jax.vmap(lambda b: jax.random.fold_in(root, b))(batches)
 
 
-def sample_key_in_batch(keys_of_batch: jax.Array, pixel: jax.Array, sample: jax.Array) -> jax.Array:
+def sample_key_in_batch(keys_of_batch: UInt32[Array, "R 2"], pixel: Int[Array, " R"], sample: Int[Array, " R"]
+                        ) -> UInt32[Array, "R 2"]:
     """Keys (R, 2) of samples ``sample`` of pixels ``pixel`` given their batches' keys (R, 2)."""
     return jax.vmap(lambda k, p, s: jax.random.fold_in(jax.random.fold_in(k, p), s))(keys_of_batch, pixel, sample)
 
 
-def sample_keys_and_strata(keys_of_batch: jax.Array, pixel: jax.Array, sample: jax.Array,
-                           n: jax.Array | int) -> tuple[jax.Array, jax.Array]:
+def sample_keys_and_strata(keys_of_batch: UInt32[Array, "R 2"], pixel: Int[Array, " R"], sample: Int[Array, " R"],
+                           n: Int[Array, ""] | int) -> tuple[UInt32[Array, "R 2"], Int[Array, " R"]]:
     """Sample keys (R, 2) as :func:`sample_key_in_batch`, and the first-bounce stratum of each
     sample, ``pi(sample)`` (R,) int32 in [0, n), where ``pi`` is the :func:`permute_index`
     permutation keyed by the pixel's key (the same for all samples of a pixel in a batch); ``n``
@@ -158,7 +160,7 @@ def _fmix32(x: jax.Array) -> jax.Array:
     return x ^ (x >> 16)
 
 
-def stream_uniforms(keys: jax.Array, stream: jax.Array | int, n: int) -> jax.Array:
+def stream_uniforms(keys: UInt32[Array, "R 2"], stream: Int[Array, "*R"] | int, n: int) -> Float[Array, "R n"]:
     """(R, n) uniforms in [0, 1) from stream ``stream`` of each sample key in ``keys`` (R, 2)."""
     keys = jnp.asarray(keys, jnp.uint32)
     stream = jnp.broadcast_to(jnp.asarray(stream, jnp.uint32), keys.shape[:1])
@@ -168,7 +170,7 @@ def stream_uniforms(keys: jax.Array, stream: jax.Array | int, n: int) -> jax.Arr
     return (bits >> 8).astype(jnp.float32) * jnp.float32(2.0**-24)
 
 
-def orthonormal_basis(n: jax.Array) -> tuple[jax.Array, jax.Array]:
+def orthonormal_basis(n: Float[Array, "R 3"]) -> tuple[Float[Array, "R 3"], Float[Array, "R 3"]]:
     """Tangent frames (s, t) for unit normals ``n`` (R, 3), continuous except at one pole
     (Duff et al. 2017 construction)."""
     sign = jnp.where(n[:, 2] >= 0.0, 1.0, -1.0)
@@ -179,7 +181,7 @@ def orthonormal_basis(n: jax.Array) -> tuple[jax.Array, jax.Array]:
     return s, t
 
 
-def square_to_cosine_hemisphere(u: jax.Array) -> jax.Array:
+def square_to_cosine_hemisphere(u: Float[Array, "R 2"]) -> Float[Array, "R 3"]:
     """Local directions (R, 3), z up, with density cos(theta)/pi per steradian; ``u`` (R, 2)."""
     r = jnp.sqrt(u[:, 0])
     phi = 2.0 * jnp.pi * u[:, 1]
@@ -187,12 +189,12 @@ def square_to_cosine_hemisphere(u: jax.Array) -> jax.Array:
     return jnp.stack([r * jnp.cos(phi), r * jnp.sin(phi), z], axis=-1)
 
 
-def cosine_hemisphere_pdf(local: jax.Array) -> jax.Array:
+def cosine_hemisphere_pdf(local: Float[Array, "R 3"]) -> Float[Array, " R"]:
     """Solid-angle density of :func:`square_to_cosine_hemisphere` at local directions (R, 3)."""
     return jnp.maximum(local[:, 2], 0.0) / jnp.pi
 
 
-def to_world(local: jax.Array, n: jax.Array) -> jax.Array:
+def to_world(local: Float[Array, "R 3"], n: Float[Array, "R 3"]) -> Float[Array, "R 3"]:
     """Rotate local directions (R, 3) (z = normal) into the frame of unit normals ``n`` (R, 3)."""
     s, t = orthonormal_basis(n)
     return local[:, :1] * s + local[:, 1:2] * t + local[:, 2:3] * n

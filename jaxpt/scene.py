@@ -458,7 +458,7 @@ def _replace_static(scene: Scene, **kw: Any) -> Scene:
     return Scene(**fields)
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class MeshSpec:
     """One mesh of a scene built from arrays: ``vertices`` (V, 3), ``faces`` (F, 3) int, optional
     surface texture coordinates ``uv`` (V, 2) per vertex (:mod:`jaxpt.textures`' convention;
@@ -478,7 +478,7 @@ class MeshSpec:
     interior: str | None = None
 
 
-@dataclass
+@dataclass(frozen=True)
 class CameraSpec:
     """Look-at camera parameters (see :func:`jaxpt.camera.make_camera`)."""
 

@@ -21,9 +21,9 @@ from jaxpt.accel import (
     any_hit,
     build_accel,
     closest_hit,
-    two_level,
 )
-from jaxpt.accel.grid_build import (
+from jaxpt.accel import _two_level as two_level
+from jaxpt.accel._grid_build import (
     bin_boxes,
     binning_pad,
     build_grid,
@@ -33,7 +33,7 @@ from jaxpt.accel.grid_build import (
     octant_table,
     skip_distance,
 )
-from jaxpt.accel.triangle import intersect
+from jaxpt.accel._triangle import intersect
 
 INF = np.inf
 
@@ -576,7 +576,7 @@ def test_bit_sliced_octants_equal_the_separable_passes(monkeypatch, tiny_blocks)
     separable uint8 passes (themselves checked by brute force above) on shapes around the
     64-bit word boundaries, densities from empty to full, batches of sub-grids, both outside
     conventions and several caps; ``tiny_blocks``: one plane per slab and chunk."""
-    from jaxpt.accel import octant_bits
+    from jaxpt.accel import _octant_bits as octant_bits
 
     if tiny_blocks:
         monkeypatch.setattr(octant_bits, "SLAB_WORDS", 1)

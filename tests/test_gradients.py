@@ -170,7 +170,7 @@ def test_emission_gradients_by_the_adjoint(cornell, integrator):
 def test_adjoint_without_kept_radiance_traces_then_replays_to_the_same_gradient(cornell):
     # calls above REPLAY_SAMPLES do not keep each sample's radiance: each lane traces its path, then
     # replays it. Both ways give the same gradient (the same paths) to float rounding
-    from jaxpt.integrators.schedule import adjoint_gradients
+    from jaxpt.integrators._schedule import adjoint_gradients
     from jaxpt.render_core import plan_render
     from jaxpt.sampling import seed_key
 

@@ -21,8 +21,8 @@ import pytest
 import jaxpt
 from jaxpt.cli import main
 from jaxpt.errors import RenderSettingsError, SceneError
-from jaxpt.integrators.photon_map import build_photon_grid, candidate_pairs, gather
-from jaxpt.integrators.sppm import emit_photons
+from jaxpt.integrators._photon_map import build_photon_grid, candidate_pairs, gather
+from jaxpt.integrators._sppm import emit_photons
 from jaxpt.render_sppm import render_sppm, sppm_image
 from jaxpt.sampling import sample_key
 from jaxpt.scene import CameraSpec, MeshSpec, build_scene

@@ -23,7 +23,8 @@ import numpy as np
 import pytest
 
 import jaxpt
-from jaxpt.accel import GridConfig, build_accel, closest_hit, traversal_steps, two_level
+from jaxpt.accel import GridConfig, build_accel, closest_hit, traversal_steps
+from jaxpt.accel import _two_level as two_level
 from jaxpt.camera import generate_rays
 
 MESHES = Path(__file__).resolve().parents[1] / "data" / "meshes"

@@ -1,14 +1,14 @@
 """Acceleration structure and ray–triangle queries.
 
-Tunables: `config` (`GridConfig` for the build, `TraversalConfig` for the traversal: frozen
-records passed in). HOST (numpy): `build_accel` (via `grid_build`: the uniform grid, and `two_level`: skip
+Tunables: `_config` (`GridConfig` for the build, `TraversalConfig` for the traversal: frozen
+records passed in). HOST (numpy): `build_accel` (via `_grid_build`: the uniform grid, and `_two_level`: skip
 distances, sub-grids of dense cells, the device tables). DEVICE (jax): `closest_hit`,
-`any_hit`, `traversal_steps` (via `traverse` and the SoA Möller–Trumbore in `triangle`).
+`any_hit`, `traversal_steps` (via `_traverse` and the SoA Möller–Trumbore in `_triangle`).
 """
 
-from .config import GridConfig, TraversalConfig
-from .structure import BRUTEFORCE_MAX_TRIANGLES, Accel, Hit, build_accel
-from .traverse import any_hit, closest_hit, traversal_steps
+from ._config import GridConfig, TraversalConfig
+from ._structure import BRUTEFORCE_MAX_TRIANGLES, Accel, Hit, build_accel
+from ._traverse import any_hit, closest_hit, traversal_steps
 
 __all__ = ["BRUTEFORCE_MAX_TRIANGLES", "Accel", "GridConfig", "Hit", "TraversalConfig", "any_hit", "build_accel",
            "closest_hit", "traversal_steps"]

@@ -7,9 +7,9 @@ the largest emission), e.g. below 1e-40 Le for rho = 0.9 and 3e-3 Le for rho = 0
 negligible against the noise of any feasible render unless the albedo is within ~1 % of 1.
 """
 
-from jaxpt.integrators.naive import naive_images
-from jaxpt.integrators.path import UNBOUNDED_SEGMENT_CAP, PathState, bounce, start_paths
-from jaxpt.integrators.schedule import Work, adjoint_gradients, primal_images, primal_images_and_counts
+from jaxpt.integrators._naive import naive_images
+from jaxpt.integrators._path import UNBOUNDED_SEGMENT_CAP, PathState, bounce, start_paths
+from jaxpt.integrators._schedule import Work, adjoint_gradients, primal_images, primal_images_and_counts
 
 __all__ = ["UNBOUNDED_SEGMENT_CAP", "PathState", "Work", "adjoint_gradients", "bounce",
            "naive_images", "primal_images", "primal_images_and_counts", "start_paths"]

@@ -35,15 +35,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
+from jaxtyping import Array, Float, Int
 
 from jaxpt.materials import dielectric, ggx, lambertian, mirror, null
 from jaxpt.materials._common import ALPHA_MIN, BSDFSample
 from jaxpt.materials.dielectric import fresnel_dielectric
 from jaxpt.materials.ggx import ggx_d, ggx_g1, ggx_reflected_pdf
-
-Array = jax.Array
 
 
 class BSDFType(NamedTuple):
@@ -112,8 +110,9 @@ def _check_types(types: tuple[int, ...]) -> tuple[int, ...]:
     return out
 
 
-def bsdf_sample(types: tuple[int, ...], mtype: Array, albedo: Array, alpha: Array, ior: Array,
-                n: Array, wi: Array, u: Array) -> BSDFSample:
+def bsdf_sample(types: tuple[int, ...], mtype: Int[Array, " L"], albedo: Float[Array, "L 3"],
+                alpha: Float[Array, " L"], ior: Float[Array, " L"], n: Float[Array, "L 3"],
+                wi: Float[Array, "L 3"], u: Float[Array, "L 3"]) -> BSDFSample:
     """Sample ``wo`` per lane from the BSDF of type ``mtype`` (see the module docstring).
 
     ``types``: static tuple of the types that may occur; ``mtype`` (L,) int32; ``albedo`` (L, 3);
@@ -135,8 +134,9 @@ def bsdf_sample(types: tuple[int, ...], mtype: Array, albedo: Array, alpha: Arra
     return BSDFSample(wo=wo, weight=weight, pdf=pdf, is_delta=is_delta)
 
 
-def bsdf_eval(types: tuple[int, ...], mtype: Array, albedo: Array, alpha: Array, ior: Array,
-              n: Array, wi: Array, wo: Array) -> Array:
+def bsdf_eval(types: tuple[int, ...], mtype: Int[Array, " L"], albedo: Float[Array, "L 3"],
+              alpha: Float[Array, " L"], ior: Float[Array, " L"], n: Float[Array, "L 3"],
+              wi: Float[Array, "L 3"], wo: Float[Array, "L 3"]) -> Float[Array, "L 3"]:
     """``f(wi, wo) |cos(n, wo)|`` per lane, (L, 3) in 1/sr; 0 for the delta types (mirror,
     dielectric, null). Arguments as for :func:`bsdf_sample`, with ``wo`` (L, 3) unit."""
     types = _check_types(types)
@@ -148,8 +148,9 @@ def bsdf_eval(types: tuple[int, ...], mtype: Array, albedo: Array, alpha: Array,
     return out
 
 
-def bsdf_pdf(types: tuple[int, ...], mtype: Array, albedo: Array, alpha: Array, ior: Array,
-             n: Array, wi: Array, wo: Array) -> Array:
+def bsdf_pdf(types: tuple[int, ...], mtype: Int[Array, " L"], albedo: Float[Array, "L 3"],
+             alpha: Float[Array, " L"], ior: Float[Array, " L"], n: Float[Array, "L 3"],
+             wi: Float[Array, "L 3"], wo: Float[Array, "L 3"]) -> Float[Array, " L"]:
     """Solid-angle density (L,) in 1/sr of :func:`bsdf_sample` producing ``wo``; 0 for the delta types
     and for GGX directions below the surface. Arguments as for :func:`bsdf_eval`."""
     types = _check_types(types)

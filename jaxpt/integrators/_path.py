@@ -3,8 +3,8 @@ one bounce at a time.
 
 The integrator is written as a state machine over a batch of independent paths (``L`` lanes):
 :func:`start_paths` creates camera paths, :func:`bounce` traces one segment and scatters. The
-schedulers in :mod:`jaxpt.integrators.schedule` drive it (primal, forward-mode and adjoint), and
-:mod:`jaxpt.integrators.naive` unrolls it with ``lax.scan`` for plain reverse-mode autodiff.
+schedulers in :mod:`jaxpt.integrators._schedule` drive it (primal, forward-mode and adjoint), and
+:mod:`jaxpt.integrators._naive` unrolls it with ``lax.scan`` for plain reverse-mode autodiff.
 
 Depth convention (Mitsuba's ``max_depth``): the number of path segments, camera ray = 1; 1 = emitters
 seen directly, 2 = direct lighting, -1 = unbounded. Unbounded paths stop at the latest after

@@ -1,5 +1,5 @@
 """HOST (numpy only): octant skip distances by bit-sliced dilation, the fast path of
-`grid_build.octant_distances` / `octant_table` (identical outputs; tested against the
+`_grid_build.octant_distances` / `octant_table` (identical outputs; tested against the
 separable uint8 passes there). 256^3 cells: 0.11 s for the packed table and 0.14 s for the 8
 uint8 arrays, against ~1.0 s for the passes (2 threads).
 
@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .host_threads import host_map
+from ._host_threads import host_map
 
 #: Target words (uint64) per z-slab of one octant pass (its 4 slab buffers stay in L2).
 SLAB_WORDS = 1 << 16
@@ -221,7 +221,7 @@ def supported(occ: np.ndarray, cap: int) -> bool:
 
 
 def octant_table_bits(occ: np.ndarray, cap: int = 15, outside_empty: bool = True) -> np.ndarray:
-    """`grid_build.octant_table` (packed int32 octant distances of ``occ`` (..., Z, Y, X)
+    """`_grid_build.octant_table` (packed int32 octant distances of ``occ`` (..., Z, Y, X)
     bool, 4 bits per octant o at bit 4 o), without the 8 uint8 arrays (`supported` only)."""
     occ = np.asarray(occ, dtype=bool)
     bits, steps, unpack = _layout(occ, cap, outside_empty)
@@ -240,7 +240,7 @@ def octant_table_bits(occ: np.ndarray, cap: int = 15, outside_empty: bool = True
 
 
 def octant_distances_bits(occ: np.ndarray, cap: int = 15, outside_empty: bool = True) -> list[np.ndarray]:
-    """`grid_build.octant_distances`: 8 uint8 arrays of occ's shape, one per octant
+    """`_grid_build.octant_distances`: 8 uint8 arrays of occ's shape, one per octant
     ``o = sx + 2 sy + 4 sz`` (`supported` only).
 
     Byte g of the table (octants 2g, 2g + 1) comes from the 8 planes 8g..8g+7. With

@@ -21,7 +21,7 @@ Each iteration (:func:`sppm_iteration`):
    of ``lanes`` lanes (its tail in a pool of ``lanes / 16``); deposits fill a buffer of ``buffer`` slots that is gathered and emptied
    whenever the next step might overflow it, so memory is bounded by lanes + buffer, never by
    photons.
-3. **Gather** (:mod:`jaxpt.integrators.photon_map`). Each visible point sums
+3. **Gather** (:mod:`jaxpt.integrators._photon_map`). Each visible point sums
    ``f(wi, wp) flux_p`` (``f`` without the cosine) over the deposits within its radius ``R`` whose
    path would have at most ``max_depth`` segments (``k + m <= max_depth``), and counts them (``M``).
 4. **Update** (where ``M > 0``): ``N' = N + alpha M``, ``R' = R sqrt(N' / (N + M))``,
@@ -36,13 +36,14 @@ and camera loops are while loops). Roulette probabilities are ``stop_gradient``-
 counts and radii carry none, so the tangent is the derivative of the estimate for fixed random
 decisions.
 
-Depth convention as the path tracer (:mod:`jaxpt.integrators.path`): a path of camera segments
+Depth convention as the path tracer (:mod:`jaxpt.integrators._path`): a path of camera segments
 ``k`` joined to a photon of segments ``m`` has ``k + m`` segments, so a bounded ``max_depth`` gives
 the same set of paths as the path tracer. Unbounded depth stops at ``UNBOUNDED_SEGMENT_CAP``.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
@@ -52,7 +53,7 @@ from jaxpt.accel import closest_hit
 from jaxpt.camera import generate_rays
 from jaxpt.environment import radiance_at as env_radiance
 from jaxpt.environment import sample_direction as env_sample_direction
-from jaxpt.integrators.path import (
+from jaxpt.integrators._path import (
     RR_MAX_PROBABILITY,
     continuation_origin,
     emitter_point,
@@ -64,7 +65,7 @@ from jaxpt.integrators.path import (
     surface_albedo,
     surface_at,
 )
-from jaxpt.integrators.photon_map import DEFAULT_CHUNK, build_photon_grid, gather, table_size
+from jaxpt.integrators._photon_map import DEFAULT_CHUNK, build_photon_grid, gather, table_size
 from jaxpt.materials import DIELECTRIC, bsdf_eval, bsdf_sample
 from jaxpt.sampling import (
     CAMERA_STREAM,
@@ -82,7 +83,8 @@ DIRECT_MODES = ("nee", "photons")
 TAIL_FRACTION = 16
 
 
-class SPPMWork(NamedTuple):
+@dataclass(frozen=True)
+class SPPMWork:
     """Static settings of an SPPM iteration (hashable: a jit static argument). The photon count
     and ``alpha`` are traced arguments of :func:`sppm_iteration`: changing them does not compile."""
 

@@ -22,7 +22,7 @@ traced job); inside ``jit``/``grad``/``jvp`` a call holds whole batches, with st
   the texels, the emitters' radiance and the GGX roughness, in memory independent of the path
   length. Each lane replays its path from the same random numbers, knowing its radiance ``C``
   from a primal pass (:func:`primal_images_and_samples`: the custom_vjp's forward pass, or one
-  the adjoint runs first), and runs the same bounce as the primal (:func:`jaxpt.integrators.path.bounce`'s four
+  the adjoint runs first), and runs the same bounce as the primal (:func:`jaxpt.integrators._path.bounce`'s four
   steps) with a ``jax.vjp`` around its shading step: the vertex's derivative comes from autodiff
   of its local contribution w.r.t. the parameters it read, with cotangent ``delta`` for the
   radiance it adds and ``delta x R / throughput`` for the throughput it passes on (``R``, the
@@ -37,18 +37,20 @@ traced job); inside ``jit``/``grad``/``jvp`` a call holds whole batches, with st
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from jaxpt.camera import Film
-from jaxpt.integrators.path import PathState, bounce, select_lanes, start_paths
+from jaxpt.integrators._path import PathState, bounce, select_lanes, start_paths
 from jaxpt.sampling import Strata, batch_keys, sample_keys_and_strata
 from jaxpt.vector import safe_div
 
 
-class Work(NamedTuple):
+@dataclass(frozen=True)
+class Work:
     """Static description of one scheduler call over whole batches (hashable: a jit static
     argument), as :func:`jaxpt.render_core.plan_render` makes it. The programs run by the host driver
     do not depend on it: they take a :class:`Kernel` and a traced :class:`Job`."""
@@ -61,7 +63,8 @@ class Work(NamedTuple):
     stratified: bool = True  # stratified film positions and first bounces (else independent)
 
 
-class Kernel(NamedTuple):
+@dataclass(frozen=True)
+class Kernel:
     """The static shape of a scheduler program: everything a compiled call depends on. Image
     size, spp and batches are not in it (they are in the traced :class:`Job`), so one program
     per scene and setting serves every render."""

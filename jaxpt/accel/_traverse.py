@@ -3,7 +3,7 @@
 * ``bruteforce`` (small scenes): closest hit is a ``fori_loop`` over the triangles with a
   running (t, id) minimum, elementwise over the rays; any hit is an (N, R) SoA broadcast
   reduced over the triangle axis.
-* ``grid``: a 3D-DDA over *regions* with one flat step function per lane (see `two_level`
+* ``grid``: a 3D-DDA over *regions* with one flat step function per lane (see `_two_level`
   for the tables). A region is an axis-aligned box of cells of the fine lattice: a leaf top
   cell with its triangle list, an empty cube of top cells (a jump), or a cell of a dense top
   cell's sub-grid (or an empty cube inside that sub-grid). Each step tests one triangle of the
@@ -23,7 +23,7 @@ the slowest ones graze the silhouette). So the grid uses persistent lanes: ``ray
 are in flight; every ``stream_steps`` steps the finished lanes write their result and take the
 next rays of the queue, which holds only the rays that meet the grid box; once the queue is
 empty the running lanes are compacted into narrower loops (the tail). The tunables are
-:class:`jaxpt.accel.config.TraversalConfig`, the static ``Accel.traversal``.
+:class:`jaxpt.accel.TraversalConfig`, the static ``Accel.traversal``.
 
 The measurements behind these choices (lanes, tail compaction, table layout) are in
 ``docs/benchmarks.md``.
@@ -37,10 +37,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 from jax import Array, lax
+from jaxtyping import Bool, Float, Int
 
-from .structure import Accel, Hit
-from .triangle import intersect
-from .two_level import REFINED
+from ._structure import Accel, Hit
+from ._triangle import intersect
+from ._two_level import REFINED
 
 _INF = float("inf")
 
@@ -128,7 +129,7 @@ def _brute_any(acc: Accel, o, d, tmax, skip):
 class _Ray(NamedTuple):
     """Per-lane ray constants, each (W,): origin, direction, 1/direction (0 on axes that never
     move), tmax, skip id, and 4 * the direction's octant (bit offset of its skip distance in
-    a cell row, see `two_level`)."""
+    a cell row, see `_two_level`)."""
 
     ox: Array
     oy: Array
@@ -146,7 +147,7 @@ class _Ray(NamedTuple):
 
 class _Walk(NamedTuple):
     """Per-lane traversal state, each (W,). The current region (a leaf cell, an empty cube or
-    a sub-grid cell, see `two_level`) is an axis-aligned box of fine cells, stored as a fine
+    a sub-grid cell, see `_two_level`) is an axis-aligned box of fine cells, stored as a fine
     cell ``(fx, fy, fz)`` inside it and ``code`` (`_code`: its cell size ``2**scale`` and how
     far it reaches towards the ray and behind it), float32 holding exact integers (see
     `_materialize`). Then the t at which the ray leaves the region per axis, the entry cursor
@@ -539,7 +540,8 @@ def _query(acc: Accel, o: Array, d: Array, tm: Array, sk: Array, any_mode: bool)
     raise ValueError(f"unknown accel kind {acc.kind!r}")
 
 
-def closest_hit(accel: Accel, origins: Array, directions: Array, tmax: Array, skip_tri: Array) -> Hit:
+def closest_hit(accel: Accel, origins: Float[Array, "R 3"], directions: Float[Array, "R 3"],
+                tmax: Float[Array, " R"], skip_tri: Int[Array, " R"]) -> Hit:
     """DEVICE, batched closest hit.
 
     origins, directions (R, 3) float32 (directions need not be unit; t is in units of
@@ -553,8 +555,9 @@ def closest_hit(accel: Accel, origins: Array, directions: Array, tmax: Array, sk
     return _query(*_prep(accel, origins, directions, tmax, skip_tri), any_mode=False)
 
 
-def any_hit(accel: Accel, origins: Array, directions: Array, tmax: Array, skip_tri: Array, *,
-            return_exceeded: bool = False) -> Array | tuple[Array, Array]:
+def any_hit(accel: Accel, origins: Float[Array, "R 3"], directions: Float[Array, "R 3"],
+            tmax: Float[Array, " R"], skip_tri: Int[Array, " R"], *, return_exceeded: bool = False
+            ) -> Bool[Array, " R"] | tuple[Bool[Array, " R"], Bool[Array, " R"]]:
     """DEVICE, batched occlusion test: (R,) bool, True if any triangle other than skip_tri is
     hit with ``0 < t < tmax``. Same inputs as `closest_hit`; each ray stops at its first hit.
     With ``return_exceeded``: also the (R,) bool flags of rays stopped by ``accel.max_steps``
@@ -568,8 +571,9 @@ def _steps(acc: Accel, o: Array, d: Array, tm: Array, sk: Array, any_mode: bool)
     return _grid(acc, o, d, tm, sk, any_mode, record_steps=True)
 
 
-def traversal_steps(accel: Accel, origins: Array, directions: Array, tmax: Array, skip_tri: Array, *,
-                    any_mode: bool = False) -> tuple[Array, Hit | tuple[Array, Array]]:
+def traversal_steps(accel: Accel, origins: Float[Array, "R 3"], directions: Float[Array, "R 3"],
+                    tmax: Float[Array, " R"], skip_tri: Int[Array, " R"], *, any_mode: bool = False
+                    ) -> tuple[Int[Array, " R"], Hit | tuple[Bool[Array, " R"], Bool[Array, " R"]]]:
     """DEVICE, grid only: the traversal steps (R,) int32 each ray of a `closest_hit` (or, with
     ``any_mode``, `any_hit`) query takes, and the query's result (a `Hit`, or the (R,) bool
     occlusion and exceeded flags). Each step tests one list entry (up to ``tail_tris_per_step`` in the narrow tail

@@ -1,7 +1,7 @@
 """The tunables of the acceleration structure, as frozen records passed in (no module state).
 
-:class:`GridConfig` steers the HOST build (`grid_build`, `two_level`): a change builds another
-structure. :class:`TraversalConfig` steers the DEVICE traversal (`traverse`): it is a static
+:class:`GridConfig` steers the HOST build (`_grid_build`, `_two_level`): a change builds another
+structure. :class:`TraversalConfig` steers the DEVICE traversal (`_traverse`): it is a static
 field of :class:`jaxpt.accel.Accel`, so a change compiles other programs, never other hits.
 Both are validated when made. The defaults are the measured choices; the measurements are in
 ``docs/benchmarks.md``.
@@ -58,7 +58,7 @@ class GridConfig:
 
 @dataclass(frozen=True)
 class TraversalConfig:
-    """How the device traverses the grid (persistent lanes; see `traverse`).
+    """How the device traverses the grid (persistent lanes; see `_traverse`).
 
     ``ray_chunk``: lanes in flight on the CPU, a quarter of the query's rays but at least this
     (all rays if fewer) and at most ``ray_chunk_max``; ``ray_chunk_accelerator`` on other
@@ -67,7 +67,7 @@ class TraversalConfig:
     whenever fewer than ``1/tail_shrink`` of them are active, down to ``tail_min_lanes``.
     ``tris_per_step``: triangles tested per step and lane in the wide loops, and
     ``tail_tris_per_step`` in loops of at most ``tail_wide`` lanes (latency-bound there).
-    ``materialize``: pin shared per-step values into one fusion each (`traverse._materialize`).
+    ``materialize``: pin shared per-step values into one fusion each (`_traverse._materialize`).
     """
 
     ray_chunk: int = 4096

@@ -1,13 +1,13 @@
 """HOST (numpy only): the device tables of the grid traversal, with dense cells refined.
 
-The uniform grid of `grid_build.build_grid` (the "top" grid) is turned into three tables:
+The uniform grid of `_grid_build.build_grid` (the "top" grid) is turned into three tables:
 
 * ``top_info`` (rows, 2) int32, one row per top cell, in the blocked order of `blocked_rows`:
   ``(start, count)`` with ``count >= 1``: a leaf, its triangles are entries
   ``start .. start + count - 1``; ``(octants, -d)`` with ``d >= 1``: an empty cell whose
   chessboard distance to the nearest non-empty cell is ``d`` (the cube of ``d - 1`` cells
-  around it is empty; `grid_build.skip_distance`: exact below ``OCTANT_CAP``, a lower bound
-  within 2 of it above) and whose ``octants`` (`grid_build.octant_table`, 0 if disabled) give
+  around it is empty; `_grid_build.skip_distance`: exact below ``OCTANT_CAP``, a lower bound
+  within 2 of it above) and whose ``octants`` (`_grid_build.octant_table`, 0 if disabled) give
   the empty cube towards each direction octant: a ray may jump to the exit of the larger;
   ``(base, REFINED - lg)``: a refined cell, its own uniform sub-grid of ``m = 2**lg`` cells
   per axis has the rows ``base .. base + m**3 - 1`` of ``sub_info`` (local cell ``(a, b, c)``
@@ -24,7 +24,7 @@ All sub-grids live in ONE fine lattice of ``2**shift`` cells per top cell and ax
 empty cube of top cells, a sub-grid cell or an empty cube inside a sub-grid) is an
 axis-aligned box of fine cells, and the device walk is one DDA in fine indices.
 
-Refinement (thresholds: :class:`jaxpt.accel.config.GridConfig`): a top cell with more than
+Refinement (thresholds: :class:`jaxpt.accel.GridConfig`): a top cell with more than
 ``dense_min`` triangles gets ``m = 2**lg`` with ``lg = ceil(log2(sqrt(count / target_per_cell)))``
 clipped to ``[1, max_lg]`` (a surface crossing a cell meets ~m^2 of its m^3 sub-cells); cells are
 taken densest first while the estimated total of (cell, triangle) pairs stays within
@@ -39,8 +39,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .config import DEFAULT_GRID, GridConfig
-from .grid_build import (
+from ._config import DEFAULT_GRID, GridConfig
+from ._grid_build import (
     GridData,
     bin_boxes,
     cell_pad,
@@ -138,7 +138,7 @@ def _blocked_table(cols: list[np.ndarray], fills: list[int], res: tuple[int, int
 
 class _TriBounds(NamedTuple):
     """Per-triangle data the refinement reuses: bbox corners (N, 3) and the per-triangle part
-    of the binning pad (N,) (`grid_build.triangle_pad`)."""
+    of the binning pad (N,) (`_grid_build.triangle_pad`)."""
 
     lo: np.ndarray
     hi: np.ndarray
@@ -178,8 +178,8 @@ def build_tables(triangles: np.ndarray, g: GridData, config: GridConfig = DEFAUL
     """Device tables for the top grid ``g`` of ``triangles`` (N, 3, 3) float64 (the
     float32-rounded vertices the device uses), in three phases: choose the dense cells to refine
     (:func:`_refinement`), the top table of leaf lists and skip distances (:func:`_top_table`),
-    the refined cells' sub-grids (:func:`_sub_tables`). ``config``: the thresholds
-    (:class:`jaxpt.accel.config.GridConfig`; ``refine=False``: a plain uniform grid with
+    the refined cells' sub-grids (:func:`_sub_tables`). ``_config``: the thresholds
+    (:class:`jaxpt.accel.GridConfig`; ``refine=False``: a plain uniform grid with
     empty-space skipping)."""
     tri = np.asarray(triangles, np.float64)
     counts = np.diff(np.asarray(g.cell_start, np.int64))
@@ -325,7 +325,7 @@ STEP_SLACK = 16
 
 
 def step_bound(tables: Tables, res: tuple[int, int, int]) -> int:
-    """The iteration bound of one grid ray (`traverse`), from the tables' construction.
+    """The iteration bound of one grid ray (`_traverse`), from the tables' construction.
 
     Every traversal step either moves to the next region or tests at least one entry of the
     current region's list. A line crosses at most ``C = fx + fy + fz`` cells of the fine

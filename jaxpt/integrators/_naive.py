@@ -11,12 +11,12 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxpt.integrators.path import bounce, segment_limit
-from jaxpt.integrators.schedule import Work, call_keys, exact_call, exact_total, start_samples, strata_of
+from jaxpt.integrators._path import bounce, segment_limit
+from jaxpt.integrators._schedule import Work, call_keys, exact_call, exact_total, start_samples, strata_of
 
 
 def naive_images(scene, root: jax.Array, first_batch: jax.Array, work: Work, steps: int = 64) -> jax.Array:
-    """Per-batch images ``(G, P, 3)`` like :func:`jaxpt.integrators.schedule.primal_images`."""
+    """Per-batch images ``(G, P, 3)`` like :func:`jaxpt.integrators._schedule.primal_images`."""
     kernel, job = exact_call(work, scene.camera.film, first_batch)
     total = exact_total(kernel, work)
     chunk = kernel.lanes

@@ -20,7 +20,7 @@ pairs) 11 -> 2.6 s with identical output, and the two-projection SAT is 3x faste
 mesh) are tested per triangle against all their cells at once (`_tiny_overlap`): binning a
 1.31M-triangle icosphere into 256^3 cells 2.7 -> 1.1 s (2 threads), identical output. The
 same module builds the per-entry triangle rows and the empty-space skip distances the device
-traversal reads (see `two_level`, and `octant_bits` for the directional ones).
+traversal reads (see `_two_level`, and `_octant_bits` for the directional ones).
 """
 
 from __future__ import annotations
@@ -29,10 +29,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import host_threads, octant_bits
-from .config import DEFAULT_GRID
-from .host_threads import host_map
-from .triangle import BARY_EPS
+from . import _host_threads as host_threads
+from . import _octant_bits as octant_bits
+from ._config import DEFAULT_GRID
+from ._host_threads import host_map
+from ._triangle import BARY_EPS
 
 #: Triangles binned exactly to calibrate `estimate_entries`.
 ESTIMATE_SAMPLE = 5000
@@ -727,9 +728,9 @@ def octant_distances(
     empty (``outside_empty``) or occupied. Their minimum is the chessboard distance where it is
     below ``cap``.
 
-    ``method``: ``"bits"`` (`octant_bits`, bit-sliced dilation, 7x faster), ``"passes"``
+    ``method``: ``"bits"`` (`_octant_bits`, bit-sliced dilation, 7x faster), ``"passes"``
     (separable uint8 passes, x then y then z, sharing the passes of octants with the same signs
-    so far: 2 + 4 + 8 passes) or ``"auto"`` (bits where `octant_bits.supported`)."""
+    so far: 2 + 4 + 8 passes) or ``"auto"`` (bits where `_octant_bits.supported`)."""
     occ = np.asarray(occ, dtype=bool)
     if method == "bits" or (method == "auto" and octant_bits.supported(occ, cap)):
         return octant_bits.octant_distances_bits(occ, cap, outside_empty)

@@ -1,5 +1,5 @@
 """The device-side acceleration structure (`Accel`), the hit record (`Hit`) and the HOST
-builder `build_accel` (numpy work in `grid_build`, then a single transfer to jnp arrays)."""
+builder `build_accel` (numpy work in `_grid_build`, then a single transfer to jnp arrays)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from .config import DEFAULT_GRID, DEFAULT_TRAVERSAL, GridConfig, TraversalConfig
-from .grid_build import build_grid, degenerate_mask, entry_table, point_bounds
-from .two_level import build_tables, step_bound
+from ._config import DEFAULT_GRID, DEFAULT_TRAVERSAL, GridConfig, TraversalConfig
+from ._grid_build import build_grid, degenerate_mask, entry_table, point_bounds
+from ._two_level import build_tables, step_bound
 
 #: ``kind="auto"`` uses brute force for at most this many triangles, the grid above.
 #: Measured on XLA:CPU (``experiments/bench_accel.py --sweep``, incoherent closest-hit rays,
@@ -29,11 +29,11 @@ class Accel(eqx.Module):
     ``normalize(cross(e1, e2))``.
     Grid fields are ``None`` for ``kind == "bruteforce"``; otherwise the grid box
     ``[grid_lo, grid_hi]`` (3,) has ``res`` cells, flat cell index ``x + nx*(y + ny*z)``, and
-    the uniform grid's CSR lists stay on the host (`grid_build.build_grid`); the device holds
-    only the traversal tables (see `two_level`): ``cell_info`` (rows, 2)
+    the uniform grid's CSR lists stay on the host (`_grid_build.build_grid`); the device holds
+    only the traversal tables (see `_two_level`): ``cell_info`` (rows, 2)
     int32 per top cell in a blocked order (static ``top_block``: log2 of its brick size; a leaf
     list, empty-space skip distances or a refined cell's sub-grid), ``sub_info`` (M, 2) int32
-    per sub-grid cell, ``entry_tris`` (K2+1, 10) float32 (see `grid_build.entry_table`: the
+    per sub-grid cell, ``entry_tris`` (K2+1, 10) float32 (see `_grid_build.entry_table`: the
     triangle of every list entry with its id bit-cast into the last column), the static
     ``sub_shift`` (sub-grids live in a lattice of ``2**sub_shift`` fine cells per top cell and
     axis; 0: no refinement) and ``num_refined`` (top cells with a sub-grid).
@@ -58,7 +58,7 @@ class Accel(eqx.Module):
     sub_shift: int = eqx.field(static=True, default=0)
     num_refined: int = eqx.field(static=True, default=0)  # top cells with a sub-grid
     top_block: int = eqx.field(static=True, default=0)  # log2 brick size of cell_info's layout
-    #: iteration bound per grid ray (`two_level.step_bound`); a ray reaching it is flagged
+    #: iteration bound per grid ray (`_two_level.step_bound`); a ray reaching it is flagged
     max_steps: int = eqx.field(static=True, default=0)
     #: how the device traverses the grid (lanes, refills, tail; never the hits)
     traversal: TraversalConfig = eqx.field(static=True, default=DEFAULT_TRAVERSAL)
@@ -96,8 +96,8 @@ def build_accel(
     resolution of about ``density`` (default ``grid.density``) cells per triangle (cubic-ish
     cells, axes in [1, ``grid.max_res``]; lowered while the estimated (cell, triangle) pairs
     exceed ``grid.entry_budget_per_tri`` per triangle, as for long thin triangles). Top cells
-    that stay dense (a small object in a big scene) get sub-grids (`two_level`). ``grid`` and
-    ``traversal``: :mod:`jaxpt.accel.config` (the traversal's is kept as ``Accel.traversal``).
+    that stay dense (a small object in a big scene) get sub-grids (`_two_level`). ``grid`` and
+    ``traversal``: :mod:`jaxpt.accel` (`GridConfig`, `TraversalConfig`) (the traversal's is kept as ``Accel.traversal``).
     """
     tri = np.asarray(triangles, dtype=np.float64)
     if tri.ndim != 3 or tri.shape[1:] != (3, 3) or len(tri) < 1:
