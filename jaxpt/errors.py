@@ -47,5 +47,11 @@ def check_keys(obj: Any, allowed: set[str], where: str, required: tuple[str, ...
 
 
 def is_number(x: Any) -> bool:
-    """Whether ``x`` is a finite real number (Python or NumPy; not a bool)."""
+    """Whether ``x`` is a finite real number: a Python or NumPy scalar, or a concrete 0-d NumPy
+    or JAX array (not a bool, not a traced value)."""
+    if not isinstance(x, numbers.Real) and getattr(x, "shape", None) == () and hasattr(x, "dtype"):
+        try:
+            x = np.asarray(x).item()
+        except TypeError:  # a tracer: no concrete value
+            return False
     return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_)) and math.isfinite(x)

@@ -61,7 +61,7 @@ class Target:
     weights: Any = None
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class FitResult:
     """Fitted albedos (per material name, a texture as its mean, and as the full ``(M, 3)``
     table), the final loss, the loss at every objective evaluation (``history``), the mean value

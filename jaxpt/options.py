@@ -16,20 +16,34 @@ from dataclasses import dataclass
 from typing import Any
 
 from jaxpt.errors import RenderSettingsError, is_number
-from jaxpt.integrators._sppm import DIRECT_MODES
 from jaxpt.sampling import SAMPLERS
 
 #: The estimators: ``"mis"`` (light and BSDF sampling, power heuristic), ``"nee"`` (light sampling),
 #: ``"path"`` (BSDF sampling only) and ``"sppm"`` (stochastic progressive photon mapping).
 INTEGRATORS = ("mis", "nee", "path", "sppm")
 DEFAULT_INTEGRATOR = "mis"
+#: Where photon mapping's direct light at the visible points comes from: light sampling or photons.
+DIRECT_MODES = ("nee", "photons")
 
 
-def _integer(value: Any, name: str, low: int, rule: str) -> int:
-    """``value`` as an int >= ``low``; else :class:`RenderSettingsError` ``"<name>: <rule>, got ..."``."""
+def check_integer(value: Any, name: str, low: int = 1, rule: str = "must be a positive integer") -> int:
+    """``value`` (a number, or a 0-d NumPy/JAX integer) as an int >= ``low``; else
+    :class:`RenderSettingsError` ``"<name>: <rule>, got ..."``."""
     if not (is_number(value) and int(value) == value and value >= low):
         raise RenderSettingsError(f"{name}: {rule}, got {value!r}")
     return int(value)
+
+
+def _replace(record: Any, overrides: dict[str, Any]) -> Any:
+    """``record`` with the fields in ``overrides`` changed (``None`` keeps a field), validated
+    when made; a name that is not a field raises :class:`RenderSettingsError`."""
+    names = {f.name for f in dataclasses.fields(record)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise RenderSettingsError(f"{type(record).__name__}: unknown field(s) {', '.join(unknown)}; "
+                                  f"fields: {', '.join(sorted(names))}")
+    changed = {k: v for k, v in overrides.items() if v is not None}
+    return dataclasses.replace(record, **changed) if changed else record
 
 
 def _choice(value: Any, name: str, choices: tuple[str, ...]) -> str:
@@ -56,8 +70,8 @@ class SPPMOptions:
 
     def __post_init__(self) -> None:
         rule = "must be a positive integer"
-        fields = {"iterations": _integer(self.iterations, "iterations", 1, rule),
-                  "photons": None if self.photons is None else _integer(self.photons, "photons", 1, rule)}
+        fields = {"iterations": check_integer(self.iterations, "iterations", 1, rule),
+                  "photons": None if self.photons is None else check_integer(self.photons, "photons", 1, rule)}
         r = self.radius
         if r is not None and not (is_number(r) and r > 0):
             raise RenderSettingsError(f"radius: must be a positive finite number (world units), got {r!r}")
@@ -71,6 +85,10 @@ class SPPMOptions:
         for name, value in fields.items():  # normalised: 3.0 -> 3, so equal options hash equal
             object.__setattr__(self, name, value)
 
+    def replace(self, **overrides: Any) -> SPPMOptions:
+        """These options with the given fields changed (``None`` keeps a field), validated."""
+        return _replace(self, overrides)
+
 
 @dataclass(frozen=True)
 class RenderOptions:
@@ -80,8 +98,9 @@ class RenderOptions:
     unbounded, 1 = emitters seen directly, 2 = direct lighting). ``rr_depth``: Russian roulette
     starts at this segment (>= 1). ``sampler``: ``"stratified"`` (film positions and first bounces
     stratified within each batch) or ``"independent"``. ``sppm``: :class:`SPPMOptions`.
-    ``lanes``: paths in flight per scheduler call (memory ~ lanes x 200 bytes; ``None``: 8192 on
-    the CPU, 2^18 on accelerators). ``group``: batches per scheduler call (``None``: as many as
+    ``lanes``: paths in flight per scheduler call of the path integrators (memory ~ lanes x 200
+    bytes; ``None``: 8192 on the CPU, 2^18 on accelerators; photon mapping has its own photon
+    lanes, :func:`jaxpt.render_sppm`). ``group``: batches per scheduler call (``None``: as many as
     memory allows, see :func:`jaxpt.render_core.plan_render`).
     """
 
@@ -96,11 +115,11 @@ class RenderOptions:
     def __post_init__(self) -> None:
         fields = {
             "integrator": _choice(self.integrator, "integrator", INTEGRATORS),
-            "max_depth": _integer(self.max_depth, "max_depth", -1, "must be -1 (unbounded) or >= 0"),
-            "rr_depth": _integer(self.rr_depth, "rr_depth", 1, "must be >= 1"),
+            "max_depth": check_integer(self.max_depth, "max_depth", -1, "must be -1 (unbounded) or >= 0"),
+            "rr_depth": check_integer(self.rr_depth, "rr_depth", 1, "must be >= 1"),
             "sampler": _choice(self.sampler, "sampler", SAMPLERS),
-            "lanes": None if self.lanes is None else _integer(self.lanes, "lanes", 1, "must be a positive integer"),
-            "group": None if self.group is None else _integer(self.group, "group", 1, "must be a positive integer"),
+            "lanes": None if self.lanes is None else check_integer(self.lanes, "lanes", 1, "must be a positive integer"),
+            "group": None if self.group is None else check_integer(self.group, "group", 1, "must be a positive integer"),
         }
         if not isinstance(self.sppm, SPPMOptions):
             raise RenderSettingsError(f"sppm: expected SPPMOptions, got {type(self.sppm).__name__}")
@@ -108,9 +127,9 @@ class RenderOptions:
             object.__setattr__(self, name, value)
 
     def replace(self, **overrides: Any) -> RenderOptions:
-        """These options with the given fields changed (``None`` keeps a field), validated."""
-        changed = {k: v for k, v in overrides.items() if v is not None}
-        return dataclasses.replace(self, **changed) if changed else self
+        """These options with the given fields changed (``None`` keeps a field: to reset ``lanes``
+        or ``group`` to automatic, make a new record), validated; an unknown field name raises."""
+        return _replace(self, overrides)
 
 
-__all__ = ["DEFAULT_INTEGRATOR", "INTEGRATORS", "RenderOptions", "SPPMOptions"]
+__all__ = ["DEFAULT_INTEGRATOR", "DIRECT_MODES", "INTEGRATORS", "RenderOptions", "SPPMOptions", "check_integer"]

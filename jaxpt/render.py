@@ -62,9 +62,10 @@ class RenderResult(NamedTuple):
     compile_seconds: float = 0.0
 
 
-def _traced(scene: Scene, seed, devices, distributed: bool, progress) -> bool:
-    """Whether the call is inside a JAX transformation (the scene or seed holds tracers): it then
-    runs the pure core, and the host driver's own options are an error rather than dropped."""
+def _traced(scene, seed, devices, distributed: bool, progress) -> bool:
+    """Whether the call is inside a JAX transformation (the scene or seed, or any pytree passed
+    as ``scene``, holds tracers): it then runs the pure core, and the host driver's own options
+    are an error rather than dropped."""
     tracing = any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves((scene, seed)))
     if tracing and (devices is not None or distributed or progress):
         raise RenderSettingsError(
@@ -138,14 +139,26 @@ def render(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = 
     A scene whose integrator is ``"sppm"`` is rendered by :func:`jaxpt.render_sppm.render_sppm`
     with ``spp`` iterations (one camera path per pixel each); it is consistent, not unbiased, so
     ``return_stderr=True`` raises :class:`RenderSettingsError` (no unbiased standard error exists;
-    use ``render_sppm(..., runs=k)`` for the spread of independent runs).
+    use ``render_sppm(..., runs=k)`` for the spread of independent runs); ``lanes`` are then
+    photon lanes, and the settings photon mapping has no use for (batches, group, sampler,
+    grad_mode, devices, distributed) raise, as does a traced call (use :func:`jaxpt.sppm_image`).
     """
     if scene.integrator == "sppm":
         from jaxpt.render_sppm import NO_STDERR, render_sppm
 
         if return_stderr:
             raise RenderSettingsError(f"{scene.source}: {NO_STDERR}")
-        return jnp.asarray(render_sppm(scene, spp, seed, max_depth=max_depth, rr_depth=rr_depth,
+        unused = [name for name, value, default in (
+            ("batches", batches, None), ("group", group, None), ("sampler", sampler, None),
+            ("grad_mode", grad_mode, "adjoint"), ("devices", devices, None), ("distributed", distributed, False))
+            if value != default]
+        if unused:
+            raise RenderSettingsError(f"{scene.source}: photon mapping (integrator 'sppm') does not take "
+                                      f"{', '.join(unused)}; see jaxpt.render_sppm")
+        if _traced(scene, seed, None, False, False):
+            raise RenderSettingsError(f"{scene.source}: render() of a photon-mapping scene runs on the host; "
+                                      "inside jax transformations use jaxpt.sppm_image")
+        return jnp.asarray(render_sppm(scene, spp, seed, max_depth=max_depth, rr_depth=rr_depth, lanes=lanes,
                                        progress=progress).image)
     start = time.perf_counter()
     images, compile_seconds = _render_batches(
@@ -229,12 +242,15 @@ def table_gradient_batches(scene: Scene, cotangent: Float[ArrayLike, "H W 3"], s
                            group: int | None = None, progress: bool | None = None,
                            sampler: str | None = None, devices=None, distributed: bool = False,
                            with_emission: bool = False, with_alpha: bool = False,
-                           with_albedo: bool = True) -> Float[Array, "B R 3"]:
-    """Per-batch path-replay gradients ``(B, R, 3)`` w.r.t. the rows of the joint albedo table
+                           with_albedo: bool = True) -> Float[Array, "B K 3"]:
+    """Per-batch path-replay gradients ``(B, K, 3)`` w.r.t. the rows of the joint albedo table
     (the ``M`` albedos, then the texels of a textured scene; see :mod:`jaxpt.textures`),
     ``with_emission`` then the emission of each emissive triangle, ``with_alpha`` then each
     material's GGX roughness (:func:`jaxpt.render_core.split_table`). Host only (the traceable
     gradient is ``jax.grad`` of :func:`render`, or :func:`jaxpt.render_core.table_vjp`)."""
+    if _traced((scene, cotangent), seed, None, False, False):
+        raise RenderSettingsError("the gradient batches run on the host; inside jax transformations take "
+                                  "jax.grad / jax.vjp of jaxpt.render, or jaxpt.render_core.table_vjp")
     plan = host_plan(scene, spp, devices, distributed, batches=batches, max_depth=max_depth, rr_depth=rr_depth,
                      lanes=lanes, group=group, sampler=sampler)
     h, w = scene.camera.height, scene.camera.width

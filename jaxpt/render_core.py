@@ -24,7 +24,7 @@ from typing import NamedTuple
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, ArrayLike, Float, Int, Key
+from jaxtyping import Array, ArrayLike, Float, Int, UInt32
 
 from jaxpt.errors import RenderSettingsError
 from jaxpt.integrators._naive import naive_images
@@ -98,9 +98,9 @@ class _Flag(eqx.Module):
     value: bool = eqx.field(static=True)
 
 
-def split_table(scene: Scene, grad: Float[Array, "*lead R 3"], with_emission: bool, with_alpha: bool = False
+def split_table(scene: Scene, grad: Float[Array, "*lead K 3"], with_emission: bool, with_alpha: bool = False
                 ) -> Tables:
-    """The adjoint's joint-table gradient ``(..., R, 3)`` (rows as in
+    """The adjoint's joint-table gradient ``(..., K, 3)`` (rows as in
     :func:`jaxpt.integrators._schedule.adjoint_gradients`) as :class:`Tables` with leading axes
     ``...`` (zeros for the parts it does not hold)."""
     lead = grad.shape[:-2]
@@ -168,7 +168,7 @@ KEEP_SAMPLES = 1 << 22
 
 
 @partial(jax.jit, static_argnames=("work", "grad_mode", "naive_steps", "keep"))
-def group_images(scene: Scene, root: Key, first_batch: Int[Array, ""], work: Work, grad_mode: str,
+def group_images(scene: Scene, root: UInt32[Array, " 2"], first_batch: Int[Array, ""], work: Work, grad_mode: str,
                  naive_steps: int, keep: bool = False) -> Float[Array, "G H W 3"]:
     """The images of batches ``first_batch .. first_batch + G - 1`` (``G = work.num_batches``);
     ``keep``: see :data:`KEEP_SAMPLES`."""
@@ -184,9 +184,9 @@ def group_images(scene: Scene, root: Key, first_batch: Int[Array, ""], work: Wor
 
 
 @partial(jax.jit, static_argnames=("work", "with_emission", "with_alpha", "with_albedo"))
-def group_adjoint(scene: Scene, root: Key, first_batch: Int[Array, ""], work: Work,
+def group_adjoint(scene: Scene, root: UInt32[Array, " 2"], first_batch: Int[Array, ""], work: Work,
                   cotangent: Float[Array, "G P 3"], with_emission: bool = False, with_alpha: bool = False,
-                  with_albedo: bool = True) -> Float[Array, "G R 3"]:
+                  with_albedo: bool = True) -> Float[Array, "G K 3"]:
     """The path-replay gradients of batches ``first_batch ..`` w.r.t. the joint parameter table
     (:func:`split_table`); ``cotangent``: d loss / d image per batch (P pixels)."""
     return adjoint_gradients(scene, root, first_batch, work, cotangent, with_emission, with_alpha,

@@ -37,15 +37,12 @@ from jaxpt.integrators._schedule import (
     Kernel,
     Work,
     adjoint_call,
-    alpha_rows,
-    emission_rows,
-    media_rows,
+    gradient_rows,
     primal_advance,
     primal_running,
     primal_samples_done,
     primal_slots,
     primal_start,
-    table_rows,
 )
 from jaxpt.sampling import Strata, seed_key
 from jaxpt.scene import Scene
@@ -176,7 +173,7 @@ def _sharded_images(scene: Scene, root, firsts, work: Work, grad_mode: str, naiv
 @partial(jax.jit, static_argnames=("work", "mesh", "with_emission", "with_alpha", "with_albedo"))
 def _sharded_adjoint(scene: Scene, root, cotangent, firsts, work: Work, mesh, with_emission: bool = False,
                      with_alpha: bool = False, with_albedo: bool = True):
-    """Like :func:`_sharded_images` for the path-replay gradients: (D G, R, 3)."""
+    """Like :func:`_sharded_images` for the path-replay gradients: (D G, K, 3)."""
     body = lambda sc, rt, ct, f: core.group_adjoint(sc, rt, f[0], work, ct, with_emission, with_alpha, with_albedo)
     return jax.shard_map(body, mesh=mesh, in_specs=(P(), P(), P(), P(CALLS_AXIS)),
                          out_specs=P(CALLS_AXIS), check_vma=False)(scene, root, cotangent, firsts)
@@ -287,11 +284,9 @@ def _advanced_calls(scene: Scene, root, plan: core.Plan, device, progress, desc:
 
 
 #: The host driver's gradient calls hold the gradients of up to this many bytes of batches
-#: (``G x R x 3`` float32, at most :data:`MAX_ADJOINT_BATCHES` batches): a number that depends on
-#: the scene's parameter rows ``R`` only, so that one program serves every image size and spp.
+#: (``G x K x 3`` float32, at most :data:`MAX_ADJOINT_BATCHES` batches): a number that depends on
+#: the scene's parameter rows ``K`` only, so that one program serves every image size and spp.
 ADJOINT_GRADIENT_BYTES = 1 << 26
-
-
 MAX_ADJOINT_BATCHES = 64
 
 
@@ -303,7 +298,7 @@ def adjoint_batch_rows(rows: int) -> int:
 @partial(jax.jit, static_argnames=("kernel", "num_batches", "flags"))
 def _driver_adjoint(scene: Scene, root, kernel: Kernel, job: Job, cotangent, num_batches: int,
                     flags: tuple[bool, bool, bool]):
-    """The path-replay gradients ``(num_batches, R, 3)`` of one job (:func:`_adjoint_calls`)."""
+    """The path-replay gradients ``(num_batches, K, 3)`` of one job (:func:`_adjoint_calls`)."""
     with_emission, with_alpha, with_albedo = flags
     return adjoint_call(scene, root, kernel, job, cotangent, num_batches, with_emission, with_alpha, None,
                         with_albedo, keep_samples=REPLAY_SAMPLES)
@@ -319,7 +314,7 @@ def _adjoint_jobs(plan: core.Plan, num_pixels: int, batch_rows: int) -> list[tup
 
 def _adjoint_calls(scene: Scene, root, plan: core.Plan, cotangent: np.ndarray, device, progress,
                    flags: tuple[bool, bool, bool]) -> np.ndarray:
-    """Single-device host driver of the path-replay gradients ``(B, R, 3)``: one compiled program
+    """Single-device host driver of the path-replay gradients ``(B, K, 3)``: one compiled program
     per scene, setting and differentiated set (``flags``: with emission, roughness, albedo)
     serves every image size, spp and batch count (:func:`_adjoint_jobs`; the pieces of a batch
     add up). A primal pass keeps each sample's radiance, then each lane replays its path.
@@ -330,7 +325,7 @@ def _adjoint_calls(scene: Scene, root, plan: core.Plan, cotangent: np.ndarray, d
         raise RenderSettingsError(f"a batch of {spp} samples per pixel is more than {REPLAY_SAMPLES}; use more "
                                   "batches")
     flat = np.asarray(cotangent, np.float32).reshape(num_pixels, 3)
-    rows = table_rows(scene) + emission_rows(scene, flags[0]) + alpha_rows(scene, flags[1]) + media_rows(scene)
+    rows = gradient_rows(scene, flags[0], flags[1])
     batch_rows = adjoint_batch_rows(rows)
     film, strata = cam.film.traced(), Strata.of(spp).traced()
     kscene, root = jax.device_put((driver_scene(scene), root), device)
@@ -376,7 +371,7 @@ def drive_images(scene: Scene, plan: core.Plan, seed: int, grad_mode: str, naive
 
 def drive_table_gradients(scene: Scene, plan: core.Plan, seed: int, cotangent: np.ndarray,
                           flags: tuple[bool, bool, bool], progress, devices, distributed: bool) -> np.ndarray:
-    """Per-batch path-replay gradients ``(B, R, 3)`` of ``<cotangent, image_b>`` (``cotangent``
+    """Per-batch path-replay gradients ``(B, K, 3)`` of ``<cotangent, image_b>`` (``cotangent``
     ``(H, W, 3)``) w.r.t. the joint parameter table (:func:`jaxpt.render_core.split_table`);
     ``flags``: with emission, roughness, albedo. Raises :class:`TraversalBoundError` for NaN."""
     h, w = scene.camera.height, scene.camera.width
@@ -389,7 +384,7 @@ def drive_table_gradients(scene: Scene, plan: core.Plan, seed: int, cotangent: n
     run = lambda sc, rt, ct, first: core.group_adjoint(sc, rt, first, plan.work, ct, *flags)
     sharded = lambda sc, rt, ct, firsts, mesh: _sharded_adjoint(sc, rt, ct, firsts, plan.work, mesh, *flags)
     parts = _run_calls(run, sharded, (scene, root, flat), plan, devices, distributed, progress, "gradient")
-    rows = table_rows(scene) + emission_rows(scene, flags[0]) + alpha_rows(scene, flags[1]) + media_rows(scene)
+    rows = gradient_rows(scene, flags[0], flags[1])
     return check_finite(_gather(parts, plan.calls, distributed, (plan.work.num_batches, rows, 3)), scene, "gradient")
 
 

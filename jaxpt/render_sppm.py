@@ -21,7 +21,6 @@ grows with the photon count or the iterations.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from functools import partial
 from typing import NamedTuple
@@ -32,6 +31,7 @@ import numpy as np
 
 from jaxpt.errors import RenderSettingsError, TraversalBoundError
 from jaxpt.integrators._sppm import SPPMWork, estimate, initial_state, sppm_iteration
+from jaxpt.options import check_integer
 from jaxpt.sampling import seed_key
 from jaxpt.scene import Scene
 
@@ -81,15 +81,6 @@ class SPPMResult(NamedTuple):
     note: str = NO_STDERR
 
 
-def _integer(name: str, value, low: int) -> int:
-    """``value`` as an int if it is an integer >= ``low``; else :class:`RenderSettingsError`."""
-    ok = (isinstance(value, (int, float, np.integer)) and not isinstance(value, bool)
-          and np.isfinite(value) and int(value) == value and value >= low)
-    if not ok:
-        raise RenderSettingsError(f"{name} must be an integer >= {low}, got {value!r}")
-    return int(value)
-
-
 class SPPMSettings(NamedTuple):
     """Resolved settings: the static ``work``, the photons per iteration, ``alpha`` and the initial
     radius (world units)."""
@@ -125,7 +116,7 @@ def sppm_image(scene: Scene, iterations: int, seed: int = 0, **settings) -> jax.
     **forward mode** (``jax.jvp``, ``jax.jacfwd``).
     ``settings``: ``photons``, ``radius``, ``alpha``, ``direct``, ``max_depth``, ``rr_depth``,
     ``lanes`` as for :func:`render_sppm`. A ray stopped by the traversal bound makes the image NaN."""
-    iterations = _integer("iterations", iterations, 1)
+    iterations = check_integer(iterations, "iterations")
     st = sppm_settings(scene, **settings)
     return _image(scene, jax.random.fold_in(seed_key(seed), 0), jnp.float32(st.radius), *st.traced(),
                   iterations, st.work)
@@ -137,14 +128,13 @@ def sppm_settings(scene: Scene, *, photons: int | None = None, radius: float | N
     """The iteration settings: arguments over the scene's :class:`jaxpt.RenderOptions` (validated
     there: raises :class:`RenderSettingsError`); ``lanes`` are photon paths in flight (default
     :data:`DEFAULT_PHOTON_LANES`)."""
-    options = scene.options.replace(max_depth=max_depth, rr_depth=rr_depth, lanes=lanes, sppm=dataclasses.replace(
-        scene.sppm, **{k: v for k, v in (("photons", photons), ("radius", radius), ("alpha", alpha),
-                                         ("direct", direct)) if v is not None}))
+    options = scene.options.replace(max_depth=max_depth, rr_depth=rr_depth, sppm=scene.sppm.replace(
+        photons=photons, radius=radius, alpha=alpha, direct=direct))
     opt = options.sppm
     p = max(scene.camera.num_pixels, MIN_DEFAULT_PHOTONS) if opt.photons is None else opt.photons
     r = DEFAULT_RADIUS_FRACTION * scene.extent if opt.radius is None else opt.radius
     a, d, depth, rr = opt.alpha, opt.direct, options.max_depth, options.rr_depth
-    n_lanes = DEFAULT_PHOTON_LANES if lanes is None else options.lanes
+    n_lanes = DEFAULT_PHOTON_LANES if lanes is None else check_integer(lanes, "lanes")
     n_lanes = min(n_lanes, p)
     work = SPPMWork(lanes=n_lanes, buffer=BUFFER_PER_LANE * n_lanes, direct=str(d), max_depth=depth, rr_depth=rr)
     return SPPMSettings(work, p, float(a), float(r))
@@ -169,8 +159,8 @@ def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, p
     if scene.emission_textured:
         raise RenderSettingsError(f"{scene.source}: sppm does not support emission textures (photons leave "
                                   "emitters with constant radiance); use the mis, nee or path integrator")
-    n_it = _integer("iterations", scene.sppm.iterations if iterations is None else iterations, 1)
-    runs = _integer("runs", runs, 1)
+    n_it = check_integer(scene.sppm.iterations if iterations is None else iterations, "iterations")
+    runs = check_integer(runs, "runs")
     keep = sorted({int(k) for k in snapshots})
     if keep and not 1 <= keep[0] <= keep[-1] <= n_it:
         raise RenderSettingsError(f"snapshots must lie in [1, iterations={n_it}], got {tuple(snapshots)}")

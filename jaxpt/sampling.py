@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float, Int, Key, UInt32
+from jaxtyping import Array, ArrayLike, Float, Int, UInt32
 
 # stream numbers inside one sample's key: 0 = camera, k >= 1 = k-th path vertex
 CAMERA_STREAM = 0
@@ -34,12 +34,12 @@ CAMERA_STREAM = 0
 SAMPLERS = ("stratified", "independent")
 
 
-def seed_key(seed: int | Int[Array, ""]) -> Key:
+def seed_key(seed: int | Int[Array, ""]) -> UInt32[Array, " 2"]:
     """The root key of a render with integer ``seed``."""
     return jax.random.PRNGKey(seed)
 
 
-def batch_keys(root: Key, batches: Int[Array, " G"]) -> UInt32[Array, "G 2"]:
+def batch_keys(root: UInt32[Array, " 2"], batches: Int[Array, " G"]) -> UInt32[Array, "G 2"]:
     """Keys (G, 2) of batches ``batches`` (G,) int32: ``fold_in(root, batch)``."""
     return jax.vmap(lambda b: jax.random.fold_in(root, b))(batches)
 
@@ -160,7 +160,7 @@ def _fmix32(x: jax.Array) -> jax.Array:
     return x ^ (x >> 16)
 
 
-def stream_uniforms(keys: UInt32[Array, "R 2"], stream: Int[Array, "*R"] | int, n: int) -> Float[Array, "R n"]:
+def stream_uniforms(keys: UInt32[Array, "R 2"], stream: Int[Array, " R"] | Int[ArrayLike, ""] | int, n: int) -> Float[Array, "R n"]:
     """(R, n) uniforms in [0, 1) from stream ``stream`` of each sample key in ``keys`` (R, 2)."""
     keys = jnp.asarray(keys, jnp.uint32)
     stream = jnp.broadcast_to(jnp.asarray(stream, jnp.uint32), keys.shape[:1])

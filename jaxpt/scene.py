@@ -423,6 +423,15 @@ class Scene(eqx.Module):
     def with_camera(self, camera: Camera) -> Scene:
         return eqx.tree_at(lambda s: s.camera, self, camera)
 
+    def with_options(self, options: RenderOptions) -> Scene:
+        """The same scene with other :class:`jaxpt.RenderOptions` (e.g. ``scene.options.replace(
+        lanes=4096)``); raises :class:`SceneError` for photon mapping in a scene with media."""
+        if not isinstance(options, RenderOptions):
+            raise SceneError(f"{self.source}: options must be a jaxpt.RenderOptions, got {type(options).__name__}")
+        if options.integrator == "sppm" and self.has_media:
+            raise SceneError(_SPPM_MEDIA.format(src=self.source))
+        return _replace_static(self, options=options) if options != self.options else self
+
     def with_settings(self, *, width: int | None = None, height: int | None = None,
                       max_depth: int | None = None, rr_depth: int | None = None,
                       integrator: str | None = None, sampler: str | None = None) -> Scene:
@@ -439,11 +448,7 @@ class Scene(eqx.Module):
             max_depth=max_depth, rr_depth=rr_depth, integrator=integrator, sampler=sampler))
         if max_depth is not None and options.max_depth == 0:
             warn(_DEPTH_ZERO.format(src=self.source))
-        if options == self.options:
-            return scene
-        if integrator is not None and options.integrator == "sppm" and self.has_media:
-            raise SceneError(_SPPM_MEDIA.format(src=self.source))
-        return _replace_static(scene, options=options)
+        return scene.with_options(options)
 
     def albedo_dict(self) -> dict[str, list[float]]:
         """``{material: [r, g, b]}``; a textured material gives its texture's mean."""
@@ -779,7 +784,7 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
         integ = data["integrator"]
         if not isinstance(integ, dict):
             _check_keys(integ, _INTEGRATOR_KEYS, src, "integrator")  # raises: not an object
-        kind = integ.get("type", DEFAULT_INTEGRATOR)
+        kind = checked_options(src, lambda: RenderOptions(integrator=integ.get("type", DEFAULT_INTEGRATOR))).integrator
         sppm_keys = _SPPM_KEYS if kind == "sppm" else set()
         _check_keys(integ, _INTEGRATOR_KEYS | sppm_keys, src, "integrator")
         given = {k: integ[k] for k in ("max_depth", "rr_depth", "sampler") if k in integ}
@@ -832,10 +837,7 @@ def scene_from_dict(data: Any, base_dir: str | Path, src: str, *, accel_kind: st
     what the importers of other formats produce); mesh files are relative to ``base_dir``, and
     errors name ``src``."""
     meshes, materials, camera, settings = parse_scene_dict(data, Path(base_dir), src)
-    opts = settings.options
-    return build_scene(meshes, materials, camera, max_depth=opts.max_depth, rr_depth=opts.rr_depth,
-                       integrator=opts.integrator, source=src, accel_kind=accel_kind, sampler=opts.sampler,
-                       sppm=opts.sppm,
+    return build_scene(meshes, materials, camera, options=settings.options, source=src, accel_kind=accel_kind,
                        environment=settings.environment, media=settings.media)
 
 
@@ -951,9 +953,10 @@ def pack_emission_textures(num_tris: int, ranges: list[tuple[int, int]], texture
 
 def build_scene(
     meshes: list[MeshSpec], materials: dict[str, Any], camera: CameraSpec | Camera, *,
-    max_depth: int = -1, rr_depth: int = 5, integrator: str = DEFAULT_INTEGRATOR, source: str = "<arrays>",
-    accel_kind: str = "auto", sampler: str = "stratified", sppm: SPPMOptions | None = None,
+    max_depth: int | None = None, rr_depth: int | None = None, integrator: str | None = None,
+    source: str = "<arrays>", accel_kind: str = "auto", sampler: str | None = None, sppm: SPPMOptions | None = None,
     environment: EnvironmentSpec | None = None, media: dict[str, Any] | None = None,
+    options: RenderOptions | None = None,
 ) -> Scene:
     """Build a :class:`Scene` from in-memory meshes (host side; validates like :func:`load_scene`).
 
@@ -962,8 +965,12 @@ def build_scene(
     the working directory); a textured material's meshes need ``uv``; ``camera`` a :class:`CameraSpec`; ``environment`` an
     :class:`jaxpt.environment.EnvironmentSpec` (or the JSON file's ``"environment"`` object);
     ``media`` maps name -> :class:`jaxpt.media.Medium` (or the JSON file's medium object), filling
-    the meshes whose ``interior`` names them (:mod:`jaxpt.media`). Zero-area triangles are dropped with a :class:`jaxpt.JaxptWarning`; a scene that can only render
-    black warns too (see :func:`black_image_causes`).
+    the meshes whose ``interior`` names them (:mod:`jaxpt.media`). ``options``: the scene's
+    :class:`jaxpt.RenderOptions` (default: the defaults), which ``max_depth``, ``rr_depth``,
+    ``integrator``, ``sampler`` and ``sppm`` override when given (an invalid value raises
+    :class:`SceneError`; an invalid :class:`SPPMOptions` raises when it is made). Zero-area
+    triangles are dropped with a :class:`jaxpt.JaxptWarning`; a scene that can only render black
+    warns too (see :func:`black_image_causes`).
     """
     src = source
     if not meshes:
@@ -1085,9 +1092,8 @@ def build_scene(
                           fov_axis=camera.fov_axis, aperture_radius=camera.aperture_radius,
                           shutter_motion=camera.shutter_motion,
                           focus_distance=camera.focus_distance, where=f"{src}: camera")
-    options = checked_options(src, lambda: RenderOptions(integrator=integrator, max_depth=max_depth,
-                                                         rr_depth=rr_depth, sampler=sampler,
-                                                         sppm=SPPMOptions() if sppm is None else sppm))
+    options = checked_options(src, lambda: (RenderOptions() if options is None else options).replace(
+        integrator=integrator, max_depth=max_depth, rr_depth=rr_depth, sampler=sampler, sppm=sppm))
     max_depth, integrator = options.max_depth, options.integrator
     for k, name in enumerate(med_names):
         inside = tri_interior == k

@@ -77,6 +77,11 @@ def test_reverse_mode_solvers_reduce_the_loss(small):
     res = jaxpt.fit(scene, [target], ["red"], solver="adam", spp=8, seed=1, steps=10, start=0.5,
                     fresh_noise=True, progress=False)
     assert len(res.history) == 10 and res.loss < res.history[0]
+    # and the parameters move to the truth, not only the loss down: from 0.5, the green and blue
+    # channels (truth 0.04) end within a quarter of their starting error (measured: 0.02 of 0.46)
+    err = np.abs(np.asarray(res.albedo["red"]) - TRUE["red"])
+    start = np.abs(0.5 - np.asarray(TRUE["red"]))
+    assert err[0] < start[0] and np.all(err[1:] < 0.25 * start[1:]), (res.albedo["red"], err)
 
 
 def test_multiple_targets_with_own_cameras(cornell):

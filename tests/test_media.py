@@ -4,6 +4,7 @@ albedo and extinction, and bad input."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import jax
@@ -107,7 +108,7 @@ def _furnace(boundary: str, integrator: str = "mis") -> jaxpt.Scene:
     meshes = [jaxpt.MeshSpec(*apply_transform(parse_to_world([{"scale": 2.0}], "t"), *make_shape("cube")), "walls",
                              emission=(1.0, 1.0, 1.0), name="box"),
               _mesh("sphere", [{"scale": 0.7}], "boundary", interior="fog")]
-    meshes[0].faces = meshes[0].faces[:, [0, 2, 1]]  # the inside is the front
+    meshes[0] = dataclasses.replace(meshes[0], faces=meshes[0].faces[:, [0, 2, 1]])  # the inside is the front
     mats = {"walls": [0.5, 0.5, 0.5], "boundary": {"type": boundary} if boundary == "null" else
             Material("dielectric", ior=1.5, albedo=(1.0, 1.0, 1.0))}
     media = {"fog": {"albedo": 1.0, "sigma_t": [1.0, 3.0, 9.0], "phase": {"type": "hg", "g": 0.6}}}

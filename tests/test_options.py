@@ -104,16 +104,44 @@ def test_render_keywords_override_the_scenes_options(cornell):
 
 def test_traced_render_is_the_pure_core_and_host_options_are_errors(cornell):
     """Inside ``jax.jit`` a render runs the pure core (also with only the seed traced, which the
-    host driver could not take); it agrees with the host driver, and the host driver's own
-    options (devices, distributed, progress) raise instead of being dropped."""
+    host driver could not take); it gives the host driver's bits, and the host driver's own
+    options (devices, distributed, progress) raise instead of being dropped, as do the host-only
+    gradient batches."""
     scene = cornell.with_settings(width=6, height=5)
     host = np.asarray(jaxpt.render_batches(scene, 4, 3, batches=2, progress=False))
     by_seed = jax.jit(lambda s: jaxpt.render_batches(scene, 4, s, batches=2))(jnp.int32(3))
     by_albedo = jax.jit(lambda a: jaxpt.render_batches(scene.with_albedo(a), 4, 3, batches=2))(scene.albedo)
-    for traced in (by_seed, by_albedo):
-        np.testing.assert_allclose(np.asarray(traced), host, rtol=1e-6, atol=1e-7)
+    for traced in (by_seed, by_albedo):  # the same bits (the exact programs take sizes at run time)
+        np.testing.assert_array_equal(np.asarray(traced), host)
     other = np.asarray(jaxpt.render_batches(scene, 4, 4, batches=2, progress=False))
     assert np.abs(other - host).max() > 1e-2  # the seed matters: the comparison can fail
     for kw in ({"devices": jax.local_devices()}, {"distributed": True}, {"progress": True}):
         with pytest.raises(RenderSettingsError, match="host driver"):
             jax.jit(lambda a, kw=kw: jaxpt.render(scene.with_albedo(a), 4, 3, **kw))(scene.albedo)
+    ct = jnp.ones((5, 6, 3))
+    with pytest.raises(RenderSettingsError, match="run on the host"):
+        jax.jit(lambda c: jaxpt.albedo_gradient_batches(scene, c, 4, 3))(ct)
+
+
+def test_unknown_fields_with_options_and_build_scene_options(cornell):
+    with pytest.raises(RenderSettingsError, match="unknown field.*max_dpeth"):
+        RenderOptions().replace(max_dpeth=None)
+    with pytest.raises(RenderSettingsError, match="unknown field.*photon"):
+        SPPMOptions().replace(photon=10)
+    scene = cornell.with_options(cornell.options.replace(lanes=512, sampler="independent"))
+    assert scene.options.lanes == 512 and scene.sampler == "independent" and cornell.options.lanes is None
+    assert cornell.with_options(cornell.options) is cornell
+    with pytest.raises(SceneError, match="RenderOptions"):
+        cornell.with_options({"lanes": 512})
+    # build_scene: the keywords override the options record
+    mesh = jaxpt.MeshSpec(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]]), np.array([[0, 1, 2]]), "m", (1, 1, 1))
+    cam = jaxpt.CameraSpec(eye=(0.3, 0.3, 2), target=(0.3, 0.3, 0), up=(0, 1, 0), fov=40, width=4, height=4)
+    built = jaxpt.build_scene([mesh], {"m": [0.5, 0.5, 0.5]}, cam, options=RenderOptions(max_depth=4, rr_depth=2),
+                              max_depth=3)
+    assert (built.max_depth, built.rr_depth) == (3, 2)
+    assert jaxpt.accel.GridConfig(max_lg=0).max_lg == 0  # no sub-grids: a valid grid config
+
+
+def test_scene_file_reports_an_unknown_integrator_before_its_keys(tmp_path):
+    with pytest.raises(SceneError, match="integrator.type: unknown integrator 'spm'"):
+        jaxpt.load_scene(_scene_file(tmp_path, {"type": "spm", "iterations": 8}))

@@ -214,7 +214,7 @@ def test_runs_snapshots_reproducibility_and_render_dispatch():
     np.testing.assert_array_equal(a.image, b.image)
     seen = a.spread[a.image.max(-1) > 0]
     assert a.spread.shape == (8, 8, 3) and np.all(seen > 0) and b.snapshots is None
-    scene = jaxpt.scene._replace_static(scene, options=scene.options.replace(sppm=jaxpt.SPPMOptions(photons=512)))
+    scene = scene.with_options(scene.options.replace(sppm=jaxpt.SPPMOptions(photons=512)))
     one = render_sppm(scene, 4, 1, progress=False)
     assert one.spread is None
     # the snapshot at the full count is the first run's image; 2 iterations is its prefix
@@ -227,6 +227,12 @@ def test_runs_snapshots_reproducibility_and_render_dispatch():
         jaxpt.render_batches(scene, 2)
     with pytest.raises(RenderSettingsError, match="sppm"):
         jaxpt.render_and_grad(scene, jaxpt.sum_loss, 2)
+    # settings photon mapping has no use for are errors, not silently dropped
+    for kw in ({"batches": 2}, {"sampler": "independent"}, {"grad_mode": "forward"}, {"group": 1}):
+        with pytest.raises(RenderSettingsError, match=f"does not take {next(iter(kw))}"):
+            jaxpt.render(scene, 2, **kw)
+    with pytest.raises(RenderSettingsError, match="sppm_image"):
+        jax.jit(lambda a: jaxpt.render(scene.with_albedo(a), 2, 1))(scene.albedo)
 
 
 # ----------------------------------------------------------------------------------------------

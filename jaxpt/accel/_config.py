@@ -14,15 +14,18 @@ from dataclasses import dataclass, fields
 from jaxpt.errors import is_number
 
 
-def _check(record: object, positive: tuple[str, ...], integers: tuple[str, ...]) -> None:
-    """Raise ``ValueError`` naming the field unless the ``positive`` fields are > 0 and the
-    ``integers`` fields are ints."""
+def _check(record: object, positive: tuple[str, ...], integers: tuple[str, ...],
+           non_negative: tuple[str, ...] = ()) -> None:
+    """Raise ``ValueError`` naming the field unless the ``positive`` fields are > 0, the
+    ``non_negative`` ones >= 0 and the ``integers`` fields are ints."""
     for f in fields(record):  # type: ignore[arg-type]
         v = getattr(record, f.name)
         if f.name in integers and (isinstance(v, bool) or not isinstance(v, int)):
             raise ValueError(f"{type(record).__name__}.{f.name}: expected an integer, got {v!r}")
         if f.name in positive and not (is_number(v) and v > 0):
             raise ValueError(f"{type(record).__name__}.{f.name}: must be > 0, got {v!r}")
+        if f.name in non_negative and not (is_number(v) and v >= 0):
+            raise ValueError(f"{type(record).__name__}.{f.name}: must be >= 0, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -33,7 +36,7 @@ class GridConfig:
     lowered (x0.7) while the estimated (cell, triangle) pairs exceed ``entry_budget_per_tri`` per
     triangle, which also bounds the pairs of the sub-grids. ``refine``: give dense top cells
     sub-grids: a cell with more than ``dense_min`` triangles gets about ``target_per_cell``
-    triangles per non-empty sub-cell, at most ``2**max_lg`` sub-cells per axis and
+    triangles per non-empty sub-cell, at most ``2**max_lg`` sub-cells per axis (0: no sub-grids) and
     ``max_sub_cells`` in all, and only if the dense cells hold ``refine_min_share`` of all pairs.
     ``octants``: store directional (octant) skip distances of empty cells. ``top_block``: log2 of
     the brick size of the blocked top-cell layout (0: x-major).
@@ -52,8 +55,9 @@ class GridConfig:
     top_block: int = 2
 
     def __post_init__(self) -> None:
-        _check(self, ("density", "max_res", "entry_budget_per_tri", "target_per_cell", "max_lg", "max_sub_cells"),
-               ("max_res", "dense_min", "max_lg", "max_sub_cells", "top_block"))
+        _check(self, ("density", "max_res", "entry_budget_per_tri", "target_per_cell", "max_sub_cells"),
+               ("max_res", "dense_min", "max_lg", "max_sub_cells", "top_block"),
+               ("dense_min", "max_lg", "refine_min_share", "top_block"))
 
 
 @dataclass(frozen=True)

@@ -178,7 +178,7 @@ def build_tables(triangles: np.ndarray, g: GridData, config: GridConfig = DEFAUL
     """Device tables for the top grid ``g`` of ``triangles`` (N, 3, 3) float64 (the
     float32-rounded vertices the device uses), in three phases: choose the dense cells to refine
     (:func:`_refinement`), the top table of leaf lists and skip distances (:func:`_top_table`),
-    the refined cells' sub-grids (:func:`_sub_tables`). ``_config``: the thresholds
+    the refined cells' sub-grids (:func:`_sub_tables`). ``config``: the thresholds
     (:class:`jaxpt.accel.GridConfig`; ``refine=False``: a plain uniform grid with
     empty-space skipping)."""
     tri = np.asarray(triangles, np.float64)

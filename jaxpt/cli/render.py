@@ -18,7 +18,7 @@ from jaxpt.cli._common import (
     positive_float,
     positive_int,
 )
-from jaxpt.integrators._sppm import DIRECT_MODES
+from jaxpt.options import DIRECT_MODES
 
 
 def add_parser(sub) -> argparse.ArgumentParser:

@@ -341,6 +341,12 @@ def media_rows(scene) -> int:
     return 2 * len(scene.media)
 
 
+def gradient_rows(scene, with_emission: bool, with_alpha: bool) -> int:
+    """All rows of the adjoint's joint-table gradient: :func:`table_rows`, then
+    :func:`emission_rows`, :func:`alpha_rows` and :func:`media_rows`."""
+    return table_rows(scene) + emission_rows(scene, with_emission) + alpha_rows(scene, with_alpha) + media_rows(scene)
+
+
 def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work,
                       cotangent: jax.Array, with_emission: bool = False, with_alpha: bool = False,
                       radiance: jax.Array | None = None, with_albedo: bool = True,

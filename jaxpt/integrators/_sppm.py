@@ -78,7 +78,6 @@ from jaxpt.sampling import (
 from jaxpt.vector import dot3, max3
 
 Array = jax.Array
-DIRECT_MODES = ("nee", "photons")
 #: The photon tail runs on lanes / TAIL_FRACTION lanes (see `photon_pass`).
 TAIL_FRACTION = 16
 
