@@ -231,30 +231,12 @@ class Scene(eqx.Module):
     null_triangles: int = eqx.field(static=True, default=0)
     null_materials: tuple[int, ...] = eqx.field(static=True, default=())  # the `null` materials: no parameters
 
-    @property
-    def max_depth(self) -> int:
-        """``options.max_depth``: the most path segments (-1 = unbounded)."""
-        return self.options.max_depth
-
-    @property
-    def rr_depth(self) -> int:
-        """``options.rr_depth``: the segment at which Russian roulette starts."""
-        return self.options.rr_depth
-
-    @property
-    def integrator(self) -> str:
-        """``options.integrator``: ``"mis"``, ``"nee"``, ``"path"`` or ``"sppm"``."""
-        return self.options.integrator
-
-    @property
-    def sampler(self) -> str:
-        """``options.sampler``: ``"stratified"`` or ``"independent"``."""
-        return self.options.sampler
-
-    @property
-    def sppm(self) -> SPPMOptions:
-        """``options.sppm``: the photon-mapping settings."""
-        return self.options.sppm
+    # the scene file's render options, read directly: ``scene.max_depth`` is ``scene.options.max_depth``
+    max_depth = property(lambda self: self.options.max_depth, doc="Most path segments (-1: unbounded).")
+    rr_depth = property(lambda self: self.options.rr_depth, doc="The segment at which roulette starts.")
+    integrator = property(lambda self: self.options.integrator, doc="``mis``, ``nee``, ``path`` or ``sppm``.")
+    sampler = property(lambda self: self.options.sampler, doc="``stratified`` or ``independent``.")
+    sppm = property(lambda self: self.options.sppm, doc="The photon-mapping settings (:class:`SPPMOptions`).")
 
     @property
     def has_media(self) -> bool:
