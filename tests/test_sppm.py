@@ -290,6 +290,7 @@ def test_cli_sppm_render_writes_a_note_that_compare_refuses(tmp_path, capsys):
     (["--integrator", "sppm", "--stderr-output", "se.npy"], "no unbiased"),
     (["--integrator", "sppm", "--batches", "2", "--spp", "4"], "--runs"),
     (["--integrator", "sppm", "--spread-output", "sp.npy"], "--runs"),
+    (["--integrator", "sppm", "--spp", "4"], "takes --iterations"),
 ])
 def test_cli_sppm_flag_errors(tmp_path, capsys, argv, match):
     argv = [a if not a.endswith(".npy") else str(tmp_path / a) for a in argv]

@@ -136,6 +136,15 @@ def check_batches(args) -> None:
                                "spp / batches samples per pixel)")
 
 
+class RecordGiven(argparse.Action):
+    """Store the value and record that the flag was given on the command line (its ``dest`` in
+    ``args.given``), so that a flag a command has no use for can be an error, not ignored."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        namespace.given = getattr(namespace, "given", frozenset()) | {self.dest}
+
+
 def add_scene_args(p: argparse.ArgumentParser, *, spp: int | None, lanes: bool = True,
                    batches_help: str | None = None, sppm: bool = False) -> None:
     """The scene argument and its overrides; ``spp=None``: no ``--spp``/``--batches`` (reference);
@@ -148,7 +157,8 @@ def add_scene_args(p: argparse.ArgumentParser, *, spp: int | None, lanes: bool =
     p.add_argument("--lenient", action="store_true",
                    help="Mitsuba XML: drop unsupported plugins with a warning instead of an error")
     if spp is not None:
-        p.add_argument("--spp", type=positive_int, default=spp, help=f"samples per pixel (default {spp})")
+        p.add_argument("--spp", type=positive_int, default=spp, action=RecordGiven,
+                       help=f"samples per pixel (default {spp})")
         p.add_argument("--batches", type=positive_int, default=None,
                        help=batches_help or "independent batches for standard errors; must divide --spp "
                                             "(default: largest divisor of spp <= 16)")

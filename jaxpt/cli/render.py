@@ -31,7 +31,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--stderr-output", default=None,
                    help="also write the per-pixel standard error (linear: .exr or .npy; not with sppm)")
     g = p.add_argument_group("photon mapping (--integrator sppm; consistent, not unbiased: no standard "
-                             "error; writes a note OUTPUT.json that jaxpt compare reads; --spp is unused)")
+                             "error; writes a note OUTPUT.json that jaxpt compare reads; --iterations, not --spp)")
     g.add_argument("--iterations", type=positive_int, default=None,
                    help="iterations, one camera path per pixel each (default: the scene's, else 64)")
     g.add_argument("--photons", type=positive_int, default=None,
@@ -101,6 +101,9 @@ def _check_sppm_flags(args, sppm: bool) -> None:
         return
     if args.batches is not None:
         raise CommandLineError("--batches: photon mapping (sppm) has no batches; use --runs for independent runs")
+    if "spp" in getattr(args, "given", ()):
+        raise CommandLineError("--spp: photon mapping (sppm) takes --iterations (one camera sample per pixel "
+                               "each) instead")
     if args.stderr_output:
         raise CommandLineError("--stderr-output: photon mapping (sppm) is consistent but biased, so no unbiased "
                                "standard error exists; use --runs K --spread-output FILE for the spread of "
