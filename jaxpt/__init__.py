@@ -1,7 +1,8 @@
 """jaxpt: a differentiable reference path tracer in JAX.
 
-Public API: :func:`load_scene` / :func:`build_scene` (scene loading), :func:`render` (images and
-standard errors), :func:`render_batches`, :func:`render_and_grad` / :func:`albedo_gradient_batches`
+Public API: :func:`load_scene` / :func:`build_scene` (scene loading), :class:`RenderOptions` (the
+integrator, depths, sampler and scheduler settings: one frozen record, ``Scene.options``),
+:func:`render` (images and standard errors), :func:`render_batches`, :func:`render_and_grad` / :func:`albedo_gradient_batches`
 (path-replay gradients w.r.t. albedo), :func:`param_gradient_batches` (w.r.t. named parameters,
 albedo textures included: :meth:`Scene.params`), :class:`Texture` / :func:`load_texture` (bitmap
 albedos), :func:`fit` (optimistix fits of albedos to target images),
