@@ -228,13 +228,18 @@ def _call_pieces(plan: core.Plan, call: int, num_pixels: int, max_slots: int, ma
             for f in range(0, num_pixels, max_slots)]
 
 
+def _traced_jobs(scene: Scene, spp: int, pieces: list[tuple[int, int, int]]) -> list[Job]:
+    """The traced :class:`Job` of each ``(first slot, slots, first batch)`` piece, ``spp``
+    samples per pixel: the values the host driver's programs take, so none is compiled in."""
+    film, strata, n = scene.camera.film.traced(), Strata.of(spp).traced(), jnp.int32(spp)
+    return [Job(film, n, strata, jnp.int32(first), jnp.int32(count)) for first, count, _ in pieces]
+
+
 def driver_jobs(scene: Scene, plan: core.Plan, call: int) -> list[Job]:
     """The traced jobs of scheduler call ``call`` of ``plan`` (:func:`_call_pieces` within
     :data:`jaxpt.render_core.DRIVER_SLOTS` slots and :data:`jaxpt.render_core.DRIVER_BATCHES` batches)."""
-    film, strata = scene.camera.film.traced(), Strata.of(plan.work.spp).traced()
-    spp = jnp.int32(plan.work.spp)
-    return [Job(film, spp, strata, jnp.int32(first), jnp.int32(count)) for first, count, _ in
-            _call_pieces(plan, call, scene.camera.num_pixels, core.DRIVER_SLOTS, core.DRIVER_BATCHES)]
+    return _traced_jobs(scene, plan.work.spp,
+                        _call_pieces(plan, call, scene.camera.num_pixels, core.DRIVER_SLOTS, core.DRIVER_BATCHES))
 
 
 def _advanced_calls(scene: Scene, root, plan: core.Plan, device, progress, desc: str) -> tuple[dict, float]:
@@ -320,22 +325,21 @@ def _adjoint_calls(scene: Scene, root, plan: core.Plan, cotangent: np.ndarray, d
     add up). A primal pass keeps each sample's radiance, then each lane replays its path.
     ``cotangent`` ``(P, 3)``: d loss / d image (the same for every batch)."""
     kernel = driver_kernel(plan)
-    cam, spp, num_pixels = scene.camera, plan.work.spp, scene.camera.num_pixels
+    spp, num_pixels = plan.work.spp, scene.camera.num_pixels
     if spp > REPLAY_SAMPLES:
         raise RenderSettingsError(f"a batch of {spp} samples per pixel is more than {REPLAY_SAMPLES}; use more "
                                   "batches")
     flat = np.asarray(cotangent, np.float32).reshape(num_pixels, 3)
     rows = gradient_rows(scene, flags[0], flags[1])
     batch_rows = adjoint_batch_rows(rows)
-    film, strata = cam.film.traced(), Strata.of(spp).traced()
+    pieces = _adjoint_jobs(plan, num_pixels, batch_rows)
     kscene, root = jax.device_put((driver_scene(scene), root), device)
     grads = np.zeros((plan.batches, rows, 3), np.float32)
     with progress_bar(plan.batches * spp * num_pixels, progress, "gradient", unit="sample") as bar:
-        for first, count, batch in _adjoint_jobs(plan, num_pixels, batch_rows):
+        for (first, count, batch), job in zip(pieces, _traced_jobs(scene, spp, pieces), strict=True):
             at = first - batch * num_pixels  # the first pixel
             ct = np.zeros((kernel.slots, 3), np.float32)
             ct[:count] = np.tile(flat, (-(-(at + count) // num_pixels), 1))[at:at + count]
-            job = Job(film, jnp.int32(spp), strata, jnp.int32(first), jnp.int32(count))
             g = np.asarray(_driver_adjoint(kscene, root, kernel, jax.device_put(job, device),
                                            jax.device_put(ct, device), batch_rows, flags))
             n = max(1, count // num_pixels) if at == 0 else 1
