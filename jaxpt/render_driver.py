@@ -3,17 +3,19 @@
 Not traceable (it runs compiled programs and reads their results on the host); the pure programs
 it runs are in :mod:`jaxpt.render_core`, and :mod:`jaxpt.render` chooses between the two.
 
-* One device (the default on a CPU): one compiled program per scene and setting serves every
-  image size, spp and batch count (:func:`driver_kernel`: the sizes are traced :class:`Job`
-  values); each scheduler call advances a few hundred bounces at a time, so the progress bar
-  counts finished path samples and a slow render is told from a hung one; the compile time is
-  measured apart.
-* Several devices, or processes under ``jax.distributed``: rounds of one exact-size call per
-  device (``jax.shard_map`` over a 1-D mesh), gathered in call order.
+* One compiled program per scene and setting serves every image size, spp and batch count
+  (:func:`driver_kernel`: the sizes are traced :class:`Job` values), on one device or several.
+* One device (the default on a CPU): each scheduler call advances a few hundred bounces at a
+  time, so the progress bar counts finished path samples and a slow render is told from a hung
+  one; the compile time is measured apart.
+* Several devices, or processes under ``jax.distributed``: the same jobs in rounds of one per
+  device (``jax.shard_map`` over a 1-D mesh), gathered in call order; gradients always run in
+  such rounds (one device: a mesh of one).
 
-A call's result never depends on the device that ran it, so every device count gives the same
-bits for the same plan (except batches of more than :data:`jaxpt.render_core.DRIVER_SLOTS` pixels,
-which the single-device driver cuts into pieces: equal to float rounding).
+A job's result never depends on the device that ran it, so every device count gives the same
+bits for the same plan. The exact-size programs of :mod:`jaxpt.render_core` give the same bits
+too, except for batches of more than :data:`jaxpt.render_core.DRIVER_SLOTS` pixels, which the
+driver cuts into pieces (equal to float rounding).
 """
 
 from __future__ import annotations
@@ -35,7 +37,6 @@ from jaxpt.integrators._schedule import (
     REPLAY_SAMPLES,
     Job,
     Kernel,
-    Work,
     adjoint_call,
     gradient_rows,
     primal_advance,
@@ -93,47 +94,42 @@ def _gather(parts: dict[int, np.ndarray], calls: int, distributed: bool, shape: 
     return np.concatenate([parts[c] for c in range(calls)], axis=0)
 
 
-def _run_calls(run, sharded, args: tuple, plan: core.Plan, devices, distributed: bool, progress,
-               desc: str) -> dict:
-    """Run this process's scheduler calls; returns ``{call: host array}``.
+def _in_rounds(items: list, devs: list, replicated: tuple, launch, take) -> None:
+    """Run ``items`` (the jobs of this process) in rounds of one per device of ``devs``.
 
-    One device: ``run(*args, first_batch)`` per call. Several: rounds of one call per device,
-    each round ONE program ``sharded(*args, firsts, mesh)`` over a 1-D `jax.sharding.Mesh` of
-    the devices (``shard_map``: every device runs its own call; a last, partial round repeats
-    its last call on the spare devices and drops those results, so one executable serves all
-    rounds). A call's result depends only on its batches, never on the device that ran it, so
-    any device count gives the same bits for the same plan. Two rounds are in flight at a time
+    Each round is ONE program ``launch(placed, round, mesh)`` over a 1-D `jax.sharding.Mesh` of
+    the devices (``shard_map``: every device runs its own item) that returns a ``(D, ...)`` array;
+    ``placed`` are the ``replicated`` arguments put on every device. A last, partial round
+    repeats its last item on the spare devices and drops those results, so one executable serves
+    all rounds and every render (fewer items than devices: one partial round).
+    ``take(item, host_row)`` collects each result. Two rounds are in flight at a time
     (asynchronous dispatch), so the devices never wait for the host."""
-    devs = _devices(devices)
-    mine = _my_calls(plan.calls, distributed)
-    g = plan.work.num_batches
-    pending: list[tuple[list[int], jax.Array]] = []
-    parts: dict[int, np.ndarray] = {}
-    with progress_bar(int(plan.work.spp * g * len(mine)), progress, desc) as bar:
-        def drain(keep: int):
-            while len(pending) > keep:
-                calls, out = pending.pop(0)
-                host = np.asarray(out)
-                for i, c in enumerate(calls):
-                    parts[c] = host[i * g:(i + 1) * g]
-                bar.update(len(calls) * g * plan.work.spp)
+    if not items:
+        return
+    mesh = Mesh(np.array(devs), (CALLS_AXIS,))
+    placed = jax.device_put(replicated, NamedSharding(mesh, P()))
+    pending: list[tuple[list, jax.Array]] = []
 
-        if len(devs) == 1 or len(mine) == 1:
-            placed = jax.device_put(args, devs[0])
-            for c in mine:
-                pending.append(([c], run(*placed, jnp.int32(c * g))))
-                drain(1)
-        else:
-            mesh = Mesh(np.array(devs), (CALLS_AXIS,))
-            placed = jax.device_put(args, NamedSharding(mesh, P()))
-            for r in range(0, len(mine), len(devs)):
-                calls = mine[r:r + len(devs)]
-                padded = calls + [calls[-1]] * (len(devs) - len(calls))
-                firsts = jax.device_put(np.asarray(padded, np.int32) * g, NamedSharding(mesh, P(CALLS_AXIS)))
-                pending.append((calls, sharded(*placed, firsts, mesh)))
-                drain(1)
-        drain(0)
-    return parts
+    def drain(keep: int):
+        while len(pending) > keep:
+            rnd, out = pending.pop(0)
+            host = np.asarray(out)
+            for i, item in enumerate(rnd):
+                take(item, host[i])
+
+    for r in range(0, len(items), len(devs)):
+        rnd = items[r:r + len(devs)]
+        pending.append((rnd, launch(placed, rnd + [rnd[-1]] * (len(devs) - len(rnd)), mesh)))
+        drain(1)
+    drain(0)
+
+
+def _sharded_jobs(scene: Scene, spp: int, pieces: list[tuple[int, int, int]], mesh) -> Job:
+    """The traced jobs of ``pieces`` stacked into one :class:`Job` of ``(D,)`` leaves, sharded
+    one per device of ``mesh``."""
+    jobs = _traced_jobs(scene, spp, pieces)
+    stacked = jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *jobs)
+    return jax.device_put(stacked, NamedSharding(mesh, P(CALLS_AXIS)))
 
 
 def check_finite(values: np.ndarray, scene: Scene, what: str) -> np.ndarray:
@@ -161,22 +157,23 @@ def _spread(devices, distributed: bool) -> int:
 CALLS_AXIS = "calls"
 
 
-@partial(jax.jit, static_argnames=("work", "grad_mode", "naive_steps", "mesh"))
-def _sharded_images(scene: Scene, root, firsts, work: Work, grad_mode: str, naive_steps: int, mesh):
-    """One scheduler call per device of the 1-D ``mesh``: ``firsts`` (D,) first batches sharded
-    over the devices; returns the (D G, H, W, 3) images sharded the same way (call order)."""
-    body = lambda sc, rt, f: core.group_images(sc, rt, f[0], work, grad_mode, naive_steps)
+def _one_job(jobs: Job) -> Job:
+    """Inside ``shard_map``: this device's job (the leaves of a ``(1,)`` shard)."""
+    return jax.tree.map(lambda x: x[0], jobs)
+
+
+@partial(jax.jit, static_argnames=("kernel", "mesh"))
+def _sharded_slots(scene: Scene, root, kernel: Kernel, jobs: Job, mesh):
+    """One job per device of the 1-D ``mesh`` (``jobs``: ``(D,)`` leaves sharded over it), each
+    run to its end in the host driver's program (:func:`driver_kernel`: no image size, spp or
+    batch count is compiled in); returns the mean radiance per slot ``(D, slots, 3)``."""
+    def body(sc, rt, js):
+        job = _one_job(js)
+        carry = primal_advance(sc, rt, kernel, job, primal_start(kernel), jnp.int32(np.iinfo(np.int32).max))
+        return primal_slots(job, carry)[None]
+
     return jax.shard_map(body, mesh=mesh, in_specs=(P(), P(), P(CALLS_AXIS)), out_specs=P(CALLS_AXIS),
-                         check_vma=False)(scene, root, firsts)
-
-
-@partial(jax.jit, static_argnames=("work", "mesh", "with_emission", "with_alpha", "with_albedo"))
-def _sharded_adjoint(scene: Scene, root, cotangent, firsts, work: Work, mesh, with_emission: bool = False,
-                     with_alpha: bool = False, with_albedo: bool = True):
-    """Like :func:`_sharded_images` for the path-replay gradients: (D G, K, 3)."""
-    body = lambda sc, rt, ct, f: core.group_adjoint(sc, rt, f[0], work, ct, with_emission, with_alpha, with_albedo)
-    return jax.shard_map(body, mesh=mesh, in_specs=(P(), P(), P(), P(CALLS_AXIS)),
-                         out_specs=P(CALLS_AXIS), check_vma=False)(scene, root, cotangent, firsts)
+                         check_vma=False)(scene, root, jobs)
 
 
 @partial(jax.jit, static_argnames=("kernel",))
@@ -288,6 +285,33 @@ def _advanced_calls(scene: Scene, root, plan: core.Plan, device, progress, desc:
     return parts, compile_seconds
 
 
+def _sharded_calls(scene: Scene, root, plan: core.Plan, devs: list, calls: list[int], progress
+                   ) -> dict[int, np.ndarray]:
+    """Several devices, or processes under ``jax.distributed``: this process's scheduler
+    ``calls``, their jobs (the single-device driver's :func:`driver_jobs`) run in rounds of one
+    per device (:func:`_in_rounds`) in the same compiled program for every image size, spp and
+    batch count (:func:`_sharded_slots`). Each job gives the bits it gives on one device.
+    Returns ``{call: (G, H, W, 3)}``."""
+    kernel = driver_kernel(plan)
+    cam, g, spp = scene.camera, plan.work.num_batches, plan.work.spp
+    per_call = g * cam.num_pixels
+    pieces = [(c, piece) for c in calls
+              for piece in _call_pieces(plan, c, cam.num_pixels, core.DRIVER_SLOTS, core.DRIVER_BATCHES)]
+    slots = {c: np.zeros((per_call, 3), np.float32) for c in calls}
+    with progress_bar(per_call * spp * len(calls), progress, "render", unit="sample") as bar:
+        def launch(placed, rnd, mesh):
+            return _sharded_slots(*placed, kernel, _sharded_jobs(scene, spp, [p for _, p in rnd], mesh), mesh)
+
+        def take(item, row):
+            c, (first, count, _) = item
+            at = first - c * per_call
+            slots[c][at:at + count] = row[:count]
+            bar.update(count * spp)
+
+        _in_rounds(pieces, devs, (driver_scene(scene), root), launch, take)
+    return {c: x.reshape(g, cam.height, cam.width, 3) for c, x in slots.items()}
+
+
 #: The host driver's gradient calls hold the gradients of up to this many bytes of batches
 #: (``G x K x 3`` float32, at most :data:`MAX_ADJOINT_BATCHES` batches): a number that depends on
 #: the scene's parameter rows ``K`` only, so that one program serves every image size and spp.
@@ -300,52 +324,73 @@ def adjoint_batch_rows(rows: int) -> int:
     return int(np.clip(ADJOINT_GRADIENT_BYTES // (12 * max(rows, 1)), 1, MAX_ADJOINT_BATCHES))
 
 
-@partial(jax.jit, static_argnames=("kernel", "num_batches", "flags"))
-def _driver_adjoint(scene: Scene, root, kernel: Kernel, job: Job, cotangent, num_batches: int,
-                    flags: tuple[bool, bool, bool]):
-    """The path-replay gradients ``(num_batches, K, 3)`` of one job (:func:`_adjoint_calls`)."""
+@partial(jax.jit, static_argnames=("kernel", "num_batches", "flags", "mesh"))
+def _driver_adjoint(scene: Scene, root, kernel: Kernel, jobs: Job, cotangents, num_batches: int,
+                    flags: tuple[bool, bool, bool], mesh):
+    """The path-replay gradients ``(D, num_batches, K, 3)`` of one job per device of the 1-D
+    ``mesh`` (``jobs`` and the per-slot ``cotangents`` ``(D, slots, 3)`` sharded over it; see
+    :func:`_adjoint_calls`)."""
     with_emission, with_alpha, with_albedo = flags
-    return adjoint_call(scene, root, kernel, job, cotangent, num_batches, with_emission, with_alpha, None,
-                        with_albedo, keep_samples=REPLAY_SAMPLES)
+
+    def body(sc, rt, js, ct):
+        return adjoint_call(sc, rt, kernel, _one_job(js), ct[0], num_batches, with_emission, with_alpha, None,
+                            with_albedo, keep_samples=REPLAY_SAMPLES)[None]
+
+    return jax.shard_map(body, mesh=mesh, in_specs=(P(), P(), P(CALLS_AXIS), P(CALLS_AXIS)),
+                         out_specs=P(CALLS_AXIS), check_vma=False)(scene, root, jobs, cotangents)
 
 
-def _adjoint_jobs(plan: core.Plan, num_pixels: int, batch_rows: int) -> list[tuple[int, int, int]]:
+def _adjoint_jobs(plan: core.Plan, num_pixels: int, batch_rows: int, calls: list[int] | None = None
+                  ) -> list[tuple[int, int, int]]:
     """``(first slot, slots, first batch)`` of the host driver's gradient calls: the
-    :func:`_call_pieces` of every scheduler call of ``plan``, within ``batch_rows`` batches,
-    :data:`jaxpt.render_core.DRIVER_SLOTS` slots and :data:`REPLAY_SAMPLES` samples."""
+    :func:`_call_pieces` of the scheduler ``calls`` of ``plan`` (default: all), within
+    ``batch_rows`` batches, :data:`jaxpt.render_core.DRIVER_SLOTS` slots and
+    :data:`REPLAY_SAMPLES` samples."""
     per = min(core.DRIVER_SLOTS, REPLAY_SAMPLES // plan.work.spp)
-    return [piece for c in range(plan.calls) for piece in _call_pieces(plan, c, num_pixels, per, batch_rows)]
+    calls = range(plan.calls) if calls is None else calls
+    return [piece for c in calls for piece in _call_pieces(plan, c, num_pixels, per, batch_rows)]
 
 
-def _adjoint_calls(scene: Scene, root, plan: core.Plan, cotangent: np.ndarray, device, progress,
-                   flags: tuple[bool, bool, bool]) -> np.ndarray:
-    """Single-device host driver of the path-replay gradients ``(B, K, 3)``: one compiled program
-    per scene, setting and differentiated set (``flags``: with emission, roughness, albedo)
-    serves every image size, spp and batch count (:func:`_adjoint_jobs`; the pieces of a batch
-    add up). A primal pass keeps each sample's radiance, then each lane replays its path.
-    ``cotangent`` ``(P, 3)``: d loss / d image (the same for every batch)."""
+def _adjoint_calls(scene: Scene, root, plan: core.Plan, cotangent: np.ndarray, devs: list, calls: list[int],
+                   progress, flags: tuple[bool, bool, bool]) -> dict[int, np.ndarray]:
+    """Host driver of the path-replay gradients of this process's scheduler ``calls``: one
+    compiled program per scene, setting, differentiated set (``flags``: with emission,
+    roughness, albedo) and device count serves every image size, spp and batch count
+    (:func:`_adjoint_jobs`; the pieces of a batch add up), its jobs run in rounds of one per
+    device (:func:`_in_rounds`). A primal pass keeps each sample's radiance, then each lane
+    replays its path. ``cotangent`` ``(P, 3)``: d loss / d image (the same for every batch).
+    Returns ``{call: (G, K, 3)}``."""
     kernel = driver_kernel(plan)
-    spp, num_pixels = plan.work.spp, scene.camera.num_pixels
+    spp, num_pixels, g = plan.work.spp, scene.camera.num_pixels, plan.work.num_batches
     if spp > REPLAY_SAMPLES:
         raise RenderSettingsError(f"a batch of {spp} samples per pixel is more than {REPLAY_SAMPLES}; use more "
                                   "batches")
     flat = np.asarray(cotangent, np.float32).reshape(num_pixels, 3)
     rows = gradient_rows(scene, flags[0], flags[1])
     batch_rows = adjoint_batch_rows(rows)
-    pieces = _adjoint_jobs(plan, num_pixels, batch_rows)
-    kscene, root = jax.device_put((driver_scene(scene), root), device)
+    pieces = _adjoint_jobs(plan, num_pixels, batch_rows, calls)
     grads = np.zeros((plan.batches, rows, 3), np.float32)
-    with progress_bar(plan.batches * spp * num_pixels, progress, "gradient", unit="sample") as bar:
-        for (first, count, batch), job in zip(pieces, _traced_jobs(scene, spp, pieces), strict=True):
+    with progress_bar(len(calls) * g * spp * num_pixels, progress, "gradient", unit="sample") as bar:
+        def piece_cotangent(piece):
+            first, count, batch = piece
             at = first - batch * num_pixels  # the first pixel
             ct = np.zeros((kernel.slots, 3), np.float32)
             ct[:count] = np.tile(flat, (-(-(at + count) // num_pixels), 1))[at:at + count]
-            g = np.asarray(_driver_adjoint(kscene, root, kernel, jax.device_put(job, device),
-                                           jax.device_put(ct, device), batch_rows, flags))
-            n = max(1, count // num_pixels) if at == 0 else 1
-            grads[batch:batch + n] += g[:n]
+            return ct
+
+        def launch(placed, rnd, mesh):
+            cts = jax.device_put(np.stack([piece_cotangent(p) for p in rnd]), NamedSharding(mesh, P(CALLS_AXIS)))
+            return _driver_adjoint(*placed, kernel, _sharded_jobs(scene, spp, rnd, mesh), cts, batch_rows, flags,
+                                   mesh)
+
+        def take(piece, g_piece):
+            first, count, batch = piece
+            n = max(1, count // num_pixels) if first == batch * num_pixels else 1
+            grads[batch:batch + n] += g_piece[:n]
             bar.update(count * spp)
-    return grads
+
+        _in_rounds(pieces, devs, (driver_scene(scene), root), launch, take)
+    return {c: grads[c * g:(c + 1) * g] for c in calls}
 
 
 def host_plan(scene: Scene, spp: int, devices=None, distributed: bool = False, **settings) -> core.Plan:
@@ -358,18 +403,20 @@ def host_plan(scene: Scene, spp: int, devices=None, distributed: bool = False, *
 def drive_images(scene: Scene, plan: core.Plan, seed: int, grad_mode: str, naive_steps: int, progress, devices,
                  distributed: bool) -> tuple[np.ndarray, float]:
     """The ``(B, H, W, 3)`` batch images of ``plan`` on the host's devices, and the seconds spent
-    compiling (measured by the single-device driver; 0 otherwise). Raises
-    :class:`TraversalBoundError` for NaN samples."""
+    compiling (measured by the single-device driver; 0 otherwise). ``grad_mode="naive"`` (a
+    different estimator: truncated at ``naive_steps`` bounces) runs the exact-size core on the
+    first device. Raises :class:`TraversalBoundError` for NaN samples."""
     root = seed_key(seed)
     devs = _devices(devices)
     shape = (plan.work.num_batches, scene.camera.height, scene.camera.width, 3)
-    if grad_mode != "naive" and not distributed and len(devs) == 1:
+    if grad_mode == "naive":
+        with jax.default_device(devs[0]):
+            images = np.asarray(core.render_images(scene, plan, seed, "naive", naive_steps))
+        return check_finite(images, scene, "image"), 0.0
+    if not distributed and len(devs) == 1:
         parts, compile_seconds = _advanced_calls(scene, root, plan, devs[0], progress, "render")
         return check_finite(_gather(parts, plan.calls, False, shape), scene, "image"), compile_seconds
-    run = lambda sc, rt, first: core.group_images(sc, rt, first, plan.work, grad_mode, naive_steps)
-    sharded = lambda sc, rt, firsts, mesh: _sharded_images(sc, rt, firsts, plan.work, grad_mode, naive_steps,
-                                                           mesh)
-    parts = _run_calls(run, sharded, (scene, root), plan, devices, distributed, progress, "render")
+    parts = _sharded_calls(scene, root, plan, devs, _my_calls(plan.calls, distributed), progress)
     return check_finite(_gather(parts, plan.calls, distributed, shape), scene, "image"), 0.0
 
 
@@ -379,15 +426,8 @@ def drive_table_gradients(scene: Scene, plan: core.Plan, seed: int, cotangent: n
     ``(H, W, 3)``) w.r.t. the joint parameter table (:func:`jaxpt.render_core.split_table`);
     ``flags``: with emission, roughness, albedo. Raises :class:`TraversalBoundError` for NaN."""
     h, w = scene.camera.height, scene.camera.width
-    root = seed_key(seed)
-    if not distributed and len(_devices(devices)) == 1:
-        grads = _adjoint_calls(scene, root, plan, np.asarray(cotangent).reshape(h * w, 3), _devices(devices)[0],
-                               progress, flags)
-        return check_finite(grads, scene, "gradient")
-    flat = jnp.broadcast_to(jnp.asarray(cotangent).reshape(1, h * w, 3), (plan.work.num_batches, h * w, 3))
-    run = lambda sc, rt, ct, first: core.group_adjoint(sc, rt, first, plan.work, ct, *flags)
-    sharded = lambda sc, rt, ct, firsts, mesh: _sharded_adjoint(sc, rt, ct, firsts, plan.work, mesh, *flags)
-    parts = _run_calls(run, sharded, (scene, root, flat), plan, devices, distributed, progress, "gradient")
+    parts = _adjoint_calls(scene, seed_key(seed), plan, np.asarray(cotangent).reshape(h * w, 3), _devices(devices),
+                           _my_calls(plan.calls, distributed), progress, flags)
     rows = gradient_rows(scene, flags[0], flags[1])
     return check_finite(_gather(parts, plan.calls, distributed, (plan.work.num_batches, rows, 3)), scene, "gradient")
 

@@ -1,5 +1,6 @@
 """Scale-out: renders and gradients sharded over several (forced CPU) devices, and over two
-processes under ``jax.distributed``, equal a one-device run."""
+processes under ``jax.distributed``, equal a one-device run; one compiled program per device
+count serves every image size and spp."""
 
 from __future__ import annotations
 
@@ -41,6 +42,20 @@ d = np.asarray(jaxpt.render_batches(scene, 16, 3, batches=8, group=2, devices=on
 e = np.asarray(jaxpt.render_batches(scene, 16, 3, batches=8, devices=one, progress=False))
 assert np.array_equal(c, d), np.abs(c - d).max()
 assert np.allclose(c, e, rtol=2e-4, atol=1e-5), np.abs(c - e).max()
+# one compiled program per device count serves every image size, spp and batch count
+import importlib
+drv = importlib.import_module("jaxpt.render_driver")
+programs = (drv._sharded_slots._cache_size(), drv._driver_adjoint._cache_size())
+small = scene.with_settings(width=12, height=7)
+f = np.asarray(jaxpt.render_batches(small, 6, 1, batches=3, group=1, devices=devs, progress=False))
+h = np.asarray(jaxpt.render_batches(small, 6, 1, batches=3, group=1, devices=one, progress=False))
+assert np.array_equal(f, h), np.abs(f - h).max()
+ct = np.random.default_rng(0).random((7, 12, 3)).astype(np.float32)
+g4 = np.asarray(jaxpt.albedo_gradient_batches(small, ct, 6, 1, batches=3, group=1, devices=devs[:3],
+                                              progress=False))
+assert (drv._sharded_slots._cache_size(), drv._driver_adjoint._cache_size()) == programs
+g5 = np.asarray(jaxpt.albedo_gradient_batches(small, ct, 6, 1, batches=3, group=1, devices=one, progress=False))
+assert np.array_equal(g4, g5), np.abs(g4 - g5).max()
 print("OK", a.shape, g3.shape)
 """
 
