@@ -410,9 +410,13 @@ def drive_images(scene: Scene, plan: core.Plan, seed: int, grad_mode: str, naive
     devs = _devices(devices)
     shape = (plan.work.num_batches, scene.camera.height, scene.camera.width, 3)
     if grad_mode == "naive":
-        with jax.default_device(devs[0]):
-            images = np.asarray(core.render_images(scene, plan, seed, "naive", naive_steps))
-        return check_finite(images, scene, "image"), 0.0
+        g = plan.work.num_batches
+        parts = {}
+        with progress_bar(plan.calls * g * plan.work.spp, progress, "render") as bar, jax.default_device(devs[0]):
+            for c in range(plan.calls):
+                parts[c] = np.asarray(core.group_images(scene, root, jnp.int32(c * g), plan.work, "naive", naive_steps))
+                bar.update(g * plan.work.spp)
+        return check_finite(_gather(parts, plan.calls, False, shape), scene, "image"), 0.0
     if not distributed and len(devs) == 1:
         parts, compile_seconds = _advanced_calls(scene, root, plan, devs[0], progress, "render")
         return check_finite(_gather(parts, plan.calls, False, shape), scene, "image"), compile_seconds
