@@ -13,7 +13,11 @@ Defaults (per scene, :class:`jaxpt.SPPMOptions`): photons per iteration = the pi
 (at least 16,384); initial radius = 1/100 of the scene's bounding-box diagonal; ``alpha = 2/3``;
 direct light at the visible points by next-event estimation.
 
-Memory per iteration: visible points ``Q x ~90`` bytes (Q pixels), photon lanes ``lanes x ~80``
+Compilation: :func:`render_sppm` renders in a pixel pool (:func:`pixel_pool`: the next power of
+two of pixels, at least :data:`MIN_PIXEL_POOL`) with the film traced, so one compiled iteration
+serves every image size in a pool; :func:`sppm_image` (traceable) is exact-size.
+
+Memory per iteration: visible points ``Q x ~90`` bytes (Q pool rows), photon lanes ``lanes x ~80``
 bytes, the deposit buffer ``buffer x ~64`` bytes plus its hash table (``2 x buffer`` to
 ``4 x buffer`` int32), and the gather's ``Q x 8`` candidate segments and ``chunk`` pairs. None of it
 grows with the photon count or the iterations.
@@ -29,6 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxpt.camera import Film
 from jaxpt.errors import RenderSettingsError, TraversalBoundError
 from jaxpt.integrators._sppm import SPPMWork, estimate, initial_state, sppm_iteration
 from jaxpt.options import check_integer
@@ -41,6 +46,15 @@ BUFFER_PER_LANE = 4
 MIN_DEFAULT_PHOTONS = 1 << 14
 #: Initial radius as a fraction of the scene's bounding-box diagonal.
 DEFAULT_RADIUS_FRACTION = 0.01
+#: The smallest pixel pool of a host-driven render (:func:`pixel_pool`).
+MIN_PIXEL_POOL = 1024
+
+
+def pixel_pool(num_pixels: int) -> int:
+    """Rows of the pixel pool :func:`render_sppm` renders an image of ``num_pixels`` pixels in: the
+    power of two >= it, at least :data:`MIN_PIXEL_POOL`. The image size is a traced value, so one
+    compiled program serves every image whose pixels fit the same pool (e.g. 64x64 to 90x90)."""
+    return max(MIN_PIXEL_POOL, 1 << (int(num_pixels) - 1).bit_length())
 
 NO_STDERR = ("SPPM is consistent but not unbiased: its image is biased at any finite number of "
              "iterations, so no unbiased standard error exists. Use runs > 1 for the spread of "
@@ -96,8 +110,10 @@ class SPPMSettings(NamedTuple):
 
 
 @partial(jax.jit, static_argnames=("work",), donate_argnames=("state",))
-def _iteration(scene: Scene, state, root, iteration, photons, alpha, work: SPPMWork):
-    return sppm_iteration(scene, state, root, iteration, photons, alpha, work)
+def _iteration(scene: Scene, state, root, iteration, photons, alpha, film: Film, work: SPPMWork):
+    """One iteration over a pixel pool; ``scene``'s film blanked, ``film`` traced (no image size
+    is compiled in, only the pool's rows)."""
+    return sppm_iteration(scene, state, root, iteration, photons, alpha, work, film)
 
 
 @partial(jax.jit, static_argnames=("iterations", "work"))
@@ -154,7 +170,7 @@ def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, p
     (a progressive render's prefix is the render with fewer iterations: the same bits).
     Raises :class:`TraversalBoundError` if a ray hit the traversal bound (a bug).
     """
-    from jaxpt.render_driver import progress_bar
+    from jaxpt.render_driver import driver_scene, progress_bar
 
     if scene.emission_textured:
         raise RenderSettingsError(f"{scene.source}: sppm does not support emission textures (photons leave "
@@ -169,38 +185,41 @@ def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, p
                        max_depth=max_depth, rr_depth=rr_depth, lanes=lanes)
     work, r0, traced = st.work, st.radius, st.traced()
     t0 = time.perf_counter()
-    h, w = scene.camera.height, scene.camera.width
+    h, w, num_pixels = scene.camera.height, scene.camera.width, scene.camera.num_pixels
+    pool, kscene, film = pixel_pool(num_pixels), driver_scene(scene), scene.camera.film.traced()
+    pixels = lambda x: np.asarray(x)[:num_pixels]  # the image's rows of the pool
     images, radii = [], []
     compile_seconds = 0.0
     step = None
     with progress_bar(n_it * runs, progress, "sppm (compiling)", unit="iteration") as bar:
         for r in range(runs):
             root = jax.random.fold_in(seed_key(seed), r)
-            state = initial_state(scene.camera.num_pixels, r0)
+            state = initial_state(num_pixels, r0, pool)
             if step is None:
                 tc = time.perf_counter()
-                step = _iteration.lower(scene, state, root, jnp.int32(0), *traced, work=work).compile()
+                step = _iteration.lower(kscene, state, root, jnp.int32(0), *traced, film, work=work).compile()
                 compile_seconds = time.perf_counter() - tc
                 bar.set_description("sppm")
             t_run = time.perf_counter()
             for i in range(n_it):
-                state = step(scene, state, root, jnp.int32(i), *traced)
+                state = step(kscene, state, root, jnp.int32(i), *traced, film)
                 bar.update(1)
                 if r == 0 and i + 1 in keep:
-                    img = np.asarray(estimate(state, i + 1, st.photons)).reshape(h, w, 3)
-                    direct = np.asarray(state.direct).reshape(h, w, 3) / (i + 1)
+                    img = pixels(estimate(state, i + 1, st.photons)).reshape(h, w, 3)
+                    direct = pixels(state.direct).reshape(h, w, 3) / (i + 1)
                     shots[i + 1] = Snapshot(img, img - direct, time.perf_counter() - t_run)
             bad = int(state.exceeded)
             if bad:
                 raise TraversalBoundError(
                     f"{bad} ray(s) were stopped by the traversal bound of {scene.accel.max_steps} steps "
                     "(a jaxpt bug: please report it with the scene)")
-            images.append(np.asarray(estimate(state, n_it, st.photons)).reshape(h, w, 3))
-            radii.append(np.asarray(state.radius).reshape(h, w))
+            images.append(pixels(estimate(state, n_it, st.photons)).reshape(h, w, 3))
+            radii.append(pixels(state.radius).reshape(h, w))
     stack = np.stack(images)
     spread = stack.std(axis=0, ddof=1) / np.sqrt(runs) if runs > 1 else None
     return SPPMResult(stack.mean(axis=0), spread, radii[0], n_it, st.photons, r0, st.alpha, work.direct,
                       runs, time.perf_counter() - t0, compile_seconds, shots or None)
 
 
-__all__ = ["NO_STDERR", "SPPMResult", "SPPMSettings", "Snapshot", "render_sppm", "sppm_image", "sppm_settings"]
+__all__ = ["NO_STDERR", "SPPMResult", "SPPMSettings", "Snapshot", "pixel_pool", "render_sppm", "sppm_image",
+           "sppm_settings"]

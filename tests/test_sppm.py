@@ -235,6 +235,36 @@ def test_runs_snapshots_reproducibility_and_render_dispatch():
         jax.jit(lambda a: jaxpt.render(scene.with_albedo(a), 2, 1))(scene.albedo)
 
 
+def test_one_compile_serves_every_image_in_a_pixel_pool(monkeypatch):
+    """The host driver renders in a pixel pool (a power of two of pixels; the film is traced):
+    after one render, a render at another size in the same pool compiles nothing, and the pool's
+    spare rows change no pixel's bits (a larger pool gives the same image)."""
+    import importlib
+
+    rs = importlib.import_module("jaxpt.render_sppm")  # the module (the package exports the function)
+    base = jaxpt.load_scene(SCENE).with_settings(integrator="sppm")
+    small, other = base.with_settings(width=8, height=8), base.with_settings(width=30, height=25)
+    assert rs.pixel_pool(64) == rs.pixel_pool(750) == 1024 and rs.pixel_pool(1025) == 2048
+    render_sppm(small, 2, 1, photons=512, progress=False)
+    slow = []
+
+    def listener(name, secs, **_):
+        if name == "/jax/core/compile/backend_compile_duration" and secs > 1.0:
+            slow.append(secs)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        a = render_sppm(other, 2, 1, photons=512, progress=False)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert not slow, slow  # the iteration program compiles in seconds; eager ops in milliseconds
+    monkeypatch.setattr(rs, "MIN_PIXEL_POOL", 2048)
+    b = render_sppm(other, 2, 1, photons=512, progress=False)
+    assert a.image.shape == (25, 30, 3) and np.all(np.isfinite(a.image)) and a.image.max() > 0
+    np.testing.assert_array_equal(a.image, b.image)
+    np.testing.assert_array_equal(a.radius, b.radius)
+
+
 # ----------------------------------------------------------------------------------------------
 # interfaces and bad input
 

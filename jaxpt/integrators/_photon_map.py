@@ -74,7 +74,8 @@ def build_photon_grid(positions: Array, valid: Array, cell_size: Array, buckets:
 
 def _query_segments(grid: PhotonGrid, x: Array, radius: Array) -> tuple[Array, Array]:
     """For queries (Q, 3) with radii (Q,): the (Q, 8) start in ``grid.order`` and length of each
-    candidate bucket (length 0 for a bucket already listed for the same query)."""
+    candidate bucket (length 0 for a bucket already listed for the same query, and for queries of
+    radius <= 0)."""
     buckets = grid.start.shape[0]
     lo = _cell(x - radius[:, None], grid.cell_size)
     offsets = jnp.asarray([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], jnp.int32)
@@ -82,7 +83,8 @@ def _query_segments(grid: PhotonGrid, x: Array, radius: Array) -> tuple[Array, A
     b = _bucket(cells.reshape(-1, 3), buckets).reshape(-1, 8)     # (Q, 8)
     earlier = jnp.tril(jnp.ones((8, 8), bool), k=-1)              # [a, c]: c < a
     repeated = jnp.any((b[:, :, None] == b[:, None, :]) & earlier[None], axis=2)
-    return grid.start[b], jnp.where(repeated, 0, grid.count[b])
+    # a query of radius 0 (an unused slot of a pixel pool) has no candidates
+    return grid.start[b], jnp.where(repeated | (radius[:, None] <= 0.0), 0, grid.count[b])
 
 
 def candidate_pairs(grid: PhotonGrid, x: Array, radius: Array) -> Array:

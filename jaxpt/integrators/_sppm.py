@@ -50,7 +50,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxpt.accel import closest_hit
-from jaxpt.camera import generate_rays
+from jaxpt.camera import Film, generate_rays
 from jaxpt.environment import radiance_at as env_radiance
 from jaxpt.environment import sample_direction as env_sample_direction
 from jaxpt.integrators._path import (
@@ -118,10 +118,14 @@ class SPPMState(NamedTuple):
     exceeded: Array   # () int32 rays stopped by the traversal bound so far (a bug if > 0)
 
 
-def initial_state(num_pixels: int, radius: float) -> SPPMState:
-    q = num_pixels
-    return SPPMState(jnp.full((q,), radius, jnp.float32), jnp.zeros((q,), jnp.float32),
-                     jnp.zeros((q, 3), jnp.float32), jnp.zeros((q, 3), jnp.float32), jnp.int32(0))
+def initial_state(num_pixels: int, radius: float, capacity: int | None = None) -> SPPMState:
+    """The state before the first iteration: radius ``radius`` for each of the ``num_pixels``
+    pixels. ``capacity`` >= num_pixels rows (default: num_pixels): the rows past the pixels are a
+    pool's unused slots, with radius 0 (they never gather; :func:`sppm_iteration`)."""
+    q = num_pixels if capacity is None else capacity
+    r = jnp.where(jnp.arange(q) < num_pixels, jnp.float32(radius), 0.0)
+    return SPPMState(r, jnp.zeros((q,), jnp.float32), jnp.zeros((q, 3), jnp.float32),
+                     jnp.zeros((q, 3), jnp.float32), jnp.int32(0))
 
 
 def estimate(state: SPPMState, iterations: int, photons: int | Array) -> Array:
@@ -136,18 +140,21 @@ def _exceeded(scene, hit) -> Array:
     return hit.exceeded if scene.accel.kind == "grid" else jnp.zeros(hit.tri.shape, bool)
 
 
-def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork) -> tuple[VisiblePoints, Array, Array]:
-    """Trace camera paths (sample keys (Q, 2) at flat pixels (Q,)) to their visible points.
+def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork, film: Film | None = None,
+                   alive: Array | None = None) -> tuple[VisiblePoints, Array, Array]:
+    """Trace camera paths (sample keys (Q, 2) at flat pixels (Q,) of ``film``, default the
+    camera's) to their visible points, for the ``alive`` (Q,) lanes (default: all).
     Returns ``(points, direct (Q, 3), exceeded (Q,) bool)``."""
     limit = segment_limit(work.max_depth)
     types = scene.material_types
     q = pixel.shape[0]
-    origin, direction = generate_rays(scene.camera, pixel, stream_uniforms(keys, CAMERA_STREAM, 5))
+    origin, direction = generate_rays(scene.camera, pixel, stream_uniforms(keys, CAMERA_STREAM, 5), film)
     zeros3 = jnp.zeros((q, 3), jnp.float32)
     vp0 = VisiblePoints(zeros3, zeros3, zeros3, jnp.zeros((q,), jnp.int32), zeros3, zeros3,
                         jnp.zeros((q,), jnp.int32), jnp.zeros((q,), bool))
+    alive = jnp.ones((q,), bool) if alive is None else alive
     init = (origin, direction, jnp.ones((q, 3), jnp.float32), jnp.full((q,), -1, jnp.int32),
-            jnp.zeros((q,), jnp.int32), jnp.ones((q,), bool), vp0, zeros3, jnp.zeros((q,), bool))
+            jnp.zeros((q,), jnp.int32), alive, vp0, zeros3, jnp.zeros((q,), bool))
 
     def step(c):
         origin, direction, beta, skip, depth, alive, vp, direct, exceeded = c
@@ -381,14 +388,20 @@ def photon_pass(scene, root: Array, stream: Array, vp: VisiblePoints, radius: Ar
 
 
 def sppm_iteration(scene, state: SPPMState, root: Array, iteration: Array, photons: Array, alpha: Array,
-                   work: SPPMWork) -> SPPMState:
+                   work: SPPMWork, film: Film | None = None) -> SPPMState:
     """One SPPM iteration (camera pass, ``photons`` () int32 photons, the update with ``alpha`` ()
-    float32 in (0, 1]) for all pixels of ``scene.camera``.
-    Iteration ``i`` uses keys folded from ``root`` and ``2 i`` (camera) / ``2 i + 1`` (photons)."""
-    q = scene.camera.num_pixels
+    float32 in (0, 1]) for all pixels of ``film`` (default: ``scene.camera``'s).
+    Iteration ``i`` uses keys folded from ``root`` and ``2 i`` (camera) / ``2 i + 1`` (photons).
+
+    The state's rows are a pixel pool (:func:`initial_state`): row ``p`` is pixel ``p`` for ``p <
+    film.num_pixels``; the rows past it trace nothing, gather nothing (radius 0: no candidate
+    photons) and stay unchanged, so the pixels get the same bits at any capacity and one
+    compiled program (a traced film) serves every image that fits."""
+    q = state.radius.shape[0]
     pixel = jnp.arange(q, dtype=jnp.int32)
+    used = pixel < (scene.camera.film if film is None else film).num_pixels
     keys = sample_key(root, jnp.full((q,), 2 * iteration, jnp.int32), pixel, jnp.zeros((q,), jnp.int32))
-    vp, direct, cam_bad = visible_points(scene, keys, pixel, work)
+    vp, direct, cam_bad = visible_points(scene, keys, pixel, work, film, used)
     phi, m, photon_bad = photon_pass(scene, root, 2 * iteration + 1, vp, state.radius, photons, work)
     grow = m > 0.0
     n_new = state.count + alpha * m
