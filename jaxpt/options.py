@@ -34,6 +34,11 @@ def check_integer(value: Any, name: str, low: int = 1, rule: str = "must be a po
     return int(value)
 
 
+def _optional_count(value: Any, name: str) -> int | None:
+    """``None`` (automatic), or ``value`` as a positive int (:func:`check_integer`)."""
+    return None if value is None else check_integer(value, name)
+
+
 def _replace(record: Any, overrides: dict[str, Any]) -> Any:
     """``record`` with the fields in ``overrides`` changed (``None`` keeps a field), validated
     when made; a name that is not a field raises :class:`RenderSettingsError`."""
@@ -69,9 +74,8 @@ class SPPMOptions:
     direct: str = "nee"
 
     def __post_init__(self) -> None:
-        rule = "must be a positive integer"
-        fields = {"iterations": check_integer(self.iterations, "iterations", 1, rule),
-                  "photons": None if self.photons is None else check_integer(self.photons, "photons", 1, rule)}
+        fields = {"iterations": check_integer(self.iterations, "iterations"),
+                  "photons": _optional_count(self.photons, "photons")}
         r = self.radius
         if r is not None and not (is_number(r) and r > 0):
             raise RenderSettingsError(f"radius: must be a positive finite number (world units), got {r!r}")
@@ -118,8 +122,8 @@ class RenderOptions:
             "max_depth": check_integer(self.max_depth, "max_depth", -1, "must be -1 (unbounded) or >= 0"),
             "rr_depth": check_integer(self.rr_depth, "rr_depth", 1, "must be >= 1"),
             "sampler": _choice(self.sampler, "sampler", SAMPLERS),
-            "lanes": None if self.lanes is None else check_integer(self.lanes, "lanes", 1, "must be a positive integer"),
-            "group": None if self.group is None else check_integer(self.group, "group", 1, "must be a positive integer"),
+            "lanes": _optional_count(self.lanes, "lanes"),
+            "group": _optional_count(self.group, "group"),
         }
         if not isinstance(self.sppm, SPPMOptions):
             raise RenderSettingsError(f"sppm: expected SPPMOptions, got {type(self.sppm).__name__}")
