@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int, UInt32
 
+from jaxpt.compile_options import scene_jit
 from jaxpt.errors import RenderSettingsError
 from jaxpt.integrators._naive import naive_images
 from jaxpt.integrators._schedule import (
@@ -167,7 +168,7 @@ _adjoint_images.defvjp(_adjoint_fwd, _adjoint_bwd, symbolic_zeros=True)
 KEEP_SAMPLES = 1 << 22
 
 
-@partial(jax.jit, static_argnames=("work", "grad_mode", "naive_steps", "keep"))
+@scene_jit(static_argnames=("work", "grad_mode", "naive_steps", "keep"))
 def group_images(scene: Scene, root: UInt32[Array, " 2"], first_batch: Int[Array, ""], work: Work, grad_mode: str,
                  naive_steps: int, keep: bool = False) -> Float[Array, "G H W 3"]:
     """The images of batches ``first_batch .. first_batch + G - 1`` (``G = work.num_batches``);
@@ -183,7 +184,7 @@ def group_images(scene: Scene, root: UInt32[Array, " 2"], first_batch: Int[Array
     return img.reshape(work.num_batches, scene.camera.height, scene.camera.width, 3)
 
 
-@partial(jax.jit, static_argnames=("work", "with_emission", "with_alpha", "with_albedo"))
+@scene_jit(static_argnames=("work", "with_emission", "with_alpha", "with_albedo"))
 def group_adjoint(scene: Scene, root: UInt32[Array, " 2"], first_batch: Int[Array, ""], work: Work,
                   cotangent: Float[Array, "G P 3"], with_emission: bool = False, with_alpha: bool = False,
                   with_albedo: bool = True) -> Float[Array, "G K 3"]:

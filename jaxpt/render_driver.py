@@ -32,6 +32,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from jaxpt import render_core as core
+from jaxpt.compile_options import scene_jit
 from jaxpt.errors import RenderSettingsError, TraversalBoundError
 from jaxpt.integrators._schedule import (
     REPLAY_SAMPLES,
@@ -162,7 +163,7 @@ def _one_job(jobs: Job) -> Job:
     return jax.tree.map(lambda x: x[0], jobs)
 
 
-@partial(jax.jit, static_argnames=("kernel", "mesh"))
+@scene_jit(static_argnames=("kernel", "mesh"))
 def _sharded_slots(scene: Scene, root, kernel: Kernel, jobs: Job, mesh):
     """One job per device of the 1-D ``mesh`` (``jobs``: ``(D,)`` leaves sharded over it), each
     run to its end in the host driver's program (:func:`driver_kernel`: no image size, spp or
@@ -181,7 +182,7 @@ def _call_start(kernel: Kernel):
     return primal_start(kernel)
 
 
-@partial(jax.jit, static_argnames=("kernel",), donate_argnames=("carry",))
+@scene_jit(static_argnames=("kernel",), donate_argnames=("carry",))
 def _call_advance(scene: Scene, root, kernel: Kernel, job: Job, carry, iterations):
     """Advance a scheduler call by up to ``iterations`` bounces: (carry, samples done, running)."""
     carry = primal_advance(scene, root, kernel, job, carry, iterations)
@@ -324,7 +325,7 @@ def adjoint_batch_rows(rows: int) -> int:
     return int(np.clip(ADJOINT_GRADIENT_BYTES // (12 * max(rows, 1)), 1, MAX_ADJOINT_BATCHES))
 
 
-@partial(jax.jit, static_argnames=("kernel", "num_batches", "flags", "mesh"))
+@scene_jit(static_argnames=("kernel", "num_batches", "flags", "mesh"))
 def _driver_adjoint(scene: Scene, root, kernel: Kernel, jobs: Job, cotangents, num_batches: int,
                     flags: tuple[bool, bool, bool], mesh):
     """The path-replay gradients ``(D, num_batches, K, 3)`` of one job per device of the 1-D

@@ -1,0 +1,57 @@
+"""Compile options per program (`jaxpt.compile_options`): which scenes get the lean XLA:CPU
+codegen, that it changes no bits on the Cornell box, and that a lean function staged inside
+another ``jax.jit`` falls back to the defaults instead of failing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxpt
+from jaxpt import render_core as core
+from jaxpt import render_driver as drv
+from jaxpt.compile_options import lean_options_supported, scene_jit, uses_lean_options
+from jaxpt.sampling import seed_key
+
+CORNELL = Path(__file__).resolve().parents[1] / "data" / "cornell"
+
+
+def test_brute_force_scenes_are_lean_and_grid_scenes_are_not(cornell):
+    assert jax.default_backend() != "cpu" or lean_options_supported()  # this jaxlib knows the option
+    assert uses_lean_options(cornell) == lean_options_supported()
+    assert cornell.accel.kind == "bruteforce"
+    grid = jaxpt.load_scene(CORNELL / "scene.json", accel_kind="grid")
+    assert not uses_lean_options(grid)
+
+
+def test_lean_program_gives_the_same_bits_and_the_driver_runs_it(cornell):
+    scene = cornell.with_settings(width=6, height=5)
+    plan = core.plan_render(scene, 4, batches=2)
+    args = (scene, seed_key(3), jnp.int32(0), plan.work, "adjoint", 64)
+    lean = np.asarray(core.group_images.lean(*args))
+    plain = np.asarray(core.group_images.plain(*args))
+    assert lean.shape == (2, 5, 6, 3) and np.all(np.isfinite(lean)) and lean.max() > 0
+    assert np.array_equal(lean, plain)
+
+    plain_programs = drv._call_advance.plain._cache_size()
+    driven = np.asarray(jaxpt.render_batches(scene, 4, 3, batches=2, progress=False))
+    assert drv._call_advance.lean._cache_size() >= 1
+    assert drv._call_advance.plain._cache_size() == plain_programs  # the host driver ran the lean one
+    assert np.array_equal(driven, plain)
+
+    # staged into the caller's jax.jit, XLA refuses inner compile options: the defaults are used
+    staged = jax.jit(lambda s: core.group_images(s, seed_key(3), jnp.int32(0), plan.work, "adjoint", 64))(scene)
+    assert np.array_equal(np.asarray(staged), plain)
+
+
+def test_scene_jit_passes_other_errors_through(cornell):
+    @scene_jit
+    def bad(scene, x):
+        raise ValueError("not about compile options")
+
+    with pytest.raises(ValueError, match="not about compile options"):
+        bad(cornell, 1.0)
