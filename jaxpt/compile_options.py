@@ -1,20 +1,24 @@
 """XLA compile options per program: :func:`scene_jit`, a ``jax.jit`` that picks them from the scene.
 
-The path-tracing programs of brute-force scenes (at most ``BRUTEFORCE_MAX_TRIANGLES``
-triangles: the Cornell box, analytic test scenes, media and textures in a box) are compiled
-with XLA:CPU's loop emitters instead of its fusion emitters (:data:`LEAN_CPU_OPTIONS`). Measured
-on this project's scenes (XLA:CPU, jax 0.10, 2 cores, alternating fresh processes): their
-compile time falls by 25-45 % (Cornell box render + gradient programs 7.7-9.1 s -> 4.7-5.9 s;
-textured box 3.3-3.5 -> 2.0-2.1 s for a render, 5.6-5.8 -> 3.9-4.0 s for a gradient; media box
-5.6-5.9 -> 3.5-3.6 s) at the same samples/s (textured box at 512 spp 0.78-0.83 s against
-0.83-0.86 s; media box faster, 0.47-0.56 against 0.40-0.41 s). Grid scenes keep the defaults:
-there the traversal's gathers ran 2-3x slower with the loop emitters and compiled no faster.
+The host driver's programs (render, gradient, photon-mapping iteration) of brute-force scenes (at
+most ``BRUTEFORCE_MAX_TRIANGLES`` triangles: the Cornell box, analytic test scenes, media and
+textures in a box) are compiled with XLA:CPU's loop emitters instead of its fusion emitters
+(:data:`LEAN_CPU_OPTIONS`). Measured (XLA:CPU, jax 0.10, 2 shared cores, alternating fresh
+processes): with the options on every program, the compile time fell by 25-45 % (Cornell box
+render + gradient 7.7-9.1 s -> 4.7-5.9 s; textured box 3.3-3.5 -> 2.0-2.1 s for a render,
+5.6-5.8 -> 3.9-4.0 s for a gradient; media box 5.6-5.9 -> 3.5-3.6 s) at the same samples/s
+(textured box at 512 spp 0.78-0.83 s against 0.83-0.86 s; media box 0.47-0.56 against
+0.40-0.41 s); per program on the Cornell box: the driver's render 3.2-3.3 s -> 1.8 s, its
+gradient 4.1-5.0 -> 3.8-4.4 s, SPPM 8.5-8.8 -> 5.8-6.6 s. Grid scenes keep the defaults: there
+the traversal's gathers ran 2-3x slower with the loop emitters and compiled no faster.
 
 The images are the same samples either way; both codegens gave the Cornell box's image and
-albedo gradient bit for bit, the media box to float rounding (2.5e-7 of 20). A function of
-:func:`scene_jit` called inside another ``jax.jit`` (where XLA allows compile options only on the
-outermost program) runs with the outer program's options, XLA's defaults unless the caller set
-others. Other backends always get the defaults.
+albedo gradient bit for bit, the media box to float rounding (2.5e-7 of 20). JAX accepts compile
+options only on an outermost program, so only calls on concrete arrays (the host driver's, an
+eager ``group_images``) are lean. A call with traced arguments (inside ``jax.jit``, ``jax.grad``,
+``jax.jvp``, ``jax.vmap``) takes the defaults: under reverse-mode autodiff a lean program would
+be refused only after its primal part had been compiled and run. Other backends always get the
+defaults.
 """
 
 from __future__ import annotations
@@ -52,13 +56,21 @@ def _nested_jit_error(err: ValueError) -> bool:
     return "compiler_options" in str(err)
 
 
+def _concrete(tree: Any) -> bool:
+    """No leaf of ``tree`` is a JAX tracer."""
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(tree))
+
+
 def scene_jit(fun: Callable | None = None, **jit_kwargs: Any) -> Callable:
     """``jax.jit(fun, **jit_kwargs)`` for a function whose first argument is a
     :class:`jaxpt.Scene`: two jitted versions, with and without :data:`LEAN_CPU_OPTIONS`, and
-    each call takes the one :func:`uses_lean_options` picks for its scene. Staged into another
-    ``jax.jit`` (where XLA refuses compile options) a lean call is made again without them.
-    The wrapper has ``plain`` and ``lean`` (the two ``jax.jit`` objects) and ``_cache_size()``
-    (their compiled programs together). Usable as ``@scene_jit`` or ``@scene_jit(...)``."""
+    each call on concrete arguments takes the one :func:`uses_lean_options` picks for its scene;
+    calls with traced arguments take the defaults, and so does a lean call that turns out to be
+    staged into another ``jax.jit`` (a scene closed over as a constant there).
+    The wrapper has ``plain`` and ``lean`` (the two ``jax.jit`` objects), ``for_scene(scene)``
+    (the one a call on concrete arguments takes, e.g. to ``.lower(...).compile()`` it) and
+    ``_cache_size()`` (their compiled programs together). Usable as ``@scene_jit`` or
+    ``@scene_jit(...)``."""
     if fun is None:
         return functools.partial(scene_jit, **jit_kwargs)
     plain = jax.jit(fun, **jit_kwargs)
@@ -66,15 +78,16 @@ def scene_jit(fun: Callable | None = None, **jit_kwargs: Any) -> Callable:
 
     @functools.wraps(fun)
     def call(scene, *args, **kwargs):
-        if uses_lean_options(scene):
+        if uses_lean_options(scene) and _concrete((scene, args, kwargs)):
             try:
                 return lean(scene, *args, **kwargs)
-            except ValueError as err:  # inside another jax.jit: its options rule
+            except ValueError as err:  # staged into another jax.jit after all: its options rule
                 if not _nested_jit_error(err):
                     raise
         return plain(scene, *args, **kwargs)
 
     call.plain, call.lean = plain, lean  # type: ignore[attr-defined]
+    call.for_scene = lambda scene: lean if uses_lean_options(scene) else plain  # type: ignore[attr-defined]
     call._cache_size = lambda: plain._cache_size() + lean._cache_size()  # type: ignore[attr-defined]
     return call
 

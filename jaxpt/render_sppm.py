@@ -34,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpt.camera import Film
+from jaxpt.compile_options import scene_jit
 from jaxpt.errors import RenderSettingsError, TraversalBoundError
 from jaxpt.integrators._sppm import SPPMWork, estimate, initial_state, sppm_iteration
 from jaxpt.options import check_integer
@@ -109,7 +110,7 @@ class SPPMSettings(NamedTuple):
         return jnp.int32(self.photons), jnp.float32(self.alpha)
 
 
-@partial(jax.jit, static_argnames=("work",), donate_argnames=("state",))
+@scene_jit(static_argnames=("work",), donate_argnames=("state",))
 def _iteration(scene: Scene, state, root, iteration, photons, alpha, film: Film, work: SPPMWork):
     """One iteration over a pixel pool; ``scene``'s film blanked, ``film`` traced (no image size
     is compiled in, only the pool's rows)."""
@@ -197,7 +198,7 @@ def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, p
             state = initial_state(num_pixels, r0, pool)
             if step is None:
                 tc = time.perf_counter()
-                step = _iteration.lower(kscene, state, root, jnp.int32(0), *traced, film, work=work).compile()
+                step = _iteration.for_scene(kscene).lower(kscene, state, root, jnp.int32(0), *traced, film, work=work).compile()
                 compile_seconds = time.perf_counter() - tc
                 bar.set_description("sppm")
             t_run = time.perf_counter()

@@ -26,6 +26,9 @@ def test_brute_force_scenes_are_lean_and_grid_scenes_are_not(cornell):
     assert cornell.accel.kind == "bruteforce"
     grid = jaxpt.load_scene(CORNELL / "scene.json", accel_kind="grid")
     assert not uses_lean_options(grid)
+    assert core.group_images.for_scene(grid) is core.group_images.plain
+    assert core.group_images.for_scene(cornell) is (core.group_images.lean if lean_options_supported()
+                                                    else core.group_images.plain)
 
 
 def test_lean_program_gives_the_same_bits_and_the_driver_runs_it(cornell):
@@ -43,9 +46,13 @@ def test_lean_program_gives_the_same_bits_and_the_driver_runs_it(cornell):
     assert drv._call_advance.plain._cache_size() == plain_programs  # the host driver ran the lean one
     assert np.array_equal(driven, plain)
 
-    # staged into the caller's jax.jit, XLA refuses inner compile options: the defaults are used
-    staged = jax.jit(lambda s: core.group_images(s, seed_key(3), jnp.int32(0), plan.work, "adjoint", 64))(scene)
-    assert np.array_equal(np.asarray(staged), plain)
+    # staged into the caller's jax.jit (XLA refuses inner compile options) the defaults are used:
+    # with the scene traced, and with it closed over as a constant (the lean call is refused)
+    def images(s):
+        return core.group_images(s, seed_key(3), jnp.int32(0), plan.work, "adjoint", 64)
+
+    assert np.array_equal(np.asarray(jax.jit(images)(scene)), plain)
+    assert np.array_equal(np.asarray(jax.jit(lambda: images(scene))()), plain)
 
 
 def test_scene_jit_passes_other_errors_through(cornell):
