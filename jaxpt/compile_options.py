@@ -56,9 +56,12 @@ def _nested_jit_error(err: ValueError) -> bool:
     return "compiler_options" in str(err)
 
 
+_TRACER = getattr(jax.core, "Tracer", object)  # without it every call counts as traced: the defaults
+
+
 def _concrete(tree: Any) -> bool:
     """No leaf of ``tree`` is a JAX tracer."""
-    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(tree))
+    return not any(isinstance(x, _TRACER) for x in jax.tree.leaves(tree))
 
 
 def scene_jit(fun: Callable | None = None, **jit_kwargs: Any) -> Callable:
