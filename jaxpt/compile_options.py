@@ -56,12 +56,10 @@ def _nested_jit_error(err: ValueError) -> bool:
     return "compiler_options" in str(err)
 
 
-_TRACER = getattr(jax.core, "Tracer", object)  # without it every call counts as traced: the defaults
-
-
-def _concrete(tree: Any) -> bool:
-    """No leaf of ``tree`` is a JAX tracer."""
-    return not any(isinstance(x, _TRACER) for x in jax.tree.leaves(tree))
+def holds_tracers(tree: Any) -> bool:
+    """Whether a leaf of ``tree`` is a JAX tracer (the call is inside ``jax.jit``, ``grad``,
+    ``jvp`` or ``vmap``)."""
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(tree))
 
 
 def scene_jit(fun: Callable | None = None, **jit_kwargs: Any) -> Callable:
@@ -81,7 +79,7 @@ def scene_jit(fun: Callable | None = None, **jit_kwargs: Any) -> Callable:
 
     @functools.wraps(fun)
     def call(scene, *args, **kwargs):
-        if uses_lean_options(scene) and _concrete((scene, args, kwargs)):
+        if uses_lean_options(scene) and not holds_tracers((scene, args, kwargs)):
             try:
                 return lean(scene, *args, **kwargs)
             except ValueError as err:  # staged into another jax.jit after all: its options rule
@@ -95,4 +93,4 @@ def scene_jit(fun: Callable | None = None, **jit_kwargs: Any) -> Callable:
     return call
 
 
-__all__ = ["LEAN_CPU_OPTIONS", "lean_options_supported", "scene_jit", "uses_lean_options"]
+__all__ = ["LEAN_CPU_OPTIONS", "holds_tracers", "lean_options_supported", "scene_jit", "uses_lean_options"]

@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from jaxpt.compile_options import holds_tracers
 from jaxpt.errors import RenderSettingsError
 from jaxpt.render_core import (
     ADJOINT_ONLY_ALBEDO,
@@ -66,7 +67,7 @@ def _traced(scene, seed, devices, distributed: bool, progress) -> bool:
     """Whether the call is inside a JAX transformation (the scene or seed, or any pytree passed
     as ``scene``, holds tracers): it then runs the pure core, and the host driver's own options
     are an error rather than dropped."""
-    tracing = any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves((scene, seed)))
+    tracing = holds_tracers((scene, seed))
     if tracing and (devices is not None or distributed or progress):
         raise RenderSettingsError(
             "devices, distributed and progress belong to the host driver; inside jax.jit, jax.grad, "
