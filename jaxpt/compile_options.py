@@ -49,7 +49,7 @@ def lean_options_supported() -> bool:
 
 def uses_lean_options(scene: Any) -> bool:
     """Whether :func:`scene_jit` compiles the programs of ``scene`` with :data:`LEAN_CPU_OPTIONS`."""
-    return scene.accel.kind == "bruteforce" and lean_options_supported()
+    return scene.accel.lean_codegen and lean_options_supported()
 
 
 def _nested_jit_error(err: ValueError) -> bool:

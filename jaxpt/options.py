@@ -102,6 +102,9 @@ class RenderOptions:
     unbounded, 1 = emitters seen directly, 2 = direct lighting). ``rr_depth``: Russian roulette
     starts at this segment (>= 1). ``sampler``: ``"stratified"`` (film positions and first bounces
     stratified within each batch) or ``"independent"``. ``sppm``: :class:`SPPMOptions`.
+    ``accel``: the ray-query backend the scene is built with (:func:`jaxpt.accel.accel_names`:
+    ``"auto"``, ``"bruteforce"``, ``"grid"``, ``"embree"``; see :mod:`jaxpt.accel`; a change
+    rebuilds the scene's structure, :meth:`jaxpt.Scene.with_options`).
     ``lanes``: paths in flight per scheduler call of the path integrators (memory ~ lanes x 200
     bytes; ``None``: 8192 on the CPU, 2^18 on accelerators; photon mapping has its own photon
     lanes, :func:`jaxpt.render_sppm`). ``group``: batches per scheduler call (``None``: as many as
@@ -115,9 +118,13 @@ class RenderOptions:
     sppm: SPPMOptions = SPPMOptions()
     lanes: int | None = None
     group: int | None = None
+    accel: str = "auto"
 
     def __post_init__(self) -> None:
+        from jaxpt.accel import accel_names
+
         fields = {
+            "accel": _choice(self.accel, "accel", accel_names()),
             "integrator": _choice(self.integrator, "integrator", INTEGRATORS),
             "max_depth": check_integer(self.max_depth, "max_depth", -1, "must be -1 (unbounded) or >= 0"),
             "rr_depth": check_integer(self.rr_depth, "rr_depth", 1, "must be >= 1"),

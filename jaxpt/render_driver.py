@@ -140,7 +140,7 @@ def check_finite(values: np.ndarray, scene: Scene, what: str) -> np.ndarray:
     if bad:
         raise TraversalBoundError(
             f"{bad} {what} value(s) are NaN: a ray was stopped by the traversal bound of "
-            f"{scene.accel.max_steps} steps (a jaxpt bug: please report it with the scene) or a value "
+            f"{scene.accel.step_bound} steps (a jaxpt bug: please report it with the scene) or a value "
             "overflowed (check emission and albedo magnitudes)")
     return values
 

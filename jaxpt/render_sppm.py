@@ -212,7 +212,7 @@ def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, p
             bad = int(state.exceeded)
             if bad:
                 raise TraversalBoundError(
-                    f"{bad} ray(s) were stopped by the traversal bound of {scene.accel.max_steps} steps "
+                    f"{bad} ray(s) were stopped by the traversal bound of {scene.accel.step_bound} steps "
                     "(a jaxpt bug: please report it with the scene)")
             images.append(pixels(estimate(state, n_it, st.photons)).reshape(h, w, 3))
             radii.append(pixels(state.radius).reshape(h, w))

@@ -14,14 +14,17 @@ Scene file (paths relative to the file)::
      "meshes": [{"file": "light.obj", "material": "white", "emission": [18.387, 13.9873, 6.75357]},
                 {"shape": "sphere", "subdivisions": 3, "material": "white",
                  "to_world": [{"scale": 0.3}, {"translate": [0, -0.7, 0]}]}],
-     "integrator": {"type": "mis", "max_depth": -1, "rr_depth": 5}}
+     "integrator": {"type": "mis", "max_depth": -1, "rr_depth": 5},
+     "accel": "auto"}
 
 ``integrator.type``: ``"mis"`` (default: light and BSDF sampling combined by the power heuristic),
 ``"nee"`` (light sampling at every vertex, BSDF-sampled rays count emitters only from the camera),
 ``"path"`` (BSDF sampling only), ``"sppm"`` (stochastic progressive photon mapping, consistent but
 not unbiased; its keys ``iterations``, ``photons``, ``radius``, ``alpha``, ``direct`` are those of
 :class:`SPPMOptions`, see :mod:`jaxpt.render_sppm`). ``integrator.sampler``: ``"stratified"`` (default) or
-``"independent"`` (see :mod:`jaxpt.sampling`).
+``"independent"`` (see :mod:`jaxpt.sampling`). ``accel``: the ray-query backend, ``"auto"`` (default),
+``"bruteforce"``, ``"grid"`` or ``"embree"`` (:mod:`jaxpt.accel`; the loaders' ``accel_kind``
+overrides it).
 
 A mesh is a ``file`` or a built-in ``shape`` (``rectangle``, ``cube``, ``disk`` with ``segments``,
 ``sphere`` with ``subdivisions``; Mitsuba's canonical extents, see :mod:`jaxpt.shapes`), optionally
@@ -85,7 +88,7 @@ from jaxpt.textures import (
 from jaxpt.transforms import apply as apply_transform
 from jaxpt.transforms import parse_to_world
 
-_TOP_KEYS = {"camera", "materials", "meshes", "integrator", "environment", "media"}
+_TOP_KEYS = {"camera", "materials", "meshes", "integrator", "environment", "media", "accel"}
 _CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
                 "aperture_radius", "focus_distance", "shutter_motion"}
 _MATERIAL_KEYS = {b.name: {"type", *b.keys} for b in BSDF_REGISTRY}  # from the one registry
@@ -168,8 +171,11 @@ class Scene(eqx.Module):
       tri_emit      (N, 4) int32 ``(offset, width, height, wrap)`` of each triangle's emission in
                     the joint table ``[emission (N, 3); emit_texels (E, 3)]`` ((1, 4) without
                     emission textures)
+      triangles     (N, 3, 3) float32 world-space vertices ``[tri, vertex, xyz]``: the scene's
+                    geometry, in the order every triangle index refers to
       normals       (N, 3) float32 unit geometric normals (front side)
-      accel         ray-query structure (see :mod:`jaxpt.accel`)
+      accel         ray-query structure over ``triangles`` (see :mod:`jaxpt.accel`; the backend
+                    is ``options.accel``)
       camera        :class:`jaxpt.camera.Camera`
       lights        :class:`Lights`, the emissive triangles for next-event estimation
       environment   :class:`jaxpt.environment.Environment`, light from rays that leave the scene
@@ -203,6 +209,7 @@ class Scene(eqx.Module):
     tri_emit: jax.Array
     tri_material: jax.Array
     emission: jax.Array
+    triangles: jax.Array
     normals: jax.Array
     accel: Accel
     camera: Camera
@@ -412,12 +419,18 @@ class Scene(eqx.Module):
             raise SceneError(f"{self.source}: options must be a jaxpt.RenderOptions, got {type(options).__name__}")
         if options.integrator == "sppm" and self.has_media:
             raise SceneError(_SPPM_MEDIA.format(src=self.source))
-        return _replace_static(self, options=options) if options != self.options else self
+        if options == self.options:
+            return self
+        if options.accel != self.options.accel:  # another backend: rebuild the structure (host)
+            return _replace_static(self, options=options, accel=_build_accel(np.asarray(self.triangles),
+                                                                             options.accel, self.source))
+        return _replace_static(self, options=options)
 
     def with_settings(self, *, width: int | None = None, height: int | None = None,
                       max_depth: int | None = None, rr_depth: int | None = None,
-                      integrator: str | None = None, sampler: str | None = None) -> Scene:
-        """Override resolution (keeping the horizontal field of view), depth and integrator."""
+                      integrator: str | None = None, sampler: str | None = None, accel: str | None = None) -> Scene:
+        """Override resolution (keeping the horizontal field of view), depth, integrator, sampler
+        and the ray-query backend."""
         scene = self
         if width is not None or height is not None:
             for name, n in (("width", width), ("height", height)):
@@ -427,7 +440,7 @@ class Scene(eqx.Module):
             h = self.camera.height if height is None else int(height)
             scene = scene.with_camera(self.camera.with_resolution(w, h))
         options = checked_options(self.source, lambda: self.options.replace(
-            max_depth=max_depth, rr_depth=rr_depth, integrator=integrator, sampler=sampler))
+            max_depth=max_depth, rr_depth=rr_depth, integrator=integrator, sampler=sampler, accel=accel))
         if max_depth is not None and options.max_depth == 0:
             warn(_DEPTH_ZERO.format(src=self.source))
         return scene.with_options(options)
@@ -437,6 +450,15 @@ class Scene(eqx.Module):
         params = self.params()
         return {n: np.asarray(params[f"{n}.albedo"]).reshape(-1, 3).mean(axis=0).tolist()
                 for n in self.material_names if f"{n}.albedo" in params}
+
+
+def _build_accel(triangles: np.ndarray, kind: str, src: str) -> Accel:
+    """HOST: the ray-query structure of ``kind`` (:func:`jaxpt.accel.build_accel`); a backend that
+    cannot run here raises :class:`SceneError` naming it and why."""
+    try:
+        return build_accel(triangles, kind=kind)
+    except ValueError as exc:
+        raise SceneError(f"{src}: {exc}") from None
 
 
 def _replace_static(scene: Scene, **kw: Any) -> Scene:
@@ -489,6 +511,8 @@ def checked_options(src: str, make: Callable[[], RenderOptions]) -> RenderOption
         return make()
     except RenderSettingsError as exc:
         msg = str(exc)
+        if msg.startswith("accel:"):  # the scene file's top-level "accel"
+            raise SceneError(f"{src}: {msg}") from None
         key = "type" + msg[len("integrator"):] if msg.startswith("integrator:") else msg
         raise SceneError(f"{src}: integrator.{key}") from None
 
@@ -772,18 +796,21 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
         given = {k: integ[k] for k in ("max_depth", "rr_depth", "sampler") if k in integ}
         settings.options = checked_options(src, lambda: RenderOptions(
             integrator=kind, sppm=SPPMOptions(**{k: integ[k] for k in sppm_keys if k in integ}), **given))
+    if "accel" in data:
+        settings.options = checked_options(src, lambda: settings.options.replace(accel=data["accel"]))
     return meshes, materials, camera, settings
 
 
 SCENE_FORMATS = {".json": "jaxpt JSON", ".xml": "Mitsuba 3 XML", ".gltf": "glTF 2.0", ".glb": "glTF 2.0 (binary)"}
 
 
-def load_scene(path: str | Path, *, accel_kind: str = "auto", params: dict[str, str] | None = None,
+def load_scene(path: str | Path, *, accel_kind: str | None = None, params: dict[str, str] | None = None,
                lenient: bool = False, summary: Callable[[str], None] | None = None) -> Scene:
     """Load and validate a scene file, by its suffix (:data:`SCENE_FORMATS`): jaxpt's JSON format,
     Mitsuba 3 XML (:mod:`jaxpt.formats.mitsuba_xml`: ``params`` override its ``<default>`` values,
     ``lenient`` drops unsupported plugins with a warning instead of an error) or glTF 2.0
-    (:mod:`jaxpt.formats.gltf`: ``summary`` receives the import summary). Raises
+    (:mod:`jaxpt.formats.gltf`: ``summary`` receives the import summary). ``accel_kind``: the
+    ray-query backend (:mod:`jaxpt.accel`; default: the file's, else ``"auto"``). Raises
     :class:`SceneError` naming the file and the field or element."""
     path = Path(path)
     src = str(path)
@@ -814,7 +841,7 @@ def load_scene(path: str | Path, *, accel_kind: str = "auto", params: dict[str, 
     return scene_from_dict(data, path.parent, src, accel_kind=accel_kind)
 
 
-def scene_from_dict(data: Any, base_dir: str | Path, src: str, *, accel_kind: str = "auto") -> Scene:
+def scene_from_dict(data: Any, base_dir: str | Path, src: str, *, accel_kind: str | None = None) -> Scene:
     """A scene from a dictionary in the JSON scene format (what :func:`load_scene` reads, and
     what the importers of other formats produce); mesh files are relative to ``base_dir``, and
     errors name ``src``."""
@@ -936,7 +963,7 @@ def pack_emission_textures(num_tris: int, ranges: list[tuple[int, int]], texture
 def build_scene(
     meshes: list[MeshSpec], materials: dict[str, Any], camera: CameraSpec | Camera, *,
     max_depth: int | None = None, rr_depth: int | None = None, integrator: str | None = None,
-    source: str = "<arrays>", accel_kind: str = "auto", sampler: str | None = None, sppm: SPPMOptions | None = None,
+    source: str = "<arrays>", accel_kind: str | None = None, sampler: str | None = None, sppm: SPPMOptions | None = None,
     environment: EnvironmentSpec | None = None, media: dict[str, Any] | None = None,
     options: RenderOptions | None = None,
 ) -> Scene:
@@ -949,7 +976,7 @@ def build_scene(
     ``media`` maps name -> :class:`jaxpt.media.Medium` (or the JSON file's medium object), filling
     the meshes whose ``interior`` names them (:mod:`jaxpt.media`). ``options``: the scene's
     :class:`jaxpt.RenderOptions` (default: the defaults), which ``max_depth``, ``rr_depth``,
-    ``integrator``, ``sampler`` and ``sppm`` override when given (an invalid value raises
+    ``integrator``, ``sampler``, ``sppm`` and ``accel_kind`` (its ``accel``) override when given (an invalid value raises
     :class:`SceneError`; an invalid :class:`SPPMOptions` raises when it is made). Zero-area
     triangles are dropped with a :class:`jaxpt.JaxptWarning`; a scene that can only render black
     warns too (see :func:`black_image_causes`).
@@ -1075,7 +1102,7 @@ def build_scene(
                           shutter_motion=camera.shutter_motion,
                           focus_distance=camera.focus_distance, where=f"{src}: camera")
     options = checked_options(src, lambda: (RenderOptions() if options is None else options).replace(
-        integrator=integrator, max_depth=max_depth, rr_depth=rr_depth, sampler=sampler, sppm=sppm))
+        integrator=integrator, max_depth=max_depth, rr_depth=rr_depth, sampler=sampler, sppm=sppm, accel=accel_kind))
     max_depth, integrator = options.max_depth, options.integrator
     for k, name in enumerate(med_names):
         inside = tri_interior == k
@@ -1091,7 +1118,7 @@ def build_scene(
                                       np.array([m.type == "dielectric" or m.two_sided for m in mats])[mat], cam,
                                       max_depth, src, environment=emits(environment)):
         warn(message)
-    accel = build_accel(tris.astype(np.float32), kind=accel_kind)
+    accel = _build_accel(tris.astype(np.float32), options.accel, src)
     scale = max(extent, float(np.abs(tris).max()))
     digest = hashlib.sha256()
     env = build_environment(environment, bool(np.any(em > 0)), (tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)))
@@ -1137,6 +1164,7 @@ def build_scene(
         tri_emit=jnp.asarray(tri_emit),
         tri_material=jnp.asarray(mat),
         emission=jnp.asarray(em, jnp.float32),
+        triangles=jnp.asarray(tris, jnp.float32),
         normals=jnp.asarray(normals, jnp.float32),
         accel=accel,
         camera=cam,

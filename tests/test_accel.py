@@ -1,7 +1,9 @@
-"""Tests of jaxpt.accel: grid build (host), Möller–Trumbore, grid/brute-force traversal (device).
+"""Tests of the grid backend and the registry: grid build (host), Möller–Trumbore, the grid's
+traversal against brute force (device). What every backend must do is in
+`test_accel_conformance.py`.
 
-Independent references used here: a float64 numpy Möller–Trumbore written below, polygon
-clipping for triangle/box overlap, and trimesh's own ray–triangle code.
+Independent references used here: a float64 numpy Möller–Trumbore (`accel_helpers`) and polygon
+clipping for triangle/box overlap.
 """
 
 from __future__ import annotations
@@ -12,15 +14,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-import trimesh
 
 from jaxpt.accel import (
     BRUTEFORCE_MAX_TRIANGLES,
+    REGISTRY,
+    GridAccel,
     GridConfig,
-    Hit,
     any_hit,
     build_accel,
-    closest_hit,
 )
 from jaxpt.accel import _two_level as two_level
 from jaxpt.accel._grid_build import (
@@ -34,142 +35,16 @@ from jaxpt.accel._grid_build import (
     skip_distance,
 )
 from jaxpt.accel._triangle import intersect
-
-INF = np.inf
-
-
-# ------------------------------------------------------------------------------------------
-# helpers
-
-
-def unit(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
-def padded(r: int) -> int:
-    """Ray counts are padded to powers of two so that tests share compiled kernels."""
-    return max(1024, 1 << int(np.ceil(np.log2(r))))
-
-
-def query(accel, o, d, tmax=None, skip=None, fn=closest_hit, pad_to=None):
-    """closest_hit (or any_hit) on numpy inputs, padded with zero-direction rays."""
-    r = len(o)
-    n = padded(r) if pad_to is None else pad_to
-    tmax = np.full(r, INF, np.float32) if tmax is None else np.asarray(tmax, np.float32)
-    skip = np.full(r, -1, np.int32) if skip is None else np.asarray(skip, np.int32)
-    args = [np.zeros((n, 3), np.float32), np.zeros((n, 3), np.float32),
-            np.zeros(n, np.float32), np.full(n, -1, np.int32)]
-    for a, x in zip(args, (o, d, tmax, skip), strict=True):
-        a[:r] = x
-    out = fn(accel, *(jnp.asarray(a) for a in args))
-    return jax.tree.map(lambda x: np.asarray(x)[:r], out)
-
-
-def np_mt64(o, d, tris, eps=1e-9, block=512):
-    """Independent float64 closest hit. Returns (t (R,), tri (R,), margin (R,)) where margin is
-    the smallest barycentric slack of the chosen hit, and for misses minus the smallest
-    distance (in barycentric units) of any forward plane crossing from a triangle."""
-    o = np.asarray(o, np.float64)
-    d = np.asarray(d, np.float64)
-    tris = np.asarray(tris, np.float64)
-    v0, e1, e2 = tris[:, 0], tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]
-    n = len(o)
-    best_t = np.full(n, INF)
-    best_i = np.full(n, -1)
-    margin = np.full(n, -INF)
-    for a in range(0, n, block):
-        oo, dd = o[a:a + block, None, :], d[a:a + block, None, :]
-        p = np.cross(dd, e2[None])
-        det = np.einsum("rtk,tk->rt", p, e1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / det
-            s = oo - v0[None]
-            u = np.einsum("rtk,rtk->rt", s, p) * inv
-            q = np.cross(s, e1[None])
-            v = np.einsum("rtk,rtk->rt", np.broadcast_to(dd, q.shape), q) * inv
-            t = np.einsum("rtk,tk->rt", q, e2) * inv
-        slack = np.minimum(np.minimum(u, v), 1.0 - u - v)
-        ok = (det != 0) & np.isfinite(t) & (t > eps)
-        inside = ok & (slack >= -eps)
-        tt = np.where(inside, t, INF)
-        j = np.argmin(tt, axis=1)
-        rows = np.arange(len(j))
-        best_t[a:a + block] = tt[rows, j]
-        best_i[a:a + block] = np.where(np.isfinite(tt[rows, j]), j, -1)
-        near = np.where(ok, slack, -INF).max(axis=1)
-        margin[a:a + block] = np.where(best_i[a:a + block] >= 0, slack[rows, j], np.minimum(near, 0.0))
-    return best_t, best_i, margin
-
-
-def random_soup(n, seed, size=0.3):
-    rng = np.random.default_rng(seed)
-    c = rng.uniform(-1, 1, (n, 1, 3))
-    tri = c + rng.normal(scale=size, size=(n, 3, 3))
-    return tri.astype(np.float32)
-
-
-def icosphere(sub=2):
-    return trimesh.creation.icosphere(subdivisions=sub)
-
-
-def torus_mesh():
-    return trimesh.creation.torus(major_radius=1.0, minor_radius=0.3, major_sections=32,
-                                  minor_sections=16)
-
-
-def make_rays(tris: np.ndarray, accel, n_rand: int, seed: int):
-    """A mix of random rays inside/outside the grid, axis-parallel rays, rays aimed at
-    vertices / edge midpoints, and rays lying in grid planes / through grid lines."""
-    rng = np.random.default_rng(seed)
-    pts = tris.reshape(-1, 3).astype(np.float64)
-    lo, hi = pts.min(0), pts.max(0)
-    c, ext = 0.5 * (lo + hi), hi - lo
-    os_, ds = [], []
-    # random origins in a box 2x the scene (inside and outside the grid), random directions
-    os_.append(rng.uniform(c - ext, c + ext, (n_rand, 3)))
-    ds.append(rng.normal(size=(n_rand, 3)))
-    # axis-parallel rays (direction components exactly zero), both signs
-    m = n_rand // 4
-    axis = rng.integers(0, 3, m)
-    dd = np.zeros((m, 3))
-    dd[np.arange(m), axis] = rng.choice([-1.0, 1.0], m)
-    os_.append(rng.uniform(c - ext, c + ext, (m, 3)))
-    ds.append(dd)
-    # two zero components out of three, and one zero component
-    dd = rng.normal(size=(m, 3))
-    dd[np.arange(m), axis] = 0.0
-    os_.append(rng.uniform(c - ext, c + ext, (m, 3)))
-    ds.append(dd)
-    # rays aimed at vertices and edge midpoints from random points
-    sel = rng.integers(0, len(tris), m)
-    k = rng.integers(0, 3, m)
-    vert = tris[sel, k].astype(np.float64)
-    mid = 0.5 * (tris[sel, k] + tris[sel, (k + 1) % 3]).astype(np.float64)
-    for target in (vert, mid):
-        o = rng.uniform(c - ext, c + ext, (m, 3))
-        os_.append(o)
-        ds.append(target - o)
-    if accel.kind == "grid":
-        glo = np.asarray(accel.grid_lo, np.float64)
-        cs = np.asarray(accel.cell_size, np.float64)
-        res = np.asarray(accel.res)
-        # origins exactly on grid planes, direction within the plane
-        o = rng.uniform(c - ext, c + ext, (m, 3))
-        o[np.arange(m), axis] = glo[axis] + rng.integers(0, res[axis] + 1) * cs[axis]
-        dd = rng.normal(size=(m, 3))
-        dd[np.arange(m), axis] = 0.0
-        os_.append(o)
-        ds.append(dd)
-        # rays through grid lines / corners (origin on a lattice point, diagonal directions)
-        ijk = np.stack([rng.integers(0, r + 1, m) for r in res], 1)
-        os_.append(glo + ijk * cs)
-        ds.append(rng.choice([-1.0, 1.0], (m, 3)) * np.where(rng.random((m, 3)) < 0.2, 0.0, 1.0)
-                  + 1e-9)
-    o = np.concatenate(os_).astype(np.float32)
-    d = np.concatenate(ds).astype(np.float32)
-    d[np.all(d == 0, axis=1)] = [1.0, 0.0, 0.0]
-    return o, d
-
+from tests.accel_helpers import (
+    SCENES,
+    assert_same_hits,
+    icosphere,
+    make_rays,
+    query,
+    random_limits,
+    random_soup,
+    unit,
+)
 
 # ------------------------------------------------------------------------------------------
 # host: grid build
@@ -262,16 +137,25 @@ def test_grid_resolution_rules():
 def test_build_accel_kinds_and_fields():
     small = random_soup(BRUTEFORCE_MAX_TRIANGLES, 0)
     big = random_soup(BRUTEFORCE_MAX_TRIANGLES + 1, 0)
-    assert build_accel(small).kind == "bruteforce"
-    acc = build_accel(big)
-    assert acc.kind == "grid" and acc.num_triangles == len(big)
+    assert build_accel(small).name == "bruteforce"
+    auto = build_accel(big)
+    assert auto.name == ("embree" if REGISTRY["embree"].unavailable() is None else "grid")
+    acc = build_accel(big, kind="grid")
+    assert isinstance(acc, GridAccel) and acc.bounded and acc.num_triangles == len(big)
     assert acc.tris.shape == (9, len(big)) and acc.tris.dtype == jnp.float32
     pts = big.reshape(-1, 3).astype(np.float64)
+    for a in (auto, acc, build_accel(small)):
+        assert a.scene_scale == pytest.approx(np.linalg.norm(a_pts(a, small, big).max(0) - a_pts(a, small, big).min(0)),
+                                              rel=1e-6)
     assert acc.scene_scale == pytest.approx(np.linalg.norm(pts.max(0) - pts.min(0)), rel=1e-6)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="unknown accel 'bvh'; supported: auto, bruteforce"):
         build_accel(big, kind="bvh")
     with pytest.raises(ValueError):
         build_accel(np.zeros((0, 3, 3), np.float32))
+
+
+def a_pts(acc, small, big) -> np.ndarray:
+    return (small if acc.num_triangles == len(small) else big).reshape(-1, 3).astype(np.float64)
 
 
 # ------------------------------------------------------------------------------------------
@@ -313,67 +197,6 @@ def test_moller_trumbore_matches_float64():
 # device: grid == brute force
 
 
-def slack64(o, d, tri) -> float:
-    """Float64 barycentric slack of one ray / triangle pair (>= 0: inside)."""
-    tri = tri.astype(np.float64)
-    e1, e2 = tri[1] - tri[0], tri[2] - tri[0]
-    d = d.astype(np.float64)
-    p = np.cross(d, e2)
-    det = p @ e1
-    s = o.astype(np.float64) - tri[0]
-    u = (s @ p) / det
-    v = (d @ np.cross(s, e1)) / det
-    return float(min(u, v, 1.0 - u - v))
-
-
-def assert_same_hits(hg: Hit, hb: Hit, tris: np.ndarray, o, d, borderline=2e-5):
-    """Grid vs brute force: same hit/miss and t (float32 tolerance); different triangle ids
-    only at ties. The two kernels evaluate the same float32 formula in differently fused
-    code, so a ray whose hit lies within float32 round-off of a triangle boundary (aimed at a
-    vertex or an edge) may be accepted by one and not the other: allowed only when the nearer
-    reported hit is such a borderline one (float64 slack within ``borderline``), and rare."""
-    hit = hg.tri >= 0
-    assert np.all(np.isinf(hg.t[~hit])) and np.all(hg.u[~hit] == 0) and np.all(hg.v[~hit] == 0)
-    assert np.all(np.isfinite(hg.t[hit])) and np.all(hg.t[hit] > 0)
-    assert np.all(np.isinf(hb.t) == (hb.tri < 0))
-    both_miss = ~hit & (hb.tri < 0)
-    with np.errstate(invalid="ignore"):
-        close = both_miss | np.isclose(hg.t, hb.t, rtol=1e-5, atol=1e-6)
-    # same triangle: t differs by round-off only, which grows as 1/cos(angle) at grazing rays
-    same = hit & (hg.tri == hb.tri) & ~close
-    if same.any():
-        tr = tris[hg.tri[same]].astype(np.float64)
-        n = np.cross(tr[:, 1] - tr[:, 0], tr[:, 2] - tr[:, 0])
-        cos = np.abs(np.einsum("ij,ij->i", unit(n), unit(d[same].astype(np.float64))))
-        tol = 1e-5 * np.maximum(1.0, hg.t[same]) / np.maximum(cos, 1e-4)
-        assert np.all(np.abs(hg.t[same] - hb.t[same]) <= tol)
-        close |= same
-    for i in np.nonzero(~close)[0]:
-        near = hg if hg.t[i] < hb.t[i] else hb
-        s = slack64(o[i], d[i], tris[near.tri[i]])
-        assert abs(s) < borderline, f"ray {i}: grid t={hg.t[i]} tri {hg.tri[i]}, brute t={hb.t[i]} "\
-            f"tri {hb.tri[i]}; the nearer hit is not borderline (slack {s:.2e})"
-    assert np.sum(~close) <= max(2, 0.005 * len(o)), f"{np.sum(~close)} borderline disagreements"
-    # different ids at (numerically) the same t: the grid's triangle must really be hit there
-    diff = close & hit & (hg.tri != hb.tri)
-    for i in np.nonzero(diff)[0]:
-        assert slack64(o[i], d[i], tris[hg.tri[i]]) > -borderline
-    # u, v describe the reported point
-    tr = tris[hg.tri[hit]].astype(np.float64)
-    p_bary = ((1 - hg.u[hit] - hg.v[hit])[:, None] * tr[:, 0] + hg.u[hit][:, None] * tr[:, 1]
-              + hg.v[hit][:, None] * tr[:, 2])
-    p_ray = o[hit].astype(np.float64) + hg.t[hit][:, None] * d[hit].astype(np.float64)
-    scale = np.abs(tr).max() + np.abs(o).max()
-    assert np.max(np.abs(p_bary - p_ray)) < 2e-4 * scale
-
-
-SCENES = {
-    "soup": lambda: random_soup(300, seed=7),
-    "icosphere": lambda: icosphere(2).triangles.astype(np.float32),
-    "torus": lambda: torus_mesh().triangles.astype(np.float32),
-}
-
-
 @pytest.mark.parametrize("scene", list(SCENES))
 def test_grid_equals_bruteforce(scene):
     tris = SCENES[scene]()
@@ -384,14 +207,6 @@ def test_grid_equals_bruteforce(scene):
         hg, hb = query(grid, o, d), query(brute, o, d)
         assert hb.tri.min() == -1 and (hb.tri >= 0).mean() > 0.2, "test rays must hit and miss"
         assert_same_hits(hg, hb, tris, o, d)
-
-
-def random_limits(n: int, num_tris: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per-ray tmax (half unbounded, half uniform in [0, 3)) and skip ids (half -1)."""
-    rng = np.random.default_rng(seed)
-    tmax = np.where(rng.random(n) < 0.5, INF, rng.uniform(0.0, 3.0, n)).astype(np.float32)
-    skip = np.where(rng.random(n) < 0.5, -1, rng.integers(0, num_tris, n))
-    return tmax, skip
 
 
 def test_grid_equals_bruteforce_stream_path_with_tmax_and_skip():
@@ -436,8 +251,8 @@ def sphere_rays(tris, n, seed):
 
 def test_stadium_is_refined_and_equals_bruteforce():
     tris = stadium_scene()
-    grid = build_accel(tris)
-    assert grid.kind == "grid" and grid.sub_shift > 0 and grid.num_refined > 0
+    grid = build_accel(tris, kind="grid")
+    assert isinstance(grid, GridAccel) and grid.sub_shift > 0 and grid.num_refined > 0
     brute = build_accel(tris, kind="bruteforce")
     o1, d1 = make_rays(tris, grid, 2000, seed=12)
     o2, d2 = sphere_rays(tris, 3000, seed=13)
@@ -655,210 +470,3 @@ def test_long_thin_triangles_coarsen_the_grid():
 # device vs independent references
 
 
-class _AllTrianglesTree:
-    """Stand-in for trimesh's rtree index (rtree is not installed): every triangle is a
-    candidate, so trimesh's own plane/barycentric ray test decides the hits."""
-
-    def __init__(self, mesh):
-        self.bounds = np.asarray(mesh.bounds, np.float64).reshape(-1)
-        self.n = len(mesh.faces)
-
-    def intersection(self, bounds):
-        return range(self.n)
-
-
-@pytest.mark.parametrize("name", ["icosphere", "torus"])
-def test_agrees_with_trimesh(name):
-    from trimesh.ray.ray_triangle import ray_triangle_id
-
-    mesh = {"icosphere": lambda: icosphere(2), "torus": torus_mesh}[name]()
-    tris = mesh.triangles.astype(np.float32)
-    rng = np.random.default_rng(4)
-    n = 1000
-    o = unit(rng.normal(size=(n, 3))) * 3.0
-    target = rng.uniform(mesh.bounds[0], mesh.bounds[1], (n, 3))
-    d = unit(target - o)
-    o, d = o.astype(np.float32), d.astype(np.float32)
-    _, iray, loc = ray_triangle_id(tris.astype(np.float64), o.astype(np.float64),
-                                      d.astype(np.float64), tree=_AllTrianglesTree(mesh),
-                                      multiple_hits=True)
-    dist = np.einsum("ij,ij->i", loc - o[iray], d[iray])
-    ref_t = np.full(n, INF)
-    np.minimum.at(ref_t, iray, dist)
-    _, _, margin = np_mt64(o, d, tris)
-    clear = np.abs(margin) > 1e-5  # away from silhouettes, where float32 may legally differ
-    assert clear.mean() > 0.98
-    for kind in ("grid", "bruteforce"):
-        h = query(build_accel(tris, kind=kind), o, d, pad_to=8192)  # shares test_grid_equals_*
-        hit = h.tri >= 0
-        assert np.array_equal(hit[clear], np.isfinite(ref_t)[clear]), kind
-        both = hit & np.isfinite(ref_t)
-        np.testing.assert_allclose(h.t[both], ref_t[both], rtol=1e-5, atol=1e-5)
-        assert 0.2 < hit.mean() < 0.95
-
-
-def test_jitted_one_million_rays_watertight_and_against_float64():
-    """>= 1M rays through the jitted grid kernel (and brute force): every ray from inside a
-    closed icosphere hits; a random subset matches an independent float64 MT."""
-    mesh = icosphere(3)
-    tris = mesh.triangles.astype(np.float32)
-    rng = np.random.default_rng(9)
-    n = 1 << 20
-    o = (unit(rng.normal(size=(n, 3))) * rng.uniform(0, 0.9, (n, 1)) ** (1 / 3)).astype(np.float32)
-    d = rng.normal(size=(n, 3)).astype(np.float32)
-    tmax = np.full(n, INF, np.float32)
-    skip = np.full(n, -1, np.int32)
-    grid = build_accel(tris, kind="grid")
-    h = query(grid, o, d, tmax, skip)
-    assert np.all(h.tri >= 0), f"{np.sum(h.tri < 0)} rays leaked out of a closed mesh"
-    assert np.all(np.isfinite(h.t)) and not np.any(np.isnan(h.u))
-    sub = rng.choice(n, 3000, replace=False)
-    t64, i64, _ = np_mt64(o[sub], d[sub], tris)
-    assert np.all(i64 >= 0)
-    np.testing.assert_allclose(h.t[sub], t64, rtol=1e-5, atol=1e-6)
-    assert np.mean(h.tri[sub] == i64) > 0.995
-    # the hit point lies on the unit sphere's inscribed polyhedron
-    p = o + h.t[:, None] * d
-    r = np.linalg.norm(p, axis=1)
-    assert r.min() > 0.98 and r.max() < 1.0 + 1e-5
-    assert query(grid, o, d, tmax, skip, fn=any_hit).all()
-    # brute force at the same size on a small closed mesh, and rays from outside to the centre
-    small = icosphere(1).triangles.astype(np.float32)
-    brute = build_accel(small, kind="bruteforce")
-    hb = query(brute, o * np.float32(0.75), d, tmax, skip)  # inside its inscribed ball
-    assert np.all(hb.tri >= 0)
-    oo = (unit(rng.normal(size=(n, 3))) * rng.uniform(1.05, 4.0, (n, 1))).astype(np.float32)
-    dd = (rng.normal(scale=0.02, size=(n, 3)) - oo).astype(np.float32)
-    for acc in (grid, brute):
-        ho = query(acc, oo, dd, tmax, skip)
-        assert np.all(ho.tri >= 0), f"{acc.kind}: {np.sum(ho.tri < 0)} rays missed"
-
-
-def test_any_hit_agrees_with_closest_hit():
-    tris = np.concatenate([random_soup(200, seed=8), icosphere(1).triangles.astype(np.float32)])
-    rng = np.random.default_rng(1)
-    for kind in ("grid", "bruteforce"):
-        acc = build_accel(tris, kind=kind)
-        o, d = make_rays(tris, acc, 2000, seed=3)
-        r = len(o)
-        tmax = rng.uniform(0.0, 2.5, r).astype(np.float32)
-        tmax[::7] = INF
-        skip = np.where(rng.random(r) < 0.3, rng.integers(0, len(tris), r), -1).astype(np.int32)
-        h = query(acc, o, d, None, skip)
-        occ = query(acc, o, d, tmax, skip, fn=any_hit)
-        expect = (h.tri >= 0) & (h.t < tmax)
-        with np.errstate(invalid="ignore"):
-            clear = ~(np.abs(h.t - tmax) <= 1e-5 * np.maximum(1, tmax))
-        # the two kernels are fused differently: a hit within float32 round-off of a
-        # triangle boundary may count for one and not the other (see assert_same_hits)
-        bad = np.nonzero(clear & (occ != expect))[0]
-        assert len(bad) <= max(2, 0.005 * r), f"{kind}: {len(bad)} disagreements"
-        for i in bad:
-            cand = np.nonzero(np.arange(len(tris)) != skip[i])[0]
-            t64 = np.array([np_mt64(o[i:i + 1], d[i:i + 1], tris[j:j + 1], eps=2e-5)[0][0]
-                            for j in cand])
-            border = [abs(slack64(o[i], d[i], tris[j])) < 2e-5 for j in cand[t64 < tmax[i]]]
-            assert any(border), f"{kind}: ray {i} disagrees without a borderline hit"
-        assert 0.1 < expect.mean() < 0.9
-
-
-# ------------------------------------------------------------------------------------------
-# device: edge cases
-
-
-@pytest.mark.parametrize("kind", ["grid", "bruteforce"])
-def test_skip_tmax_and_self_intersection(kind):
-    # two parallel quads z = 0 and z = 1 (4 triangles) plus filler to force a grid
-    quad = lambda z: [[[-1, -1, z], [1, -1, z], [1, 1, z]], [[-1, -1, z], [1, 1, z], [-1, 1, z]]]
-    tris = np.array(quad(0.0) + quad(1.0), np.float32)
-    tris = np.concatenate([tris, random_soup(100, 0, 0.05) + np.float32(5.0)])
-    acc = build_accel(tris, kind=kind)
-    o = np.array([[0.3, 0.2, 0.0]] * 4 + [[0.3, 0.2, -1.0]] * 2, np.float32)
-    d = np.array([[0, 0, 1.0]] * 4 + [[0, 0, 2.0]] * 2, np.float32)
-    tmax = np.array([INF, INF, 0.99, 1.01, INF, 0.49], np.float32)
-    skip = np.array([0, -1, 0, 0, 2, -1], np.int32)
-    h = query(acc, o, d, tmax, skip)
-    # (0.3, 0.2) lies in the first triangle of each quad: tri 0 at z = 0, tri 2 at z = 1
-    assert h.tri[0] == 2 and h.t[0] == pytest.approx(1.0)   # skips its own triangle
-    assert h.tri[1] == 2 and h.t[1] == pytest.approx(1.0)   # t = 0 is not a hit
-    assert h.tri[2] == -1                                   # beyond tmax
-    assert h.tri[3] == 2                                    # within tmax
-    assert h.tri[4] == 0 and h.t[4] == pytest.approx(0.5)   # t in units of |d|
-    assert h.tri[5] == -1
-    assert h.u[4] + h.v[4] <= 1 and min(h.u[4], h.v[4]) >= 0
-
-
-@pytest.mark.parametrize("kind", ["grid", "bruteforce"])
-def test_degenerate_triangles_and_invalid_rays(kind):
-    rng = np.random.default_rng(6)
-    good = random_soup(80, 1)
-    a = rng.normal(size=(40, 3))
-    b = rng.normal(size=(40, 3))
-    collinear = np.stack([a, b, 0.3 * a + 0.7 * b], 1)
-    point = np.repeat(a[:, None], 3, 1)
-    tris = np.concatenate([good, collinear, point]).astype(np.float32)
-    degen = np.arange(len(tris)) >= len(good)
-    acc = build_accel(tris, kind=kind)
-    # aim at points on the degenerate triangles (and at the good ones)
-    target = np.concatenate([tris[:, 0], 0.5 * (tris[:, 0] + tris[:, 1])]).astype(np.float64)
-    o = rng.normal(size=(len(target), 3)) * 3
-    d = target - o
-    h = query(acc, o, d)
-    assert not np.any(degen[h.tri[h.tri >= 0]]), "degenerate triangles must never be hit"
-    assert np.all(np.isfinite(h.u)) and np.all(np.isfinite(h.v)) and not np.any(np.isnan(h.t))
-    # all-degenerate scene: builds, never hits
-    acc0 = build_accel(np.concatenate([collinear, point]).astype(np.float32), kind=kind)
-    h0 = query(acc0, o, d)
-    assert np.all(h0.tri == -1) and np.all(np.isinf(h0.t))
-    # zero-length, NaN and inf rays miss without NaN output
-    o2 = np.array([[0, 0, 0], [np.nan, 0, 0], [0, 0, 0], [0, 0, 0]], np.float32)
-    d2 = np.array([[0, 0, 0], [1, 0, 0], [np.inf, 0, 0], [np.nan, 1, 0]], np.float32)
-    h2 = query(acc, o2, d2)
-    assert np.all(h2.tri == -1) and np.all(np.isinf(h2.t)) and not np.any(np.isnan(h2.u))
-
-
-def test_vmap_and_jit_composition():
-    tris = icosphere(1).triangles.astype(np.float32)
-    for kind in ("grid", "bruteforce"):
-        acc = build_accel(tris, kind=kind)
-        rng = np.random.default_rng(2)
-        o = jnp.asarray(rng.uniform(-0.5, 0.5, (3, 64, 3)), jnp.float32)
-        d = jnp.asarray(rng.normal(size=(3, 64, 3)), jnp.float32)
-        tm = jnp.full((3, 64), jnp.inf)
-        sk = jnp.full((3, 64), -1, jnp.int32)
-        hv = jax.jit(jax.vmap(closest_hit, in_axes=(None, 0, 0, 0, 0)))(acc, o, d, tm, sk)
-        hf = closest_hit(acc, o.reshape(-1, 3), d.reshape(-1, 3), tm.reshape(-1), sk.reshape(-1))
-        np.testing.assert_array_equal(np.asarray(hv.tri).reshape(-1), np.asarray(hf.tri))
-        np.testing.assert_allclose(np.asarray(hv.t).reshape(-1), np.asarray(hf.t), rtol=1e-6)
-        av = jax.vmap(any_hit, in_axes=(None, 0, 0, 0, 0))(acc, o, d, tm, sk)
-        assert av.shape == (3, 64) and bool(av.all())
-
-
-@pytest.mark.parametrize("kind", ["grid", "bruteforce"])
-def test_autodiff_transforms_pass_through(kind):
-    """closest_hit / any_hit inside jax.grad / jax.jvp: geometry is not differentiated, the
-    caller's arithmetic with a differentiated variable is."""
-    tris = icosphere(1).triangles.astype(np.float32)
-    acc = build_accel(tris, kind=kind)
-    rng = np.random.default_rng(0)
-    o0 = jnp.asarray(rng.uniform(-0.3, 0.3, (32, 3)), jnp.float32)
-    d = jnp.asarray(rng.normal(size=(32, 3)), jnp.float32)
-    tm = jnp.full((32,), jnp.inf)
-    sk = jnp.full((32,), -1, jnp.int32)
-
-    def f(theta):
-        o = o0 * theta  # the query inputs themselves depend on theta (gradient is stopped)
-        h = closest_hit(acc, o, d, tm, sk)
-        vis = any_hit(acc, o, d, h.t * 1.5, sk)
-        return jnp.sum(h.t * theta ** 2 + h.u * theta) + jnp.sum(jnp.where(vis, theta, 0.0))
-
-    theta = jnp.float32(1.3)
-    h = closest_hit(acc, o0 * theta, d, tm, sk)
-    vis = any_hit(acc, o0 * theta, d, h.t * 1.5, sk)
-    assert bool(vis.all())
-    expect = float(jnp.sum(2 * theta * h.t + h.u) + jnp.sum(vis))
-    g = jax.grad(f)(theta)
-    _, tangent = jax.jvp(f, (theta,), (jnp.float32(1.0),))
-    assert np.isfinite(float(g))
-    assert float(g) == pytest.approx(expect, rel=1e-5)
-    assert float(tangent) == pytest.approx(expect, rel=1e-5)

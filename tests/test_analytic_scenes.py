@@ -140,9 +140,7 @@ def test_polygon_form_factor_against_quadrature(n):
 
 
 def _triangles(scene) -> np.ndarray:
-    t = np.asarray(scene.accel.tris, np.float64)  # (9, N): v0, e1, e2
-    v0, e1, e2 = t[0:3].T, t[3:6].T, t[6:9].T
-    return np.stack([v0, v0 + e1, v0 + e2], axis=1)
+    return np.asarray(scene.triangles, np.float64)
 
 
 @pytest.mark.parametrize("builder", [furnace_box, furnace_sphere])

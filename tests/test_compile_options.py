@@ -14,6 +14,7 @@ import pytest
 import jaxpt
 from jaxpt import render_core as core
 from jaxpt import render_driver as drv
+from jaxpt.accel import available_accels
 from jaxpt.compile_options import lean_options_supported, scene_jit, uses_lean_options
 from jaxpt.sampling import seed_key
 
@@ -21,9 +22,13 @@ CORNELL = Path(__file__).resolve().parents[1] / "data" / "cornell"
 
 
 def test_brute_force_scenes_are_lean_and_grid_scenes_are_not(cornell):
+    """Backends whose queries are small fused loops or one native call get the lean codegen; the
+    grid's traversal (2-3x slower with it) keeps XLA's defaults."""
     assert jax.default_backend() != "cpu" or lean_options_supported()  # this jaxlib knows the option
     assert uses_lean_options(cornell) == lean_options_supported()
-    assert cornell.accel.kind == "bruteforce"
+    assert cornell.accel.name == "bruteforce"
+    for kind in available_accels():
+        assert uses_lean_options(cornell.with_settings(accel=kind)) == (kind != "grid" and lean_options_supported())
     grid = jaxpt.load_scene(CORNELL / "scene.json", accel_kind="grid")
     assert not uses_lean_options(grid)
     assert core.group_images.for_scene(grid) is core.group_images.plain

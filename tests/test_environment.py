@@ -346,7 +346,7 @@ def test_parse_environment_names_the_file(tmp_path):
 
 def test_shadow_rays_to_the_sky_on_the_grid():
     # shadow rays towards the environment have tmax = inf: the grid's any-hit agrees with brute force
-    from jaxpt.accel import any_hit, build_accel
+    from jaxpt.accel import Rays, any_hit, build_accel
 
     v, f = sphere(3)
     fv = np.array([[-3, -1, -3], [3, -1, -3], [3, -1, 3], [-3, -1, 3]], float)
@@ -356,9 +356,9 @@ def test_shadow_rays_to_the_sky_on_the_grid():
     d = rng.normal(size=(4096, 3))
     d[:, 1] = np.abs(d[:, 1])
     d = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
-    args = (jnp.asarray(origin), jnp.asarray(d), jnp.full((4096,), jnp.inf), jnp.full((4096,), -1, jnp.int32))
-    grid = np.asarray(any_hit(build_accel(tris, kind="grid"), *args))
-    brute = np.asarray(any_hit(build_accel(tris, kind="bruteforce"), *args))
+    rays = Rays.make(origin, d)
+    grid = np.asarray(any_hit(build_accel(tris, kind="grid"), rays))
+    brute = np.asarray(any_hit(build_accel(tris, kind="bruteforce"), rays))
     assert 0.05 < grid.mean() < 0.95  # some rays are blocked by the sphere, some reach the sky
     np.testing.assert_array_equal(grid, brute)
 

@@ -132,9 +132,7 @@ def _match(got: np.ndarray, expected: np.ndarray, atol: float = 1e-5) -> np.ndar
 
 
 def _scene_triangles(scene) -> np.ndarray:
-    t = np.asarray(scene.accel.tris, np.float64).T  # (N, 9): v0, e1, e2
-    v0 = t[:, 0:3]
-    return np.stack([v0, v0 + t[:, 3:6], v0 + t[:, 6:9]], 1)
+    return np.asarray(scene.triangles, np.float64)
 
 
 def _world(vertices, faces, m) -> np.ndarray:
@@ -265,7 +263,7 @@ def test_dict_is_a_jaxpt_scene_once_the_meshes_are_files(tmp_path):
         warnings.simplefilter("ignore", JaxptWarning)
         from_dict = scene_from_dict(json.loads((tmp_path / "scene.json").read_text()), tmp_path, "scene.json")
         direct = load_gltf(path, width=32, height=24)
-    np.testing.assert_allclose(np.asarray(from_dict.accel.tris), np.asarray(direct.accel.tris), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(from_dict.triangles), np.asarray(direct.triangles), atol=1e-6)
     np.testing.assert_array_equal(np.asarray(from_dict.albedo), np.asarray(direct.albedo))
     assert (from_dict.camera.width, from_dict.camera.height) == (32, 24)
 

@@ -10,7 +10,7 @@ import trimesh
 from scipy import stats
 
 import jaxpt
-from jaxpt.accel import closest_hit
+from jaxpt.accel import Rays, closest_hit
 from jaxpt.integrators._path import light_pdf, sample_light
 from jaxpt.materials import lambertian
 from jaxpt.sampling import sample_key, seed_key, stream_uniforms
@@ -85,8 +85,7 @@ def _light_pdf_at(scene, x):
     def pdf(w):
         w = jnp.asarray(w, jnp.float32)
         m = w.shape[0]
-        hit = closest_hit(scene.accel, jnp.broadcast_to(x, (m, 3)), w, jnp.full((m,), jnp.inf),
-                          jnp.full((m,), -1, jnp.int32))
+        hit = closest_hit(scene.accel, Rays.make(jnp.broadcast_to(x, (m, 3)), w))
         tri = jnp.maximum(hit.tri, 0)
         cos_l = -jnp.sum(w * scene.normals[tri], -1)
         return jnp.where(hit.tri >= 0, light_pdf(scene, tri, hit.t, cos_l), 0.0)

@@ -64,7 +64,7 @@ def test_cli_define_and_lenient(tmp_path, capsys):
 def _planes(scene) -> list:
     """The set of (normal, offset, material, emission) of a scene's triangles, rounded: the same
     surfaces whatever their triangulation."""
-    tris = np.asarray(scene.accel.tris, np.float64).T.reshape(-1, 3, 3)
+    tris = np.asarray(scene.triangles, np.float64)
     n = np.asarray(scene.normals, np.float64)
     keys = {(tuple(np.round(n[i], 4) + 0.0), round(float(n[i] @ tris[i].mean(0)), 4) + 0.0,
              int(scene.tri_material[i]), tuple(np.round(np.asarray(scene.emission[i]), 4))) for i in range(len(n))}

@@ -16,7 +16,7 @@ from jaxtyping import AbstractArray, Array, Float, jaxtyped
 
 import jaxpt
 from jaxpt import materials, sampling
-from jaxpt.accel import any_hit, build_accel, closest_hit
+from jaxpt.accel import Rays, any_hit, available_accels, build_accel, closest_hit
 from jaxpt.camera import generate_rays
 from jaxpt.render_core import plan_render, render_images
 
@@ -84,12 +84,12 @@ def test_camera_accel_and_bsdf_signatures(cornell):
     o, d = check_call(generate_rays, cam, jnp.arange(R, dtype=jnp.int32) % 40,
                       jax.random.uniform(jax.random.PRNGKey(2), (R, 5)))
     tris = np.random.default_rng(0).uniform(-1, 1, (300, 3, 3)).astype(np.float32)
-    tmax, skip = jnp.full(R, jnp.inf), jnp.full(R, -1, jnp.int32)
-    for kind in ("bruteforce", "grid"):
+    rays = Rays.make(o, d)
+    for kind in available_accels():
         acc = build_accel(tris, kind=kind)
-        hit = check_call(closest_hit, acc, o, d, tmax, skip)
+        hit = check_call(closest_hit, acc, rays)
         assert hit.t.shape == (R,)
-        check_call(any_hit, acc, o, d, tmax, skip)
+        check_call(any_hit, acc, rays)
     lanes = {"mtype": jnp.zeros(R, jnp.int32), "albedo": jnp.full((R, 3), 0.5), "alpha": jnp.full(R, 0.2),
              "ior": jnp.full(R, 1.5), "n": jnp.tile(jnp.array([[0.0, 0.0, 1.0]]), (R, 1))}
     wi = jnp.abs(_unit(jax.random.PRNGKey(3)))

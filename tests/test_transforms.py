@@ -101,7 +101,7 @@ def test_to_world_renders_the_pretransformed_scene_bit_for_bit(tmp_path):
 
     a = jaxpt.load_scene(CORNELL / "scene.json").with_settings(width=16, height=16)
     b = jaxpt.load_scene(_write_scene(tmp_path, change)).with_settings(width=16, height=16)
-    np.testing.assert_array_equal(np.asarray(a.accel.tris), np.asarray(b.accel.tris))
+    np.testing.assert_array_equal(np.asarray(a.triangles), np.asarray(b.triangles))
     np.testing.assert_array_equal(np.asarray(jaxpt.render(a, 4, progress=False)),
                                   np.asarray(jaxpt.render(b, 4, progress=False)))
 

@@ -16,6 +16,7 @@ octant word read as an entry range).
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -23,7 +24,7 @@ import numpy as np
 import pytest
 
 import jaxpt
-from jaxpt.accel import GridConfig, build_accel, closest_hit, traversal_steps
+from jaxpt.accel import GridConfig, Rays, build_accel, closest_hit, traversal_steps
 from jaxpt.accel import _two_level as two_level
 from jaxpt.camera import generate_rays
 
@@ -115,7 +116,7 @@ def scene_rays(scene, rng: np.random.Generator, n: int):
     o, d = generate_rays(cam, jnp.asarray(pix), jnp.asarray(rng.random((n, 5)), jnp.float32))
     o, d = np.asarray(o), np.asarray(d)
     brute = build_accel(triangles_of(acc), kind="bruteforce")
-    h = closest_hit(brute, jnp.asarray(o), jnp.asarray(d), jnp.full(n, jnp.inf), jnp.full(n, -1, jnp.int32))
+    h = closest_hit(brute, Rays.make(o, d))
     t, tri = np.asarray(h.t), np.asarray(h.tri)
     ok = tri >= 0
     p = (o + np.where(ok, t, 0.0)[:, None] * d)[ok]
@@ -149,9 +150,9 @@ def scene_rays(scene, rng: np.random.Generator, n: int):
 def check_bound(accel, o, d, tmax, skip):
     """Steps within the independent bound, and the hits equal brute force's."""
     brute = build_accel(triangles_of(accel), kind="bruteforce")
-    args = [jnp.asarray(x) for x in (o, d, tmax, skip)]
-    ref = closest_hit(brute, *args)
-    steps, got = traversal_steps(accel, *args)
+    rays = Rays.make(o, d, tmax, skip)
+    ref = closest_hit(brute, rays)
+    steps, got = traversal_steps(accel, rays)
     steps = np.asarray(steps)
     np.testing.assert_allclose(np.asarray(got.t), np.asarray(ref.t), rtol=1e-5, atol=1e-6)
     assert not np.asarray(got.exceeded).any()
@@ -167,7 +168,8 @@ def check_bound(accel, o, d, tmax, skip):
 
 @pytest.fixture(scope="module")
 def mesh_scenes():
-    return {name: jaxpt.load_scene(MESHES / f"{name}_cornell.json") for name in ("spot", "cow", "teapot", "homer")}
+    return {name: jaxpt.load_scene(MESHES / f"{name}_cornell.json", accel_kind="grid")
+            for name in ("spot", "cow", "teapot", "homer")}
 
 
 @pytest.mark.parametrize("name", ["spot", "cow", "teapot", "homer"])
@@ -208,10 +210,9 @@ def test_step_bound_flags_and_poisons(mesh_scenes):
     """A ray stopped by the bound is flagged (Hit.exceeded), and a render with such rays raises
     instead of returning an image (the bound is forced down to 3 steps here)."""
     scene = mesh_scenes["spot"]
-    tiny = scene.accel.__class__(**{**{f: getattr(scene.accel, f) for f in scene.accel.__dataclass_fields__},
-                                    "max_steps": 3})
+    tiny = dataclasses.replace(scene.accel, max_steps=3)
     o, d, tmax, skip = scene_rays(scene, np.random.default_rng(13), 256)
-    h = closest_hit(tiny, *(jnp.asarray(x) for x in (o, d, tmax, skip)))
+    h = closest_hit(tiny, Rays.make(o, d, tmax, skip))
     assert np.asarray(h.exceeded).any()
     assert (np.asarray(h.tri)[np.asarray(h.exceeded)] == -1).all()
     import equinox as eqx

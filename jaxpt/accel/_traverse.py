@@ -1,21 +1,18 @@
-"""DEVICE: batched closest-hit / any-hit ray queries over an `Accel`.
+"""DEVICE: the ``grid`` backend's closest-hit / any-hit traversal (over a `GridAccel`).
 
-* ``bruteforce`` (small scenes): closest hit is a ``fori_loop`` over the triangles with a
-  running (t, id) minimum, elementwise over the rays; any hit is an (N, R) SoA broadcast
-  reduced over the triangle axis.
-* ``grid``: a 3D-DDA over *regions* with one flat step function per lane (see `_two_level`
-  for the tables). A region is an axis-aligned box of cells of the fine lattice: a leaf top
-  cell with its triangle list, an empty cube of top cells (a jump), or a cell of a dense top
-  cell's sub-grid (or an empty cube inside that sub-grid). Each step tests one triangle of the
-  current list; once the list is exhausted the ray stops if its best hit lies before the
-  region's exit t (a hit found in a cell may lie in a later cell: then traversal goes on),
-  else moves to the fine cell just past the exit face, looks up that cell's region and goes
-  on; leaving the grid ends it. Rays starting outside are first clipped to the grid box.
-  Region boundaries are recomputed from integer indices and the origin at every step (no
-  tDelta accumulation); axes whose direction component is (numerically) zero never step and
-  have boundary t = +inf, so there is no inf*0 NaN. On the axes other than the exit axis the
-  next cell is the exit point's cell clamped into the region, so one-cell regions step exactly
-  like Amanatides–Woo, and float32 round-off only matters within the binning pad of a face.
+A 3D-DDA over *regions* with one flat step function per lane (see `_two_level` for the
+tables). A region is an axis-aligned box of cells of the fine lattice: a leaf top cell with its
+triangle list, an empty cube of top cells (a jump), or a cell of a dense top cell's sub-grid (or
+an empty cube inside that sub-grid). Each step tests one triangle of the current list; once the
+list is exhausted the ray stops if its best hit lies before the region's exit t (a hit found in
+a cell may lie in a later cell: then traversal goes on), else moves to the fine cell just past
+the exit face, looks up that cell's region and goes on; leaving the grid ends it. Rays starting
+outside are first clipped to the grid box. Region boundaries are recomputed from integer
+indices and the origin at every step (no tDelta accumulation); axes whose direction component
+is (numerically) zero never step and have boundary t = +inf, so there is no inf*0 NaN. On the
+axes other than the exit axis the next cell is the exit point's cell clamped into the region,
+so one-cell regions step exactly like Amanatides–Woo, and float32 round-off only matters within
+the binning pad of a face.
 
 Scheduling: a vmapped while_loop runs until its slowest lane ends, and on meshes the per-ray
 work is heavy-tailed (a 328k-triangle sphere: 12 steps mean, p99 83, max 234 for camera rays,
@@ -23,7 +20,7 @@ the slowest ones graze the silhouette). So the grid uses persistent lanes: ``ray
 are in flight; every ``stream_steps`` steps the finished lanes write their result and take the
 next rays of the queue, which holds only the rays that meet the grid box; once the queue is
 empty the running lanes are compacted into narrower loops (the tail). The tunables are
-:class:`jaxpt.accel.TraversalConfig`, the static ``Accel.traversal``.
+:class:`jaxpt.accel.TraversalConfig`, the static ``GridAccel.traversal``.
 
 The measurements behind these choices (lanes, tail compaction, table layout) are in
 ``docs/benchmarks.md``.
@@ -32,94 +29,20 @@ The measurements behind these choices (lanes, tail compaction, table layout) are
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
 from jax import Array, lax
-from jaxtyping import Bool, Float, Int
 
-from ._structure import Accel, Hit
-from ._triangle import intersect
+from ._interface import Rays
+from ._triangle import finish_hit, intersect
 from ._two_level import REFINED
 
+if TYPE_CHECKING:
+    from ._grid import GridAccel
+
 _INF = float("inf")
-
-
-_TRACER = getattr(jax.core, "Tracer", object)
-
-
-def _stop(x):
-    """stop_gradient on traced values only (an eager call on concrete arrays costs ~40 us of
-    dispatch per array and changes nothing: ~1 ms per eager query on an Accel)."""
-    return lax.stop_gradient(x) if isinstance(x, _TRACER) else x
-
-
-def _prep(accel: Accel, origins, directions, tmax, skip_tri):
-    """Cast and wrap everything in stop_gradient OUTSIDE the jitted kernels: under jax.grad /
-    jax.jvp the kernels then see symbolic-zero tangents only, so they are not differentiated
-    and reuse the executable compiled for plain calls."""
-    accel = jax.tree.map(_stop, accel)
-    o = _stop(jnp.asarray(origins, jnp.float32))
-    d = _stop(jnp.asarray(directions, jnp.float32))
-    tm = _stop(jnp.asarray(tmax, jnp.float32))
-    tm = jnp.broadcast_to(tm, o.shape[:1])
-    sk = jnp.broadcast_to(jnp.asarray(skip_tri, jnp.int32), o.shape[:1])
-    return accel, o, d, tm, sk
-
-
-# ---------------------------------------------------------------------------------------------
-# brute force
-
-
-def _mt_one(acc: Accel, o: Array, d: Array, tid: Array):
-    """Möller–Trumbore of rays o, d (..., 3) against triangle ids tid (...) (gathered)."""
-    cols = [jnp.take(acc.tris[j], tid, mode="clip") for j in range(9)]
-    return intersect(o[..., 0], o[..., 1], o[..., 2], d[..., 0], d[..., 1], d[..., 2], *cols)
-
-
-def _finish_hit(acc: Accel, o, d, best_t, best_id) -> Hit:
-    """Recompute (u, v) for the chosen triangle (keeps u, v out of the hot loops)."""
-    hit = best_id >= 0
-    _, u, v, _ = _mt_one(acc, o, d, jnp.maximum(best_id, 0))
-    return Hit(
-        t=jnp.where(hit, best_t, _INF),
-        tri=jnp.where(hit, best_id, -1).astype(jnp.int32),
-        u=jnp.where(hit, u, 0.0),
-        v=jnp.where(hit, v, 0.0),
-        exceeded=best_id == EXCEEDED,
-    )
-
-
-def _brute_closest(acc: Accel, o, d, tmax, skip):
-    """Closest hit: a fori_loop over the triangles keeping a running (t, id) minimum, every
-    step elementwise over the rays (faster on XLA:CPU than an (R, N) array + argmin, which
-    evaluates the MT arithmetic once per reduction). The id follows from the new best t
-    (``nbt < bt``), not from the hit test: with both taken from the test XLA:CPU evaluated the
-    Möller–Trumbore in both output fusions (Cornell mis 1.09 -> 1.25 M samples/s)."""
-    ox, oy, oz, dx, dy, dz = o[:, 0], o[:, 1], o[:, 2], d[:, 0], d[:, 1], d[:, 2]
-
-    def body(j, c):
-        bt, bi = c
-        t, _, _, ok = intersect(ox, oy, oz, dx, dy, dz, *(acc.tris[k, j] for k in range(9)))
-        valid = ok & (t > 0.0) & (t < bt) & (j != skip)
-        nbt = jnp.where(valid, t, bt)
-        return nbt, jnp.where(nbt < bt, j, bi)  # from the new best t: no second Möller–Trumbore
-
-    init = (tmax, jnp.full(tmax.shape, -1, jnp.int32))
-    bt, bi = lax.fori_loop(0, acc.num_triangles, body, init, unroll=4)
-    return _finish_hit(acc, o, d, jnp.where(bi >= 0, bt, _INF), bi)
-
-
-def _brute_any(acc: Accel, o, d, tmax, skip):
-    """Any hit: (N, R) SoA broadcast reduced over the leading (triangle) axis (no early exit:
-    a fused reduction is faster here than a loop that could stop)."""
-    cols = [acc.tris[k][:, None] for k in range(9)]
-    t, _, _, ok = intersect(o[None, :, 0], o[None, :, 1], o[None, :, 2],
-                            d[None, :, 0], d[None, :, 1], d[None, :, 2], *cols)
-    ids = jnp.arange(acc.num_triangles, dtype=jnp.int32)[:, None]
-    valid = ok & (t > 0.0) & (t < tmax[None, :]) & (ids != skip[None, :])
-    return jnp.any(valid, axis=0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -166,7 +89,7 @@ class _Walk(NamedTuple):
     done: Array
     best_t: Array
     best_id: Array
-    steps: Array  # int32 steps taken; ``Accel.max_steps + 1`` marks a ray stopped by the bound
+    steps: Array  # int32 steps taken; ``GridAccel.max_steps + 1`` marks a ray stopped by the bound
     cand_t: tuple[Array, ...]  # pending candidates, one per triangle tested a step (+inf: none)
     cand_id: tuple[Array, ...]
 
@@ -184,7 +107,7 @@ def _make_rays(o: Array, d: Array, tmax: Array, skip: Array) -> _Ray:
                 iv[..., 0], iv[..., 1], iv[..., 2], jnp.where(bad, -1.0, tmax), skip, octs)
 
 
-def _runtime_one(acc: Accel) -> Array:
+def _runtime_one(acc: GridAccel) -> Array:
     """float32 1.0 that XLA cannot constant-fold (derived from a parameter)."""
     return (acc.cell_size[0] > -1.0).astype(jnp.float32)
 
@@ -199,7 +122,7 @@ def _materialize(x: Array, one: Array | None) -> Array:
     return x if one is None else x / one
 
 
-def _fine(acc: Accel) -> tuple[Array, Array]:
+def _fine(acc: GridAccel) -> tuple[Array, Array]:
     """Fine-lattice cell size and its inverse (3,): the top cell scaled by 2**-sub_shift
     (exact in float32, so fine planes at multiples of 2**sub_shift are the top planes)."""
     f = float(1 << acc.sub_shift)
@@ -226,7 +149,7 @@ def _region(f: Array, code: Array, iv: Array) -> tuple[Array, Array]:
     return (cell - back) << scale, ((cell + fwd + 1) << scale) - 1
 
 
-def _bounds(acc: Accel, r: _Ray, f: list, code: Array) -> tuple[Array, Array, Array]:
+def _bounds(acc: GridAccel, r: _Ray, f: list, code: Array) -> tuple[Array, Array, Array]:
     """t at which the ray leaves the region (fine cell f (3 int32), code int32) per axis
     (inf on axes that never move)."""
     out = []
@@ -249,7 +172,7 @@ def _reach(a: Array, b: Array, r: _Ray) -> tuple[Array, Array]:
     return jnp.maximum(d, ds) - 1, jnp.where(d >= ds, d - 1, 0)
 
 
-def _locate(acc: Accel, r: _Ray, f: list):
+def _locate(acc: GridAccel, r: _Ray, f: list):
     """Region containing fine cell f (3 int32, inside the lattice) for rays r: its code
     (int32) and entry range (k, kend), from one top row and, in refined cells, one sub-grid
     row."""
@@ -287,7 +210,7 @@ def _locate(acc: Accel, r: _Ray, f: list):
     return code, k, kend
 
 
-def _clip(acc: Accel, r: _Ray) -> tuple[Array, Array]:
+def _clip(acc: GridAccel, r: _Ray) -> tuple[Array, Array]:
     """(ok, t_start): whether each ray meets the grid box before tmax (and is valid), and
     where it enters (0 for rays starting inside)."""
     os_, ivs = (r.ox, r.oy, r.oz), (r.ivx, r.ivy, r.ivz)
@@ -309,7 +232,7 @@ def _fresh(bt: Array, bi: Array, per: int) -> tuple[tuple, tuple]:
     return (jnp.full_like(bt, _INF),) * per, (jnp.full_like(bi, -1),) * per
 
 
-def _setup(acc: Accel, r: _Ray, per: int) -> _Walk:
+def _setup(acc: GridAccel, r: _Ray, per: int) -> _Walk:
     """Clip each ray to the grid box and locate its first region (rays starting inside start
     at t = 0). Rays that miss the box, start beyond tmax or are invalid are done at once."""
     os_ = (r.ox, r.oy, r.oz)
@@ -327,7 +250,7 @@ def _setup(acc: Accel, r: _Ray, per: int) -> _Walk:
                  *_fresh(r.tmax, best_id, per))
 
 
-def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
+def _step(acc: GridAccel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
     """One traversal step for every lane; a no-op on lanes that are done.
 
     1. fold the previous step's candidates into the best hit; 2. if the region's list is
@@ -342,7 +265,7 @@ def _step(acc: Accel, r: _Ray, w: _Walk, any_mode: bool) -> _Walk:
     """
     best_t, best_id = _result(w)
     done = w.done | (best_id >= 0) if any_mode else w.done
-    # the iteration bound (see `Accel.max_steps`): a ray that reaches it stops, flagged
+    # the iteration bound (see `GridAccel.max_steps`): a ray that reaches it stops, flagged
     steps = w.steps + (~done).astype(jnp.int32)
     over = ~done & (steps > acc.max_steps)
     steps = jnp.where(over, acc.max_steps + 1, steps)
@@ -420,11 +343,11 @@ def _idle_walk(lanes: int, per: int) -> _Walk:
                  *_fresh(zf, zi, per))
 
 
-#: ``best_id`` of a ray stopped by the iteration bound (`Accel.max_steps`).
+#: ``best_id`` of a ray stopped by the iteration bound (`GridAccel.max_steps`).
 EXCEEDED = -2
 
 
-def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int, record_steps: bool = False):
+def _grid_stream(acc: GridAccel, rays: _Ray, any_mode: bool, lanes: int, steps: int, record_steps: bool = False):
     """Persistent lanes: ``lanes`` rays in flight; every ``steps`` steps, finished lanes write
     their result and take the next rays of the queue. Unlike fixed chunks, a slow ray only
     holds up its own lane (chunk-max / mean iterations was 8-13x on a 65k-triangle torus).
@@ -508,7 +431,7 @@ def _grid_stream(acc: Accel, rays: _Ray, any_mode: bool, lanes: int, steps: int,
         width = nxt_width
 
 
-def _grid(acc: Accel, o, d, tmax, skip, any_mode: bool, record_steps: bool = False):
+def _grid(acc: GridAccel, o, d, tmax, skip, any_mode: bool, record_steps: bool = False):
     rays = _make_rays(o, d, tmax, skip)
     n, cfg = o.shape[0], acc.traversal
     if jax.default_backend() == "cpu":
@@ -517,68 +440,24 @@ def _grid(acc: Accel, o, d, tmax, skip, any_mode: bool, record_steps: bool = Fal
         lanes = min(n, cfg.ray_chunk_accelerator)
     lanes = max(1, lanes)
     best_t, best_id, steps = _grid_stream(acc, rays, any_mode, lanes, cfg.stream_steps, record_steps)
-    result = (best_id >= 0, best_id == EXCEEDED) if any_mode else _finish_hit(acc, o, d, best_t, best_id)
+    exceeded = best_id == EXCEEDED
+    result = (best_id >= 0, exceeded) if any_mode else finish_hit(acc.tris, o, d, best_t, best_id, exceeded)
     return (steps, result) if record_steps else result
 
 
 # ---------------------------------------------------------------------------------------------
-# public API
+# entry points of the backend
 
 
 @functools.partial(jax.jit, static_argnames="any_mode")
-def _query(acc: Accel, o: Array, d: Array, tm: Array, sk: Array, any_mode: bool):
+def query(acc: GridAccel, rays: Rays, any_mode: bool):
     """closest hit: a `Hit`; any hit: (blocked (R,) bool, exceeded (R,) bool)."""
-    if acc.kind == "bruteforce":
-        # no lax.map chunking here: it made these fused loops 2-7x slower on XLA:CPU, and the
-        # (N, R) intermediates are fused away (memory stays O(R))
-        if any_mode:
-            blocked = _brute_any(acc, o, d, tm, sk)
-            return blocked, jnp.zeros_like(blocked)
-        return _brute_closest(acc, o, d, tm, sk)
-    if acc.kind == "grid":
-        return _grid(acc, o, d, tm, sk, any_mode)
-    raise ValueError(f"unknown accel kind {acc.kind!r}")
-
-
-def closest_hit(accel: Accel, origins: Float[Array, "R 3"], directions: Float[Array, "R 3"],
-                tmax: Float[Array, " R"], skip_tri: Int[Array, " R"]) -> Hit:
-    """DEVICE, batched closest hit.
-
-    origins, directions (R, 3) float32 (directions need not be unit; t is in units of
-    |direction|), tmax (R,) float32 (``jnp.inf`` = unbounded), skip_tri (R,) int32 triangle
-    id to ignore (self-intersection) or -1. Accepts hits with ``0 < t < tmax``; triangles are
-    two-sided. Non-finite or zero-length rays miss. Inputs are wrapped in ``stop_gradient``.
-    Returns a `Hit` of (R,) arrays. Every grid ray stops after at most ``accel.max_steps``
-    traversal steps; a ray stopped by that bound (a bug: it cannot happen when the bound
-    holds) has ``Hit.exceeded`` set, and the renderer raises `TraversalBoundError` for it.
-    """
-    return _query(*_prep(accel, origins, directions, tmax, skip_tri), any_mode=False)
-
-
-def any_hit(accel: Accel, origins: Float[Array, "R 3"], directions: Float[Array, "R 3"],
-            tmax: Float[Array, " R"], skip_tri: Int[Array, " R"], *, return_exceeded: bool = False
-            ) -> Bool[Array, " R"] | tuple[Bool[Array, " R"], Bool[Array, " R"]]:
-    """DEVICE, batched occlusion test: (R,) bool, True if any triangle other than skip_tri is
-    hit with ``0 < t < tmax``. Same inputs as `closest_hit`; each ray stops at its first hit.
-    With ``return_exceeded``: also the (R,) bool flags of rays stopped by ``accel.max_steps``
-    (see `closest_hit`)."""
-    blocked, exceeded = _query(*_prep(accel, origins, directions, tmax, skip_tri), any_mode=True)
-    return (blocked, exceeded) if return_exceeded else blocked
+    tmax = jnp.where(rays.active, rays.tmax, -1.0)  # the traversal queues only rays with tmax > 0
+    return _grid(acc, rays.origin, rays.direction, tmax, rays.skip, any_mode)
 
 
 @functools.partial(jax.jit, static_argnames="any_mode")
-def _steps(acc: Accel, o: Array, d: Array, tm: Array, sk: Array, any_mode: bool) -> Array:
-    return _grid(acc, o, d, tm, sk, any_mode, record_steps=True)
-
-
-def traversal_steps(accel: Accel, origins: Float[Array, "R 3"], directions: Float[Array, "R 3"],
-                    tmax: Float[Array, " R"], skip_tri: Int[Array, " R"], *, any_mode: bool = False
-                    ) -> tuple[Int[Array, " R"], Hit | tuple[Bool[Array, " R"], Bool[Array, " R"]]]:
-    """DEVICE, grid only: the traversal steps (R,) int32 each ray of a `closest_hit` (or, with
-    ``any_mode``, `any_hit`) query takes, and the query's result (a `Hit`, or the (R,) bool
-    occlusion and exceeded flags). Each step tests one list entry (up to ``tail_tris_per_step`` in the narrow tail
-    loops) or moves to the next region; ``accel.max_steps + 1`` marks a ray stopped by the
-    bound. For tests and benchmarks."""
-    if accel.kind != "grid":
-        raise ValueError("traversal_steps needs a grid accel")
-    return _steps(*_prep(accel, origins, directions, tmax, skip_tri), any_mode=any_mode)
+def steps(acc: GridAccel, rays: Rays, any_mode: bool):
+    """The steps (R,) int32 of every ray, and the query's result (see `jaxpt.accel.traversal_steps`)."""
+    tmax = jnp.where(rays.active, rays.tmax, -1.0)
+    return _grid(acc, rays.origin, rays.direction, tmax, rays.skip, any_mode, record_steps=True)

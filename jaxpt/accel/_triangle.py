@@ -8,13 +8,16 @@ slower than this component form.
 
 from __future__ import annotations
 
+import jax.numpy as jnp
 from jax import Array
+
+from ._interface import Hit
 
 #: Barycentric tolerance: accept ``u >= -eps, v >= -eps, u + v <= 1 + eps``. Slightly
 #: inclusive so that float32 round-off cannot open cracks along shared edges of a closed mesh.
 BARY_EPS = 1e-6
 
-#: Row layout of the packed triangle array ``Accel.tris`` (N, 9): v0, e1 = v1 - v0, e2 = v2 - v0.
+#: Row layout of the packed (9, N) triangle tables of the JAX backends: v0, e1 = v1 - v0, e2 = v2 - v0.
 TRI_FIELDS = ("v0x", "v0y", "v0z", "e1x", "e1y", "e1z", "e2x", "e2y", "e2z")
 
 
@@ -52,3 +55,24 @@ def intersect(
     t = (e2x * qx + e2y * qy + e2z * qz) * inv
     ok = (det != 0.0) & (u >= -BARY_EPS) & (v >= -BARY_EPS) & (u + v <= 1.0 + BARY_EPS)
     return t, u, v, ok
+
+
+def intersect_ids(tris: Array, o: Array, d: Array, tid: Array) -> tuple[Array, Array, Array, Array]:
+    """`intersect` of rays ``o``, ``d`` (..., 3) with the triangles ``tid`` (...) of the packed
+    (9, N) table ``tris`` (rows as `TRI_FIELDS`), gathered per ray."""
+    cols = [jnp.take(tris[j], tid, mode="clip") for j in range(9)]
+    return intersect(o[..., 0], o[..., 1], o[..., 2], d[..., 0], d[..., 1], d[..., 2], *cols)
+
+
+def finish_hit(tris: Array, o: Array, d: Array, best_t: Array, best_id: Array, exceeded: Array) -> Hit:
+    """The `Hit` of a traversal that found ``best_t``, ``best_id`` (R,) (id < 0: none): (u, v) are
+    recomputed for the chosen triangle only, which keeps them out of the hot loops."""
+    hit = best_id >= 0
+    _, u, v, _ = intersect_ids(tris, o, d, jnp.maximum(best_id, 0))
+    return Hit(
+        t=jnp.where(hit, best_t, jnp.inf),
+        tri=jnp.where(hit, best_id, -1).astype(jnp.int32),
+        u=jnp.where(hit, u, 0.0),
+        v=jnp.where(hit, v, 0.0),
+        exceeded=exceeded,
+    )

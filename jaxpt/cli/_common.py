@@ -180,6 +180,9 @@ def add_scene_args(p: argparse.ArgumentParser, *, spp: int | None, lanes: bool =
     p.add_argument("--sampler", choices=SAMPLERS, default=None,
                    help="stratified or independent film/first-bounce samples (default: the scene's, "
                         "else stratified)")
+    p.add_argument("--accel", default=None, metavar="NAME",
+                   help="ray-query backend: auto (default: brute force for small scenes, else the Embree CPU "
+                        "engine where it loads, else the JAX grid), bruteforce, grid or embree")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -196,7 +199,7 @@ def load_scene_args(args):
     from jaxpt.scene import load_scene
 
     scene = load_scene(args.scene or default_scene(), params=dict(args.define) or None, lenient=args.lenient,
-                       summary=lambda text: print(text, file=sys.stderr))
+                       summary=lambda text: print(text, file=sys.stderr), accel_kind=args.accel)
     return scene.with_settings(width=args.width, height=args.height, max_depth=args.max_depth,
                                rr_depth=args.rr_depth, integrator=args.integrator, sampler=args.sampler)
 

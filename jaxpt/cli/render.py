@@ -64,9 +64,7 @@ def run(args) -> int:
     t_load = time.perf_counter()
     scene = load_scene_args(args)
     t_load = time.perf_counter() - t_load
-    acc = scene.accel
-    grid = f"{acc.kind} {'x'.join(map(str, acc.res))}" if acc.kind == "grid" else acc.kind
-    print(f"scene {scene.source}: {scene.num_triangles:,} triangles, loaded and {grid} built in "
+    print(f"scene {scene.source}: {scene.num_triangles:,} triangles, loaded and {scene.accel.describe()} built in "
           f"{t_load:.2f} s", flush=True)
     _check_sppm_flags(args, scene.integrator == "sppm")
     if scene.integrator == "sppm":

@@ -1020,7 +1020,7 @@ def gltf_to_dict(path: str | Path, *, width: int | None = None,
     return {"camera": camera, "materials": materials, "meshes": meshes}, notes, arrays
 
 
-def load_gltf(path: str | Path, *, accel_kind: str = "auto", width: int | None = None,
+def load_gltf(path: str | Path, *, accel_kind: str | None = None, width: int | None = None,
               height: int | None = None, summary: Callable[[str], None] | None = None) -> Scene:
     """Load a glTF 2.0 file as a :class:`jaxpt.scene.Scene` (see :func:`gltf_to_dict` for the mapping).
     Every approximated or dropped item is issued as a :class:`jaxpt.JaxptWarning`; ``summary``, if

@@ -1306,7 +1306,7 @@ def _locate(message: str, result: _Result, src: str) -> str:
 
 
 def load_mitsuba_xml(path: str | Path, *, params: dict[str, str] | None = None, lenient: bool = False,
-                     accel_kind: str = "auto") -> Scene:
+                     accel_kind: str | None = None) -> Scene:
     """Load a Mitsuba 3 XML scene as a :class:`jaxpt.scene.Scene` (see :func:`mitsuba_xml_to_dict`);
     each note is issued as a :class:`jaxpt.JaxptWarning`."""
     from jaxpt.scene import scene_from_dict

@@ -33,7 +33,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxpt.accel import any_hit, closest_hit
+from jaxpt.accel import Rays, any_hit, closest_hit
 from jaxpt.camera import Film, generate_rays
 from jaxpt.environment import direction_pdf as env_direction_pdf
 from jaxpt.environment import radiance_at as env_radiance
@@ -286,7 +286,7 @@ def light_sample_unblocked(scene, position: jax.Array, n: jax.Array, tri: jax.Ar
     shadow ray was traced, visible (L,) bool, exceeded (L,) bool: the shadow ray hit the
     traversal bound, emitter triangle (L,) int32, -1 for the environment)``."""
     origin, wl, _, pdf_l, le, light_tri, cast, tmax, skip = _light_sample(scene, position, n, tri, u, gate)
-    blocked, exceeded = any_hit(scene.accel, origin, wl, tmax, skip, return_exceeded=True)
+    blocked, exceeded = any_hit(scene.accel, Rays(origin, wl, tmax, skip, cast), return_exceeded=True)
     return wl, pdf_l, le, cast, cast & ~blocked, exceeded, light_tri
 
 
@@ -322,7 +322,7 @@ def light_sample_in_media(scene, position: jax.Array, n: jax.Array, tri: jax.Arr
     if scene.null_triangles:
         blocked, lengths, exceeded = _shadow_through_nulls(scene, origin, wl, tmax, skip, medium)
     else:  # every boundary blocks: an unblocked shadow ray stays in its medium
-        blocked, exceeded = any_hit(scene.accel, origin, wl, tmax, skip, return_exceeded=True)
+        blocked, exceeded = any_hit(scene.accel, Rays(origin, wl, tmax, skip, cast), return_exceeded=True)
         lengths = jnp.where(jax.nn.one_hot(medium, k, dtype=bool), jnp.minimum(dist, LENGTH_CAP)[:, None], 0.0)
     visible = cast & ~blocked
     return wl, pdf_l, le, cast, visible, exceeded, light_tri, jnp.where(visible[:, None], lengths, 0.0)
@@ -345,7 +345,7 @@ def _shadow_through_nulls(scene, origin: jax.Array, w: jax.Array, tmax: jax.Arra
 
     def body(c):
         o, remaining, skip, med, active, blocked, lengths, exceeded, i = c
-        hit = closest_hit(scene.accel, o, w, jnp.where(active, remaining, -1.0), skip)
+        hit = closest_hit(scene.accel, Rays(o, w, remaining, skip, active))
         got = active & (hit.tri >= 0)
         t = jnp.minimum(jnp.where(got, hit.t, remaining), LENGTH_CAP)
         lengths = lengths + jnp.where(active[:, None] & jax.nn.one_hot(med, k, dtype=bool), t[:, None], 0.0)
@@ -459,8 +459,8 @@ def trace_segment(scene, st: PathState, max_depth: int, strata: Strata | None = 
     limit = segment_limit(max_depth)
     integrator = scene.integrator
     media = scene.has_media
-    hit = closest_hit(scene.accel, st.origin, st.direction,
-                      jnp.full(st.depth.shape, jnp.inf, jnp.float32), st.skip)
+    hit = closest_hit(scene.accel, Rays(st.origin, st.direction, jnp.full(st.depth.shape, jnp.inf, jnp.float32),
+                                        st.skip, st.alive))
     tri = jnp.maximum(hit.tri, 0)
     surf = surface_at(scene, tri, st.direction)
     n, cos_in, material, delta = surf.normal, surf.cos_in, surf.material, surf.delta
@@ -530,11 +530,11 @@ def trace_segment(scene, st: PathState, max_depth: int, strata: Strata | None = 
             scene, position, n, hit.tri, u[:, 3:6], can_continue & ~delta & (cos_in > 0.0))
     if integrator != "path":
         nee_slot = jnp.where(visible & (light_tri >= 0), scene.lights.slot[jnp.maximum(light_tri, 0)], -1)
-    # a ray stopped by the traversal bound (`Accel.max_steps`; a bug if it happens) poisons its
+    # a ray stopped by the traversal bound (`Accel.step_bound`; a bug if it happens) poisons its
     # sample with NaN and ends the path, so no image is silently wrong (the renderer raises).
-    # Brute force has no bound: the check is left out of its program (measured: the extra
-    # selects cost the Cornell box ~20 % on XLA:CPU)
-    if scene.accel.kind == "grid" or scene.null_triangles:
+    # Unbounded backends have no bound: the check is left out of their programs (measured: the
+    # extra selects cost the Cornell box ~20 % on XLA:CPU)
+    if scene.accel.bounded or scene.null_triangles:
         exceeded = st.alive & (hit.exceeded | shadow_exceeded)
     else:
         exceeded = jnp.zeros_like(st.alive)
@@ -641,7 +641,7 @@ def advance(scene, st: PathState, seg: Segment, sh: Shaded, max_depth: int = -1)
     """The path state after the vertex: radiance added, and the continuation ray for the lanes
     that scatter (NaN radiance for a lane stopped by the traversal bound)."""
     radiance = st.radiance + sh.emitted + sh.nee
-    if scene.accel.kind == "grid" or scene.null_triangles:
+    if scene.accel.bounded or scene.null_triangles:
         radiance = jnp.where(seg.exceeded[:, None], jnp.nan, radiance)
     nonzero = max3(jax.lax.stop_gradient(sh.throughput)) > 0.0
     scattered = seg.can_continue & sh.survive & nonzero & ~seg.exceeded

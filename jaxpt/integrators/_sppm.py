@@ -49,7 +49,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxpt.accel import closest_hit
+from jaxpt.accel import Rays, closest_hit
 from jaxpt.camera import Film, generate_rays
 from jaxpt.environment import radiance_at as env_radiance
 from jaxpt.environment import sample_direction as env_sample_direction
@@ -137,7 +137,7 @@ def estimate(state: SPPMState, iterations: int, photons: int | Array) -> Array:
 
 
 def _exceeded(scene, hit) -> Array:
-    return hit.exceeded if scene.accel.kind == "grid" else jnp.zeros(hit.tri.shape, bool)
+    return hit.exceeded if scene.accel.bounded else jnp.zeros(hit.tri.shape, bool)
 
 
 def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork, film: Film | None = None,
@@ -158,7 +158,7 @@ def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork, film: Film 
 
     def step(c):
         origin, direction, beta, skip, depth, alive, vp, direct, exceeded = c
-        hit = closest_hit(scene.accel, origin, direction, jnp.full((q,), jnp.inf, jnp.float32), skip)
+        hit = closest_hit(scene.accel, Rays(origin, direction, jnp.full((q,), jnp.inf, jnp.float32), skip, alive))
         tri = jnp.maximum(hit.tri, 0)
         surf = surface_at(scene, tri, direction)
         n, material, mtype, delta = surf.normal, surf.material, surf.mtype, surf.delta
@@ -264,7 +264,8 @@ def _photon_step(scene, ph: _Photons, work: SPPMWork) -> tuple[_Photons, Array, 
     limit = segment_limit(work.max_depth)
     types = scene.material_types
     n_lanes = ph.alive.shape[0]
-    hit = closest_hit(scene.accel, ph.origin, ph.direction, jnp.full((n_lanes,), jnp.inf, jnp.float32), ph.skip)
+    hit = closest_hit(scene.accel, Rays(ph.origin, ph.direction, jnp.full((n_lanes,), jnp.inf, jnp.float32), ph.skip,
+                                        ph.alive))
     tri = jnp.maximum(hit.tri, 0)
     surf = surface_at(scene, tri, ph.direction)
     n, material, mtype, delta = surf.normal, surf.material, surf.mtype, surf.delta
