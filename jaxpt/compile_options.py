@@ -1,9 +1,9 @@
 """XLA compile options per program: :func:`scene_jit`, a ``jax.jit`` that picks them from the scene.
 
-The host driver's programs (render, gradient, photon-mapping iteration) of brute-force scenes (at
-most ``BRUTEFORCE_MAX_TRIANGLES`` triangles: the Cornell box, analytic test scenes, media and
-textures in a box) are compiled with XLA:CPU's loop emitters instead of its fusion emitters
-(:data:`LEAN_CPU_OPTIONS`). Measured (XLA:CPU, jax 0.10, 2 shared cores, alternating fresh
+The host driver's programs (render, gradient, photon-mapping iteration) of scenes whose ray queries
+are small fused loops or a native call (:attr:`jaxpt.accel.Accel.lean_codegen`: the brute-force and
+Embree backends) are compiled with XLA:CPU's loop emitters instead of its fusion emitters
+(:data:`LEAN_CPU_OPTIONS`). The measurements below are of brute-force scenes. Measured (XLA:CPU, jax 0.10, 2 shared cores, alternating fresh
 processes): with the options on every program, the compile time fell by 25-45 % (Cornell box
 render + gradient 7.7-9.1 s -> 4.7-5.9 s; textured box 3.3-3.5 -> 2.0-2.1 s for a render,
 5.6-5.8 -> 3.9-4.0 s for a gradient; media box 5.6-5.9 -> 3.5-3.6 s) at the same samples/s

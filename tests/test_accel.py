@@ -137,9 +137,10 @@ def test_grid_resolution_rules():
 def test_build_accel_kinds_and_fields():
     small = random_soup(BRUTEFORCE_MAX_TRIANGLES, 0)
     big = random_soup(BRUTEFORCE_MAX_TRIANGLES + 1, 0)
-    assert build_accel(small).name == "bruteforce"
+    engine = REGISTRY["embree"].unavailable() is None
+    assert build_accel(small).name == ("embree" if engine else "bruteforce")
     auto = build_accel(big)
-    assert auto.name == ("embree" if REGISTRY["embree"].unavailable() is None else "grid")
+    assert auto.name == ("embree" if engine else "grid")
     acc = build_accel(big, kind="grid")
     assert isinstance(acc, GridAccel) and acc.bounded and acc.num_triangles == len(big)
     assert acc.tris.shape == (9, len(big)) and acc.tris.dtype == jnp.float32

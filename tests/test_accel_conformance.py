@@ -58,12 +58,11 @@ def backend(kind: str):
 
 def test_the_cpu_engine_is_installed():
     """The CPU engine loads in this install (a build without it is legal, but must be asked
-    for: JAXPT_NO_NATIVE=1 at install and test time), and ``auto`` picks it above the brute-force
-    size."""
+    for: JAXPT_NO_NATIVE=1 at install and test time), and ``auto`` picks it for scenes of any size."""
     if os.environ.get("JAXPT_NO_NATIVE", "") in ("1", "true", "yes"):
         pytest.skip("JAXPT_NO_NATIVE is set")
     assert REGISTRY["embree"].unavailable() is None, REGISTRY["embree"].unavailable()
-    assert build_accel(random_soup(500, 0)).name == "embree"
+    assert build_accel(random_soup(500, 0)).name == build_accel(random_soup(20, 0)).name == "embree"
 
 
 @pytest.mark.parametrize("scene", list(SCENES))

@@ -25,8 +25,7 @@ def test_brute_force_scenes_are_lean_and_grid_scenes_are_not(cornell):
     """Backends whose queries are small fused loops or one native call get the lean codegen; the
     grid's traversal (2-3x slower with it) keeps XLA's defaults."""
     assert jax.default_backend() != "cpu" or lean_options_supported()  # this jaxlib knows the option
-    assert uses_lean_options(cornell) == lean_options_supported()
-    assert cornell.accel.name == "bruteforce"
+    assert uses_lean_options(cornell.with_settings(accel="bruteforce")) == lean_options_supported()
     for kind in available_accels():
         assert uses_lean_options(cornell.with_settings(accel=kind)) == (kind != "grid" and lean_options_supported())
     grid = jaxpt.load_scene(CORNELL / "scene.json", accel_kind="grid")

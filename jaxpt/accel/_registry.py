@@ -1,10 +1,11 @@
 """HOST: the registry of ray-query backends and :func:`build_accel`, which picks and builds one.
 
 A backend is one module that defines its :class:`jaxpt.accel.Accel` subclass and registers a
-:class:`Backend` (its name, a HOST builder and an availability check). ``"auto"`` picks, for the
-platform JAX runs on: brute force for at most :data:`BRUTEFORCE_MAX_TRIANGLES` triangles, then
-the first available backend of :data:`AUTO_ORDER` (the CPU engine where it loads, else the
-portable grid, with one warning naming why the engine is missing).
+:class:`Backend` (its name, a HOST builder and an availability check). ``"auto"`` picks the
+fastest backend that runs on the platform JAX uses: the CPU engine (``embree``) where it loads,
+for every scene size (measured faster than brute force even on the 32-triangle Cornell box,
+``docs/benchmarks.md``); elsewhere, or where it does not load (then with one warning on the
+CPU), brute force up to :data:`BRUTEFORCE_MAX_TRIANGLES` triangles and the grid above.
 """
 
 from __future__ import annotations
@@ -21,13 +22,10 @@ from jaxpt.diagnostics import warn
 from ._grid_build import degenerate_mask, point_bounds
 from ._interface import Accel
 
-#: ``"auto"`` uses brute force for at most this many triangles. Measured on XLA:CPU
-#: (``docs/benchmarks.md``): the brute-force loops beat the grid up to ~150-250 triangles, and
-#: the Embree engine (one FFI call per query) does not beat them on the 32-triangle Cornell box.
+#: Without the CPU engine, ``"auto"`` uses brute force for at most this many triangles and the
+#: grid above. Measured on XLA:CPU (``docs/benchmarks.md``): the brute-force loops beat the grid
+#: up to ~150-250 triangles.
 BRUTEFORCE_MAX_TRIANGLES = 128
-
-#: Above that, ``"auto"`` takes the first of these that is available on the platform.
-AUTO_ORDER = ("embree", "grid")
 
 
 class Soup(NamedTuple):
@@ -103,17 +101,14 @@ def resolve_kind(kind: str, num_triangles: int) -> str:
     """The backend ``kind`` names for ``num_triangles`` triangles (``"auto"``: see the module
     docs). A backend that cannot run here raises ``ValueError`` with its reason."""
     if kind == "auto":
-        if num_triangles <= BRUTEFORCE_MAX_TRIANGLES:
-            return "bruteforce"
-        for name in AUTO_ORDER:
-            reason = REGISTRY[name].unavailable()
-            if reason is None:
-                return name
-            if name == "embree" and jax.default_backend() == "cpu" and name not in _warned:
-                _warned.add(name)
-                warn(f"the Embree CPU engine is unavailable ({reason}); scenes above "
-                     f"{BRUTEFORCE_MAX_TRIANGLES} triangles use the portable JAX grid, which is slower")
-        return "grid"
+        reason = REGISTRY["embree"].unavailable()
+        if reason is None:
+            return "embree"
+        if jax.default_backend() == "cpu" and "embree" not in _warned:
+            _warned.add("embree")
+            warn(f"the Embree CPU engine is unavailable ({reason}); jaxpt uses brute force up to "
+                 f"{BRUTEFORCE_MAX_TRIANGLES} triangles and the portable JAX grid above, which is slower")
+        return "bruteforce" if num_triangles <= BRUTEFORCE_MAX_TRIANGLES else "grid"
     if kind not in REGISTRY:
         raise ValueError(f"unknown accel {kind!r}; supported: {', '.join(accel_names())}")
     reason = REGISTRY[kind].unavailable()
@@ -135,5 +130,5 @@ def build_accel(triangles: np.ndarray, *, kind: str = "auto", **options: Any) ->
     return backend.build(soup, **{k: v for k, v in options.items() if k in backend.options and v is not None})
 
 
-__all__ = ["AUTO_ORDER", "BRUTEFORCE_MAX_TRIANGLES", "REGISTRY", "Backend", "Soup", "accel_names",
+__all__ = ["BRUTEFORCE_MAX_TRIANGLES", "REGISTRY", "Backend", "Soup", "accel_names",
            "available_accels", "build_accel", "make_soup", "register", "resolve_kind"]

@@ -181,8 +181,8 @@ def add_scene_args(p: argparse.ArgumentParser, *, spp: int | None, lanes: bool =
                    help="stratified or independent film/first-bounce samples (default: the scene's, "
                         "else stratified)")
     p.add_argument("--accel", default=None, metavar="NAME",
-                   help="ray-query backend: auto (default: brute force for small scenes, else the Embree CPU "
-                        "engine where it loads, else the JAX grid), bruteforce, grid or embree")
+                   help="ray-query backend: auto (default: the Embree CPU engine where it loads, else brute "
+                        "force up to 128 triangles and the JAX grid above), embree, bruteforce or grid")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
