@@ -1,11 +1,15 @@
 """Benchmark on real meshes: the four meshes in the Cornell box (``data/meshes/``) and a 100k+
 triangle "scan" alone under a quad light, each next to Mitsuba 3 and Embree when installed.
 
-Per scene it prints: triangles, scene load + grid build seconds, the grid, the traversal's
-iteration bound; compile seconds (first render; 0 when already compiled in this process); jaxpt
-path samples/s (``mis``, compile excluded) next to Mitsuba 3 ``llvm_ad_rgb`` (``path`` = MIS, same
+Per scene and ray-query backend (``--accels``, default ``embree,grid``: the CPU engine and the
+JAX grid, both in one run) it prints: triangles, scene load + structure build seconds, the
+structure; compile seconds (first render; 0 when already compiled in this process); jaxpt path
+samples/s (``mis``, compile excluded) next to Mitsuba 3 ``llvm_ad_rgb`` (``path`` = MIS, same
 scene, resolution, spp and depth); closest-hit rays/s next to embreex (single thread) on the
-same coherent (camera) and incoherent (random) rays; and the process's peak resident memory.
+same coherent (camera) and incoherent (random) rays; for the Embree backend, its closest-hit
+rays/s inside the render (the native handler's own counters) against the same engine on the
+same rays alone (the rays the render traced, recorded, then queried again from jit); and the
+process's peak resident memory and the load average.
 
 The scan is a displaced icosphere (``--scan-subdiv`` 7: 327,680 triangles; 8: 1.31M) standing on
 nothing, lit by a quad light, or the mesh file ``--scan FILE`` (scaled to height 1). Run from the
@@ -29,6 +33,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import trimesh
@@ -37,7 +42,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from bench_peers import Clock, load_embree, load_mitsuba, random_rays
 
 import jaxpt
-from jaxpt.accel import closest_hit
+from jaxpt.accel import Rays, closest_hit
 from jaxpt.camera import generate_rays
 
 samples_per_second = importlib.import_module("jaxpt.render").samples_per_second
@@ -80,6 +85,12 @@ def scan_scene(folder: Path, subdiv: int, mesh_file: str | None) -> Path:
     return path
 
 
+def scene_paths(names: str, folder: Path, subdiv: int, mesh_file: str | None):
+    """(name, scene file) of each comma-separated name: a mesh in the box, or ``scan`` (made in ``folder``)."""
+    for name in names.split(","):
+        yield name, scan_scene(folder, subdiv, mesh_file) if name == "scan" else MESHES / f"{name}_cornell.json"
+
+
 def mitsuba_dict(mi, scene_file: Path, res: int, spp: int, max_depth: int) -> dict:
     """A jaxpt scene file (Lambertian materials) as a Mitsuba dict scene: the same OBJ files."""
     spec = json.loads(scene_file.read_text())
@@ -104,15 +115,54 @@ def mitsuba_dict(mi, scene_file: Path, res: int, spp: int, max_depth: int) -> di
     return d
 
 
-def bench_scene(name: str, path: Path, args, mitsuba, embree) -> None:
+def load() -> str:
+    return "load average " + " / ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def engine_inside_render(scene, args) -> str:
+    """The Embree handler's closest-hit rays/s inside a render (its own counters), and the same
+    engine alone on the same rays (recorded during the render, then one jitted query)."""
+    import ctypes
+
+    from jaxpt.accel import _embree
+
+    lib = _embree.native()
+    rays, ns = ctypes.c_int64(), ctypes.c_int64()
+    lib.jaxpt_embree_counters(0, ctypes.byref(rays), ctypes.byref(ns), 1)
+    lib.jaxpt_embree_record(1 << 20)
+    jaxpt.render(scene, spp=args.spp, seed=7, progress=False)
+    lib.jaxpt_embree_counters(0, ctypes.byref(rays), ctypes.byref(ns), 1)
+    inside = rays.value / max(ns.value, 1) * 1e3
+    rows = np.zeros((1 << 20, 8), np.float32)
+    n = int(lib.jaxpt_embree_recorded(rows.ctypes.data, len(rows)))
+    lib.jaxpt_embree_record(0)
+    rows = rows[:n]
+    rec = Rays.make(rows[:, 0:3], rows[:, 3:6], rows[:, 6], rows[:, 7].view(np.int32))
+    q = jax.jit(lambda r: closest_hit(scene.accel, r))
+    jax.block_until_ready(q(rec))
+    best = np.inf
+    for _ in range(3):
+        with Clock() as c:
+            jax.block_until_ready(q(rec))
+        best = min(best, c.wall)
+    alone = n / best / 1e6
+    return (f"  embree closest hit inside the render {inside:.2f} M rays/s; alone on the same {n:,} rays "
+            f"{alone:.2f} M rays/s -> {inside / alone:.0%}")
+
+
+def bench_scene(name: str, path: Path, args, mitsuba, embree, kind: str) -> None:
     with Clock() as c_load:
-        scene = jaxpt.load_scene(path)
+        scene = jaxpt.load_scene(path, accel_kind=kind)
     scene = scene.with_settings(width=args.res, height=args.res, max_depth=args.max_depth)
+    if args.lanes:
+        scene = scene.with_options(scene.options.replace(lanes=args.lanes))
     acc = scene.accel
-    print(f"\n{name}: {scene.num_triangles:,} triangles, load + grid build {c_load.wall:.2f} s, "
-          f"grid {acc.kind} {acc.res} sub_shift {acc.sub_shift}, step bound {acc.max_steps}", flush=True)
+    bound = f", step bound {acc.step_bound}" if acc.bounded else ""
+    print(f"\n{name} [{acc.name}]: {scene.num_triangles:,} triangles, load + build {c_load.wall:.2f} s, "
+          f"{acc.describe()}{bound}; {load()}", flush=True)
     first = jaxpt.render(scene, spp=1, seed=0, progress=False, return_stderr=True)
-    print(f"  compile {first.compile_seconds:.2f} s (first render, 1 spp: {first.seconds:.2f} s)", flush=True)
+    print(f"  compile {first.compile_seconds:.2f} s (first render, 1 spp: {first.seconds:.2f} s); "
+          f"peak memory so far {peak_mib():.0f} MiB", flush=True)
     best = None
     for r in range(args.repeat):
         res = jaxpt.render(scene, spp=args.spp, seed=1 + r, progress=False, return_stderr=True)
@@ -129,7 +179,9 @@ def bench_scene(name: str, path: Path, args, mitsuba, embree) -> None:
         msps = args.res * args.res * args.spp / cm.wall
         line += (f"; mitsuba {msps / 1e6:.3f} M samples/s, image mean {np.round(img.mean(axis=(0, 1)), 4).tolist()}"
                  f" -> jaxpt/mitsuba {best / msps:.2f}x")
-    print(line, flush=True)
+    print(line + f"; {load()}", flush=True)
+    if acc.name == "embree":
+        print(engine_inside_render(scene, args), flush=True)
 
     # closest hit: coherent camera rays and incoherent random rays
     n = args.rays
@@ -137,14 +189,13 @@ def bench_scene(name: str, path: Path, args, mitsuba, embree) -> None:
     cam = scene.camera.with_resolution(side, side)
     pix = jnp.arange(side * side, dtype=jnp.int32)
     o_c, d_c = (np.asarray(x) for x in generate_rays(cam, pix, jnp.full((side * side, 5), 0.5)))
-    tris = np.asarray(acc.tris, np.float64).T
-    verts = np.stack([tris[:, 0:3], tris[:, 0:3] + tris[:, 3:6], tris[:, 0:3] + tris[:, 6:9]], axis=1)
+    verts = np.asarray(scene.triangles, np.float64)
     o_i, d_i = random_rays(verts, side * side)
     for label, o, d in (("coherent", o_c, d_c), ("incoherent", o_i, d_i)):
-        args_j = (jnp.asarray(o), jnp.asarray(d), jnp.full(len(o), jnp.inf), jnp.full(len(o), -1, jnp.int32))
-        closest_hit(acc, *args_j).t.block_until_ready()
+        rays = Rays.make(o, d)
+        closest_hit(acc, rays).t.block_until_ready()
         with Clock() as cj:
-            h = closest_hit(acc, *args_j)
+            h = closest_hit(acc, rays)
             h.t.block_until_ready()
         row = f"  closest hit {label}: jaxpt {len(o) / cj.wall / 1e6:.2f} M rays/s"
         if embree is not None:
@@ -170,6 +221,8 @@ def main() -> None:
     p.add_argument("--scan", default=None, help="a mesh file to use as the scan (default: generated)")
     p.add_argument("--scan-subdiv", type=int, default=7, help="icosphere subdivisions of the generated scan")
     p.add_argument("--no-peers", action="store_true", help="skip Mitsuba and Embree")
+    p.add_argument("--accels", default="embree,grid", help="ray-query backends to run, in this order")
+    p.add_argument("--lanes", type=int, default=None, help="paths in flight (default: the renderer's)")
     args = p.parse_args()
     mitsuba = embree = None
     if not args.no_peers:
@@ -182,10 +235,9 @@ def main() -> None:
     print(f"jaxpt {jaxpt.__version__}, {args.res}x{args.res}, {args.spp} spp, max_depth {args.max_depth}; "
           f"{time.strftime('%Y-%m-%d %H:%M')}")
     with tempfile.TemporaryDirectory() as tmp:
-        for name in args.scenes.split(","):
-            path = scan_scene(Path(tmp), args.scan_subdiv, args.scan) if name == "scan" \
-                else MESHES / f"{name}_cornell.json"
-            bench_scene(name, path, args, mitsuba, embree)
+        for name, path in scene_paths(args.scenes, Path(tmp), args.scan_subdiv, args.scan):
+            for kind in args.accels.split(","):
+                bench_scene(name, path, args, mitsuba, embree, kind)
 
 
 if __name__ == "__main__":

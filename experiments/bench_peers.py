@@ -60,7 +60,7 @@ import numpy as np
 import trimesh
 
 import jaxpt
-from jaxpt.accel import build_accel, closest_hit
+from jaxpt.accel import Rays, available_accels, build_accel, closest_hit
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CORNELL = os.path.join(ROOT, "data", "cornell")
@@ -226,29 +226,28 @@ def bench_hits(args, embree) -> list[dict]:
         tris = np.asarray(tris, np.float32)
         with Clock() as cb:
             acc = build_accel(tris, kind="auto")
-            jax.block_until_ready(acc.tris)
+            jax.block_until_ready(acc)
         esc = None
         if embree is not None:
             rtcore_scene, TriangleMesh = embree
             esc = rtcore_scene.EmbreeScene()
             TriangleMesh(esc, tris)  # triangle soup (N, 3, 3): primID = our triangle index
-        print(f"{name}: N={len(tris)} jaxpt accel {acc.kind} res={acc.res} (build {cb.wall:.2f} s)",
+        print(f"{name}: N={len(tris)} jaxpt accel {acc.describe()} (build {cb.wall:.2f} s)",
               flush=True)
         sets = [("coherent", *pinhole_rays(eye, target, fov, cam, cam)),
                 ("incoherent", *random_rays(tris, n_inc))]
         for i, (rays, o, d) in enumerate(sets):
             r = len(o)
             oj, dj = jnp.asarray(o), jnp.asarray(d)
-            tm = jnp.full((r,), jnp.inf, jnp.float32)
-            sk = jnp.full((r,), -1, jnp.int32)
+            rays_j = Rays.make(oj, dj)
 
-            def run_j(acc=acc, oj=oj, dj=dj, tm=tm, sk=sk):
-                return jax.block_until_ready(closest_hit(acc, oj, dj, tm, sk))
+            def run_j(acc=acc, rays_j=rays_j):
+                return jax.block_until_ready(closest_hit(acc, rays_j))
 
             with Clock() as cw:
                 run_j()
             tj, cj, hj = best_of(run_j, args.repeat)
-            row = {"scene": name, "n": len(tris), "rays": rays, "r": r, "kind": acc.kind, "j_build": cb.wall,
+            row = {"scene": name, "n": len(tris), "rays": rays, "r": r, "kind": acc.name, "j_build": cb.wall,
                    "j_warm": cw.wall - tj if i == 0 else None, "j_rps": r / tj, "j_cores": cj,
                    "hit": float(np.mean(np.asarray(hj.tri) >= 0))}
             if esc is not None:
@@ -359,8 +358,9 @@ def bench_render(args, mitsuba) -> list[dict]:
                      "best": tb, "cores": cores, "sps": samples / tb, "stats": image_stats(images)})
         print("  " + format_render_row(rows[-1], None), flush=True)
     base = jaxpt.load_scene(os.path.join(CORNELL, "scene.json")).with_settings(width=res, height=res)
-    for integ in ("mis", "path"):
-        scene = base.with_settings(integrator=integ)
+    runs = [("mis", "bruteforce"), ("path", "bruteforce")] + [("mis", "embree")] * ("embree" in available_accels())
+    for integ, kind in runs:
+        scene = base.with_settings(integrator=integ, accel=kind)
         images = []
 
         def run_j(seed, scene=scene, images=images):
@@ -372,7 +372,7 @@ def bench_render(args, mitsuba) -> list[dict]:
             run_j(0)
         seeds = iter(range(1, args.repeat + 1))
         tb, cores, _ = best_of(lambda run_j=run_j, seeds=seeds: run_j(next(seeds)), args.repeat)
-        rows.append({"name": "jaxpt", "est": f"{integ} ({scene.sampler})", "load": None, "warm": cw.wall,
+        rows.append({"name": f"jaxpt {kind}", "est": f"{integ} ({scene.sampler})", "load": None, "warm": cw.wall,
                      "best": tb, "cores": cores, "sps": samples / tb, "stats": image_stats(images)})
         print("  " + format_render_row(rows[-1], rows[0] if mitsuba is not None else None), flush=True)
     return rows

@@ -94,7 +94,7 @@ def main() -> None:
     print(f"{'scene':58s} {'accel':10s} {'compile s':>9s} {'Msamples/s':>10s} {'Mrays/s':>8s} "
           f"{'Mshadow/s':>9s} {'seg/sample':>10s} {'lane use':>8s}")
     for name, scene, r in rows:
-        print(f"{name:58s} {scene.accel.kind:10s} {r['compile_s']:9.2f} {r['samples_per_s'] / 1e6:10.3f} "
+        print(f"{name:58s} {scene.accel.name:10s} {r['compile_s']:9.2f} {r['samples_per_s'] / 1e6:10.3f} "
               f"{r['rays_per_s'] / 1e6:8.3f} {r['shadow_rays_per_s'] / 1e6:9.3f} "
               f"{r['segments_per_sample']:10.2f} {r['lane_utilisation']:8.2f}")
     print(f"peak RSS {peak:.0f} MiB")

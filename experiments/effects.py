@@ -56,7 +56,7 @@ def main() -> None:
     scene = build(args.width, args.width * 3 // 4)
     t0 = time.perf_counter()
     res = jaxpt.render(scene, args.spp, 0, return_stderr=True, progress=True)
-    print(f"{scene.num_triangles} triangles ({scene.accel.kind}), {args.spp} spp in {time.perf_counter() - t0:.1f} s; "
+    print(f"{scene.num_triangles} triangles ({scene.accel.describe()}), {args.spp} spp in {time.perf_counter() - t0:.1f} s; "
           f"mean stderr {float(np.mean(np.asarray(res.stderr))):.4f}")
     save_image(args.output, np.asarray(res.image))
     np.save(args.output.rsplit(".", 1)[0] + ".npy", np.asarray(res.image))

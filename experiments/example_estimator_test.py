@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxpt.accel import closest_hit
+from jaxpt.accel import Rays, closest_hit
 from jaxpt.sampling import cosine_hemisphere_pdf, square_to_cosine_hemisphere, to_world
 from jaxpt.testing import check_pdf_normalised, chi2_direction_test, mean_test
 from jaxpt.testing.scenes import dome_plane
@@ -114,7 +114,7 @@ def make_radiance_estimator(scene, sample, n: int):
         origin = jnp.stack([r * jnp.cos(phi), jnp.full((n,), scene.ray_epsilon), r * jnp.sin(phi)], axis=-1)
         local = sample(k_dir, n)
         direction = to_world(local, jnp.broadcast_to(normal, (n, 3)))
-        hit = closest_hit(scene.accel, origin, direction, jnp.full((n,), jnp.inf), jnp.full((n,), -1, jnp.int32))
+        hit = closest_hit(scene.accel, Rays.make(origin, direction))
         tri = jnp.maximum(hit.tri, 0)
         front = (hit.tri >= 0) & (jnp.sum(direction * scene.normals[tri], axis=-1) < 0.0)
         le = jnp.where(front[:, None], scene.emission[tri], 0.0)
