@@ -75,7 +75,11 @@ def test_cornell_xml_gives_the_scene_of_scene_json():
     # all fields but the source; the camera's focus distance is unused by a pinhole (scene.json's is
     # |target - eye|, the XML's to_world gives a unit distance)
     pinhole = {"focus_distance"}
-    pairs = [(f, getattr(xml, f), getattr(ref, f)) for f in ref.__dataclass_fields__ if f not in ("source", "camera")]
+    # the accel is compared by what it is built over (the scene's triangles, compared below): an
+    # engine's BVH handle differs between two builds of the same triangles
+    assert xml.accel.name == ref.accel.name and xml.accel.num_triangles == ref.accel.num_triangles
+    pairs = [(f, getattr(xml, f), getattr(ref, f)) for f in ref.__dataclass_fields__
+             if f not in ("source", "camera", "accel")]
     pairs += [(f"camera.{f}", getattr(xml.camera, f), getattr(ref.camera, f))
               for f in ref.camera.__dataclass_fields__ if f not in pinhole]
     assert xml.camera.aperture_radius == 0
