@@ -24,7 +24,6 @@ repository root (peers: ``pip install ".[bench]"``; Mitsuba's Dr.Jit needs libLL
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import os
 import resource
@@ -44,8 +43,7 @@ from bench_peers import Clock, load_embree, load_mitsuba, random_rays
 import jaxpt
 from jaxpt.accel import Rays, closest_hit
 from jaxpt.camera import generate_rays
-
-samples_per_second = importlib.import_module("jaxpt.render").samples_per_second
+from jaxpt.rendering import samples_per_second
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT / "data" / "meshes"

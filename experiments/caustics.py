@@ -35,7 +35,7 @@ import numpy as np
 import trimesh
 
 import jaxpt
-from jaxpt.render_sppm import render_sppm
+from jaxpt.rendering_sppm import render_sppm
 from jaxpt.scene import CameraSpec, Material, MeshSpec, build_scene
 
 

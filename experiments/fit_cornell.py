@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 import jaxpt
-from jaxpt.fit import Target
+from jaxpt.fitting import Target
 from jaxpt.plotting import plot_fit
 
 TRUE = {"white": [0.885809, 0.698859, 0.666422], "red": [0.570068, 0.0430135, 0.0443706],

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 import jaxpt
-from jaxpt.fit import Target
+from jaxpt.fitting import Target
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -35,7 +35,7 @@ import numpy as np
 import jaxpt
 from jaxpt.formats.mitsuba_xml import mitsuba_xml_to_dict
 from jaxpt.io import srgb_encode
-from jaxpt.render import samples_per_second
+from jaxpt.rendering import samples_per_second
 from jaxpt.scene import scene_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]

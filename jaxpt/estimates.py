@@ -29,6 +29,7 @@ from jaxpt.io import (
     read_estimate_note,
     read_exr_channels,
     stderr_sibling,
+    written_whole,
 )
 
 __all__ = ["Estimate", "EstimateFileError", "load_estimate", "read_estimate", "read_estimate_pair",
@@ -152,7 +153,8 @@ def load_estimate(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 def save_estimate(path: str | Path, mean: object, stderr: object, dof: object | None = None,
                   extra: dict[str, np.ndarray] | None = None) -> Path:
     """Write an ``.npz`` estimate to exactly ``path`` (float32 ``mean``, ``stderr``; optional
-    ``dof``, float64; ``extra`` arrays stored beside them, e.g. a reference's ``spp``)."""
+    ``dof``, float64; ``extra`` arrays stored beside them, e.g. a reference's ``spp``), whole or not
+    at all (:func:`jaxpt.io.written_whole`)."""
     arrays = {
         "mean": np.asarray(mean, dtype=np.float32),
         "stderr": np.asarray(stderr, dtype=np.float32),
@@ -161,7 +163,7 @@ def save_estimate(path: str | Path, mean: object, stderr: object, dof: object | 
     if dof is not None:
         arrays["dof"] = np.asarray(dof, dtype=np.float64)
     path = Path(path)
-    with open(path, "wb") as f:  # keeps the exact file name (np.savez would add .npz)
+    with written_whole(path) as partial, open(partial, "wb") as f:  # np.savez(name) would add .npz
         np.savez(f, **arrays)
     return path
 

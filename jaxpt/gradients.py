@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxpt.render import albedo_gradient_batches, batch_stderr, render
+from jaxpt.rendering import albedo_gradient_batches, batch_stderr, render
 from jaxpt.scene import Scene
 
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -30,10 +33,28 @@ def to_display(linear: np.ndarray) -> np.ndarray:
     return np.round(srgb_encode(linear) * 255.0).astype(np.uint8)
 
 
+@contextlib.contextmanager
+def written_whole(path: str | Path) -> Iterator[Path]:
+    """Write a file all at once or not at all: yields a hidden sibling ``.NAME.partial-PID.EXT`` to
+    write to (same folder, same suffix, so writers that go by the suffix behave the same), which
+    replaces ``path`` atomically (``os.replace``) when the block ends; if the block raises (an
+    error, or Ctrl-C's ``KeyboardInterrupt``), the partial file is removed and ``path`` is left as
+    it was. Creates missing parent folders."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f".{path.stem}.partial-{os.getpid()}{path.suffix}")
+    try:
+        yield partial
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
+
+
 def save_image(path: str | Path, image) -> Path:
     """Write ``image`` (H, W, 3) linear RGB; the extension picks the format:
     ``.npy`` float32, ``.exr`` float32 (needs the ``OpenEXR`` package), ``.png`` 8-bit sRGB RGB
-    (clipped, no alpha). Creates missing parent folders."""
+    (clipped, no alpha). Creates missing parent folders; the file is written whole or not at all
+    (:func:`written_whole`)."""
     path = Path(path)
     img = np.asarray(image, np.float32)
     if img.ndim != 3 or img.shape[2] != 3:
@@ -41,18 +62,18 @@ def save_image(path: str | Path, image) -> Path:
     ext = path.suffix.lower()
     if ext not in IMAGE_FORMATS:
         raise ImageFileError(f"{path}: unknown image format {ext!r}; use one of {', '.join(IMAGE_FORMATS)}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if ext == ".npy":
-        np.save(path, img)
-    elif ext == ".png":
-        from PIL import Image  # Pillow: a dependency of matplotlib
+    exr = _openexr(path) if ext == ".exr" else None
+    with written_whole(path) as partial:
+        if ext == ".npy":
+            np.save(partial, img)
+        elif ext == ".png":
+            from PIL import Image  # Pillow: a dependency of matplotlib
 
-        Image.fromarray(to_display(img)).save(path)  # uint8 (H, W, 3): RGB, no alpha channel
-    else:
-        exr = _openexr(path)
-        header = {"compression": exr.ZIP_COMPRESSION, "type": exr.scanlineimage}
-        with exr.File(header, {"RGB": np.ascontiguousarray(img)}) as f:
-            f.write(str(path))
+            Image.fromarray(to_display(img)).save(partial)  # uint8 (H, W, 3): RGB, no alpha channel
+        else:
+            header = {"compression": exr.ZIP_COMPRESSION, "type": exr.scanlineimage}
+            with exr.File(header, {"RGB": np.ascontiguousarray(img)}) as f:
+                f.write(str(partial))
     return path
 
 
@@ -126,7 +147,8 @@ def write_estimate_note(path: str | Path, note: dict | None) -> None:
     if note is None:
         target.unlink(missing_ok=True)
     else:
-        target.write_text(json.dumps(note, indent=2) + "\n")
+        with written_whole(target) as partial:
+            partial.write_text(json.dumps(note, indent=2) + "\n")
 
 
 def read_estimate_note(path: str | Path) -> dict | None:

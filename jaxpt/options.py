@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from jaxpt.errors import RenderSettingsError, is_number
-from jaxpt.sampling import SAMPLERS
 
 #: The estimators: ``"mis"`` (light and BSDF sampling, power heuristic), ``"nee"`` (light sampling),
 #: ``"path"`` (BSDF sampling only) and ``"sppm"`` (stochastic progressive photon mapping).
@@ -24,6 +23,10 @@ INTEGRATORS = ("mis", "nee", "path", "sppm")
 DEFAULT_INTEGRATOR = "mis"
 #: Where photon mapping's direct light at the visible points comes from: light sampling or photons.
 DIRECT_MODES = ("nee", "photons")
+#: The samplers (:mod:`jaxpt.sampling`): stratified film positions and first bounces, or plain uniforms.
+SAMPLERS = ("stratified", "independent")
+#: The solvers of :func:`jaxpt.fit`: Levenberg-Marquardt, Gauss-Newton, BFGS (optimistix) and Adam.
+SOLVERS = ("lm", "gn", "bfgs", "adam")
 
 
 def check_integer(value: Any, name: str, low: int = 1, rule: str = "must be a positive integer") -> int:
@@ -59,7 +62,7 @@ def _choice(value: Any, name: str, choices: tuple[str, ...]) -> str:
 
 @dataclass(frozen=True)
 class SPPMOptions:
-    """Photon-mapping settings (integrator ``"sppm"``), see :mod:`jaxpt.render_sppm`.
+    """Photon-mapping settings (integrator ``"sppm"``), see :mod:`jaxpt.rendering_sppm`.
 
     ``iterations`` (camera samples per pixel), ``photons`` per iteration (``None``: the pixel
     count, at least 16,384), initial gather ``radius`` in world units (``None``: 1/100 of the

@@ -12,7 +12,7 @@ import numpy as np
 
 from jaxpt.io import srgb_encode
 
-__all__ = ["image_panel", "plot_chi2", "plot_comparison", "plot_fit"]
+__all__ = ["fit_figure", "image_panel", "plot_chi2", "plot_comparison", "plot_fit"]
 
 
 def image_panel(ax, image, title: str, *, interpolation: str | None = "nearest") -> None:
@@ -23,9 +23,17 @@ def image_panel(ax, image, title: str, *, interpolation: str | None = "nearest")
 
 
 def plot_fit(result, targets: Sequence, start_images: Sequence, fit_images: Sequence,
-             path, true_albedo: dict[str, Sequence[float]] | None = None) -> None:
-    """Save a figure: loss curve, albedo trajectories (with true values if known), and per target
-    the target / start / fit / |fit - target| images (sRGB previews)."""
+             path: str | Path, true_albedo: dict[str, Sequence[float]] | None = None) -> None:
+    """Save :func:`fit_figure` to ``path`` (the suffix picks the format)."""
+    save_figure(fit_figure(result, targets, start_images, fit_images, true_albedo), path, dpi=110)
+
+
+def fit_figure(result, targets: Sequence, start_images: Sequence, fit_images: Sequence,
+               true_albedo: dict[str, Sequence[float]] | None = None):
+    """A matplotlib ``Figure``: loss curve, parameter trajectories (``result.trajectory[:, j]`` is labelled
+    ``result.materials[j]``; with ``true_albedo`` (material name -> RGB) a thin horizontal line per
+    channel at the true value, in the curve's colour and style), and per target the target /
+    start / fit / |fit - target| images (sRGB previews)."""
     from matplotlib.figure import Figure
 
     n = len(targets)
@@ -42,14 +50,16 @@ def plot_fit(result, targets: Sequence, start_images: Sequence, fit_images: Sequ
             style = ("-", "--", ":")[j % 3]
             ax.plot(result.trajectory[:, j, c], style, color=colors[c], label=f"{name} {'RGB'[c]}")
             if true_albedo and name in true_albedo:
-                ax.axhline(true_albedo[name][c], color=colors[c], lw=0.6, ls=style, alpha=0.6)
+                ax.axhline(true_albedo[name][c], color=colors[c], lw=0.8, ls=style, alpha=0.7,
+                           label=f"{name} {'RGB'[c]} (true)")
     top = float(np.nanmax(result.trajectory)) if np.size(result.trajectory) else 1.0
     ax.set_ylim(0, max(1.0, 1.05 * top))  # emission and roughness may leave [0, 1]
     ax.set_xlabel("objective evaluation")
-    ax.set_title("parameters, mean per channel (thin lines: true values)")
+    truth = bool(true_albedo) and any(name in true_albedo for name in result.materials)
+    ax.set_title("parameters, mean per channel" + (" (thin lines: true values)" if truth else ""))
     ax.legend(fontsize=6, ncol=3)
     for i in range(n):
-        tgt = np.asarray(getattr(targets[i], "image", targets[i]))  # a jaxpt.fit.Target or an image
+        tgt = np.asarray(getattr(targets[i], "image", targets[i]))  # a jaxpt.fitting.Target or an image
         panels = [("target", tgt), ("start", start_images[i]), ("fit", fit_images[i])]
         for j, (title, img) in enumerate(panels):
             image_panel(fig.add_subplot(n + 1, 4, 4 * (i + 1) + j + 1), img, title, interpolation=None)
@@ -59,7 +69,7 @@ def plot_fit(result, targets: Sequence, start_images: Sequence, fit_images: Sequ
         a.axis("off")
         fig.colorbar(im, ax=a, fraction=0.046)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    return fig
 
 
 def plot_comparison(
@@ -114,7 +124,7 @@ def plot_comparison(
         f" max|z| = {comparison.max_abs_z:.2f}, channel z = "
         + ", ".join(f"{v:.2f}" for v in comparison.channel_z)
     )
-    fig.savefig(str(path), dpi=100)
+    save_figure(fig, path, dpi=100)
 
 
 def plot_chi2(result, path: str | Path) -> None:
@@ -142,4 +152,12 @@ def plot_chi2(result, path: str | Path) -> None:
         ax.set_ylabel("cos theta")
     verdict = "consistent" if result.consistent else "INCONSISTENT"
     fig.suptitle(f"chi2 = {result.statistic:.1f} / {result.dof}, p = {result.p_value:.3g}: {verdict}")
-    fig.savefig(str(path), dpi=100)
+    save_figure(fig, path, dpi=100)
+
+
+def save_figure(fig, path: str | Path, dpi: int) -> None:
+    """Save ``fig`` to ``path`` (the suffix picks the format), whole or not at all."""
+    from jaxpt.io import written_whole
+
+    with written_whole(path) as partial:
+        fig.savefig(str(partial), dpi=dpi)

@@ -2,7 +2,7 @@
 
 A reference is the mean of ``B`` independent batch images of ``batch_spp`` samples per pixel each,
 with the per-pixel standard error ``std(batch images, ddof=1) / sqrt(B)`` (``dof = B - 1``), the
-convention of :func:`jaxpt.render.render` and :mod:`jaxpt.testing`. Arrays are ``(H, W, 3)``
+convention of :func:`jaxpt.rendering.render` and :mod:`jaxpt.testing`. Arrays are ``(H, W, 3)``
 float32 linear RGB, index ``[row, col, channel]``, row 0 = top.
 
 The running mean and sum of squared deviations are accumulated in float64 (Chan/Welford update per
@@ -23,12 +23,14 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from jaxpt.estimates import EstimateFileError, read_estimate_pair, save_estimate
-from jaxpt.scene import Scene
+
+if TYPE_CHECKING:
+    from jaxpt.scene import Scene
 
 STATISTICS = ("mean", "p90")
 DEFAULT_BATCH_SPP = 64
@@ -99,17 +101,18 @@ def render_reference(scene: Scene, target_stderr: float, *, max_spp: int, seed: 
     per pixel (rounded down to whole batches, at least 2) are rendered.
 
     Each call renders ``batches_per_call`` batches (default: about 2^20 path samples, at most 16)
-    with :func:`jaxpt.render.render_batches` at a seed derived from ``(seed, call index)``, so the
+    with :func:`jaxpt.rendering.render_batches` at a seed derived from ``(seed, call index)``, so the
     same arguments give the same reference and different seeds independent ones. The last call
     may render batches beyond ``max_spp`` that are discarded (one compiled shape for all calls).
     ``meta["reached"]`` tells whether the target was met; ``meta["history"]`` lists
     ``[spp, error]`` after each call. ``progress`` shows a tqdm bar with the current error.
-    Raises ``ValueError`` (or :class:`jaxpt.errors.RenderSettingsError`) on bad settings.
+    Raises ``ValueError`` (or :class:`jaxpt.errors.RenderSettingsError`) on bad settings, and
+    :class:`ReferenceInterrupted` (carrying the finished batches) on Ctrl-C after 2 batches.
     """
     from tqdm.auto import tqdm
 
     import jaxpt
-    from jaxpt.render import render_batches
+    from jaxpt.rendering import render_batches
 
     target = float(target_stderr)
     if not (math.isfinite(target) and target > 0):
@@ -140,21 +143,27 @@ def render_reference(scene: Scene, target_stderr: float, *, max_spp: int, seed: 
     err = math.inf
     reached = False
     start = time.perf_counter()
+    interrupted = False
     with tqdm(total=max_batches * batch_spp, desc="reference", unit="spp", disable=not progress,
               leave=False) as bar:
         call = 0
         while count < max_batches:
-            imgs = np.asarray(render_batches(scene, group * batch_spp, _call_seed(seed, call), batches=group,
-                                             lanes=lanes, progress=False), np.float64)
-            imgs = imgs[: max_batches - count]  # the last call may overshoot max_spp
-            n_b = imgs.shape[0]
-            mean_b = imgs.mean(axis=0)
-            m2_b = np.square(imgs - mean_b).sum(axis=0)
-            total = count + n_b
-            delta = mean_b - mean
-            mean = mean + delta * (n_b / total)
-            m2 = m2 + m2_b + np.square(delta) * (count * n_b / total)
-            count = total
+            try:  # Ctrl-C: keep the finished batches (the state is replaced in one step below)
+                imgs = np.asarray(render_batches(scene, group * batch_spp, _call_seed(seed, call), batches=group,
+                                                 lanes=lanes, progress=False), np.float64)
+                imgs = imgs[: max_batches - count]  # the last call may overshoot max_spp
+                n_b = imgs.shape[0]
+                mean_b = imgs.mean(axis=0)
+                total = count + n_b
+                delta = mean_b - mean
+                merged = (mean + delta * (n_b / total),
+                          m2 + np.square(imgs - mean_b).sum(axis=0) + np.square(delta) * (count * n_b / total))
+            except KeyboardInterrupt:
+                if count < 2:
+                    raise
+                interrupted = True
+                break
+            mean, m2, count = *merged, total
             call += 1
             stderr = np.sqrt(m2 / (count - 1) / count) if count >= 2 else np.full(shape, np.inf)
             err = error_statistic(stderr, statistic) if count >= 2 else math.inf
@@ -185,10 +194,25 @@ def render_reference(scene: Scene, target_stderr: float, *, max_spp: int, seed: 
         "target": target,
         "error": float(err),
         "reached": reached,
+        "interrupted": interrupted,
         "seconds": seconds,
         "history": history,
     }
-    return Reference(mean.astype(np.float32), stderr.astype(np.float32), count * batch_spp, count, meta)
+    ref = Reference(mean.astype(np.float32), stderr.astype(np.float32), count * batch_spp, count, meta)
+    if interrupted:
+        raise ReferenceInterrupted(ref)
+    return ref
+
+
+class ReferenceInterrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`render_reference` after at least 2 batches: ``reference`` holds the
+    batches finished before it (a valid estimate at ``reference.spp`` samples per pixel, with
+    ``meta["interrupted"]`` true and ``meta["reached"]`` false). A ``KeyboardInterrupt``, so a
+    script that does not catch it stops as on any Ctrl-C."""
+
+    def __init__(self, reference: Reference):
+        super().__init__(f"interrupted after {reference.spp} spp ({reference.batches} batches)")
+        self.reference = reference
 
 
 def save_reference(path: str | Path, ref: Reference) -> Path:

@@ -239,7 +239,7 @@ def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth
         n_lanes = DEFAULT_LANES if target == "cpu" else DEFAULT_LANES_ACCELERATOR
     per_batch = (spp // b) * scene.camera.num_pixels
     if per_batch >= 2**31:
-        raise RenderSettingsError("a batch has >= 2^31 samples; use more batches")
+        raise RenderSettingsError(batch_limit_message(spp, b, scene.camera.num_pixels))
     group = options.group
     if group is None:
         fits = [g for g in range(1, b + 1) if b % g == 0 and g * per_batch <= max(SAMPLES_PER_CALL, per_batch)
@@ -253,6 +253,20 @@ def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth
     work = Work(num_batches=group, spp=spp // b, lanes=n_lanes, max_depth=options.max_depth,
                 rr_depth=options.rr_depth, stratified=options.sampler == "stratified")
     return Plan(work, b, b // group)
+
+
+def batch_limit_message(spp: int, batches: int, num_pixels: int) -> str:
+    """Why ``spp`` samples per pixel in ``batches`` batches over ``num_pixels`` pixels exceed the
+    int32 sample index of one batch (2^31 path samples), and what would fit."""
+    pixels = f"{num_pixels:,} pixels"
+    if num_pixels >= 2**31:
+        return (f"the image has {pixels}, more than the 2^31 path samples one batch can index even at "
+                "1 spp; render a smaller image (width/height, --width/--height)")
+    fits = [k for k in range(batches, spp + 1) if spp % k == 0 and (spp // k) * num_pixels < 2**31]
+    hint = (f"use at least {fits[0]} batches (batches=, --batches; a divisor of spp)" if fits else
+            "no divisor of spp fits; render a smaller image")
+    return (f"one batch of {spp // batches} spp x {pixels} = {spp // batches * num_pixels:,} path samples "
+            f"exceeds the 2^31 that one batch can index; {hint}")
 
 
 def check_grad_mode(grad_mode: str) -> str:

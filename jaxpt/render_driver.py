@@ -1,7 +1,7 @@
 """The host driver of renders and gradients: devices, progress, gathering and timing.
 
 Not traceable (it runs compiled programs and reads their results on the host); the pure programs
-it runs are in :mod:`jaxpt.render_core`, and :mod:`jaxpt.render` chooses between the two.
+it runs are in :mod:`jaxpt.render_core`, and :mod:`jaxpt.rendering` chooses between the two.
 
 * One compiled program per scene and setting serves every image size, spp and batch count
   (:func:`driver_kernel`: the sizes are traced :class:`Job` values), on one device or several.

@@ -30,8 +30,6 @@ from jaxtyping import Array, ArrayLike, Float, Int, UInt32
 
 # stream numbers inside one sample's key: 0 = camera, k >= 1 = k-th path vertex
 CAMERA_STREAM = 0
-#: The samplers (module docs): stratified film positions and first bounces, or plain uniforms.
-SAMPLERS = ("stratified", "independent")
 
 
 def seed_key(seed: int | Int[Array, ""]) -> UInt32[Array, " 2"]:

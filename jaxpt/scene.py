@@ -21,7 +21,7 @@ Scene file (paths relative to the file)::
 ``"nee"`` (light sampling at every vertex, BSDF-sampled rays count emitters only from the camera),
 ``"path"`` (BSDF sampling only), ``"sppm"`` (stochastic progressive photon mapping, consistent but
 not unbiased; its keys ``iterations``, ``photons``, ``radius``, ``alpha``, ``direct`` are those of
-:class:`SPPMOptions`, see :mod:`jaxpt.render_sppm`). ``integrator.sampler``: ``"stratified"`` (default) or
+:class:`SPPMOptions`, see :mod:`jaxpt.rendering_sppm`). ``integrator.sampler``: ``"stratified"`` (default) or
 ``"independent"`` (see :mod:`jaxpt.sampling`). ``accel``: the ray-query backend, ``"auto"`` (default),
 ``"bruteforce"``, ``"grid"`` or ``"embree"`` (:mod:`jaxpt.accel`; the loaders' ``accel_kind``
 overrides it).
@@ -869,6 +869,9 @@ def black_image_causes(tris: np.ndarray, normals: np.ndarray, emission: np.ndarr
     * the camera sees only back sides: every triangle that may be in view faces away from the
       camera (and is not a dielectric); surfaces and emitters are one-sided, so this is black too
       (typically a camera inside a mesh left at its file's scale, or an inverted winding);
+    * the camera is shut in: it is inside a closed, outward-wound, one-sided opaque mesh with no
+      emitter inside (see :func:`_enclosing_mesh`); this one also sees occlusion, which the view
+      tests ignore (a camera inside a cube that sits in a lit room);
     * a mesh in view that covers less than a pixel: its bounding box, seen from the camera, spans
       less than one pixel (a mesh left at its file's scale or position, far from the camera);
       emitters are not reported (small lights are common).
@@ -878,7 +881,7 @@ def black_image_causes(tris: np.ndarray, normals: np.ndarray, emission: np.ndarr
     occlusion is ignored) but never call black a scene that is not. They use the camera given to
     :func:`build_scene` (a later ``with_camera`` is not checked).
     ``tris`` (N, 3, 3), ``normals`` (N, 3), ``emission`` (N, 3), ``mesh_of`` (N,) the index into
-    ``mesh_names`` of each triangle, ``two_sided`` (N,) bool (dielectric or two-sided);
+    ``mesh_names`` of each triangle, ``two_sided`` (N,) bool (dielectric, null or two-sided);
     ``environment``: an environment emits (rays that see no geometry see it)."""
     out = []
     if max_depth == 0:
@@ -907,7 +910,12 @@ def black_image_causes(tris: np.ndarray, normals: np.ndarray, emission: np.ndarr
                    f"its field of view ({where}): the image will be black")
         return out
     facing = np.einsum("ij,ij->i", normals, eye - tris[:, 0]) > -(lens + motion)
-    if not np.any(in_view & (facing | two_sided)) and not environment:
+    enclosure = _enclosing_mesh(eye, tris, emission, mesh_of, two_sided, lens + motion)
+    if enclosure is not None:
+        out.append(f"{src}: the camera is inside the closed mesh meshes[{enclosure}] ({mesh_names[enclosure]}), "
+                   f"whose normals face outwards: it sees only that mesh's back sides, which reflect and emit "
+                   f"nothing, and no emitter is inside it ({where}): the image will be black")
+    elif not np.any(in_view & (facing | two_sided)) and not environment:
         out.append(f"{src}: the camera sees only the back sides of surfaces, which reflect and emit "
                    f"nothing ({where}; is the camera inside a mesh, or is its winding inverted?): "
                    "the image will be black")
@@ -924,6 +932,33 @@ def black_image_causes(tris: np.ndarray, normals: np.ndarray, emission: np.ndarr
             out.append(f"{src}: meshes[{i}] ({name}) covers less than a pixel: size {size:.3g} at distance "
                        f"{dist:.3g} from the camera (is it at its file's scale and position?)")
     return out
+
+
+def _enclosing_mesh(eye: np.ndarray, tris: np.ndarray, emission: np.ndarray, mesh_of: np.ndarray,
+                    two_sided: np.ndarray, margin: float) -> int | None:
+    """HOST: the index of a mesh that shuts the camera in the dark, else ``None``: a closed mesh of
+    one-sided opaque triangles (none ``two_sided``), wound with outward normals (positive signed
+    volume), whose inside holds the camera (``eye`` and every lens/shutter offset up to ``margin``)
+    and no emitting triangle of another mesh. Every camera ray then first meets that mesh from
+    inside, i.e. a back side (a ray leaving a solid crosses its boundary outwards), and light from
+    outside cannot pass it. Only meshes whose bounding box holds the camera are tested."""
+    for i in np.unique(mesh_of):
+        sel = mesh_of == i
+        t = tris[sel].astype(np.float64)
+        lo, hi = t.reshape(-1, 3).min(0), t.reshape(-1, 3).max(0)
+        if np.any(eye - margin < lo) or np.any(eye + margin > hi) or np.any(two_sided[sel]):
+            continue
+        volume = np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0
+        if volume <= 0 or not is_closed(t.reshape(-1, 3), np.arange(3 * len(t)).reshape(-1, 3)):
+            continue
+        probes = [eye] + ([eye + margin * d for d in np.concatenate([np.eye(3), -np.eye(3)])] if margin > 0 else [])
+        if not all(point_inside(p, t) for p in probes):
+            continue  # outside, or the lens or the shutter motion reaches outside
+        lights = (~sel) & np.any(emission > 0, axis=1)
+        if any(point_inside(c, t) for c in tris[lights].mean(axis=1)[:64]):
+            continue
+        return int(i)
+    return None
 
 
 def _fmt_vec(v) -> str:
@@ -1115,7 +1150,7 @@ def build_scene(
     if isinstance(environment, dict):
         environment = parse_environment(environment, Path("."), src)
     for message in black_image_causes(tris, normals, em, mesh_of, [m.name for m in meshes],
-                                      np.array([m.type == "dielectric" or m.two_sided for m in mats])[mat], cam,
+                                      np.array([m.type in ("dielectric", "null") or m.two_sided for m in mats])[mat], cam,
                                       max_depth, src, environment=emits(environment)):
         warn(message)
     accel = _build_accel(tris.astype(np.float32), options.accel, src)

@@ -78,7 +78,12 @@ def test_fit_roughness_and_albedo_by_name(tmp_path, capsys):
     # plumbing, not statistics (tests/test_roughness_gradients.py holds the fit to its standard
     # error): the roughness must leave its start 0.1 for the truth (0.299 measured at 16x16)
     assert abs(res["params"]["gold.alpha"] - 0.3) < 0.03
-    assert f"  gold.alpha: {res['params']['gold.alpha']:.4f}" in capsys.readouterr().out
+    out_text = capsys.readouterr().out
+    se = res["stderr"]
+    assert f"  gold.alpha: {res['params']['gold.alpha']:.4f} +- {se['gold.alpha']:.4f}" in out_text
+    assert len(se["gold.albedo"]) == 3 and all(0 < e < 0.2 for e in [se["gold.alpha"], *se["gold.albedo"]]), se
+    assert "Gauss-Newton (sandwich) covariance" in res["stderr_method"] and res["tolerance"] == 0.01
+    assert res["verdict"].startswith(res["status"]) and "standard error" in res["verdict"]
 
 
 def test_fit_a_texture_with_params(tmp_path, capsys):

@@ -59,6 +59,11 @@ def test_levenberg_marquardt_recovers_albedos_from_grey(small):
     assert res.loss <= truth * (1 + 1e-2) and res.history[0] > 5 * truth
     np.testing.assert_allclose(res.albedo["white"], np.asarray(scene.albedo[0]))  # not fitted: unchanged
     assert res.steps > 1 and res.status in ("successful", "max_steps_reached")
+    # the trajectory's rows follow res.materials (the order asked for, not the sorted order of
+    # the solver's dict pytree): its last row is the fitted albedos
+    assert res.materials == ("red", "green")
+    for k, name in enumerate(res.materials):
+        np.testing.assert_allclose(res.trajectory[-1, k], res.albedo[name], rtol=1e-5)
 
 
 @pytest.mark.slow
@@ -175,3 +180,80 @@ def test_emission_in_the_parameter_tree(cornell):
     res = jaxpt.fit(scene, [target], params=["light.emission"], solver="adam", fresh_noise=True, spp=4, steps=20,
                     start={"light.emission": [10.0, 10.0, 10.0]}, learning_rate=1.0, progress=False)
     assert np.all(np.abs(res.params["light.emission"] - le) < 0.5 * np.abs(10.0 - le)), res.params
+
+
+def test_fit_figure_labels_every_curve_with_its_own_parameter():
+    """Made-up trajectories in a non-sorted order (zeta before alpha), each channel at its own
+    level: every curve's label names the parameter and channel whose values it draws, and each
+    true value is a horizontal line at that value, labelled as such."""
+    from jaxpt.fitting import FitResult
+    from jaxpt.plotting import fit_figure
+
+    names = ("zeta", "alpha")
+    levels = np.array([[0.1, 0.2, 0.3], [0.6, 0.7, 0.8]])
+    traj = levels[None] * np.linspace(0.5, 1.0, 7)[:, None, None]  # (7 steps, 2 parameters, 3)
+    res = FitResult(albedo={n: list(levels[k]) for k, n in enumerate(names)}, albedo_table=levels, loss=0.0,
+                    history=[1.0, 0.5], trajectory=traj, materials=names, status="successful", steps=7, seconds=0.0)
+    truth = {"zeta": [0.11, 0.21, 0.31], "alpha": [0.61, 0.71, 0.81]}
+    img = np.zeros((2, 2, 3), np.float32)
+    fig = fit_figure(res, [img], [img], [img], true_albedo=truth)
+    ax = fig.axes[1]
+    curves = {line.get_label(): line for line in ax.get_lines()}
+    assert "thin lines: true values" in ax.get_title()
+    for k, name in enumerate(names):
+        for c, channel in enumerate("RGB"):
+            np.testing.assert_allclose(curves[f"{name} {channel}"].get_ydata(), traj[:, k, c])
+            np.testing.assert_allclose(curves[f"{name} {channel} (true)"].get_ydata(), truth[name][c])
+    assert len(curves) == 12  # nothing else drawn
+    assert "true values" not in fit_figure(res, [img], [img], [img]).axes[1].get_title()
+
+
+@pytest.mark.slow
+def test_fit_standard_errors_cover_the_truth_over_independent_noise(cornell):
+    """Eight fits of the red wall's albedo, each to its own independent target (256 spp, with its
+    standard errors) with its own seed (16 spp, the CLI's default): the stated standard errors
+    (Gauss-Newton sandwich) must describe the spread of the fitted values about the truth.
+
+    z = (fitted - true) / stderr for the 24 fitted values (0.1 % per check):
+    * their mean square lies in the chi-square band of 8 independent draws (the three channels of
+      one fit are strongly correlated, so 8 is the conservative count), [0.107, 3.27]: stated
+      errors 2x too small give about 4, 3x too large about 0.11;
+    * per channel, the mean z of the 8 fits is within 3.29 / sqrt(8) = 1.16 of 0 (no bias);
+    * at least 8 of the 24 intervals hold the truth (68 % would be 16; 3x too small gives ~6).
+    Measured: mean square 0.59, 19 of 24 inside, red-channel mean z +0.34. The plain fixed-seed
+    objective (``decorrelate=False``: residuals and Jacobian from the same samples) gave mean
+    square 1.88, 15 inside and a red-channel mean z of -2.0: the bias check fails it."""
+    scene = cornell.with_settings(width=16, height=16)
+    truth = np.asarray(TRUE["red"])
+    direct = np.asarray(jaxpt.render(scene, spp=16, seed=0, max_depth=1, progress=False)).max(-1) > 0
+    weights = (~direct).astype(np.float32)  # the light's own pixels carry no albedo information
+    zs = []
+    for k in range(8):
+        tgt = jaxpt.render(scene, 256, 1000 + k, batches=16, return_stderr=True, progress=False)
+        res = jaxpt.fit(scene, [Target(np.asarray(tgt.image), weights=weights, stderr=np.asarray(tgt.stderr))],
+                        ["red"], solver="gn", spp=16, seed=k, steps=5, start=0.5, progress=False)
+        assert res.uncertainty.target_stderr["red.albedo"].max() > 0  # the target's noise is propagated
+        zs.append((np.asarray(res.albedo["red"]) - truth) / res.stderr["red.albedo"])
+    z = np.concatenate(zs)
+    msq, inside = float(np.mean(z**2)), int(np.sum(np.abs(z) < 1))
+    assert 0.107 < msq < 3.27, (msq, np.round(z, 2))
+    assert np.all(np.abs(np.mean(zs, axis=0)) < 1.16), np.round(zs, 2)
+    assert inside >= 8, (inside, np.round(z, 2))
+
+
+def test_the_spp_that_meets_a_tolerance():
+    """The render part of a standard error shrinks as 1 / sqrt(spp), the target's does not."""
+    from jaxpt.fit_uncertainty import FitUncertainty
+
+    def unc(render, target):
+        r, t = np.asarray(render), np.asarray(target)
+        return FitUncertainty({"a.albedo": np.hypot(r, t)}, {"a.albedo": r}, {"a.albedo": t}, 16, "test")
+
+    only_render = unc([0.02, 0.01, 0.005], [0.0, 0.0, 0.0])
+    assert only_render.spp_for(0.01) == 64 and only_render.spp_for(0.05) == 16  # never fewer than used
+    assert "about 64 spp (now 16)" in only_render.verdict(0.01) and "too wide" in only_render.verdict(0.01)
+    assert only_render.verdict(0.05) == "largest standard error 0.02 (within the tolerance 0.05)"
+    mixed = unc([0.03, 0.0, 0.0], [0.008, 0.0, 0.0])  # 0.03^2 16 / (0.01^2 - 0.008^2) = 400 spp
+    assert mixed.spp_for(0.01) == 400
+    target_bound = unc([0.001, 0.0, 0.0], [0.02, 0.0, 0.0])
+    assert target_bound.spp_for(0.01) is None and "less noisy target" in target_bound.verdict(0.01)

@@ -257,10 +257,11 @@ def test_compare_bad_alpha_or_figure_exits_2(files, capsys, tmp_path):
     captured = capsys.readouterr()
     assert "--figure" in captured.err and ".png, .pdf, .svg" in captured.err and "VERDICT" not in captured.out
     assert not (tmp_path / "z.unknown").exists()
-    # an unwritable figure path still says so
+    # so is a figure path under a file, before anything is compared
     (tmp_path / "file").write_text("")
     assert _run(["compare", files / "a.npz", files / "b.npz", "--figure", tmp_path / "file" / "z.png"]) == 2
-    assert "cannot write figure" in capsys.readouterr().err
+    captured = capsys.readouterr()
+    assert "--figure" in captured.err and "is a file, not a folder" in captured.err and "VERDICT" not in captured.out
 
 
 # ----------------------------------------------------------------------------------------------

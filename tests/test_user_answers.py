@@ -236,6 +236,57 @@ def test_camera_inside_a_closed_mesh_warns_about_back_sides(tmp_path):
     assert len(msgs) == 1 and "back sides" in msgs[0], msgs
 
 
+def _cube_around_the_camera(tmp_path, name: str = "cube.stl", invert: bool = False, size: float = 0.5):
+    """A closed cube (outward normals; ``invert``: inward) centred on the Cornell camera's eye."""
+    import trimesh
+
+    eye = json.loads((CORNELL / "scene.json").read_text())["camera"]["eye"]
+    cube = trimesh.creation.box(extents=(size, size, size))
+    cube.apply_translation(eye)
+    if invert:
+        cube.invert()
+    cube.export(tmp_path / name)
+    return {"file": name, "material": "white"}
+
+
+def test_camera_inside_a_closed_cube_in_a_lit_room_warns(tmp_path):
+    """The view tests ignore occlusion (the lit box beyond the cube is in view and faces the
+    camera); the enclosure test sees that every camera ray ends on the cube's back side."""
+    path = _scene_with(tmp_path, [*_cornell_meshes(), _cube_around_the_camera(tmp_path)])
+    scenes = []
+    msgs = _warnings_of(lambda: scenes.append(jaxpt.load_scene(path)))
+    assert len(msgs) == 1 and "inside the closed mesh meshes[8] (cube.stl)" in msgs[0], msgs
+    image = jaxpt.render(scenes[0].with_settings(width=8, height=8), 4, 0)  # the warning is true
+    assert image.shape == (8, 8, 3) and float(np.max(np.asarray(image))) == 0.0
+
+
+@pytest.mark.parametrize("variant", ["inward", "two_sided", "light_inside", "camera_outside"])
+def test_camera_in_a_cube_that_is_not_dark_does_not_warn(tmp_path, variant):
+    cube = _cube_around_the_camera(tmp_path, invert=variant == "inward", size=0.05 if variant == "camera_outside" else 0.5)
+    if variant == "camera_outside":
+        cube["file"] = "far.stl"
+        import trimesh
+
+        trimesh.load(tmp_path / "cube.stl").apply_translation([0.0, 0.0, -2.0]).export(tmp_path / "far.stl")
+    meshes = [*_cornell_meshes(), cube]
+    if variant == "two_sided":
+        data = json.loads((CORNELL / "scene.json").read_text())
+        meshes[-1]["material"] = "cube"
+        materials = {**data["materials"], "cube": {**data["materials"]["white"], "two_sided": True}}
+        path = _scene_with(tmp_path, meshes, materials=materials)
+    elif variant == "light_inside":
+        eye = json.loads((CORNELL / "scene.json").read_text())["camera"]["eye"]
+        import trimesh
+
+        bulb = trimesh.creation.icosphere(subdivisions=1, radius=0.02)
+        bulb.apply_translation(np.asarray(eye) + [0.0, 0.1, -0.1])
+        bulb.export(tmp_path / "bulb.stl")
+        path = _scene_with(tmp_path, [*meshes, {"file": "bulb.stl", "material": "white", "emission": [5, 5, 5]}])
+    else:
+        path = _scene_with(tmp_path, meshes)
+    assert _warnings_of(lambda: jaxpt.load_scene(path)) == []
+
+
 def test_mesh_far_away_at_its_file_scale_warns(tmp_path):
     import trimesh
 
@@ -348,6 +399,39 @@ def test_wrong_output_suffix_is_rejected_before_rendering(tmp_path, capsys, argv
     assert not d.exists()
 
 
+@pytest.mark.parametrize("command", [["render"], ["grad"], ["reference", "--stderr", "0.1"],
+                                     ["fit", "--target", "missing.npy", "--materials", "red"]])
+@pytest.mark.parametrize("where", ["under_a_file", "a_folder", "unwritable"])
+def test_unwritable_output_is_rejected_before_any_work(tmp_path, capsys, command, where):
+    """A folder whose 'parent' is a file, an existing folder, and a folder that refuses new files
+    (``/sys/kernel`` refuses even root): one line naming the flag, exit 2, before the scene (which
+    does not exist here, so a later check would report the scene instead) is read."""
+    suffix = {"render": ".png", "reference": ".npz"}.get(command[0], ".json")
+    (tmp_path / "plain").write_text("a file")
+    (tmp_path / f"dir{suffix}").mkdir()
+    if where == "unwritable":
+        kernel = Path("/sys/kernel")
+        if not kernel.is_dir() or _takes_files(kernel):
+            pytest.skip("no folder here that refuses new files")
+        out, needle = kernel / f"x{suffix}", "cannot be written"
+    else:
+        out, needle = {"under_a_file": (tmp_path / "plain" / "sub" / f"x{suffix}", "is a file, not a folder"),
+                       "a_folder": (tmp_path / f"dir{suffix}", "is a folder")}[where]
+    argv = [command[0], str(tmp_path / "no_such_scene.json"), *command[1:], "-o", str(out), "--no-progress"]
+    assert main(argv) == 2
+    _one_line_error(capsys.readouterr().err, "-o", needle)
+
+
+def _takes_files(folder: Path) -> bool:
+    import tempfile
+
+    try:
+        tempfile.TemporaryFile(dir=folder).close()
+        return True
+    except OSError:
+        return False
+
+
 def test_render_accepts_every_image_suffix_case_insensitively(tmp_path):
     args = build_parser().parse_args(["render", "-o", str(tmp_path / "A.PNG"), "--stderr-output",
                                       str(tmp_path / "s.EXR")])
@@ -416,7 +500,7 @@ def test_reference_takes_batches_and_sampler():
 
 
 def test_fit_and_grad_results_print_short():
-    from jaxpt.fit import FitResult
+    from jaxpt.fitting import FitResult
     from jaxpt.gradients import GradResult
 
     g = GradResult(12.5, np.full((3, 3), 0.5), np.full((3, 3), 0.01), np.zeros((256, 256, 3)), 8)
@@ -445,3 +529,16 @@ def test_png_is_rgb(tmp_path):
     save_image(tmp_path / "sub" / "img.png", np.full((3, 4, 3), 0.5, np.float32))
     with Image.open(tmp_path / "sub" / "img.png") as im:
         assert im.mode == "RGB" and im.size == (4, 3)
+
+
+@pytest.mark.parametrize("argv,needles", [
+    (["--width", "100000", "--height", "100000", "--spp", "1"], ("10,000,000,000 pixels", "smaller image")),
+    (["--width", "1024", "--height", "1024", "--spp", "4096", "--batches", "1"],
+     ("4096 spp x 1,048,576 pixels", "at least 4 batches", "--batches")),
+])
+@pytest.mark.parametrize("command", ["render", "grad"])
+def test_the_batch_size_limit_names_the_limit_and_the_flag_that_helps(tmp_path, capsys, command, argv, needles):
+    out = tmp_path / ("x.png" if command == "render" else "g.json")
+    assert main([command, *argv, "--no-progress", "-o", str(out)]) == 2
+    _one_line_error(capsys.readouterr().err, "2^31", *needles)
+    assert not out.exists()

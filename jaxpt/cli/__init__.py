@@ -17,6 +17,7 @@ import sys
 from jaxpt.cli import compare, fit, grad, reference, render
 from jaxpt.cli._common import (
     IMAGE_SUFFIXES,
+    INTERRUPTED,
     LINEAR_SUFFIXES,
     MKDIR_NOTE,
     CommandLineError,
@@ -50,11 +51,13 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status: 0 done
     (also after ``--help``/``--version``), 2 bad input (argparse's message for a bad flag value, else
     ``jaxpt COMMAND: error: MESSAGE``), 1 for compare's INCONSISTENT, an unmet --require-target or
-    a `TraversalBoundError` (a render produced NaN samples)."""
+    a `TraversalBoundError` (a render produced NaN samples), 130 after Ctrl-C (one line; an
+    interrupted ``reference`` first saves the batches it finished)."""
     import warnings
 
     from jaxpt.diagnostics import JaxptWarning
     from jaxpt.errors import FitError, RenderSettingsError, SceneError, TraversalBoundError
+    from jaxpt.estimates import EstimateFileError
 
     parser = build_parser()
     try:
@@ -64,20 +67,39 @@ def main(argv: list[str] | None = None) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("always", JaxptWarning)
         warnings.showwarning = show_warning(args.command, warnings.showwarning)
-        enable_compile_cache()
         try:
+            enable_compile_cache()
             return int(args.func(args))
-        except (SceneError, RenderSettingsError, ImageFileError, FitError, CommandLineError) as exc:
+        except (SceneError, RenderSettingsError, ImageFileError, EstimateFileError, FitError, CommandLineError) as exc:
             print(f"jaxpt {args.command}: error: {exc}", file=sys.stderr)
             return 2
         except TraversalBoundError as exc:  # a bug, not bad input: nothing is written
             print(f"jaxpt {args.command}: error: {exc}", file=sys.stderr)
             return 1
+        except KeyboardInterrupt:  # files are written whole or not at all (jaxpt.io.written_whole)
+            print(f"jaxpt {args.command}: interrupted (Ctrl-C); no file was left half-written", file=sys.stderr)
+            return INTERRUPTED
+
+
+def entry() -> None:
+    """The ``jaxpt`` console command and ``python -m jaxpt.cli``: :func:`main`, then exit with its
+    status. After Ctrl-C it exits at once (``os._exit``, streams flushed) rather than through the
+    interpreter's shutdown: interrupted while XLA compiled or ran a render, that shutdown crashed
+    (SIGSEGV in native teardown, seen in 2 of 6 tries) instead of exiting with 130. Every file is
+    complete or absent by then (:func:`jaxpt.io.written_whole`)."""
+    import os
+
+    status = main()
+    if status == INTERRUPTED:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    sys.exit(status)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
 
 
-__all__ = ["IMAGE_SUFFIXES", "LINEAR_SUFFIXES", "MKDIR_NOTE", "CommandLineError", "add_scene_args", "build_parser",
-           "check_figure", "check_output", "float_in", "load_scene_args", "main", "positive_float", "positive_int"]
+__all__ = ["IMAGE_SUFFIXES", "INTERRUPTED", "LINEAR_SUFFIXES", "MKDIR_NOTE", "CommandLineError", "add_scene_args", "build_parser",
+           "check_figure", "check_output", "entry", "float_in", "load_scene_args", "main", "positive_float", "positive_int"]

@@ -1,7 +1,6 @@
 """``python -m jaxpt.cli``: the same as the ``jaxpt`` command."""
 
-import sys
 
-from jaxpt.cli import main
+from jaxpt.cli import entry
 
-sys.exit(main())
+entry()

@@ -9,13 +9,14 @@ import os
 import sys
 from pathlib import Path
 
-from jaxpt.options import INTEGRATORS
-from jaxpt.sampling import SAMPLERS
+from jaxpt.options import INTEGRATORS, SAMPLERS
 
 DEFAULT_SCENE = "data/cornell/scene.json"
 IMAGE_SUFFIXES = (".png", ".exr", ".npy")
 LINEAR_SUFFIXES = (".exr", ".npy")
 MKDIR_NOTE = "missing folders are created"
+#: The exit status after Ctrl-C (128 + SIGINT, as shells report it).
+INTERRUPTED = 130
 
 
 class CommandLineError(ValueError):
@@ -98,16 +99,48 @@ nonnegative_float = float_in(-math.ulp(0.0), math.inf, "a finite number >= 0")
 
 
 def check_output(path: str | None, flag: str, what: str, suffixes: tuple[str, ...]) -> None:
-    """Raise :class:`CommandLineError` unless ``path`` (if given) ends in one of ``suffixes``
-    and is not a folder."""
+    """Raise :class:`CommandLineError` unless ``path`` (if given) ends in one of ``suffixes`` and
+    can be written: not a folder, and either a writable file or a new name whose folder exists and
+    takes a new file, or can be created (see :func:`check_writable`). Called before any work."""
     if path is None:
         return
     suffix = Path(path).suffix.lower()
     if suffix not in suffixes:
         raise CommandLineError(f"{flag} {path}: {what} must be {' or '.join(suffixes)}, "
                                f"got {suffix or 'no extension'!r}")
-    if Path(path).is_dir():
+    check_writable(path, flag)
+
+
+def check_writable(path: str, flag: str) -> None:
+    """Raise :class:`CommandLineError` (naming ``flag``) unless ``path`` can be written, found by
+    trying, without changing anything: an existing file is opened for appending (nothing is
+    written); a new file's folder, or its nearest existing ancestor if folders are missing (they
+    are created when the result is written), takes a probe file or folder that is removed at once.
+    Trying is what tells: permission bits do not bind root, and ``/sys`` or a read-only mount
+    refuses what they allow."""
+    import tempfile
+
+    target = Path(path).absolute()
+    if target.is_dir():
         raise CommandLineError(f"{flag} {path}: is a folder")
+    folder = target.parent
+    while not folder.exists():  # missing folders are created when the result is written
+        folder = folder.parent
+    if not folder.is_dir():
+        raise CommandLineError(f"{flag} {path}: {folder} is a file, not a folder")
+    try:
+        if target.exists():
+            if not target.is_file():
+                raise CommandLineError(f"{flag} {path}: is not a regular file")
+            open(target, "ab").close()
+        elif folder == target.parent:
+            tempfile.TemporaryFile(dir=folder).close()
+        else:
+            os.rmdir(tempfile.mkdtemp(dir=folder, prefix=".jaxpt-probe-"))
+    except OSError as exc:
+        what = "the file" if target.exists() else f"the folder {folder}"
+        raise CommandLineError(f"{flag} {path}: cannot be written ({what}: "
+                               f"{exc.strerror or type(exc).__name__})") from None
 
 
 def figure_suffixes() -> tuple[str, ...]:
@@ -207,8 +240,10 @@ def load_scene_args(args):
 def write_json(path: str, data: dict) -> None:
     import json
 
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(json.dumps(data, indent=2) + "\n")
+    from jaxpt.io import written_whole
+
+    with written_whole(path) as partial:
+        partial.write_text(json.dumps(data, indent=2) + "\n")
 
 
 def show_warning(command: str, fallback):

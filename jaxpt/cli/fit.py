@@ -18,7 +18,8 @@ from jaxpt.cli._common import (
     positive_int,
     write_json,
 )
-from jaxpt.fit import SOLVERS
+from jaxpt.io import written_whole
+from jaxpt.options import SOLVERS
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -33,7 +34,13 @@ def add_parser(sub) -> argparse.ArgumentParser:
                                    f"next to the JSON output. {MKDIR_NOTE.capitalize()}.")
     add_scene_args(p, spp=16, lanes=False,
                    batches_help="batches each objective evaluation renders; must divide --spp (default 1)")
-    p.add_argument("--target", action="append", required=True, help="target image; repeat for several")
+    p.add_argument("--target", action="append", required=True,
+                   help="target image (.exr, .npy, .png) or estimate (.npz from jaxpt reference, or A_mean.npy/.exr "
+                        "beside A_stderr.npy/.exr, paired as jaxpt compare pairs them: its standard errors enter "
+                        "the fit's); repeat for several")
+    p.add_argument("--tolerance", type=positive_float, default=0.01,
+                   help="the largest standard error of a fitted value that counts as a sharp fit; a wider one "
+                        "is reported with the spp that would meet it (default 0.01)")
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--params", help="comma-separated parameter names to fit, e.g. "
                                         "red.albedo,back.albedo,light.emission,gold.alpha (a textured "
@@ -64,39 +71,44 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def run(args) -> int:
     import numpy as np
 
-    from jaxpt.fit import Target, fit
-    from jaxpt.io import load_image
+    from jaxpt.fitting import Target, fit
     from jaxpt.plotting import plot_fit
-    from jaxpt.render import render
+    from jaxpt.rendering import render
 
     check_output(args.output, "-o", "the fit result", (".json",))
     check_figure(args.figure)
     check_batches(args)
     scene = load_scene_args(args)
-    targets = [Target(load_image(t)) for t in args.target]
+    targets = [_read_target(t) for t in args.target]
     if args.mask_emitters:
         direct = np.asarray(render(scene, 16, 0, max_depth=1, progress=False)).max(-1) > 0
-        targets = [Target(t.image, weights=(~direct).astype(np.float32)) for t in targets]
-    from jaxpt.fit import parameter_names
+        targets = [Target(t.image, weights=(~direct).astype(np.float32), stderr=t.stderr) for t in targets]
+    from jaxpt.fitting import parameter_names
 
     listed = args.materials if args.params is None else args.params
     names = parameter_names(scene, [m.strip() for m in listed.split(",") if m.strip()])
     start = None if args.start is None else float(args.start)
     res = fit(scene, targets, params=names, solver=args.solver, spp=args.spp, seed=args.seed, steps=args.steps,
               start=start, fresh_noise=args.fresh_noise, learning_rate=args.learning_rate,
-              batches=args.batches or 1, smoothness=args.smoothness, progress=not args.no_progress)
+              batches=args.batches or 1, smoothness=args.smoothness, progress=not args.no_progress,
+              tolerance=args.tolerance)
     values = {}
     for name, value in res.params.items():  # textures and vertex colours go to .npy files next to the JSON file
         if value.ndim >= 2:
             path = Path(args.output).with_suffix(f".{name}.npy")
-            np.save(path, value.astype(np.float32))
+            with written_whole(path) as partial:
+                np.save(partial, value.astype(np.float32))
             values[name] = {"file": str(path), "shape": list(value.shape), "mean": value.reshape(-1, 3).mean(0).tolist()}
         else:
             values[name] = value.tolist()
     write_json(args.output, {"albedo": {m: res.albedo[m] for m in scene.material_names}, "params": values,
                               "loss": res.loss, "status": res.status, "steps": res.steps, "history": res.history,
                               "materials": list(res.materials), "solver": args.solver, "spp": args.spp,
-                              "seconds": res.seconds})
+                              "seconds": res.seconds,
+                              "stderr": None if res.stderr is None else {n: np.asarray(v).tolist()
+                                                                         for n, v in res.stderr.items()},
+                              "stderr_method": res.uncertainty.note, "tolerance": args.tolerance,
+                              "verdict": res.verdict})
     if args.figure:
         start_scene = scene if start is None else scene.with_params(
             {n: np.full(np.shape(v), start, np.float32) for n, v in scene.params().items() if n in names})
@@ -105,9 +117,32 @@ def run(args) -> int:
         plot_fit(res, targets[:1], start_img, fit_img, args.figure)
     print(f"fit ({args.solver}) {res.status} after {res.steps} steps, loss {res.loss:.6g}, "
           f"{res.seconds:.1f} s -> {args.output}")
+    print(f"  {res.verdict.removeprefix(res.status + '; ')}")
+    se = res.stderr or {}
     for name, value in values.items():
         if isinstance(value, dict):  # a texture or vertex colours: their mean, the values in a file
             print(f"  {name} (mean; values in {value['file']}): " + ", ".join(f"{x:.4f}" for x in value["mean"]))
-        else:  # (3,) or a scalar (a roughness)
+        elif name in se:  # (3,) or a scalar (a roughness), with its standard error
+            print(f"  {name}: " + ", ".join(f"{x:.4f} +- {e:.4f}" for x, e in zip(np.atleast_1d(value),
+                                                                                 np.atleast_1d(se[name]))))
+        else:
             print(f"  {name}: " + ", ".join(f"{x:.4f}" for x in np.atleast_1d(value)))
+    if res.stderr is not None:
+        print(f"  (+- one standard error: {res.uncertainty.note})")
     return 0
+
+
+def _read_target(path: str):
+    """A :class:`jaxpt.Target` from an image, or from an estimate with standard errors (``.npz``,
+    or ``A_mean`` beside ``A_stderr``: :func:`jaxpt.estimates.read_estimate_pair`)."""
+    import numpy as np
+
+    from jaxpt.estimates import read_estimate_pair
+    from jaxpt.fitting import Target
+    from jaxpt.io import load_image
+
+    if Path(path).suffix.lower() == ".png":  # 8-bit sRGB: an image, never an estimate
+        return Target(load_image(path))
+    est = read_estimate_pair(path)
+    stderr = np.asarray(est.stderr, np.float32) if np.any(est.stderr > 0) else None
+    return Target(np.asarray(est.mean, np.float32), stderr=stderr)

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from jaxpt.cli._common import (
+    INTERRUPTED,
     MKDIR_NOTE,
     add_scene_args,
     check_output,
@@ -53,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from jaxpt.errors import RenderSettingsError, SceneError
-    from jaxpt.reference import render_reference, save_reference
+    from jaxpt.reference import ReferenceInterrupted, render_reference, save_reference
 
     out = Path(args.output)
     try:
@@ -68,6 +69,12 @@ def run(args: argparse.Namespace) -> int:
                                progress=not args.no_progress)
     except (SceneError, RenderSettingsError, ValueError) as exc:
         return command_error("reference", exc)
+    except ReferenceInterrupted as stop:  # keep what is finished: a valid estimate at fewer spp
+        save_reference(out, stop.reference)
+        print(f"jaxpt reference: interrupted (Ctrl-C): {out} holds the {stop.reference.batches} finished "
+              f"batches, {stop.reference.spp} spp, {stop.reference.meta['statistic']} stderr "
+              f"{stop.reference.meta['error']:.4g}; the target was not reached", file=sys.stderr)
+        return INTERRUPTED
     save_reference(out, ref)
     m = ref.meta
     verdict = "reached" if m["reached"] else "NOT reached (stopped at --max-spp)"

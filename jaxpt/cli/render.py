@@ -55,7 +55,7 @@ def run(args) -> int:
     import numpy as np
 
     from jaxpt.io import save_image
-    from jaxpt.render import render, samples_per_second
+    from jaxpt.rendering import render, samples_per_second
 
     check_output(args.output, "-o", "a rendered image", IMAGE_SUFFIXES)
     check_output(args.stderr_output, "--stderr-output", "a standard-error image (linear)", LINEAR_SUFFIXES)
@@ -122,7 +122,7 @@ def _drop_sppm_note(output: str) -> None:
 def _render_sppm(args, scene) -> int:
     """``jaxpt render --integrator sppm``: the image, a note beside it, and the timing line."""
     from jaxpt.io import estimate_note_path, save_image, write_estimate_note
-    from jaxpt.render_sppm import NO_STDERR, render_sppm
+    from jaxpt.rendering_sppm import NO_STDERR, render_sppm
 
     res = render_sppm(scene, args.iterations, args.seed, photons=args.photons, radius=args.radius,
                       alpha=args.alpha, direct=args.direct, lanes=args.lanes, runs=args.runs or 1,

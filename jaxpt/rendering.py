@@ -138,7 +138,7 @@ def render(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = 
     batch) or ``"independent"``. With ``return_stderr=True`` returns a :class:`RenderResult`.
     Differentiable w.r.t. ``scene.albedo`` as described in the module docs (``grad_mode``).
 
-    A scene whose integrator is ``"sppm"`` is rendered by :func:`jaxpt.render_sppm.render_sppm`
+    A scene whose integrator is ``"sppm"`` is rendered by :func:`jaxpt.rendering_sppm.render_sppm`
     with ``spp`` iterations (one camera path per pixel each); it is consistent, not unbiased, so
     ``return_stderr=True`` raises :class:`RenderSettingsError` (no unbiased standard error exists;
     use ``render_sppm(..., runs=k)`` for the spread of independent runs); ``lanes`` are then
@@ -146,7 +146,7 @@ def render(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = 
     grad_mode, devices, distributed) raise, as does a traced call (use :func:`jaxpt.sppm_image`).
     """
     if scene.integrator == "sppm":
-        from jaxpt.render_sppm import NO_STDERR, render_sppm
+        from jaxpt.rendering_sppm import NO_STDERR, render_sppm
 
         if return_stderr:
             raise RenderSettingsError(f"{scene.source}: {NO_STDERR}")

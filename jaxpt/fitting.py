@@ -40,12 +40,14 @@ import numpy as np
 
 from jaxpt.camera import Camera
 from jaxpt.errors import FitError
+from jaxpt.fit_uncertainty import FitUncertainty, sandwich_stderr
+from jaxpt.fit_uncertainty import none as no_uncertainty
 from jaxpt.materials import ALPHA_MIN
-from jaxpt.render import adjoint_flags, adjoint_param_names, render
+from jaxpt.options import SOLVERS
 from jaxpt.render_core import scene_tables, table_vjp
+from jaxpt.rendering import adjoint_flags, adjoint_param_names, render
 from jaxpt.scene import Scene
 
-SOLVERS = ("lm", "gn", "bfgs", "adam")
 #: With ``fresh_noise``, step i renders its residuals with seed + i and its gradient with
 #: seed + i + GRADIENT_SEED_OFFSET (independent samples: an unbiased gradient of the expected loss).
 GRADIENT_SEED_OFFSET = 1 << 30
@@ -54,11 +56,14 @@ GRADIENT_SEED_OFFSET = 1 << 30
 @dataclass(frozen=True, eq=False)
 class Target:
     """A target image ``(H, W, 3)`` linear RGB, seen by ``camera`` (default: the scene's), with
-    optional per-pixel weights ``(H, W)`` or ``(H, W, 3)`` >= 0 on its squared residuals."""
+    optional per-pixel weights ``(H, W)`` or ``(H, W, 3)`` >= 0 on its squared residuals, and the
+    optional per-pixel standard error ``(H, W, 3)`` of the image when it is an estimate (a render,
+    a reference), which the fit's standard errors propagate (``None``: exact)."""
 
     image: Any
     camera: Camera | None = None
     weights: Any = None
+    stderr: Any = None
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -68,7 +73,9 @@ class FitResult:
     of each fitted parameter after every step of the optax loop or at the evaluations
     (``trajectory``, (n, k, 3) for the k fitted parameters), the fitted materials' names, the
     optimistix solution (``None`` for the stochastic loop), its status, the step count, seconds,
-    and the fitted ``params`` (name -> value, e.g. ``(H, W, 3)`` for a texture)."""
+    the fitted ``params`` (name -> value, e.g. ``(H, W, 3)`` for a texture), and ``uncertainty``:
+    their standard errors (:class:`jaxpt.fit_uncertainty.FitUncertainty`; ``stderr`` is its
+    name -> array) with ``verdict``, one line on them against the fit's ``tolerance``."""
 
     albedo: dict[str, list[float]]
     albedo_table: np.ndarray
@@ -82,10 +89,25 @@ class FitResult:
     solution: Any = None
     extra: dict = field(default_factory=dict)
     params: dict[str, np.ndarray] = field(default_factory=dict)
+    uncertainty: FitUncertainty | None = None
+    tolerance: float | None = None
+
+    @property
+    def stderr(self) -> dict[str, np.ndarray] | None:
+        """Standard error of each fitted parameter (name -> array of its shape), or ``None``."""
+        return None if self.uncertainty is None else self.uncertainty.stderr
+
+    @property
+    def verdict(self) -> str:
+        """The solver's status and one line on the error bars against ``tolerance``."""
+        if self.uncertainty is None:
+            return self.status
+        return f"{self.status}; {self.uncertainty.verdict(self.tolerance)}"
 
     def __repr__(self) -> str:
         """A summary: status, steps, loss, the fitted albedos (not the optimistix solution)."""
-        fitted = ", ".join(f"{m!r}: [{', '.join(f'{x:.4f}' for x in self.albedo[m])}]"
+        se = self.stderr or {}
+        fitted = ", ".join(f"{m!r}: [{', '.join(_with_error(x, e) for x, e in zip(self.albedo[m], _errors(se, m)))}]"
                            for m in self.materials if m in self.albedo)
         others = len(self.albedo) - len(self.materials)
         return (f"FitResult(status={self.status!r}, steps={self.steps}, loss={self.loss:.6g}, "
@@ -93,6 +115,15 @@ class FitResult:
                 + f", evaluations={len(self.history)}, seconds={self.seconds:.1f})")
 
     __str__ = __repr__
+
+
+def _errors(stderr: dict[str, np.ndarray], material: str) -> list[float | None]:
+    e = stderr.get(f"{material}.albedo")
+    return [None] * 3 if e is None or np.ndim(e) != 1 else [float(v) for v in e]
+
+
+def _with_error(x: float, e: float | None) -> str:
+    return f"{x:.4f}" if e is None else f"{x:.4f} +- {e:.4f}"
 
 
 def _logit(x):
@@ -120,10 +151,12 @@ def _kind(name: str) -> _Kind:
     return _ALPHA if name.endswith(".alpha") else _RADIANCE
 
 
-def _check_targets(scene: Scene, targets: Sequence) -> list[tuple[Scene, jax.Array, jax.Array]]:
+def _check_targets(scene: Scene, targets: Sequence) -> tuple[list[tuple[Scene, jax.Array, jax.Array]], list]:
+    """Per target ``(scene with its camera, image, sqrt(weights))``, and per target its variance
+    ``(H, W, 3)`` (stderr squared) or ``None`` (exact)."""
     if not targets:
         raise FitError("fit: no target images given")
-    out = []
+    out, variances = [], []
     for i, t in enumerate(targets):
         tgt = t if isinstance(t, Target) else Target(t)
         s = scene if tgt.camera is None else scene.with_camera(tgt.camera)
@@ -140,7 +173,11 @@ def _check_targets(scene: Scene, targets: Sequence) -> list[tuple[Scene, jax.Arr
         if w.shape != want or not np.all(np.isfinite(w)) or np.any(w < 0):
             raise FitError(f"fit: target {i} weights must be finite, >= 0 and of shape {want[:2]} or {want}")
         out.append((s, jnp.asarray(img), jnp.sqrt(jnp.asarray(w))))
-    return out
+        se = None if tgt.stderr is None else np.asarray(tgt.stderr, np.float64)
+        if se is not None and (se.shape != want or not np.all(np.isfinite(se)) or np.any(se < 0)):
+            raise FitError(f"fit: target {i} stderr must be finite, >= 0 and of shape {want}")
+        variances.append(None if se is None or not np.any(se > 0) else np.square(se))
+    return out, variances
 
 
 def parameter_names(scene: Scene, names: Sequence[str]) -> tuple[str, ...]:
@@ -220,7 +257,8 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
         start: Any = None, fresh_noise: bool = False, learning_rate: float = 0.05, rtol: float = 1e-4,
         atol: float = 1e-6, batches: int = 1, smoothness: float = 0.0,
         callback: Callable[[int, dict[str, np.ndarray]], None] | None = None,
-        progress: bool | None = None) -> FitResult:
+        progress: bool | None = None, uncertainty: bool = True, tolerance: float | None = None,
+        decorrelate: bool | None = None) -> FitResult:
     """Fit scene parameters so that renders of ``scene`` match ``targets``.
 
     ``params``: parameter names of :meth:`jaxpt.Scene.params` (``"red.albedo"``, or a texture
@@ -232,6 +270,24 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
     sum of squared differences of neighbouring texels of every fitted texture to the loss.
     ``callback(step, values)`` is called with the parameter values (numpy) after every step of
     the stochastic loop, or at every objective evaluation of the optimistix solvers.
+
+    Decorrelation: a fixed-seed objective whose residuals and derivatives come from the same
+    samples is minimised at a biased point: its gradient also holds the gradient of the render's
+    variance (``J^T n`` has a nonzero mean), which pulls each albedo towards less noise (measured:
+    the red wall's red albedo 0.53 +- 0.007 against the true 0.570, Cornell box 32x32, 16 spp, 6
+    seeds). With ``decorrelate`` (default for lm and gn), the residuals keep the samples of
+    ``seed`` and their Jacobian is taken from independent ones (``seed + 2^30``): the solvers then
+    solve ``J_B^T W (I_A(x) - T) = 0``, whose solution is unbiased to first order (measured: 0.5707
+    +- 0.003 in the same runs), for 1.4x the time of a whole fit (the same runs). bfgs and adam (without
+    ``fresh_noise``) default to the plain fixed-seed loss: their line searches and steps need a value
+    and a gradient of the same function; that loss's bias shrinks as ``1 / spp``.
+
+    Error bars: with ``uncertainty`` (default), the result carries each fitted parameter's
+    standard error (:mod:`jaxpt.fit_uncertainty`: the Gauss-Newton sandwich covariance at the
+    solution, from the targets' ``stderr`` and the fit's own Monte Carlo noise at ``spp``; one
+    forward-mode Jacobian and one 16-batch render more; not for ``fresh_noise`` fits or more than
+    :data:`jaxpt.fit_uncertainty.MAX_UNKNOWNS` unknowns). With ``tolerance``, ``result.verdict``
+    says whether the largest standard error is within it, and if not, the spp that would be.
 
     Parametrisation: LM, GN and BFGS fit logits (``albedo = sigmoid(y)``, inside (0, 1)), log
     radiances (``"<emitter>.emission"``, a medium's ``"<medium>.sigma_t"``, and
@@ -263,7 +319,10 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
         raise FitError(f"fit: {', '.join(forward_only)} differentiates in forward mode only (the path-replay "
                        "adjoint is for the materials' albedos and roughness and the emission): use solver lm or gn")
     flags = adjoint_flags(names)
-    pairs = _check_targets(scene, targets)
+    pairs, target_variances = _check_targets(scene, targets)
+    if tolerance is not None and not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance)
+                                      and tolerance > 0):
+        raise FitError(f"fit: tolerance must be a positive finite number, got {tolerance!r}")
     x0 = _start_values(scene, names, start)
     bounded = solver != "adam"  # lm/gn/bfgs fit y with value = to_value(y), strictly inside the bounds
     for n, value in x0.items():
@@ -276,14 +335,25 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
             raise FitError(f"fit: start values of {n} must be {what}")
     y0 = {n: _kind(n).from_value(v) for n, v in x0.items()} if bounded else dict(x0)
     grad_mode = "forward" if solver in ("lm", "gn") else "adjoint"
+    decorrelate = (solver in ("lm", "gn") and not fresh_noise) if decorrelate is None else bool(decorrelate)
 
     def values_of(y):
         return {n: _kind(n).to_value(v) for n, v in y.items()} if bounded else y
 
     def residuals(y, seed_):
         values = values_of(y)
-        res = [sw * (render(s.with_params(values), spp, seed_, batches=batches, grad_mode=grad_mode,
-                            progress=False) - img) for s, img, sw in pairs]
+        res = []
+        for s, img, sw in pairs:
+            if decorrelate:  # the value at seed_, the derivative from independent samples
+                value = render(s.with_params(jax.lax.stop_gradient(values)), spp, seed_, batches=batches,
+                               progress=False)
+                slope = render(s.with_params(values), spp, seed_ + GRADIENT_SEED_OFFSET, batches=batches,
+                               grad_mode=grad_mode, progress=False)
+                image = value + (slope - jax.lax.stop_gradient(slope))
+            else:
+                image = render(s.with_params(values), spp, seed_, batches=batches, grad_mode=grad_mode,
+                               progress=False)
+            res.append(sw * (image - img))
         if smoothness > 0:
             res.append(math.sqrt(smoothness) * smoothness_residuals(values))
         return jnp.concatenate([r.ravel() for r in res])
@@ -298,7 +368,7 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
     def record(loss, y):
         values = {n: np.asarray(v) for n, v in values_of(y).items()}
         history.append(float(loss))
-        trajectory.append(np.stack([_summary(v) for v in values.values()]))
+        trajectory.append(np.stack([_summary(values[n]) for n in names]))  # y's dicts come back key-sorted
         bar.set_postfix(loss=f"{float(loss):.4g}")
         if callback is not None:
             callback(len(history) - 1, values)
@@ -371,12 +441,21 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
     bar.close()
     fitted = scene.with_params(values_of(y))
     final = float(0.5 * jnp.sum(residuals(y, seed) ** 2))
+    if not uncertainty:
+        errors = no_uncertainty("not requested (uncertainty=False)", spp)
+    elif fresh_noise:
+        errors = no_uncertainty("a fresh-noise fit ends at one noisy iterate of a stochastic loop, whose "
+                                "spread the Gauss-Newton covariance of a fixed-seed objective does not give", spp)
+    else:
+        errors = sandwich_stderr(scene, pairs, target_variances, values_of(y), spp=spp, seed=seed, batches=batches,
+                                 render=render, smoothness=smoothness, smoothness_residuals=smoothness_residuals,
+                                 jacobian_seed=seed + GRADIENT_SEED_OFFSET if decorrelate else seed)
     return FitResult(
         albedo=fitted.albedo_dict(), albedo_table=np.asarray(fitted.albedo), loss=final, history=history,
         trajectory=np.asarray(trajectory).reshape(-1, len(names), 3),
         materials=tuple(n.removesuffix(".albedo") for n in names), status=status, steps=n_steps,
         seconds=time.perf_counter() - t0, solution=solution,
-        params={n: np.asarray(v) for n, v in values_of(y).items()},
+        params={n: np.asarray(v) for n, v in values_of(y).items()}, uncertainty=errors, tolerance=tolerance,
     )
 
 
