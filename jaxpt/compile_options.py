@@ -3,14 +3,9 @@
 The host driver's programs (render, gradient, photon-mapping iteration) of scenes whose ray queries
 are small fused loops or a native call (:attr:`jaxpt.accel.Accel.lean_codegen`: the brute-force and
 Embree backends) are compiled with XLA:CPU's loop emitters instead of its fusion emitters
-(:data:`LEAN_CPU_OPTIONS`). The measurements below are of brute-force scenes. Measured (XLA:CPU, jax 0.10, 2 shared cores, alternating fresh
-processes): with the options on every program, the compile time fell by 25-45 % (Cornell box
-render + gradient 7.7-9.1 s -> 4.7-5.9 s; textured box 3.3-3.5 -> 2.0-2.1 s for a render,
-5.6-5.8 -> 3.9-4.0 s for a gradient; media box 5.6-5.9 -> 3.5-3.6 s) at the same samples/s
-(textured box at 512 spp 0.78-0.83 s against 0.83-0.86 s; media box 0.47-0.56 against
-0.40-0.41 s); per program on the Cornell box: the driver's render 3.2-3.3 s -> 1.8 s, its
-gradient 4.1-5.0 -> 3.8-4.4 s, SPPM 8.5-8.8 -> 5.8-6.6 s. Grid scenes keep the defaults: there
-the traversal's gathers ran 2-3x slower with the loop emitters and compiled no faster.
+(:data:`LEAN_CPU_OPTIONS`): that cuts their compile time by a quarter to a half at the same
+samples/s; the grid's traversal, whose gathers ran 2-3x slower with the loop emitters, keeps XLA's
+defaults (measurements: ``docs/benchmarks.md``, "Compile options").
 
 The images are the same samples either way; both codegens gave the Cornell box's image and
 albedo gradient bit for bit, the media box to float rounding (2.5e-7 of 20). JAX accepts compile

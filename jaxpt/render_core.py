@@ -64,7 +64,8 @@ DRIVER_SLOTS = 1 << 18
 DRIVER_BATCHES = 1024
 
 
-ADJOINT_ONLY_ALBEDO = (
+#: Why the path-replay adjoint refuses a parameter (the message of that error).
+ADJOINT_PARAMETERS_ONLY = (
     "reverse-mode gradients with grad_mode='adjoint' (the path-replay adjoint, the default) are "
     "w.r.t. the albedos, albedo texels, emission, GGX roughness and media only; for another scene parameter "
     "(environment radiance, camera, ...) use grad_mode='naive' (autodiff of the unrolled renderer) "
@@ -138,7 +139,7 @@ def _adjoint_fwd(work, keep, tables, scene, root, first_batch):
     # the forward pass keeps each sample's radiance (12 bytes a sample), so that the adjoint
     # replays each path once instead of tracing it again first
     if any(leaf.perturbed for leaf in jax.tree_util.tree_leaves(scene)):
-        raise RenderSettingsError(ADJOINT_ONLY_ALBEDO)
+        raise RenderSettingsError(ADJOINT_PARAMETERS_ONLY)
     flags = (_Flag(bool(tables.emission.perturbed or tables.emit_texels.perturbed)), _Flag(bool(tables.alpha.perturbed)),
              _Flag(bool(tables.albedo.perturbed or tables.texels.perturbed)))
     tables, scene, root, first_batch = (

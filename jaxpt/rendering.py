@@ -11,12 +11,13 @@ independent batches of ``spp / batches`` samples; the image is their mean and th
 error is ``std(batch images, ddof=1) / sqrt(batches)``. Memory is bounded by the lane count and the
 batches rendered per call (``group``), never by spp.
 
-Differentiation w.r.t. ``scene.albedo`` (``(M, 3)``) and the albedo textures' ``scene.texels``
-(``(T, 3)``; see :meth:`jaxpt.Scene.params`; geometry, visibility, emission and camera are not
-differentiated), chosen by ``grad_mode``:
+Differentiation w.r.t. the scene's parameters (:meth:`jaxpt.Scene.params`: albedos and their
+textures, emission, GGX roughness, the media's albedo and extinction, the environment's radiance;
+geometry, visibility and the camera are not differentiated), chosen by ``grad_mode``:
 
 * ``"adjoint"`` (default): reverse mode (``jax.grad``, ``jax.vjp``) through a path-replay adjoint
-  (``jax.custom_vjp``): memory independent of spp and of path length. Not usable with ``jax.jvp``.
+  (``jax.custom_vjp``): memory independent of spp and of path length, for every parameter but the
+  environment's radiance (:func:`adjoint_param_names`). Not usable with ``jax.jvp``.
 * ``"forward"``: forward mode (``jax.jvp``, ``jax.jacfwd``) through the same scheduler (the tangents
   ride along the loop), e.g. for Levenberg-Marquardt Jacobians. Not usable with ``jax.grad``.
 * ``"naive"``: plain autodiff through a ``lax.scan`` unrolled to ``naive_steps`` bounces; both modes,
@@ -40,7 +41,7 @@ from jaxtyping import Array, ArrayLike, Float
 from jaxpt.compile_options import holds_tracers
 from jaxpt.errors import RenderSettingsError
 from jaxpt.render_core import (
-    ADJOINT_ONLY_ALBEDO,
+    ADJOINT_PARAMETERS_ONLY,
     check_grad_mode,
     plan_render,
     render_images,
@@ -212,7 +213,7 @@ def param_gradient_batches(scene: Scene, cotangent: Float[ArrayLike, "H W 3"], s
     names = adjoint if names is None else tuple(names)
     scene.check_param_names(names)
     if not all(n in adjoint for n in names):
-        raise RenderSettingsError(f"{scene.source}: param_gradient_batches: {ADJOINT_ONLY_ALBEDO}")
+        raise RenderSettingsError(f"{scene.source}: param_gradient_batches: {ADJOINT_PARAMETERS_ONLY}")
     flags = adjoint_flags(names)
     table = table_gradient_batches(scene, cotangent, spp, seed, **flags, **kw)
     current = scene.params()

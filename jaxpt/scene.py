@@ -1,9 +1,9 @@
 """Scene loading: JSON + trimesh meshes -> a validated :class:`Scene` pytree.
 
 Host side (numpy): parsing, validation, mesh loading and the acceleration-structure build.
-The resulting :class:`Scene` holds device arrays only; its material albedos ``(M, 3)`` and the
-texels of its albedo textures ``(T, 3)`` are the differentiable leaves (:meth:`Scene.params`).
-Geometry, emission and camera are not differentiated.
+The resulting :class:`Scene` holds device arrays only; its differentiable parameters (albedos
+and their texels, emission, GGX roughness, media, the environment's radiance) are named by
+:meth:`Scene.params`. Geometry and camera are not differentiated.
 
 Scene file (paths relative to the file)::
 
@@ -279,11 +279,11 @@ class Scene(eqx.Module):
         emission texture; ``"environment.radiance"``
         -> ``(3,)`` for a constant environment, ``(H, W, 3)`` for an envmap (its texels, scale
         applied); ``"<material>.alpha"`` -> ``()`` the roughness of a GGX material; ``"<medium>.albedo"``
-        and ``"<medium>.sigma_t"`` -> ``(3,)`` a medium's single-scattering albedo and extinction
-        (differentiated in ``grad_mode="forward"`` and ``"naive"``). Pass (a subset
-        of) it, changed, to :meth:`with_params`; ``jax.grad``/``jax.jvp`` w.r.t. it reach the
-        renderer (the path-replay adjoint differentiates albedos, emission and roughness; the
-        environment's radiance differentiates in ``grad_mode="forward"`` and ``"naive"``)."""
+        and ``"<medium>.sigma_t"`` -> ``(3,)`` a medium's single-scattering albedo and extinction.
+        Pass (a subset of) it, changed, to :meth:`with_params`; ``jax.grad``/``jax.jvp`` w.r.t. it
+        reach the renderer (the path-replay adjoint differentiates all but the environment's
+        radiance, which differentiates in ``grad_mode="forward"`` and ``"naive"``:
+        :func:`jaxpt.rendering.adjoint_param_names`)."""
         out = {}
         for m, name in enumerate(self.material_names):
             if m in self.null_materials:

@@ -370,7 +370,7 @@ def test_environment_radiance_is_differentiable_outside_the_adjoint():
     # returning a silent zero
     import equinox as eqx
 
-    from jaxpt.render_core import ADJOINT_ONLY_ALBEDO
+    from jaxpt.render_core import ADJOINT_PARAMETERS_ONLY
 
     scene = _sphere_scene("mis", EnvironmentSpec("constant", LE), size=4).with_settings(max_depth=3)
     le = scene.environment.radiance
@@ -386,7 +386,7 @@ def test_environment_radiance_is_differentiable_outside_the_adjoint():
     np.testing.assert_allclose(np.asarray(g), np.asarray(img).sum(axis=(0, 1)) / np.asarray(LE), rtol=1e-5)
     with pytest.raises(RenderSettingsError, match="albedos, albedo texels, emission, GGX roughness and media only") as info:
         jax.grad(lambda r: image(r, "adjoint").sum())(le)
-    assert str(info.value) == ADJOINT_ONLY_ALBEDO
+    assert str(info.value) == ADJOINT_PARAMETERS_ONLY
     # an envmap: scaling every texel by (1 + t) scales the image by (1 + t)
     env_scene = _sphere_scene("mis", EnvironmentSpec("envmap", texels=_map()), size=4).with_settings(max_depth=3)
     texels = env_scene.environment.texels
