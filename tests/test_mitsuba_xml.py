@@ -493,6 +493,22 @@ def test_lenient_notes_are_warnings(tmp_path):
     assert "default_emitter" in scene.material_names  # the dropped BSDF: Mitsuba's default for an emitter
 
 
+def test_a_note_repeated_on_many_elements_is_one_line_with_a_count(tmp_path):
+    """Eight cubes with the same dropped BSDF: one note naming the first, the count and the other
+    lines (the first five); a different note stays its own line."""
+    cubes = "\n".join(f'<shape type="cube" id="c{i}"><bsdf type="plastic"/></shape>' for i in range(8))
+    path = _write(tmp_path, cubes + '\n<shape type="cube"><bsdf type="roughplastic"/></shape>')
+    lines = [i for i, text in enumerate(path.read_text().splitlines(), 1) if 'type="plastic"' in text]
+    assert len(lines) == 8
+    _, notes = mitsuba_xml_to_dict(path, lenient=True)
+    plastic = [n for n in notes if "'plastic'" in n]
+    assert len(plastic) == 1, notes
+    others = ", ".join(str(n) for n in lines[1:6])
+    assert plastic[0].startswith(f"{path}:{lines[0]}: <bsdf type=\"plastic\">: unsupported BSDF 'plastic'"), plastic
+    assert plastic[0].endswith(f"(8 times; also at {others}, ...)"), plastic
+    assert sum("'roughplastic'" in n for n in notes) == 1 and len(notes) == 2, notes
+
+
 # ----------------------------------------------------------------------------------------------
 # bad input: one clear line naming the file and the element
 

@@ -120,6 +120,10 @@ _PARAM_REF = re.compile(r"\$([A-Za-z_][A-Za-z0-9_]*)")
 # the XML tree, with line numbers
 
 
+#: A note repeated on several elements lists this many of their other lines.
+NOTE_LINES_SHOWN = 5
+
+
 @dataclass(eq=False)
 class Node:
     """One XML element: ``tag``, attributes, the 1-based ``line`` of its start tag, children."""
@@ -286,7 +290,7 @@ class _Importer:
 
     def __init__(self, src: str, base_dir: Path, lenient: bool, ids: dict[str, Node]):
         self.src, self.base_dir, self.lenient, self.ids = src, base_dir, lenient, ids
-        self._notes: list[tuple[int, str]] = []  # (line, text)
+        self._notes: list[tuple[int, str, str]] = []  # (line, file, '<element>: text')
         self._stack: list[str] = []  # ids of the objects being converted (reference cycles)
         self._bsdfs: dict[int, dict | None] = {}  # id(node) -> material (None: dropped)
         self._names: dict[int, str] = {}  # id(node) -> material name
@@ -308,12 +312,25 @@ class _Importer:
         return SceneError(f"{self.at(node)}: {message}")
 
     def note(self, node: Node, message: str) -> None:
-        self._notes.append((node.line, f"{self.at(node)}: {message}"))
+        self._notes.append((node.line, self.src, f"{node.label}: {message}"))
 
     @property
     def notes(self) -> list[str]:
-        """The notes in the order of their lines in the file."""
-        return [text for _, text in sorted(self._notes, key=lambda n: n[0])]
+        """The notes in the order of their lines in the file, each ``file:line: <element>: text``;
+        the same note on several elements (the same element as written and the same text) is
+        one line, with the count and the other lines (the first :data:`NOTE_LINES_SHOWN`)."""
+        groups: dict[str, list[tuple[str, int]]] = {}
+        for line, src, text in sorted(self._notes, key=lambda n: n[0]):
+            groups.setdefault(text, []).append((src, line))
+        out = []
+        for text, where in groups.items():
+            (src, line), rest = where[0], where[1:]
+            also = ""
+            if rest:
+                shown = ", ".join(f"{s}:{ln}" if s != src else str(ln) for s, ln in rest[:NOTE_LINES_SHOWN])
+                also = f" ({len(where)} times; also at {shown}{', ...' if len(rest) > NOTE_LINES_SHOWN else ''})"
+            out.append(f"{src}:{line}: {text}{also}")
+        return out
 
     def unsupported(self, node: Node, message: str, instead: str = "") -> None:
         """Raise for an unsupported piece, or (lenient) note that it was dropped and what is used
