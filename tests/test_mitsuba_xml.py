@@ -493,6 +493,23 @@ def test_lenient_notes_are_warnings(tmp_path):
     assert "default_emitter" in scene.material_names  # the dropped BSDF: Mitsuba's default for an emitter
 
 
+def test_focus_distance_on_a_pinhole_camera_is_accepted_with_a_note(tmp_path):
+    """Mitsuba's tutorial cbox.xml sets focus_distance on a perspective sensor: it changes nothing
+    there, so the file loads by default (not only with --lenient), the camera is the same as
+    without it, and one note says it is unused."""
+    path = _write(tmp_path, "")
+    data, notes = mitsuba_xml_to_dict(path)
+    with_focus = path.read_text().replace('<float name="fov" value="40"/>',
+                                          '<float name="fov" value="40"/><float name="focus_distance" value="6"/>')
+    path.write_text(with_focus)
+    data2, notes2 = mitsuba_xml_to_dict(path)
+    assert data2["camera"] == data["camera"]
+    line = _line_of(path, "focus_distance")
+    focus = [n for n in notes2 if "focus_distance" in n]
+    assert len(notes2) == len(notes) + 1
+    assert len(focus) == 1 and focus[0].startswith(f"{path}:{line}: ") and "no effect on a pinhole" in focus[0]
+
+
 def test_a_note_repeated_on_many_elements_is_one_line_with_a_count(tmp_path):
     """Eight cubes with the same dropped BSDF: one note naming the first, the count and the other
     lines (the first five); a different note stays its own line."""

@@ -101,7 +101,7 @@ _EMITTER_PARAMS = {"area": {"radiance"}, "constant": {"radiance"},
                    "envmap": {"filename", "scale", *_TRANSFORM}}
 _CAMERA = {"fov", "fov_axis", "focal_length", "near_clip", "far_clip", "shutter_open", "shutter_close",
            *_TRANSFORM}
-_SENSOR_PARAMS = {"perspective": _CAMERA | {"principal_point_offset_x", "principal_point_offset_y"},
+_SENSOR_PARAMS = {"perspective": _CAMERA | {"principal_point_offset_x", "principal_point_offset_y", "focus_distance"},
                   "thinlens": _CAMERA | {"aperture_radius", "focus_distance"}}
 _FILM_PARAMS = {"hdrfilm": {"width", "height", "file_format", "pixel_format", "component_format",
                             "crop_offset_x", "crop_offset_y", "crop_width", "crop_height", "sample_border"}}
@@ -1031,6 +1031,10 @@ class _Importer:
         self._clip_notes(node, props)
         if kind == "thinlens":
             cam.update(self.lens(node, props))
+        elif "focus_distance" in props:  # Mitsuba accepts it on a pinhole, where it changes nothing
+            self.get_float(props, "focus_distance", 1.0)
+            self.note(props["focus_distance"].node, "focus_distance has no effect on a pinhole (perspective) "
+                                                    "camera; accepted and unused, as Mitsuba does")
         for name in ("principal_point_offset_x", "principal_point_offset_y"):
             if self.get_float(props, name, 0.0) != 0.0:
                 self.unsupported(props[name].node, f"{name} (an off-centre principal point) is not supported")
