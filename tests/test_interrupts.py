@@ -100,3 +100,33 @@ def test_ctrl_c_before_two_reference_batches_saves_nothing(tmp_path, monkeypatch
                  "--no-progress", "-o", str(out)]) == 130
     assert capsys.readouterr().err == "jaxpt reference: interrupted (Ctrl-C); no file was left half-written\n"
     assert not out.exists()
+
+
+
+def test_an_interrupt_raised_in_a_gc_callback_still_reaches_the_command():
+    """Python ignores exceptions in gc callbacks (JAX installs one, which runs often while JAX
+    traces); the command line's SIGINT handler raises the interrupt again until the command has
+    caught it. Without it the same script prints 'swallowed'."""
+    code = """
+import gc, os, signal, time
+from jaxpt.cli._common import INTERRUPTS
+fired = []
+def callback(phase, info):
+    if phase == "start" and not fired:
+        fired.append(1)
+        os.kill(os.getpid(), signal.SIGINT)  # delivered here, inside the gc callback
+        time.sleep(0.01)
+INSTALL
+gc.callbacks.append(callback)
+try:
+    gc.collect()
+    time.sleep(2.0)
+    print("swallowed")
+except KeyboardInterrupt:
+    INTERRUPTS.acknowledge()
+    print("delivered")
+"""
+    for install, expect in (("INTERRUPTS.install()", "delivered"), ("pass", "swallowed")):
+        out = subprocess.run([sys.executable, "-c", code.replace("INSTALL", install)], capture_output=True, text=True,
+                             timeout=60, check=False, preexec_fn=_default_sigint)
+        assert out.stdout.strip() == expect, (install, out.stdout, out.stderr)

@@ -18,6 +18,7 @@ from jaxpt.cli import compare, fit, grad, reference, render
 from jaxpt.cli._common import (
     IMAGE_SUFFIXES,
     INTERRUPTED,
+    INTERRUPTS,
     LINEAR_SUFFIXES,
     MKDIR_NOTE,
     CommandLineError,
@@ -67,6 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("always", JaxptWarning)
         warnings.showwarning = show_warning(args.command, warnings.showwarning)
+        INTERRUPTS.install()
         try:
             enable_compile_cache()
             return int(args.func(args))
@@ -77,8 +79,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"jaxpt {args.command}: error: {exc}", file=sys.stderr)
             return 1
         except KeyboardInterrupt:  # files are written whole or not at all (jaxpt.io.written_whole)
+            INTERRUPTS.acknowledge()
             print(f"jaxpt {args.command}: interrupted (Ctrl-C); no file was left half-written", file=sys.stderr)
             return INTERRUPTED
+        finally:
+            INTERRUPTS.uninstall()
 
 
 def entry() -> None:

@@ -45,6 +45,86 @@ def version_string() -> str:
         return __version__
 
 
+class InterruptDelivery:
+    """Ctrl-C that always reaches the command: SIGINT raises ``KeyboardInterrupt`` in the main
+    thread, as Python's own handler does, and raises it again every :attr:`REPEAT` seconds until
+    the command has caught one (:meth:`acknowledge`).
+
+    Python prints and ignores an exception raised inside a garbage-collector callback, and JAX
+    installs one (``_xla_gc_callback``), which runs often while JAX traces: a Ctrl-C landing there
+    was swallowed and the render ran on to its end (seen in a full test run, then in 3 of 3
+    interrupted renders under load). The repeat comes from a helper thread
+    (``_thread.interrupt_main``), so it lands outside the callback; the swallowed one is not
+    printed (``sys.unraisablehook``)."""
+
+    REPEAT = 0.3
+
+    def __init__(self) -> None:
+        self._pending = False
+        self._previous = None
+        self._hook = sys.unraisablehook
+
+    def install(self) -> None:
+        """Take over SIGINT (only in the main thread, and only where SIGINT is not ignored, as in
+        a background job)."""
+        import signal
+        import threading
+
+        if threading.current_thread() is not threading.main_thread():
+            return
+        if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+            return
+        self._previous = signal.signal(signal.SIGINT, self._handle)
+        self._hook = sys.unraisablehook
+        sys.unraisablehook = self._unraisable
+
+    def uninstall(self) -> None:
+        import signal
+
+        self._pending = False
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            sys.unraisablehook = self._hook
+            self._previous = None
+
+    def acknowledge(self) -> None:
+        """The command caught the interrupt: no more repeats, and a second Ctrl-C is ignored
+        while it finishes (one line, a saved reference)."""
+        import signal
+
+        self._pending = False
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def _unraisable(self, info) -> None:
+        """A ``KeyboardInterrupt`` that Python could not raise (in a gc callback) is not printed:
+        it is raised again (:meth:`_repeat`). Anything else goes to the previous hook."""
+        if not (isinstance(info.exc_value, KeyboardInterrupt) and self._pending):
+            self._hook(info)
+
+    def _handle(self, signum, frame):
+        import threading
+
+        if not self._pending:
+            self._pending = True
+            threading.Thread(target=self._repeat, daemon=True).start()
+        raise KeyboardInterrupt
+
+    def _repeat(self) -> None:
+        import _thread
+        import time
+
+        while True:
+            time.sleep(self.REPEAT)
+            if not self._pending:
+                return
+            _thread.interrupt_main()
+
+
+#: The command line's SIGINT handling (installed by :func:`jaxpt.cli.main` for one command).
+INTERRUPTS = InterruptDelivery()
+
+
 def enable_compile_cache() -> None:
     """JAX's persistent compilation cache, so a second run of the same shapes starts fast."""
     import jax

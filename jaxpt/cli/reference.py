@@ -7,6 +7,7 @@ import sys
 
 from jaxpt.cli._common import (
     INTERRUPTED,
+    INTERRUPTS,
     MKDIR_NOTE,
     add_scene_args,
     check_output,
@@ -70,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     except (SceneError, RenderSettingsError, ValueError) as exc:
         return command_error("reference", exc)
     except ReferenceInterrupted as stop:  # keep what is finished: a valid estimate at fewer spp
+        INTERRUPTS.acknowledge()
         save_reference(out, stop.reference)
         print(f"jaxpt reference: interrupted (Ctrl-C): {out} holds the {stop.reference.batches} finished "
               f"batches, {stop.reference.spp} spp, {stop.reference.meta['statistic']} stderr "
