@@ -28,15 +28,12 @@ a tolerance follows: the render term scales as ``1 / spp``, the target's does no
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-
-if TYPE_CHECKING:
-    from jaxpt.scene import Scene
 
 #: Fits with more unknowns than this (scalars: a texture has 3 per texel) get no standard
 #: errors: the dense Jacobian and its K x K normal matrix would cost more than the fit.
@@ -102,27 +99,38 @@ def none(reason: str, spp: int) -> FitUncertainty:
     return FitUncertainty(None, None, None, spp, reason)
 
 
-def sandwich_stderr(scene: Scene, pairs: list, target_variances: list, values: dict[str, jax.Array], *,
-                    spp: int, seed: int, batches: int, render, smoothness: float = 0.0,
-                    smoothness_residuals=None, jacobian_seed: int | None = None) -> FitUncertainty:
+def format_with_error(value: float, stderr: float | None) -> str:
+    """``value +- stderr`` (4 decimals), or the value alone where there is no standard error."""
+    return f"{value:.4f}" if stderr is None else f"{value:.4f} +- {stderr:.4f}"
+
+
+def sandwich_stderr(pairs: list, target_variances: list, values: dict[str, jax.Array], *, spp: int, seed: int,
+                    batches: int, prior: Callable[[dict[str, jax.Array]], jax.Array] | None = None,
+                    jacobian_seed: int | None = None) -> FitUncertainty:
     """The standard errors (module docs) of the fitted ``values`` (name -> array, value units).
 
     ``pairs``: ``(scene with the target's camera, target image, sqrt(weights))`` per target, as the
     fit uses them; ``target_variances``: per target an ``(H, W, 3)`` variance of the target (its
-    stderr squared) or ``None`` (exact); ``render``: :func:`jaxpt.render`; ``spp``, ``seed``,
-    ``batches``: the fit's render settings."""
+    stderr squared) or ``None`` (exact); ``spp``, ``seed``, ``batches``: the fit's render settings;
+    ``prior``: the noise-free residuals of a prior (the fit's smoothness term), or ``None``."""
+    from jaxpt.rendering import render
+
     names = tuple(values)
     shapes = {n: np.shape(values[n]) for n in names}
     sizes = [int(np.prod(shapes[n])) for n in names]
+    offsets = np.cumsum(sizes)[:-1]
     k = sum(sizes)
     if k > MAX_UNKNOWNS:
         return none(f"{k} unknowns (textures) exceed the {MAX_UNKNOWNS} for which the dense Jacobian is "
                     "computed", spp)
     x0 = jnp.concatenate([jnp.ravel(values[n]).astype(jnp.float32) for n in names])
 
+    def by_name(flat, split=np.split):
+        """A flat vector (K,) back to name -> array of each parameter's shape."""
+        return {n: p.reshape(shapes[n]) for n, p in zip(names, split(flat, offsets))}
+
     def unflatten(x):
-        parts = jnp.split(x, np.cumsum(sizes)[:-1])
-        return {n: p.reshape(shapes[n]) for n, p in zip(names, parts)}
+        return by_name(x, jnp.split)
 
     a = np.zeros((k, k))
     b_render = np.zeros((k, k))
@@ -142,8 +150,8 @@ def sandwich_stderr(scene: Scene, pairs: list, target_variances: list, values: d
         b_render += jac.T @ ((w * var_render)[:, None] * jac)
         if t_var is not None:
             b_target += jac.T @ ((w * np.asarray(t_var, np.float64).ravel())[:, None] * jac)
-    if smoothness > 0 and smoothness_residuals is not None:
-        js = np.asarray(jax.jacfwd(lambda x: math.sqrt(smoothness) * smoothness_residuals(unflatten(x)))(x0))
+    if prior is not None:
+        js = np.asarray(jax.jacfwd(lambda x: prior(unflatten(x)))(x0))
         a += js.T @ js
     unconstrained = np.diag(a) <= 1e-12 * max(float(np.max(np.diag(a))), 1e-30)
     a_inv = np.linalg.pinv(a)
@@ -153,9 +161,6 @@ def sandwich_stderr(scene: Scene, pairs: list, target_variances: list, values: d
         var[unconstrained] = np.inf
         parts[label] = np.sqrt(var)
     total = np.sqrt(np.square(parts["render"]) + np.square(parts["target"]))
-
-    def by_name(flat):
-        return {n: p.reshape(shapes[n]) for n, p in zip(names, np.split(flat, np.cumsum(sizes)[:-1]))}
 
     exact = all(v is None for v in target_variances)
     note = (f"{METHOD} (spp {spp}, render noise from {NOISE_BATCHES} batches at the solution"

@@ -40,7 +40,7 @@ import numpy as np
 
 from jaxpt.camera import Camera
 from jaxpt.errors import FitError
-from jaxpt.fit_uncertainty import FitUncertainty, sandwich_stderr
+from jaxpt.fit_uncertainty import FitUncertainty, format_with_error, sandwich_stderr
 from jaxpt.fit_uncertainty import none as no_uncertainty
 from jaxpt.materials import ALPHA_MIN
 from jaxpt.options import SOLVERS
@@ -107,7 +107,7 @@ class FitResult:
     def __repr__(self) -> str:
         """A summary: status, steps, loss, the fitted albedos (not the optimistix solution)."""
         se = self.stderr or {}
-        fitted = ", ".join(f"{m!r}: [{', '.join(_with_error(x, e) for x, e in zip(self.albedo[m], _errors(se, m)))}]"
+        fitted = ", ".join(f"{m!r}: [{', '.join(format_with_error(x, e) for x, e in zip(self.albedo[m], _errors(se, m)))}]"
                            for m in self.materials if m in self.albedo)
         others = len(self.albedo) - len(self.materials)
         return (f"FitResult(status={self.status!r}, steps={self.steps}, loss={self.loss:.6g}, "
@@ -120,10 +120,6 @@ class FitResult:
 def _errors(stderr: dict[str, np.ndarray], material: str) -> list[float | None]:
     e = stderr.get(f"{material}.albedo")
     return [None] * 3 if e is None or np.ndim(e) != 1 else [float(v) for v in e]
-
-
-def _with_error(x: float, e: float | None) -> str:
-    return f"{x:.4f}" if e is None else f"{x:.4f} +- {e:.4f}"
 
 
 def _logit(x):
@@ -447,9 +443,9 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
         errors = no_uncertainty("a fresh-noise fit ends at one noisy iterate of a stochastic loop, whose "
                                 "spread the Gauss-Newton covariance of a fixed-seed objective does not give", spp)
     else:
-        errors = sandwich_stderr(scene, pairs, target_variances, values_of(y), spp=spp, seed=seed, batches=batches,
-                                 render=render, smoothness=smoothness, smoothness_residuals=smoothness_residuals,
-                                 jacobian_seed=seed + GRADIENT_SEED_OFFSET if decorrelate else seed)
+        prior = (lambda v: math.sqrt(smoothness) * smoothness_residuals(v)) if smoothness > 0 else None
+        errors = sandwich_stderr(pairs, target_variances, values_of(y), spp=spp, seed=seed, batches=batches,
+                                 prior=prior, jacobian_seed=seed + GRADIENT_SEED_OFFSET if decorrelate else seed)
     return FitResult(
         albedo=fitted.albedo_dict(), albedo_table=np.asarray(fitted.albedo), loss=final, history=history,
         trajectory=np.asarray(trajectory).reshape(-1, len(names), 3),

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxpt.io import srgb_encode
+from jaxpt.io import srgb_encode, written_whole
 
 __all__ = ["fit_figure", "image_panel", "plot_chi2", "plot_comparison", "plot_fit"]
 
@@ -157,7 +157,5 @@ def plot_chi2(result, path: str | Path) -> None:
 
 def save_figure(fig, path: str | Path, dpi: int) -> None:
     """Save ``fig`` to ``path`` (the suffix picks the format), whole or not at all."""
-    from jaxpt.io import written_whole
-
     with written_whole(path) as partial:
         fig.savefig(str(partial), dpi=dpi)

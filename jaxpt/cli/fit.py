@@ -71,6 +71,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def run(args) -> int:
     import numpy as np
 
+    from jaxpt.fit_uncertainty import format_with_error
     from jaxpt.fitting import Target, fit
     from jaxpt.plotting import plot_fit
     from jaxpt.rendering import render
@@ -122,11 +123,9 @@ def run(args) -> int:
     for name, value in values.items():
         if isinstance(value, dict):  # a texture or vertex colours: their mean, the values in a file
             print(f"  {name} (mean; values in {value['file']}): " + ", ".join(f"{x:.4f}" for x in value["mean"]))
-        elif name in se:  # (3,) or a scalar (a roughness), with its standard error
-            print(f"  {name}: " + ", ".join(f"{x:.4f} +- {e:.4f}" for x, e in zip(np.atleast_1d(value),
-                                                                                 np.atleast_1d(se[name]))))
-        else:
-            print(f"  {name}: " + ", ".join(f"{x:.4f}" for x in np.atleast_1d(value)))
+        else:  # (3,) or a scalar (a roughness), with its standard error where it has one
+            errors = np.atleast_1d(se[name]) if name in se else [None] * np.size(value)
+            print(f"  {name}: " + ", ".join(format_with_error(x, e) for x, e in zip(np.atleast_1d(value), errors)))
     if res.stderr is not None:
         print(f"  (+- one standard error: {res.uncertainty.note})")
     return 0
