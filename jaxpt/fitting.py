@@ -70,8 +70,10 @@ class Target:
 class FitResult:
     """Fitted albedos (per material name, a texture as its mean, and as the full ``(M, 3)``
     table), the final loss, the loss at every objective evaluation (``history``), the mean value
-    of each fitted parameter after every step of the optax loop or at the evaluations
-    (``trajectory``, (n, k, 3) for the k fitted parameters), the fitted materials' names, the
+    of each fitted parameter before every step of the fresh-noise loop or at the evaluations
+    (``trajectory``, (n, k, 3) for the k fitted parameters; for the optimistix solvers the last
+    row and loss are the solution's, after any trial steps the solver rejected), the fitted
+    materials' names, the
     optimistix solution (``None`` for the stochastic loop), its status, the step count, seconds,
     the fitted ``params`` (name -> value, e.g. ``(H, W, 3)`` for a texture), and ``uncertainty``:
     their standard errors (:class:`jaxpt.fit_uncertainty.FitUncertainty`; ``stderr`` is its
@@ -437,6 +439,12 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
     bar.close()
     fitted = scene.with_params(values_of(y))
     final = float(0.5 * jnp.sum(residuals(y, seed) ** 2))
+    fitted_row = np.stack([_summary(np.asarray(values_of(y)[n])) for n in names])
+    if not fresh_noise and (not trajectory or not np.array_equal(trajectory[-1], fitted_row)):
+        # optimistix's last evaluation can be a trial step it rejected (Levenberg-Marquardt
+        # shrinks its trust region and returns the point before): end on the solution
+        history.append(final)
+        trajectory.append(fitted_row)
     if not uncertainty:
         errors = no_uncertainty("not requested (uncertainty=False)", spp)
     elif fresh_noise:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import glob
+import importlib.metadata
 import importlib.util
 import os
 from typing import ClassVar
@@ -68,10 +69,26 @@ def _embree_library() -> str:
 
 
 def _native_path() -> str:
+    """The path of the native library: beside this module, else the one that the installed
+    jaxpt distribution holds.
+
+    The second place matters when ``jaxpt`` is imported from a source checkout while an installed
+    copy exists, as in ``python -m pytest`` from the repository root after ``pip install .``: the
+    checkout's ``jaxpt/accel/`` has no compiled library (``pip`` builds it into site-packages),
+    but the installed one serves it (it is loaded with ctypes, not imported)."""
     spec = importlib.util.find_spec("jaxpt.accel._embree_ffi")
-    if spec is None or not spec.origin:
-        raise OSError("jaxpt's native extension was not built (no C++ compiler when jaxpt was installed?)")
-    return spec.origin
+    if spec is not None and spec.origin:
+        return spec.origin
+    # every record of an installed jaxpt: a checkout's own jaxpt.egg-info comes first on sys.path
+    files = [file for dist in importlib.metadata.distributions(name="jaxpt") for file in dist.files or []]
+    for file in files:
+        parts = file.parts
+        if parts[:2] == ("jaxpt", "accel") and parts[-1].startswith("_embree_ffi") and \
+                parts[-1].endswith((".so", ".pyd", ".dylib")):
+            path = str(file.locate())
+            if os.path.isfile(path):
+                return path
+    raise OSError("jaxpt's native extension was not built (no C++ compiler when jaxpt was installed?)")
 
 
 @functools.cache
