@@ -424,8 +424,6 @@ UNSUPPORTED = [
     (('<shape type="cube"><bsdf type="diffuse"><texture type="bitmap" name="reflectance">'
       '<string name="filename" value="wood.png"/><string name="wrap_mode" value="mirror"/></texture></bsdf>'
       '</shape>'), "wrap_mode", "wrap_mode 'mirror' is not supported (repeat, clamp)"),
-    (('<shape type="cube"><bsdf type="diffuse">\n<spectrum name="reflectance" value="400:0.1, 700:0.5"/>'
-      "</bsdf></shape>"), "400:0.1", "only constant spectra are supported"),
     ('<shape type="cube"><bsdf type="roughconductor"/></shape>', "roughconductor", "Mitsuba's default is beckmann"),
     (('<shape type="cube"><bsdf type="roughconductor"><string name="distribution" value="ggx"/>'
       '<float name="alpha_u" value="0.1"/><float name="alpha_v" value="0.2"/></bsdf></shape>'), "roughconductor",
@@ -446,7 +444,6 @@ UNSUPPORTED = [
     ('<integrator type="volpathmis"/>', "volpathmis", "unsupported integrator 'volpathmis'"),
     ('<integrator type="path">\n<boolean name="hide_emitters" value="true"/></integrator>', "hide_emitters",
      "hide_emitters is not supported"),
-    ('<include filename="other.xml"/>', "include", "<include> is not supported"),
     ('<phase type="hg"/>', "phase", "<phase> at the top level is not supported"),
     ('<shape type="cube"><bsdf type="null"/><medium type="homogeneous" name="exterior"/></shape>', "exterior",
      'a shape\'s medium must be name="interior"'),
@@ -473,6 +470,7 @@ def _sensor_with(piece: str) -> str:
 def test_unsupported_pieces_have_their_message_and_become_notes_when_lenient(tmp_path, body, marker, message):
     # a second, valid sensor after the piece, so that the scene stays usable once the piece is dropped
     path = _write(tmp_path, body.replace("\n", "\n\n"), sensor="<sensor" not in body)
+    (tmp_path / "wood.png").write_bytes(b"")  # a texture file that the importer finds (it does not read it)
     if "<sensor" in body:
         path.write_text(path.read_text().replace("</scene>", SENSOR + "\n</scene>"))
     line = _line_of(path, marker)

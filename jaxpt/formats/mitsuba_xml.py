@@ -9,10 +9,14 @@ Supported (everything else raises :class:`SceneError` naming the file, the line 
 the plugin and what to do; with ``lenient=True`` an unsupported plugin or parameter is dropped and
 a note says so):
 
-* ``<default>`` and ``$name`` substitution in attribute values (``params`` override the defaults,
-  like ``mitsuba -D name=value``); ``<ref id>`` to any object declared with an ``id``; Mitsuba
+* ``<include filename>`` (the included ``<scene>``'s elements take its place) and ``<path value>``
+  (a folder searched for relative filenames before the scene's own folder, as Mitsuba's file
+  resolver does); ``<default>`` and ``$name`` substitution in attribute values (``params``
+  override the defaults, like ``mitsuba -D name=value``); ``<ref id>`` to any object declared with an ``id``; Mitsuba
   0.6 files (``version`` below 2.0) get their camelCase parameter names upgraded to snake_case,
-  as Mitsuba does, and ``<srgb>`` colours are converted to linear RGB.
+  as Mitsuba does, and ``<srgb>`` colours are converted to linear RGB. ``<spectrum>`` values
+  (wavelength:value pairs, a ``.spd`` file, one value, ``blackbody``) become linear sRGB as
+  Mitsuba's RGB variants convert them (:mod:`jaxpt.spectra`).
 * shapes ``obj``, ``ply``, ``rectangle``, ``cube``, ``disk``, ``sphere`` (``center``/``radius``
   folded into ``to_world``); a nested ``area`` emitter; a nested or referenced BSDF, or Mitsuba's
   default (diffuse 0.5, or black for an emitter).
@@ -20,7 +24,8 @@ a note says so):
   is dropped with a note), smooth ``dielectric`` (Mitsuba's named IORs), ``null``.
 * ``homogeneous`` media as a shape's ``interior`` (nested or referenced; ``albedo``, ``sigma_t``,
   ``scale``, a nested ``isotropic`` or ``hg`` phase function), see :mod:`jaxpt.media`.
-* emitters ``area`` (``radiance`` a colour or a ``bitmap``: an emission texture), ``constant``,
+* emitters ``area`` (nested in its shape, or declared with an ``id`` and referenced from it;
+  ``radiance`` a colour or a ``bitmap``: an emission texture), ``constant``,
   ``envmap`` (at most one environment); sensors ``perspective``
   and ``thinlens`` with an ``hdrfilm`` and a ``box`` filter; any sampler; the ``path`` and
   ``volpath`` integrators (both become jaxpt's ``mis``, which renders media as ``volpath`` does).
@@ -126,12 +131,14 @@ NOTE_LINES_SHOWN = 5
 
 @dataclass(eq=False)
 class Node:
-    """One XML element: ``tag``, attributes, the 1-based ``line`` of its start tag, children."""
+    """One XML element: ``tag``, attributes, the 1-based ``line`` of its start tag, children,
+    and ``src``, the file it was read from (an ``<include>``d file's elements keep their own)."""
 
     tag: str
     attrs: dict[str, str]
     line: int
     children: list[Node] = field(default_factory=list)
+    src: str = ""
 
     @property
     def label(self) -> str:
@@ -153,7 +160,7 @@ def parse_xml(data: bytes, src: str) -> Node:
     roots: list[Node] = []
 
     def start(tag: str, attrs: dict[str, str]) -> None:
-        node = Node(tag, dict(attrs), parser.CurrentLineNumber)
+        node = Node(tag, dict(attrs), parser.CurrentLineNumber, src=src)
         (stack[-1].children if stack else roots).append(node)
         stack.append(node)
 
@@ -242,6 +249,64 @@ def _check_params(params: Any, src: str) -> dict[str, str]:
     return out
 
 
+#: How deep ``<include>``s may nest (a file that includes itself is caught sooner, as a cycle).
+INCLUDE_DEPTH = 16
+
+
+def _expand_includes(root: Node, path: Path, search: list[Path], chain: tuple[Path, ...] = ()) -> None:
+    """Replace every ``<include filename="..."/>`` under ``root`` (read from ``path``) by the
+    children of the included file's ``<scene>``, recursively, and take out every ``<path
+    value="..."/>``, prepending its folder (relative to the file that names it) to ``search``, as
+    Mitsuba's file resolver does. An included file is looked up beside the including file, then
+    in ``search``; its elements keep their own file and line for messages."""
+    chain = (*chain, path.resolve())
+    kept: list[Node] = []
+    for child in root.children:
+        where = f"{child.src}:{child.line}: {child.label}"
+        if child.tag == "path":
+            if set(child.attrs) != {"value"}:
+                raise SceneError(f'{where}: expected <path value="folder"/>, got attributes {sorted(child.attrs)}')
+            folder = (path.parent / child.attrs["value"]).resolve()
+            if not folder.is_dir():
+                raise SceneError(f"{where}: search folder not found: {folder} (relative to {path.parent})")
+            search.insert(0, folder)
+            continue
+        if child.tag != "include":
+            if child.children:
+                _expand_includes(child, path, search, chain[:-1])
+            kept.append(child)
+            continue
+        if set(child.attrs) != {"filename"}:
+            raise SceneError(f'{where}: expected <include filename="..."/>, got attributes {sorted(child.attrs)}')
+        name = child.attrs["filename"]
+        found = find_file(name, [path.parent, *search])
+        if found is None:
+            folders = ", ".join(str(f) for f in [path.parent, *search])
+            raise SceneError(f"{where}: included file not found: {name} (looked in {folders})")
+        if found.resolve() in chain:
+            raise SceneError(f"{where}: {name} includes itself (through {' -> '.join(p.name for p in chain)})")
+        if len(chain) >= INCLUDE_DEPTH:
+            raise SceneError(f"{where}: includes nested more than {INCLUDE_DEPTH} deep")
+        sub = parse_xml(_read(found, str(found)), str(found))
+        if sub.tag != "scene":
+            raise SceneError(f"{found}:{sub.line}: {sub.label}: an included file's root must be "
+                             '<scene version="...">')
+        _parse_version(sub, str(found))
+        _expand_includes(sub, found, search, chain)
+        kept.extend(sub.children)
+    root.children = kept
+
+
+def find_file(name: str, folders: list[Path]) -> Path | None:
+    """``name`` itself if it is absolute, else the first of ``folders``/``name`` that is a file."""
+    if Path(name).is_absolute():
+        return Path(name) if Path(name).is_file() else None
+    for folder in folders:
+        if (folder / name).is_file():
+            return folder / name
+    return None
+
+
 def _register_ids(root: Node, src: str) -> dict[str, Node]:
     ids: dict[str, Node] = {}
     for node in root.walk():
@@ -288,8 +353,10 @@ class _Result:
 class _Importer:
     """Converts one parsed scene; keeps the notes, the materials and meshes made so far."""
 
-    def __init__(self, src: str, base_dir: Path, lenient: bool, ids: dict[str, Node]):
+    def __init__(self, src: str, base_dir: Path, lenient: bool, ids: dict[str, Node],
+                 search: list[Path] | None = None):
         self.src, self.base_dir, self.lenient, self.ids = src, base_dir, lenient, ids
+        self.search = [base_dir] if search is None else search  # folders for relative filenames
         self._notes: list[tuple[int, str, str]] = []  # (line, file, '<element>: text')
         self._stack: list[str] = []  # ids of the objects being converted (reference cycles)
         self._bsdfs: dict[int, dict | None] = {}  # id(node) -> material (None: dropped)
@@ -306,13 +373,13 @@ class _Importer:
     # messages ----------------------------------------------------------------------------
 
     def at(self, node: Node) -> str:
-        return f"{self.src}:{node.line}: {node.label}"
+        return f"{node.src or self.src}:{node.line}: {node.label}"
 
     def error(self, node: Node, message: str) -> SceneError:
         return SceneError(f"{self.at(node)}: {message}")
 
     def note(self, node: Node, message: str) -> None:
-        self._notes.append((node.line, self.src, f"{node.label}: {message}"))
+        self._notes.append((node.line, node.src or self.src, f"{node.label}: {message}"))
 
     @property
     def notes(self) -> list[str]:
@@ -320,7 +387,7 @@ class _Importer:
         the same note on several elements (the same element as written and the same text) is
         one line, with the count and the other lines (the first :data:`NOTE_LINES_SHOWN`)."""
         groups: dict[str, list[tuple[str, int]]] = {}
-        for line, src, text in sorted(self._notes, key=lambda n: n[0]):
+        for line, src, text in sorted(self._notes, key=lambda n: (n[1] != self.src, n[1], n[0])):
             groups.setdefault(text, []).append((src, line))
         out = []
         for text, where in groups.items():
@@ -382,9 +449,6 @@ class _Importer:
         props: dict[str, Prop] = {}
         objects: list[Node] = []
         for child in node.children:
-            if child.tag == "include":
-                self.unsupported(child, "<include> is not supported: paste the included file into this one")
-                continue
             if child.tag == "default":
                 raise self.error(child, "a <default> must be a direct child of <scene>")
             if child.tag not in _VALUE_TAGS and child.tag not in _OBJECT_TAGS and child.tag != "ref":
@@ -402,7 +466,8 @@ class _Importer:
             if name not in allowed:
                 self._unknown_param(child, name, node, allowed)
                 continue
-            prop = self.texture_prop(target) if target.tag == "texture" else self.value(child)
+            prop = self.texture_prop(target) if target.tag == "texture" else \
+                self.value(child, emitter=node.tag == "emitter")
             if prop is not None:
                 props[name] = prop
         return props, objects
@@ -449,8 +514,9 @@ class _Importer:
         return [self.number(node, node.attrs[k], f"{what}.{k}") if k in node.attrs else default
                 for k in "xyz"]
 
-    def value(self, node: Node) -> Prop | None:
-        """The parsed value element ``node`` (None: an unsupported value dropped, lenient)."""
+    def value(self, node: Node, emitter: bool = False) -> Prop | None:
+        """The parsed value element ``node`` (None: an unsupported value dropped, lenient);
+        ``emitter``: it is a parameter of an emitter (spectra convert differently)."""
         allowed = _VALUE_ATTRS[node.tag]
         extra = sorted(set(node.attrs) - allowed)
         if extra:
@@ -462,7 +528,7 @@ class _Importer:
         if tag in ("point", "vector"):
             return Prop(tag, self.xyz(node, 0.0, tag), node)
         if tag == "spectrum":
-            return self.spectrum(node)
+            return self.spectrum(node, emitter)
         text = self.attr(node, "value")
         if tag == "float":
             return Prop(tag, self.number(node, text, "value"), node)
@@ -488,19 +554,67 @@ class _Importer:
             c = c * 3 if len(c) == 1 else c
         return [float(x) for x in srgb_decode(np.asarray(c))] if srgb else c
 
-    def spectrum(self, node: Node) -> Prop | None:
+    def spectrum(self, node: Node, emitter: bool) -> Prop:
+        """A ``<spectrum>`` as linear sRGB, converted as Mitsuba's RGB variants do
+        (:mod:`jaxpt.spectra`): ``value="w1:v1, w2:v2, ..."`` (nm, increasing), ``filename`` (a
+        ``.spd`` file), ``value="v"`` (grey; for an ``emitter``, ``v`` times the equal-energy white),
+        or ``type="blackbody"`` with a ``temperature`` (K)."""
+        from jaxpt import spectra
+
         if "type" in node.attrs:
-            self.unsupported(node, "spectrum plugins are not supported; use <rgb> or a constant <spectrum>")
-            return None
+            return Prop("rgb", self.blackbody(node), node)
         if "filename" in node.attrs:
-            self.unsupported(node, "spectra from files are not supported; use <rgb> or a constant <spectrum>")
-            return None
-        text = self.attr(node, "value")
-        if ":" in text or len(text.replace(",", " ").split()) != 1:
-            self.unsupported(node, f"only constant spectra are supported (one number), got {text!r}; "
-                                   "use <rgb>")
-            return None
-        return Prop("rgb", [self.number(node, text, "value")] * 3, node)
+            if "value" in node.attrs:
+                raise self.error(node, "give either value or filename, not both")
+            found = find_file(node.attrs["filename"], self.search)
+            if found is None:
+                raise self.error(node, f"spectrum file not found: {node.attrs['filename']} (looked in "
+                                       f"{', '.join(str(f) for f in self.search)})")
+            try:
+                wl, v = spectra.read_spd(found.read_text(errors="replace"))
+            except ValueError as exc:
+                raise self.error(node, f"{found}: {exc}") from None
+        else:
+            text = self.attr(node, "value")
+            if ":" not in text:
+                x = self.number(node, text, "value")
+                rgb = x * spectra.XYZ_TO_SRGB.sum(axis=1) if emitter else np.full(3, x)
+                return Prop("rgb", [float(c) for c in rgb], node)
+            pairs = [p for p in re.split(r"\s*,\s*", text.strip()) if p]
+            wl, v = np.empty(len(pairs)), np.empty(len(pairs))
+            for i, pair in enumerate(pairs):
+                parts = pair.split(":")
+                if len(parts) != 2:
+                    raise self.error(node, f"value: expected wavelength:value pairs separated by commas, got "
+                                           f"{pair!r}")
+                wl[i], v[i] = (self.number(node, q, "value") for q in parts)
+        if len(wl) < 2 or np.any(np.diff(wl) <= 0):
+            raise self.error(node, "a spectrum needs at least two wavelengths, in increasing order")
+        rgb, clamped = spectra.spectrum_to_rgb(wl, v, emitter=emitter)
+        if clamped:
+            self.note(node, f"out-of-gamut colour clamped to {np.round(rgb, 6).tolist()}, as Mitsuba does")
+        return Prop("rgb", [float(c) for c in rgb], node)
+
+    def blackbody(self, node: Node) -> list[float]:
+        """``<spectrum type="blackbody"><float name="temperature" .../></spectrum>``: Planck's law in
+        W m^-2 sr^-1 nm^-1 (Mitsuba's spectral variants; its RGB variants have no black body)."""
+        from jaxpt import spectra
+
+        if node.attrs["type"] != "blackbody":
+            raise self.error(node, f"unknown spectrum type {node.attrs['type']!r}; jaxpt converts blackbody, "
+                                   "wavelength:value pairs, a .spd file or one value")
+        if set(node.attrs) - {"type", "name"}:
+            raise self.error(node, "a blackbody spectrum takes only type and name attributes and a "
+                                   "<float name=\"temperature\"> inside")
+        props, objects = self.props(node, {"temperature"})
+        if objects:
+            raise self.error(objects[0], f"{node.label} takes no nested objects")
+        if "temperature" not in props:
+            raise self.error(node, 'missing <float name="temperature" value="..."/> (kelvin)')
+        t = self.get_float(props, "temperature", 0.0)
+        if t <= 0:
+            raise self.error(props["temperature"].node, f"temperature: must be > 0 K, got {t}")
+        return [float(c) for c in spectra.blackbody_rgb(t)]
 
     # transforms ----------------------------------------------------------------------------
 
@@ -642,9 +756,6 @@ class _Importer:
         props, objects = self.props(node, _BITMAP_PARAMS)
         if objects:
             raise self.error(objects[0], f"{node.label} (line {node.line}) takes no nested objects")
-        filename = self.get_string(props, "filename", None)
-        if filename is None:
-            raise self.error(node, f'{name}: a bitmap texture needs <string name="filename" value="..."/>')
         wrap = self.get_string(props, "wrap_mode", "repeat")
         if wrap not in ("repeat", "clamp"):
             self.unsupported(props["wrap_mode"].node, f"wrap_mode {wrap!r} is not supported (repeat, clamp)",
@@ -656,6 +767,7 @@ class _Importer:
         if "to_uv" in props:
             self.unsupported(props["to_uv"].node, "a texture transform (to_uv) is not supported",
                              "using the mesh's uv as they are")
+        filename = self.file(node, props, f"{name} bitmap texture")
         return {"texture": filename, "wrap": wrap, "raw": self.get_bool(props, "raw", False)}
 
     def get_matrix(self, props: dict[str, Prop], name: str) -> np.ndarray | None:
@@ -930,15 +1042,21 @@ class _Importer:
                             "the other one than jaxpt's; flip_normals toggled to match Mitsuba")
         return mirrored
 
-    def mesh_file(self, node: Node, props: dict[str, Prop]) -> str:
+    def file(self, node: Node, props: dict[str, Prop], what: str) -> str:
+        """The ``filename`` parameter of ``node``, looked up in the ``<path>`` folders and then the
+        scene's folder (Mitsuba's file resolver): relative to the scene's folder where it lies
+        there, else absolute. Missing: one line naming the folders searched."""
         filename = self.get_string(props, "filename", None)
         if filename is None:
-            raise self.error(node, 'missing <string name="filename" value="..."/> (the mesh file)')
-        path = self.base_dir / filename
-        if not path.is_file():
-            raise self.error(props["filename"].node, f"mesh file not found: {path} (filenames are relative "
-                                                     "to the XML file's folder)")
-        return filename
+            raise self.error(node, f'missing <string name="filename" value="..."/> (the {what})')
+        found = find_file(filename, self.search)
+        if found is None:
+            folders = ", ".join(str(f) for f in self.search)
+            raise self.error(props["filename"].node, f"{what} not found: {filename} (looked in {folders})")
+        return filename if found == self.base_dir / filename else str(found.resolve())
+
+    def mesh_file(self, node: Node, props: dict[str, Prop]) -> str:
+        return self.file(node, props, "mesh file")
 
     def sphere_to_world(self, node: Node, props: dict[str, Prop],
                         to_world: np.ndarray | None) -> np.ndarray | None:
@@ -975,7 +1093,10 @@ class _Importer:
     def emitter(self, node: Node) -> None:
         kind = self.plugin_type(node)
         if kind == "area":
-            raise self.error(node, "an area emitter must be nested inside the <shape> that emits")
+            if "id" in node.attrs:
+                return  # a declaration: the shape that references it emits
+            raise self.error(node, "an area emitter must be nested inside the <shape> that emits (or declared "
+                                   'with an id and referenced from it: <ref id="..."/>)')
         if kind not in _EMITTER_PARAMS:
             self.unsupported(node, f"unsupported emitter {kind!r}; supported: area (inside a shape), "
                                    "constant, envmap (jaxpt's lights are emitting shapes and one "
@@ -995,12 +1116,7 @@ class _Importer:
         self.environment = (env, node)
 
     def envmap(self, node: Node, props: dict[str, Prop]) -> dict:
-        filename = self.get_string(props, "filename", None)
-        if filename is None:
-            raise self.error(node, 'missing <string name="filename" value="..."/> (the environment image)')
-        if not (self.base_dir / filename).is_file():
-            raise self.error(props["filename"].node, f"environment map not found: {self.base_dir / filename} "
-                                                     "(filenames are relative to the XML file's folder)")
+        filename = self.file(node, props, "environment map")
         env: dict[str, Any] = {"type": "envmap", "file": filename,
                                "scale": self.get_float(props, "scale", 1.0)}
         if env["scale"] < 0:
@@ -1238,8 +1354,6 @@ class _Importer:
             self.integrators.append(node)
         elif tag in ("bsdf", "texture", "film", "sampler", "rfilter", "default"):
             pass  # declarations, converted where they are used
-        elif tag == "include":
-            self.unsupported(node, "<include> is not supported: paste the included file into this one")
         elif tag == "medium":
             pass  # a declaration, converted where a shape uses it
         elif tag in ("phase", "volume"):
@@ -1277,13 +1391,16 @@ def _convert(path: str | Path, params: dict[str, str] | None, lenient: bool) -> 
     if root.tag != "scene":
         raise SceneError(f'{src}:{root.line}: {root.label}: the root element must be <scene version="...">')
     version = _parse_version(root, src)
+    search: list[Path] = []  # <path> folders, newest first; then the scene's own folder
+    _expand_includes(root, path, search)
+    search.append(path.parent)
     table = _collect_defaults(root, params, src)
     used = _substitute(root, table, src)
     if version < (2, 0, 0):
         for node in root.walk():
             if "name" in node.attrs and node.tag != "default":
                 node.attrs["name"] = snake_case(node.attrs["name"])
-    importer = _Importer(src, path.parent, lenient, _register_ids(root, src))
+    importer = _Importer(src, path.parent, lenient, _register_ids(root, src), search)
     data = importer.scene(root)
     unused = sorted(set(params) - used)
     notes = importer.notes + [f"{src}: parameter {k!r} given but not used by the file" for k in unused]

@@ -1,0 +1,131 @@
+"""Mitsuba 3 XML files as users bring them: ``<include>`` and ``<path>``, spectra, emitters declared
+by id, and the Cornell box of Mitsuba's scene repository (data/mitsuba_scenes/cbox), whose
+loaded colours are compared with what Mitsuba 3 itself loads from the same files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jaxpt import SceneError
+from jaxpt.formats.mitsuba_xml import mitsuba_xml_to_dict
+
+from .conftest import ROOT
+from .test_spectra import ATOL, RTOL
+
+CBOX = ROOT / "data" / "mitsuba_scenes" / "cbox"
+CBOX_FILES = ["cbox.xml", "cbox-rgb.xml", "cbox-spectral.xml"]
+SENSOR = """<sensor type="perspective"><float name="fov" value="40"/>
+<film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="8"/><rfilter type="box"/></film>
+</sensor>"""
+TRIANGLE = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
+
+
+def _scene(body: str) -> str:
+    return f'<scene version="3.0.0">\n{body}\n</scene>\n'
+
+
+def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
+    for name, text in files.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text(text)
+    return tmp_path / "main.xml"
+
+
+def test_include_and_path(tmp_path):
+    main = _tree(tmp_path, {
+        "main.xml": _scene(f'<path value="lib"/>\n{SENSOR}\n<include filename="parts/shapes.xml"/>'),
+        # found beside the including file (parts/), the mesh in the <path> folder lib/
+        "parts/shapes.xml": _scene('<include filename="bsdfs.xml"/>\n<shape type="obj">'
+                                   '<string name="filename" value="tri.obj"/><ref id="red"/></shape>'),
+        "parts/bsdfs.xml": _scene('<bsdf type="diffuse" id="red"><rgb name="reflectance" value="0.5, 0.1, 0.1"/>'
+                                  "</bsdf>"),
+        "lib/tri.obj": TRIANGLE,
+    })
+    data, _ = mitsuba_xml_to_dict(main)
+    assert data["materials"]["red"]["albedo"] == [0.5, 0.1, 0.1]
+    assert Path(data["meshes"][0]["file"]) == (tmp_path / "lib" / "tri.obj").resolve()
+    # a file in the scene's folder stays relative to it
+    (tmp_path / "tri.obj").write_text(TRIANGLE)
+    main.write_text(main.read_text().replace('<path value="lib"/>', ""))
+    assert mitsuba_xml_to_dict(main)[0]["meshes"][0]["file"] == "tri.obj"
+
+
+def test_an_error_in_an_included_file_names_that_file_and_line(tmp_path):
+    main = _tree(tmp_path, {"main.xml": _scene(f'{SENSOR}\n<include filename="b.xml"/>'),
+                            "b.xml": _scene('\n<shape type="obj"><string name="filename" value="none.obj"/></shape>')})
+    with pytest.raises(SceneError, match=rf"^{tmp_path / 'b.xml'}:3: <string name=\"filename\">: mesh file not "
+                                         r"found: none.obj \(looked in "):
+        mitsuba_xml_to_dict(main)
+
+
+@pytest.mark.parametrize("files, message", [
+    ({"main.xml": _scene('<include filename="gone.xml"/>')},
+     r"main.xml:2: <include>: included file not found: gone.xml \(looked in "),
+    ({"main.xml": _scene('<include filename="a.xml"/>'), "a.xml": _scene('<include filename="main.xml"/>')},
+     r"a.xml:2: <include>: main.xml includes itself \(through main.xml -> a.xml\)"),
+    ({"main.xml": _scene('<include filename="a.xml"/>'), "a.xml": "<bsdf/>"},
+     r"a.xml:1: <bsdf>: an included file's root must be <scene"),
+    ({"main.xml": _scene('<include file="a.xml"/>')}, r"expected <include filename=\"...\"/>"),
+    ({"main.xml": _scene('<path value="nowhere"/>')}, r"main.xml:2: <path>: search folder not found: "),
+])
+def test_bad_includes_are_one_line(tmp_path, files, message):
+    with pytest.raises(SceneError, match=message):
+        mitsuba_xml_to_dict(_tree(tmp_path, files))
+
+
+def test_spectra_in_a_scene(tmp_path):
+    (tmp_path / "tri.obj").write_text(TRIANGLE)
+    (tmp_path / "red.spd").write_text("400 0.1\n600 0.1\n620 0.6\n700 0.6\n")
+    shape = ('<shape type="obj"><string name="filename" value="tri.obj"/><bsdf type="diffuse">{}</bsdf>'
+             '<emitter type="area">{}</emitter></shape>')
+    main = _tree(tmp_path, {"main.xml": _scene(SENSOR + shape.format(
+        '<spectrum name="reflectance" filename="red.spd"/>',
+        '<spectrum name="radiance" type="blackbody"><float name="temperature" value="3000"/></spectrum>'))})
+    data, _ = mitsuba_xml_to_dict(main)
+    (albedo,) = (m["albedo"] for m in data["materials"].values())
+    emission = data["meshes"][0]["emission"]
+    assert albedo[0] > 0.3 and albedo[1] < 0.15 and emission[0] > emission[1] > emission[2] > 0
+    # one value: grey for a reflectance, that times the equal-energy white for an emitter
+    main.write_text(_scene(SENSOR + shape.format('<spectrum name="reflectance" value="0.25"/>',
+                                                 '<spectrum name="radiance" value="2"/>')))
+    data, _ = mitsuba_xml_to_dict(main)
+    assert [m["albedo"] for m in data["materials"].values()] == [[0.25] * 3]
+    np.testing.assert_allclose(data["meshes"][0]["emission"], [2.409588, 1.896582, 1.817832], rtol=1e-5)
+    for bad, message in [('value="400:0.1, 300:0.2"', "at least two wavelengths, in increasing order"),
+                         ('value="400:0.1, 500"', "expected wavelength:value pairs"),
+                         ('type="d65"', "unknown spectrum type 'd65'")]:
+        main.write_text(_scene(SENSOR + shape.format(f'<spectrum name="reflectance" {bad}/>', "")))
+        with pytest.raises(SceneError, match=message):
+            mitsuba_xml_to_dict(main)
+
+
+def _jaxpt_colours(path: Path) -> dict[str, np.ndarray]:
+    data, _ = mitsuba_xml_to_dict(path, lenient=True)  # lenient: the Gaussian pixel filter
+    out = {name: np.asarray(m["albedo"]) for name, m in data["materials"].items()}
+    out["emitter"] = np.asarray(next(m["emission"] for m in data["meshes"] if "emission" in m))
+    return out
+
+
+@pytest.mark.parametrize("name", CBOX_FILES)
+def test_the_cornell_box_files_load_their_colours(name):
+    colours = _jaxpt_colours(CBOX / name)
+    assert set(colours) == {"box", "white", "red", "green", "light", "emitter"}
+    red, green, emitter = colours["red"], colours["green"], colours["emitter"]
+    assert red[0] > 0.4 and red[1] < 0.06 and green[1] > 0.35 and green[0] < 0.11 and emitter[0] > emitter[2] > 2
+
+
+@pytest.mark.parametrize("name", CBOX_FILES)
+def test_the_cornell_box_colours_agree_with_mitsuba(name):
+    mi = pytest.importorskip("mitsuba")
+    mi.set_variant("scalar_rgb")
+    params = mi.traverse(mi.load_file(str(CBOX / name)))
+    ours = _jaxpt_colours(CBOX / name)
+    for key in params.keys():  # noqa: SIM118 (SceneParameters iterates over (key, value) pairs)
+        if key.endswith(".reflectance.value"):
+            bsdf = key.split(".")[0]
+            np.testing.assert_allclose(ours[bsdf], np.array(params[key]), atol=ATOL, rtol=RTOL, err_msg=key)
+        elif key.endswith(".radiance.value"):
+            np.testing.assert_allclose(ours["emitter"], np.array(params[key]), atol=ATOL, rtol=RTOL, err_msg=key)
