@@ -7,7 +7,9 @@ Conventions (the same as ``data/cornell/README.md``):
 * ``fov`` is the FULL field of view in degrees along ``fov_axis`` ("x" = image width, "y" = height);
 * ray through ``(u, v)``: ``d = normalize(forward + (2u-1) tan_x right + (1-2v) tan_y up)`` with
   ``tan_x = tan(fov/2)``, ``tan_y = tan_x H/W`` for ``fov_axis="x"`` (and symmetrically for "y");
-* box pixel filter: samples are uniform over the pixel square and carry weight 1.
+* pixel filter (:mod:`jaxpt.pixel_filters`): each sample's film position is drawn from the
+  camera's filter centred on its pixel and kept on the film, and carries weight 1; the default
+  box filter draws it uniformly over the pixel square.
 
 Motion blur: with ``shutter_motion`` (a world-space translation over the shutter interval) each
 path gets its own time, uniform in the interval, and the camera (eye, lens, film) is translated by
@@ -29,6 +31,7 @@ import numpy as np
 from jaxtyping import Array, Float, Int
 
 from jaxpt.errors import SceneError
+from jaxpt.pixel_filters import BOX, PixelFilter, film_position
 from jaxpt.vector import dot3
 
 
@@ -67,6 +70,7 @@ class Camera(eqx.Module):
     width: int = eqx.field(static=True)
     height: int = eqx.field(static=True)
     shutter_motion: tuple[float, float, float] = eqx.field(static=True, default=(0.0, 0.0, 0.0))
+    pixel_filter: PixelFilter = eqx.field(static=True, default=BOX)
 
     @property
     def num_pixels(self) -> int:
@@ -81,7 +85,7 @@ class Camera(eqx.Module):
         pytree structure does not depend on the image size; rays then need an explicit
         :class:`Film` (:func:`generate_rays`)."""
         return Camera(self.eye, self.forward, self.right, self.up, 0.0, 0.0, self.aperture_radius,
-                      self.focus_distance, -1, -1, self.shutter_motion)
+                      self.focus_distance, -1, -1, self.shutter_motion, self.pixel_filter)
 
     def with_resolution(self, width: int, height: int, *, keep_fov_axis: str = "x") -> Camera:
         """The same camera at another resolution, keeping the field of view along ``keep_fov_axis``."""
@@ -92,19 +96,21 @@ class Camera(eqx.Module):
             tan_y = self.tan_y
             tan_x = tan_y * width / height
         return Camera(self.eye, self.forward, self.right, self.up, float(tan_x), float(tan_y),
-                      self.aperture_radius, self.focus_distance, int(width), int(height), self.shutter_motion)
+                      self.aperture_radius, self.focus_distance, int(width), int(height), self.shutter_motion,
+                      self.pixel_filter)
 
 
 def make_camera(
     eye, target, up, fov: float, width: int, height: int, *, fov_axis: str = "x",
     aperture_radius: float = 0.0, focus_distance: float | None = None, where: str = "camera",
-    shutter_motion=(0.0, 0.0, 0.0),
+    shutter_motion=(0.0, 0.0, 0.0), pixel_filter: PixelFilter = BOX,
 ) -> Camera:
     """Build a :class:`Camera` (host side) from look-at parameters; raises :class:`SceneError`.
 
     ``fov`` in degrees (full angle along ``fov_axis``), ``width``/``height`` in pixels.
     ``focus_distance`` defaults to ``|target - eye|``. ``shutter_motion``: world-space translation of
-    the whole camera over the shutter interval (motion blur; 0 = none).
+    the whole camera over the shutter interval (motion blur; 0 = none). ``pixel_filter``: see
+    :mod:`jaxpt.pixel_filters` (default: the box).
     """
     eye = np.asarray(eye, np.float64)
     target = np.asarray(target, np.float64)
@@ -142,14 +148,15 @@ def make_camera(
         raise SceneError(f"{where}.shutter_motion: must be finite, got {list(motion)}")
     f32 = lambda a: jnp.asarray(a, jnp.float32)
     return Camera(f32(eye), f32(forward), f32(right), f32(true_up), float(tan_x), float(tan_y),
-                  float(aperture_radius), focus, int(width), int(height), motion)
+                  float(aperture_radius), focus, int(width), int(height), motion, pixel_filter)
 
 
 def generate_rays(camera: Camera, pixel: Int[Array, " R"], xi: Float[Array, "R 5"], film: Film | None = None
                   ) -> tuple[Float[Array, "R 3"], Float[Array, "R 3"]]:
     """Primary rays for flat pixel indices ``pixel`` (R,) int32 (``row * W + col``).
 
-    ``xi`` (R, 5) uniform numbers in [0, 1): two for the position inside the pixel, two for the lens,
+    ``xi`` (R, 5) uniform numbers in [0, 1): two for the film position (drawn from the pixel
+    filter), two for the lens,
     one for the time in the shutter interval (camera motion blur). ``film``: the image plane
     (default: the camera's own; a traced one serves every image size).
     Returns origins and unit directions, each (R, 3) float32.
@@ -158,8 +165,8 @@ def generate_rays(camera: Camera, pixel: Int[Array, " R"], xi: Float[Array, "R 5
     w, h = film.width, film.height
     row = (pixel // w).astype(jnp.float32)
     col = (pixel % w).astype(jnp.float32)
-    u = (col + xi[:, 0]) / w
-    v = (row + xi[:, 1]) / h
+    u = film_position(camera.pixel_filter, xi[:, 0], col, w) / w
+    v = film_position(camera.pixel_filter, xi[:, 1], row, h) / h
     sx = (2.0 * u - 1.0) * film.tan_x
     sy = (1.0 - 2.0 * v) * film.tan_y
     d = camera.forward[None, :] + sx[:, None] * camera.right[None, :] + sy[:, None] * camera.up[None, :]

@@ -73,6 +73,7 @@ from jaxpt.materials import MATERIAL_TYPES
 from jaxpt.materials import REGISTRY as BSDF_REGISTRY
 from jaxpt.media import is_closed, parse_medium, point_inside
 from jaxpt.options import DEFAULT_INTEGRATOR, RenderOptions, SPPMOptions
+from jaxpt.pixel_filters import BOX, PixelFilter, parse_filter
 from jaxpt.shapes import SHAPES, make_shape, shape_uv
 from jaxpt.textures import (
     VERTEX,
@@ -90,7 +91,7 @@ from jaxpt.transforms import parse_to_world
 
 _TOP_KEYS = {"camera", "materials", "meshes", "integrator", "environment", "media", "accel"}
 _CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
-                "aperture_radius", "focus_distance", "shutter_motion"}
+                "aperture_radius", "focus_distance", "shutter_motion", "filter"}
 _MATERIAL_KEYS = {b.name: {"type", *b.keys} for b in BSDF_REGISTRY}  # from the one registry
 _MESH_KEYS = {"file", "shape", "segments", "subdivisions", "material", "emission", "to_world", "flip_normals",
               "flip_tex_coords", "interior"}
@@ -501,6 +502,7 @@ class CameraSpec:
     aperture_radius: float = 0.0
     focus_distance: float | None = None
     shutter_motion: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    pixel_filter: PixelFilter = BOX
 
 
 def checked_options(src: str, make: Callable[[], RenderOptions]) -> RenderOptions:
@@ -736,6 +738,7 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
         focus_distance=(None if cam.get("focus_distance") is None
                         else _number(cam["focus_distance"], src, "camera.focus_distance")),
         shutter_motion=tuple(_vec(cam.get("shutter_motion", [0.0, 0.0, 0.0]), 3, src, "camera.shutter_motion")),
+        pixel_filter=parse_filter(cam["filter"], f"{src}: camera.filter") if "filter" in cam else BOX,
     )
 
     mats = data["materials"]
@@ -1134,7 +1137,7 @@ def build_scene(
     else:
         cam = make_camera(camera.eye, camera.target, camera.up, camera.fov, camera.width, camera.height,
                           fov_axis=camera.fov_axis, aperture_radius=camera.aperture_radius,
-                          shutter_motion=camera.shutter_motion,
+                          shutter_motion=camera.shutter_motion, pixel_filter=camera.pixel_filter,
                           focus_distance=camera.focus_distance, where=f"{src}: camera")
     options = checked_options(src, lambda: (RenderOptions() if options is None else options).replace(
         integrator=integrator, max_depth=max_depth, rr_depth=rr_depth, sampler=sampler, sppm=sppm, accel=accel_kind))

@@ -452,12 +452,10 @@ UNSUPPORTED = [
 ]
 SENSOR_PIECES = [
     ('<film type="ldrfilm"/>', "ldrfilm", "unsupported film 'ldrfilm'"),
-    ('<film type="hdrfilm"><rfilter type="gaussian"/></film>', "gaussian",
-     "unsupported reconstruction filter 'gaussian'"),
+    ('<film type="hdrfilm"><rfilter type="mitchell"/></film>', "mitchell",
+     "unsupported reconstruction filter 'mitchell'; supported: box, tent, gaussian"),
     ('<film type="hdrfilm"><integer name="crop_width" value="4"/><rfilter type="box"/></film>', "crop_width",
      "cropped films are not supported"),
-    ('<film type="hdrfilm"><rfilter type="box"><float name="radius" value="1"/></rfilter></film>', 'name="radius"',
-     "a box filter radius other than 0.5"),
     ('<float name="principal_point_offset_x" value="0.1"/>', "principal_point", "off-centre principal point"),
 ]
 

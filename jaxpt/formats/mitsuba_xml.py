@@ -27,7 +27,8 @@ a note says so):
 * emitters ``area`` (nested in its shape, or declared with an ``id`` and referenced from it;
   ``radiance`` a colour or a ``bitmap``: an emission texture), ``constant``,
   ``envmap`` (at most one environment); sensors ``perspective``
-  and ``thinlens`` with an ``hdrfilm`` and a ``box`` filter; any sampler; the ``path`` and
+  and ``thinlens`` with an ``hdrfilm`` and a ``box``, ``tent`` or ``gaussian`` pixel filter
+  (:mod:`jaxpt.pixel_filters`; none given: Mitsuba's Gaussian); any sampler; the ``path`` and
   ``volpath`` integrators (both become jaxpt's ``mis``, which renders media as ``volpath`` does).
 
 Conventions: the camera's ``to_world`` maps camera space (x left, y up, z forward) to the world:
@@ -1140,10 +1141,10 @@ class _Importer:
         if others:
             raise self.error(others[0], "a sensor takes at most one <film> and one <sampler> "
                                         f"({node.label} at line {node.line})")
-        width, height = self.film(films[0] if films else None, node)
+        width, height, pixel_filter = self.film(films[0] if films else None, node)
         fov, axis = self.fov(node, props, width, height)
         cam: dict[str, Any] = {**self.frame(node, props), "fov": fov, "fov_axis": axis,
-                               "width": width, "height": height}
+                               "width": width, "height": height, "filter": pixel_filter}
         self._clip_notes(node, props)
         if kind == "thinlens":
             cam.update(self.lens(node, props))
@@ -1225,16 +1226,16 @@ class _Importer:
                                          f"got {p.value!r}")
         return math.degrees(2.0 * math.atan(_FILM_DIAGONAL_MM / (2.0 * f)))
 
-    def film(self, node: Node | None, sensor: Node) -> tuple[int, int]:
-        """Width and height of the film (Mitsuba's default 768 x 576); checks its filter."""
+    def film(self, node: Node | None, sensor: Node) -> tuple[int, int, dict]:
+        """Width and height of the film (Mitsuba's default 768 x 576) and its pixel filter (the
+        scene format's ``camera.filter``; Mitsuba's default is a Gaussian)."""
         if node is None:
-            self.note(sensor, "no <film>: Mitsuba's default hdrfilm 768 x 576 with a gaussian filter; jaxpt "
-                              "uses a box filter")
-            return 768, 576
+            self.note(sensor, "no <film>: Mitsuba's default hdrfilm 768 x 576 with a gaussian filter")
+            return 768, 576, {"type": "gaussian"}
         kind = self.plugin_type(node)
         if kind not in _FILM_PARAMS:
             self.unsupported(node, f"unsupported film {kind!r}; supported: hdrfilm", "using 768 x 576")
-            return 768, 576
+            return 768, 576, {"type": "gaussian"}
         props, objects = self.props(node, _FILM_PARAMS[kind])
         width, height = self.get_int(props, "width", 768), self.get_int(props, "height", 576)
         for name, n in (("width", width), ("height", height)):
@@ -1244,8 +1245,7 @@ class _Importer:
         filters = [o for o in objects if o.tag == "rfilter"]
         if len(filters) != len(objects) or len(filters) > 1:
             raise self.error(node, "a film takes at most one nested <rfilter>")
-        self.rfilter(filters[0] if filters else None, node)
-        return width, height
+        return width, height, self.rfilter(filters[0] if filters else None)
 
     def _check_crop(self, props: dict[str, Prop], width: int, height: int) -> None:
         full = {"crop_offset_x": 0, "crop_offset_y": 0, "crop_width": width, "crop_height": height}
@@ -1253,22 +1253,31 @@ class _Importer:
             if self.get_int(props, name, default) != default:
                 self.unsupported(props[name].node, f"{name}: cropped films are not supported", "full frame")
 
-    def rfilter(self, node: Node | None, film: Node) -> None:
+    def rfilter(self, node: Node | None) -> dict:
+        """The pixel filter of an ``<rfilter>`` (none: Mitsuba's default, a Gaussian): ``box``
+        (``radius``), ``tent`` (``radius``), ``gaussian`` (``stddev``), see :mod:`jaxpt.pixel_filters`."""
+        from jaxpt.pixel_filters import FILTERS, parse_filter
+
         if node is None:
-            self.note(film, "no <rfilter>: Mitsuba's default is a gaussian filter; jaxpt uses a box filter "
-                            '(add <rfilter type="box"/> to make Mitsuba match)')
-            return
+            return {"type": "gaussian"}
         kind = self.plugin_type(node)
-        if kind != "box":
-            self.unsupported(node, f"unsupported reconstruction filter {kind!r}; supported: box "
-                                   "(jaxpt's only pixel filter)", "using box")
-            return
-        props, objects = self.props(node, {"radius"})
+        if kind not in FILTERS:
+            self.unsupported(node, f"unsupported reconstruction filter {kind!r}; supported: "
+                                   f"{', '.join(FILTERS)} (filters with negative lobes cannot be sampled with "
+                                   "weight 1)", "using gaussian, Mitsuba's default")
+            return {"type": "gaussian"}
+        allowed = {"stddev"} if kind == "gaussian" else {"radius"}
+        props, objects = self.props(node, allowed)
         if objects:
             raise self.error(objects[0], "an rfilter takes no nested objects")
-        if self.get_float(props, "radius", 0.5) != 0.5:
-            self.unsupported(props["radius"].node, "a box filter radius other than 0.5 (one pixel) is not "
-                                                   "supported", "using 0.5")
+        spec: dict[str, Any] = {"type": kind}
+        for name in sorted(allowed & set(props)):
+            spec[name] = self.get_float(props, name, 0.0)
+        try:
+            parse_filter(spec, "rfilter")
+        except SceneError as exc:
+            raise self.error(node, str(exc).removeprefix("rfilter: ").removeprefix("rfilter")) from None
+        return spec
 
     def sampler(self, node: Node) -> str:
         """jaxpt's sampler for a ``<sampler>``: independent stays, any other becomes stratified."""
