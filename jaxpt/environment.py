@@ -6,7 +6,7 @@ Scene file (top level, at most one)::
     "environment": {"type": "constant", "radiance": [r, g, b]}
     "environment": {"type": "envmap", "file": "sky.exr", "scale": 1.0, "to_world": <rotation>}
 
-``envmap`` is an equirectangular (latitude-longitude) image, 2:1, linear RGB (``.exr``, ``.npy``;
+``envmap`` is an equirectangular (latitude-longitude) image, 2:1, linear RGB (``.exr``, ``.hdr``, ``.npy``;
 ``.png`` is sRGB-decoded), with Mitsuba 3's orientation and interpolation (checked against
 Mitsuba 3.9.1's ``envmap.eval``):
 

@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 
 IMAGE_FORMATS = (".npy", ".exr", ".png")
+#: What :func:`load_image` reads: those, and Radiance ``.hdr`` (:mod:`jaxpt.radiance_hdr`).
+READ_FORMATS = (*IMAGE_FORMATS, ".hdr")
 
 
 class ImageFileError(ValueError):
@@ -78,7 +80,8 @@ def save_image(path: str | Path, image) -> Path:
 
 
 def load_image(path: str | Path) -> np.ndarray:
-    """Read a linear ``(H, W, 3)`` float32 image from ``.npy``, ``.exr`` or ``.png`` (sRGB-decoded)."""
+    """Read a linear ``(H, W, 3)`` float32 image from ``.npy``, ``.exr``, ``.hdr`` (Radiance RGBE)
+    or ``.png`` (sRGB-decoded)."""
     path = Path(path)
     if not path.is_file():
         raise ImageFileError(f"{path}: image file not found")
@@ -96,8 +99,12 @@ def load_image(path: str | Path) -> np.ndarray:
             if not all(c in ch for c in "RGB"):
                 raise ImageFileError(f"{path}: EXR has no R, G, B channels (has {sorted(ch)})")
             img = np.stack([ch[c] for c in "RGB"], axis=-1)
+        elif ext == ".hdr":
+            from jaxpt.radiance_hdr import read_radiance_hdr
+
+            img = read_radiance_hdr(path)
         else:
-            raise ImageFileError(f"{path}: unknown image format {ext!r}; use one of {', '.join(IMAGE_FORMATS)}")
+            raise ImageFileError(f"{path}: unknown image format {ext!r}; use one of {', '.join(READ_FORMATS)}")
     except ImageFileError:
         raise
     except Exception as exc:

@@ -74,6 +74,7 @@ from jaxpt.materials import REGISTRY as BSDF_REGISTRY
 from jaxpt.media import is_closed, parse_medium, point_inside
 from jaxpt.options import DEFAULT_INTEGRATOR, RenderOptions, SPPMOptions
 from jaxpt.pixel_filters import BOX, PixelFilter, parse_filter
+from jaxpt.scene_defaults import SceneOverrides, apply_overrides
 from jaxpt.shapes import SHAPES, make_shape, shape_uv
 from jaxpt.textures import (
     VERTEX,
@@ -804,15 +805,48 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
     return meshes, materials, camera, settings
 
 
-SCENE_FORMATS = {".json": "jaxpt JSON", ".xml": "Mitsuba 3 XML", ".gltf": "glTF 2.0", ".glb": "glTF 2.0 (binary)"}
+SCENE_FORMATS = {".json": "jaxpt JSON", ".xml": "Mitsuba 3 XML", ".gltf": "glTF 2.0", ".glb": "glTF 2.0 (binary)",
+                 ".obj": "a mesh alone", ".ply": "a mesh alone", ".stl": "a mesh alone"}
+#: Suffixes of the mesh files that :func:`load_scene` takes as a scene of their own.
+MESH_SCENE_SUFFIXES = (".obj", ".ply", ".stl")
+#: The material of a mesh loaded as a scene: Mitsuba's default BSDF (diffuse 0.5).
+MESH_SCENE_ALBEDO = 0.5
+
+
+def mesh_scene_dict(path: Path, src: str, overrides: SceneOverrides | None = None, width: int = 384,
+                    height: int = 256) -> tuple[dict, list[str]]:
+    """The scene dictionary of a mesh file on its own (one diffuse 0.5 material, a camera that
+    frames it and a uniform sky, :mod:`jaxpt.scene_defaults`, where ``overrides`` give none) and
+    the line announcing them."""
+    from jaxpt.mesh_io import MeshFileError, read_mesh
+    from jaxpt.scene_defaults import DEFAULT_ENVIRONMENT, framing_camera
+
+    overrides = overrides or SceneOverrides()
+    try:
+        vertices, _ = read_mesh(path)
+    except (MeshFileError, OSError) as exc:
+        raise SceneError(f"{src}: cannot read the mesh: {exc}") from None
+    camera = framing_camera([vertices], width, height)
+    data = {"camera": camera, "materials": {"model": {"albedo": [MESH_SCENE_ALBEDO] * 3}},
+            "meshes": [{"file": path.name, "material": "model"}], "environment": DEFAULT_ENVIRONMENT}
+    added = [f"diffuse {MESH_SCENE_ALBEDO:g}"]
+    if overrides.look_at is None:
+        added.append(f"a camera that frames it (eye {_fmt_vec(camera['eye'])}, target {_fmt_vec(camera['target'])}; "
+                     "set one with --look-at)")
+    if overrides.environment is None:
+        added.append("a uniform white sky of radiance 1 (set another with --env)")
+    return apply_overrides(data, overrides), [f"{src}: a mesh alone: " + ", ".join(added)]
 
 
 def load_scene(path: str | Path, *, accel_kind: str | None = None, params: dict[str, str] | None = None,
-               lenient: bool = False, summary: Callable[[str], None] | None = None) -> Scene:
+               lenient: bool = False, summary: Callable[[str], None] | None = None,
+               overrides: SceneOverrides | None = None) -> Scene:
     """Load and validate a scene file, by its suffix (:data:`SCENE_FORMATS`): jaxpt's JSON format,
     Mitsuba 3 XML (:mod:`jaxpt.formats.mitsuba_xml`: ``params`` override its ``<default>`` values,
     ``lenient`` drops unsupported plugins with a warning instead of an error) or glTF 2.0
-    (:mod:`jaxpt.formats.gltf`: ``summary`` receives the import summary). ``accel_kind``: the
+    (:mod:`jaxpt.formats.gltf`: ``summary`` receives the import summary), or a mesh file alone
+    (``.obj``, ``.ply``, ``.stl``: :func:`mesh_scene_dict`). ``overrides`` replace the camera or the
+    environment (:class:`jaxpt.scene_defaults.SceneOverrides`). ``accel_kind``: the
     ray-query backend (:mod:`jaxpt.accel`; default: the file's, else ``"auto"``). Raises
     :class:`SceneError` naming the file and the field or element."""
     path = Path(path)
@@ -828,11 +862,16 @@ def load_scene(path: str | Path, *, accel_kind: str | None = None, params: dict[
     if suffix == ".xml":
         from jaxpt.formats.mitsuba_xml import load_mitsuba_xml
 
-        return load_mitsuba_xml(path, params=params, lenient=lenient, accel_kind=accel_kind)
+        return load_mitsuba_xml(path, params=params, lenient=lenient, accel_kind=accel_kind, overrides=overrides)
     if suffix in (".gltf", ".glb"):
         from jaxpt.formats.gltf import load_gltf
 
-        return load_gltf(path, accel_kind=accel_kind, summary=summary)
+        return load_gltf(path, accel_kind=accel_kind, summary=summary, overrides=overrides)
+    if suffix in MESH_SCENE_SUFFIXES:
+        data, notes = mesh_scene_dict(path, src, overrides)
+        for note in notes:
+            warn(note)
+        return scene_from_dict(data, path.parent, src, accel_kind=accel_kind)
     try:
         text = path.read_text()
     except OSError as exc:
@@ -841,7 +880,8 @@ def load_scene(path: str | Path, *, accel_kind: str | None = None, params: dict[
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise SceneError(f"{src}: malformed JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from exc
-    return scene_from_dict(data, path.parent, src, accel_kind=accel_kind)
+    return scene_from_dict(apply_overrides(data, overrides) if isinstance(data, dict) else data, path.parent, src,
+                           accel_kind=accel_kind)
 
 
 def scene_from_dict(data: Any, base_dir: str | Path, src: str, *, accel_kind: str | None = None) -> Scene:

@@ -538,8 +538,6 @@ def _missing_bin(tmp_path):
     (_malformed, ["bad.gltf", "malformed JSON", "line 1"]),
     (_truncated, ["cut.glb", "truncated GLB", "re-export"]),
     (lambda tmp_path: tmp_path / "missing.glb", ["missing.glb", "not found"]),
-    (lambda tmp_path: _write(tmp_path, "nocam.gltf", _simple(camera=False)),
-     ["nocam.gltf", "no camera", "perspective camera"]),
     (_orthographic, ["ortho.gltf", "cameras[0]", "orthographic cameras are not supported"]),
     (_points_only, ["points.glb", "no triangles", "1 POINTS"]),
     (_bad_mesh_index, ["index.gltf", "nodes[0].mesh", "got 7"]),

@@ -13,7 +13,6 @@ from jaxpt import SceneError
 from jaxpt.formats.mitsuba_xml import mitsuba_xml_to_dict
 
 from .conftest import ROOT
-from .test_spectra import ATOL, RTOL
 
 CBOX = ROOT / "data" / "mitsuba_scenes" / "cbox"
 CBOX_FILES = ["cbox.xml", "cbox-rgb.xml", "cbox-spectral.xml"]
@@ -21,6 +20,8 @@ SENSOR = """<sensor type="perspective"><float name="fov" value="40"/>
 <film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="8"/><rfilter type="box"/></film>
 </sensor>"""
 TRIANGLE = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
+#: Colours loaded against Mitsuba's (as in tests/test_spectra.py: its tables differ in the last digits).
+ATOL, RTOL = 1e-3, 3e-3
 
 
 def _scene(body: str) -> str:
@@ -129,3 +130,42 @@ def test_the_cornell_box_colours_agree_with_mitsuba(name):
             np.testing.assert_allclose(ours[bsdf], np.array(params[key]), atol=ATOL, rtol=RTOL, err_msg=key)
         elif key.endswith(".radiance.value"):
             np.testing.assert_allclose(ours["emitter"], np.array(params[key]), atol=ATOL, rtol=RTOL, err_msg=key)
+
+
+def test_the_spectral_cornell_box_is_the_same_scene_in_one_file_or_in_fragments():
+    one, _ = mitsuba_xml_to_dict(CBOX / "cbox.xml")
+    parts, _ = mitsuba_xml_to_dict(CBOX / "cbox-spectral.xml")
+    assert one["materials"] == parts["materials"]
+    assert [{**m, "file": Path(m["file"]).name} for m in one["meshes"]] == \
+        [{**m, "file": Path(m["file"]).name} for m in parts["meshes"]]
+    assert one["camera"]["filter"] == {"type": "gaussian"} and parts["camera"]["filter"] == {"type": "box"}
+    assert {k: v for k, v in one["camera"].items() if k != "filter"} == \
+        {k: v for k, v in parts["camera"].items() if k != "filter"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["cbox.xml", "cbox-rgb.xml"])
+def test_the_cornell_box_files_render_as_in_mitsuba(name):
+    """Loaded in strict mode at 32 x 32 (``-D res=32``) and rendered against Mitsuba 3.9.1's own
+    render of the same file (64 x 1024 spp, experiments/make_mitsuba_scenes_reference.py);
+    cbox.xml has spectra and a Gaussian filter, cbox-rgb.xml fragments and a box filter."""
+    import jaxpt
+    from jaxpt.testing import compare_images
+
+    stem = CBOX / name.removesuffix(".xml")
+    ref_mean, ref_se = np.load(f"{stem}_32_mean.npy"), np.load(f"{stem}_32_stderr.npy")
+    scene = jaxpt.load_scene(CBOX / name, params={"res": "32"})
+
+    def compare(s):
+        result = jaxpt.render(s, 512, 11, batches=32, return_stderr=True, progress=False)
+        return compare_images(np.asarray(result.image), np.asarray(result.stderr), ref_mean, ref_se,
+                              alpha=1e-3, a_dof=31, b_dof=63)
+
+    report = compare(scene)
+    assert report.consistent, str(report)
+    assert np.all(np.abs(report.channel_z) < 4), str(report)
+    # the check can fail: the red wall 3 % brighter is caught
+    names = list(scene.material_names)
+    albedo = np.asarray(scene.albedo).copy()
+    albedo[names.index("red")] *= 1.03
+    assert not compare(scene.with_albedo(albedo)).consistent

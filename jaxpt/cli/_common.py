@@ -263,7 +263,8 @@ def add_scene_args(p: argparse.ArgumentParser, *, spp: int | None, lanes: bool =
     """The scene argument and its overrides; ``spp=None``: no ``--spp``/``--batches`` (reference);
     ``sppm``: ``--integrator`` also offers ``sppm`` (render only)."""
     p.add_argument("scene", nargs="?", default=None,
-                   help="scene file: jaxpt JSON, Mitsuba 3 XML (.xml) or glTF 2.0 (.gltf, .glb) (default: the "
+                   help="scene file: jaxpt JSON, Mitsuba 3 XML (.xml), glTF 2.0 (.gltf, .glb), or a mesh alone "
+                        "(.obj, .ply, .stl: diffuse 0.5, a framing camera, a white sky) (default: the "
                         f"bundled Cornell box, {DEFAULT_SCENE}, or its installed copy)")
     p.add_argument("-D", "--define", action="append", default=[], metavar="NAME=VALUE", type=_definition,
                    help="Mitsuba XML: set a <default> parameter, as mitsuba -D (repeatable)")
@@ -276,6 +277,14 @@ def add_scene_args(p: argparse.ArgumentParser, *, spp: int | None, lanes: bool =
                        help=batches_help or "independent batches for standard errors; must divide --spp "
                                             "(default: largest divisor of spp <= 16)")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed, >= 0 (default 0)")
+    p.add_argument("--look-at", nargs="+", default=None, metavar="X,Y,Z",
+                   help="camera: EYE TARGET [UP], world units (replaces the scene's; a model without a camera "
+                        "gets one that frames it)")
+    p.add_argument("--fov", type=float, default=None, metavar="DEG",
+                   help="camera field of view, degrees along the camera's fov axis")
+    p.add_argument("--env", default=None, metavar="SPEC",
+                   help="environment light: a radiance (1), an RGB radiance (1,0.9,0.8) or an image file "
+                        "(equirectangular); replaces the scene's (a scene without an emitter gets a white sky 1)")
     p.add_argument("--width", type=positive_int, default=None, help="override the image width in pixels")
     p.add_argument("--height", type=positive_int, default=None, help="override the image height in pixels")
     p.add_argument("--max-depth", type=depth_int, default=None,
@@ -310,9 +319,13 @@ def load_scene_args(args):
     """The scene of ``args.scene`` (default: the bundled Cornell box) with every override applied:
     the one scene-loading path of all commands."""
     from jaxpt.scene import load_scene
+    from jaxpt.scene_defaults import SceneOverrides, parse_environment_spec, parse_look_at
 
+    overrides = SceneOverrides(look_at=None if args.look_at is None else parse_look_at(args.look_at), fov=args.fov,
+                               environment=None if args.env is None else parse_environment_spec(args.env))
     scene = load_scene(args.scene or default_scene(), params=dict(args.define) or None, lenient=args.lenient,
-                       summary=lambda text: print(text, file=sys.stderr), accel_kind=args.accel)
+                       summary=lambda text: print(text, file=sys.stderr), accel_kind=args.accel,
+                       overrides=overrides)
     return scene.with_settings(width=args.width, height=args.height, max_depth=args.max_depth,
                                rr_depth=args.rr_depth, integrator=args.integrator, sampler=args.sampler)
 

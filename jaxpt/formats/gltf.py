@@ -77,6 +77,13 @@ import numpy as np
 from jaxpt.diagnostics import warn
 from jaxpt.errors import SceneError
 from jaxpt.io import srgb_decode
+from jaxpt.scene_defaults import (
+    DEFAULT_ENVIRONMENT,
+    SceneOverrides,
+    apply_overrides,
+    emits_light,
+    framing_camera,
+)
 from jaxpt.textures import Texture
 from jaxpt.transforms import apply as apply_transform
 
@@ -85,8 +92,8 @@ if TYPE_CHECKING:
 
 __all__ = ["describe_gltf_import", "gltf_to_dict", "load_gltf", "pbr_to_material"]
 
-MAPPED, APPROXIMATED, DROPPED = "mapped", "approximated", "dropped"
-NOTE_KINDS = (MAPPED, APPROXIMATED, DROPPED)
+MAPPED, APPROXIMATED, DROPPED, ADDED = "mapped", "approximated", "dropped", "added"
+NOTE_KINDS = (MAPPED, APPROXIMATED, DROPPED, ADDED)
 DEFAULT_HEIGHT = 256  # image height (pixels) when the caller gives no size
 MIRROR_ALPHA = 1e-3  # a metal whose GGX alpha (roughness^2) is below this becomes a mirror
 DEFAULT_MATERIAL = "gltf_default"
@@ -486,8 +493,9 @@ def _camera_label(header: dict, n: int, c: int, src: str) -> str:
 
 
 def _camera_node(header: dict, world: dict[int, np.ndarray], src: str,
-                 notes: list[str]) -> tuple[int, int]:
-    """``(node, camera)`` indices of the first perspective camera of the scene (in node order)."""
+                 notes: list[str]) -> tuple[int, int] | None:
+    """``(node, camera)`` indices of the first perspective camera of the scene (in node order);
+    None if the scene has no camera (an orthographic one only: an error)."""
     nodes, cameras = _items(header, "nodes", src), _items(header, "cameras", src)
     found, orthographic = [], []
     for n in world:
@@ -507,17 +515,20 @@ def _camera_node(header: dict, world: dict[int, np.ndarray], src: str,
                          "make it a perspective camera (in Blender: Camera properties > Lens > Type) "
                          "and re-export")
     if not found:
-        raise SceneError(f"{src}: no camera: no node of the scene has a perspective camera; add one (in "
-                         "Blender: Add > Camera, and export with Include > Cameras checked)")
+        return None
     for n, c in found[1:] + orthographic:
         _note(notes, DROPPED, f"{_camera_label(header, n, c, src)}: ignored (only the first perspective camera is used)")
     return found[0]
 
 
 def _camera(header: dict, world: dict[int, np.ndarray], width: int | None, height: int | None,
-            src: str, notes: list[str]) -> dict:
-    """The scene dictionary's ``camera`` from the first perspective camera (see the module docs)."""
-    n, c = _camera_node(header, world, src, notes)
+            src: str, notes: list[str]) -> dict | None:
+    """The scene dictionary's ``camera`` from the first perspective camera (see the module docs);
+    None without one."""
+    found = _camera_node(header, world, src, notes)
+    if found is None:
+        return None
+    n, c = found
     cameras = _items(header, "cameras", src)
     where = f"cameras[{c}].perspective"
     persp = _object(cameras[c], "perspective", src, f"cameras[{c}]")
@@ -999,13 +1010,15 @@ def _note_node_features(header: dict, world: dict[int, np.ndarray], src: str, no
 # public entry points
 
 
-def gltf_to_dict(path: str | Path, *, width: int | None = None,
-                 height: int | None = None) -> tuple[dict, list[str], dict]:
+def gltf_to_dict(path: str | Path, *, width: int | None = None, height: int | None = None,
+                 overrides: SceneOverrides | None = None) -> tuple[dict, list[str], dict]:
     """Read a glTF 2.0 file (``.gltf`` or ``.glb``) into ``(data, notes, arrays)``: jaxpt's scene
     dictionary, the notes on what was mapped / approximated / dropped, and the world-space
     ``{file key: (vertices (V, 3) float64, faces (F, 3) int, uv (V, 2) or None)}`` its mesh entries refer to (see the
     module docs). ``width`` / ``height``: the image size in pixels (default: from the camera's aspect
-    ratio, height 256). Raises :class:`SceneError` naming the file and the glTF element."""
+    ratio, height 256). Without a camera the model gets one that frames it, and without an
+    emitter a uniform sky (:mod:`jaxpt.scene_defaults`; each an ``"added: "`` note), unless
+    ``overrides`` give them. Raises :class:`SceneError` naming the file and the glTF element."""
     path = Path(path)
     src = str(path)
     source = _read_source(path, src)
@@ -1017,17 +1030,33 @@ def gltf_to_dict(path: str | Path, *, width: int | None = None,
     prims = _decode_primitives(source)
     materials, meshes, arrays = _instances(header, world, prims, src, notes)
     _note_node_features(header, world, src, notes)
-    return {"camera": camera, "materials": materials, "meshes": meshes}, notes, arrays
+    data = {"camera": camera, "materials": materials, "meshes": meshes}
+    overrides = overrides or SceneOverrides()
+    if camera is None:
+        data["camera"] = camera = framing_camera([a[0] for a in arrays.values()],
+                                                 *_image_size(None, width, height, src))
+        if overrides.look_at is None:
+            _note(notes, ADDED, f"camera: the file has none; one that frames the model: eye {_fmt(camera['eye'])}, "
+                                f"target {_fmt(camera['target'])}, vertical fov {camera['fov']:g} deg "
+                                "(set one with --look-at EYE TARGET)")
+    data = apply_overrides(data, overrides)
+    if not emits_light(data):
+        data["environment"] = DEFAULT_ENVIRONMENT
+        _note(notes, ADDED, "light: the file has no emitter jaxpt renders; a uniform white sky of radiance 1 "
+                            "(set another with --env)")
+    return data, notes, arrays
 
 
 def load_gltf(path: str | Path, *, accel_kind: str | None = None, width: int | None = None,
-              height: int | None = None, summary: Callable[[str], None] | None = None) -> Scene:
+              height: int | None = None, summary: Callable[[str], None] | None = None,
+              overrides: SceneOverrides | None = None) -> Scene:
     """Load a glTF 2.0 file as a :class:`jaxpt.scene.Scene` (see :func:`gltf_to_dict` for the mapping).
-    Every approximated or dropped item is issued as a :class:`jaxpt.JaxptWarning`; ``summary``, if
-    given, receives the full summary (:func:`describe_gltf_import`: mapped, approximated, dropped)."""
+    Every approximated, dropped or added item is issued as a :class:`jaxpt.JaxptWarning`; ``summary``, if
+    given, receives the full summary (:func:`describe_gltf_import`: mapped, approximated, dropped, added)."""
+    from jaxpt.environment import parse_environment
     from jaxpt.scene import CameraSpec, MeshSpec, build_scene
 
-    data, notes, arrays = gltf_to_dict(path, width=width, height=height)
+    data, notes, arrays = gltf_to_dict(path, width=width, height=height, overrides=overrides)
     src = str(path)
     if summary is not None:
         summary(describe_gltf_import(notes))
@@ -1041,4 +1070,6 @@ def load_gltf(path: str | Path, *, accel_kind: str | None = None, width: int | N
     cam = data["camera"]
     camera = CameraSpec(eye=tuple(cam["eye"]), target=tuple(cam["target"]), up=tuple(cam["up"]),
                         fov=cam["fov"], width=cam["width"], height=cam["height"], fov_axis=cam["fov_axis"])
-    return build_scene(meshes, data["materials"], camera, source=src, accel_kind=accel_kind)
+    environment = parse_environment(data["environment"], Path(path).parent, src) if "environment" in data else None
+    return build_scene(meshes, data["materials"], camera, source=src, accel_kind=accel_kind,
+                       environment=environment)

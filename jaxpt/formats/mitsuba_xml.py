@@ -56,6 +56,7 @@ from jaxpt.transforms import look_at, rotate, scale, translate
 
 if TYPE_CHECKING:
     from jaxpt.scene import Scene
+    from jaxpt.scene_defaults import SceneOverrides
 
 __all__ = ["CONDUCTOR_PRESETS", "IOR_TABLE", "load_mitsuba_xml", "mitsuba_xml_to_dict", "snake_case"]
 
@@ -1453,15 +1454,18 @@ def _locate(message: str, result: _Result, src: str) -> str:
 
 
 def load_mitsuba_xml(path: str | Path, *, params: dict[str, str] | None = None, lenient: bool = False,
-                     accel_kind: str | None = None) -> Scene:
+                     accel_kind: str | None = None, overrides: SceneOverrides | None = None) -> Scene:
     """Load a Mitsuba 3 XML scene as a :class:`jaxpt.scene.Scene` (see :func:`mitsuba_xml_to_dict`);
-    each note is issued as a :class:`jaxpt.JaxptWarning`."""
+    each note is issued as a :class:`jaxpt.JaxptWarning`. ``overrides``: a camera or environment
+    in place of the file's (:class:`jaxpt.scene_defaults.SceneOverrides`)."""
     from jaxpt.scene import scene_from_dict
+    from jaxpt.scene_defaults import apply_overrides
 
     result = _convert(path, params, lenient)
     for note in result.notes:
         _issue(note)
     try:
-        return scene_from_dict(result.data, Path(path).parent, str(path), accel_kind=accel_kind)
+        return scene_from_dict(apply_overrides(result.data, overrides), Path(path).parent, str(path),
+                               accel_kind=accel_kind)
     except SceneError as exc:
         raise SceneError(_locate(str(exc), result, str(path))) from None
