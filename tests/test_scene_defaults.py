@@ -78,11 +78,13 @@ def test_the_framing_camera_sees_the_whole_model(width, height):
     cam = framing_camera([vertices], width, height)
     camera = jaxpt.make_camera(cam["eye"], cam["target"], cam["up"], cam["fov"], width, height,
                                fov_axis=cam["fov_axis"])
-    uv = _project(camera, vertices)
-    assert np.all((uv > 0) & (uv < 1)), uv.min(axis=0)
-    # and it is not too far: the model spans a fair part of the image's smaller side
-    span = (uv.max(axis=0) - uv.min(axis=0))[1 if height <= width else 0]
-    assert span > 0.4, span
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    corners = np.array([[(lo, hi)[(k >> i) & 1][i] for i in range(3)] for k in range(8)])
+    uv = _project(camera, corners)
+    assert np.all((uv > 0) & (uv < 1)), uv  # the whole bounding box is in view
+    # and not from afar: the box spans at least half of the image's smaller side
+    span = (uv.max(axis=0) - uv.min(axis=0)) * [width, height] / min(width, height)
+    assert span.max() > 0.5, span
 
 
 def _load_quietly(path, **kw):
@@ -99,14 +101,17 @@ def _sky_test(scene, albedo: float, sky: float):
     img, se = np.asarray(res.image, np.float64), np.asarray(res.stderr, np.float64)
     background = np.all(np.abs(img - sky) < 1e-5, axis=-1)
     model = np.all(np.abs(img - albedo * sky) < 0.35 * sky, axis=-1) & ~background
-    inside = model & np.all(se > 0, axis=-1)
+    # pixels wholly on the model: the model's, with all eight neighbours the model's too
+    padded = np.pad(model, 1)
+    inside = np.all([padded[1 + dy:padded.shape[0] - 1 + dy, 1 + dx:padded.shape[1] - 1 + dx]
+                     for dy in (-1, 0, 1) for dx in (-1, 0, 1)], axis=0)
+    assert inside.sum() >= 4, inside.sum()
     test = mean_test_from_stats(img[inside].ravel(), se[inside].ravel(), np.full(3 * inside.sum(), albedo * sky),
                                 alpha=1e-3, dof=15)
     assert test.consistent, str(test)
-    # and a wrong albedo is rejected
-    wrong = mean_test_from_stats(img[inside].ravel(), se[inside].ravel(),
-                                 np.full(3 * inside.sum(), 1.03 * albedo * sky), alpha=1e-3, dof=15)
-    assert not wrong.consistent
+    # their mean, pooled, and a 3 % brighter albedo rejected by it
+    mean, mean_se = img[inside].mean(), np.sqrt(np.sum(se[inside] ** 2)) / se[inside].size
+    assert abs(mean - albedo * sky) < 4 * mean_se < 0.03 * albedo * sky, (mean, mean_se)  # 3 % is > 4 se
     return int(model.sum()), int(background.sum())
 
 

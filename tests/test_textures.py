@@ -6,6 +6,7 @@ dot-product test), zero texels, and bad input."""
 from __future__ import annotations
 
 import json
+import shutil
 import struct
 import warnings
 from pathlib import Path
@@ -373,6 +374,7 @@ def test_mitsuba_bitmap_textures_map_to_texture_objects(tmp_path):
     for name in ("../cornell/", "floor_uv.obj", "ceiling_uv.ply"):  # the mesh files are checked: point to them
         xml = xml.replace(f'value="{name}', f'value="{TEXTURED}/{name}')
     clamp = '<string name="wrap_mode" value="clamp"/>'
+    shutil.copy(TEXTURED / "texture.png", tmp_path / "texture.png")  # texture files are looked up too
     for changed, match in [(clamp.replace("clamp", "mirror"), "wrap_mode 'mirror' is not supported"),
                            (clamp + '<string name="filter_type" value="nearest"/>',
                             "filter_type nearest is not supported")]:
