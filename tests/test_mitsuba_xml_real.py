@@ -169,3 +169,9 @@ def test_the_cornell_box_files_render_as_in_mitsuba(name):
     albedo = np.asarray(scene.albedo).copy()
     albedo[names.index("red")] *= 1.03
     assert not compare(scene.with_albedo(albedo)).consistent
+    if name == "cbox.xml":  # and its Gaussian pixel filter is seen: a box filter is rejected
+        from jaxpt.scene import scene_from_dict
+
+        data, _ = mitsuba_xml_to_dict(CBOX / name, params={"res": "32"})
+        data["camera"]["filter"] = "box"
+        assert not compare(scene_from_dict(data, CBOX, name)).consistent
