@@ -198,11 +198,12 @@ def test_moller_trumbore_matches_float64():
 # device: grid == brute force
 
 
-@pytest.mark.parametrize("scene", list(SCENES))
-def test_grid_equals_bruteforce(scene):
-    tris = SCENES[scene]()
+def test_grid_with_a_given_resolution_equals_bruteforce():
+    """A grid of a resolution given by the caller (7 x 2 x 5 cells; the grid at its own resolution
+    is checked on every scene in test_accel_conformance.py::test_equals_bruteforce)."""
+    tris = SCENES["soup"]()
     brute = build_accel(tris, kind="bruteforce")
-    for res in (None, (7, 2, 5)) if scene == "soup" else (None,):
+    for res in ((7, 2, 5),):
         grid = build_accel(tris, kind="grid", resolution=res)
         o, d = make_rays(tris, grid, 2500, seed=11)
         hg, hb = query(grid, o, d), query(brute, o, d)

@@ -7,7 +7,8 @@ random numbers, so the same paths wherever the hits agree), all but a few pixels
 round-off, which a backend that loses or adds hits fails even where noise would hide it. The
 grid's render programs take 10-14 s each to compile on the mesh scenes, so it is rendered on the
 box scenes, spot and homer (sub-grids); its hits on the other meshes are checked ray by ray in
-`test_traversal_bound.py`.
+`test_traversal_bound.py`. Cow and homer run with ``-m heavy`` (the default run has spot and
+teapot in the same box).
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ SCENES = {
 SIZE, SPP, BATCHES = 16, 32, 16
 #: the scenes each backend renders (brute force renders them all, as the reference)
 BACKEND_SCENES = {"embree": tuple(SCENES), "grid": ("cornell", "textured", "media", "spot", "homer")}
+#: further meshes in the same box, the same code paths as spot and teapot (40 and 14 s): -m heavy
+HEAVY = ("cow", "homer")
 
 
 def render(name: str, kind: str, seed: int):
@@ -42,7 +45,7 @@ def render(name: str, kind: str, seed: int):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", list(SCENES))
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.heavy) if n in HEAVY else n for n in SCENES])
 def test_backends_agree(name):
     kinds = [k for k in available_accels() if k != "bruteforce" and name in BACKEND_SCENES.get(k, SCENES)]
     assert kinds

@@ -166,13 +166,21 @@ def check_bound(accel, o, d, tmax, skip):
     return steps, bound
 
 
+class _MeshScenes(dict):
+    """The mesh scenes on the grid, each loaded when first asked for."""
+
+    def __missing__(self, name: str):
+        self[name] = jaxpt.load_scene(MESHES / f"{name}_cornell.json", accel_kind="grid")
+        return self[name]
+
+
 @pytest.fixture(scope="module")
 def mesh_scenes():
-    return {name: jaxpt.load_scene(MESHES / f"{name}_cornell.json", accel_kind="grid")
-            for name in ("spot", "cow", "teapot", "homer")}
+    return _MeshScenes()
 
 
-@pytest.mark.parametrize("name", ["spot", "cow", "teapot", "homer"])
+# spot and homer (sub-grids) by default; cow and teapot, the same code paths, with -m heavy
+@pytest.mark.parametrize("name", ["spot", "homer", *(pytest.param(n, marks=pytest.mark.heavy) for n in ("cow", "teapot"))])
 def test_steps_within_independent_bound(mesh_scenes, name):
     scene = mesh_scenes[name]
     o, d, tmax, skip = scene_rays(scene, np.random.default_rng(11), N_RAYS)
