@@ -34,6 +34,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -250,6 +251,66 @@ def _project(bounds: dict[str, tuple[float, float]]):
     return optax.GradientTransformation(lambda params: optax.EmptyState(), update)
 
 
+def _values_of(y: dict[str, jax.Array], bounded: bool) -> dict[str, jax.Array]:
+    """The parameter values of the solver's unknowns ``y`` (bounded: through each kind's map)."""
+    return {n: _kind(n).to_value(v) for n, v in y.items()} if bounded else y
+
+
+#: The recorders of the fits in progress (innermost last): the objective's evaluations reach the
+#: current fit's through :func:`_record_evaluation`, a module-level function, so that the compiled
+#: objective does not depend on which fit it serves.
+_RECORDERS: list[Callable[[Any, Any], None]] = []
+
+
+def _record_evaluation(loss: Any, y: Any) -> None:
+    """HOST (a ``jax.debug.callback``): hand one objective evaluation to the current fit."""
+    if _RECORDERS:
+        _RECORDERS[-1](loss, y)
+
+
+class _Objective(eqx.Module):
+    """The fixed-seed objective of :func:`fit` as a pytree: the scenes and targets are its array
+    leaves and the settings static fields, so that optimistix (which compiles its solve with
+    ``fn`` as an argument) reuses one compiled solve for every fit of the same shapes and
+    settings, whatever the data and the seed (a closure made per fit compiled each fit anew,
+    about 3.5 s for the Cornell box). ``__call__(y, seed)`` returns the residuals, or with
+    ``scalar`` half their squared norm, and records the evaluation."""
+
+    pairs: tuple  # (scene, target image (H, W, 3), weights (H, W, 1) or (H, W, 3)) per target
+    spp: int = eqx.field(static=True)
+    batches: int = eqx.field(static=True)
+    grad_mode: str = eqx.field(static=True)
+    decorrelate: bool = eqx.field(static=True)
+    bounded: bool = eqx.field(static=True)
+    smoothness: float = eqx.field(static=True)
+    scalar: bool = eqx.field(static=True)
+
+    def residuals(self, y: dict[str, jax.Array], seed: Any) -> jax.Array:
+        """The weighted residuals of every target (and the smoothness prior), flattened."""
+        values = _values_of(y, self.bounded)
+        res = []
+        for s, img, sw in self.pairs:
+            if self.decorrelate:  # the value at seed, the derivative from independent samples
+                value = render(s.with_params(jax.lax.stop_gradient(values)), self.spp, seed, batches=self.batches,
+                               progress=False)
+                slope = render(s.with_params(values), self.spp, seed + GRADIENT_SEED_OFFSET, batches=self.batches,
+                               grad_mode=self.grad_mode, progress=False)
+                image = value + (slope - jax.lax.stop_gradient(slope))
+            else:
+                image = render(s.with_params(values), self.spp, seed, batches=self.batches,
+                               grad_mode=self.grad_mode, progress=False)
+            res.append(sw * (image - img))
+        if self.smoothness > 0:
+            res.append(math.sqrt(self.smoothness) * smoothness_residuals(values))
+        return jnp.concatenate([r.ravel() for r in res])
+
+    def __call__(self, y: dict[str, jax.Array], seed: Any) -> jax.Array:
+        r = self.residuals(y, seed)
+        loss = 0.5 * jnp.sum(jax.lax.stop_gradient(r) ** 2)
+        jax.debug.callback(_record_evaluation, loss, jax.lax.stop_gradient(y))
+        return 0.5 * jnp.sum(r**2) if self.scalar else r
+
+
 def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None, *,
         params: Sequence[str] | None = None, solver: str = "lm", spp: int = 16, seed: int = 0, steps: int = 50,
         start: Any = None, fresh_noise: bool = False, learning_rate: float = 0.05, rtol: float = 1e-4,
@@ -336,25 +397,11 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
     decorrelate = (solver in ("lm", "gn") and not fresh_noise) if decorrelate is None else bool(decorrelate)
 
     def values_of(y):
-        return {n: _kind(n).to_value(v) for n, v in y.items()} if bounded else y
+        return _values_of(y, bounded)
 
-    def residuals(y, seed_):
-        values = values_of(y)
-        res = []
-        for s, img, sw in pairs:
-            if decorrelate:  # the value at seed_, the derivative from independent samples
-                value = render(s.with_params(jax.lax.stop_gradient(values)), spp, seed_, batches=batches,
-                               progress=False)
-                slope = render(s.with_params(values), spp, seed_ + GRADIENT_SEED_OFFSET, batches=batches,
-                               grad_mode=grad_mode, progress=False)
-                image = value + (slope - jax.lax.stop_gradient(slope))
-            else:
-                image = render(s.with_params(values), spp, seed_, batches=batches, grad_mode=grad_mode,
-                               progress=False)
-            res.append(sw * (image - img))
-        if smoothness > 0:
-            res.append(math.sqrt(smoothness) * smoothness_residuals(values))
-        return jnp.concatenate([r.ravel() for r in res])
+    objective = _Objective(tuple(pairs), spp, batches, grad_mode, decorrelate, bounded, float(smoothness),
+                           scalar=solver in ("bfgs", "adam"))
+    residuals = objective.residuals
 
     history: list[float] = []
     trajectory: list[np.ndarray] = []
@@ -409,29 +456,23 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
             bar.update(1)
         n_steps, status = steps, "max_steps (stochastic)"
     else:
-        def objective_lsq(y, _):
-            r = residuals(y, seed)
-            jax.debug.callback(record, 0.5 * jnp.sum(jax.lax.stop_gradient(r) ** 2), jax.lax.stop_gradient(y))
-            return r
-
-        def objective_scalar(y, _):
-            r = residuals(y, seed)
-            loss = 0.5 * jnp.sum(r**2)
-            jax.debug.callback(record, jax.lax.stop_gradient(loss), jax.lax.stop_gradient(y))
-            return loss
-
-        if solver == "lm":
-            sol = optx.least_squares(objective_lsq, optx.LevenbergMarquardt(rtol=rtol, atol=atol), y0,
-                                     max_steps=steps, throw=False)
-        elif solver == "gn":
-            sol = optx.least_squares(objective_lsq, optx.GaussNewton(rtol=rtol, atol=atol), y0,
-                                     max_steps=steps, throw=False)
-        elif solver == "bfgs":
-            sol = optx.minimise(objective_scalar, optx.BFGS(rtol=rtol, atol=atol), y0, max_steps=steps,
-                                throw=False)
-        else:
-            sol = optx.minimise(objective_scalar, optx.OptaxMinimiser(adam, rtol=rtol, atol=atol),
-                                y0, max_steps=steps, throw=False)
+        seed_arg = jnp.int32(seed)  # an argument of the compiled solve, not a constant in it
+        _RECORDERS.append(record)
+        try:
+            if solver == "lm":
+                sol = optx.least_squares(objective, optx.LevenbergMarquardt(rtol=rtol, atol=atol), y0, seed_arg,
+                                         max_steps=steps, throw=False)
+            elif solver == "gn":
+                sol = optx.least_squares(objective, optx.GaussNewton(rtol=rtol, atol=atol), y0, seed_arg,
+                                         max_steps=steps, throw=False)
+            elif solver == "bfgs":
+                sol = optx.minimise(objective, optx.BFGS(rtol=rtol, atol=atol), y0, seed_arg, max_steps=steps,
+                                    throw=False)
+            else:
+                sol = optx.minimise(objective, optx.OptaxMinimiser(adam, rtol=rtol, atol=atol), y0, seed_arg,
+                                    max_steps=steps, throw=False)
+        finally:
+            _RECORDERS.pop()
         y = sol.value
         n_steps = int(sol.stats["num_steps"])
         status = _status(sol.result)

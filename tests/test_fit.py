@@ -208,7 +208,7 @@ def test_fit_figure_labels_every_curve_with_its_own_parameter():
     assert "true values" not in fit_figure(res, [img], [img], [img]).axes[1].get_title()
 
 
-@pytest.mark.heavy  # a calibration study of eight fits, 55-63 s in the suite: python -m pytest -m heavy
+@pytest.mark.slow  # eight fits; one compiled solve serves them all (26 s alone)
 def test_fit_standard_errors_cover_the_truth_over_independent_noise(cornell):
     """Eight fits of the red wall's albedo, each to its own independent target (256 spp, with its
     standard errors) with its own seed (16 spp, the CLI's default): the stated standard errors
