@@ -111,7 +111,9 @@ class RenderOptions:
     ``lanes``: paths in flight per scheduler call of the path integrators (memory ~ lanes x 200
     bytes; ``None``: 8192 on the CPU, 2^18 on accelerators; photon mapping has its own photon
     lanes, :func:`jaxpt.render_sppm`). ``group``: batches per scheduler call (``None``: as many as
-    memory allows, see :func:`jaxpt.render_core.plan_render`).
+    memory allows, see :func:`jaxpt.render_core.plan_render`). ``hide_emitters``: emitters seen
+    directly from the camera (the first path segment: emitting surfaces and the environment) add
+    no radiance, as Mitsuba's ``hide_emitters``; they still light the scene.
     """
 
     integrator: str = DEFAULT_INTEGRATOR
@@ -122,10 +124,13 @@ class RenderOptions:
     lanes: int | None = None
     group: int | None = None
     accel: str = "auto"
+    hide_emitters: bool = False
 
     def __post_init__(self) -> None:
         from jaxpt.accel import accel_names
 
+        if not isinstance(self.hide_emitters, bool):
+            raise RenderSettingsError(f"hide_emitters: expected true or false, got {self.hide_emitters!r}")
         fields = {
             "accel": _choice(self.accel, "accel", accel_names()),
             "integrator": _choice(self.integrator, "integrator", INTEGRATORS),

@@ -97,7 +97,7 @@ _MATERIAL_KEYS = {b.name: {"type", *b.keys} for b in BSDF_REGISTRY}  # from the 
 _MESH_KEYS = {"file", "shape", "segments", "subdivisions", "material", "emission", "to_world", "flip_normals",
               "flip_tex_coords", "interior"}
 _SHAPE_KEYS = {"disk": {"segments"}, "sphere": {"subdivisions"}}  # shape parameters
-_INTEGRATOR_KEYS = {"type", "max_depth", "rr_depth", "sampler"}
+_INTEGRATOR_KEYS = {"type", "max_depth", "rr_depth", "sampler", "hide_emitters"}
 _SPPM_KEYS = {"iterations", "photons", "radius", "alpha", "direct"}
 #: The parameters of each medium, ``"<medium>.albedo"`` and ``"<medium>.sigma_t"``, both ``(3,)``.
 MEDIUM_PARAMS = ("albedo", "sigma_t")
@@ -797,7 +797,7 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
         kind = checked_options(src, lambda: RenderOptions(integrator=integ.get("type", DEFAULT_INTEGRATOR))).integrator
         sppm_keys = _SPPM_KEYS if kind == "sppm" else set()
         _check_keys(integ, _INTEGRATOR_KEYS | sppm_keys, src, "integrator")
-        given = {k: integ[k] for k in ("max_depth", "rr_depth", "sampler") if k in integ}
+        given = {k: integ[k] for k in ("max_depth", "rr_depth", "sampler", "hide_emitters") if k in integ}
         settings.options = checked_options(src, lambda: RenderOptions(
             integrator=kind, sppm=SPPMOptions(**{k: integ[k] for k in sppm_keys if k in integ}), **given))
     if "accel" in data:

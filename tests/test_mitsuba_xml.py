@@ -442,8 +442,6 @@ UNSUPPORTED = [
     ('<emitter type="constant"/>\n<emitter type="envmap"/>', 'type="envmap"', "a second environment emitter"),
     ('<sensor type="orthographic"/>', "orthographic", "unsupported sensor 'orthographic'"),
     ('<integrator type="volpathmis"/>', "volpathmis", "unsupported integrator 'volpathmis'"),
-    ('<integrator type="path">\n<boolean name="hide_emitters" value="true"/></integrator>', "hide_emitters",
-     "hide_emitters is not supported"),
     ('<phase type="hg"/>', "phase", "<phase> at the top level is not supported"),
     ('<shape type="cube"><bsdf type="null"/><medium type="homogeneous" name="exterior"/></shape>', "exterior",
      'a shape\'s medium must be name="interior"'),

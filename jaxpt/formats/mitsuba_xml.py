@@ -29,7 +29,8 @@ a note says so):
   ``envmap`` (at most one environment); sensors ``perspective``
   and ``thinlens`` with an ``hdrfilm`` and a ``box``, ``tent`` or ``gaussian`` pixel filter
   (:mod:`jaxpt.pixel_filters`; none given: Mitsuba's Gaussian); any sampler; the ``path`` and
-  ``volpath`` integrators (both become jaxpt's ``mis``, which renders media as ``volpath`` does).
+  ``volpath`` integrators (both become jaxpt's ``mis``, which renders media as ``volpath`` does;
+  ``hide_emitters`` as jaxpt's).
 
 Conventions: the camera's ``to_world`` maps camera space (x left, y up, z forward) to the world:
 eye = M (0, 0, 0), target = eye + M (0, 0, 1), up = M (0, 1, 0) (directions); the field of view
@@ -1312,10 +1313,10 @@ class _Importer:
                                                       f"got {max_depth}")
         if rr_depth < 1:
             raise self.error(props["rr_depth"].node, f"rr_depth: must be >= 1, got {rr_depth}")
+        out = {"type": "mis", "max_depth": max_depth, "rr_depth": rr_depth}
         if self.get_bool(props, "hide_emitters", False):
-            self.unsupported(props["hide_emitters"].node, "hide_emitters is not supported",
-                             "emitters stay visible")
-        return {"type": "mis", "max_depth": max_depth, "rr_depth": rr_depth}
+            out["hide_emitters"] = True
+        return out
 
     # the scene -------------------------------------------------------------------------------
 

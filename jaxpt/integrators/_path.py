@@ -508,6 +508,8 @@ def trace_segment(scene, st: PathState, max_depth: int, strata: Strata | None = 
         if integrator == "mis":
             w_bsdf = jnp.where(unweighted, 1.0, _power_heuristic(st.pdf, environment_light_pdf(scene, st.direction)))
         w_hit = jnp.where(escaped, w_bsdf, w_hit)
+    if scene.options.hide_emitters:  # the camera's own segment sees no emitter (they still light)
+        w_hit = jnp.where(st.depth == 0, 0.0, w_hit)
 
     t_event = length if media else hit.t
     position = st.origin + t_event[:, None] * st.direction

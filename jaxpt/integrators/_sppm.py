@@ -165,9 +165,10 @@ def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork, film: Film 
         depth = depth + alive.astype(jnp.int32)
         valid = alive & (hit.tri >= 0) & ((surf.cos_in > 0.0) | surf.two_sided) & (depth <= limit)
         front = valid & surf.front
-        direct = direct + jnp.where(front[:, None], beta * scene.emission[tri], 0.0)
+        seen = depth > 1 if scene.options.hide_emitters else True  # hide_emitters: not from the camera
+        direct = direct + jnp.where((front & seen)[:, None], beta * scene.emission[tri], 0.0)
         if scene.environment.kind != "none":  # camera paths (through delta vertices) that leave the scene
-            escaped = alive & (hit.tri < 0) & ~hit.exceeded & (depth <= limit)
+            escaped = alive & (hit.tri < 0) & ~hit.exceeded & (depth <= limit) & seen
             direct = direct + jnp.where(escaped[:, None], beta * env_radiance(scene.environment, direction), 0.0)
         position = origin + hit.t[:, None] * direction
         wi = -direction
