@@ -32,30 +32,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-import trimesh
 
 import jaxpt
 from jaxpt.rendering_sppm import render_sppm
-from jaxpt.scene import CameraSpec, Material, MeshSpec, build_scene
-
-
-def caustic_scene(size: int, light_size: float = 0.1):
-    """The scene at ``size`` x ``size`` pixels; the light is a square of side ``light_size`` whose
-    radiance keeps its power fixed (2.4 x pi W-equivalent: Le = 2.4 / side^2)."""
-    floor_v = np.array([[-3, 0, -3], [3, 0, -3], [3, 0, 3], [-3, 0, 3]], float)
-    floor_f = np.array([[0, 2, 1], [0, 3, 2]])  # normal +y
-    s = light_size / 2
-    le = 2.4 / light_size**2
-    light_v = np.array([[-s, 2, -s], [s, 2, -s], [s, 2, s], [-s, 2, s]], float)
-    light_f = np.array([[0, 1, 2], [0, 2, 3]])  # normal -y
-    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
-    meshes = [MeshSpec(floor_v, floor_f, "floor", name="floor"),
-              MeshSpec(light_v, light_f, "black", (le, le, le), name="light"),
-              MeshSpec(np.asarray(ball.vertices) + [0.0, 0.5, 0.0], np.asarray(ball.faces), "glass", name="sphere")]
-    materials = {"floor": [0.8, 0.8, 0.8], "black": [0.0, 0.0, 0.0],
-                 "glass": Material("dielectric", (1.0, 1.0, 1.0), ior=1.5)}
-    cam = CameraSpec(eye=(0.0, 2.2, 3.2), target=(0.0, 0.35, 0.0), fov=40.0, width=size, height=size)
-    return build_scene(meshes, materials, cam, source="<caustics>")
+from jaxpt.testing.scenes import caustic_scene
 
 
 def _rmse(img: np.ndarray, ref: np.ndarray, ref_var: float) -> float:

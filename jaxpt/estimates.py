@@ -42,12 +42,18 @@ class EstimateFileError(ValueError):
 
 @dataclass(frozen=True)
 class Estimate:
-    """An image estimate read from ``path``: mean, stderr (H, W, 3) float64, dof or None."""
+    """An image estimate read from ``path``: mean, stderr (H, W, 3) float64, dof or None, and
+    ``unreliable`` (H, W, 3) bool, the entries a reference flagged as heavy-tailed (its stated
+    error not to be trusted), and ``third``, the third central moment of each entry's estimate
+    (:mod:`jaxpt.reference`), or None; ``spp``, its samples per pixel where the file says (0: unknown)."""
 
     mean: np.ndarray
     stderr: np.ndarray
     dof: np.ndarray | float | None
     path: Path
+    unreliable: np.ndarray | None = None
+    third: np.ndarray | None = None
+    spp: int = 0
 
 
 def _check_image(arr: np.ndarray, what: str, path: Path) -> np.ndarray:
@@ -100,6 +106,8 @@ def read_estimate(path: str | Path) -> Estimate:
             "its convergence (see experiments/caustics.py)")
     suffix = path.suffix.lower()
     dof: np.ndarray | float | None = None
+    unreliable = third = None
+    spp = 0
     if suffix == ".npz":
         try:
             with np.load(path, allow_pickle=False) as data:
@@ -113,6 +121,14 @@ def read_estimate(path: str | Path) -> Estimate:
                 " an .npz estimate needs 'mean' and 'stderr'"
             )
         mean_raw, se_raw = arrays["mean"], arrays["stderr"]
+        for key in ("unreliable", "third"):
+            if key in arrays and np.shape(arrays[key]) != np.shape(mean_raw):
+                raise EstimateFileError(f"{path}: {key!r} has shape {np.shape(arrays[key])}, mean has "
+                                        f"{np.shape(mean_raw)}")
+        unreliable = arrays["unreliable"].astype(bool) if "unreliable" in arrays else None
+        third = _check_image(arrays["third"], "third", path) if "third" in arrays else None
+        if "spp" in arrays and np.ndim(arrays["spp"]) == 0:
+            spp = int(arrays["spp"])
         if "dof" in arrays:
             d = np.asarray(arrays["dof"], dtype=np.float64)
             if np.any(np.isnan(d)) or np.any(d <= 0):
@@ -141,7 +157,7 @@ def read_estimate(path: str | Path) -> Estimate:
             dof = np.broadcast_to(dof, mean.shape)
         except ValueError:
             raise EstimateFileError(f"{path}: 'dof' has shape {dof.shape}") from None
-    return Estimate(mean=mean, stderr=stderr, dof=dof, path=path)
+    return Estimate(mean=mean, stderr=stderr, dof=dof, path=path, unreliable=unreliable, third=third, spp=spp)
 
 
 def load_estimate(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

@@ -5,10 +5,36 @@ with the per-pixel standard error ``std(batch images, ddof=1) / sqrt(B)`` (``dof
 convention of :func:`jaxpt.rendering.render` and :mod:`jaxpt.testing`. Arrays are ``(H, W, 3)``
 float32 linear RGB, index ``[row, col, channel]``, row 0 = top.
 
-The running mean and sum of squared deviations are accumulated in float64 (Chan/Welford update per
-call), so memory does not grow with the number of batches. Stopping is checked after each call of
-``batches_per_call`` batches; stopping on the estimated error is (mildly) data dependent, which is
-why at least ``min_batches`` batches are rendered first.
+The running mean and sums of squared and cubed deviations are accumulated in float64 (the
+pairwise update of Chan et al. and Pebay per call), so memory does not grow with the number of
+batches. Stopping is checked after each call of ``batches_per_call`` batches; stopping on the
+estimated error is (mildly) data dependent, which is why at least ``min_batches`` batches are
+rendered first.
+
+Heavy tails. The stated error assumes that the batch means of an entry (pixel, channel) are near
+normal. Where the estimator is heavy-tailed (caustics, light found only by BSDF sampling), a few
+batches meet a rare bright path and the rest do not: the batch means are strongly right-skewed and
+their spread, from the batches that happened to run, understates the error (a reference of 96
+batches of 64 spp stated 0.6x the error of one with 10x its samples on such pixels). The
+statistic is the **skewness of the estimate** (of the mean), ``kappa3 / stderr^3``, with
+``kappa3 = m3 / B^3`` the third central moment of the mean of the B batch means (``m3``: their
+summed cubed deviations). Why that: if k of the B batches met a rare path of weight far above the
+rest, the batch means' skewness is ``~ sqrt(B / k)`` and the mean's ``~ 1 / sqrt(k)``; a z or t
+statistic is near normal, and the stated error near its expectation, only where that is small.
+An entry is **unreliable** where it exceeds :data:`MAX_MEAN_SKEW` (0.3: fewer than about ten
+batches met its rare paths; for near-normal batch means its sampling spread is ``sqrt(6) / B``,
+so at 32 batches 0.3 is about 4 of those: a false flag in about 3e-5 of the entries). ``jaxpt
+compare`` judges 8x8 pixel blocks, whose summed estimate is far less skewed than its entries
+where the rare paths are independent from pixel to pixel (the Cornell box's red channel on the
+green wall: a few entries flagged, no block): so a block is **heavy-tailed** where its sum's
+skewness, ``sum kappa3 / (sum stderr^2)^1.5``, exceeds the same bound. While any block is, the
+reference keeps sampling (up to ``max_spp``) even once the error target is met, so that the rare
+paths are met more often. The flags (``Reference.unreliable``) and ``kappa3``
+(``Reference.third``) are saved with the estimate; ``jaxpt compare`` leaves out each block whose
+summed difference is too skewed by the same measure (:func:`jaxpt.testing.compare_images`,
+``a_third``/``b_third``). A rare path that no
+batch met cannot be seen by any statistic of the batches; its neighbours that met it flag the
+region.
 
 File formats: :func:`save_reference` writes ``.npz`` with ``mean``, ``stderr`` (float32),
 ``spp``, ``batches``, ``dof`` (= batches - 1) and ``meta`` (a JSON string) -- readable by
@@ -28,6 +54,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from jaxpt.estimates import EstimateFileError, read_estimate_pair, save_estimate
+from jaxpt.testing.stats import DEFAULT_BLOCK, MAX_MEAN_SKEW, skewed_blocks  # heavy tails (module docs)
 
 if TYPE_CHECKING:
     from jaxpt.scene import Scene
@@ -42,21 +69,26 @@ MIN_BATCHES = 32
 SAMPLES_PER_CHECK = 1 << 20
 MAX_BATCHES_PER_CALL = 16
 
-__all__ = ["DEFAULT_BATCH_SPP", "MIN_BATCHES", "STATISTICS", "Reference", "error_statistic",
-           "load_reference", "render_reference", "save_reference"]
+
+__all__ = ["DEFAULT_BATCH_SPP", "MAX_MEAN_SKEW", "MIN_BATCHES", "STATISTICS", "MomentAccumulator", "Reference",
+           "error_statistic", "load_reference", "render_reference", "save_reference"]
 
 
 @dataclass(frozen=True)
 class Reference:
     """A reference estimate: ``mean`` and ``stderr`` ``(H, W, 3)`` float32 from ``batches``
     independent batches (``spp`` samples per pixel in all); ``meta`` describes how it was made.
-    ``batches == 0`` means unknown (loaded from files without that information)."""
+    ``batches == 0`` means unknown (loaded from files without that information). ``unreliable``:
+    ``(H, W, 3)`` bool, the entries whose estimate is too skewed for its stated error, and
+    ``third``, the third central moment of each entry's estimate (module docs); None where unknown."""
 
     mean: np.ndarray
     stderr: np.ndarray
     spp: int
     batches: int
     meta: dict[str, Any] = field(default_factory=dict)
+    unreliable: np.ndarray | None = None
+    third: np.ndarray | None = None
 
     @property
     def dof(self) -> int | None:
@@ -79,6 +111,70 @@ def error_statistic(stderr: np.ndarray, statistic: str = "mean") -> float:
     if noisy.size == 0:
         return 0.0
     return float(noisy.mean() if statistic == "mean" else np.percentile(noisy, 90.0))
+
+
+class MomentAccumulator:
+    """Running count, mean and the sums of squared (``m2``) and cubed (``m3``) deviations of a
+    stream of ``(H, W, 3)`` batch images, in float64, merged one group of batches at a time."""
+
+    def __init__(self, shape: tuple[int, ...]):
+        self.count = 0
+        self.mean = np.zeros(shape, np.float64)
+        self.m2 = np.zeros(shape, np.float64)
+        self.m3 = np.zeros(shape, np.float64)
+
+    def merged(self, images: np.ndarray) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+        """``(count, mean, m2, m3)`` with the batch images ``images`` (B, H, W, 3) added (the
+        accumulator itself is unchanged: :meth:`take` commits, so Ctrl-C cannot leave it half-updated)."""
+        n_a, n_b = self.count, images.shape[0]
+        mean_b = images.mean(axis=0)
+        dev = images - mean_b
+        m2_b, m3_b = np.square(dev).sum(axis=0), (dev**3).sum(axis=0)
+        n = n_a + n_b
+        delta = mean_b - self.mean
+        mean = self.mean + delta * (n_b / n)
+        m2 = self.m2 + m2_b + np.square(delta) * (n_a * n_b / n)
+        m3 = (self.m3 + m3_b + delta**3 * (n_a * n_b * (n_a - n_b) / n**2)
+              + 3.0 * delta * (n_a * m2_b - n_b * self.m2) / n)
+        return n, mean, m2, m3
+
+    def take(self, state: tuple[int, np.ndarray, np.ndarray, np.ndarray]) -> None:
+        self.count, self.mean, self.m2, self.m3 = state
+
+    def stderr(self) -> np.ndarray:
+        """``std(batch means, ddof=1) / sqrt(count)``."""
+        if self.count < 2:
+            return np.full(self.mean.shape, np.inf)
+        return np.sqrt(self.m2 / (self.count - 1) / self.count)
+
+    def third(self) -> np.ndarray:
+        """``kappa3 = m3 / B^3``: the third central moment of each entry's mean of B batch means."""
+        return self.m3 / max(self.count, 1) ** 3
+
+    def mean_skewness(self) -> np.ndarray:
+        """``kappa3 / stderr^3``, the skewness of each entry's estimate (0 where its batch means
+        are all equal, up to float round-off)."""
+        se = self.stderr()
+        spread = self.m2 > (1e-10 * np.abs(self.mean)) ** 2 * self.count  # not float noise on equal values
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            g = self.third() / se**3
+        return np.where(spread & np.isfinite(g), g, 0.0)
+
+    def unreliable(self) -> np.ndarray:
+        """Entries whose estimate's skewness exceeds :data:`MAX_MEAN_SKEW` (module docs)."""
+        if self.count < 3:
+            return np.zeros(self.mean.shape, bool)
+        return self.mean_skewness() > MAX_MEAN_SKEW
+
+    def heavy_blocks(self, block: int = DEFAULT_BLOCK) -> int:
+        """How many ``block`` x ``block`` pixel blocks (per channel) have a summed estimate whose
+        skewness exceeds :data:`MAX_MEAN_SKEW` (module docs)."""
+        if self.count < 3:
+            return 0
+        spread = self.m2 > (1e-10 * np.abs(self.mean)) ** 2 * self.count
+        third = np.where(spread, self.third(), 0.0)
+        mask = skewed_blocks(third, np.where(spread, self.stderr() ** 2, 0.0), block)
+        return int(mask[::block, ::block].sum())
 
 
 def _call_seed(seed: int, call: int) -> int:
@@ -104,8 +200,11 @@ def render_reference(scene: Scene, target_stderr: float, *, max_spp: int, seed: 
     with :func:`jaxpt.rendering.render_batches` at a seed derived from ``(seed, call index)``, so the
     same arguments give the same reference and different seeds independent ones. The last call
     may render batches beyond ``max_spp`` that are discarded (one compiled shape for all calls).
-    ``meta["reached"]`` tells whether the target was met; ``meta["history"]`` lists
-    ``[spp, error]`` after each call. ``progress`` shows a tqdm bar with the current error.
+    The target counts as met only where no 8x8 pixel block is heavy-tailed (module docs);
+    ``meta["reached"]`` tells whether it was met, ``meta["heavy_blocks"]`` how many blocks (per
+    channel) are heavy-tailed at the end and ``meta["unreliable"]`` how many entries are flagged
+    (``Reference.unreliable``); ``meta["history"]`` lists ``[spp, error, heavy-tailed blocks]``
+    after each call. ``progress`` shows a tqdm bar with the current error.
     Raises ``ValueError`` (or :class:`jaxpt.errors.RenderSettingsError`) on bad settings, and
     :class:`ReferenceInterrupted` (carrying the finished batches) on Ctrl-C after 2 batches.
     """
@@ -136,45 +235,42 @@ def render_reference(scene: Scene, target_stderr: float, *, max_spp: int, seed: 
     group = min(_positive_int(batches_per_call, "batches_per_call"), max_batches)
 
     shape = (scene.camera.height, scene.camera.width, 3)
-    count = 0
-    mean = np.zeros(shape, np.float64)
-    m2 = np.zeros(shape, np.float64)  # sum of squared deviations from the mean
+    acc = MomentAccumulator(shape)
     history: list[list[float]] = []
     err = math.inf
     reached = False
+    n_heavy = 0
     start = time.perf_counter()
     interrupted = False
     with tqdm(total=max_batches * batch_spp, desc="reference", unit="spp", disable=not progress,
               leave=False) as bar:
         call = 0
-        while count < max_batches:
+        while acc.count < max_batches:
             try:  # Ctrl-C: keep the finished batches (the state is replaced in one step below)
                 imgs = np.asarray(render_batches(scene, group * batch_spp, _call_seed(seed, call), batches=group,
                                                  lanes=lanes, progress=False), np.float64)
-                imgs = imgs[: max_batches - count]  # the last call may overshoot max_spp
-                n_b = imgs.shape[0]
-                mean_b = imgs.mean(axis=0)
-                total = count + n_b
-                delta = mean_b - mean
-                merged = (mean + delta * (n_b / total),
-                          m2 + np.square(imgs - mean_b).sum(axis=0) + np.square(delta) * (count * n_b / total))
+                imgs = imgs[: max_batches - acc.count]  # the last call may overshoot max_spp
+                merged = acc.merged(imgs)
             except KeyboardInterrupt:
-                if count < 2:
+                if acc.count < 2:
                     raise
                 interrupted = True
                 break
-            mean, m2, count = *merged, total
+            acc.take(merged)
             call += 1
-            stderr = np.sqrt(m2 / (count - 1) / count) if count >= 2 else np.full(shape, np.inf)
-            err = error_statistic(stderr, statistic) if count >= 2 else math.inf
-            history.append([count * batch_spp, err])
-            bar.update(n_b * batch_spp)
-            bar.set_postfix_str(f"{statistic} stderr {err:.4g} (target {target:.4g})")
-            if count >= min_batches and err <= target:
+            stderr = acc.stderr()
+            err = error_statistic(stderr, statistic) if acc.count >= 2 else math.inf
+            n_heavy = acc.heavy_blocks()
+            history.append([acc.count * batch_spp, err, n_heavy])
+            bar.update(imgs.shape[0] * batch_spp)
+            bar.set_postfix_str(f"{statistic} stderr {err:.4g} (target {target:.4g}), {n_heavy} heavy-tailed blocks")
+            if acc.count >= min_batches and err <= target and n_heavy == 0:
                 reached = True
                 break
     seconds = time.perf_counter() - start
-    stderr = np.sqrt(m2 / (count - 1) / count)
+    count = acc.count
+    stderr = acc.stderr()
+    unreliable = acc.unreliable()
     meta = {
         "scene_digest": scene.digest,
         "scene_source": scene.source,
@@ -194,11 +290,16 @@ def render_reference(scene: Scene, target_stderr: float, *, max_spp: int, seed: 
         "target": target,
         "error": float(err),
         "reached": reached,
+        "unreliable": int(unreliable.sum()),
+        "heavy_blocks": n_heavy,
+        "block": DEFAULT_BLOCK,
+        "max_mean_skew": MAX_MEAN_SKEW,
         "interrupted": interrupted,
         "seconds": seconds,
         "history": history,
     }
-    ref = Reference(mean.astype(np.float32), stderr.astype(np.float32), count * batch_spp, count, meta)
+    ref = Reference(acc.mean.astype(np.float32), stderr.astype(np.float32), count * batch_spp, count, meta,
+                    unreliable, acc.third())
     if interrupted:
         raise ReferenceInterrupted(ref)
     return ref
@@ -217,8 +318,8 @@ class ReferenceInterrupted(KeyboardInterrupt):
 
 def save_reference(path: str | Path, ref: Reference) -> Path:
     """Write ``ref`` to ``path`` (must end in ``.npz``): arrays ``mean``, ``stderr`` (float32,
-    (H, W, 3)), ``spp``, ``batches``, ``dof`` (``batches - 1``, omitted if unknown) and ``meta``
-    (a JSON string), by :func:`jaxpt.estimates.save_estimate`. Creates the parent folder."""
+    (H, W, 3)), ``spp``, ``batches``, ``dof`` (``batches - 1``, omitted if unknown), ``meta``
+    (a JSON string), ``unreliable`` ((H, W, 3) uint8) and ``third`` ((H, W, 3) float64), where known, by :func:`jaxpt.estimates.save_estimate`. Creates the parent folder."""
     path = Path(path)
     if path.suffix.lower() != ".npz":
         raise ValueError(f"{path}: a reference is saved as .npz")
@@ -227,6 +328,10 @@ def save_reference(path: str | Path, ref: Reference) -> Path:
         "batches": np.asarray(int(ref.batches), np.int64),
         "meta": np.asarray(json.dumps(ref.meta, sort_keys=True)),
     }
+    if ref.unreliable is not None:
+        extra["unreliable"] = np.asarray(ref.unreliable, np.uint8)
+    if ref.third is not None:
+        extra["third"] = np.asarray(ref.third, np.float64)
     path.parent.mkdir(parents=True, exist_ok=True)
     return save_estimate(path, ref.mean, ref.stderr, None if ref.dof is None else float(ref.dof), extra)
 
@@ -252,4 +357,5 @@ def load_reference(path: str | Path, stderr_path: str | Path | None = None) -> R
                     meta = json.loads(str(data["meta"]))
                 except json.JSONDecodeError as exc:
                     raise EstimateFileError(f"{path}: 'meta' is not valid JSON ({exc})") from exc
-    return Reference(est.mean.astype(np.float32), est.stderr.astype(np.float32), spp, batches, meta)
+    return Reference(est.mean.astype(np.float32), est.stderr.astype(np.float32), spp, batches, meta,
+                     est.unreliable, est.third)

@@ -146,7 +146,7 @@ def test_save_reference_npz_contents(tmp_path, furnace, two_refs):
     a, _ = two_refs
     path = save_reference(tmp_path / "sub" / "ref.npz", a)
     with np.load(path, allow_pickle=False) as data:
-        assert set(data.files) == {"mean", "stderr", "spp", "batches", "dof", "meta"}
+        assert set(data.files) == {"mean", "stderr", "spp", "batches", "dof", "meta", "unreliable", "third"}
         assert data["mean"].dtype == data["stderr"].dtype == np.float32
         assert int(data["spp"]) == a.spp and int(data["batches"]) == a.batches
         assert float(data["dof"]) == a.batches - 1
@@ -161,6 +161,8 @@ def test_save_reference_npz_contents(tmp_path, furnace, two_refs):
     assert isinstance(back, Reference) and back.meta == meta
     assert (back.spp, back.batches, back.dof) == (a.spp, a.batches, a.dof)
     assert np.array_equal(back.mean, a.mean) and np.array_equal(back.stderr, a.stderr)
+    assert np.array_equal(back.unreliable, a.unreliable) and np.array_equal(back.third, a.third)
+    assert est.spp == a.spp and np.array_equal(est.third, a.third)  # what compare reads
     with pytest.raises(ValueError, match="npz"):
         save_reference(tmp_path / "ref.exr", a)
 

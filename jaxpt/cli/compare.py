@@ -19,7 +19,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "compare", help="test whether two image estimates agree within their standard errors",
         description="Compare two estimates A and B (.npz with mean/stderr[/dof], or .npy/.exr images, "
                     "exact unless paired with a _stderr file). Two exact estimates (no stderr anywhere) "
-                    "are IDENTICAL (equal to float32 round-off) or INCONSISTENT. Exit status: "
+                    "are IDENTICAL (equal to float32 round-off) or INCONSISTENT. Pixel blocks too heavy-tailed "
+                    "for their stated error (from a jaxpt reference's third moments) are not judged. Exit status: "
                     "0 consistent or identical, 1 not, 2 bad input.")
     p.add_argument("a", help="estimate A")
     p.add_argument("b", help="estimate B")
@@ -50,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
                              f"(W x H), {b.path} is {b.mean.shape[1]}x{b.mean.shape[0]}")
         report = compare_images(a.mean, a.stderr, b.mean, b.stderr, alpha=args.alpha,
                                 a_dof=a.dof if args.dof_a is None else args.dof_a,
-                                b_dof=b.dof if args.dof_b is None else args.dof_b)
+                                b_dof=b.dof if args.dof_b is None else args.dof_b,
+                                a_third=a.third, b_third=b.third, a_spp=a.spp, b_spp=b.spp)
     except ValueError as exc:  # EstimateFileError, CommandLineError, bad alpha / dof
         return command_error("compare", exc)
     print(f"A = {a.path}\nB = {b.path}")

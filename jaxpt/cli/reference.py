@@ -83,9 +83,16 @@ def run(args: argparse.Namespace) -> int:
     print(f"reference {scene.source} {m['width']}x{m['height']}: {ref.spp} spp in {ref.batches} batches "
           f"of {m['batch_spp']}, {m['statistic']} stderr {m['error']:.4g}, target {m['target']:.4g} "
           f"{verdict}, {m['seconds']:.1f} s -> {out}")
+    if m["heavy_blocks"]:
+        print(f"jaxpt reference: warning: {m['heavy_blocks']} {m['block']}x{m['block']} pixel blocks (per channel) are "
+              "heavy-tailed: too few batches met their rare bright paths, so their stated error is too small; "
+              f"{out.name} holds their third moments and jaxpt compare leaves them unjudged (more --max-spp "
+              "reduces them)", file=sys.stderr)
     if not m["reached"]:
+        why = (f"{m['heavy_blocks']} heavy-tailed pixel blocks" if m["error"] <= m["target"]
+               else f"{m['statistic']} stderr {m['error']:.4g}")
         print(f"jaxpt reference: warning: target stderr {m['target']:.4g} not reached "
-              f"({m['statistic']} stderr {m['error']:.4g} at {ref.spp} spp)", file=sys.stderr)
+              f"({why} at {ref.spp} spp)", file=sys.stderr)
         if args.require_target:
             return 1
     return 0

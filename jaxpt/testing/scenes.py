@@ -2,7 +2,9 @@
 
 Each builder returns ``(scene, expected)`` where ``expected`` holds the exact radiance of the pixels
 it names and, where it exists, its derivative w.r.t. the albedo of the material ``"surface"``.
-All radiance values are per RGB channel (arrays of shape (3,)).
+All radiance values are per RGB channel (arrays of shape (3,)). :func:`caustic_scene` and
+:func:`glass_cornell_scene` have no closed form: they are the heavy-tailed cases (caustics that
+only BSDF-sampled paths find), for the comparison tools and the photon mapper.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from jaxpt.scene import CameraSpec, MeshSpec, Scene, build_scene
+from jaxpt.scene import CameraSpec, Material, MeshSpec, Scene, build_scene
 
 
 @dataclass(frozen=True)
@@ -173,3 +175,44 @@ def _polygon_form_factor(radius: float, height: float, n: int) -> float:
     a = radius * np.cos(np.pi / n)
     s = np.hypot(a, height)
     return float(n * a / (np.pi * s) * np.arctan(a * np.tan(np.pi / n) / s))
+
+
+def caustic_scene(size: int, light_size: float = 0.1) -> Scene:
+    """A diffuse floor (albedo 0.8) under a small square light (side ``light_size``, facing down,
+    height 2) and a smooth glass sphere (ior 1.5, radius 0.5) resting on the floor under it, seen
+    obliquely at ``size`` x ``size`` pixels; the light's radiance keeps its power fixed
+    (Le = 2.4 / side^2). The caustic under the sphere is found only by BSDF-sampled paths that hit
+    the light: heavy-tailed pixels."""
+    floor_v = np.array([[-3, 0, -3], [3, 0, -3], [3, 0, 3], [-3, 0, 3]], float)
+    floor_f = np.array([[0, 2, 1], [0, 3, 2]])  # normal +y
+    s = light_size / 2
+    le = 2.4 / light_size**2
+    light_v = np.array([[-s, 2, -s], [s, 2, -s], [s, 2, s], [-s, 2, s]], float)
+    light_f = np.array([[0, 1, 2], [0, 2, 3]])  # normal -y
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
+    meshes = [MeshSpec(floor_v, floor_f, "floor", name="floor"),
+              MeshSpec(light_v, light_f, "black", (le, le, le), name="light"),
+              MeshSpec(np.asarray(ball.vertices) + [0.0, 0.5, 0.0], np.asarray(ball.faces), "glass", name="sphere")]
+    materials = {"floor": [0.8, 0.8, 0.8], "black": [0.0, 0.0, 0.0],
+                 "glass": Material("dielectric", (1.0, 1.0, 1.0), ior=1.5)}
+    cam = CameraSpec(eye=(0.0, 2.2, 3.2), target=(0.0, 0.35, 0.0), fov=40.0, width=size, height=size)
+    return build_scene(meshes, materials, cam, source="<caustics>")
+
+
+def glass_cornell_scene(size: int) -> Scene:
+    """The bundled Cornell box (``data/cornell/scene.json``) with its small box made of smooth
+    glass (ior 1.5), at ``size`` x ``size`` pixels: caustics on the floor and walls and the light
+    seen through glass, found only by BSDF-sampled paths; heavy-tailed over much of the image."""
+    import json
+    from pathlib import Path
+
+    from jaxpt.scene import scene_from_dict
+
+    folder = Path(__file__).resolve().parents[2] / "data" / "cornell"
+    spec = json.loads((folder / "scene.json").read_text())
+    spec["materials"]["glass"] = {"type": "dielectric", "ior": 1.5}
+    for mesh in spec["meshes"]:
+        if mesh["file"].endswith("small-box.obj"):
+            mesh["material"] = "glass"
+    spec["camera"].update(width=size, height=size)
+    return scene_from_dict(spec, folder, "glass_cornell")

@@ -167,6 +167,8 @@ class ImageComparison:
     worst_block: tuple[int, int, int] | None = None
     #: warnings about the validity of the verdict (e.g. stderrs from too few batches)
     notes: tuple[str, ...] = ()
+    #: entries left out (``exclude``, widened to whole blocks)
+    n_excluded: int = 0
 
     @property
     def channel_rel_stderr(self) -> np.ndarray:
@@ -216,6 +218,10 @@ class ImageComparison:
 MIN_RELIABLE_DOF = 31
 #: Pixel block side of the local test of `compare_images` (see there).
 DEFAULT_BLOCK = 8
+#: The largest skewness of an estimate (or of a block's summed difference) that a z statistic
+#: tolerates: ~ 1 / sqrt(k) where k batches met its rare paths, so about ten (see
+#: :mod:`jaxpt.reference`, which flags entries by it, and `compare_images`, which leaves out blocks).
+MAX_MEAN_SKEW = 0.3
 
 
 def compare_images(
@@ -230,6 +236,11 @@ def compare_images(
     exact_rtol: float = 1e-6,
     exact_atol: float = 1e-12,
     block: int = DEFAULT_BLOCK,
+    exclude: object | None = None,
+    a_third: object | None = None,
+    b_third: object | None = None,
+    a_spp: int = 0,
+    b_spp: int = 0,
 ) -> ImageComparison:
     """Test whether two independent estimates of the same (H, W, C) image agree.
 
@@ -251,6 +262,17 @@ def compare_images(
     to 64 batches; 8x8 blocks, whose sums are near-normal, rejected at about alpha
     (tests/test_comparison_calibration.py). ``block = 1`` tests single entries (valid for
     near-normal data, e.g. batches of many samples).
+
+    Heavy tails: ``*_third`` (H, W, C), the third central moment of each entry's estimate
+    (:mod:`jaxpt.reference` saves it). A block whose summed difference is too skewed for a z
+    statistic, ``sum kappa3 / (sum v)^1.5 > MAX_MEAN_SKEW`` in absolute value (too few rare
+    paths met: its stated error is not to be trusted), is left out of both families, and a note
+    says how many entries were not judged. With both sample counts ``*_spp`` (and a third moment
+    from at least one), each entry's per-sample variance and third moment are taken from the
+    estimate that shows the larger (the one that met its rare paths more often) and scaled to
+    each estimate's sample count (``/ n``, ``/ n^2``): so a short estimate that never met a rare
+    path the long one met many times is still seen to be too skewed at its own sample count. ``exclude`` (H, W, C) bool leaves out every block that
+    holds an entry it marks.
     """
     alpha = _check_alpha(alpha)
     if isinstance(block, bool) or int(block) != block or block < 1:
@@ -269,10 +291,25 @@ def compare_images(
     nu_b = _dof_array(b_dof, shape, "b_dof")
 
     va, vb = se_a**2, se_b**2
-    v = va + vb
+    keep = np.ones(shape, bool)
+    if exclude is not None:
+        keep = ~_whole_blocks(np.broadcast_to(np.asarray(exclude, bool), shape), block)
+    if a_third is not None or b_third is not None:
+        k3a, k3b = (np.zeros(shape) if t is None else np.broadcast_to(np.asarray(t, np.float64), shape)
+                    for t in (a_third, b_third))
+        if a_spp > 0 and b_spp > 0:  # per-sample moments from the better-informed estimate
+            s2 = np.maximum(va * a_spp, vb * b_spp)
+            s3a, s3b = k3a * float(a_spp) ** 2, k3b * float(b_spp) ** 2
+            s3 = np.where(np.abs(s3a) >= np.abs(s3b), s3a, s3b)
+            k3, vd = s3 / float(a_spp) ** 2 - s3 / float(b_spp) ** 2, s2 / a_spp + s2 / b_spp
+        else:
+            k3, vd = k3a - k3b, va + vb
+        keep &= ~skewed_blocks(k3, vd, block)
+    n_excluded = int((~keep).sum())
+    v = np.where(keep, va + vb, 0.0)
     tested = v > 0
-    exact = ~tested
-    diff = a - b
+    exact = ~tested & keep
+    diff = np.where(keep, a - b, 0.0)
     z = np.full(shape, np.nan)
     z[tested] = diff[tested] / np.sqrt(v[tested])
     nu = _welch_dof(va, nu_a, vb, nu_b)
@@ -306,9 +343,12 @@ def compare_images(
             "batches are not t-distributed and the max |z| test can give false alarms; estimate "
             f"stderrs from at least {MIN_RELIABLE_DOF + 1} batches (jaxpt reference: --min-batches)")
 
-    # whole-image mean per channel (independent pixels): se = sqrt(sum se^2) / n
-    n_pix = shape[0] * shape[1]
-    ch_a, ch_b = a.mean(axis=(0, 1)), b.mean(axis=(0, 1))
+    if n_excluded:
+        notes.append(f"{n_excluded} entries in whole {block}x{block} pixel blocks not judged: heavy-tailed "
+                     "there (too few rare paths met; their stated error is too small, see jaxpt.reference)")
+    # whole-image mean per channel (independent pixels, the judged ones): se = sqrt(sum se^2) / n
+    n_pix = np.maximum(keep.sum(axis=(0, 1)), 1)
+    ch_a, ch_b = np.where(keep, a, 0.0).sum(axis=(0, 1)) / n_pix, np.where(keep, b, 0.0).sum(axis=(0, 1)) / n_pix
     v_sum = v.sum(axis=(0, 1))
     ch_se = np.sqrt(v_sum) / n_pix
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -356,7 +396,39 @@ def compare_images(
         block_z=block_z[0],
         max_abs_block_z=max_block_z,
         worst_block=worst_block,
+        n_excluded=n_excluded,
     )
+
+
+def _block_sums(x: np.ndarray, block: int) -> np.ndarray:
+    """Sums of ``x`` (H, W, C) over ``block`` x ``block`` pixel blocks per channel (zero-padded)."""
+    h, w, c = x.shape
+    hb, wb = -(-h // block), -(-w // block)
+    pad = np.zeros((hb * block, wb * block, c), x.dtype)
+    pad[:h, :w] = x
+    return pad.reshape(hb, block, wb, block, c).sum(axis=(1, 3))
+
+
+def skewed_blocks(third: np.ndarray, v: np.ndarray, block: int = DEFAULT_BLOCK) -> np.ndarray:
+    """Entries of the blocks whose summed difference has skewness ``sum third / (sum v)^1.5``
+    above :data:`MAX_MEAN_SKEW` in absolute value, (H, W, C) bool."""
+    s3, sv = _block_sums(third, block), _block_sums(v, block)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        skew = np.where(sv > 0, s3 / np.where(sv > 0, sv, 1.0) ** 1.5, 0.0)
+    bad = np.abs(skew) > MAX_MEAN_SKEW
+    h, w, _ = third.shape
+    return np.repeat(np.repeat(bad, block, axis=0), block, axis=1)[:h, :w]
+
+
+def _whole_blocks(mask: np.ndarray, block: int) -> np.ndarray:
+    """``mask`` (H, W, C) widened to every entry of each ``block`` x ``block`` pixel block (per
+    channel) that holds a True entry."""
+    h, w, c = mask.shape
+    hb, wb = -(-h // block), -(-w // block)
+    pad = np.zeros((hb * block, wb * block, c), bool)
+    pad[:h, :w] = mask
+    hit = pad.reshape(hb, block, wb, block, c).any(axis=(1, 3))
+    return np.repeat(np.repeat(hit, block, axis=0), block, axis=1)[:h, :w]
 
 
 def _block_z(diff: np.ndarray, v: np.ndarray, nu: np.ndarray, block: int):
