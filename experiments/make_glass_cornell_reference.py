@@ -1,7 +1,8 @@
-"""Render the long reference of the Cornell box with a glass box (jaxpt.testing.scenes.
-glass_cornell_scene) that ``tests/test_reference_heavy_tails.py`` compares short references against.
+"""Render the long reference of the Cornell box with a glass box, a mirror box, a GGX floor and a
+thin lens (jaxpt.testing.scenes.glass_cornell_scene) that ``tests/test_reference_heavy_tails.py``
+compares short references against.
 
-Its pixels are heavy-tailed: the caustics and the light seen through the glass are found only by
+Its pixels are heavy-tailed: the caustics and the light seen through the glass and in the mirror are found only by
 BSDF-sampled paths. A short reference states too small an error there; the test checks that
 ``jaxpt compare``, from the references' third moments, leaves those blocks unjudged and agrees
 with this long one elsewhere. Writes ``data/caustics/glass_cornell_<size>.npz`` (a

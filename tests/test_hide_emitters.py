@@ -26,7 +26,8 @@ SCENE = {
 }
 
 
-@pytest.mark.parametrize("integrator", ["mis", "sppm"])  # path and nee share mis's weights
+# path and nee share mis's weights; photon mapping (30 s in the suite) runs with -m heavy
+@pytest.mark.parametrize("integrator", ["mis", pytest.param("sppm", marks=pytest.mark.heavy)])
 def test_hidden_emitters_change_only_what_the_camera_sees_of_them(integrator):
     """shown - hidden = what the camera sees of the emitters directly, which is the render at
     max_depth 1 (the same seed: the same camera rays); and that is the lamp and the sky."""

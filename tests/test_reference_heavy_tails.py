@@ -1,7 +1,8 @@
 """Error bars on heavy-tailed pixels (jaxpt.reference, jaxpt.testing.compare_images): the
 running third moments, the unreliable flags, and compare leaving out the blocks whose stated
 error a short estimate cannot back, on synthetic batches with known answers and on the Cornell
-box with a glass box against a long reference (experiments/make_glass_cornell_reference.py)."""
+box with a glass box, a mirror box, a GGX floor and depth of field against a long reference
+(experiments/make_glass_cornell_reference.py)."""
 
 from __future__ import annotations
 
@@ -69,16 +70,6 @@ def test_flags_few_rare_paths_and_not_normal_batches():
     few_acc, many_acc = _accumulate(few, [b]), _accumulate(many, [b])
     assert few_acc.unreliable().sum() == 6 and few_acc.heavy_blocks() == 3  # one 8x8 block per channel
     assert many_acc.unreliable().all() and many_acc.heavy_blocks() == 0
-    # blocks: a block is heavy-tailed where its sum meets few rare paths, not where many pixels
-    # meet one each (pixels are independent: their rare paths add up to many in the block's sum)
-    few = rng.normal(1.0, 0.1, size=(b, 8, 8, 3))
-    few[0, 2, 3] += 100.0
-    few[5, 6, 1] += 100.0
-    many = rng.normal(1.0, 0.1, size=(b, 8, 8, 3))
-    many[rng.integers(0, b, size=(8, 8)), np.arange(8)[:, None], np.arange(8)[None, :]] += 100.0
-    few_acc, many_acc = _accumulate(few, [b]), _accumulate(many, [b])
-    assert few_acc.unreliable().sum() == 6 and few_acc.heavy_blocks() == 3  # one 8x8 block per channel
-    assert many_acc.unreliable().all() and many_acc.heavy_blocks() == 0
 
 
 def _synthetic_pair(rng, *, short_batches=32, short_spp=64, long_batches=64, long_spp=1024, shift=0.0):
@@ -128,7 +119,8 @@ def test_the_threshold_is_the_documented_one():
 
 @pytest.mark.slow
 def test_glass_cornell_short_references_against_a_long_one():
-    """Short references (32 batches of 256 spp) of the glass-box Cornell box at 24x24 against one
+    """Short references (32 batches of 256 spp) of the glass, mirror and GGX Cornell box with depth
+    of field (jaxpt.testing.scenes.glass_cornell_scene) at 24x24 against one
     of 64 x 1024 spp: with the third moments, at most one false alarm over three seeds (alpha
     0.01: two or more would have probability 3e-4), more than a third of the image is judged (the
     blocks too heavy-tailed at 8,192 spp are left out), and the white walls 2 % brighter are caught."""

@@ -200,9 +200,11 @@ def caustic_scene(size: int, light_size: float = 0.1) -> Scene:
 
 
 def glass_cornell_scene(size: int) -> Scene:
-    """The bundled Cornell box (``data/cornell/scene.json``) with its small box made of smooth
-    glass (ior 1.5), at ``size`` x ``size`` pixels: caustics on the floor and walls and the light
-    seen through glass, found only by BSDF-sampled paths; heavy-tailed over much of the image."""
+    """The bundled Cornell box (``data/cornell/scene.json``) at ``size`` x ``size`` pixels with
+    its small box of smooth glass (ior 1.5), its large box a mirror (albedo 0.9), a GGX floor
+    (alpha 0.2, the white albedo) and a thin lens (aperture radius 0.05, focused on the small
+    box): caustics on the floor and walls, the light seen through glass and in the mirror, found
+    only by BSDF-sampled paths; heavy-tailed over much of the image."""
     import json
     from pathlib import Path
 
@@ -210,9 +212,12 @@ def glass_cornell_scene(size: int) -> Scene:
 
     folder = Path(__file__).resolve().parents[2] / "data" / "cornell"
     spec = json.loads((folder / "scene.json").read_text())
-    spec["materials"]["glass"] = {"type": "dielectric", "ior": 1.5}
+    spec["materials"].update(glass={"type": "dielectric", "ior": 1.5},
+                             mirror={"type": "mirror", "albedo": [0.9, 0.9, 0.9]},
+                             glossy={"type": "ggx", "albedo": spec["materials"]["white"]["albedo"], "alpha": 0.2})
     for mesh in spec["meshes"]:
-        if mesh["file"].endswith("small-box.obj"):
-            mesh["material"] = "glass"
-    spec["camera"].update(width=size, height=size)
+        name = Path(mesh["file"]).name
+        mesh["material"] = {"small-box.obj": "glass", "large-box.obj": "mirror",
+                            "floor.obj": "glossy"}.get(name, mesh["material"])
+    spec["camera"].update(width=size, height=size, aperture_radius=0.05, focus_distance=3.6)
     return scene_from_dict(spec, folder, "glass_cornell")
