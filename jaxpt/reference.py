@@ -151,14 +151,17 @@ class MomentAccumulator:
         """``kappa3 = m3 / B^3``: the third central moment of each entry's mean of B batch means."""
         return self.m3 / max(self.count, 1) ** 3
 
+    def _spread(self) -> np.ndarray:
+        """Entries whose batch means differ by more than float round-off (equal values' last bits
+        would look skewed)."""
+        return self.m2 > (1e-10 * np.abs(self.mean)) ** 2 * self.count
+
     def mean_skewness(self) -> np.ndarray:
         """``kappa3 / stderr^3``, the skewness of each entry's estimate (0 where its batch means
         are all equal, up to float round-off)."""
-        se = self.stderr()
-        spread = self.m2 > (1e-10 * np.abs(self.mean)) ** 2 * self.count  # not float noise on equal values
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            g = self.third() / se**3
-        return np.where(spread & np.isfinite(g), g, 0.0)
+            g = self.third() / self.stderr() ** 3
+        return np.where(self._spread() & np.isfinite(g), g, 0.0)
 
     def unreliable(self) -> np.ndarray:
         """Entries whose estimate's skewness exceeds :data:`MAX_MEAN_SKEW` (module docs)."""
@@ -171,10 +174,9 @@ class MomentAccumulator:
         skewness exceeds :data:`MAX_MEAN_SKEW` (module docs)."""
         if self.count < 3:
             return 0
-        spread = self.m2 > (1e-10 * np.abs(self.mean)) ** 2 * self.count
-        third = np.where(spread, self.third(), 0.0)
-        mask = skewed_blocks(third, np.where(spread, self.stderr() ** 2, 0.0), block)
-        return int(mask[::block, ::block].sum())
+        spread = self._spread()
+        return int(skewed_blocks(np.where(spread, self.third(), 0.0), np.where(spread, self.stderr() ** 2, 0.0),
+                                 block).sum())
 
 
 def _call_seed(seed: int, call: int) -> int:

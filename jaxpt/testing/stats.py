@@ -167,7 +167,7 @@ class ImageComparison:
     worst_block: tuple[int, int, int] | None = None
     #: warnings about the validity of the verdict (e.g. stderrs from too few batches)
     notes: tuple[str, ...] = ()
-    #: entries left out (``exclude``, widened to whole blocks)
+    #: entries left out: whole blocks too heavy-tailed to judge (``a_third``/``b_third``)
     n_excluded: int = 0
 
     @property
@@ -236,7 +236,6 @@ def compare_images(
     exact_rtol: float = 1e-6,
     exact_atol: float = 1e-12,
     block: int = DEFAULT_BLOCK,
-    exclude: object | None = None,
     a_third: object | None = None,
     b_third: object | None = None,
     a_spp: int = 0,
@@ -271,8 +270,7 @@ def compare_images(
     from at least one), each entry's per-sample variance and third moment are taken from the
     estimate that shows the larger (the one that met its rare paths more often) and scaled to
     each estimate's sample count (``/ n``, ``/ n^2``): so a short estimate that never met a rare
-    path the long one met many times is still seen to be too skewed at its own sample count. ``exclude`` (H, W, C) bool leaves out every block that
-    holds an entry it marks.
+    path the long one met many times is still seen to be too skewed at its own sample count.
     """
     alpha = _check_alpha(alpha)
     if isinstance(block, bool) or int(block) != block or block < 1:
@@ -292,8 +290,6 @@ def compare_images(
 
     va, vb = se_a**2, se_b**2
     keep = np.ones(shape, bool)
-    if exclude is not None:
-        keep = ~_whole_blocks(np.broadcast_to(np.asarray(exclude, bool), shape), block)
     if a_third is not None or b_third is not None:
         k3a, k3b = (np.zeros(shape) if t is None else np.broadcast_to(np.asarray(t, np.float64), shape)
                     for t in (a_third, b_third))
@@ -304,7 +300,8 @@ def compare_images(
             k3, vd = s3 / float(a_spp) ** 2 - s3 / float(b_spp) ** 2, s2 / a_spp + s2 / b_spp
         else:
             k3, vd = k3a - k3b, va + vb
-        keep &= ~skewed_blocks(k3, vd, block)
+        skewed = skewed_blocks(k3, vd, block)
+        keep = ~np.repeat(np.repeat(skewed, block, axis=0), block, axis=1)[:shape[0], :shape[1]]
     n_excluded = int((~keep).sum())
     v = np.where(keep, va + vb, 0.0)
     tested = v > 0
@@ -401,7 +398,8 @@ def compare_images(
 
 
 def _block_sums(x: np.ndarray, block: int) -> np.ndarray:
-    """Sums of ``x`` (H, W, C) over ``block`` x ``block`` pixel blocks per channel (zero-padded)."""
+    """Sums of ``x`` (H, W, C) over ``block`` x ``block`` pixel blocks per channel (zero-padded):
+    (ceil(H/b), ceil(W/b), C)."""
     h, w, c = x.shape
     hb, wb = -(-h // block), -(-w // block)
     pad = np.zeros((hb * block, wb * block, c), x.dtype)
@@ -410,38 +408,21 @@ def _block_sums(x: np.ndarray, block: int) -> np.ndarray:
 
 
 def skewed_blocks(third: np.ndarray, v: np.ndarray, block: int = DEFAULT_BLOCK) -> np.ndarray:
-    """Entries of the blocks whose summed difference has skewness ``sum third / (sum v)^1.5``
-    above :data:`MAX_MEAN_SKEW` in absolute value, (H, W, C) bool."""
+    """The ``block`` x ``block`` pixel blocks (per channel) of (H, W, C) third moments and
+    variances whose sum has skewness ``sum third / (sum v)^1.5`` above :data:`MAX_MEAN_SKEW` in
+    absolute value: (ceil(H/b), ceil(W/b), C) bool."""
     s3, sv = _block_sums(third, block), _block_sums(v, block)
     with np.errstate(divide="ignore", invalid="ignore"):
         skew = np.where(sv > 0, s3 / np.where(sv > 0, sv, 1.0) ** 1.5, 0.0)
-    bad = np.abs(skew) > MAX_MEAN_SKEW
-    h, w, _ = third.shape
-    return np.repeat(np.repeat(bad, block, axis=0), block, axis=1)[:h, :w]
-
-
-def _whole_blocks(mask: np.ndarray, block: int) -> np.ndarray:
-    """``mask`` (H, W, C) widened to every entry of each ``block`` x ``block`` pixel block (per
-    channel) that holds a True entry."""
-    h, w, c = mask.shape
-    hb, wb = -(-h // block), -(-w // block)
-    pad = np.zeros((hb * block, wb * block, c), bool)
-    pad[:h, :w] = mask
-    hit = pad.reshape(hb, block, wb, block, c).any(axis=(1, 3))
-    return np.repeat(np.repeat(hit, block, axis=0), block, axis=1)[:h, :w]
+    return np.abs(skew) > MAX_MEAN_SKEW
 
 
 def _block_z(diff: np.ndarray, v: np.ndarray, nu: np.ndarray, block: int):
     """z (and Welch dof) of the summed difference over ``block`` x ``block`` pixel blocks per
     channel: ``sum diff / sqrt(sum v)``; NaN where a block has no variance. Returns
     ``((z, dof), max |z|, worst (block row, block col, channel) or None)``."""
-    h, w, c = diff.shape
-    hb, wb = -(-h // block), -(-w // block)
-
     def sums(x: np.ndarray) -> np.ndarray:
-        pad = np.zeros((hb * block, wb * block, c))
-        pad[:h, :w] = x
-        return pad.reshape(hb, block, wb, block, c).sum(axis=(1, 3))
+        return _block_sums(np.asarray(x, np.float64), block)
 
     sv = sums(v)
     with np.errstate(divide="ignore", invalid="ignore"):
