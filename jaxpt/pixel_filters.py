@@ -43,7 +43,7 @@ from jaxtyping import Array, Float
 
 from jaxpt.errors import SceneError, is_number
 
-__all__ = ["BOX", "FILTERS", "PixelFilter", "film_position", "parse_filter", "register"]
+__all__ = ["BOX", "FILTERS", "PixelFilter", "film_position", "filter_parameters", "parse_filter", "register"]
 
 #: Points of the tabulated CDF of a filter (over [-radius, radius]).
 TABLE_SIZE = 4097
@@ -127,6 +127,11 @@ BOX = BoxFilter()
 MAX_RADIUS = 16.0
 
 
+def filter_parameters(kind: str) -> tuple[str, ...]:
+    """The parameters a filter of ``kind`` takes in a scene file (its fields)."""
+    return tuple(f.name for f in dataclasses.fields(FILTERS[kind]))
+
+
 def parse_filter(spec: Any, where: str) -> PixelFilter:
     """A filter from a scene file's ``"filter"``: a kind (``"tent"``) or ``{"type": kind,
     param: value}``; raises :class:`SceneError` naming ``where``."""
@@ -139,7 +144,7 @@ def parse_filter(spec: Any, where: str) -> PixelFilter:
         raise SceneError(f"{where}.type: unknown pixel filter {kind!r}; jaxpt has {', '.join(FILTERS)} "
                          "(filters with negative lobes, such as mitchell or lanczos, cannot be sampled with "
                          "weight 1)")
-    params = [f.name for f in dataclasses.fields(FILTERS[kind])]
+    params = filter_parameters(kind)
     extra = sorted(set(spec) - {"type"} - set(params))
     if extra:
         raise SceneError(f"{where}: unknown key(s) {', '.join(extra)} for a {kind} filter; it takes "

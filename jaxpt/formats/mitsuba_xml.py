@@ -256,13 +256,13 @@ def _check_params(params: Any, src: str) -> dict[str, str]:
 INCLUDE_DEPTH = 16
 
 
-def _expand_includes(root: Node, path: Path, search: list[Path], chain: tuple[Path, ...] = ()) -> None:
+def _expand_includes(root: Node, path: Path, search: list[Path], chain: tuple[Path, ...]) -> None:
     """Replace every ``<include filename="..."/>`` under ``root`` (read from ``path``) by the
     children of the included file's ``<scene>``, recursively, and take out every ``<path
     value="..."/>``, prepending its folder (relative to the file that names it) to ``search``, as
     Mitsuba's file resolver does. An included file is looked up beside the including file, then
-    in ``search``; its elements keep their own file and line for messages."""
-    chain = (*chain, path.resolve())
+    in ``search``; its elements keep their own file and line for messages. ``chain``: the files
+    being read, the outermost first and ``path`` last (an include of one of them is a cycle)."""
     kept: list[Node] = []
     for child in root.children:
         where = f"{child.src}:{child.line}: {child.label}"
@@ -276,16 +276,13 @@ def _expand_includes(root: Node, path: Path, search: list[Path], chain: tuple[Pa
             continue
         if child.tag != "include":
             if child.children:
-                _expand_includes(child, path, search, chain[:-1])
+                _expand_includes(child, path, search, chain)
             kept.append(child)
             continue
         if set(child.attrs) != {"filename"}:
             raise SceneError(f'{where}: expected <include filename="..."/>, got attributes {sorted(child.attrs)}')
         name = child.attrs["filename"]
-        found = find_file(name, [path.parent, *search])
-        if found is None:
-            folders = ", ".join(str(f) for f in [path.parent, *search])
-            raise SceneError(f"{where}: included file not found: {name} (looked in {folders})")
+        found = locate(name, [path.parent, *search], where, "included file")
         if found.resolve() in chain:
             raise SceneError(f"{where}: {name} includes itself (through {' -> '.join(p.name for p in chain)})")
         if len(chain) >= INCLUDE_DEPTH:
@@ -295,9 +292,17 @@ def _expand_includes(root: Node, path: Path, search: list[Path], chain: tuple[Pa
             raise SceneError(f"{found}:{sub.line}: {sub.label}: an included file's root must be "
                              '<scene version="...">')
         _parse_version(sub, str(found))
-        _expand_includes(sub, found, search, chain)
+        _expand_includes(sub, found, search, (*chain, found.resolve()))
         kept.extend(sub.children)
     root.children = kept
+
+
+def locate(name: str, folders: list[Path], where: str, what: str) -> Path:
+    """:func:`find_file`, or :class:`SceneError` ``where: WHAT not found: NAME (looked in ...)``."""
+    found = find_file(name, folders)
+    if found is None:
+        raise SceneError(f"{where}: {what} not found: {name} (looked in {', '.join(str(f) for f in folders)})")
+    return found
 
 
 def find_file(name: str, folders: list[Path]) -> Path | None:
@@ -569,10 +574,7 @@ class _Importer:
         if "filename" in node.attrs:
             if "value" in node.attrs:
                 raise self.error(node, "give either value or filename, not both")
-            found = find_file(node.attrs["filename"], self.search)
-            if found is None:
-                raise self.error(node, f"spectrum file not found: {node.attrs['filename']} (looked in "
-                                       f"{', '.join(str(f) for f in self.search)})")
+            found = locate(node.attrs["filename"], self.search, self.at(node), "spectrum file")
             try:
                 wl, v = spectra.read_spd(found.read_text(errors="replace"))
             except ValueError as exc:
@@ -1052,10 +1054,7 @@ class _Importer:
         filename = self.get_string(props, "filename", None)
         if filename is None:
             raise self.error(node, f'missing <string name="filename" value="..."/> (the {what})')
-        found = find_file(filename, self.search)
-        if found is None:
-            folders = ", ".join(str(f) for f in self.search)
-            raise self.error(props["filename"].node, f"{what} not found: {filename} (looked in {folders})")
+        found = locate(filename, self.search, self.at(props["filename"].node), what)
         return filename if found == self.base_dir / filename else str(found.resolve())
 
     def mesh_file(self, node: Node, props: dict[str, Prop]) -> str:
@@ -1258,7 +1257,7 @@ class _Importer:
     def rfilter(self, node: Node | None) -> dict:
         """The pixel filter of an ``<rfilter>`` (none: Mitsuba's default, a Gaussian): ``box``
         (``radius``), ``tent`` (``radius``), ``gaussian`` (``stddev``), see :mod:`jaxpt.pixel_filters`."""
-        from jaxpt.pixel_filters import FILTERS, parse_filter
+        from jaxpt.pixel_filters import FILTERS, filter_parameters, parse_filter
 
         if node is None:
             return {"type": "gaussian"}
@@ -1268,17 +1267,14 @@ class _Importer:
                                    f"{', '.join(FILTERS)} (filters with negative lobes cannot be sampled with "
                                    "weight 1)", "using gaussian, Mitsuba's default")
             return {"type": "gaussian"}
-        allowed = {"stddev"} if kind == "gaussian" else {"radius"}
+        allowed = set(filter_parameters(kind))
         props, objects = self.props(node, allowed)
         if objects:
             raise self.error(objects[0], "an rfilter takes no nested objects")
         spec: dict[str, Any] = {"type": kind}
         for name in sorted(allowed & set(props)):
             spec[name] = self.get_float(props, name, 0.0)
-        try:
-            parse_filter(spec, "rfilter")
-        except SceneError as exc:
-            raise self.error(node, str(exc).removeprefix("rfilter: ").removeprefix("rfilter")) from None
+        parse_filter(spec, self.at(node))  # its limits, with this element named
         return spec
 
     def sampler(self, node: Node) -> str:
@@ -1403,7 +1399,7 @@ def _convert(path: str | Path, params: dict[str, str] | None, lenient: bool) -> 
         raise SceneError(f'{src}:{root.line}: {root.label}: the root element must be <scene version="...">')
     version = _parse_version(root, src)
     search: list[Path] = []  # <path> folders, newest first; then the scene's own folder
-    _expand_includes(root, path, search)
+    _expand_includes(root, path, search, (path.resolve(),))
     search.append(path.parent)
     table = _collect_defaults(root, params, src)
     used = _substitute(root, table, src)
