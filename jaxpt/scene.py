@@ -719,8 +719,10 @@ def _mesh_geometry(m: dict, base_dir: Path, src: str, where: str, loaded: dict[P
     return vertices, faces, kind, shape_uv(kind, vertices), None
 
 
-def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec], dict, CameraSpec, _Settings]:
-    """Validate a scene dictionary; returns meshes (with loaded triangles), materials, camera, settings."""
+def parse_scene_dict(data: Any, base_dir: Path, src: str, loaded: dict[Path, tuple] | None = None
+                     ) -> tuple[list[MeshSpec], dict, CameraSpec, _Settings]:
+    """Validate a scene dictionary; returns meshes (with loaded triangles), materials, camera, settings.
+    ``loaded``: mesh files already read (resolved path -> :func:`_read_mesh_file`'s result)."""
     _check_keys(data, _TOP_KEYS, src, "<top level>", required=("camera", "materials", "meshes"))
     cam = data["camera"]
     _check_keys(cam, _CAMERA_KEYS, src, "camera", required=("eye", "target", "up", "fov", "width", "height"))
@@ -758,7 +760,7 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str) -> tuple[list[MeshSpec
     if not meshes_in:
         raise SceneError(f"{src}: meshes: the scene is empty (no meshes)")
     meshes: list[MeshSpec] = []
-    loaded: dict[Path, tuple] = {}  # a file instanced several times is read once
+    loaded = {} if loaded is None else dict(loaded)  # a file instanced several times is read once
     for i, m in enumerate(meshes_in):
         where = f"meshes[{i}]"
         _check_keys(m, _MESH_KEYS, src, where, required=("material",))
@@ -814,19 +816,16 @@ MESH_SCENE_ALBEDO = 0.5
 
 
 def mesh_scene_dict(path: Path, src: str, overrides: SceneOverrides | None = None, width: int = 384,
-                    height: int = 256) -> tuple[dict, list[str]]:
+                    height: int = 256) -> tuple[dict, list[str], dict[Path, tuple]]:
     """The scene dictionary of a mesh file on its own (one diffuse 0.5 material, a camera that
-    frames it and a uniform sky, :mod:`jaxpt.scene_defaults`, where ``overrides`` give none) and
-    the line announcing them."""
-    from jaxpt.mesh_io import MeshFileError, read_mesh
+    frames it and a uniform sky, :mod:`jaxpt.scene_defaults`, where ``overrides`` give none), the
+    line announcing them, and the mesh as read (``loaded`` for :func:`scene_from_dict`, which
+    then does not read it again)."""
     from jaxpt.scene_defaults import DEFAULT_ENVIRONMENT, framing_camera
 
     overrides = overrides or SceneOverrides()
-    try:
-        vertices, _ = read_mesh(path)
-    except (MeshFileError, OSError) as exc:
-        raise SceneError(f"{src}: cannot read the mesh: {exc}") from None
-    camera = framing_camera([vertices], width, height)
+    mesh = _read_mesh_file(path, src, "the mesh")
+    camera = framing_camera([mesh[0]], width, height)
     data = {"camera": camera, "materials": {"model": {"albedo": [MESH_SCENE_ALBEDO] * 3}},
             "meshes": [{"file": path.name, "material": "model"}], "environment": DEFAULT_ENVIRONMENT}
     added = [f"diffuse {MESH_SCENE_ALBEDO:g}"]
@@ -835,7 +834,7 @@ def mesh_scene_dict(path: Path, src: str, overrides: SceneOverrides | None = Non
                      "set one with --look-at)")
     if overrides.environment is None:
         added.append("a uniform white sky of radiance 1 (set another with --env)")
-    return apply_overrides(data, overrides), [f"{src}: a mesh alone: " + ", ".join(added)]
+    return apply_overrides(data, overrides), [f"{src}: a mesh alone: " + ", ".join(added)], {path.resolve(): mesh}
 
 
 def load_scene(path: str | Path, *, accel_kind: str | None = None, params: dict[str, str] | None = None,
@@ -868,10 +867,10 @@ def load_scene(path: str | Path, *, accel_kind: str | None = None, params: dict[
 
         return load_gltf(path, accel_kind=accel_kind, summary=summary, overrides=overrides)
     if suffix in MESH_SCENE_SUFFIXES:
-        data, notes = mesh_scene_dict(path, src, overrides)
+        data, notes, loaded = mesh_scene_dict(path, src, overrides)
         for note in notes:
             warn(note)
-        return scene_from_dict(data, path.parent, src, accel_kind=accel_kind)
+        return scene_from_dict(data, path.parent, src, accel_kind=accel_kind, loaded=loaded)
     try:
         text = path.read_text()
     except OSError as exc:
@@ -884,11 +883,12 @@ def load_scene(path: str | Path, *, accel_kind: str | None = None, params: dict[
                            accel_kind=accel_kind)
 
 
-def scene_from_dict(data: Any, base_dir: str | Path, src: str, *, accel_kind: str | None = None) -> Scene:
+def scene_from_dict(data: Any, base_dir: str | Path, src: str, *, accel_kind: str | None = None,
+                    loaded: dict[Path, tuple] | None = None) -> Scene:
     """A scene from a dictionary in the JSON scene format (what :func:`load_scene` reads, and
     what the importers of other formats produce); mesh files are relative to ``base_dir``, and
     errors name ``src``."""
-    meshes, materials, camera, settings = parse_scene_dict(data, Path(base_dir), src)
+    meshes, materials, camera, settings = parse_scene_dict(data, Path(base_dir), src, loaded)
     return build_scene(meshes, materials, camera, options=settings.options, source=src, accel_kind=accel_kind,
                        environment=settings.environment, media=settings.media)
 

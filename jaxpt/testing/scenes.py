@@ -9,12 +9,14 @@ only BSDF-sampled paths find), for the comparison tools and the photon mapper.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import trimesh
 
-from jaxpt.scene import CameraSpec, Material, MeshSpec, Scene, build_scene
+from jaxpt.scene import CameraSpec, Material, MeshSpec, Scene, build_scene, scene_from_dict
 
 
 @dataclass(frozen=True)
@@ -205,11 +207,6 @@ def glass_cornell_scene(size: int) -> Scene:
     (alpha 0.2, the white albedo) and a thin lens (aperture radius 0.05, focused on the small
     box): caustics on the floor and walls, the light seen through glass and in the mirror, found
     only by BSDF-sampled paths; heavy-tailed over much of the image."""
-    import json
-    from pathlib import Path
-
-    from jaxpt.scene import scene_from_dict
-
     folder = Path(__file__).resolve().parents[2] / "data" / "cornell"
     spec = json.loads((folder / "scene.json").read_text())
     spec["materials"].update(glass={"type": "dielectric", "ior": 1.5},
