@@ -97,7 +97,7 @@ def _load_quietly(path, **kw):
 def _sky_test(scene, albedo: float, sky: float):
     """The render of a convex diffuse model under a uniform sky: the model's pixels show
     albedo * sky, the others sky; returns the pixels of each kind as (model, sky) counts."""
-    res = jaxpt.render(scene, spp=64, seed=2, batches=16, return_stderr=True, progress=False)
+    res = jaxpt.render(scene, spp=1024, seed=2, batches=16, return_stderr=True, progress=False)
     img, se = np.asarray(res.image, np.float64), np.asarray(res.stderr, np.float64)
     background = np.all(np.abs(img - sky) < 1e-5, axis=-1)
     model = np.all(np.abs(img - albedo * sky) < 0.35 * sky, axis=-1) & ~background
@@ -109,9 +109,9 @@ def _sky_test(scene, albedo: float, sky: float):
     test = mean_test_from_stats(img[inside].ravel(), se[inside].ravel(), np.full(3 * inside.sum(), albedo * sky),
                                 alpha=1e-3, dof=15)
     assert test.consistent, str(test)
-    # their mean, pooled, and a 3 % brighter albedo rejected by it
+    # their mean, pooled, sharp enough that a 1 % brighter albedo would lie outside 4 standard errors
     mean, mean_se = img[inside].mean(), np.sqrt(np.sum(se[inside] ** 2)) / se[inside].size
-    assert abs(mean - albedo * sky) < 4 * mean_se < 0.03 * albedo * sky, (mean, mean_se)  # 3 % is > 4 se
+    assert abs(mean - albedo * sky) < 4 * mean_se < 0.01 * albedo * sky, (mean, mean_se)  # 1 % is > 4 se
     return int(model.sum()), int(background.sum())
 
 
