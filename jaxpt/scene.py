@@ -66,6 +66,7 @@ import numpy as np
 
 from jaxpt.accel import Accel, build_accel
 from jaxpt.camera import Camera, make_camera
+from jaxpt.delta_lights import DeltaLights, DeltaLightSpec, build_delta_lights, parse_lights
 from jaxpt.diagnostics import warn
 from jaxpt.environment import Environment, EnvironmentSpec, build_environment, emits, parse_environment
 from jaxpt.errors import RenderSettingsError, SceneError, check_keys
@@ -90,7 +91,7 @@ from jaxpt.textures import (
 from jaxpt.transforms import apply as apply_transform
 from jaxpt.transforms import parse_to_world
 
-_TOP_KEYS = {"camera", "materials", "meshes", "integrator", "environment", "media", "accel"}
+_TOP_KEYS = {"camera", "materials", "meshes", "integrator", "environment", "lights", "media", "accel"}
 _CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
                 "aperture_radius", "focus_distance", "shutter_motion", "filter"}
 _MATERIAL_KEYS = {b.name: {"type", *b.keys} for b in BSDF_REGISTRY}  # from the one registry
@@ -181,6 +182,7 @@ class Scene(eqx.Module):
       camera        :class:`jaxpt.camera.Camera`
       lights        :class:`Lights`, the emissive triangles for next-event estimation
       environment   :class:`jaxpt.environment.Environment`, light from rays that leave the scene
+      delta_lights  :class:`jaxpt.delta_lights.DeltaLights`, point, spot and directional lights
       mat_type      (M,) int32 BSDF type id (index into ``MATERIAL_TYPES``); ``mat_alpha`` (M,) GGX
                     roughness, ``mat_ior`` (M,) dielectric IOR, ``mat_two_sided`` (M,) bool (the back
                     side shades like the front); static ``material_types``: ids present
@@ -217,6 +219,7 @@ class Scene(eqx.Module):
     camera: Camera
     lights: Lights
     environment: Environment
+    delta_lights: DeltaLights
     mat_type: jax.Array
     mat_alpha: jax.Array
     mat_ior: jax.Array
@@ -421,6 +424,7 @@ class Scene(eqx.Module):
             raise SceneError(f"{self.source}: options must be a jaxpt.RenderOptions, got {type(options).__name__}")
         if options.integrator == "sppm" and self.has_media:
             raise SceneError(_SPPM_MEDIA.format(src=self.source))
+        check_delta_integrator(options.integrator, self.delta_lights.count, self.source)
         if options == self.options:
             return self
         if options.accel != self.options.accel:  # another backend: rebuild the structure (host)
@@ -524,6 +528,7 @@ def checked_options(src: str, make: Callable[[], RenderOptions]) -> RenderOption
 class _Settings:
     options: RenderOptions = field(default_factory=RenderOptions)
     environment: EnvironmentSpec | None = None
+    lights: list[DeltaLightSpec] = field(default_factory=list)
     media: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
 
@@ -792,6 +797,8 @@ def parse_scene_dict(data: Any, base_dir: Path, src: str, loaded: dict[Path, tup
     settings = _Settings(media=media)
     if "environment" in data:
         settings.environment = parse_environment(data["environment"], base_dir, src)
+    if "lights" in data:
+        settings.lights = parse_lights(data["lights"], src)
     if "integrator" in data:
         integ = data["integrator"]
         if not isinstance(integ, dict):
@@ -890,10 +897,18 @@ def scene_from_dict(data: Any, base_dir: str | Path, src: str, *, accel_kind: st
     errors name ``src``."""
     meshes, materials, camera, settings = parse_scene_dict(data, Path(base_dir), src, loaded)
     return build_scene(meshes, materials, camera, options=settings.options, source=src, accel_kind=accel_kind,
-                       environment=settings.environment, media=settings.media)
+                       environment=settings.environment, lights=settings.lights, media=settings.media)
 
 
 _SPPM_MEDIA = "{src}: the 'sppm' integrator does not render media or null surfaces; use 'mis', 'nee' or 'path'"
+
+
+def check_delta_integrator(integrator: str, delta_lights: int, src: str) -> None:
+    """Refuse the integrators that cannot see delta lights (:mod:`jaxpt.delta_lights`)."""
+    if delta_lights and integrator in ("path", "sppm"):
+        why = ("samples BSDFs only" if integrator == "path" else "emits photons from area and environment lights only")
+        raise SceneError(f"{src}: the scene has point, spot or directional lights, which only next-event "
+                         f"estimation reaches, and integrator {integrator!r} {why}; use 'mis' or 'nee'")
 _DEPTH_ZERO = ("{src}: max_depth 0 traces no path segment: the image will be black "
                "(1 = emitters seen directly, 2 = direct lighting, -1 = unbounded)")
 
@@ -1043,7 +1058,7 @@ def build_scene(
     max_depth: int | None = None, rr_depth: int | None = None, integrator: str | None = None,
     source: str = "<arrays>", accel_kind: str | None = None, sampler: str | None = None, sppm: SPPMOptions | None = None,
     environment: EnvironmentSpec | None = None, media: dict[str, Any] | None = None,
-    options: RenderOptions | None = None,
+    options: RenderOptions | None = None, lights: list[DeltaLightSpec] | None = None,
 ) -> Scene:
     """Build a :class:`Scene` from in-memory meshes (host side; validates like :func:`load_scene`).
 
@@ -1051,6 +1066,7 @@ def build_scene(
     array), a :class:`Material` or a material object as in the JSON file (texture files relative to
     the working directory); a textured material's meshes need ``uv``; ``camera`` a :class:`CameraSpec`; ``environment`` an
     :class:`jaxpt.environment.EnvironmentSpec` (or the JSON file's ``"environment"`` object);
+    ``lights`` :class:`jaxpt.delta_lights.DeltaLightSpec` (or the JSON file's ``"lights"`` list);
     ``media`` maps name -> :class:`jaxpt.media.Medium` (or the JSON file's medium object), filling
     the meshes whose ``interior`` names them (:mod:`jaxpt.media`). ``options``: the scene's
     :class:`jaxpt.RenderOptions` (default: the defaults), which ``max_depth``, ``rr_depth``,
@@ -1192,14 +1208,20 @@ def build_scene(
         raise SceneError(_SPPM_MEDIA.format(src=src))
     if isinstance(environment, dict):
         environment = parse_environment(environment, Path("."), src)
+    if isinstance(lights, list) and any(isinstance(x, dict) for x in lights):
+        lights = parse_lights(lights, src)
+    lights = list(lights or [])
+    check_delta_integrator(integrator, len(lights), src)
     for message in black_image_causes(tris, normals, em, mesh_of, [m.name for m in meshes],
                                       np.array([m.type in ("dielectric", "null") or m.two_sided for m in mats])[mat], cam,
-                                      max_depth, src, environment=emits(environment)):
+                                      max_depth, src, environment=emits(environment) or bool(lights)):
         warn(message)
     accel = _build_accel(tris.astype(np.float32), options.accel, src)
     scale = max(extent, float(np.abs(tris).max()))
     digest = hashlib.sha256()
-    env = build_environment(environment, bool(np.any(em > 0)), (tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)))
+    lo, hi = tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)
+    env = build_environment(environment, bool(np.any(em > 0)), (lo, hi))
+    delta = build_delta_lights(lights, bool(np.any(em > 0)) or env.kind != "none", 0.5 * float(np.linalg.norm(hi - lo)))
     vertex_rgb = {k: np.concatenate(c) for k, c in colors.items() if c}
     for k, rgb in vertex_rgb.items():  # the material's display albedo: the mean of its colours
         albedo[k] = rgb.mean(axis=0)
@@ -1229,6 +1251,9 @@ def build_scene(
     med_g = np.array([md.g for md in meds.values()] or [0.0], np.float32)
     if med_names:
         extra += [med_sigma, med_albedo, med_g, tri_interior]
+    if lights:
+        extra += [np.asarray(a) for a in (delta.position, delta.axis, delta.value, delta.kind, delta.cutoff, delta.beam,
+                                          delta.smooth)]
     for arr in (tris.astype(np.float32), mat, em.astype(np.float32), albedo, env.texels, env.radiance, env.to_world,
                 texels, mat_texture, tri_uv, *extra):
         digest.update(np.ascontiguousarray(arr).tobytes())
@@ -1248,6 +1273,7 @@ def build_scene(
         camera=cam,
         lights=build_lights(tris, em.astype(np.float64)),
         environment=env,
+        delta_lights=delta,
         mat_type=jnp.asarray([MATERIAL_TYPES.index(m.type) for m in mats], jnp.int32),
         mat_alpha=jnp.asarray([m.alpha for m in mats], jnp.float32),
         mat_ior=jnp.asarray([m.ior for m in mats], jnp.float32),

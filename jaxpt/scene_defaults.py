@@ -55,9 +55,9 @@ def framing_camera(vertices: list[Float[np.ndarray, "V 3"]], width: int, height:
 
 
 def emits_light(data: dict) -> bool:
-    """Whether a scene dictionary has an emitter: an environment, or a mesh with a non-zero
-    ``emission`` (a colour, or an emission texture)."""
-    if data.get("environment") is not None:
+    """Whether a scene dictionary has an emitter: an environment, a point, spot or directional
+    light, or a mesh with a non-zero ``emission`` (a colour, or an emission texture)."""
+    if data.get("environment") is not None or data.get("lights"):
         return True
     for mesh in data.get("meshes", []):
         e = mesh.get("emission")

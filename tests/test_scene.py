@@ -44,7 +44,7 @@ def _write_scene(tmp_path, mutate, *, copy_meshes=True):
 
 
 BAD = {
-    "unknown top-level key": (lambda d: d.update(lights=[]), "unknown key"),
+    "unknown top-level key": (lambda d: d.update(lamps=[]), "unknown key"),
     "unknown camera key": (lambda d: d["camera"].update(zoom=2), "camera: unknown key"),
     "missing camera field": (lambda d: d["camera"].pop("fov"), "missing required key 'fov'"),
     "short eye vector": (lambda d: d["camera"].update(eye=[0, 0]), "camera.eye: expected a list of 3"),

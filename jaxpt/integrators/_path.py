@@ -35,6 +35,7 @@ import jax.numpy as jnp
 
 from jaxpt.accel import Rays, any_hit, closest_hit
 from jaxpt.camera import Film, generate_rays
+from jaxpt.delta_lights import sample as sample_delta
 from jaxpt.environment import direction_pdf as env_direction_pdf
 from jaxpt.environment import radiance_at as env_radiance
 from jaxpt.environment import sample_direction as env_sample_direction
@@ -45,6 +46,9 @@ from jaxpt.vector import dot3, max3
 
 UNBOUNDED_SEGMENT_CAP = 1024
 RR_MAX_PROBABILITY = 0.95
+#: The "triangle" of a light sample from delta light 0; light ``j`` is ``DELTA_TRI - j`` (-1 is
+#: the environment, >= 0 an emissive triangle).
+DELTA_TRI = -2
 
 
 class PathState(NamedTuple):
@@ -123,12 +127,23 @@ def light_pdf(scene, tri: jax.Array, dist: jax.Array, cos_light: jax.Array) -> j
     pa = scene.lights.pdf_area[tri]
     ok = (cos_light > 0.0) & (pa > 0.0)
     p = jnp.where(ok, pa * dist * dist / jnp.where(ok, cos_light, 1.0), 0.0)
-    return p if scene.environment.kind == "none" else p * (1.0 - scene.environment.select)
+    p = p if scene.environment.kind == "none" else p * (1.0 - scene.environment.select)
+    return p * _not_delta(scene)
 
 
 def environment_light_pdf(scene, direction: jax.Array) -> jax.Array:
     """Solid-angle density (L,) of :func:`sample_light` choosing the environment along ``direction``."""
-    return scene.environment.select * env_direction_pdf(scene.environment, direction)
+    return scene.environment.select * env_direction_pdf(scene.environment, direction) * _not_delta(scene)
+
+
+def _not_delta(scene) -> jax.Array | float:
+    """The probability that a light sample does not pick a delta light (:mod:`jaxpt.delta_lights`)."""
+    return 1.0 - scene.delta_lights.select if scene.delta_lights.count else 1.0
+
+
+def is_delta_sample(scene, light_tri: jax.Array) -> jax.Array | bool:
+    """Which light samples (``light_tri`` (L,) from :func:`sample_light`) came from a delta light."""
+    return light_tri <= DELTA_TRI if scene.delta_lights.count else False
 
 
 def select_lanes(mask: jax.Array, a, b):
@@ -237,7 +252,12 @@ def pick_environment(env, u: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Choose the environment (probability ``env.select``) or the emissive triangles with
     ``u[:, 0]``, and rescale ``u[:, 0]`` so that it stays uniform in either branch: ``(picked (L,)
     bool, u (L, K))``."""
-    s = env.select
+    return pick_branch(env.select, u)
+
+
+def pick_branch(s: jax.Array, u: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Choose a branch of probability ``s`` with ``u[:, 0]`` and rescale ``u[:, 0]`` so that it
+    stays uniform in either branch: ``(picked (L,) bool, u (L, K))``."""
     pick = u[:, 0] < s
     u0 = jnp.where(pick, u[:, 0] / s, (u[:, 0] - s) / jnp.where(s < 1.0, 1.0 - s, 1.0))
     return pick, jnp.concatenate([jnp.clip(u0, 0.0, 1.0 - 2.0**-24)[:, None], u[:, 1:]], axis=1)
@@ -246,12 +266,30 @@ def pick_environment(env, u: jax.Array) -> tuple[jax.Array, jax.Array]:
 def sample_light(scene, x: jax.Array, u: jax.Array):
     """Sample a point on an emissive triangle (chosen by area x mean emission, then uniform), or,
     with probability ``scene.environment.select``, a direction of the environment (see
-    :mod:`jaxpt.environment`).
+    :mod:`jaxpt.environment`); before both, with probability ``scene.delta_lights.select``, a
+    delta light (:mod:`jaxpt.delta_lights`).
 
     ``x`` (L, 3) shading points, ``u`` (L, 3) uniforms. Returns ``(direction (L,3) unit, distance (L,),
     pdf (L,) w.r.t. solid angle at x, emission (L,3), triangle (L,))``; pdf 0 when the sample sees
-    the back of the emitter; distance ``inf`` and triangle -1 for the environment.
+    the back of the emitter; distance ``inf`` and triangle -1 for the environment. A delta light
+    ``j`` has triangle ``DELTA_TRI - j``, its intensity as the emission and the divisor of
+    :func:`jaxpt.delta_lights.sample` (times ``select``) as the pdf: ``emission / pdf`` is its
+    estimate as for the other lights.
     """
+    delta = scene.delta_lights
+    if delta.count:
+        pick_delta, u = pick_branch(delta.select, u)
+        w, dist, pdf, le, tri = _sample_area_or_environment(scene, x, u)
+        w_d, dist_d, div_d, le_d, j = sample_delta(delta, x, u[:, 0])
+        p3 = pick_delta[:, None]
+        return (jnp.where(p3, w_d, w), jnp.where(pick_delta, dist_d, dist), jnp.where(pick_delta, delta.select * div_d, pdf),
+                jnp.where(p3, le_d, le), jnp.where(pick_delta, DELTA_TRI - j, tri))
+    return _sample_area_or_environment(scene, x, u)
+
+
+def _sample_area_or_environment(scene, x: jax.Array, u: jax.Array):
+    """:func:`sample_light` among the emissive triangles and the environment (its pdf includes
+    the probability of not picking a delta light)."""
     env = scene.environment
     if env.kind != "none":
         pick_env, u = pick_environment(env, u)
@@ -267,7 +305,8 @@ def sample_light(scene, x: jax.Array, u: jax.Array):
         return w, dist, pdf, le, tri
     w_env, pdf_env = env_sample_direction(env, u)
     pick3 = pick_env[:, None]
-    return (jnp.where(pick3, w_env, w), jnp.where(pick_env, jnp.inf, dist), jnp.where(pick_env, s * pdf_env, pdf),
+    return (jnp.where(pick3, w_env, w), jnp.where(pick_env, jnp.inf, dist),
+            jnp.where(pick_env, s * pdf_env * _not_delta(scene), pdf),
             jnp.where(pick3, env_radiance(env, w_env), le), jnp.where(pick_env, -1, tri))
 
 
@@ -389,7 +428,7 @@ class Segment(NamedTuple):
     wl: jax.Array          # (L, 3) next-event direction
     pdf_l: jax.Array       # (L,) its solid-angle pdf
     visible: jax.Array     # (L,) bool a next-event sample was cast and is unblocked
-    light_tri: jax.Array   # (L,) int32 its emitter triangle (-1: the environment)
+    light_tri: jax.Array   # (L,) int32 its emitter triangle (-1: the environment, <= DELTA_TRI: a delta light)
     nee_slot: jax.Array    # (L,) int32 light slot of the next-event sample (-1 none)
     shadow_ray: jax.Array  # (L,) bool a shadow ray was cast
     exceeded: jax.Array    # (L,) bool a ray of this bounce hit the traversal bound: radiance NaN
@@ -577,7 +616,10 @@ def read_params(scene, seg: Segment, direction: jax.Array) -> Reads:
     if env.kind != "none":
         le_hit = jnp.where(seg.escaped[:, None], env_radiance(env, direction), le_hit)
         if scene.integrator != "path":
-            le_light = jnp.where((seg.light_tri < 0)[:, None], env_radiance(env, seg.wl), le_light)
+            le_light = jnp.where((seg.light_tri == -1)[:, None], env_radiance(env, seg.wl), le_light)
+    if scene.delta_lights.count and scene.integrator != "path":
+        j = jnp.maximum(DELTA_TRI - seg.light_tri, 0)
+        le_light = jnp.where(is_delta_sample(scene, seg.light_tri)[:, None], scene.delta_lights.value[j], le_light)
     if not scene.has_media:
         return Reads(albedo, scene.mat_alpha[material], le_hit, le_light)
     # media: the segment's extinction, a scattering event's albedo, the shadow ray's optical depth
@@ -619,6 +661,8 @@ def shade(scene, seg: Segment, reads: Reads, throughput: jax.Array, rr_depth: in
             if media:
                 p_bsdf = jnp.where(seg.scatter, jax.lax.stop_gradient(phase_pdf(seg.g, wi, seg.wl)), p_bsdf)
             w_light = _power_heuristic(seg.pdf_l, p_bsdf)
+            if scene.delta_lights.count:  # no BSDF sample finds a delta light: weight 1
+                w_light = jnp.where(is_delta_sample(scene, seg.light_tri), 1.0, w_light)
         if media:  # a scattering event's phase function, the shadow ray's transmittance
             f_unit = jnp.where(seg.scatter[:, None], phase_hg(seg.g, wi, seg.wl)[:, None], f_unit)
             f_unit = f_unit * jnp.exp(-reads.shadow_tau) * flight

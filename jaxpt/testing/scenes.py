@@ -218,3 +218,64 @@ def glass_cornell_scene(size: int) -> Scene:
                             "floor.obj": "glossy"}.get(name, mesh["material"])
     spec["camera"].update(width=size, height=size, aperture_radius=0.05, focus_distance=3.6)
     return scene_from_dict(spec, folder, "glass_cornell")
+
+
+def delta_light_plane(light: dict, *, resolution: int = 16, albedo=(0.6, 0.5, 0.4), integrator: str = "mis",
+                      quadrature: int = 32) -> tuple[Scene, np.ndarray, np.ndarray]:
+    """A diffuse plane ``y = 0`` (20 x 20, normal +y, ``albedo``) lit by one delta light ``light``
+    (an entry of the scene file's ``"lights"``, :mod:`jaxpt.delta_lights`), seen from above by a
+    60 degree camera at ``(0, 5, 0)``; ``max_depth`` 2 (a plane cannot light itself).
+
+    Returns ``(scene, expected (H, W, 3), error (H, W, 3))``: each pixel's exact radiance, the
+    box-filtered mean over the pixel of ``albedo / pi * E(x)`` (``E`` the irradiance the light's
+    closed form gives at the point ``x`` seen), by the midpoint rule on ``quadrature`` squared
+    film positions per pixel, and the rule's error estimate (its difference from the rule on half
+    as many positions per side)."""
+    import jax.numpy as jnp
+
+    from jaxpt.camera import generate_rays
+    from jaxpt.delta_lights import parse_lights
+
+    data = {"camera": {"eye": [0.0, 5.0, 0.0], "target": [0.0, 0.0, 0.0], "up": [0.0, 0.0, -1.0], "fov": 60.0,
+                       "width": resolution, "height": resolution},
+            "materials": {"surface": {"albedo": list(albedo)}},
+            "meshes": [{"shape": "rectangle", "material": "surface",
+                        "to_world": [[10, 0, 0, 0], [0, 0, 10, 0], [0, -10, 0, 0], [0, 0, 0, 1]]}],
+            "lights": [light], "integrator": {"type": integrator, "max_depth": 2}}
+    scene = scene_from_dict(data, ".", f"delta-light-plane-{light['type']}")
+    spec = parse_lights([light], "light")[0]
+
+    def irradiance(x: np.ndarray) -> np.ndarray:
+        """(R, 3) irradiance at points ``x`` (R, 3) on the plane (normal +y)."""
+        value = np.asarray(spec.value, np.float64)
+        if spec.type == "directional":
+            return np.broadcast_to(max(0.0, -spec.direction[1]) * value, x.shape)
+        d = np.asarray(spec.position) - x
+        r = np.linalg.norm(d, axis=1)
+        cos_x = np.maximum(d[:, 1] / r, 0.0)
+        falloff = np.ones_like(r)
+        if spec.type == "spot":
+            cos_t = -(d / r[:, None]) @ np.asarray(spec.direction)
+            angle = np.arccos(np.clip(cos_t, -1.0, 1.0))
+            if spec.falloff == "linear":
+                prof = np.where(angle <= spec.beam, 1.0, (spec.cutoff - angle) / (spec.cutoff - spec.beam))
+            else:
+                cc, cb = np.cos(spec.cutoff), np.cos(spec.beam)
+                prof = np.clip((cos_t - cc) / (cb - cc), 0.0, 1.0) ** 2
+            falloff = np.where(angle < spec.cutoff, np.clip(prof, 0.0, 1.0), 0.0)
+        return (falloff * cos_x / (r * r))[:, None] * value
+
+    def pixel_means(n: int) -> np.ndarray:
+        h = w = resolution
+        grid = (np.arange(n) + 0.5) / n
+        xi = np.zeros((n * n, 5), np.float32)
+        xi[:, 0], xi[:, 1] = np.repeat(grid, n), np.tile(grid, n)
+        pix = np.repeat(np.arange(h * w), n * n)
+        o, d = generate_rays(scene.camera, jnp.asarray(pix, jnp.int32), jnp.asarray(np.tile(xi, (h * w, 1))))
+        o, d = np.asarray(o, np.float64), np.asarray(d, np.float64)
+        x = o - (o[:, 1] / d[:, 1])[:, None] * d  # every ray meets the plane (the camera looks down)
+        radiance = np.asarray(albedo, np.float64) / np.pi * irradiance(x)
+        return radiance.reshape(h, w, n * n, 3).mean(axis=2)
+
+    fine, coarse = pixel_means(quadrature), pixel_means(quadrature // 2)
+    return scene, fine, np.abs(fine - coarse)
