@@ -347,6 +347,46 @@ def test_environment_emitters(tmp_path):
     assert "environment" not in _convert(tmp_path, "")[0]
 
 
+def test_delta_light_emitters_and_the_direct_integrator(tmp_path):
+    """Mitsuba's defaults (intensity 1 at the origin, +z, cutoff 20 and beam 15 degrees) and its
+    conventions: a point's to_world gives its position, a spot's and a directional's local +z
+    their direction; ``direct`` is jaxpt's mis at depth 2. (Rendered against Mitsuba in
+    tests/test_mitsuba_xml_real.py.)"""
+    body = ('<emitter type="point" id="a"/>'
+            '<emitter type="point"><transform name="to_world"><translate x="1" y="2" z="3"/></transform>'
+            '<rgb name="intensity" value="5, 6, 7"/></emitter>'
+            '<emitter type="spot"/>'
+            '<emitter type="spot"><transform name="to_world"><lookat origin="0, 4, 0" target="0, 0, 0" up="1, 0, 0"/>'
+            '</transform><float name="cutoff_angle" value="40"/></emitter>'
+            '<emitter type="directional"><vector name="direction" x="0" y="-2" z="0"/></emitter>'
+            '<emitter type="directional"><transform name="to_world"><rotate x="1" angle="90"/></transform>'
+            '<rgb name="irradiance" value="2"/></emitter>'
+            '<integrator type="direct"><integer name="emitter_samples" value="4"/></integrator>')
+    data, notes = _convert(tmp_path, body)
+    a, b, spot, aimed, sun, turned = data["lights"]
+    assert a == {"type": "point", "name": "a", "intensity": [1.0] * 3, "position": [0.0, 0.0, 0.0]}
+    assert b["position"] == [1.0, 2.0, 3.0] and b["intensity"] == [5.0, 6.0, 7.0]
+    assert (spot["direction"], spot["position"], spot["cutoff_angle"], spot["beam_width"]) == \
+        ([0.0, 0.0, 1.0], [0.0, 0.0, 0.0], 20.0, 15.0)
+    np.testing.assert_allclose(aimed["direction"], [0, -1, 0], atol=1e-12)
+    assert aimed["position"] == [0.0, 4.0, 0.0] and aimed["beam_width"] == 30.0
+    np.testing.assert_allclose(sun["direction"], [0, -1, 0]) and sun["irradiance"] == [1.0] * 3
+    np.testing.assert_allclose(turned["direction"], [0, -1, 0], atol=1e-12)
+    assert data["integrator"] == {"type": "mis", "max_depth": 2, "rr_depth": 5}
+    assert any("direct integrator becomes jaxpt's 'mis' with max_depth 2" in n for n in notes)
+    # emitter_samples 0 would leave the delta lights out of Mitsuba's image: said
+    _, notes = _convert(tmp_path, '<integrator type="direct"><integer name="emitter_samples" value="0"/></integrator>')
+    assert any("emitter_samples 0: Mitsuba's image lacks" in n for n in notes)
+    both = ('<emitter type="point"><point name="position" value="0, 0, 0"/><transform name="to_world">'
+            '<translate x="1"/></transform></emitter>')
+    assert "position: give either position or to_world, not both" in _error(tmp_path, both)[0]
+    assert "intensity: must be >= 0" in _error(tmp_path, '<emitter type="spot"><rgb name="intensity" value="-1"/>'
+                                                        '</emitter>')[0]
+    for spot, message in [('<float name="cutoff_angle" value="190"/>', "cutoff_angle: must be in (0, 180)"),
+                          ('<float name="beam_width" value="25"/>', "beam_width: must be in [0, cutoff_angle 20]")]:
+        assert message in _error(tmp_path, f'<emitter type="spot">{spot}</emitter>')[0]
+
+
 def test_twosided_flip_normals_and_bsdfs(tmp_path):
     body = ('<shape type="cube"><boolean name="flip_normals" value="true"/><bsdf type="twosided" id="paper">'
             '<bsdf type="diffuse"><rgb name="reflectance" value="0.2, 0.4, 0.6"/></bsdf></bsdf></shape>'
@@ -437,8 +477,7 @@ UNSUPPORTED = [
     ('<shape type="serialized"/>', "serialized", "unsupported shape 'serialized'"),
     ('<shape type="sphere"><transform name="to_world"><scale x="2"/></transform></shape>', 'type="sphere"',
      "must not scale non-uniformly"),
-    *[(f'<emitter type="{t}"/>', f'type="{t}"', f"unsupported emitter '{t}'")
-      for t in ("point", "spot", "directional")],
+    *[(f'<emitter type="{t}"/>', f'type="{t}"', f"unsupported emitter '{t}'") for t in ("projector", "sunsky")],
     ('<emitter type="constant"/>\n<emitter type="envmap"/>', 'type="envmap"', "a second environment emitter"),
     ('<sensor type="orthographic"/>', "orthographic", "unsupported sensor 'orthographic'"),
     ('<integrator type="volpathmis"/>', "volpathmis", "unsupported integrator 'volpathmis'"),

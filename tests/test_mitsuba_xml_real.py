@@ -175,3 +175,58 @@ def test_the_cornell_box_files_render_as_in_mitsuba(name):
         data, _ = mitsuba_xml_to_dict(CBOX / name, params={"res": "32"})
         data["camera"]["filter"] = "box"
         assert not compare(scene_from_dict(data, CBOX, name)).consistent
+
+
+DELTA = ROOT / "data" / "delta_lights" / "cbox_delta.xml"
+HELLO = ROOT / "data" / "mitsuba_scenes" / "hello" / "hello.xml"
+
+
+def _agrees_with(reference: Path, scene, spp: int = 512) -> bool:
+    import jaxpt
+    from jaxpt.testing import compare_images
+
+    ref_mean, ref_se = np.load(f"{reference}_mean.npy"), np.load(f"{reference}_stderr.npy")
+    result = jaxpt.render(scene, spp, 11, batches=32, return_stderr=True, progress=False)
+    return compare_images(np.asarray(result.image), np.asarray(result.stderr), ref_mean, ref_se,
+                          alpha=1e-3, a_dof=31, b_dof=63).consistent
+
+
+@pytest.mark.slow
+def test_point_spot_and_directional_lights_render_as_in_mitsuba():
+    """The Cornell box lit by a point light, a spot (look-at ``to_world``, cutoff 18, beam 10) and a
+    directional light, path traced to depth 6, against Mitsuba 3.9.1 (64 x 1024 spp at 32 x 32,
+    experiments/make_delta_lights_reference.py; jaxpt as many, 32 x 2048). The red wall 3 % brighter is caught, and so is
+    the spot with glTF's smooth profile instead of Mitsuba's linear one."""
+    from jaxpt.scene import scene_from_dict
+
+    data, _ = mitsuba_xml_to_dict(DELTA)
+    assert [(x["type"], x["name"]) for x in data["lights"]] == [("point", "bulb"), ("spot", "spot"),
+                                                                ("directional", "sun")]
+    spot = data["lights"][1]
+    np.testing.assert_allclose(spot["direction"], np.subtract([185, 100, 169], [400, 540, 100]) /
+                               np.linalg.norm(np.subtract([185, 100, 169], [400, 540, 100])), atol=1e-6)
+    assert (spot["position"], spot["cutoff_angle"], spot["beam_width"]) == ([400.0, 540.0, 100.0], 18.0, 10.0)
+    scene = scene_from_dict(data, DELTA.parent, DELTA.name)
+    reference = DELTA.parent / "cbox_delta_32"
+    assert _agrees_with(reference, scene, spp=2048)
+    albedo = np.asarray(scene.albedo).copy()
+    albedo[list(scene.material_names).index("red")] *= 1.03
+    assert not _agrees_with(reference, scene.with_albedo(albedo), spp=2048)
+    smooth = {**data, "lights": [data["lights"][0], {**spot, "falloff": "smooth"}, data["lights"][2]]}
+    assert not _agrees_with(reference, scene_from_dict(smooth, DELTA.parent, DELTA.name), spp=2048)
+
+
+@pytest.mark.slow
+def test_mitsubas_hello_world_renders_as_in_mitsuba():
+    """hello.xml (a teapot under two point lights, the ``direct`` integrator) loads in strict mode
+    and renders as Mitsuba 3.9.1 does at 64 x 48 (with face normals on the teapot and one emitter
+    sample, see experiments/make_delta_lights_reference.py); the teapot 3 % brighter is caught."""
+    import jaxpt
+
+    with pytest.warns(jaxpt.JaxptWarning, match="direct integrator becomes jaxpt's 'mis' with max_depth 2"):
+        scene = jaxpt.load_scene(HELLO)
+    scene = scene.with_settings(width=64, height=48)
+    assert scene.delta_lights.count == 2 and scene.max_depth == 2
+    reference = HELLO.parent / "hello_64"
+    assert _agrees_with(reference, scene, spp=128)
+    assert not _agrees_with(reference, scene.with_albedo(np.asarray(scene.albedo) * 1.03), spp=128)

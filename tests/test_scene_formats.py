@@ -45,17 +45,17 @@ def test_unknown_suffix_and_misplaced_options(tmp_path):
 def test_cli_define_and_lenient(tmp_path, capsys):
     xml = tmp_path / "s.xml"
     text = (CORNELL / "cornell.xml").read_text()  # its sample_count is $spp (a <default>)
-    text = text.replace("</scene>", '    <emitter type="point"><point name="position" value="0, 0, 0"/></emitter>\n</scene>')
+    text = text.replace("</scene>", '    <emitter type="projector"/>\n</scene>')
     for f in CORNELL.glob("*.obj"):
         (tmp_path / f.name).write_bytes(f.read_bytes())
     xml.write_text(text)
     out = tmp_path / "x.npy"
     common = ["render", str(xml), "--spp", "1", "--width", "8", "--height", "8", "--no-progress", "-o", str(out)]
-    assert main(common) == 2  # the point light is unsupported without --lenient
-    assert "point" in capsys.readouterr().err
+    assert main(common) == 2  # the projector is unsupported without --lenient
+    assert "projector" in capsys.readouterr().err
     assert main([*common, "--lenient", "-D", "spp=8"]) == 0
     err = capsys.readouterr().err
-    assert "use --spp 8" in err and "point" in err
+    assert "use --spp 8" in err and "projector" in err
     assert np.load(out).shape == (8, 8, 3)
     assert main([*common, "-D", "novalue"]) == 2
     assert "expected NAME=VALUE" in capsys.readouterr().err

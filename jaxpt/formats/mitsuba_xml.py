@@ -26,11 +26,13 @@ a note says so):
   ``scale``, a nested ``isotropic`` or ``hg`` phase function), see :mod:`jaxpt.media`.
 * emitters ``area`` (nested in its shape, or declared with an ``id`` and referenced from it;
   ``radiance`` a colour or a ``bitmap``: an emission texture), ``constant``,
-  ``envmap`` (at most one environment); sensors ``perspective``
+  ``envmap`` (at most one environment), and the delta lights ``point``, ``spot`` and
+  ``directional`` (:mod:`jaxpt.delta_lights`; a point's ``to_world`` gives its position, a spot's
+  and a directional light's local +z their direction, as in Mitsuba); sensors ``perspective``
   and ``thinlens`` with an ``hdrfilm`` and a ``box``, ``tent`` or ``gaussian`` pixel filter
   (:mod:`jaxpt.pixel_filters`; none given: Mitsuba's Gaussian); any sampler; the ``path`` and
   ``volpath`` integrators (both become jaxpt's ``mis``, which renders media as ``volpath`` does;
-  ``hide_emitters`` as jaxpt's).
+  ``hide_emitters`` as jaxpt's) and ``direct`` (``mis`` with ``max_depth`` 2).
 
 Conventions: the camera's ``to_world`` maps camera space (x left, y up, z forward) to the world:
 eye = M (0, 0, 0), target = eye + M (0, 0, 1), up = M (0, 1, 0) (directions); the field of view
@@ -107,6 +109,11 @@ _MEDIUM_PARAMS = {"homogeneous": {"albedo", "sigma_t", "scale", "sample_emitters
 _PHASE_PARAMS = {"isotropic": set(), "hg": {"g"}}
 _EMITTER_PARAMS = {"area": {"radiance"}, "constant": {"radiance"},
                    "envmap": {"filename", "scale", *_TRANSFORM}}
+#: Mitsuba's delta lights (jaxpt.delta_lights): a point's ``to_world`` gives its position, a
+#: spot's and a directional light's local +z their direction
+_DELTA_PARAMS = {"point": {"position", "intensity", *_TRANSFORM},
+                 "spot": {"intensity", "cutoff_angle", "beam_width", *_TRANSFORM},
+                 "directional": {"direction", "irradiance", *_TRANSFORM}}
 _CAMERA = {"fov", "fov_axis", "focal_length", "near_clip", "far_clip", "shutter_open", "shutter_close",
            *_TRANSFORM}
 _SENSOR_PARAMS = {"perspective": _CAMERA | {"principal_point_offset_x", "principal_point_offset_y", "focus_distance"},
@@ -114,7 +121,8 @@ _SENSOR_PARAMS = {"perspective": _CAMERA | {"principal_point_offset_x", "princip
 _FILM_PARAMS = {"hdrfilm": {"width", "height", "file_format", "pixel_format", "component_format",
                             "crop_offset_x", "crop_offset_y", "crop_width", "crop_height", "sample_border"}}
 _INTEGRATOR_PARAMS = {"path": {"max_depth", "rr_depth", "hide_emitters"},
-                      "volpath": {"max_depth", "rr_depth", "hide_emitters"}}
+                      "volpath": {"max_depth", "rr_depth", "hide_emitters"},
+                      "direct": {"emitter_samples", "bsdf_samples", "shading_samples", "hide_emitters"}}
 _BITMAP_PARAMS = {"filename", "wrap_mode", "raw", "filter_type", "to_uv"}
 _FOV_AXES = ("x", "y", "diagonal", "smaller", "larger")
 _NEAR_CLIP, _FAR_CLIP = 1e-2, 1e4  # Mitsuba's defaults
@@ -375,6 +383,8 @@ class _Importer:
         self.media: dict[str, dict] = {}  # name -> jaxpt medium
         self._media_names: dict[int, str | None] = {}  # id(node) -> medium name (None: dropped)
         self.environment: tuple[dict, Node] | None = None
+        self.lights: list[dict] = []  # point, spot and directional lights (the scene format's "lights")
+        self._direct_without_bsdf_samples: Node | None = None
         self.sensors: list[Node] = []
         self.integrators: list[Node] = []
 
@@ -1099,10 +1109,12 @@ class _Importer:
                 return  # a declaration: the shape that references it emits
             raise self.error(node, "an area emitter must be nested inside the <shape> that emits (or declared "
                                    'with an id and referenced from it: <ref id="..."/>)')
+        if kind in _DELTA_PARAMS:
+            self.lights.append(self.delta_light(node, kind))
+            return
         if kind not in _EMITTER_PARAMS:
             self.unsupported(node, f"unsupported emitter {kind!r}; supported: area (inside a shape), "
-                                   "constant, envmap (jaxpt's lights are emitting shapes and one "
-                                   "environment)")
+                                   "constant, envmap (one environment), point, spot, directional")
             return
         if self.environment is not None:
             self.unsupported(node, "a second environment emitter (the first is at line "
@@ -1116,6 +1128,44 @@ class _Importer:
         else:
             env = self.envmap(node, props)
         self.environment = (env, node)
+
+    def delta_light(self, node: Node, kind: str) -> dict:
+        """The scene format's entry (:mod:`jaxpt.delta_lights`) of a ``point``, ``spot`` or
+        ``directional`` emitter, with Mitsuba's defaults (intensity or irradiance 1, a spot's
+        cutoff 20 degrees and beam 3/4 of it, a point at the origin, a direction along +z)."""
+        props, objects = self.props(node, _DELTA_PARAMS[kind])
+        if objects:
+            raise self.error(objects[0], f"{node.label} takes no nested objects")
+        to_world = self.get_matrix(props, "to_world")
+        m = np.eye(4) if to_world is None else to_world
+        name = node.attrs.get("id", f"{kind}_{len(self.lights)}")
+        amount = "irradiance" if kind == "directional" else "intensity"
+        light: dict[str, Any] = {"type": kind, "name": name, amount: self.get_color(props, amount, 1.0, hi=None)}
+        own = "position" if kind == "point" else "direction"
+        if own in props and to_world is not None:
+            raise self.error(props[own].node, f"{own}: give either {own} or to_world, not both (as Mitsuba)")
+        if kind == "point":
+            p = self.get(props, "position", ("point", "vector"), "a <point>")
+            light["position"] = list(p.value) if p is not None else m[:3, 3].tolist()
+            return light
+        if kind == "directional" and "direction" in props:
+            d = np.asarray(self.get(props, "direction", ("vector", "point"), "a <vector>").value, np.float64)
+        else:
+            d = m[:3, 2]
+        if not np.linalg.norm(d) > 0:
+            raise self.error(node, f"{own}: must not be zero")
+        light["direction"] = (d / np.linalg.norm(d)).tolist()
+        if kind == "spot":
+            light["position"] = m[:3, 3].tolist()
+            cutoff = self.get_float(props, "cutoff_angle", 20.0)
+            beam = self.get_float(props, "beam_width", 0.75 * cutoff)
+            if not 0.0 < cutoff < 180.0:
+                raise self.error(props["cutoff_angle"].node, f"cutoff_angle: must be in (0, 180) degrees, got {cutoff:g}")
+            if not 0.0 <= beam <= cutoff:
+                raise self.error(props["beam_width"].node, f"beam_width: must be in [0, cutoff_angle {cutoff:g}] "
+                                                            f"degrees, got {beam:g}")
+            light.update(cutoff_angle=cutoff, beam_width=beam, falloff="linear")
+        return light
 
     def envmap(self, node: Node, props: dict[str, Prop]) -> dict:
         filename = self.file(node, props, "environment map")
@@ -1297,12 +1347,15 @@ class _Importer:
         kind = self.plugin_type(node)
         default = {"type": "mis", "max_depth": -1, "rr_depth": 5}
         if kind not in _INTEGRATOR_PARAMS:
-            self.unsupported(node, f"unsupported integrator {kind!r}; supported: path (jaxpt's 'mis')",
+            self.unsupported(node, f"unsupported integrator {kind!r}; supported: path, volpath (jaxpt's 'mis'), "
+                                   "direct",
                              "using path with max_depth -1, rr_depth 5")
             return default
         props, objects = self.props(node, _INTEGRATOR_PARAMS[kind])
         if objects:
             raise self.error(objects[0], "an integrator takes no nested objects here")
+        if kind == "direct":
+            return self._direct(node, props)
         max_depth, rr_depth = self.get_int(props, "max_depth", -1), self.get_int(props, "rr_depth", 5)
         if max_depth < -1:
             raise self.error(props["max_depth"].node, "max_depth: must be -1 (unbounded) or >= 0, "
@@ -1310,6 +1363,26 @@ class _Importer:
         if rr_depth < 1:
             raise self.error(props["rr_depth"].node, f"rr_depth: must be >= 1, got {rr_depth}")
         out = {"type": "mis", "max_depth": max_depth, "rr_depth": rr_depth}
+        if self.get_bool(props, "hide_emitters", False):
+            out["hide_emitters"] = True
+        return out
+
+    def _direct(self, node: Node, props: dict[str, Prop]) -> dict:
+        """Mitsuba's ``direct`` integrator: emitters seen directly plus one bounce of direct light,
+        which is jaxpt's ``mis`` with ``max_depth`` 2 (the sample counts change only the noise)."""
+        shading = self.get_int(props, "shading_samples", 1)  # both counts' default (Mitsuba)
+        counts = {k: self.get_int(props, k, shading) for k in ("emitter_samples", "bsdf_samples")}
+        for k, v in {"shading_samples": shading, **counts}.items():
+            if v < 0:
+                raise self.error(props[k].node, f"{k}: must be >= 0, got {v}")
+        self.note(node, "Mitsuba's direct integrator becomes jaxpt's 'mis' with max_depth 2 (the same "
+                        "expectation; emitter_samples and bsdf_samples change only the noise)")
+        if counts["emitter_samples"] == 0:
+            self.note(node, "emitter_samples 0: Mitsuba's image lacks the light of point, spot and directional "
+                            "lights; jaxpt's has it")
+        if counts["bsdf_samples"] == 0:
+            self._direct_without_bsdf_samples = node  # noted in scene() if a smooth mirror or glass is used
+        out: dict[str, Any] = {"type": "mis", "max_depth": 2, "rr_depth": 5}
         if self.get_bool(props, "hide_emitters", False):
             out["hide_emitters"] = True
         return out
@@ -1346,6 +1419,12 @@ class _Importer:
                                                "(as Mitsuba's volpath would)")
         if self.environment is not None:
             data["environment"] = self.environment[0]
+        if self.lights:
+            data["lights"] = self.lights
+        smooth = [m for m in materials.values() if m.get("type") in ("mirror", "dielectric")]
+        if self._direct_without_bsdf_samples is not None and smooth:
+            self.note(self._direct_without_bsdf_samples, "bsdf_samples 0: Mitsuba's image shows no emitter in "
+                                                          "the smooth mirrors and glass; jaxpt's does")
         data["integrator"] = integ
         return data
 
