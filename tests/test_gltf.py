@@ -398,7 +398,9 @@ def test_textures_emission_transmission_and_lights(tmp_path):
 
     summary = describe_gltf_import(notes)
     assert "baseColorTexture averaged" in summary and "emissiveTexture averaged" in summary
-    assert "KHR_lights_punctual: 1 light(s) dropped (point lights[0] 'bulb'" in summary
+    assert "lights[0] 'bulb' at nodes[4]: a point light" in summary
+    assert data["lights"] == [{"type": "point", "name": "bulb", "position": [0.0, 2.0, 0.0],
+                               "intensity": [1.0, 1.0, 1.0]}]
     assert "alphaMode BLEND ignored" in summary
     assert "transmission 1 -> smooth dielectric, ior 1.33" in summary
 
@@ -575,14 +577,115 @@ def test_load_gltf_warns_about_dropped_items(tmp_path):
     with pytest.warns(JaxptWarning) as record:
         scene = load_gltf(path)
     messages = [str(w.message) for w in record]
-    for part in ("baseColorTexture averaged", "KHR_lights_punctual: 1 light(s) dropped", "1 LINES primitives",
-                 "specular layer"):
+    for part in ("baseColorTexture averaged", "1 LINES primitives", "specular layer"):
         assert any(part in m and m.startswith(f"{path}: ") for m in messages), (part, messages)
-    assert scene.num_triangles == 1 and scene.material_names == ("tex",)
+    assert not any("no emitters" in m for m in messages)  # the spot lights it
+    assert scene.num_triangles == 1 and scene.material_names == ("tex",) and scene.delta_lights.count == 1
     np.testing.assert_allclose(np.asarray(scene.albedo[0]), TEXTURE_MEAN, rtol=1e-6)
 
     summary = describe_gltf_import(gltf_to_dict(path)[1])
     first, *rest = summary.splitlines()
     assert first.startswith("glTF import: ") and "dropped" in first
     assert "dropped:" in rest and "approximated:" in rest and "mapped:" in rest
-    assert any("KHR_lights_punctual" in line for line in rest)
+    assert any("lights[0] at nodes[2]: a spot light" in line for line in rest)
+
+
+# ----------------------------------------------------------------------------------------------
+# KHR_lights_punctual
+
+
+def _aim(direction) -> list[float]:
+    """A column-major glTF node matrix whose local -Z points along ``direction`` (a rotation)."""
+    z = -np.asarray(direction, np.float64) / np.linalg.norm(direction)
+    x = np.cross([0.0, 1.0, 0.3], z)
+    x /= np.linalg.norm(x)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2] = x, np.cross(z, x), z
+    return m
+
+
+def _lit_plane(tmp_path, light: dict, light_matrix: np.ndarray):
+    """The scene of jaxpt.testing.scenes.delta_light_plane as a glTF file: a 20 x 20 plane at y = 0
+    (albedo 0.6, 0.5, 0.4; not metallic), a camera at (0, 5, 0) looking down (+Y of the image along
+    -Z), and ``light`` at a node with ``light_matrix`` (4 x 4, world)."""
+    g = Gltf()
+    mat = g.material(pbrMetallicRoughness={"baseColorFactor": [0.6, 0.5, 0.4, 1.0], "metallicFactor": 0.0})
+    quad = [[-10, 0, -10], [-10, 0, 10], [10, 0, 10], [10, 0, -10]]  # counter-clockwise seen from +y
+    g.node(mesh=g.mesh(g.primitive(quad, [0, 1, 2, 0, 2, 3], material=mat)))
+    g.node(camera=g.camera(yfov=math.radians(60)), translation=[0, 5, 0], rotation=[-S, 0, 0, S])
+    g.h["extensions"] = {"KHR_lights_punctual": {"lights": [light]}}
+    g.node(extensions={"KHR_lights_punctual": {"light": 0}}, matrix=light_matrix.T.ravel().tolist())
+    path = tmp_path / "lit.glb"
+    g.write(path)
+    return path
+
+
+def test_punctual_lights_are_placed_by_their_nodes(tmp_path):
+    """A spot under a parent that moves and turns it, a directional and a point: positions at the
+    node's world origin, directions along its world -Z, colour x intensity, glTF's cone angles."""
+    g = Gltf()
+    g.node(mesh=g.mesh(g.primitive(TRIANGLE, [0, 1, 2])), translation=[0, 0, -3])
+    g.node(camera=g.camera())
+    g.h["extensions"] = {"KHR_lights_punctual": {"lights": [
+        {"type": "spot", "name": "s", "color": [1.0, 0.5, 0.25], "intensity": 8.0, "range": 10.0,
+         "spot": {"innerConeAngle": 0.2, "outerConeAngle": 0.5}},
+        {"type": "directional", "intensity": 3.0},
+        {"type": "point"}]}}
+    child = g.node(root=False, extensions={"KHR_lights_punctual": {"light": 0}}, translation=[1, 0, 0])
+    g.node(children=[child], translation=[0, 2, 0], rotation=[0, S, 0, S])  # +90 degrees about +y
+    g.node(extensions={"KHR_lights_punctual": {"light": 1}}, rotation=[-S, 0, 0, S])  # -Z turned to -Y
+    g.node(extensions={"KHR_lights_punctual": {"light": 2}})
+    path = tmp_path / "lights.gltf"
+    g.write(path)
+    data, notes, _ = gltf_to_dict(path)
+    spot, sun, bulb = data["lights"]
+    np.testing.assert_allclose(spot["position"], [0, 2, -1], atol=1e-12)  # (1, 0, 0) turned about +y
+    np.testing.assert_allclose(spot["direction"], [-1, 0, 0], atol=1e-12)  # -Z turned about +y
+    assert spot["intensity"] == [8.0, 4.0, 2.0] and spot["falloff"] == "smooth"
+    assert spot["cutoff_angle"] == pytest.approx(math.degrees(0.5)) and spot["beam_width"] == pytest.approx(
+        math.degrees(0.2))
+    np.testing.assert_allclose(sun["direction"], [0, -1, 0], atol=1e-12)
+    assert sun["irradiance"] == [3.0, 3.0, 3.0] and "position" not in sun
+    assert bulb["position"] == [0.0, 0.0, 0.0] and bulb["intensity"] == [1.0, 1.0, 1.0]
+    assert any("range 10.0 ignored" in n for n in notes)
+    assert "environment" not in data  # lit: no default sky
+
+
+@pytest.mark.parametrize("light,message", [
+    ({"type": "area"}, r"lights\[0\]\.type: expected 'point', 'spot' or 'directional'"),
+    ({"type": "point", "intensity": -1.0}, "color and intensity must be >= 0"),
+    ({"type": "spot", "spot": {"innerConeAngle": 0.6, "outerConeAngle": 0.5}}, "innerConeAngle < outerConeAngle"),
+])
+def test_bad_punctual_lights_are_one_line(tmp_path, light, message):
+    path = _lit_plane(tmp_path, light, np.eye(4))
+    with pytest.raises(SceneError, match=message) as info:
+        gltf_to_dict(path)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.slow
+def test_a_gltf_spot_light_renders_its_closed_form(tmp_path):
+    """A glTF spot (smooth profile) on a plane against the closed form of the same scene
+    (jaxpt.testing.scenes.delta_light_plane); a spot 2 % brighter is caught."""
+    import jaxpt
+    from jaxpt.testing import compare_images
+    from jaxpt.testing.scenes import delta_light_plane
+
+    target, position = np.array([0.8, 0.0, 0.3]), np.array([0.0, 2.0, 0.0])
+    m = _aim(target - position)
+    m[:3, 3] = position
+    cone = {"innerConeAngle": math.radians(15), "outerConeAngle": math.radians(30)}
+    expected = delta_light_plane({"type": "spot", "position": position.tolist(), "target": target.tolist(),
+                                  "intensity": [3.0, 2.0, 1.0], "cutoff_angle": 30, "beam_width": 15,
+                                  "falloff": "smooth"})
+
+    def agrees(intensity: float) -> bool:
+        light = {"type": "spot", "color": [1.0, 2 / 3, 1 / 3], "intensity": intensity, "spot": cone}
+        scene = load_gltf(_lit_plane(tmp_path, light, m), width=16, height=16)
+        assert scene.max_depth == -1 and scene.delta_lights.count == 1
+        r = jaxpt.render(scene.with_settings(max_depth=2), 256, 7, batches=16, return_stderr=True, progress=False)
+        return compare_images(np.asarray(r.image), np.asarray(r.stderr), expected[1], expected[2], alpha=1e-3,
+                              a_dof=15).consistent
+
+    assert agrees(3.0)
+    assert not agrees(3.06)

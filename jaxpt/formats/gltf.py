@@ -49,9 +49,14 @@ Mapping rules (units and conventions of glTF: metres, +Y up, linear-RGB factors,
   front side (jaxpt's area emitters are one-sided, also for doubleSided), times the
   ``emissiveTexture``: on ``TEXCOORD_0`` an emission texture (sRGB-decoded, wrap as for the base
   colour), else its mean.
+* lights: ``KHR_lights_punctual`` point, spot and directional lights of the scene's nodes become
+  the scene format's ``"lights"`` (:mod:`jaxpt.delta_lights`): at the node's world origin, shining
+  along its world -Z, ``color`` x ``intensity`` one to one (candela as radiant intensity, lux as
+  irradiance, as emission is taken as radiance), spots with glTF's smooth profile between
+  ``innerConeAngle`` and ``outerConeAngle``; ``range`` is ignored (noted).
 * dropped with a note: ``alphaMode`` MASK / BLEND (rendered opaque), vertex colours, skins and morph
-  targets (the rest pose is used), ``KHR_lights_punctual`` lights, other material or node extensions,
-  cameras after the first perspective one.
+  targets (the rest pose is used), other material or node extensions, cameras after the first
+  perspective one.
 
 Errors (:class:`SceneError`, one line naming the file and the glTF element): a missing or unreadable
 file, malformed JSON, a truncated or invalid GLB container, bad indices or byte ranges, no perspective
@@ -979,14 +984,16 @@ def _average_textures_without_uv(materials: dict, entries: list[dict], arrays: d
                                        f"primitive(s) {', '.join(missing)} using it have no TEXCOORD_0")
 
 
-def _note_node_features(header: dict, world: dict[int, np.ndarray], src: str, notes: list[str]) -> None:
-    """Notes for what the scene's nodes carry that jaxpt drops: punctual lights, skins, extensions."""
+def _node_features(header: dict, world: dict[int, np.ndarray], src: str, notes: list[str]) -> list[dict]:
+    """The scene's ``KHR_lights_punctual`` lights as entries of the scene format's ``"lights"``
+    (:func:`_punctual_light`), in node order; notes for what the nodes carry that jaxpt drops
+    (skins, other extensions)."""
     nodes = _items(header, "nodes", src)
     top = _object(header, "extensions", src, "<top level>")
     lights = _items(_object(top, "KHR_lights_punctual", src, "extensions"), "lights", src,
                     "extensions.KHR_lights_punctual")
-    dropped_lights = []
-    for n in world:
+    out = []
+    for n, matrix in world.items():
         node = _label(nodes[n], f"nodes[{n}]")
         ext = _object(nodes[n], "extensions", src, f"nodes[{n}]")
         if "KHR_lights_punctual" in ext:
@@ -994,16 +1001,52 @@ def _note_node_features(header: dict, world: dict[int, np.ndarray], src: str, no
             k = _ref(light, "light", lights, "extensions.KHR_lights_punctual.lights", src,
                      f"nodes[{n}].extensions.KHR_lights_punctual")
             if k is not None:
-                light_name = _label(lights[k], f"lights[{k}]")
-                dropped_lights.append(f"{lights[k].get('type', '?')} {light_name} at {node}")
+                out.append(_punctual_light(lights[k], matrix, f"extensions.KHR_lights_punctual.lights[{k}]",
+                                           f"{_label(lights[k], f'lights[{k}]')} at {node}", src, notes))
         for name in sorted(set(ext) - {"KHR_lights_punctual"}):
             _note(notes, DROPPED, f"{node}: extension {name} ignored")
         if "skin" in nodes[n]:
             _note(notes, DROPPED, f"{node}: skin ignored (the rest pose is used)")
-    if dropped_lights:
-        _note(notes, DROPPED, f"KHR_lights_punctual: {len(dropped_lights)} light(s) dropped "
-                              f"({'; '.join(dropped_lights)}): jaxpt has no point, spot or directional "
-                              "lights; model the light as an emissive mesh")
+    return out
+
+
+def _punctual_light(light: dict, m: np.ndarray, where: str, label: str, src: str, notes: list[str]) -> dict:
+    """The scene format's entry of a ``KHR_lights_punctual`` light placed by its node's world
+    matrix ``m``: at the node's origin, shining along its local -Z. glTF's photometric units map
+    one to one as its emission does (candela -> radiant intensity, lux -> irradiance, as
+    ``emissiveFactor`` x strength is taken as radiance): ``color`` x ``intensity``. A spot's cone
+    angles are ``innerConeAngle`` (default 0) and ``outerConeAngle`` (default pi/4) with glTF's
+    smooth profile; ``range`` is ignored (the inverse-square law to any distance), with a note."""
+    kind = light.get("type")
+    if kind not in ("point", "spot", "directional"):
+        raise SceneError(f"{src}: {where}.type: expected 'point', 'spot' or 'directional', got {kind!r}")
+    color = _numbers(light, "color", [1.0, 1.0, 1.0], src, where)
+    intensity = _number(light, "intensity", 1.0, src, where)
+    if np.any(color < 0) or intensity < 0:
+        raise SceneError(f"{src}: {where}: color and intensity must be >= 0")
+    value = (color * intensity).tolist()
+    axis = m[:3, :3] @ np.array([0.0, 0.0, -1.0])
+    if kind != "point" and not np.linalg.norm(axis) > 0:
+        raise SceneError(f"{src}: {label}: the node's matrix flattens the light's direction")
+    direction = (axis / max(np.linalg.norm(axis), 1e-300)).tolist()
+    if "range" in light:
+        _note(notes, APPROXIMATED, f"{label}: range {light['range']!r} ignored (jaxpt's lights follow the "
+                                   "inverse-square law to any distance)")
+    _note(notes, MAPPED, f"{label}: a {kind} light")
+    name = light.get("name") if isinstance(light.get("name"), str) and light.get("name") else label
+    if kind == "directional":
+        return {"type": "directional", "name": name, "direction": direction, "irradiance": value}
+    out = {"type": kind, "name": name, "position": m[:3, 3].tolist(), "intensity": value}
+    if kind == "spot":
+        cone = _object(light, "spot", src, where)
+        inner = _number(cone, "innerConeAngle", 0.0, src, f"{where}.spot")
+        outer = _number(cone, "outerConeAngle", math.pi / 4, src, f"{where}.spot")
+        if not 0.0 <= inner < outer <= math.pi / 2:
+            raise SceneError(f"{src}: {where}.spot: need 0 <= innerConeAngle < outerConeAngle <= pi/2, got "
+                             f"{inner:g} and {outer:g}")
+        out.update(direction=direction, cutoff_angle=math.degrees(outer), beam_width=math.degrees(inner),
+                   falloff="smooth")
+    return out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1029,8 +1072,10 @@ def gltf_to_dict(path: str | Path, *, width: int | None = None, height: int | No
     camera = _camera(header, world, width, height, src, notes)
     prims = _decode_primitives(source)
     materials, meshes, arrays = _instances(header, world, prims, src, notes)
-    _note_node_features(header, world, src, notes)
+    lights = _node_features(header, world, src, notes)
     data = {"camera": camera, "materials": materials, "meshes": meshes}
+    if lights:
+        data["lights"] = lights
     overrides = overrides or SceneOverrides()
     if camera is None:
         data["camera"] = camera = framing_camera([a[0] for a in arrays.values()],
@@ -1072,4 +1117,4 @@ def load_gltf(path: str | Path, *, accel_kind: str | None = None, width: int | N
                         fov=cam["fov"], width=cam["width"], height=cam["height"], fov_axis=cam["fov_axis"])
     environment = parse_environment(data["environment"], Path(path).parent, src) if "environment" in data else None
     return build_scene(meshes, data["materials"], camera, source=src, accel_kind=accel_kind,
-                       environment=environment)
+                       environment=environment, lights=data.get("lights"))
