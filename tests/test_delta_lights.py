@@ -67,6 +67,36 @@ def test_a_directional_light_on_a_plane_is_exact():
     np.testing.assert_allclose(expected[0, 0], np.array([0.6, 0.5, 0.4]) / np.pi * -d[1] * np.array([1, 2, 3]))
 
 
+@pytest.mark.parametrize("light", [POINT, DIRECTIONAL], ids=["point", "directional"])
+def test_delta_lights_through_an_absorbing_medium(light):
+    """The volume path's next-event estimation: a purely absorbing slab (behind null surfaces)
+    between the plane and the camera and light; the closed form's Beer-Lambert factor on both
+    legs. Half the extinction is caught."""
+    sigma = (0.8, 0.5, 0.3)
+    scene, expected, error = delta_light_plane(light, slab=(0.5, 1.0, sigma))
+    assert scene.has_media
+    image, stderr = _render(scene)  # free-flight sampling makes even the directional light noisy
+    assert _agrees(image, stderr, expected, error)
+    thinner = delta_light_plane(light, slab=(0.5, 1.0, tuple(0.5 * x for x in sigma)))[0]
+    assert not _agrees(*_render(thinner), expected, error)
+
+
+def test_the_albedo_gradient_under_a_point_light():
+    """Path replay through a delta light's sample: d(pixel) / d(albedo) = pixel / albedo on the
+    plane (linear in its albedo), per channel; the image mean's gradient is checked against the
+    closed form's at its standard error, and a 2 % error would be seen."""
+    albedo = np.array([0.6, 0.5, 0.4])
+    scene, expected, _ = delta_light_plane(POINT, albedo=tuple(albedo))
+    h, w = expected.shape[:2]
+    cotangent = np.full((h, w, 3), 1.0 / (h * w), np.float32)
+    g = np.asarray(jaxpt.albedo_gradient_batches(scene, cotangent, SPP, SEED, batches=BATCHES, progress=False),
+                   np.float64)[:, scene.material_index("surface")]
+    mean, se = g.mean(axis=0), g.std(axis=0, ddof=1) / np.sqrt(BATCHES)
+    truth = expected.mean(axis=(0, 1)) / albedo
+    assert np.all(np.abs(mean - truth) < 4 * se + 1e-7), (mean, truth, se)
+    assert np.all(4 * se < 0.005 * truth), (se, truth)  # resolves a 2 % error with room
+
+
 def _mixed(lights: list[dict], emission, environment) -> dict:
     data = {"camera": {"eye": [0.0, 5.0, 0.0], "target": [0.0, 0.0, 0.0], "up": [0.0, 0.0, -1.0], "fov": 60.0,
                        "width": 16, "height": 16},

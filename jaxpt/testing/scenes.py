@@ -221,10 +221,16 @@ def glass_cornell_scene(size: int) -> Scene:
 
 
 def delta_light_plane(light: dict, *, resolution: int = 16, albedo=(0.6, 0.5, 0.4), integrator: str = "mis",
-                      quadrature: int = 32) -> tuple[Scene, np.ndarray, np.ndarray]:
+                      quadrature: int = 32, slab: tuple[float, float, tuple] | None = None
+                      ) -> tuple[Scene, np.ndarray, np.ndarray]:
     """A diffuse plane ``y = 0`` (20 x 20, normal +y, ``albedo``) lit by one delta light ``light``
     (an entry of the scene file's ``"lights"``, :mod:`jaxpt.delta_lights`), seen from above by a
     60 degree camera at ``(0, 5, 0)``; ``max_depth`` 2 (a plane cannot light itself).
+    ``slab = (y0, y1, sigma_t)``: a purely absorbing homogeneous medium (albedo 0, extinction
+    ``sigma_t`` (3,) per world unit) fills ``y0 < y < y1`` over the plane (a 40 x 40 box behind
+    ``null`` surfaces; ``0 < y0 < y1`` below the light), which every camera ray and every light
+    path crosses whole: the closed form gains ``exp(-sigma_t (y1 - y0) (1/|d_y| + 1/|w_y|))``,
+    ``d`` and ``w`` the unit camera and light directions.
 
     Returns ``(scene, expected (H, W, 3), error (H, W, 3))``: each pixel's exact radiance, the
     box-filtered mean over the pixel of ``albedo / pi * E(x)`` (``E`` the irradiance the light's
@@ -242,6 +248,12 @@ def delta_light_plane(light: dict, *, resolution: int = 16, albedo=(0.6, 0.5, 0.
             "meshes": [{"shape": "rectangle", "material": "surface",
                         "to_world": [[10, 0, 0, 0], [0, 0, 10, 0], [0, -10, 0, 0], [0, 0, 0, 1]]}],
             "lights": [light], "integrator": {"type": integrator, "max_depth": 2}}
+    if slab is not None:
+        y0, y1, sigma = slab
+        data["materials"]["boundary"] = {"type": "null"}
+        data["media"] = {"ink": {"type": "homogeneous", "albedo": [0.0] * 3, "sigma_t": list(sigma)}}
+        data["meshes"].append({"shape": "cube", "material": "boundary", "interior": "ink", "to_world": [
+            [20, 0, 0, 0], [0, (y1 - y0) / 2, 0, (y0 + y1) / 2], [0, 0, 20, 0], [0, 0, 0, 1]]})
     scene = scene_from_dict(data, ".", f"delta-light-plane-{light['type']}")
     spec = parse_lights([light], "light")[0]
 
@@ -275,6 +287,12 @@ def delta_light_plane(light: dict, *, resolution: int = 16, albedo=(0.6, 0.5, 0.
         o, d = np.asarray(o, np.float64), np.asarray(d, np.float64)
         x = o - (o[:, 1] / d[:, 1])[:, None] * d  # every ray meets the plane (the camera looks down)
         radiance = np.asarray(albedo, np.float64) / np.pi * irradiance(x)
+        if slab is not None:
+            to_light = (-np.broadcast_to(spec.direction, x.shape) if spec.type == "directional"
+                        else np.asarray(spec.position) - x)
+            w_y = np.abs(to_light[:, 1]) / np.linalg.norm(to_light, axis=1)
+            path = (slab[1] - slab[0]) * (1.0 / np.abs(d[:, 1]) + 1.0 / w_y)
+            radiance = radiance * np.exp(-path[:, None] * np.asarray(slab[2], np.float64))
         return radiance.reshape(h, w, n * n, 3).mean(axis=2)
 
     fine, coarse = pixel_means(quadrature), pixel_means(quadrature // 2)
