@@ -11,7 +11,7 @@ Scene file (top level, at most one)::
 Mitsuba 3.9.1's ``envmap.eval``):
 
 * a world direction ``d`` is taken to the map's frame, ``l = R^T d`` (``R``: the rotation
-  ``to_world``; scales and shears are refused), then ``u = atan2(l.x, -l.z) / (2 pi)`` (mod 1) and
+  ``to_world``; scales and shears are refused, a translation has no effect), then ``u = atan2(l.x, -l.z) / (2 pi)`` (mod 1) and
   ``v = acos(l.y) / pi``: ``+y`` is up (the top row), the image's centre looks along ``+z``, its
   left and right edges along ``-z``, a quarter of the way from the left along ``+x``;
 * the texel coordinates are ``x = u W - 1/2`` (columns at their centres, wrapping around) and
@@ -73,10 +73,10 @@ def _rotation(value: Any, where: str) -> np.ndarray:
     from jaxpt.transforms import parse_to_world
 
     m = parse_to_world(value, where)
-    r = m[:3, :3]
-    if not _is_rotation(r) or np.any(m[:3, 3] != 0.0):
-        raise SceneError(f"{where}: an environment's to_world must be a rotation (no translation, scale, "
-                         "shear or mirror: directions only rotate)")
+    r = m[:3, :3]  # a translation moves no direction: it has no effect (as in Mitsuba)
+    if not _is_rotation(r):
+        raise SceneError(f"{where}: an environment's to_world must be a rotation (no scale, shear or mirror; "
+                         "a translation is allowed and has no effect: directions only rotate)")
     return r
 
 

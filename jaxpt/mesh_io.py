@@ -205,14 +205,22 @@ def flips_tex_coords(path: str | Path) -> bool:
     return Path(path).suffix.lower() in _FLIP_V_FORMATS
 
 
-def read_mesh_uv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+def read_mesh_uv(path: str | Path, shape_index: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """:func:`read_mesh` and the vertices' surface texture coordinates ``(V, 2)`` float64 (``None``
     if the file has none), in :mod:`jaxpt.textures`' convention (Mitsuba's: ``v`` down the
     image): OBJ ``vt`` and glTF ``TEXCOORD_0`` as ``(u, 1 - v)``, PLY ``s, t`` / ``u, v`` /
-    ``texture_u, texture_v`` as stored (Mitsuba's PLY loader does not flip them)."""
+    ``texture_u, texture_v`` and Mitsuba ``.serialized`` as stored (Mitsuba's loaders do not flip
+    them). ``shape_index``: which mesh of a ``.serialized`` file (:mod:`jaxpt.serialized_meshes`);
+    other formats hold one mesh (index 0)."""
     import trimesh
 
     path = Path(path)
+    if path.suffix.lower() == ".serialized":
+        from jaxpt.serialized_meshes import read_serialized
+
+        return read_serialized(path, shape_index)
+    if shape_index != 0:
+        raise MeshFileError(f"shape_index {shape_index}: only a .serialized file holds several meshes")
     try:
         data = path.read_bytes()
     except OSError as exc:

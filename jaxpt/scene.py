@@ -95,7 +95,7 @@ _TOP_KEYS = {"camera", "materials", "meshes", "integrator", "environment", "ligh
 _CAMERA_KEYS = {"eye", "target", "up", "fov", "fov_axis", "width", "height",
                 "aperture_radius", "focus_distance", "shutter_motion", "filter"}
 _MATERIAL_KEYS = {b.name: {"type", *b.keys} for b in BSDF_REGISTRY}  # from the one registry
-_MESH_KEYS = {"file", "shape", "segments", "subdivisions", "material", "emission", "to_world", "flip_normals",
+_MESH_KEYS = {"file", "shape_index", "shape", "segments", "subdivisions", "material", "emission", "to_world", "flip_normals",
               "flip_tex_coords", "interior"}
 _SHAPE_KEYS = {"disk": {"segments"}, "sphere": {"subdivisions"}}  # shape parameters
 _INTEGRATOR_KEYS = {"type", "max_depth", "rr_depth", "sampler", "hide_emitters"}
@@ -655,14 +655,16 @@ def load_mesh_triangles(path: Path, src: str, where: str) -> tuple[np.ndarray, n
     return vertices[faces], None if uv is None else uv[faces]
 
 
-def _read_mesh_file(path: Path, src: str, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """``(vertices (V, 3), faces (F, 3), uv (V, 2) or None)`` of a mesh file, as given."""
+def _read_mesh_file(path: Path, src: str, where: str, shape_index: int = 0
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """``(vertices (V, 3), faces (F, 3), uv (V, 2) or None)`` of a mesh file (mesh ``shape_index``
+    of a ``.serialized`` one), as given."""
     from jaxpt.mesh_io import MeshFileError, read_mesh_uv
 
     if not path.is_file():
         raise SceneError(f"{src}: {where}: mesh file not found: {path}")
     try:
-        return read_mesh_uv(path)
+        return read_mesh_uv(path, shape_index)
     except MeshFileError as exc:
         raise SceneError(f"{src}: {where}: cannot read mesh {path}: {exc}") from None
 
@@ -686,9 +688,13 @@ def _mesh_geometry(m: dict, base_dir: Path, src: str, where: str, loaded: dict[P
         if not isinstance(m["file"], str):
             raise SceneError(f"{src}: {where}.file: expected a path string, got {m['file']!r}")
         path = (base_dir / m["file"]).resolve()
-        if path not in loaded:
-            loaded[path] = _read_mesh_file(base_dir / m["file"], src, f"{where}.file")
-        vertices, faces, uv = loaded[path]
+        index = _integer(m.get("shape_index", 0), src, f"{where}.shape_index")
+        if index < 0:
+            raise SceneError(f"{src}: {where}.shape_index: must be >= 0, got {index}")
+        key = path if index == 0 else (path, index)  # the meshes of a .serialized file: (path, index)
+        if key not in loaded:
+            loaded[key] = _read_mesh_file(base_dir / m["file"], src, f"{where}.file", index)
+        vertices, faces, uv = loaded[key]
         flip_tex = m.get("flip_tex_coords", flips_tex_coords(path))
         if not isinstance(flip_tex, bool):
             raise SceneError(f"{src}: {where}.flip_tex_coords: expected true or false, got {flip_tex!r}")
@@ -704,8 +710,9 @@ def _mesh_geometry(m: dict, base_dir: Path, src: str, where: str, loaded: dict[P
                 raise SceneError(f"{src}: {where}.file: {exc}") from None
         return vertices, faces, m["file"], uv, rgb
     kind = m["shape"]
-    if "flip_tex_coords" in m:
-        raise SceneError(f"{src}: {where}.flip_tex_coords: applies to mesh files only")
+    for key in ("flip_tex_coords", "shape_index"):
+        if key in m:
+            raise SceneError(f"{src}: {where}.{key}: applies to mesh files only")
     if kind not in SHAPES:
         raise SceneError(f"{src}: {where}.shape: unknown shape {kind!r}; built-in shapes: {', '.join(SHAPES)}")
     extra = sorted(({"segments", "subdivisions"} & set(m)) - _SHAPE_KEYS.get(kind, set()))

@@ -270,9 +270,21 @@ BAD = [
     ({"type": "envmap", "file": "negative.npy"}, "finite and >= 0"),
     ({"type": "envmap", "file": "sky.npy", "scale": -1}, "scale: must be >= 0"),
     ({"type": "envmap", "file": "sky.npy", "to_world": [{"scale": 2}]}, "must be a rotation"),
-    ({"type": "envmap", "file": "sky.npy", "to_world": [{"translate": [1, 0, 0]}]}, "must be a rotation"),
+    ({"type": "envmap", "file": "sky.npy", "to_world": [{"scale": [1, 1, -1]}]}, "must be a rotation"),
     ([1, 2, 3], "expected an object"),
 ]
+
+
+def test_an_environments_translation_has_no_effect(tmp_path):
+    """Directions only rotate: a to_world with a translation is the same map (as in Mitsuba, whose
+    matpreview.xml places its envmap with one)."""
+    np.save(tmp_path / "sky.npy", _map())
+    turn = {"rotate": {"axis": [0, 1, 0], "angle": 30}}
+    moved = jaxpt.load_scene(_write_scene(tmp_path, {"type": "envmap", "file": "sky.npy",
+                                                     "to_world": [turn, {"translate": [1, 2, 8.87]}]}))
+    still = jaxpt.load_scene(_write_scene(tmp_path, {"type": "envmap", "file": "sky.npy", "to_world": [turn]}))
+    np.testing.assert_array_equal(np.asarray(moved.environment.to_world), np.asarray(still.environment.to_world))
+    assert not np.allclose(np.asarray(still.environment.to_world), np.eye(3))
 
 
 @pytest.mark.parametrize(("env", "message"), BAD)

@@ -474,7 +474,7 @@ UNSUPPORTED = [
      'type="conductor"', "different BSDFs on the front and back"),
     ('<shape type="cube"><bsdf type="diffuse"><float name="roughness" value="0.1"/></bsdf></shape>', "roughness",
      "unsupported parameter 'roughness' of <bsdf type=\"diffuse\">"),
-    ('<shape type="serialized"/>', "serialized", "unsupported shape 'serialized'"),
+    ('<shape type="bsplinecurve"/>', "bsplinecurve", "unsupported shape 'bsplinecurve'"),
     ('<shape type="sphere"><transform name="to_world"><scale x="2"/></transform></shape>', 'type="sphere"',
      "must not scale non-uniformly"),
     *[(f'<emitter type="{t}"/>', f'type="{t}"', f"unsupported emitter '{t}'") for t in ("projector", "sunsky")],

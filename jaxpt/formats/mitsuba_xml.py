@@ -17,7 +17,7 @@ a note says so):
   as Mitsuba does, and ``<srgb>`` colours are converted to linear RGB. ``<spectrum>`` values
   (wavelength:value pairs, a ``.spd`` file, one value, ``blackbody``) become linear sRGB as
   Mitsuba's RGB variants convert them (:mod:`jaxpt.spectra`).
-* shapes ``obj``, ``ply``, ``rectangle``, ``cube``, ``disk``, ``sphere`` (``center``/``radius``
+* shapes ``obj``, ``ply``, ``serialized`` (``shape_index``), ``rectangle``, ``cube``, ``disk``, ``sphere`` (``center``/``radius``
   folded into ``to_world``); a nested ``area`` emitter; a nested or referenced BSDF, or Mitsuba's
   default (diffuse 0.5, or black for an emitter).
 * BSDFs ``diffuse``, ``twosided``, ``conductor``/``roughconductor`` (GGX; the metal's Fresnel term
@@ -96,7 +96,8 @@ _STEP_ATTRS = {"translate": {"value", "x", "y", "z"}, "scale": {"value", "x", "y
                "lookat": {"origin", "target", "up"}}
 _TRANSFORM = {"to_world"}
 _MESH_PARAMS = {"filename", "face_normals", "flip_normals", "flip_tex_coords", *_TRANSFORM}
-_SHAPE_PARAMS = {"obj": _MESH_PARAMS, "ply": _MESH_PARAMS, "rectangle": {"flip_normals", *_TRANSFORM},
+_SHAPE_PARAMS = {"obj": _MESH_PARAMS, "ply": _MESH_PARAMS, "serialized": _MESH_PARAMS | {"shape_index"},
+                 "rectangle": {"flip_normals", *_TRANSFORM},
                  "cube": {"flip_normals", *_TRANSFORM}, "disk": {"flip_normals", *_TRANSFORM},
                  "sphere": {"flip_normals", "center", "radius", *_TRANSFORM}}
 _CONDUCTOR = {"material", "eta", "k", "specular_reflectance"}
@@ -1021,11 +1022,16 @@ class _Importer:
         mesh: dict[str, Any] = {}
         to_world = self.get_matrix(props, "to_world")
         flip = self.get_bool(props, "flip_normals", False)
-        if kind in ("obj", "ply"):
+        if kind in ("obj", "ply", "serialized"):
             mesh["file"] = self.mesh_file(node, props)
             flip ^= self.mirrored_mesh(node, props, to_world)
             if "flip_tex_coords" in props:  # Mitsuba's default: true for OBJ, false for PLY (jaxpt's too)
                 mesh["flip_tex_coords"] = self.get_bool(props, "flip_tex_coords", kind == "obj")
+            if kind == "serialized":
+                index = self.get_int(props, "shape_index", 0)
+                if index < 0:
+                    raise self.error(props["shape_index"].node, f"shape_index: must be >= 0, got {index}")
+                mesh["shape_index"] = index
         else:
             mesh["shape"] = kind
         if kind == "sphere":
