@@ -20,12 +20,13 @@ class JaxptWarning(UserWarning):
 
 
 #: frames of these packages are skipped to find the caller (equinox wraps Module methods)
-_INTERNAL = ("jaxpt", "equinox", "jax")
+_INTERNAL = ("jaxpt", "equinox", "jax", "jaxtyping", "beartype")  # and runtime type checkers' wrappers
 
 
 def warn(message: str) -> None:
     """Issue a :class:`JaxptWarning` attributed to the first caller outside jaxpt (and the
-    equinox/jax frames between), so Python shows the user's line, not one of jaxpt's."""
+    equinox/jax frames between, and those of a runtime type checker wrapping jaxpt's functions),
+    so Python shows the user's line, not one of jaxpt's."""
     level, frame = 2, sys._getframe(1)
     while frame is not None and str(frame.f_globals.get("__name__", "")).split(".")[0] in _INTERNAL:
         frame = frame.f_back

@@ -66,7 +66,7 @@ class EnvironmentSpec:
 
 def _is_rotation(r: np.ndarray) -> bool:
     """``r`` is a (3, 3) proper rotation (orthonormal, determinant +1) to 1e-6."""
-    return r.shape == (3, 3) and np.allclose(r @ r.T, np.eye(3), atol=1e-6) and np.linalg.det(r) > 0
+    return r.shape == (3, 3) and bool(np.allclose(r @ r.T, np.eye(3), atol=1e-6)) and bool(np.linalg.det(r) > 0)
 
 
 def _rotation(value: Any, where: str) -> np.ndarray:

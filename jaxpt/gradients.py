@@ -7,8 +7,10 @@ accumulated) nor with path length (path replay). ``grad_seed=None`` replays the 
 (correlated: the exact derivative of the rendered loss); another seed gives a decorrelated estimate,
 which for nonlinear losses removes the correlation between the primal and the adjoint noise.
 
-Geometry, visibility, emission and the camera are not differentiated (as in Mitsuba's ``prb``):
-the ray queries run without gradients; only the albedo-dependent shading is differentiated.
+This module's :func:`render_and_grad` differentiates the albedos; the other parameters of
+:meth:`jaxpt.Scene.params` (textures, emission, GGX roughness, media) have their gradients from
+:func:`jaxpt.param_gradient_batches`. Geometry, visibility and the camera are not differentiated:
+the ray queries run without gradients (as in Mitsuba's ``prb`` without reparameterisation).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import ArrayLike
 
 from jaxpt.rendering import albedo_gradient_batches, batch_stderr, render
 from jaxpt.scene import Scene
@@ -56,7 +59,7 @@ def sum_loss(image: jax.Array) -> jax.Array:
     return jnp.sum(image)
 
 
-def l2_loss(target: jax.Array) -> Callable[[jax.Array], jax.Array]:
+def l2_loss(target: ArrayLike) -> Callable[[jax.Array], jax.Array]:
     """``0.5 * sum (image - target)^2``."""
     target = jnp.asarray(target, jnp.float32)
     return lambda image: 0.5 * jnp.sum((image - target) ** 2)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, no_type_check
 
 from jaxpt.errors import RenderSettingsError, is_number
 
@@ -60,6 +60,7 @@ def _choice(value: Any, name: str, choices: tuple[str, ...]) -> str:
     return str(value)
 
 
+@no_type_check  # validates its own fields, with the messages users see (not a type checker's)
 @dataclass(frozen=True)
 class SPPMOptions:
     """Photon-mapping settings (integrator ``"sppm"``), see :mod:`jaxpt.rendering_sppm`.
@@ -97,6 +98,7 @@ class SPPMOptions:
         return _replace(self, overrides)
 
 
+@no_type_check  # validates its own fields, with the messages users see
 @dataclass(frozen=True)
 class RenderOptions:
     """How to render a scene (static: a change compiles other programs).

@@ -19,7 +19,7 @@ Shapes: images ``(B, H, W, 3)`` float32 linear RGB, row 0 = top; a cotangent ``(
 from __future__ import annotations
 
 from functools import partial
-from typing import NamedTuple
+from typing import NamedTuple, no_type_check
 
 import equinox as eqx
 import jax
@@ -208,6 +208,7 @@ class Plan(NamedTuple):
     calls: int
 
 
+@no_type_check  # the validator of a render's settings: a wrong type gets its one-line message
 def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth: int | None = None,
                 rr_depth: int | None = None, lanes: int | None = None, group: int | None = None,
                 sampler: str | None = None, spread: int = 1, platform: str | None = None) -> Plan:

@@ -76,7 +76,7 @@ def _traced(scene, seed, devices, distributed: bool, progress) -> bool:
     return tracing
 
 
-def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = None,
+def render_batches(scene: Scene, spp: int = 64, seed: int | Array = 0, *, batches: int | None = None,
                    max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
                    group: int | None = None, grad_mode: str = "adjoint", naive_steps: int = 64,
                    progress: bool | None = None, sampler: str | None = None, devices=None,
@@ -102,7 +102,7 @@ def render_batches(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int |
                            progress=progress, sampler=sampler, devices=devices, distributed=distributed)[0]
 
 
-def _render_batches(scene: Scene, spp: int, seed: int, *, batches, devices, distributed, progress, grad_mode,
+def _render_batches(scene: Scene, spp: int, seed: int | Array, *, batches, devices, distributed, progress, grad_mode,
                     naive_steps, **settings) -> tuple[Float[Array, "B H W 3"], float]:
     """:func:`render_batches` and the compile seconds measured by the host driver (0 when traced)."""
     check_grad_mode(grad_mode)
@@ -123,7 +123,7 @@ def batch_stderr(images: Float[Array, "B ..."]) -> Float[Array, " ..."]:
     return jnp.std(images, axis=0, ddof=1) / math.sqrt(b)
 
 
-def render(scene: Scene, spp: int = 64, seed: int = 0, *, batches: int | None = None,
+def render(scene: Scene, spp: int = 64, seed: int | Array = 0, *, batches: int | None = None,
            max_depth: int | None = None, rr_depth: int | None = None, lanes: int | None = None,
            group: int | None = None, grad_mode: str = "adjoint", naive_steps: int = 64,
            progress: bool | None = None, return_stderr: bool = False, sampler: str | None = None,

@@ -57,12 +57,13 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, no_type_check
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import ArrayLike
 
 from jaxpt.accel import Accel, build_accel
 from jaxpt.camera import Camera, make_camera
@@ -347,7 +348,7 @@ class Scene(eqx.Module):
             if name not in known:
                 raise SceneError(f"{self.source}: unknown parameter {name!r}; known: {', '.join(known)}")
 
-    def with_params(self, params: dict[str, jax.Array]) -> Scene:
+    def with_params(self, params: dict[str, ArrayLike]) -> Scene:
         """The scene with the named parameters (:meth:`params`) replaced; differentiable. A texture
         or an envmap must keep its shape; the light-sampling distributions stay those of the scene
         as built (still unbiased with ``mis`` and ``path``; with ``nee``, an emitter that was black
@@ -398,7 +399,7 @@ class Scene(eqx.Module):
             scene = eqx.tree_at(lambda s: (s.med_albedo, s.med_sigma_t), scene, (med["albedo"], med["sigma_t"]))
         return scene.with_albedo(albedo).with_texels(texels)
 
-    def with_texels(self, texels: jax.Array) -> Scene:
+    def with_texels(self, texels: ArrayLike) -> Scene:
         """The same scene with another ``(T, 3)`` texel table (differentiable)."""
         return eqx.tree_at(lambda s: s.texels, self, jnp.asarray(texels, jnp.float32))
 
@@ -410,13 +411,14 @@ class Scene(eqx.Module):
             raise SceneError(f"{self.source}: unknown material {name!r}; "
                              f"known: {', '.join(self.material_names)}") from None
 
-    def with_albedo(self, albedo: jax.Array) -> Scene:
+    def with_albedo(self, albedo: ArrayLike) -> Scene:
         """The same scene with another ``(M, 3)`` albedo table (differentiable)."""
         return eqx.tree_at(lambda s: s.albedo, self, jnp.asarray(albedo, jnp.float32))
 
     def with_camera(self, camera: Camera) -> Scene:
         return eqx.tree_at(lambda s: s.camera, self, camera)
 
+    @no_type_check  # checks ``options`` itself, with the message users see
     def with_options(self, options: RenderOptions) -> Scene:
         """The same scene with other :class:`jaxpt.RenderOptions` (e.g. ``scene.options.replace(
         lanes=4096)``); raises :class:`SceneError` for photon mapping in a scene with media."""
@@ -486,7 +488,7 @@ class MeshSpec:
     vertices: np.ndarray
     faces: np.ndarray
     material: str
-    emission: tuple[float, float, float] | Texture = (0.0, 0.0, 0.0)
+    emission: tuple[float, float, float] | Texture | np.ndarray | dict = (0.0, 0.0, 0.0)
     name: str = "mesh"
     uv: np.ndarray | None = None
     colors: np.ndarray | None = None
@@ -1065,7 +1067,7 @@ def build_scene(
     max_depth: int | None = None, rr_depth: int | None = None, integrator: str | None = None,
     source: str = "<arrays>", accel_kind: str | None = None, sampler: str | None = None, sppm: SPPMOptions | None = None,
     environment: EnvironmentSpec | None = None, media: dict[str, Any] | None = None,
-    options: RenderOptions | None = None, lights: list[DeltaLightSpec] | None = None,
+    options: RenderOptions | None = None, lights: list[DeltaLightSpec] | list[dict] | None = None,
 ) -> Scene:
     """Build a :class:`Scene` from in-memory meshes (host side; validates like :func:`load_scene`).
 

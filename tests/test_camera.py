@@ -22,7 +22,7 @@ def test_pixel_rays_match_readme_formula():
         cam = make_camera([0, 0, 3.9], [0, 0, 0], [0, 1, 0], 39.3077, w, h, fov_axis=axis)
         rng = np.random.default_rng(0)
         pix = rng.integers(0, w * h, 50)
-        xi = rng.random((50, 4)).astype(np.float32)
+        xi = rng.random((50, 5)).astype(np.float32)
         o, d = generate_rays(cam, jnp.asarray(pix, jnp.int32), jnp.asarray(xi))
         for k in range(50):
             r, c = divmod(int(pix[k]), w)
@@ -33,7 +33,7 @@ def test_pixel_rays_match_readme_formula():
 
 def test_row_zero_is_top_and_col_zero_is_left():
     cam = make_camera([0, 0, 3.9], [0, 0, 0], [0, 1, 0], 40.0, 4, 4)
-    _, d = generate_rays(cam, jnp.array([0, 15], jnp.int32), jnp.full((2, 4), 0.5))
+    _, d = generate_rays(cam, jnp.array([0, 15], jnp.int32), jnp.full((2, 5), 0.5))
     assert d[0, 1] > 0 and d[0, 0] < 0  # top-left pixel looks up and left
     assert d[1, 1] < 0 and d[1, 0] > 0  # bottom-right looks down and right
 
@@ -41,7 +41,7 @@ def test_row_zero_is_top_and_col_zero_is_left():
 def test_thin_lens_focuses_on_the_focal_plane():
     cam = make_camera([0, 0, 0], [0, 0, -1], [0, 1, 0], 30.0, 4, 4, aperture_radius=0.1, focus_distance=2.0)
     rng = np.random.default_rng(1)
-    xi = rng.random((64, 4)).astype(np.float32)
+    xi = rng.random((64, 5)).astype(np.float32)
     xi[:, :2] = 0.5
     o, d = generate_rays(cam, jnp.full((64,), 5, jnp.int32), jnp.asarray(xi))
     o, d = np.asarray(o), np.asarray(d)

@@ -3,6 +3,8 @@ and the split of a render into the pure core (traced) and the host driver."""
 
 from __future__ import annotations
 
+import functools
+import inspect
 import json
 import shutil
 from pathlib import Path
@@ -69,6 +71,14 @@ def _scene_file(tmp_path: Path, integrator: dict) -> Path:
     return path
 
 
+def as_called_by_a_user(fn):
+    """``fn`` without the test suite's type checker (jaxtyping's hook, pyproject.toml), as a user
+    calls it: a wrong type then meets jaxpt's own check and its one-line message."""
+    if hasattr(fn, "__self__") and hasattr(fn, "__func__"):  # a bound method (also equinox's)
+        return functools.partial(inspect.unwrap(fn.__func__), fn.__self__)
+    return inspect.unwrap(fn)
+
+
 @pytest.mark.parametrize("field, value, message", [b for b in BAD if b[0] in ("max_depth", "rr_depth", "sampler",
                                                                               "integrator")])
 def test_scene_files_and_build_scene_report_the_same_rule(tmp_path, field, value, message, cornell):
@@ -80,12 +90,12 @@ def test_scene_files_and_build_scene_report_the_same_rule(tmp_path, field, value
         jaxpt.load_scene(_scene_file(tmp_path, {key: value}))
     assert str(err.value).endswith(f"scene.json: integrator.{key}: {rule}")
     with pytest.raises(SceneError) as err:
-        cornell.with_settings(**{field: value})
+        as_called_by_a_user(cornell.with_settings)(**{field: value})
     assert str(err.value) == f"{cornell.source}: integrator.{key}: {rule}"
     mesh = jaxpt.MeshSpec(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]]), np.array([[0, 1, 2]]), "m", (1, 1, 1))
     cam = jaxpt.CameraSpec(eye=(0.3, 0.3, 2), target=(0.3, 0.3, 0), up=(0, 1, 0), fov=40, width=4, height=4)
     with pytest.raises(SceneError) as err:
-        jaxpt.build_scene([mesh], {"m": [0.5, 0.5, 0.5]}, cam, **{field: value})
+        as_called_by_a_user(jaxpt.build_scene)([mesh], {"m": [0.5, 0.5, 0.5]}, cam, **{field: value})
     assert str(err.value) == f"<arrays>: integrator.{key}: {rule}"
 
 
@@ -96,7 +106,7 @@ def test_render_keywords_override_the_scenes_options(cornell):
         if field == "integrator":
             continue
         with pytest.raises(RenderSettingsError) as err:
-            jaxpt.render(scene, 2, **{field: value}, progress=False)
+            as_called_by_a_user(jaxpt.render)(scene, 2, **{field: value}, progress=False)
         assert str(err.value) == message
     with pytest.raises(RenderSettingsError, match="group must divide batches=4"):
         jaxpt.render(scene, 4, batches=4, group=3, progress=False)

@@ -56,12 +56,13 @@ def test_cosine_hemisphere_sampling_matches_its_pdf():
     def sample(key, m):
         u = jax.random.uniform(key, (m, 2))
         nn = jnp.broadcast_to(n, (m, 3))
-        wo, _, _ = lambertian.sample(jnp.full((m, 3), 0.5), None, None, nn, nn, u)
+        wo, _, _ = lambertian.sample(jnp.full((m, 3), 0.5), jnp.zeros(m), jnp.ones(m), nn, nn, u)
         return wo
 
     def pdf(w):
         nn = jnp.broadcast_to(n, w.shape)
-        return lambertian.pdf(None, None, None, nn, nn, jnp.asarray(w, jnp.float32))
+        ones = jnp.ones(w.shape[0])
+        return lambertian.pdf(jnp.full((w.shape[0], 3), 0.5), 0 * ones, ones, nn, nn, jnp.asarray(w, jnp.float32))
 
     res = chi2_direction_test(sample, pdf, jax.random.PRNGKey(0), n_samples=200_000, n_tests=N_TESTS)
     assert res.consistent, str(res)

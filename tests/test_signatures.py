@@ -1,63 +1,23 @@
-"""The shapes in the signatures (jaxtyping annotations) are true: real calls of the annotated
-functions give arguments and results of the annotated shapes, with the dimension names bound
-consistently across one call (R rays, L lanes, B batches, H x W pixels ...)."""
+"""The types in jaxpt's signatures are true: jaxtyping's pytest hook (``--jaxtyping-packages`` in
+pyproject.toml's ``addopts``, with beartype and PEP 484's numeric tower: an ``int`` passes for a
+``float``) checks every call of every jaxpt function in every test, arguments and result, array
+dtypes and shapes with one binding of the dimension names per call (R rays, L lanes, B batches,
+H x W pixels ...). This module checks that the hook is on and catches a wrong shape, and calls
+the annotated kernels once each on real data."""
 
 from __future__ import annotations
-
-import inspect
-import types
-import typing
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from jaxtyping import AbstractArray, Array, Float, jaxtyped
+from jaxtyping import TypeCheckError
 
 import jaxpt
 from jaxpt import materials, sampling
 from jaxpt.accel import Rays, any_hit, available_accels, build_accel, closest_hit
 from jaxpt.camera import generate_rays
 from jaxpt.render_core import plan_render, render_images
-
-
-def _array_types(hint) -> list:
-    """The jaxtyping types in an annotation (itself, or the members of a union)."""
-    if isinstance(hint, type) and issubclass(hint, AbstractArray):
-        return [hint]
-    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
-        return [h for h in typing.get_args(hint) if isinstance(h, type) and issubclass(h, AbstractArray)]
-    return []
-
-
-def _conforms(value, hint) -> bool:
-    if typing.get_origin(hint) is tuple:
-        args = typing.get_args(hint)
-        if Ellipsis in args:  # tuple[X, ...]: each element an X
-            return all(_conforms(v, args[0]) for v in value)
-        return all(_conforms(v, h) for v, h in zip(value, args, strict=True))
-    if typing.get_origin(hint) is dict or not _array_types(hint):
-        return True  # no array shape stated
-    return any(isinstance(value, h) for h in _array_types(hint)) or (
-        not isinstance(value, (jax.Array, np.ndarray)) and len(_array_types(hint)) < len(typing.get_args(hint)))
-
-
-def check_call(fn, *args, **kwargs):
-    """Call ``fn`` and assert that every annotated array argument and the result have their
-    annotated shapes and dtypes, one binding of the dimension names for the whole call."""
-    hints = typing.get_type_hints(fn)
-    bound = inspect.signature(fn).bind(*args, **kwargs)
-    out = fn(*args, **kwargs)
-
-    @jaxtyped(typechecker=None)
-    def verify():
-        for name, value in bound.arguments.items():
-            assert _conforms(value, hints.get(name)), f"{fn.__name__}: argument {name} {np.shape(value)}"
-        assert _conforms(out, hints["return"]), f"{fn.__name__}: result {jax.tree.map(np.shape, out)}"
-
-    verify()
-    return out
-
 
 R = 37
 
@@ -67,62 +27,53 @@ def _unit(key, n=R):
     return v / jnp.linalg.norm(v, axis=1, keepdims=True)
 
 
-def test_sampling_signatures():
+def test_the_hook_checks_jaxpt_and_can_fail():
+    """A wrong shape, a dimension that disagrees between two arguments, and a wrong type are each
+    refused at the call (without the hook these calls would run)."""
+    with pytest.raises(TypeCheckError, match="square_to_cosine_hemisphere"):
+        sampling.square_to_cosine_hemisphere(jnp.zeros((R, 3)))  # annotated (R, 2)
+    with pytest.raises(TypeCheckError, match="to_world"):
+        sampling.to_world(_unit(jax.random.PRNGKey(0)), _unit(jax.random.PRNGKey(1), R + 1))
+    with pytest.raises(TypeCheckError, match="orthonormal_basis"):
+        sampling.orthonormal_basis(np.zeros((R, 3), np.float32))  # a numpy array where a jax.Array is annotated
+    local = sampling.square_to_cosine_hemisphere(jnp.zeros((R, 2)))
+    assert local.shape == (R, 3)
+
+
+def test_sampling_kernels():
     u = jax.random.uniform(jax.random.PRNGKey(0), (R, 2))
     n = _unit(jax.random.PRNGKey(1))
-    local = check_call(sampling.square_to_cosine_hemisphere, u)
-    check_call(sampling.cosine_hemisphere_pdf, local)
-    check_call(sampling.to_world, local, n)
-    check_call(sampling.orthonormal_basis, n)
-    keys = check_call(sampling.batch_keys, sampling.seed_key(3), jnp.arange(R, dtype=jnp.int32))
-    check_call(sampling.stream_uniforms, keys, 2, 5)
-    check_call(sampling.sample_key_in_batch, keys, jnp.arange(R, dtype=jnp.int32), jnp.zeros(R, jnp.int32))
+    local = sampling.square_to_cosine_hemisphere(u)
+    sampling.cosine_hemisphere_pdf(local)
+    sampling.to_world(local, n)
+    sampling.orthonormal_basis(n)
+    keys = sampling.batch_keys(sampling.seed_key(3), jnp.arange(R, dtype=jnp.int32))
+    sampling.stream_uniforms(keys, 2, 5)
+    sampling.sample_key_in_batch(keys, jnp.arange(R, dtype=jnp.int32), jnp.zeros(R, jnp.int32))
 
 
-def test_camera_accel_and_bsdf_signatures(cornell):
+def test_camera_accel_and_bsdf_kernels(cornell):
     cam = cornell.with_settings(width=8, height=5).camera
-    o, d = check_call(generate_rays, cam, jnp.arange(R, dtype=jnp.int32) % 40,
-                      jax.random.uniform(jax.random.PRNGKey(2), (R, 5)))
+    o, d = generate_rays(cam, jnp.arange(R, dtype=jnp.int32) % 40, jax.random.uniform(jax.random.PRNGKey(2), (R, 5)))
     tris = np.random.default_rng(0).uniform(-1, 1, (300, 3, 3)).astype(np.float32)
     rays = Rays.make(o, d)
     for kind in available_accels():
         acc = build_accel(tris, kind=kind)
-        hit = check_call(closest_hit, acc, rays)
-        assert hit.t.shape == (R,)
-        check_call(any_hit, acc, rays)
+        assert closest_hit(acc, rays).t.shape == (R,)
+        assert any_hit(acc, rays).shape == (R,)
     lanes = {"mtype": jnp.zeros(R, jnp.int32), "albedo": jnp.full((R, 3), 0.5), "alpha": jnp.full(R, 0.2),
              "ior": jnp.full(R, 1.5), "n": jnp.tile(jnp.array([[0.0, 0.0, 1.0]]), (R, 1))}
     wi = jnp.abs(_unit(jax.random.PRNGKey(3)))
     wo = jnp.abs(_unit(jax.random.PRNGKey(4)))
-    types_ = (0,)
-    check_call(materials.bsdf_eval, types_, **lanes, wi=wi, wo=wo)
-    check_call(materials.bsdf_pdf, types_, **lanes, wi=wi, wo=wo)
-    check_call(materials.bsdf_sample, types_, **lanes, wi=wi, u=jax.random.uniform(jax.random.PRNGKey(5), (R, 3)))
+    materials.bsdf_eval((0,), **lanes, wi=wi, wo=wo)
+    materials.bsdf_pdf((0,), **lanes, wi=wi, wo=wo)
+    materials.bsdf_sample((0,), **lanes, wi=wi, u=jax.random.uniform(jax.random.PRNGKey(5), (R, 3)))
 
 
-def test_render_signatures(cornell):
+def test_render_entry_points(cornell):
     scene = cornell.with_settings(width=5, height=3)
-    images = check_call(jaxpt.render_batches, scene, 4, 1, batches=2, progress=False)
+    images = jaxpt.render_batches(scene, 4, 1, batches=2, progress=False)
     assert images.shape == (2, 3, 5, 3)
-    check_call(jaxpt.batch_stderr, images)
-    check_call(render_images, scene, plan_render(scene, 4, batches=2), 1)
-    check_call(jaxpt.albedo_gradient_batches, scene, np.ones((3, 5, 3), np.float32), 4, 1, batches=2,
-               progress=False)
-
-
-def _wrong_result(u: Float[Array, "R 2"]) -> Float[Array, "R 3"]:
-    return u
-
-
-def _first(a: Float[Array, "R 3"], b: Float[Array, " R"]) -> Float[Array, " R"]:
-    return a[:, 0]
-
-
-def test_the_check_can_fail():
-    """A result that contradicts its annotation is caught, and so is an argument whose dimension
-    disagrees with another argument's (one binding of R per call)."""
-    with pytest.raises(AssertionError, match="result"):
-        check_call(_wrong_result, jnp.zeros((R, 2)))
-    with pytest.raises(AssertionError, match="argument b"):
-        check_call(_first, jnp.zeros((R, 3)), jnp.zeros((R + 1,)))
-    check_call(_first, jnp.zeros((R, 3)), jnp.zeros((R,)))
+    jaxpt.batch_stderr(images)
+    render_images(scene, plan_render(scene, 4, batches=2), 1)
+    jaxpt.albedo_gradient_batches(scene, np.ones((3, 5, 3), np.float32), 4, 1, batches=2, progress=False)

@@ -133,7 +133,7 @@ def _fine(acc: GridAccel) -> tuple[Array, Array]:
 _REACH_CAP = 1023
 
 
-def _code(scale: Array, far: Array, near: Array) -> Array:
+def _code(scale: Array | int, far: Array, near: Array) -> Array:
     """int32 region code: scale (3 bits), far and near (10 bits each, <= _REACH_CAP)."""
     return scale | (far << 3) | (near << 13)
 

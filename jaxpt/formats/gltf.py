@@ -769,7 +769,7 @@ class _Materials:
         self._done: dict[int | None, tuple[str, np.ndarray]] = {}
         self._lambertian: list[str] = []
 
-    def get(self, index: int | None, tmat: Any) -> tuple[str, np.ndarray]:
+    def get(self, index: int | None, tmat: Any) -> tuple[str, np.ndarray | Texture]:
         """``(jaxpt material name, emission)`` of glTF material ``index`` (``None``: the default)."""
         if index not in self._done:
             if index is None:

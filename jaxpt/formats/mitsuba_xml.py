@@ -1050,7 +1050,7 @@ class _Importer:
         ``to_world`` Mitsuba keeps the winding (its face normal is that of the moved triangle) while
         jaxpt keeps the image of the front side. Notes the shading difference of smooth meshes."""
         face_normals = self.get_bool(props, "face_normals", False)
-        mirrored = to_world is not None and np.linalg.det(to_world[:3, :3]) < 0
+        mirrored = to_world is not None and bool(np.linalg.det(to_world[:3, :3]) < 0)
         if not face_normals:
             self.note(node, "Mitsuba shades this mesh with smooth vertex normals (face_normals is false); "
                             "jaxpt always shades with face normals (add <boolean name=\"face_normals\" "

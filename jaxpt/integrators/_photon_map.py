@@ -59,7 +59,7 @@ def _cell(x: Array, cell_size: Array) -> Array:
     return jnp.floor(x / cell_size).astype(jnp.int32)
 
 
-def build_photon_grid(positions: Array, valid: Array, cell_size: Array, buckets: int) -> PhotonGrid:
+def build_photon_grid(positions: Array, valid: Array, cell_size: Array | float, buckets: int) -> PhotonGrid:
     """The grid of photons at ``positions`` (P, 3) where ``valid`` (P,) bool, with cells of
     ``cell_size`` (scalar > 0) hashed into ``buckets`` (static power of two) buckets."""
     cell_size = jnp.asarray(cell_size, jnp.float32)

@@ -118,7 +118,7 @@ class SPPMState(NamedTuple):
     exceeded: Array   # () int32 rays stopped by the traversal bound so far (a bug if > 0)
 
 
-def initial_state(num_pixels: int, radius: float, capacity: int | None = None) -> SPPMState:
+def initial_state(num_pixels: int, radius: float | Array, capacity: int | None = None) -> SPPMState:
     """The state before the first iteration: radius ``radius`` for each of the ``num_pixels``
     pixels. ``capacity`` >= num_pixels rows (default: num_pixels): the rows past the pixels are a
     pool's unused slots, with radius 0 (they never gather; :func:`sppm_iteration`)."""

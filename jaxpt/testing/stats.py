@@ -450,10 +450,10 @@ class MeanTest:
     (0 if a zero-stderr component differs from ``expected``); ``dof`` None means normal z.
     """
 
-    mean: np.ndarray
-    stderr: np.ndarray
-    expected: np.ndarray
-    z: np.ndarray
+    mean: np.ndarray | np.floating | float
+    stderr: np.ndarray | np.floating | float
+    expected: np.ndarray | np.floating | float
+    z: np.ndarray | np.floating | float
     p_value: float
     alpha: float
     consistent: bool
