@@ -3,8 +3,9 @@
 A diffuse plane lit by one delta light has a closed-form radiance at every point (the light's
 irradiance times albedo / pi; a plane cannot light itself), which
 :func:`jaxpt.testing.scenes.delta_light_plane` averages over each pixel by quadrature. Renders are
-compared pixel block by pixel block with :func:`jaxpt.testing.compare_images` at alpha 1e-3 on 16
-independent batches; each check is shown able to fail (a 2 % brighter light, the other spot
+compared pixel block by pixel block with :func:`jaxpt.testing.compare_images` at alpha 1e-3 on 256
+spp in 16 independent batches (the only noise is where the pixel's samples land, and a batch of
+16 is near-normal there); each check is shown able to fail (a 2 % brighter light, the other spot
 profile, a cutoff one degree narrower). A directional light on a plane has no variance at all:
 that one is exact to float32 rounding. Light selection among delta, area and environment lights
 is checked by superposition: the scene with all three is the sum of its three one-light renders.
@@ -114,11 +115,11 @@ def _mixed(lights: list[dict], emission, environment) -> dict:
 def test_delta_area_and_environment_lights_add_up():
     """Light selection (delta 1/2, then environment 1/2, then triangles) is unbiased: the render
     with a point light, a spot, an area light and a sky equals the sum of the renders with each
-    kind alone (independent seeds, 32 batches of 128 spp; the point light 5 % brighter, 1-2 % of
-    the image, is caught)."""
+    kind alone (independent seeds, 512 spp each in 32 batches of 16; the point light 5 % brighter,
+    1-2 % of the image, is caught)."""
     def image(lights, emission, environment, seed):
         scene = scene_from_dict(_mixed(lights, emission, environment), ".", "mixed")
-        r = jaxpt.render(scene, 128, seed, batches=32, return_stderr=True, progress=False)
+        r = jaxpt.render(scene, 512, seed, batches=32, return_stderr=True, progress=False)
         return np.asarray(r.image, np.float64), np.asarray(r.stderr, np.float64)
 
     lamp, sky, point = [4.0, 4.0, 4.0], [0.2, 0.3, 0.4], {**POINT, "intensity": [12.0, 8.0, 4.0]}

@@ -195,7 +195,7 @@ def _agrees_with(reference: Path, scene, spp: int = 512) -> bool:
 def test_point_spot_and_directional_lights_render_as_in_mitsuba():
     """The Cornell box lit by a point light, a spot (look-at ``to_world``, cutoff 18, beam 10) and a
     directional light, path traced to depth 6, against Mitsuba 3.9.1 (64 x 1024 spp at 32 x 32,
-    experiments/make_delta_lights_reference.py; jaxpt as many, 32 x 2048). The red wall 3 % brighter is caught, and so is
+    experiments/make_delta_lights_reference.py; jaxpt 2,048 spp in 32 batches). The red wall 3 % brighter is caught, and so is
     the spot with glTF's smooth profile instead of Mitsuba's linear one."""
     from jaxpt.scene import scene_from_dict
 
