@@ -924,12 +924,13 @@ _DEPTH_ZERO = ("{src}: max_depth 0 traces no path segment: the image will be bla
 
 def black_image_causes(tris: np.ndarray, normals: np.ndarray, emission: np.ndarray, mesh_of: np.ndarray,
                        mesh_names: list[str], two_sided: np.ndarray, camera: Camera, max_depth: int,
-                       src: str, environment: bool = False) -> list[str]:
+                       src: str, environment: bool = False, delta_lights: bool = False) -> list[str]:
     """HOST: reasons why a scene renders black, or shows a mesh too small to see, as warning
     messages. Checked:
 
     * ``max_depth`` 0;
-    * no emitters: no triangle has a positive emission and no environment emits;
+    * no emitters: no triangle has a positive emission, no environment emits and there is no
+      point, spot or directional light;
     * the camera sees no geometry: every triangle lies entirely behind the camera's image plane or
       entirely outside one of the four sides of its view pyramid (widened by the lens aperture and
       the shutter motion), i.e. the camera's rays can hit nothing;
@@ -949,12 +950,15 @@ def black_image_causes(tris: np.ndarray, normals: np.ndarray, emission: np.ndarr
     :func:`build_scene` (a later ``with_camera`` is not checked).
     ``tris`` (N, 3, 3), ``normals`` (N, 3), ``emission`` (N, 3), ``mesh_of`` (N,) the index into
     ``mesh_names`` of each triangle, ``two_sided`` (N,) bool (dielectric, null or two-sided);
-    ``environment``: an environment emits (rays that see no geometry see it)."""
+    ``environment``: an environment emits (rays that see no geometry see it); ``delta_lights``:
+    the scene has point, spot or directional lights (they light surfaces, but a ray that misses
+    or meets a back side still sees nothing)."""
     out = []
     if max_depth == 0:
         out.append(_DEPTH_ZERO.format(src=src))
-    if not np.any(emission > 0) and not environment:
-        out.append(f"{src}: no emitters (no mesh has a positive emission, no environment): the image will be black")
+    if not np.any(emission > 0) and not environment and not delta_lights:
+        out.append(f"{src}: no emitters (no mesh has a positive emission, no environment, no point, spot or "
+                   "directional light): the image will be black")
     eye = np.asarray(camera.eye, np.float64)
     basis = np.stack([np.asarray(v, np.float64) for v in (camera.right, camera.up, camera.forward)])
     motion = float(np.linalg.norm(camera.shutter_motion))
@@ -1223,7 +1227,7 @@ def build_scene(
     check_delta_integrator(integrator, len(lights), src)
     for message in black_image_causes(tris, normals, em, mesh_of, [m.name for m in meshes],
                                       np.array([m.type in ("dielectric", "null") or m.two_sided for m in mats])[mat], cam,
-                                      max_depth, src, environment=emits(environment) or bool(lights)):
+                                      max_depth, src, environment=emits(environment), delta_lights=bool(lights)):
         warn(message)
     accel = _build_accel(tris.astype(np.float32), options.accel, src)
     scale = max(extent, float(np.abs(tris).max()))

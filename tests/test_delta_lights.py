@@ -167,3 +167,12 @@ def test_a_scene_lit_only_by_delta_lights_gets_no_default_sky_and_no_black_warni
     assert emits_light(data)
     scene_from_dict(data, ".", "s")
     assert not [w for w in recwarn if "no emitters" in str(w.message)]
+
+
+def test_a_camera_that_sees_nothing_still_warns_under_delta_lights():
+    """A delta light lights surfaces but is never seen: a camera looking away from all geometry
+    renders black, and says so (an environment would have been seen instead)."""
+    data = _mixed([POINT], [0.0] * 3, None)
+    data["camera"] = {**data["camera"], "eye": [0.0, 5.0, 0.0], "target": [0.0, 10.0, 0.0], "up": [0.0, 0.0, 1.0]}
+    with pytest.warns(jaxpt.JaxptWarning, match="the camera sees no geometry"):
+        scene_from_dict(data, ".", "s")
