@@ -76,7 +76,7 @@ def read_serialized(path: str | Path, shape_index: int = 0
     if identifier != IDENTIFIER or version not in VERSIONS:
         raise MeshFileError(f"mesh {shape_index} does not start with a valid header")
     try:
-        raw = zlib.decompressobj().decompress(data[start + 4:])
+        raw = zlib.decompressobj().decompress(memoryview(data)[start + 4:])  # stops at the stream's end
     except zlib.error as exc:
         raise MeshFileError(f"mesh {shape_index}: its compressed data is damaged ({exc})") from None
     flags = struct.unpack("<I", raw[:4])[0]

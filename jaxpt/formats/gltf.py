@@ -79,6 +79,7 @@ from urllib.parse import unquote
 
 import numpy as np
 
+from jaxpt.delta_lights import DELTA_LIGHT_TYPES
 from jaxpt.diagnostics import warn
 from jaxpt.errors import SceneError
 from jaxpt.io import srgb_decode
@@ -1018,7 +1019,7 @@ def _punctual_light(light: dict, m: np.ndarray, where: str, label: str, src: str
     angles are ``innerConeAngle`` (default 0) and ``outerConeAngle`` (default pi/4) with glTF's
     smooth profile; ``range`` is ignored (the inverse-square law to any distance), with a note."""
     kind = light.get("type")
-    if kind not in ("point", "spot", "directional"):
+    if kind not in DELTA_LIGHT_TYPES:
         raise SceneError(f"{src}: {where}.type: expected 'point', 'spot' or 'directional', got {kind!r}")
     color = _numbers(light, "color", [1.0, 1.0, 1.0], src, where)
     intensity = _number(light, "intensity", 1.0, src, where)

@@ -248,16 +248,10 @@ def light_barycentrics(u: jax.Array) -> tuple[jax.Array, jax.Array]:
     return su * (1.0 - u[:, 2]), su * u[:, 2]
 
 
-def pick_environment(env, u: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Choose the environment (probability ``env.select``) or the emissive triangles with
-    ``u[:, 0]``, and rescale ``u[:, 0]`` so that it stays uniform in either branch: ``(picked (L,)
-    bool, u (L, K))``."""
-    return pick_branch(env.select, u)
-
-
 def pick_branch(s: jax.Array, u: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Choose a branch of probability ``s`` with ``u[:, 0]`` and rescale ``u[:, 0]`` so that it
-    stays uniform in either branch: ``(picked (L,) bool, u (L, K))``."""
+    """Choose a branch of probability ``s`` with ``u[:, 0]`` (the environment against the emissive
+    triangles with ``s = env.select``, the delta lights against the rest with their ``select``)
+    and rescale ``u[:, 0]`` so that it stays uniform in either branch: ``(picked (L,) bool, u (L, K))``."""
     pick = u[:, 0] < s
     u0 = jnp.where(pick, u[:, 0] / s, (u[:, 0] - s) / jnp.where(s < 1.0, 1.0 - s, 1.0))
     return pick, jnp.concatenate([jnp.clip(u0, 0.0, 1.0 - 2.0**-24)[:, None], u[:, 1:]], axis=1)
@@ -292,7 +286,7 @@ def _sample_area_or_environment(scene, x: jax.Array, u: jax.Array):
     the probability of not picking a delta light)."""
     env = scene.environment
     if env.kind != "none":
-        pick_env, u = pick_environment(env, u)
+        pick_env, u = pick_branch(env.select, u)
         s = env.select
     i, y = _light_point(scene.lights, u)
     tri = scene.lights.tri[i]

@@ -58,7 +58,7 @@ from jaxpt.integrators._path import (
     continuation_origin,
     emitter_point,
     light_sample_unblocked,
-    pick_environment,
+    pick_branch,
     roulette,
     segment_limit,
     select_lanes,
@@ -235,7 +235,7 @@ def emit_photons(scene, keys: Array) -> tuple[Array, Array, Array, Array]:
     u = stream_uniforms(keys, CAMERA_STREAM, 5)
     env = scene.environment
     if env.kind != "none":
-        from_env, u = pick_environment(env, u)
+        from_env, u = pick_branch(env.select, u)
     tri, y = emitter_point(scene, u[:, :3])
     n = scene.normals[tri]
     direction = to_world(square_to_cosine_hemisphere(u[:, 3:5]), n)
