@@ -228,5 +228,5 @@ def test_mitsubas_hello_world_renders_as_in_mitsuba():
     scene = scene.with_settings(width=64, height=48)
     assert scene.delta_lights.count == 2 and scene.max_depth == 2
     reference = HELLO.parent / "hello_64"
-    assert _agrees_with(reference, scene, spp=128)
-    assert not _agrees_with(reference, scene.with_albedo(np.asarray(scene.albedo) * 1.03), spp=128)
+    assert _agrees_with(reference, scene)  # 512 spp in 32 batches of 16: near-normal batch means
+    assert not _agrees_with(reference, scene.with_albedo(np.asarray(scene.albedo) * 1.03))
