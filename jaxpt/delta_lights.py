@@ -116,9 +116,9 @@ class DeltaLightSpec:
 
 
 def _unit(v: Any, src: str, where: str) -> tuple[float, float, float]:
-    from jaxpt.scene import _vec
+    from jaxpt.scene.fields import read_vector
 
-    d = np.asarray(_vec(v, 3, src, where), np.float64)
+    d = np.asarray(read_vector(v, 3, src, where), np.float64)
     norm = float(np.linalg.norm(d))
     if norm == 0.0:
         raise SceneError(f"{src}: {where}: must not be zero")
@@ -127,7 +127,7 @@ def _unit(v: Any, src: str, where: str) -> tuple[float, float, float]:
 
 def parse_lights(value: Any, src: str) -> list[DeltaLightSpec]:
     """Validate the scene file's ``"lights"`` list (see the module docs); errors name the entry."""
-    from jaxpt.scene import _check_keys, _number, _vec
+    from jaxpt.scene.fields import check_fields, read_number, read_vector
 
     if not isinstance(value, list):
         raise SceneError(f"{src}: lights: expected a list of point, spot or directional lights")
@@ -140,25 +140,25 @@ def parse_lights(value: Any, src: str) -> list[DeltaLightSpec]:
                              "(area lights are meshes with an 'emission', see 'meshes')")
         required = {"point": ("position", "intensity"), "spot": ("position", "intensity"),
                     "directional": ("direction", "irradiance")}[kind]
-        _check_keys(light, _KEYS[kind], src, where, required=required)
+        check_fields(light, _KEYS[kind], src, where, required=required)
         name = str(light.get("name", f"{kind}_{i}"))
         amount = "irradiance" if kind == "directional" else "intensity"
         spec: dict[str, Any] = {"type": kind, "name": name,
-                                "value": tuple(_vec(light[amount], 3, src, f"{where}.{amount}", lo=0.0))}
+                                "value": tuple(read_vector(light[amount], 3, src, f"{where}.{amount}", lo=0.0))}
         if kind != "directional":
-            spec["position"] = tuple(_vec(light["position"], 3, src, f"{where}.position"))
+            spec["position"] = tuple(read_vector(light["position"], 3, src, f"{where}.position"))
         if kind == "directional":
             spec["direction"] = _unit(light["direction"], src, f"{where}.direction")
         elif kind == "spot":
             if ("target" in light) == ("direction" in light):
                 raise SceneError(f"{src}: {where}: a spot light takes either 'target' or 'direction'")
             if "target" in light:
-                axis = np.subtract(_vec(light["target"], 3, src, f"{where}.target"), spec["position"])
+                axis = np.subtract(read_vector(light["target"], 3, src, f"{where}.target"), spec["position"])
                 spec["direction"] = _unit(axis.tolist(), src, f"{where}.target - position")
             else:
                 spec["direction"] = _unit(light["direction"], src, f"{where}.direction")
-            cutoff = _number(light.get("cutoff_angle", SPOT_CUTOFF_DEFAULT), src, f"{where}.cutoff_angle")
-            beam = _number(light.get("beam_width", 0.75 * cutoff), src, f"{where}.beam_width")
+            cutoff = read_number(light.get("cutoff_angle", SPOT_CUTOFF_DEFAULT), src, f"{where}.cutoff_angle")
+            beam = read_number(light.get("beam_width", 0.75 * cutoff), src, f"{where}.beam_width")
             spec.update(cutoff=math.radians(cutoff), beam=math.radians(beam), falloff=light.get("falloff", "linear"))
         try:
             out.append(DeltaLightSpec(**spec))

@@ -97,7 +97,7 @@ def envmap_texels(image: np.ndarray, where: str) -> np.ndarray:
 def parse_environment(value: Any, base_dir: Path, src: str) -> EnvironmentSpec:
     """Validate the scene file's ``"environment"`` object (see the module docs)."""
     from jaxpt.io import ImageFileError, load_image
-    from jaxpt.scene import _check_keys, _number, _vec
+    from jaxpt.scene.fields import check_fields, read_number, read_vector
 
     where = "environment"
     if not isinstance(value, dict):
@@ -106,9 +106,9 @@ def parse_environment(value: Any, base_dir: Path, src: str) -> EnvironmentSpec:
     if kind not in ENVIRONMENT_TYPES:
         raise SceneError(f"{src}: {where}.type: unknown environment emitter {kind!r}; "
                          f"supported: {', '.join(ENVIRONMENT_TYPES)}")
-    _check_keys(value, _KEYS[kind], src, where, required=("radiance",) if kind == "constant" else ("file",))
+    check_fields(value, _KEYS[kind], src, where, required=("radiance",) if kind == "constant" else ("file",))
     if kind == "constant":
-        return EnvironmentSpec("constant", tuple(_vec(value["radiance"], 3, src, f"{where}.radiance", lo=0.0)))
+        return EnvironmentSpec("constant", tuple(read_vector(value["radiance"], 3, src, f"{where}.radiance", lo=0.0)))
     if not isinstance(value["file"], str):
         raise SceneError(f"{src}: {where}.file: expected a path string, got {value['file']!r}")
     path = base_dir / value["file"]
@@ -118,7 +118,7 @@ def parse_environment(value: Any, base_dir: Path, src: str) -> EnvironmentSpec:
         image = load_image(path)
     except (ImageFileError, OSError, ValueError) as exc:  # unreadable or unsupported: say which file and why
         raise SceneError(f"{src}: {where}.file: cannot read the envmap: {exc}") from None
-    scale = _number(value.get("scale", 1.0), src, f"{where}.scale")
+    scale = read_number(value.get("scale", 1.0), src, f"{where}.scale")
     if scale < 0:
         raise SceneError(f"{src}: {where}.scale: must be >= 0, got {scale}")
     texels = envmap_texels(image, f"{src}: {where}.file ({path.name})") * np.float32(scale)

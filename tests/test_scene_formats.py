@@ -38,7 +38,7 @@ def test_unknown_suffix_and_misplaced_options(tmp_path):
     bad.write_text("camera: {}")
     with pytest.raises(SceneError, match=r"unknown scene format '\.yaml'; supported: \.json"):
         jaxpt.load_scene(bad)
-    with pytest.raises(SceneError, match="apply to Mitsuba XML scenes only"):
+    with pytest.raises(SceneError, match="apply to Mitsuba 3 XML scenes only"):
         jaxpt.load_scene(CORNELL / "scene.json", lenient=True)
 
 

@@ -74,7 +74,7 @@ from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 from urllib.parse import unquote
 
 import numpy as np
@@ -83,6 +83,7 @@ from jaxpt.delta_lights import DELTA_LIGHT_TYPES
 from jaxpt.diagnostics import warn
 from jaxpt.errors import SceneError
 from jaxpt.io import srgb_decode
+from jaxpt.scene import CameraSpec, MeshSpec, Scene, build_scene, register_format
 from jaxpt.scene_defaults import (
     DEFAULT_ENVIRONMENT,
     SceneOverrides,
@@ -92,9 +93,6 @@ from jaxpt.scene_defaults import (
 )
 from jaxpt.textures import Texture
 from jaxpt.transforms import apply as apply_transform
-
-if TYPE_CHECKING:
-    from jaxpt.scene import Scene
 
 __all__ = ["describe_gltf_import", "gltf_to_dict", "load_gltf", "pbr_to_material"]
 
@@ -1100,7 +1098,6 @@ def load_gltf(path: str | Path, *, accel_kind: str | None = None, width: int | N
     Every approximated, dropped or added item is issued as a :class:`jaxpt.JaxptWarning`; ``summary``, if
     given, receives the full summary (:func:`describe_gltf_import`: mapped, approximated, dropped, added)."""
     from jaxpt.environment import parse_environment
-    from jaxpt.scene import CameraSpec, MeshSpec, build_scene
 
     data, notes, arrays = gltf_to_dict(path, width=width, height=height, overrides=overrides)
     src = str(path)
@@ -1119,3 +1116,9 @@ def load_gltf(path: str | Path, *, accel_kind: str | None = None, width: int | N
     environment = parse_environment(data["environment"], Path(path).parent, src) if "environment" in data else None
     return build_scene(meshes, data["materials"], camera, source=src, accel_kind=accel_kind,
                        environment=environment, lights=data.get("lights"))
+
+
+register_format((".gltf",), "glTF 2.0", lambda path, r: load_gltf(
+    path, accel_kind=r.accel_kind, summary=r.summary, overrides=r.overrides))
+register_format((".glb",), "glTF 2.0 (binary)", lambda path, r: load_gltf(
+    path, accel_kind=r.accel_kind, summary=r.summary, overrides=r.overrides))

@@ -55,10 +55,10 @@ import numpy as np
 
 from jaxpt.errors import SceneError
 from jaxpt.io import srgb_decode
+from jaxpt.scene import Scene, register_format, scene_from_dict
 from jaxpt.transforms import look_at, rotate, scale, translate
 
 if TYPE_CHECKING:
-    from jaxpt.scene import Scene
     from jaxpt.scene_defaults import SceneOverrides
 
 __all__ = ["CONDUCTOR_PRESETS", "IOR_TABLE", "load_mitsuba_xml", "mitsuba_xml_to_dict", "snake_case"]
@@ -1540,7 +1540,6 @@ def load_mitsuba_xml(path: str | Path, *, params: dict[str, str] | None = None, 
     """Load a Mitsuba 3 XML scene as a :class:`jaxpt.scene.Scene` (see :func:`mitsuba_xml_to_dict`);
     each note is issued as a :class:`jaxpt.JaxptWarning`. ``overrides``: a camera or environment
     in place of the file's (:class:`jaxpt.scene_defaults.SceneOverrides`)."""
-    from jaxpt.scene import scene_from_dict
     from jaxpt.scene_defaults import apply_overrides
 
     result = _convert(path, params, lenient)
@@ -1551,3 +1550,7 @@ def load_mitsuba_xml(path: str | Path, *, params: dict[str, str] | None = None, 
                                accel_kind=accel_kind)
     except SceneError as exc:
         raise SceneError(_locate(str(exc), result, str(path))) from None
+
+
+register_format((".xml",), "Mitsuba 3 XML", lambda path, r: load_mitsuba_xml(
+    path, params=r.params, lenient=r.lenient, accel_kind=r.accel_kind, overrides=r.overrides), takes_parameters=True)
