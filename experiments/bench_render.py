@@ -23,7 +23,7 @@ import trimesh
 
 import jaxpt
 from jaxpt.integrators import primal_images_and_counts
-from jaxpt.render_core import plan_render
+from jaxpt.rendering.core import plan_render
 from jaxpt.sampling import seed_key
 
 

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 import jaxpt
-from jaxpt.rendering_sppm import render_sppm
+from jaxpt.rendering.sppm import render_sppm
 from jaxpt.testing.scenes import caustic_scene
 
 

@@ -10,7 +10,7 @@ albedos), :func:`fit` (optimistix fits of albedos to target images),
 
 The public names are imported on first use (:pep:`562`), so ``import jaxpt`` and the command
 line's ``--help`` do not load JAX; ``jaxpt.render`` is the function (its module is
-:mod:`jaxpt.rendering`).
+:mod:`jaxpt.rendering.entry_points`, re-exported by the package :mod:`jaxpt.rendering`).
 """
 
 from typing import TYPE_CHECKING
@@ -26,7 +26,7 @@ _EXPORTS = {
     "jaxpt.options": ("RenderOptions", "SPPMOptions"),
     "jaxpt.rendering": ("RenderResult", "albedo_gradient_batches", "batch_stderr", "param_gradient_batches",
                         "render", "render_batches"),
-    "jaxpt.rendering_sppm": ("SPPMResult", "render_sppm", "sppm_image"),
+    "jaxpt.rendering.sppm": ("SPPMResult", "render_sppm", "sppm_image"),
     "jaxpt.scene": ("CameraSpec", "Material", "MeshSpec", "Scene", "build_scene", "load_scene"),
     "jaxpt.textures": ("Texture", "load_texture"),
 }
@@ -65,7 +65,7 @@ if TYPE_CHECKING:  # what the lazy names are, for type checkers and IDEs
         render,
         render_batches,
     )
-    from jaxpt.rendering_sppm import SPPMResult, render_sppm, sppm_image
+    from jaxpt.rendering.sppm import SPPMResult, render_sppm, sppm_image
     from jaxpt.scene import CameraSpec, Material, MeshSpec, Scene, build_scene, load_scene
     from jaxpt.textures import Texture, load_texture
 

@@ -45,8 +45,8 @@ from jaxpt.fit_uncertainty import FitUncertainty, format_with_error, sandwich_st
 from jaxpt.fit_uncertainty import none as no_uncertainty
 from jaxpt.materials import ALPHA_MIN
 from jaxpt.options import SOLVERS
-from jaxpt.render_core import scene_tables, table_vjp
 from jaxpt.rendering import adjoint_flags, adjoint_param_names, render
+from jaxpt.rendering.core import scene_tables, table_vjp
 from jaxpt.scene import Scene
 
 #: With ``fresh_noise``, step i renders its residuals with seed + i and its gradient with

@@ -63,7 +63,7 @@ def _choice(value: Any, name: str, choices: tuple[str, ...]) -> str:
 @no_type_check  # validates its own fields, with the messages users see (not a type checker's)
 @dataclass(frozen=True)
 class SPPMOptions:
-    """Photon-mapping settings (integrator ``"sppm"``), see :mod:`jaxpt.rendering_sppm`.
+    """Photon-mapping settings (integrator ``"sppm"``), see :mod:`jaxpt.rendering.sppm`.
 
     ``iterations`` (camera samples per pixel), ``photons`` per iteration (``None``: the pixel
     count, at least 16,384), initial gather ``radius`` in world units (``None``: 1/100 of the
@@ -113,7 +113,7 @@ class RenderOptions:
     ``lanes``: paths in flight per scheduler call of the path integrators (memory ~ lanes x 200
     bytes; ``None``: 8192 on the CPU, 2^18 on accelerators; photon mapping has its own photon
     lanes, :func:`jaxpt.render_sppm`). ``group``: batches per scheduler call (``None``: as many as
-    memory allows, see :func:`jaxpt.render_core.plan_render`). ``hide_emitters``: emitters seen
+    memory allows, see :func:`jaxpt.rendering.core.plan_render`). ``hide_emitters``: emitters seen
     directly from the camera (the first path segment: emitting surfaces and the environment) add
     no radiance, as Mitsuba's ``hide_emitters``; they still light the scene.
     """

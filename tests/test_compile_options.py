@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 import jaxpt
-from jaxpt import render_core as core
-from jaxpt import render_driver as drv
 from jaxpt.accel import available_accels
 from jaxpt.compile_options import lean_options_supported, scene_jit, uses_lean_options
+from jaxpt.rendering import core
+from jaxpt.rendering import driver as drv
 from jaxpt.sampling import seed_key
 
 CORNELL = Path(__file__).resolve().parents[1] / "data" / "cornell"

@@ -16,7 +16,7 @@ from .conftest import ROOT
 
 SCRIPT = r"""
 import numpy as np, jax, jaxpt
-from jaxpt.render_core import plan_render
+from jaxpt.rendering.core import plan_render
 assert jax.local_device_count() == 4, jax.devices()
 scene = jaxpt.load_scene("data/cornell/scene.json").with_settings(width=16, height=16)
 devs = jax.local_devices()
@@ -44,7 +44,7 @@ assert np.array_equal(c, d), np.abs(c - d).max()
 assert np.allclose(c, e, rtol=2e-4, atol=1e-5), np.abs(c - e).max()
 # one compiled program per device count serves every image size, spp and batch count
 import importlib
-drv = importlib.import_module("jaxpt.render_driver")
+drv = importlib.import_module("jaxpt.rendering.driver")
 programs = (drv._sharded_slots._cache_size(), drv._driver_adjoint._cache_size())
 small = scene.with_settings(width=12, height=7)
 f = np.asarray(jaxpt.render_batches(small, 6, 1, batches=3, group=1, devices=devs, progress=False))

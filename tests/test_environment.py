@@ -302,7 +302,7 @@ def test_environment_bad_input(tmp_path, env, message):
 
 def _sppm_sphere_means(scene, inside, direct: str, runs: int = 8, iterations: int = 32) -> np.ndarray:
     """(runs, 3): each independent SPPM run's mean over the pixels that see only the sphere."""
-    from jaxpt.rendering_sppm import sppm_image
+    from jaxpt.rendering.sppm import sppm_image
 
     return np.array([np.asarray(sppm_image(scene, iterations, seed, photons=16384, direct=direct))[inside].mean(0)
                      for seed in range(runs)], np.float64)
@@ -326,7 +326,7 @@ def test_sppm_photons_from_a_constant_sky():
     tol = stats.t.ppf(1 - 0.0005, len(means) - 1) * se
     assert np.all(np.abs(means.mean(0) - 1.0) < tol), (means.mean(0), tol)
     assert np.all(tol < 0.04), tol
-    from jaxpt.rendering_sppm import sppm_image
+    from jaxpt.rendering.sppm import sppm_image
 
     img = np.asarray(sppm_image(scene, 2, 0, photons=1024, direct="nee"))
     np.testing.assert_allclose(img[outside], np.broadcast_to(LE, img[outside].shape), rtol=1e-6)  # the sky itself
@@ -382,7 +382,7 @@ def test_environment_radiance_is_differentiable_outside_the_adjoint():
     # returning a silent zero
     import equinox as eqx
 
-    from jaxpt.render_core import ADJOINT_PARAMETERS_ONLY
+    from jaxpt.rendering.core import ADJOINT_PARAMETERS_ONLY
 
     scene = _sphere_scene("mis", EnvironmentSpec("constant", LE), size=4).with_settings(max_depth=3)
     le = scene.environment.radiance

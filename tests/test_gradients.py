@@ -171,7 +171,7 @@ def test_adjoint_without_kept_radiance_traces_then_replays_to_the_same_gradient(
     # calls above REPLAY_SAMPLES do not keep each sample's radiance: each lane traces its path, then
     # replays it. Both ways give the same gradient (the same paths) to float rounding
     from jaxpt.integrators._schedule import adjoint_gradients
-    from jaxpt.render_core import plan_render
+    from jaxpt.rendering.core import plan_render
     from jaxpt.sampling import seed_key
 
     scene = _cornell_small(cornell)
@@ -191,8 +191,8 @@ def test_gradient_driver_compiles_once_and_equals_the_exact_program(cornell, mon
     rounding)."""
     import importlib
 
-    core = importlib.import_module("jaxpt.render_core")
-    drv = importlib.import_module("jaxpt.render_driver")
+    core = importlib.import_module("jaxpt.rendering.core")
+    drv = importlib.import_module("jaxpt.rendering.driver")
     from jaxpt.sampling import seed_key
 
     def both(scene, spp, batches, group):

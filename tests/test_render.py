@@ -138,8 +138,8 @@ def test_host_driver_matches_one_call_and_reports_partial_progress(cornell):
     render from a hung one)."""
     import importlib
 
-    core = importlib.import_module("jaxpt.render_core")
-    drv = importlib.import_module("jaxpt.render_driver")
+    core = importlib.import_module("jaxpt.rendering.core")
+    drv = importlib.import_module("jaxpt.rendering.driver")
     from jaxpt.sampling import seed_key
 
     scene = cornell.with_settings(width=16, height=16)
@@ -169,8 +169,8 @@ def test_one_compile_serves_every_image_size_spp_and_batch_count(cornell, monkey
     rounding: the pieces sum a pixel's samples in another order)."""
     import importlib
 
-    core = importlib.import_module("jaxpt.render_core")
-    drv = importlib.import_module("jaxpt.render_driver")
+    core = importlib.import_module("jaxpt.rendering.core")
+    drv = importlib.import_module("jaxpt.rendering.driver")
     from jaxpt.sampling import seed_key
 
     def exact(scene, spp, seed, batches):

@@ -17,7 +17,7 @@ import jaxpt
 from jaxpt import materials, sampling
 from jaxpt.accel import Rays, any_hit, available_accels, build_accel, closest_hit
 from jaxpt.camera import generate_rays
-from jaxpt.render_core import plan_render, render_images
+from jaxpt.rendering.core import plan_render, render_images
 
 R = 37
 

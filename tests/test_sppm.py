@@ -23,7 +23,7 @@ from jaxpt.cli import main
 from jaxpt.errors import RenderSettingsError, SceneError
 from jaxpt.integrators._photon_map import build_photon_grid, candidate_pairs, gather
 from jaxpt.integrators._sppm import emit_photons
-from jaxpt.rendering_sppm import render_sppm, sppm_image
+from jaxpt.rendering.sppm import render_sppm, sppm_image
 from jaxpt.sampling import sample_key
 from jaxpt.scene import CameraSpec, MeshSpec, build_scene
 from jaxpt.testing.scenes import furnace_sphere
@@ -241,7 +241,7 @@ def test_one_compile_serves_every_image_in_a_pixel_pool(monkeypatch):
     spare rows change no pixel's bits (a larger pool gives the same image)."""
     import importlib
 
-    rs = importlib.import_module("jaxpt.rendering_sppm")
+    rs = importlib.import_module("jaxpt.rendering.sppm")
     base = jaxpt.load_scene(SCENE).with_settings(integrator="sppm")
     small, other = base.with_settings(width=8, height=8), base.with_settings(width=30, height=25)
     assert rs.pixel_pool(64) == rs.pixel_pool(750) == 1024 and rs.pixel_pool(1025) == 2048

@@ -59,7 +59,7 @@ def test_one_sided_back_is_black():
 
 
 def test_two_sided_sppm_matches_flipped():
-    from jaxpt.rendering_sppm import sppm_image
+    from jaxpt.rendering.sppm import sppm_image
 
     m = MATERIALS["lambertian"]
     two = Material(m.type, m.albedo, two_sided=True)

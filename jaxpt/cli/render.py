@@ -122,7 +122,7 @@ def _drop_sppm_note(output: str) -> None:
 def _render_sppm(args, scene) -> int:
     """``jaxpt render --integrator sppm``: the image, a note beside it, and the timing line."""
     from jaxpt.io import estimate_note_path, save_image, write_estimate_note
-    from jaxpt.rendering_sppm import NO_STDERR, render_sppm
+    from jaxpt.rendering.sppm import NO_STDERR, render_sppm
 
     res = render_sppm(scene, args.iterations, args.seed, photons=args.photons, radius=args.radius,
                       alpha=args.alpha, direct=args.direct, lanes=args.lanes, runs=args.runs or 1,

@@ -52,7 +52,7 @@ from jaxpt.vector import safe_div
 @dataclass(frozen=True)
 class Work:
     """Static description of one scheduler call over whole batches (hashable: a jit static
-    argument), as :func:`jaxpt.render_core.plan_render` makes it. The programs run by the host driver
+    argument), as :func:`jaxpt.rendering.core.plan_render` makes it. The programs run by the host driver
     do not depend on it: they take a :class:`Kernel` and a traced :class:`Job`."""
 
     num_batches: int  # G batches in this call

@@ -30,7 +30,7 @@ Scene file (paths relative to the file)::
 ``"nee"`` (light sampling at every vertex, BSDF-sampled rays count emitters only from the camera),
 ``"path"`` (BSDF sampling only), ``"sppm"`` (stochastic progressive photon mapping, consistent but
 not unbiased; its keys ``iterations``, ``photons``, ``radius``, ``alpha``, ``direct`` are those of
-:class:`SPPMOptions`, see :mod:`jaxpt.rendering_sppm`). ``integrator.sampler``: ``"stratified"`` (default) or
+:class:`SPPMOptions`, see :mod:`jaxpt.rendering.sppm`). ``integrator.sampler``: ``"stratified"`` (default) or
 ``"independent"`` (see :mod:`jaxpt.sampling`). ``accel``: the ray-query backend, ``"auto"`` (default),
 ``"bruteforce"``, ``"grid"`` or ``"embree"`` (:mod:`jaxpt.accel`; the loaders' ``accel_kind``
 overrides it).

@@ -1,7 +1,7 @@
 """The host driver of renders and gradients: devices, progress, gathering and timing.
 
 Not traceable (it runs compiled programs and reads their results on the host); the pure programs
-it runs are in :mod:`jaxpt.render_core`, and :mod:`jaxpt.rendering` chooses between the two.
+it runs are in :mod:`jaxpt.rendering.core`, and :mod:`jaxpt.rendering` chooses between the two.
 
 * One compiled program per scene and setting serves every image size, spp and batch count
   (:func:`driver_kernel`: the sizes are traced :class:`Job` values), on one device or several.
@@ -13,8 +13,8 @@ it runs are in :mod:`jaxpt.render_core`, and :mod:`jaxpt.rendering` chooses betw
   such rounds (one device: a mesh of one).
 
 A job's result never depends on the device that ran it, so every device count gives the same
-bits for the same plan. The exact-size programs of :mod:`jaxpt.render_core` give the same bits
-too, except for batches of more than :data:`jaxpt.render_core.DRIVER_SLOTS` pixels, which the
+bits for the same plan. The exact-size programs of :mod:`jaxpt.rendering.core` give the same bits
+too, except for batches of more than :data:`jaxpt.rendering.core.DRIVER_SLOTS` pixels, which the
 driver cuts into pieces (equal to float rounding).
 """
 
@@ -31,7 +31,6 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from jaxpt import render_core as core
 from jaxpt.compile_options import scene_jit
 from jaxpt.errors import RenderSettingsError, TraversalBoundError
 from jaxpt.integrators._schedule import (
@@ -46,6 +45,7 @@ from jaxpt.integrators._schedule import (
     primal_slots,
     primal_start,
 )
+from jaxpt.rendering import core
 from jaxpt.sampling import Strata, seed_key
 from jaxpt.scene import Scene
 
@@ -235,7 +235,7 @@ def _traced_jobs(scene: Scene, spp: int, pieces: list[tuple[int, int, int]]) -> 
 
 def driver_jobs(scene: Scene, plan: core.Plan, call: int) -> list[Job]:
     """The traced jobs of scheduler call ``call`` of ``plan`` (:func:`_call_pieces` within
-    :data:`jaxpt.render_core.DRIVER_SLOTS` slots and :data:`jaxpt.render_core.DRIVER_BATCHES` batches)."""
+    :data:`jaxpt.rendering.core.DRIVER_SLOTS` slots and :data:`jaxpt.rendering.core.DRIVER_BATCHES` batches)."""
     return _traced_jobs(scene, plan.work.spp,
                         _call_pieces(plan, call, scene.camera.num_pixels, core.DRIVER_SLOTS, core.DRIVER_BATCHES))
 
@@ -244,7 +244,7 @@ def _advanced_calls(scene: Scene, root, plan: core.Plan, device, progress, desc:
     """Single-device host driver of the primal. One compiled program per scene and setting
     (:func:`driver_kernel`) serves every image size, spp and batch count; each scheduler call is
     advanced a few hundred bounces at a time (the same iterations in the same order as one
-    `group_images` call of up to :data:`jaxpt.render_core.DRIVER_SLOTS` slots, so the same
+    `group_images` call of up to :data:`jaxpt.rendering.core.DRIVER_SLOTS` slots, so the same
     bits), the progress bar
     counts finished path samples, and the compile time is measured apart (the first, empty
     advance compiles; 0 when the programs are already compiled). Returns ``({call: (G, H, W, 3)},
@@ -345,7 +345,7 @@ def _adjoint_jobs(plan: core.Plan, num_pixels: int, batch_rows: int, calls: list
                   ) -> list[tuple[int, int, int]]:
     """``(first slot, slots, first batch)`` of the host driver's gradient calls: the
     :func:`_call_pieces` of the scheduler ``calls`` of ``plan`` (default: all), within
-    ``batch_rows`` batches, :data:`jaxpt.render_core.DRIVER_SLOTS` slots and
+    ``batch_rows`` batches, :data:`jaxpt.rendering.core.DRIVER_SLOTS` slots and
     :data:`REPLAY_SAMPLES` samples."""
     per = min(core.DRIVER_SLOTS, REPLAY_SAMPLES // plan.work.spp)
     calls = range(plan.calls) if calls is None else calls
@@ -395,7 +395,7 @@ def _adjoint_calls(scene: Scene, root, plan: core.Plan, cotangent: np.ndarray, d
 
 
 def host_plan(scene: Scene, spp: int, devices=None, distributed: bool = False, **settings) -> core.Plan:
-    """:func:`jaxpt.render_core.plan_render` for ``devices`` (default: all local ones): every
+    """:func:`jaxpt.rendering.core.plan_render` for ``devices`` (default: all local ones): every
     device gets a call, and the lanes default to those of the devices' platform."""
     return core.plan_render(scene, spp, spread=_spread(devices, distributed), platform=_devices(devices)[0].platform,
                             **settings)
@@ -428,7 +428,7 @@ def drive_images(scene: Scene, plan: core.Plan, seed: int, grad_mode: str, naive
 def drive_table_gradients(scene: Scene, plan: core.Plan, seed: int, cotangent: np.ndarray,
                           flags: tuple[bool, bool, bool], progress, devices, distributed: bool) -> np.ndarray:
     """Per-batch path-replay gradients ``(B, K, 3)`` of ``<cotangent, image_b>`` (``cotangent``
-    ``(H, W, 3)``) w.r.t. the joint parameter table (:func:`jaxpt.render_core.split_table`);
+    ``(H, W, 3)``) w.r.t. the joint parameter table (:func:`jaxpt.rendering.core.split_table`);
     ``flags``: with emission, roughness, albedo. Raises :class:`TraversalBoundError` for NaN."""
     h, w = scene.camera.height, scene.camera.width
     parts = _adjoint_calls(scene, seed_key(seed), plan, np.asarray(cotangent).reshape(h * w, 3), _devices(devices),

@@ -1,7 +1,7 @@
 """The pure render core: plans and the exact-size programs, traceable everywhere.
 
 Everything here is a function of arrays and static settings with no host side effects (no
-progress, devices, timing or gathering: that is :mod:`jaxpt.render_driver`), so it runs inside
+progress, devices, timing or gathering: that is :mod:`jaxpt.rendering.driver`), so it runs inside
 ``jax.jit``, ``jax.grad``, ``jax.jvp`` and ``jax.vmap``:
 
 * :func:`plan_render` validates a render's settings (:class:`jaxpt.RenderOptions` over the
@@ -282,7 +282,7 @@ def render_images(scene: Scene, plan: Plan, seed: int | Int[Array, ""], grad_mod
                   naive_steps: int = 64) -> Float[Array, "B H W 3"]:
     """The ``(B, H, W, 3)`` batch images of ``plan`` (:func:`plan_render`), its calls traced in
     sequence on one device: pure and traceable (``seed`` may be traced). Batch ``b`` uses keys
-    folded from ``PRNGKey(seed)`` and ``b``; the host driver (:mod:`jaxpt.render_driver`) gives the
+    folded from ``PRNGKey(seed)`` and ``b``; the host driver (:mod:`jaxpt.rendering.driver`) gives the
     same bits. Reverse mode keeps each sample's radiance when the render has at most
     :data:`KEEP_SAMPLES` samples (else the adjoint runs each call's primal again)."""
     check_grad_mode(grad_mode)

@@ -1,9 +1,9 @@
 """Rendering entry points: images, batches, standard errors and gradients.
 
-Each entry point validates its settings once (:func:`jaxpt.render_core.plan_render`, over the
+Each entry point validates its settings once (:func:`jaxpt.rendering.core.plan_render`, over the
 scene's :class:`jaxpt.RenderOptions`) and then runs one of two things: inside JAX transformations
-(the scene or seed holds tracers) the pure core :mod:`jaxpt.render_core`; outside, the host
-driver :mod:`jaxpt.render_driver` (devices, progress, timing, gathering). Both give the same bits.
+(the scene or seed holds tracers) the pure core :mod:`jaxpt.rendering.core`; outside, the host
+driver :mod:`jaxpt.rendering.driver` (devices, progress, timing, gathering). Both give the same bits.
 
 ``render(scene, spp, seed)`` returns the ``(H, W, 3)`` float32 linear-RGB image (row 0 = top), the
 box-filtered mean radiance of each pixel. The ``spp`` samples per pixel are split into ``batches``
@@ -40,14 +40,14 @@ from jaxtyping import Array, ArrayLike, Float
 
 from jaxpt.compile_options import holds_tracers
 from jaxpt.errors import RenderSettingsError
-from jaxpt.render_core import (
+from jaxpt.rendering.core import (
     ADJOINT_PARAMETERS_ONLY,
     check_grad_mode,
     plan_render,
     render_images,
     split_table,
 )
-from jaxpt.render_driver import drive_images, drive_table_gradients, host_plan
+from jaxpt.rendering.driver import drive_images, drive_table_gradients, host_plan
 from jaxpt.scene import Scene
 
 
@@ -84,17 +84,17 @@ def render_batches(scene: Scene, spp: int = 64, seed: int | Array = 0, *, batche
     """The independent batch images ``(B, H, W, 3)``, each the mean of ``spp / B`` samples per pixel.
 
     Batch ``b`` uses keys folded from ``PRNGKey(seed)`` and ``b``; see :func:`render`. Inside JAX
-    transformations this is :func:`jaxpt.render_core.render_images` (one device; ``devices``,
+    transformations this is :func:`jaxpt.rendering.core.render_images` (one device; ``devices``,
     ``distributed`` and ``progress=True`` raise). Outside, the host driver
-    (:mod:`jaxpt.render_driver`) shards the scheduler calls (``group`` batches each) over
+    (:mod:`jaxpt.rendering.driver`) shards the scheduler calls (``group`` batches each) over
     ``devices`` (default: all local devices) with ``jax.shard_map``, one call per device at a
     time, and, with ``distributed=True`` under ``jax.distributed``, over processes, in one
     compiled program for every image size, spp and batch count. A call's result does not depend
     on where it runs, so for the same plan (seed, batches, ``group``) the result is identical bit
     for bit to a single-device render, and to the traced core except for batches of more than
-    :data:`jaxpt.render_core.DRIVER_SLOTS` pixels, which the driver cuts into pieces (equal to
+    :data:`jaxpt.rendering.core.DRIVER_SLOTS` pixels, which the driver cuts into pieces (equal to
     float rounding). With ``group=None`` the plan gives every
-    device a call (see :func:`jaxpt.render_core.plan_render`), which on more devices can mean
+    device a call (see :func:`jaxpt.rendering.core.plan_render`), which on more devices can mean
     smaller calls: the same samples, summed in another order (equal to float rounding).
     """
     return _render_batches(scene, spp, seed, batches=batches, max_depth=max_depth, rr_depth=rr_depth,
@@ -139,7 +139,7 @@ def render(scene: Scene, spp: int = 64, seed: int | Array = 0, *, batches: int |
     batch) or ``"independent"``. With ``return_stderr=True`` returns a :class:`RenderResult`.
     Differentiable w.r.t. ``scene.albedo`` as described in the module docs (``grad_mode``).
 
-    A scene whose integrator is ``"sppm"`` is rendered by :func:`jaxpt.rendering_sppm.render_sppm`
+    A scene whose integrator is ``"sppm"`` is rendered by :func:`jaxpt.rendering.sppm.render_sppm`
     with ``spp`` iterations (one camera path per pixel each); it is consistent, not unbiased, so
     ``return_stderr=True`` raises :class:`RenderSettingsError` (no unbiased standard error exists;
     use ``render_sppm(..., runs=k)`` for the spread of independent runs); ``lanes`` are then
@@ -147,7 +147,7 @@ def render(scene: Scene, spp: int = 64, seed: int | Array = 0, *, batches: int |
     grad_mode, devices, distributed) raise, as does a traced call (use :func:`jaxpt.sppm_image`).
     """
     if scene.integrator == "sppm":
-        from jaxpt.rendering_sppm import NO_STDERR, render_sppm
+        from jaxpt.rendering.sppm import NO_STDERR, render_sppm
 
         if return_stderr:
             raise RenderSettingsError(f"{scene.source}: {NO_STDERR}")
@@ -249,11 +249,11 @@ def table_gradient_batches(scene: Scene, cotangent: Float[ArrayLike, "H W 3"], s
     """Per-batch path-replay gradients ``(B, K, 3)`` w.r.t. the rows of the joint albedo table
     (the ``M`` albedos, then the texels of a textured scene; see :mod:`jaxpt.textures`),
     ``with_emission`` then the emission of each emissive triangle, ``with_alpha`` then each
-    material's GGX roughness (:func:`jaxpt.render_core.split_table`). Host only (the traceable
-    gradient is ``jax.grad`` of :func:`render`, or :func:`jaxpt.render_core.table_vjp`)."""
+    material's GGX roughness (:func:`jaxpt.rendering.core.split_table`). Host only (the traceable
+    gradient is ``jax.grad`` of :func:`render`, or :func:`jaxpt.rendering.core.table_vjp`)."""
     if _traced((scene, cotangent), seed, None, False, False):
         raise RenderSettingsError("the gradient batches run on the host; inside jax transformations take "
-                                  "jax.grad / jax.vjp of jaxpt.render, or jaxpt.render_core.table_vjp")
+                                  "jax.grad / jax.vjp of jaxpt.render, or jaxpt.rendering.core.table_vjp")
     plan = host_plan(scene, spp, devices, distributed, batches=batches, max_depth=max_depth, rr_depth=rr_depth,
                      lanes=lanes, group=group, sampler=sampler)
     h, w = scene.camera.height, scene.camera.width

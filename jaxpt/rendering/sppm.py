@@ -171,7 +171,7 @@ def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, p
     (a progressive render's prefix is the render with fewer iterations: the same bits).
     Raises :class:`TraversalBoundError` if a ray hit the traversal bound (a bug).
     """
-    from jaxpt.render_driver import driver_scene, progress_bar
+    from jaxpt.rendering.driver import driver_scene, progress_bar
 
     if scene.emission_textured:
         raise RenderSettingsError(f"{scene.source}: sppm does not support emission textures (photons leave "
