@@ -11,7 +11,7 @@ from scipy import stats
 
 import jaxpt
 from jaxpt.accel import Rays, closest_hit
-from jaxpt.integrators._path import light_pdf, sample_light
+from jaxpt.integrators._light_sampling import light_pdf, sample_light
 from jaxpt.materials import lambertian
 from jaxpt.sampling import sample_key, seed_key, stream_uniforms
 from jaxpt.testing import check_pdf_normalised, chi2_direction_test

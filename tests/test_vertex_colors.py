@@ -12,7 +12,7 @@ import pytest
 import trimesh
 
 import jaxpt
-from jaxpt.integrators._path import surface_albedo
+from jaxpt.integrators._vertex import surface_albedo
 from jaxpt.io import srgb_decode
 from jaxpt.mesh_io import read_vertex_colors
 

@@ -8,8 +8,9 @@ negligible against the noise of any feasible render unless the albedo is within 
 """
 
 from jaxpt.integrators._naive import naive_images
-from jaxpt.integrators._path import UNBOUNDED_SEGMENT_CAP, PathState, bounce, start_paths
+from jaxpt.integrators._path import PathState, bounce, start_paths
 from jaxpt.integrators._schedule import Work, adjoint_gradients, primal_images, primal_images_and_counts
+from jaxpt.integrators._vertex import UNBOUNDED_SEGMENT_CAP
 
 __all__ = ["UNBOUNDED_SEGMENT_CAP", "PathState", "Work", "adjoint_gradients", "bounce",
            "naive_images", "primal_images", "primal_images_and_counts", "start_paths"]

@@ -11,8 +11,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxpt.integrators._path import bounce, segment_limit
+from jaxpt.integrators._path import bounce
 from jaxpt.integrators._schedule import Work, call_keys, exact_call, exact_total, start_samples, strata_of
+from jaxpt.integrators._vertex import segment_limit
 
 
 def naive_images(scene, root: jax.Array, first_batch: jax.Array, work: Work, steps: int = 64) -> jax.Array:

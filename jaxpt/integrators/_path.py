@@ -20,9 +20,9 @@ it; ``"nee"`` samples a point on an emissive triangle (chosen with probability ~
 emission, then uniform on it) at every vertex and casts a shadow ray, counting BSDF-hit emission only
 for camera rays; ``"mis"`` does both and weights them with the power heuristic. All are unbiased.
 
-Self-intersection: a continuation ray starts at the hit point offset by ``scene.ray_epsilon`` (1e-5 x
-the scene's size) along the geometric normal on the side it leaves, and ignores the triangle it
-leaves from.
+The pieces: one vertex's surface interaction, spawned ray and roulette in
+:mod:`jaxpt.integrators._vertex`, light sampling in :mod:`jaxpt.integrators._light_sampling`, and
+what media and ``null`` surfaces add in :mod:`jaxpt.integrators._volume_path`.
 """
 
 from __future__ import annotations
@@ -33,22 +33,43 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxpt.accel import Rays, any_hit, closest_hit
+from jaxpt.accel import Rays, closest_hit
 from jaxpt.camera import Film, generate_rays
-from jaxpt.delta_lights import sample as sample_delta
-from jaxpt.environment import direction_pdf as env_direction_pdf
 from jaxpt.environment import radiance_at as env_radiance
-from jaxpt.environment import sample_direction as env_sample_direction
-from jaxpt.materials import DELTA, TWO_SIDED, bsdf_eval, bsdf_pdf, bsdf_sample
+from jaxpt.integrators._light_sampling import (
+    DELTA_TRI,
+    environment_light_pdf,
+    is_delta_sample,
+    light_barycentrics,
+    light_pdf,
+    light_sample_unblocked,
+    power_heuristic,
+)
+from jaxpt.integrators._vertex import (
+    SurfaceHit,
+    continuation_origin,
+    emission_reads,
+    roulette,
+    scatters_at,
+    segment_limit,
+    surface_at,
+    surface_reads,
+)
+from jaxpt.integrators._volume_path import (
+    advance_in_media,
+    flight_factor,
+    flight_fields,
+    free_flight,
+    light_sample_in_media,
+    medium_light_value,
+    medium_reads,
+    medium_sample,
+    phase_light_pdf,
+)
+from jaxpt.materials import bsdf_eval, bsdf_pdf, bsdf_sample
 from jaxpt.sampling import CAMERA_STREAM, Strata, stratified_2d, stream_uniforms
-from jaxpt.textures import TexelReads, hit_uv, lookup, texel_reads
-from jaxpt.vector import dot3, max3
-
-UNBOUNDED_SEGMENT_CAP = 1024
-RR_MAX_PROBABILITY = 0.95
-#: The "triangle" of a light sample from delta light 0; light ``j`` is ``DELTA_TRI - j`` (-1 is
-#: the environment, >= 0 an emissive triangle).
-DELTA_TRI = -2
+from jaxpt.textures import TexelReads, lookup
+from jaxpt.vector import max3
 
 
 class PathState(NamedTuple):
@@ -80,11 +101,6 @@ def stratifies(strata: Strata | None) -> bool:
     return strata is not None and not (isinstance(strata.n, int) and strata.n <= 1)
 
 
-def segment_limit(max_depth: int) -> int:
-    """The largest number of segments a path may have."""
-    return UNBOUNDED_SEGMENT_CAP if max_depth < 0 else max_depth
-
-
 def start_paths(scene, keys: jax.Array, pixel: jax.Array, alive: jax.Array, sample: jax.Array | None = None,
                 stratum: jax.Array | None = None, strata: Strata | None = None, film: Film | None = None
                 ) -> PathState:
@@ -114,291 +130,6 @@ def start_paths(scene, keys: jax.Array, pixel: jax.Array, alive: jax.Array, samp
         sample=sample, stratum=stratum, medium=jnp.full((n,), -1, jnp.int32), travel=jnp.zeros((n,), jnp.float32),
         events=jnp.zeros((n,), jnp.int32), hero=hero, ratio=jnp.ones((n, 3), jnp.float32),
     )
-
-
-
-def _power_heuristic(a: jax.Array, b: jax.Array) -> jax.Array:
-    a2, b2 = a * a, b * b
-    return jnp.where(a2 + b2 > 0.0, a2 / jnp.where(a2 + b2 > 0.0, a2 + b2, 1.0), 0.0)
-
-
-def light_pdf(scene, tri: jax.Array, dist: jax.Array, cos_light: jax.Array) -> jax.Array:
-    """Solid-angle density of :func:`sample_light` choosing the point at ``dist`` on ``tri``."""
-    pa = scene.lights.pdf_area[tri]
-    ok = (cos_light > 0.0) & (pa > 0.0)
-    p = jnp.where(ok, pa * dist * dist / jnp.where(ok, cos_light, 1.0), 0.0)
-    p = p if scene.environment.kind == "none" else p * (1.0 - scene.environment.select)
-    return p * _not_delta(scene)
-
-
-def environment_light_pdf(scene, direction: jax.Array) -> jax.Array:
-    """Solid-angle density (L,) of :func:`sample_light` choosing the environment along ``direction``."""
-    return scene.environment.select * env_direction_pdf(scene.environment, direction) * _not_delta(scene)
-
-
-def _not_delta(scene) -> jax.Array | float:
-    """The probability that a light sample does not pick a delta light (:mod:`jaxpt.delta_lights`)."""
-    return 1.0 - scene.delta_lights.select if scene.delta_lights.count else 1.0
-
-
-def is_delta_sample(scene, light_tri: jax.Array) -> jax.Array | bool:
-    """Which light samples (``light_tri`` (L,) from :func:`sample_light`) came from a delta light."""
-    return light_tri <= DELTA_TRI if scene.delta_lights.count else False
-
-
-def select_lanes(mask: jax.Array, a, b):
-    """Per-lane ``where`` over two pytrees with leading axis L: ``a`` where ``mask`` (L,)."""
-    def pick(x, y):
-        m = mask.reshape(mask.shape + (1,) * (x.ndim - 1))
-        return jnp.where(m, x, y)
-
-    return jax.tree_util.tree_map(pick, a, b)
-
-
-class SurfaceHit(NamedTuple):
-    """What a ray hit, per lane (L,): the material and the side it shades.
-
-    ``normal`` (L, 3) is the geometric normal, flipped towards the ray on the back of a two-sided
-    opaque material (``"two_sided": true``, Mitsuba's ``twosided``: the back shades like a front);
-    ``cos_in`` is the cosine of ``-direction`` with it. ``front``: the geometric front side was hit
-    (emitters emit only there). ``two_sided``: the BSDF scatters from either side of ``normal``
-    (dielectrics, and flipped two-sided materials)."""
-
-    normal: jax.Array
-    cos_in: jax.Array
-    front: jax.Array
-    material: jax.Array
-    mtype: jax.Array
-    two_sided: jax.Array
-    delta: jax.Array
-
-
-def surface_at(scene, tri: jax.Array, direction: jax.Array) -> SurfaceHit:
-    """The :class:`SurfaceHit` of rays with unit ``direction`` (L, 3) on triangles ``tri`` (L,)."""
-    n = scene.normals[tri]
-    cos_geo = -dot3(direction, n)
-    material = scene.tri_material[tri]
-    mtype = scene.mat_type[material]
-    flip = scene.mat_two_sided[material] & (cos_geo < 0.0)
-    return SurfaceHit(jnp.where(flip[:, None], -n, n), jnp.where(flip, -cos_geo, cos_geo), cos_geo > 0.0,
-                      material, mtype, jnp.asarray(TWO_SIDED)[mtype] | scene.mat_two_sided[material],
-                      jnp.asarray(DELTA)[mtype])
-
-
-def surface_albedo(scene, material: jax.Array, tri: jax.Array, b1: jax.Array, b2: jax.Array
-                   ) -> tuple[jax.Array, TexelReads]:
-    """The albedo ``(L, 3)`` at barycentrics ``b1, b2`` (L,) of triangles ``tri`` of ``material``
-    (L,), and the :class:`TexelReads` it came from (one read of the material's row in a scene
-    without textures)."""
-    reads = surface_reads(scene, material, tri, b1, b2)
-    if not scene.textured:
-        return scene.albedo[material], reads
-    return lookup(scene.albedo, scene.texels, reads), reads
-
-
-def surface_reads(scene, material: jax.Array, tri: jax.Array, b1: jax.Array, b2: jax.Array) -> TexelReads:
-    """The rows of the joint albedo table the albedo at barycentrics ``b1, b2`` (L,) of triangles
-    ``tri`` of ``material`` (L,) reads: a bitmap's bilinear texels at the hit's uv, per-vertex
-    colours' three corners, or the material's constant row (:mod:`jaxpt.textures`)."""
-    if not scene.textured:
-        return texel_reads(scene.mat_texture, material, None)
-    uv = hit_uv(scene.tri_uv, tri, b1, b2)
-    if not scene.vertex_colored:
-        return texel_reads(scene.mat_texture, material, uv)
-    return texel_reads(scene.mat_texture, material, uv, scene.tri_corners[tri], b1, b2)
-
-
-def emission_reads(scene, tri: jax.Array, b1: jax.Array, b2: jax.Array) -> TexelReads:
-    """The rows of the joint emission table ``[emission (N, 3); emit_texels (E, 3)]`` the radiance
-    at barycentrics ``b1, b2`` (L,) of triangles ``tri`` (L,) reads (a scene with emission
-    textures; see :func:`jaxpt.scene.pack_emission_textures`)."""
-    return texel_reads(scene.tri_emit, tri, hit_uv(scene.tri_uv, tri, b1, b2))
-
-
-def continuation_origin(scene, position: jax.Array, n: jax.Array, wo: jax.Array) -> jax.Array:
-    """The origin (L, 3) of a ray leaving ``position`` along ``wo``: offset by ``ray_epsilon`` along
-    the geometric normal ``n`` on the side ``wo`` leaves to."""
-    side = jnp.where(dot3(wo, n) >= 0.0, 1.0, -1.0)
-    return position + (scene.ray_epsilon * side)[:, None] * n
-
-
-def roulette(throughput: jax.Array, depth: jax.Array, rr_depth: int, u: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Russian roulette (module docs) on the throughput (L, 3) after the vertex ending segment
-    ``depth`` (L,), with uniforms ``u`` (L,): ``(survive (L,) bool, 1/q (L,))``; ``q`` carries
-    no gradient."""
-    active = depth >= rr_depth
-    q = jnp.minimum(max3(jax.lax.stop_gradient(throughput)), RR_MAX_PROBABILITY)
-    survive = jnp.where(active, u < q, True)
-    return survive, jnp.where(active & (q > 0.0), 1.0 / jnp.where(q > 0.0, q, 1.0), 1.0)
-
-
-def _light_point(lights, u: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """An emitter entry (chosen with ``lights.cdf``) and a uniform point on it: ``(entry (L,),
-    point (L, 3))`` from uniforms ``u`` (L, 3)."""
-    i = jnp.minimum(jnp.searchsorted(lights.cdf, u[:, 0], side="right"), lights.cdf.shape[0] - 1)
-    b1, b2 = light_barycentrics(u)
-    y = lights.v0[i] + b1[:, None] * lights.e1[i] + b2[:, None] * lights.e2[i]
-    return i, y
-
-
-def light_barycentrics(u: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """The barycentrics ``(b1, b2)`` (L,) of vertices 1 and 2 of the uniform point
-    :func:`sample_light` puts on the chosen emitter triangle, from its uniforms ``u`` (L, 3)."""
-    su = jnp.sqrt(u[:, 1])
-    return su * (1.0 - u[:, 2]), su * u[:, 2]
-
-
-def pick_branch(s: jax.Array, u: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Choose a branch of probability ``s`` with ``u[:, 0]`` (the environment against the emissive
-    triangles with ``s = env.select``, the delta lights against the rest with their ``select``)
-    and rescale ``u[:, 0]`` so that it stays uniform in either branch: ``(picked (L,) bool, u (L, K))``."""
-    pick = u[:, 0] < s
-    u0 = jnp.where(pick, u[:, 0] / s, (u[:, 0] - s) / jnp.where(s < 1.0, 1.0 - s, 1.0))
-    return pick, jnp.concatenate([jnp.clip(u0, 0.0, 1.0 - 2.0**-24)[:, None], u[:, 1:]], axis=1)
-
-
-def sample_light(scene, x: jax.Array, u: jax.Array):
-    """Sample a point on an emissive triangle (chosen by area x mean emission, then uniform), or,
-    with probability ``scene.environment.select``, a direction of the environment (see
-    :mod:`jaxpt.environment`); before both, with probability ``scene.delta_lights.select``, a
-    delta light (:mod:`jaxpt.delta_lights`).
-
-    ``x`` (L, 3) shading points, ``u`` (L, 3) uniforms. Returns ``(direction (L,3) unit, distance (L,),
-    pdf (L,) w.r.t. solid angle at x, emission (L,3), triangle (L,))``; pdf 0 when the sample sees
-    the back of the emitter; distance ``inf`` and triangle -1 for the environment. A delta light
-    ``j`` has triangle ``DELTA_TRI - j``, its intensity as the emission and the divisor of
-    :func:`jaxpt.delta_lights.sample` (times ``select``) as the pdf: ``emission / pdf`` is its
-    estimate as for the other lights.
-    """
-    delta = scene.delta_lights
-    if delta.count:
-        pick_delta, u = pick_branch(delta.select, u)
-        w, dist, pdf, le, tri = _sample_area_or_environment(scene, x, u)
-        w_d, dist_d, div_d, le_d, j = sample_delta(delta, x, u[:, 0])
-        p3 = pick_delta[:, None]
-        return (jnp.where(p3, w_d, w), jnp.where(pick_delta, dist_d, dist), jnp.where(pick_delta, delta.select * div_d, pdf),
-                jnp.where(p3, le_d, le), jnp.where(pick_delta, DELTA_TRI - j, tri))
-    return _sample_area_or_environment(scene, x, u)
-
-
-def _sample_area_or_environment(scene, x: jax.Array, u: jax.Array):
-    """:func:`sample_light` among the emissive triangles and the environment (its pdf includes
-    the probability of not picking a delta light)."""
-    env = scene.environment
-    if env.kind != "none":
-        pick_env, u = pick_branch(env.select, u)
-        s = env.select
-    i, y = _light_point(scene.lights, u)
-    tri = scene.lights.tri[i]
-    dvec = y - x
-    dist = jnp.sqrt(dot3(dvec, dvec))
-    w = dvec / jnp.maximum(dist, 1e-30)[:, None]
-    cos_light = -dot3(scene.normals[tri], w)
-    pdf, le = light_pdf(scene, tri, dist, cos_light), scene.emission[tri]
-    if env.kind == "none":
-        return w, dist, pdf, le, tri
-    w_env, pdf_env = env_sample_direction(env, u)
-    pick3 = pick_env[:, None]
-    return (jnp.where(pick3, w_env, w), jnp.where(pick_env, jnp.inf, dist),
-            jnp.where(pick_env, s * pdf_env * _not_delta(scene), pdf),
-            jnp.where(pick3, env_radiance(env, w_env), le), jnp.where(pick_env, -1, tri))
-
-
-def emitter_point(scene, u: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """A point on an emissive triangle chosen as by :func:`sample_light`: ``(triangle (L,),
-    point (L, 3))`` from uniforms ``u`` (L, 3)."""
-    i, y = _light_point(scene.lights, u)
-    return scene.lights.tri[i], y
-
-
-def light_sample_unblocked(scene, position: jax.Array, n: jax.Array, tri: jax.Array, u: jax.Array,
-                           gate: jax.Array):
-    """One next-event light sample from ``position`` (L, 3) on triangle ``tri`` (L,) with front
-    normal ``n``, for lanes where ``gate`` (L,): the sample (:func:`sample_light` from the point
-    offset to the front) and its shadow ray. Returns ``(direction, pdf, emission, cast (L,) bool: a
-    shadow ray was traced, visible (L,) bool, exceeded (L,) bool: the shadow ray hit the
-    traversal bound, emitter triangle (L,) int32, -1 for the environment)``."""
-    origin, wl, _, pdf_l, le, light_tri, cast, tmax, skip = _light_sample(scene, position, n, tri, u, gate)
-    blocked, exceeded = any_hit(scene.accel, Rays(origin, wl, tmax, skip, cast), return_exceeded=True)
-    return wl, pdf_l, le, cast, cast & ~blocked, exceeded, light_tri
-
-
-def _light_sample(scene, position: jax.Array, n: jax.Array, tri: jax.Array, u: jax.Array, gate: jax.Array,
-                  free: jax.Array | None = None):
-    """The light sample of :func:`light_sample_unblocked` and its shadow ray before it is traced:
-    ``(origin, direction, distance, pdf, emission, emitter triangle, cast, tmax, skip)``. The
-    origin is offset to the front of ``n``, and only samples in front of it are cast, except for
-    the ``free`` (L,) lanes (points in a medium, not on a surface: no offset, any direction, no
-    skipped triangle). Lanes without a sample get tmax -1: the grid queues only rays that can hit."""
-    front = position + scene.ray_epsilon * n
-    origin = front if free is None else jnp.where(free[:, None], position, front)
-    wl, dist, pdf_l, le, light_tri = sample_light(scene, origin, u)
-    facing = dot3(n, wl) > 0.0
-    cast = gate & (pdf_l > 0.0) & (facing if free is None else free | facing)
-    tmax = jnp.where(cast, dist - 4.0 * scene.ray_epsilon, -1.0)
-    skip = jnp.where(cast if free is None else cast & ~free, tri, -1)
-    return origin, wl, dist, pdf_l, le, light_tri, cast, tmax, skip
-
-
-def light_sample_in_media(scene, position: jax.Array, n: jax.Array, tri: jax.Array, u: jax.Array,
-                          gate: jax.Array, free: jax.Array, medium: jax.Array):
-    """:func:`light_sample_unblocked` for a scene with media: ``free`` (L,) marks points inside a
-    medium, not on a surface (no offset, no side test), ``medium`` (L,) the medium the shadow ray
-    starts in. The shadow ray passes ``null`` surfaces, changing medium at each (entering through
-    a front face, leaving through a back face), and any other surface blocks it. Returns the same
-    seven values, then ``lengths`` (L, K): the distance the unblocked shadow ray runs in each of
-    the ``K`` media (no gradient; its transmittance is ``exp(-lengths @ sigma_t)``)."""
-    from jaxpt.media import LENGTH_CAP
-
-    origin, wl, dist, pdf_l, le, light_tri, cast, tmax, skip = _light_sample(scene, position, n, tri, u, gate, free)
-    k = max(len(scene.media), 1)
-    if scene.null_triangles:
-        blocked, lengths, exceeded = _shadow_through_nulls(scene, origin, wl, tmax, skip, medium)
-    else:  # every boundary blocks: an unblocked shadow ray stays in its medium
-        blocked, exceeded = any_hit(scene.accel, Rays(origin, wl, tmax, skip, cast), return_exceeded=True)
-        lengths = jnp.where(jax.nn.one_hot(medium, k, dtype=bool), jnp.minimum(dist, LENGTH_CAP)[:, None], 0.0)
-    visible = cast & ~blocked
-    return wl, pdf_l, le, cast, visible, exceeded, light_tri, jnp.where(visible[:, None], lengths, 0.0)
-
-
-def _shadow_through_nulls(scene, origin: jax.Array, w: jax.Array, tmax: jax.Array, skip: jax.Array,
-                          medium: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """Walk shadow rays (tmax < 0: none) through ``null`` surfaces: ``(blocked (L,), lengths (L, K)
-    in each medium, exceeded (L,))``. A line crosses each triangle at most once, so the walk ends
-    after at most ``null_triangles + 1`` queries; a ray still crossing then is flagged
-    ``exceeded`` (a bug if it happens; the renderer raises)."""
-    from jaxpt.materials import NULL
-    from jaxpt.media import LENGTH_CAP
-
-    k = max(len(scene.media), 1)
-    bound = scene.null_triangles + 1
-
-    def cond(c):
-        return jnp.any(c[4]) & (c[8] < bound)
-
-    def body(c):
-        o, remaining, skip, med, active, blocked, lengths, exceeded, i = c
-        hit = closest_hit(scene.accel, Rays(o, w, remaining, skip, active))
-        got = active & (hit.tri >= 0)
-        t = jnp.minimum(jnp.where(got, hit.t, remaining), LENGTH_CAP)
-        lengths = lengths + jnp.where(active[:, None] & jax.nn.one_hot(med, k, dtype=bool), t[:, None], 0.0)
-        tri = jnp.maximum(hit.tri, 0)
-        through = got & (scene.mat_type[scene.tri_material[tri]] == NULL)
-        entering = dot3(w, scene.normals[tri]) < 0.0
-        med = jnp.where(through, jnp.where(entering, scene.tri_interior[tri], -1), med)
-        # on, then off the surface to the far side (as a continuation ray leaves): a ray through
-        # an edge must not find the neighbouring triangle again at t = 0
-        point = o + jnp.where(through, hit.t, 0.0)[:, None] * w
-        o = jnp.where(through[:, None], continuation_origin(scene, point, scene.normals[tri], w), o)
-        remaining = jnp.where(through, remaining - hit.t, remaining)
-        return (o, remaining, jnp.where(through, hit.tri, skip), med, through, blocked | (got & ~through),
-                lengths, exceeded | (active & hit.exceeded), i + 1)
-
-    n = tmax.shape[0]
-    init = (origin, tmax, skip, medium, tmax > 0.0, jnp.zeros((n,), bool), jnp.zeros((n, k), jnp.float32),
-            jnp.zeros((n,), bool), jnp.int32(0))
-    c = jax.lax.while_loop(cond, body, init)
-    return c[5], c[6], c[7] | c[4]
 
 
 class Segment(NamedTuple):
@@ -498,30 +229,16 @@ def trace_segment(scene, st: PathState, max_depth: int, strata: Strata | None = 
     surf = surface_at(scene, tri, st.direction)
     n, cos_in, material, delta = surf.normal, surf.cos_in, surf.material, surf.delta
     if media:
-        from jaxpt.materials import NULL
-        from jaxpt.media import flight_value, sample_distance, spectral_mis
-
-        u = stream_uniforms(st.key, st.events + 1, 8)
-        med = jnp.maximum(st.medium, 0)
-        in_medium = st.alive & (st.medium >= 0)
-        sigma = jnp.where(in_medium[:, None], jax.lax.stop_gradient(scene.med_sigma_t[med]), 0.0)
-        t_free = sample_distance(sigma, st.hero, u[:, 7])
-        scatter = in_medium & (t_free < hit.t)
-        passing = st.alive & (hit.tri >= 0) & ~scatter & (surf.mtype == NULL)
-        length = jnp.where(scatter, t_free, hit.t)
-        flight_norm, ratio_next = spectral_mis(flight_value(sigma, jnp.where(in_medium, length, 0.0), scatter),
-                                               st.ratio, st.hero)
-        surface = ~scatter
-        depth = st.depth + (st.alive & ~passing).astype(jnp.int32)
-        travel = st.travel + jnp.where(in_medium | (hit.tri >= 0), length, 0.0)
+        fl = free_flight(scene, st, hit, surf)
+        u, depth, travel, scatter, surface = fl.u, fl.depth, fl.travel, fl.scatter, ~fl.scatter
     else:
         depth = st.depth + st.alive.astype(jnp.int32)
         u = stream_uniforms(st.key, depth, 7)
         surface, travel = True, hit.t
     # a hit that can scatter: front faces, and back faces of two-sided surfaces (glass, two_sided)
-    valid = st.alive & (hit.tri >= 0) & ((cos_in > 0.0) | surf.two_sided) & (depth <= limit)  # max_depth 0: black
-    if media:
-        valid = (valid & surface & ~passing) | (scatter & (depth <= limit))
+    valid = st.alive & scatters_at(hit.tri, surf) & (depth <= limit)  # max_depth 0: black
+    if media:  # scattering events are vertices; null crossings are not
+        valid = (valid & surface & ~fl.passing) | (scatter & (depth <= limit))
     front = valid & surf.front & surface
     unweighted = (st.depth == 0) | st.specular  # light sampling cannot produce these rays
 
@@ -532,19 +249,19 @@ def trace_segment(scene, st: PathState, max_depth: int, strata: Strata | None = 
         w_bsdf = unweighted.astype(jnp.float32)
     else:
         p_light = light_pdf(scene, tri, travel, jnp.where(front, cos_in, 0.0))
-        w_bsdf = jnp.where(unweighted, 1.0, _power_heuristic(st.pdf, p_light))
+        w_bsdf = jnp.where(unweighted, 1.0, power_heuristic(st.pdf, p_light))
     w_hit = jnp.where(front, w_bsdf, 0.0)
     hit_slot = jnp.where(front, scene.lights.slot[tri], -1)
     escaped = jnp.zeros_like(front)
     if scene.environment.kind != "none":  # rays that leave the scene see the environment
         escaped = st.alive & (hit.tri < 0) & ~hit.exceeded & (depth <= limit) & surface
         if integrator == "mis":
-            w_bsdf = jnp.where(unweighted, 1.0, _power_heuristic(st.pdf, environment_light_pdf(scene, st.direction)))
+            w_bsdf = jnp.where(unweighted, 1.0, power_heuristic(st.pdf, environment_light_pdf(scene, st.direction)))
         w_hit = jnp.where(escaped, w_bsdf, w_hit)
     if scene.options.hide_emitters:  # the camera's own segment sees no emitter (they still light)
         w_hit = jnp.where(st.depth == 0, 0.0, w_hit)
 
-    t_event = length if media else hit.t
+    t_event = fl.length if media else hit.t
     position = st.origin + t_event[:, None] * st.direction
     can_continue = valid & (depth < limit)
     # next-event estimation at non-delta (one-sided, so front-facing) vertices and at scattering
@@ -582,11 +299,7 @@ def trace_segment(scene, st: PathState, max_depth: int, strata: Strata | None = 
         emit_hit = emission_reads(scene, tri, hit.u, hit.v)
         if integrator != "path":
             emit_light = emission_reads(scene, jnp.maximum(light_tri, 0), *light_barycentrics(u[:, 3:6]))
-    extra = {}
-    if media:
-        extra = {"scatter": scatter, "passing": passing, "length": length, "shadow_len": shadow_len,
-                 "g": scene.med_g[med], "medium": st.medium, "flight_norm": flight_norm,
-                 "ratio_next": ratio_next}
+    extra = flight_fields(scene, st, fl, shadow_len) if media else {}
     return Segment(hit.tri, surf, position, -st.direction, depth, valid, can_continue, front, escaped, w_hit, hit_slot, u,
                    jnp.concatenate([u_dir, u[:, 6:7]], axis=1), wl, pdf_l, visible, light_tri, nee_slot,
                    shadow_ray, exceeded, surface_reads(scene, material, tri, hit.u, hit.v), emit_hit, emit_light,
@@ -616,11 +329,8 @@ def read_params(scene, seg: Segment, direction: jax.Array) -> Reads:
         le_light = jnp.where(is_delta_sample(scene, seg.light_tri)[:, None], scene.delta_lights.value[j], le_light)
     if not scene.has_media:
         return Reads(albedo, scene.mat_alpha[material], le_hit, le_light)
-    # media: the segment's extinction, a scattering event's albedo, the shadow ray's optical depth
-    medium = jnp.maximum(seg.medium, 0)
-    sigma = jnp.where((seg.medium >= 0)[:, None], scene.med_sigma_t[medium], 0.0)
-    albedo = jnp.where(seg.scatter[:, None], scene.med_albedo[medium], albedo)
-    return Reads(albedo, scene.mat_alpha[material], le_hit, le_light, sigma, seg.shadow_len @ scene.med_sigma_t)
+    albedo, sigma, shadow_tau = medium_reads(scene, seg, albedo)
+    return Reads(albedo, scene.mat_alpha[material], le_hit, le_light, sigma, shadow_tau)
 
 
 def shade(scene, seg: Segment, reads: Reads, throughput: jax.Array, rr_depth: int) -> Shaded:
@@ -636,11 +346,8 @@ def shade(scene, seg: Segment, reads: Reads, throughput: jax.Array, rr_depth: in
     wi = seg.wi
     unit = jnp.ones_like(reads.albedo)
     media = scene.has_media
-    if media:  # the free flight's factor (module docs of jaxpt.media) scales everything the vertex does
-        from jaxpt.media import flight_value, phase_hg, phase_pdf, sample_hg
-
-        t = jnp.where(seg.medium >= 0, seg.length, 0.0)
-        flight = flight_value(reads.sigma, t, seg.scatter) * seg.flight_norm[:, None]
+    if media:  # the free flight's factor scales everything the vertex does
+        flight = flight_factor(seg, reads)
     emission = reads.le_hit * seg.w_hit[:, None]
     if media:
         emission = emission * flight
@@ -653,24 +360,18 @@ def shade(scene, seg: Segment, reads: Reads, throughput: jax.Array, rr_depth: in
         if integrator == "mis":
             p_bsdf = jax.lax.stop_gradient(bsdf_pdf(types, mtype, unit, reads.alpha, ior, n, wi, seg.wl))
             if media:
-                p_bsdf = jnp.where(seg.scatter, jax.lax.stop_gradient(phase_pdf(seg.g, wi, seg.wl)), p_bsdf)
-            w_light = _power_heuristic(seg.pdf_l, p_bsdf)
+                p_bsdf = phase_light_pdf(seg, p_bsdf)
+            w_light = power_heuristic(seg.pdf_l, p_bsdf)
             if scene.delta_lights.count:  # no BSDF sample finds a delta light: weight 1
                 w_light = jnp.where(is_delta_sample(scene, seg.light_tri), 1.0, w_light)
-        if media:  # a scattering event's phase function, the shadow ray's transmittance
-            f_unit = jnp.where(seg.scatter[:, None], phase_hg(seg.g, wi, seg.wl)[:, None], f_unit)
-            f_unit = f_unit * jnp.exp(-reads.shadow_tau) * flight
+        if media:
+            f_unit = medium_light_value(seg, reads, f_unit, flight)
         scale = jnp.where(seg.visible, w_light / jnp.where(seg.visible, seg.pdf_l, 1.0), 0.0)
         light = reads.le_light * (f_unit * scale[:, None])
     bs = bsdf_sample(types, mtype, unit, reads.alpha, ior, n, wi, seg.u_dir)
     factor, wo, pdf, is_delta, albedo, depth = bs.weight, bs.wo, bs.pdf, bs.is_delta, reads.albedo, seg.depth
-    if media:  # a scattering event samples its phase function; a null crossing passes with weight 1
-        wo_p, w_p, pdf_p = sample_hg(seg.g, wi, seg.u_dir[:, :2])
-        s3 = seg.scatter[:, None]
-        factor = jnp.where(s3, w_p[:, None], factor) * flight
-        wo, pdf, is_delta = jnp.where(s3, wo_p, wo), jnp.where(seg.scatter, pdf_p, pdf), is_delta & ~seg.scatter
-        albedo = jnp.where(seg.passing[:, None], 1.0, albedo)
-        depth = jnp.where(seg.passing, -1, depth)  # no roulette at a null crossing
+    if media:
+        factor, wo, pdf, is_delta, albedo, depth = medium_sample(seg, flight, factor, wo, pdf, is_delta, albedo, depth)
     tp = throughput * albedo * factor  # factor: the sample weight per unit albedo
     survive, inv_q = roulette(tp, depth, rr_depth, seg.u[:, 2])
     return Shaded(emitted, throughput * albedo * light, tp * inv_q[:, None], emission, light, factor, inv_q,
@@ -695,28 +396,7 @@ def advance(scene, st: PathState, seg: Segment, sh: Shaded, max_depth: int = -1)
             specular=jnp.where(scattered, sh.is_delta, st.specular), alive=scattered, key=st.key, sample=st.sample,
             stratum=st.stratum, medium=st.medium, travel=st.travel, events=st.events, hero=st.hero, ratio=st.ratio,
         )
-    # media: a scattering event continues from its point; a null crossing carries the ray on
-    # (same direction, same MIS state, distance travelled kept); a sample that crosses a surface
-    # enters the mesh's medium (through its front) or leaves it (through its back)
-    passing = seg.passing & (seg.depth < segment_limit(max_depth)) & nonzero & ~seg.exceeded
-    alive = scattered | passing
-    origin = jnp.where(seg.scatter[:, None], seg.position, origin)
-    tri = jnp.maximum(seg.tri, 0)
-    n_geo = scene.normals[tri]
-    crossed = ~seg.scatter & ((dot3(sh.wo, n_geo) < 0.0) != (dot3(seg.wi, n_geo) < 0.0))
-    medium = jnp.where(crossed, jnp.where(dot3(sh.wo, n_geo) < 0.0, scene.tri_interior[tri], -1), st.medium)
-    keep = passing & ~scattered
-    a3 = alive[:, None]
-    return PathState(
-        origin=jnp.where(a3, origin, st.origin), direction=jnp.where(a3, sh.wo, st.direction),
-        throughput=jnp.where(a3, sh.throughput, st.throughput), radiance=radiance, depth=seg.depth,
-        skip=jnp.where(alive, jnp.where(seg.scatter, -1, seg.tri), st.skip),
-        pdf=jnp.where(scattered, sh.pdf, st.pdf), specular=jnp.where(scattered, sh.is_delta, st.specular),
-        alive=alive, key=st.key, sample=st.sample, stratum=st.stratum,
-        medium=jnp.where(alive, medium, st.medium), travel=jnp.where(keep, st.travel + seg.length, 0.0),
-        events=st.events + st.alive.astype(jnp.int32), hero=st.hero,
-        ratio=jnp.where(a3, seg.ratio_next, st.ratio),
-    )
+    return advance_in_media(scene, st, seg, sh, max_depth, radiance, scattered, nonzero, origin)
 
 
 def bounce(scene, st: PathState, max_depth: int, rr_depth: int, strata: Strata | None = None,

@@ -44,7 +44,8 @@ import jax
 import jax.numpy as jnp
 
 from jaxpt.camera import Film
-from jaxpt.integrators._path import PathState, bounce, select_lanes, start_paths
+from jaxpt.integrators._path import PathState, bounce, start_paths
+from jaxpt.integrators._vertex import select_lanes
 from jaxpt.sampling import Strata, batch_keys, sample_keys_and_strata
 from jaxpt.vector import safe_div
 

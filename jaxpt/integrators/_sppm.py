@@ -53,19 +53,18 @@ from jaxpt.accel import Rays, closest_hit
 from jaxpt.camera import Film, generate_rays
 from jaxpt.environment import radiance_at as env_radiance
 from jaxpt.environment import sample_direction as env_sample_direction
-from jaxpt.integrators._path import (
+from jaxpt.integrators._light_sampling import emitter_point, light_sample_unblocked, pick_branch
+from jaxpt.integrators._photon_map import DEFAULT_CHUNK, build_photon_grid, gather, table_size
+from jaxpt.integrators._vertex import (
     RR_MAX_PROBABILITY,
     continuation_origin,
-    emitter_point,
-    light_sample_unblocked,
-    pick_branch,
     roulette,
+    scatters_at,
     segment_limit,
     select_lanes,
     surface_albedo,
     surface_at,
 )
-from jaxpt.integrators._photon_map import DEFAULT_CHUNK, build_photon_grid, gather, table_size
 from jaxpt.materials import DIELECTRIC, bsdf_eval, bsdf_sample
 from jaxpt.sampling import (
     CAMERA_STREAM,
@@ -163,7 +162,7 @@ def visible_points(scene, keys: Array, pixel: Array, work: SPPMWork, film: Film 
         surf = surface_at(scene, tri, direction)
         n, material, mtype, delta = surf.normal, surf.material, surf.mtype, surf.delta
         depth = depth + alive.astype(jnp.int32)
-        valid = alive & (hit.tri >= 0) & ((surf.cos_in > 0.0) | surf.two_sided) & (depth <= limit)
+        valid = alive & scatters_at(hit.tri, surf) & (depth <= limit)
         front = valid & surf.front
         seen = depth > 1 if scene.options.hide_emitters else True  # hide_emitters: not from the camera
         direct = direct + jnp.where((front & seen)[:, None], beta * scene.emission[tri], 0.0)
@@ -271,7 +270,7 @@ def _photon_step(scene, ph: _Photons, work: SPPMWork) -> tuple[_Photons, Array, 
     surf = surface_at(scene, tri, ph.direction)
     n, material, mtype, delta = surf.normal, surf.material, surf.mtype, surf.delta
     seg = ph.segments + 1
-    valid = ph.alive & (hit.tri >= 0) & ((surf.cos_in > 0.0) | surf.two_sided) & (seg < limit)
+    valid = ph.alive & scatters_at(hit.tri, surf) & (seg < limit)
     first = 1 if work.direct == "photons" else 2
     deposit = valid & ~delta & (seg >= first)
     position = ph.origin + hit.t[:, None] * ph.direction
