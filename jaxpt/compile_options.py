@@ -64,13 +64,19 @@ def scene_jit(fun: Callable | None = None, **jit_kwargs: Any) -> Callable:
     calls with traced arguments take the defaults, and so does a lean call that turns out to be
     staged into another ``jax.jit`` (a scene closed over as a constant there).
     The wrapper has ``plain`` and ``lean`` (the two ``jax.jit`` objects), ``for_scene(scene)``
-    (the one a call on concrete arguments takes, e.g. to ``.lower(...).compile()`` it) and
-    ``_cache_size()`` (their compiled programs together). Usable as ``@scene_jit`` or
-    ``@scene_jit(...)``."""
+    (the one a call on concrete arguments takes, e.g. to ``.lower(...).compile()`` it); the lean
+    program is named ``<fun>_lean`` (what XLA's compile log and :func:`jaxpt.testing.compiles.compiles`
+    see). Usable as ``@scene_jit`` or ``@scene_jit(...)``."""
     if fun is None:
         return functools.partial(scene_jit, **jit_kwargs)
     plain = jax.jit(fun, **jit_kwargs)
-    lean = jax.jit(fun, compiler_options=LEAN_CPU_OPTIONS, **jit_kwargs)
+
+    @functools.wraps(fun)
+    def lean_fun(*args, **kwargs):
+        return fun(*args, **kwargs)
+
+    lean_fun.__name__ = lean_fun.__qualname__ = f"{fun.__name__}_lean"  # its compiles are told apart
+    lean = jax.jit(lean_fun, compiler_options=LEAN_CPU_OPTIONS, **jit_kwargs)
 
     @functools.wraps(fun)
     def call(scene, *args, **kwargs):
@@ -84,7 +90,6 @@ def scene_jit(fun: Callable | None = None, **jit_kwargs: Any) -> Callable:
 
     call.plain, call.lean = plain, lean  # type: ignore[attr-defined]
     call.for_scene = lambda scene: lean if uses_lean_options(scene) else plain  # type: ignore[attr-defined]
-    call._cache_size = lambda: plain._cache_size() + lean._cache_size()  # type: ignore[attr-defined]
     return call
 
 

@@ -80,3 +80,29 @@ def adjoint_and_naive(scene, spp: int, seed: int, naive_steps: int, weight_seed:
     p_adj, g_adj = jax.value_and_grad(lambda a: loss(a, "adjoint"))(scene.albedo)
     p_nai, g_nai = jax.value_and_grad(lambda a: loss(a, "naive"))(scene.albedo)
     return float(p_adj), np.asarray(g_adj), float(p_nai), np.asarray(g_nai)
+
+
+# With JAXPT_COMPILE_PROFILE=<file>, each test's XLA compile seconds and compile count (from
+# jax.monitoring's compile events, :mod:`jaxpt.testing.compiles`) are appended to <file> as
+# "<seconds> <count> <test id>" lines: how much of the suite's time is spent compiling.
+_COMPILE_PROFILE = os.environ.get("JAXPT_COMPILE_PROFILE")
+if _COMPILE_PROFILE:
+
+    @pytest.fixture(autouse=True)
+    def _compile_seconds(request):
+        import jax.monitoring
+
+        from jaxpt.testing.compiles import BACKEND_COMPILE_EVENT
+
+        spent = [0.0, 0]
+
+        def listen(event: str, duration: float, **kwargs) -> None:
+            if event == BACKEND_COMPILE_EVENT:
+                spent[0] += duration
+                spent[1] += 1
+
+        jax.monitoring.register_event_duration_secs_listener(listen)
+        yield
+        jax.monitoring.unregister_event_duration_listener(listen)
+        with open(_COMPILE_PROFILE, "a") as f:
+            f.write(f"{spent[0]:.2f} {spent[1]} {request.node.nodeid}\n")

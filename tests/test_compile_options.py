@@ -15,8 +15,8 @@ import jaxpt
 from jaxpt.accel import available_accels
 from jaxpt.compile_options import lean_options_supported, scene_jit, uses_lean_options
 from jaxpt.rendering import core
-from jaxpt.rendering import driver as drv
 from jaxpt.sampling import seed_key
+from jaxpt.testing.compiles import compiles
 
 CORNELL = Path(__file__).resolve().parents[1] / "data" / "cornell"
 
@@ -36,7 +36,7 @@ def test_brute_force_scenes_are_lean_and_grid_scenes_are_not(cornell):
 
 
 def test_lean_program_gives_the_same_bits_and_the_driver_runs_it(cornell):
-    scene = cornell.with_settings(width=6, height=5)
+    scene = cornell.with_settings(width=6, height=5, max_depth=11)  # a depth no other test compiles
     plan = core.plan_render(scene, 4, batches=2)
     args = (scene, seed_key(3), jnp.int32(0), plan.work, "adjoint", 64)
     lean = np.asarray(core.group_images.lean(*args))
@@ -44,10 +44,9 @@ def test_lean_program_gives_the_same_bits_and_the_driver_runs_it(cornell):
     assert lean.shape == (2, 5, 6, 3) and np.all(np.isfinite(lean)) and lean.max() > 0
     assert np.array_equal(lean, plain)
 
-    plain_programs = drv._call_advance.plain._cache_size()
-    driven = np.asarray(jaxpt.render_batches(scene, 4, 3, batches=2, progress=False))
-    assert drv._call_advance.lean._cache_size() >= 1
-    assert drv._call_advance.plain._cache_size() == plain_programs  # the host driver ran the lean one
+    with compiles() as seen:
+        driven = np.asarray(jaxpt.render_batches(scene, 4, 3, batches=2, progress=False))
+    assert seen["_call_advance_lean"] == 1 and "_call_advance" not in seen, seen  # the host driver ran the lean one
     assert np.array_equal(driven, plain)
 
     # staged into the caller's jax.jit (XLA refuses inner compile options) the defaults are used:

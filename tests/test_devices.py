@@ -45,15 +45,16 @@ assert np.allclose(c, e, rtol=2e-4, atol=1e-5), np.abs(c - e).max()
 # one compiled program per device count serves every image size, spp and batch count
 import importlib
 drv = importlib.import_module("jaxpt.rendering.driver")
-programs = (drv._sharded_slots._cache_size(), drv._driver_adjoint._cache_size())
+from jaxpt.testing.compiles import compiles
 small = scene.with_settings(width=12, height=7)
-f = np.asarray(jaxpt.render_batches(small, 6, 1, batches=3, group=1, devices=devs, progress=False))
-h = np.asarray(jaxpt.render_batches(small, 6, 1, batches=3, group=1, devices=one, progress=False))
-assert np.array_equal(f, h), np.abs(f - h).max()
-ct = np.random.default_rng(0).random((7, 12, 3)).astype(np.float32)
-g4 = np.asarray(jaxpt.albedo_gradient_batches(small, ct, 6, 1, batches=3, group=1, devices=devs[:3],
-                                              progress=False))
-assert (drv._sharded_slots._cache_size(), drv._driver_adjoint._cache_size()) == programs
+with compiles() as seen:
+    f = np.asarray(jaxpt.render_batches(small, 6, 1, batches=3, group=1, devices=devs, progress=False))
+    h = np.asarray(jaxpt.render_batches(small, 6, 1, batches=3, group=1, devices=one, progress=False))
+    assert np.array_equal(f, h), np.abs(f - h).max()
+    ct = np.random.default_rng(0).random((7, 12, 3)).astype(np.float32)
+    g4 = np.asarray(jaxpt.albedo_gradient_batches(small, ct, 6, 1, batches=3, group=1, devices=devs[:3],
+                                                  progress=False))
+assert not [n for n in seen if n.startswith(("_sharded_slots", "_driver_adjoint", "_call_"))], seen
 g5 = np.asarray(jaxpt.albedo_gradient_batches(small, ct, 6, 1, batches=3, group=1, devices=one, progress=False))
 assert np.array_equal(g4, g5), np.abs(g4 - g5).max()
 print("OK", a.shape, g3.shape)

@@ -194,6 +194,9 @@ def test_gradient_driver_compiles_once_and_equals_the_exact_program(cornell, mon
     core = importlib.import_module("jaxpt.rendering.core")
     drv = importlib.import_module("jaxpt.rendering.driver")
     from jaxpt.sampling import seed_key
+    from jaxpt.testing.compiles import compiles
+
+    cornell = cornell.with_settings(max_depth=10)  # a depth no other test compiles: the first call compiles
 
     def both(scene, spp, batches, group):
         h, w = scene.camera.height, scene.camera.width
@@ -206,11 +209,13 @@ def test_gradient_driver_compiles_once_and_equals_the_exact_program(cornell, mon
                                                           progress=False))
         return driven, exact
 
-    both(cornell.with_settings(width=6, height=6), 2, 2, None)
-    programs = drv._driver_adjoint._cache_size()
+    with compiles() as first:
+        both(cornell.with_settings(width=6, height=6), 2, 2, None)
+    assert any(n.startswith("_driver_adjoint") for n in first), first
     for (w, h), spp, batches, group in (((9, 7), 12, 4, 2),):  # another size, spp and batches; grouped calls
-        driven, exact = both(cornell.with_settings(width=w, height=h), spp, batches, group)
-        assert drv._driver_adjoint._cache_size() == programs
+        with compiles() as seen:
+            driven, exact = both(cornell.with_settings(width=w, height=h), spp, batches, group)
+        assert not [n for n in seen if n.startswith("_driver_adjoint")], seen  # (the exact programs compile)
         assert np.array_equal(driven, exact), (w, h, spp, np.abs(driven - exact).max())
     monkeypatch.setattr(core, "DRIVER_SLOTS", 100)
     scene = cornell.with_settings(width=16, height=16)

@@ -172,18 +172,23 @@ def test_one_compile_serves_every_image_size_spp_and_batch_count(cornell, monkey
     core = importlib.import_module("jaxpt.rendering.core")
     drv = importlib.import_module("jaxpt.rendering.driver")
     from jaxpt.sampling import seed_key
+    from jaxpt.testing.compiles import compiles
+
+    cornell = cornell.with_settings(max_depth=9)  # a depth no other test compiles: the first render compiles
 
     def exact(scene, spp, seed, batches):
         plan = core.plan_render(scene, spp, batches=batches)
         return np.concatenate([np.asarray(core.group_images(scene, seed_key(seed), jnp.int32(c * plan.work.num_batches),
                                                           plan.work, "adjoint", 64)) for c in range(plan.calls)])
 
-    jaxpt.render_batches(cornell.with_settings(width=8, height=8), 2, 0, progress=False)
-    programs = [f._cache_size() for f in (drv._call_start, drv._call_advance, drv._call_slots)]
+    with compiles() as first:
+        jaxpt.render_batches(cornell.with_settings(width=8, height=8), 2, 0, progress=False)
+    assert any(n.startswith("_call_advance") for n in first), first  # the counter sees the driver's programs
     for (w, h), spp, batches in (((16, 12), 6, 3), ((7, 5), 9, 1)):
         scene = cornell.with_settings(width=w, height=h)
-        driven = np.asarray(jaxpt.render_batches(scene, spp, 4, batches=batches, progress=False))
-        assert [f._cache_size() for f in (drv._call_start, drv._call_advance, drv._call_slots)] == programs
+        with compiles() as seen:
+            driven = np.asarray(jaxpt.render_batches(scene, spp, 4, batches=batches, progress=False))
+        assert not [n for n in seen if n.startswith("_call_")], seen  # (small host-side helpers may compile)
         assert np.array_equal(driven, exact(scene, spp, 4, batches)), (w, h, spp)
     monkeypatch.setattr(core, "DRIVER_SLOTS", 100)
     scene = cornell.with_settings(width=16, height=16)
