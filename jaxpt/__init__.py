@@ -23,7 +23,7 @@ _EXPORTS = {
     "jaxpt.fitting": ("FitResult", "Target", "fit"),
     "jaxpt.gradients": ("GradResult", "l2_loss", "render_and_grad", "sum_loss"),
     "jaxpt.media": ("Medium",),
-    "jaxpt.options": ("RenderOptions", "SPPMOptions"),
+    "jaxpt.options": ("ExecutionOptions", "RenderOptions", "SPPMOptions"),
     "jaxpt.rendering": ("RenderResult", "albedo_gradient_batches", "batch_stderr", "param_gradient_batches",
                         "render", "render_batches"),
     "jaxpt.rendering.sppm": ("SPPMResult", "render_sppm", "sppm_image"),
@@ -56,7 +56,7 @@ if TYPE_CHECKING:  # what the lazy names are, for type checkers and IDEs
     from jaxpt.fitting import FitResult, Target, fit
     from jaxpt.gradients import GradResult, l2_loss, render_and_grad, sum_loss
     from jaxpt.media import Medium
-    from jaxpt.options import RenderOptions, SPPMOptions
+    from jaxpt.options import ExecutionOptions, RenderOptions, SPPMOptions
     from jaxpt.rendering import (
         RenderResult,
         albedo_gradient_batches,
@@ -74,6 +74,7 @@ __version__ = "0.1.0"
 __all__ = [
     "Camera",
     "CameraSpec",
+    "ExecutionOptions",
     "FitError",
     "FitResult",
     "GradResult",

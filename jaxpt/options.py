@@ -1,7 +1,8 @@
 """Render options: the settings of a render that are not the scene, in one frozen record.
 
 :class:`RenderOptions` holds the estimator (``integrator``), the path depths, the sampler, the
-photon-mapping settings and the scheduler's ``lanes`` and ``group``. It is validated once, when it
+photon-mapping settings, the scheduler's ``lanes`` and ``group``, and the memory and scheduling
+knobs that do not change the image (:class:`ExecutionOptions`). It is validated once, when it
 is made (``RenderOptions(...)`` or :meth:`RenderOptions.replace`), and raises
 :class:`jaxpt.RenderSettingsError` naming the field, e.g. ``max_depth: must be -1 (unbounded) or
 >= 0, got -3``. A scene carries the options its file states (:attr:`jaxpt.Scene.options`; the
@@ -100,6 +101,58 @@ class SPPMOptions:
 
 @no_type_check  # validates its own fields, with the messages users see
 @dataclass(frozen=True)
+class ExecutionOptions:
+    """How the renderer runs, never what it computes: the memory and scheduling knobs of the
+    scheduler and the host driver, in one record that is passed (``RenderOptions.execution``), not
+    patched. Every setting gives the same image for the same seed, bit for bit or (where a batch
+    is cut into more pieces, or a call holds other batches) to float rounding.
+
+    ``lanes_cpu``, ``lanes_accelerator``: paths in flight per scheduler call when
+    ``RenderOptions.lanes`` is ``None``, on XLA:CPU and on other platforms (GPU: wide loops).
+    ``samples_per_call``: a call of grouped batches holds at most this many samples (or one batch).
+    ``driver_slots``: rows of the host driver's accumulator, the ``(batch, pixel)`` pairs one of its
+    calls holds (12 bytes each); a batch of more pixels is cut into pieces. ``driver_batches``: the
+    most batches one driver call spans (its table of batch keys). ``kept_samples``: reverse mode
+    keeps each sample's radiance from the forward pass (12 bytes a sample) for renders, and for the
+    driver's gradient calls, of at most this many samples; larger ones trace each path again, so
+    memory stays independent of spp. ``advance_seconds``: the target wall time of one driver
+    advance (the progress bar updates this often). ``adjoint_gradient_bytes``,
+    ``max_adjoint_batches``: a driver gradient call holds the gradients of at most this many bytes
+    (``G x K x 3`` float32) and batches. The programs of the host driver depend on these numbers,
+    not on the image size or spp.
+    """
+
+    lanes_cpu: int = 8192
+    lanes_accelerator: int = 1 << 18
+    samples_per_call: int = 1 << 20
+    driver_slots: int = 1 << 18
+    driver_batches: int = 1024
+    kept_samples: int = 1 << 22
+    advance_seconds: float = 0.5
+    adjoint_gradient_bytes: int = 1 << 26
+    max_adjoint_batches: int = 64
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name == "advance_seconds":
+                if not (is_number(value) and value > 0):
+                    raise RenderSettingsError(f"advance_seconds: must be a positive number, got {value!r}")
+                object.__setattr__(self, f.name, float(value))
+            else:
+                object.__setattr__(self, f.name, check_integer(value, f.name))
+
+    def lanes_on(self, platform: str) -> int:
+        """The default lane count on ``platform`` (``"cpu"``, ``"gpu"``, ``"tpu"`` ...)."""
+        return self.lanes_cpu if platform == "cpu" else self.lanes_accelerator
+
+    def replace(self, **overrides: Any) -> ExecutionOptions:
+        """These settings with the given fields changed (``None`` keeps a field), validated."""
+        return _replace(self, overrides)
+
+
+@no_type_check  # validates its own fields, with the messages users see
+@dataclass(frozen=True)
 class RenderOptions:
     """How to render a scene (static: a change compiles other programs).
 
@@ -115,7 +168,8 @@ class RenderOptions:
     lanes, :func:`jaxpt.render_sppm`). ``group``: batches per scheduler call (``None``: as many as
     memory allows, see :func:`jaxpt.rendering.core.plan_render`). ``hide_emitters``: emitters seen
     directly from the camera (the first path segment: emitting surfaces and the environment) add
-    no radiance, as Mitsuba's ``hide_emitters``; they still light the scene.
+    no radiance, as Mitsuba's ``hide_emitters``; they still light the scene. ``execution``:
+    :class:`ExecutionOptions`, the memory and scheduling knobs that do not change the image.
     """
 
     integrator: str = DEFAULT_INTEGRATOR
@@ -127,6 +181,7 @@ class RenderOptions:
     group: int | None = None
     accel: str = "auto"
     hide_emitters: bool = False
+    execution: ExecutionOptions = ExecutionOptions()
 
     def __post_init__(self) -> None:
         from jaxpt.accel import accel_names
@@ -144,6 +199,8 @@ class RenderOptions:
         }
         if not isinstance(self.sppm, SPPMOptions):
             raise RenderSettingsError(f"sppm: expected SPPMOptions, got {type(self.sppm).__name__}")
+        if not isinstance(self.execution, ExecutionOptions):
+            raise RenderSettingsError(f"execution: expected ExecutionOptions, got {type(self.execution).__name__}")
         for name, value in fields.items():
             object.__setattr__(self, name, value)
 
@@ -153,4 +210,5 @@ class RenderOptions:
         return _replace(self, overrides)
 
 
-__all__ = ["DEFAULT_INTEGRATOR", "DIRECT_MODES", "INTEGRATORS", "RenderOptions", "SPPMOptions", "check_integer"]
+__all__ = ["DEFAULT_INTEGRATOR", "DIRECT_MODES", "INTEGRATORS", "ExecutionOptions", "RenderOptions", "SPPMOptions",
+           "check_integer"]

@@ -168,7 +168,7 @@ def test_emission_gradients_by_the_adjoint(cornell, integrator):
 
 
 def test_adjoint_without_kept_radiance_traces_then_replays_to_the_same_gradient(cornell):
-    # calls above REPLAY_SAMPLES do not keep each sample's radiance: each lane traces its path, then
+    # calls above ExecutionOptions.kept_samples do not keep each sample's radiance: each lane traces its path, then
     # replays it. Both ways give the same gradient (the same paths) to float rounding
     from jaxpt.integrators._schedule import adjoint_gradients
     from jaxpt.rendering.core import plan_render
@@ -184,7 +184,7 @@ def test_adjoint_without_kept_radiance_traces_then_replays_to_the_same_gradient(
     np.testing.assert_allclose(traced, kept, rtol=1e-5, atol=1e-6 * np.abs(kept).max())
 
 
-def test_gradient_driver_compiles_once_and_equals_the_exact_program(cornell, monkeypatch):
+def test_gradient_driver_compiles_once_and_equals_the_exact_program(cornell):
     """The host driver's path-replay gradients: after one call, gradients at other image sizes,
     spp and batch counts compile nothing, and each equals, bit for bit, the exact-size program of
     its plan; a batch larger than a call is cut into pieces whose gradients add up (equal to float
@@ -193,6 +193,7 @@ def test_gradient_driver_compiles_once_and_equals_the_exact_program(cornell, mon
 
     core = importlib.import_module("jaxpt.rendering.core")
     drv = importlib.import_module("jaxpt.rendering.driver")
+    from jaxpt.options import ExecutionOptions
     from jaxpt.sampling import seed_key
     from jaxpt.testing.compiles import compiles
 
@@ -217,8 +218,8 @@ def test_gradient_driver_compiles_once_and_equals_the_exact_program(cornell, mon
             driven, exact = both(cornell.with_settings(width=w, height=h), spp, batches, group)
         assert not [n for n in seen if n.startswith("_driver_adjoint")], seen  # (the exact programs compile)
         assert np.array_equal(driven, exact), (w, h, spp, np.abs(driven - exact).max())
-    monkeypatch.setattr(core, "DRIVER_SLOTS", 100)
     scene = cornell.with_settings(width=16, height=16)
+    scene = scene.with_options(scene.options.replace(execution=ExecutionOptions(driver_slots=100)))
     assert len(drv._adjoint_jobs(core.plan_render(scene, 4, batches=2), 256, 64)) == 6  # 3 pieces a batch
     driven, exact = both(scene, 4, 2, None)
     np.testing.assert_allclose(driven, exact, rtol=2e-5, atol=1e-7)

@@ -161,7 +161,7 @@ def test_host_driver_matches_one_call_and_reports_partial_progress(cornell):
     assert all(0 <= a <= b for a, b in itertools.pairwise(seen)) and 0 < seen[1] < total
 
 
-def test_one_compile_serves_every_image_size_spp_and_batch_count(cornell, monkeypatch):
+def test_one_compile_serves_every_image_size_spp_and_batch_count(cornell):
     """The host driver's programs do not depend on the image size, spp or batches: after one
     render, renders at other sizes compile nothing (the jit caches do not grow), and each equals,
     bit for bit, the exact-size program of its plan (so the traced film, strata and slots are
@@ -171,6 +171,7 @@ def test_one_compile_serves_every_image_size_spp_and_batch_count(cornell, monkey
 
     core = importlib.import_module("jaxpt.rendering.core")
     drv = importlib.import_module("jaxpt.rendering.driver")
+    from jaxpt.options import ExecutionOptions
     from jaxpt.sampling import seed_key
     from jaxpt.testing.compiles import compiles
 
@@ -190,8 +191,9 @@ def test_one_compile_serves_every_image_size_spp_and_batch_count(cornell, monkey
             driven = np.asarray(jaxpt.render_batches(scene, spp, 4, batches=batches, progress=False))
         assert not [n for n in seen if n.startswith("_call_")], seen  # (small host-side helpers may compile)
         assert np.array_equal(driven, exact(scene, spp, 4, batches)), (w, h, spp)
-    monkeypatch.setattr(core, "DRIVER_SLOTS", 100)
+    small = ExecutionOptions(driver_slots=100)  # a batch of 256 pixels is cut into 3 pieces
     scene = cornell.with_settings(width=16, height=16)
+    scene = scene.with_options(scene.options.replace(execution=small))
     plan = core.plan_render(scene, 4, batches=2)
     assert sum(len(drv.driver_jobs(scene, plan, c)) for c in range(plan.calls)) == 6  # 512 slots
     pieces = np.asarray(jaxpt.render_batches(scene, 4, 4, batches=2, progress=False))

@@ -46,6 +46,7 @@ import jax.numpy as jnp
 from jaxpt.camera import Film
 from jaxpt.integrators._path import PathState, bounce, start_paths
 from jaxpt.integrators._vertex import select_lanes
+from jaxpt.options import ExecutionOptions
 from jaxpt.sampling import Strata, batch_keys, sample_keys_and_strata
 from jaxpt.vector import safe_div
 
@@ -304,11 +305,6 @@ class _Adjoint(NamedTuple):
     alt_tp: jax.Array     # (L, 3) throughput that skips that vertex's factor
 
 
-#: The largest scheduler call whose adjoint first runs a primal pass to keep each sample's
-#: radiance (12 bytes a sample: 48 MiB); larger calls trace each path again instead.
-REPLAY_SAMPLES = 1 << 22
-
-
 def table_rows(scene) -> int:
     """Rows of the joint albedo table the adjoint differentiates: ``M`` albedos, then the ``T``
     texels when the scene has textures (see :mod:`jaxpt.textures`)."""
@@ -351,7 +347,7 @@ def gradient_rows(scene, with_emission: bool, with_alpha: bool) -> int:
 def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work,
                       cotangent: jax.Array, with_emission: bool = False, with_alpha: bool = False,
                       radiance: jax.Array | None = None, with_albedo: bool = True,
-                      replay_samples: int = REPLAY_SAMPLES) -> jax.Array:
+                      replay_samples: int = ExecutionOptions.kept_samples) -> jax.Array:
     """Path-replay adjoint: ``d <cotangent, primal_images> / d table`` per batch, ``(G, R, 3)``,
     w.r.t. the rows of the joint albedo table (:func:`table_rows`: the ``M`` albedos, then the
     texels of a textured scene), then, ``with_emission``, the emitted radiance of each of the ``K``
@@ -369,7 +365,8 @@ def adjoint_gradients(scene, root: jax.Array, first_batch: jax.Array, work: Work
 
     ``cotangent`` has the shape of :func:`primal_images`' output, ``(G, P, 3)``. ``radiance``: each
     sample's radiance ``(S, 3)`` from :func:`primal_images_and_samples` (same arguments); without
-    it, that primal pass runs first for calls of up to ``replay_samples`` (:data:`REPLAY_SAMPLES`)
+    it, that primal pass runs first for calls of up to ``replay_samples``
+    (:attr:`jaxpt.options.ExecutionOptions.kept_samples`)
     samples (12 bytes a sample), and each lane replays its path once. Larger calls keep memory
     independent of spp instead: each lane traces its path (with the replay's vjp'd bounce, masked)
     and then replays it. ``with_albedo=False`` leaves the albedo and texel rows zero and skips

@@ -39,29 +39,11 @@ from jaxpt.integrators._schedule import (
     primal_images_and_samples,
     table_rows,
 )
+from jaxpt.options import ExecutionOptions
 from jaxpt.sampling import seed_key
 from jaxpt.scene import Scene
 
 GRAD_MODES = ("adjoint", "forward", "naive")
-
-
-#: Paths in flight per scheduler call on the CPU, and on accelerators (GPU: wide loops).
-DEFAULT_LANES = 8192
-
-
-DEFAULT_LANES_ACCELERATOR = 1 << 18
-
-
-SAMPLES_PER_CALL = 1 << 20
-
-
-#: The host driver's accumulator rows: (batch, pixel) slots one scheduler call can hold (12 bytes
-#: each). Calls of whole batches are planned to fit it; a batch of more pixels is split.
-DRIVER_SLOTS = 1 << 18
-
-
-#: ... and the most batches one of its calls can span (the rows of the call's batch-key table).
-DRIVER_BATCHES = 1024
 
 
 #: Why the path-replay adjoint refuses a parameter (the message of that error).
@@ -163,17 +145,11 @@ def _adjoint_bwd(work, keep, res, ct):
 _adjoint_images.defvjp(_adjoint_fwd, _adjoint_bwd, symbolic_zeros=True)
 
 
-#: Reverse mode keeps each sample's radiance from the forward pass (12 bytes a sample) when a
-#: render has at most this many samples; for larger renders the adjoint runs each call's primal
-#: again (one call at a time), so that memory stays independent of spp.
-KEEP_SAMPLES = 1 << 22
-
-
 @scene_jit(static_argnames=("work", "grad_mode", "naive_steps", "keep"))
 def group_images(scene: Scene, root: UInt32[Array, " 2"], first_batch: Int[Array, ""], work: Work, grad_mode: str,
                  naive_steps: int, keep: bool = False) -> Float[Array, "G H W 3"]:
     """The images of batches ``first_batch .. first_batch + G - 1`` (``G = work.num_batches``);
-    ``keep``: see :data:`KEEP_SAMPLES`."""
+    ``keep``: keep each sample's radiance for the reverse pass (:attr:`jaxpt.options.ExecutionOptions.kept_samples`)."""
     if grad_mode == "adjoint":  # the differentiated tables enter once, as their own argument
         tables = scene_tables(scene)
         frozen = _with_tables(scene, jax.tree_util.tree_map(jax.lax.stop_gradient, tables))
@@ -201,11 +177,13 @@ def default_batches(spp: int) -> int:
 
 
 class Plan(NamedTuple):
-    """How a render is cut into scheduler calls: ``calls`` calls of ``work.num_batches`` batches."""
+    """How a render is cut into scheduler calls: ``calls`` calls of ``work.num_batches`` batches,
+    run with the knobs of ``execution``."""
 
     work: Work
     batches: int
     calls: int
+    execution: ExecutionOptions = ExecutionOptions()
 
 
 @no_type_check  # the validator of a render's settings: a wrong type gets its one-line message
@@ -219,8 +197,8 @@ def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth
     :class:`jaxpt.RenderOptions` (``None`` keeps the scene's; validated there). With no ``group``
     the calls are as large as memory allows but, for ``spread`` devices, at least
     ``min(spread, batches)`` of them (a multiple of ``spread`` where the batch count allows), so
-    that every device has work. No ``lanes``: ``DEFAULT_LANES`` on ``platform`` ``"cpu"``,
-    ``DEFAULT_LANES_ACCELERATOR`` on others (default: JAX's default backend)."""
+    that every device has work. No ``lanes``: the scene's
+    :class:`jaxpt.options.ExecutionOptions` lane count for ``platform`` (default: JAX's default backend)."""
     options = scene.options.replace(max_depth=max_depth, rr_depth=rr_depth, lanes=lanes, group=group,
                                     sampler=sampler)
     if options.integrator == "sppm":
@@ -237,15 +215,15 @@ def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth
     b = int(b)
     n_lanes = options.lanes
     if n_lanes is None:
-        target = jax.default_backend() if platform is None else platform
-        n_lanes = DEFAULT_LANES if target == "cpu" else DEFAULT_LANES_ACCELERATOR
+        n_lanes = options.execution.lanes_on(jax.default_backend() if platform is None else platform)
     per_batch = (spp // b) * scene.camera.num_pixels
     if per_batch >= 2**31:
         raise RenderSettingsError(batch_limit_message(spp, b, scene.camera.num_pixels))
     group = options.group
     if group is None:
-        fits = [g for g in range(1, b + 1) if b % g == 0 and g * per_batch <= max(SAMPLES_PER_CALL, per_batch)
-                and g * scene.camera.num_pixels <= DRIVER_SLOTS]
+        ex = options.execution
+        fits = [g for g in range(1, b + 1) if b % g == 0 and g * per_batch <= max(ex.samples_per_call, per_batch)
+                and g * scene.camera.num_pixels <= ex.driver_slots]
         if spread > 1:
             fits = ([g for g in fits if (b // g) % spread == 0] or [g for g in fits if b // g >= spread]
                     or [1])
@@ -254,7 +232,7 @@ def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth
         raise RenderSettingsError(f"group must divide batches={b}, got {group}")
     work = Work(num_batches=group, spp=spp // b, lanes=n_lanes, max_depth=options.max_depth,
                 rr_depth=options.rr_depth, stratified=options.sampler == "stratified")
-    return Plan(work, b, b // group)
+    return Plan(work, b, b // group, options.execution)
 
 
 def batch_limit_message(spp: int, batches: int, num_pixels: int) -> str:
@@ -284,11 +262,11 @@ def render_images(scene: Scene, plan: Plan, seed: int | Int[Array, ""], grad_mod
     sequence on one device: pure and traceable (``seed`` may be traced). Batch ``b`` uses keys
     folded from ``PRNGKey(seed)`` and ``b``; the host driver (:mod:`jaxpt.rendering.driver`) gives the
     same bits. Reverse mode keeps each sample's radiance when the render has at most
-    :data:`KEEP_SAMPLES` samples (else the adjoint runs each call's primal again)."""
+    ``plan.execution.kept_samples`` samples (else the adjoint runs each call's primal again)."""
     check_grad_mode(grad_mode)
     root = seed_key(seed)
     g = plan.work.num_batches
-    keep = plan.calls * g * plan.work.spp * scene.camera.num_pixels <= KEEP_SAMPLES
+    keep = plan.calls * g * plan.work.spp * scene.camera.num_pixels <= plan.execution.kept_samples
     images = [group_images(scene, root, jnp.int32(c * g), plan.work, grad_mode, naive_steps, keep)
               for c in range(plan.calls)]
     return jnp.concatenate(images, axis=0) if len(images) > 1 else images[0]
@@ -317,10 +295,7 @@ def table_vjp(scene: Scene, cotangent: Float[ArrayLike, "H W 3"], spp: int, seed
 
 
 __all__ = [
-    "DRIVER_BATCHES",
-    "DRIVER_SLOTS",
     "GRAD_MODES",
-    "KEEP_SAMPLES",
     "Plan",
     "Tables",
     "check_grad_mode",

@@ -14,7 +14,7 @@ it runs are in :mod:`jaxpt.rendering.core`, and :mod:`jaxpt.rendering` chooses b
 
 A job's result never depends on the device that ran it, so every device count gives the same
 bits for the same plan. The exact-size programs of :mod:`jaxpt.rendering.core` give the same bits
-too, except for batches of more than :data:`jaxpt.rendering.core.DRIVER_SLOTS` pixels, which the
+too, except for batches of more than ``ExecutionOptions.driver_slots`` pixels, which the
 driver cuts into pieces (equal to float rounding).
 """
 
@@ -34,7 +34,6 @@ from jax.sharding import PartitionSpec as P
 from jaxpt.compile_options import scene_jit
 from jaxpt.errors import RenderSettingsError, TraversalBoundError
 from jaxpt.integrators._schedule import (
-    REPLAY_SAMPLES,
     Job,
     Kernel,
     adjoint_call,
@@ -45,6 +44,7 @@ from jaxpt.integrators._schedule import (
     primal_slots,
     primal_start,
 )
+from jaxpt.options import ExecutionOptions
 from jaxpt.rendering import core
 from jaxpt.sampling import Strata, seed_key
 from jaxpt.scene import Scene
@@ -194,15 +194,11 @@ def _call_slots(job: Job, carry):
     return primal_slots(job, carry)
 
 
-#: Target wall time of one `_call_advance` in the host driver (progress updates this often).
-ADVANCE_SECONDS = 0.5
-
-
 def driver_kernel(plan: core.Plan) -> Kernel:
     """The static shape of the host driver's programs for ``plan``: the lane count, depths and
     sampler, never the image size, spp or batches (those go in traced :class:`Job` values)."""
-    w = plan.work
-    return Kernel(core.DRIVER_SLOTS, core.DRIVER_BATCHES, w.lanes, w.max_depth, w.rr_depth, w.stratified)
+    w, ex = plan.work, plan.execution
+    return Kernel(ex.driver_slots, ex.driver_batches, w.lanes, w.max_depth, w.rr_depth, w.stratified)
 
 
 def driver_scene(scene: Scene) -> Scene:
@@ -234,17 +230,18 @@ def _traced_jobs(scene: Scene, spp: int, pieces: list[tuple[int, int, int]]) -> 
 
 
 def driver_jobs(scene: Scene, plan: core.Plan, call: int) -> list[Job]:
-    """The traced jobs of scheduler call ``call`` of ``plan`` (:func:`_call_pieces` within
-    :data:`jaxpt.rendering.core.DRIVER_SLOTS` slots and :data:`jaxpt.rendering.core.DRIVER_BATCHES` batches)."""
+    """The traced jobs of scheduler call ``call`` of ``plan`` (:func:`_call_pieces` within the
+    plan's ``execution.driver_slots`` slots and ``execution.driver_batches`` batches)."""
+    ex = plan.execution
     return _traced_jobs(scene, plan.work.spp,
-                        _call_pieces(plan, call, scene.camera.num_pixels, core.DRIVER_SLOTS, core.DRIVER_BATCHES))
+                        _call_pieces(plan, call, scene.camera.num_pixels, ex.driver_slots, ex.driver_batches))
 
 
 def _advanced_calls(scene: Scene, root, plan: core.Plan, device, progress, desc: str) -> tuple[dict, float]:
     """Single-device host driver of the primal. One compiled program per scene and setting
     (:func:`driver_kernel`) serves every image size, spp and batch count; each scheduler call is
     advanced a few hundred bounces at a time (the same iterations in the same order as one
-    `group_images` call of up to :data:`jaxpt.rendering.core.DRIVER_SLOTS` slots, so the same
+    `group_images` call of up to ``plan.execution.driver_slots`` slots, so the same
     bits), the progress bar
     counts finished path samples, and the compile time is measured apart (the first, empty
     advance compiles; 0 when the programs are already compiled). Returns ``({call: (G, H, W, 3)},
@@ -280,7 +277,7 @@ def _advanced_calls(scene: Scene, root, plan: core.Plan, device, progress, desc:
                     dt = time.perf_counter() - t
                     bar.update(done - shown)
                     shown = done
-                    iterations = int(np.clip(iterations * ADVANCE_SECONDS / max(dt, 1e-3), 8, 1 << 14))
+                    iterations = int(np.clip(iterations * plan.execution.advance_seconds / max(dt, 1e-3), 8, 1 << 14))
                 pieces.append(np.asarray(_call_slots(job, carry))[:int(job.count)])
             parts[c] = np.concatenate(pieces).reshape(shape)
     return parts, compile_seconds
@@ -297,7 +294,8 @@ def _sharded_calls(scene: Scene, root, plan: core.Plan, devs: list, calls: list[
     cam, g, spp = scene.camera, plan.work.num_batches, plan.work.spp
     per_call = g * cam.num_pixels
     pieces = [(c, piece) for c in calls
-              for piece in _call_pieces(plan, c, cam.num_pixels, core.DRIVER_SLOTS, core.DRIVER_BATCHES)]
+              for piece in _call_pieces(plan, c, cam.num_pixels, plan.execution.driver_slots,
+                                        plan.execution.driver_batches)]
     slots = {c: np.zeros((per_call, 3), np.float32) for c in calls}
     with progress_bar(per_call * spp * len(calls), progress, "render", unit="sample") as bar:
         def launch(placed, rnd, mesh):
@@ -313,29 +311,25 @@ def _sharded_calls(scene: Scene, root, plan: core.Plan, devs: list, calls: list[
     return {c: x.reshape(g, cam.height, cam.width, 3) for c, x in slots.items()}
 
 
-#: The host driver's gradient calls hold the gradients of up to this many bytes of batches
-#: (``G x K x 3`` float32, at most :data:`MAX_ADJOINT_BATCHES` batches): a number that depends on
-#: the scene's parameter rows ``K`` only, so that one program serves every image size and spp.
-ADJOINT_GRADIENT_BYTES = 1 << 26
-MAX_ADJOINT_BATCHES = 64
+def adjoint_batch_rows(rows: int, execution: ExecutionOptions) -> int:
+    """The batches one gradient call of the host driver can hold, for ``rows`` parameter rows: the
+    gradients of at most ``execution.adjoint_gradient_bytes`` (``G x K x 3`` float32) and
+    ``execution.max_adjoint_batches`` batches, a number that depends on the scene's parameter rows
+    ``K`` only, so that one program serves every image size and spp."""
+    return int(np.clip(execution.adjoint_gradient_bytes // (12 * max(rows, 1)), 1, execution.max_adjoint_batches))
 
 
-def adjoint_batch_rows(rows: int) -> int:
-    """The batches one gradient call of the host driver can hold, for ``rows`` parameter rows."""
-    return int(np.clip(ADJOINT_GRADIENT_BYTES // (12 * max(rows, 1)), 1, MAX_ADJOINT_BATCHES))
-
-
-@scene_jit(static_argnames=("kernel", "num_batches", "flags", "mesh"))
+@scene_jit(static_argnames=("kernel", "num_batches", "flags", "mesh", "kept_samples"))
 def _driver_adjoint(scene: Scene, root, kernel: Kernel, jobs: Job, cotangents, num_batches: int,
-                    flags: tuple[bool, bool, bool], mesh):
+                    flags: tuple[bool, bool, bool], mesh, kept_samples: int):
     """The path-replay gradients ``(D, num_batches, K, 3)`` of one job per device of the 1-D
     ``mesh`` (``jobs`` and the per-slot ``cotangents`` ``(D, slots, 3)`` sharded over it; see
-    :func:`_adjoint_calls`)."""
+    :func:`_adjoint_calls`); each keeps its samples' radiance (``kept_samples`` rows)."""
     with_emission, with_alpha, with_albedo = flags
 
     def body(sc, rt, js, ct):
         return adjoint_call(sc, rt, kernel, _one_job(js), ct[0], num_batches, with_emission, with_alpha, None,
-                            with_albedo, keep_samples=REPLAY_SAMPLES)[None]
+                            with_albedo, keep_samples=kept_samples)[None]
 
     return jax.shard_map(body, mesh=mesh, in_specs=(P(), P(), P(CALLS_AXIS), P(CALLS_AXIS)),
                          out_specs=P(CALLS_AXIS), check_vma=False)(scene, root, jobs, cotangents)
@@ -345,9 +339,9 @@ def _adjoint_jobs(plan: core.Plan, num_pixels: int, batch_rows: int, calls: list
                   ) -> list[tuple[int, int, int]]:
     """``(first slot, slots, first batch)`` of the host driver's gradient calls: the
     :func:`_call_pieces` of the scheduler ``calls`` of ``plan`` (default: all), within
-    ``batch_rows`` batches, :data:`jaxpt.rendering.core.DRIVER_SLOTS` slots and
-    :data:`REPLAY_SAMPLES` samples."""
-    per = min(core.DRIVER_SLOTS, REPLAY_SAMPLES // plan.work.spp)
+    ``batch_rows`` batches, ``plan.execution.driver_slots`` slots and
+    ``plan.execution.kept_samples`` samples."""
+    per = min(plan.execution.driver_slots, plan.execution.kept_samples // plan.work.spp)
     calls = range(plan.calls) if calls is None else calls
     return [piece for c in calls for piece in _call_pieces(plan, c, num_pixels, per, batch_rows)]
 
@@ -363,12 +357,12 @@ def _adjoint_calls(scene: Scene, root, plan: core.Plan, cotangent: np.ndarray, d
     Returns ``{call: (G, K, 3)}``."""
     kernel = driver_kernel(plan)
     spp, num_pixels, g = plan.work.spp, scene.camera.num_pixels, plan.work.num_batches
-    if spp > REPLAY_SAMPLES:
-        raise RenderSettingsError(f"a batch of {spp} samples per pixel is more than {REPLAY_SAMPLES}; use more "
-                                  "batches")
+    kept = plan.execution.kept_samples
+    if spp > kept:
+        raise RenderSettingsError(f"a batch of {spp} samples per pixel is more than {kept}; use more batches")
     flat = np.asarray(cotangent, np.float32).reshape(num_pixels, 3)
     rows = gradient_rows(scene, flags[0], flags[1])
-    batch_rows = adjoint_batch_rows(rows)
+    batch_rows = adjoint_batch_rows(rows, plan.execution)
     pieces = _adjoint_jobs(plan, num_pixels, batch_rows, calls)
     grads = np.zeros((plan.batches, rows, 3), np.float32)
     with progress_bar(len(calls) * g * spp * num_pixels, progress, "gradient", unit="sample") as bar:
@@ -382,7 +376,7 @@ def _adjoint_calls(scene: Scene, root, plan: core.Plan, cotangent: np.ndarray, d
         def launch(placed, rnd, mesh):
             cts = jax.device_put(np.stack([piece_cotangent(p) for p in rnd]), NamedSharding(mesh, P(CALLS_AXIS)))
             return _driver_adjoint(*placed, kernel, _sharded_jobs(scene, spp, rnd, mesh), cts, batch_rows, flags,
-                                   mesh)
+                                   mesh, kept)
 
         def take(piece, g_piece):
             first, count, batch = piece

@@ -92,7 +92,7 @@ def render_batches(scene: Scene, spp: int = 64, seed: int | Array = 0, *, batche
     compiled program for every image size, spp and batch count. A call's result does not depend
     on where it runs, so for the same plan (seed, batches, ``group``) the result is identical bit
     for bit to a single-device render, and to the traced core except for batches of more than
-    :data:`jaxpt.rendering.core.DRIVER_SLOTS` pixels, which the driver cuts into pieces (equal to
+    :attr:`jaxpt.options.ExecutionOptions.driver_slots` pixels, which the driver cuts into pieces (equal to
     float rounding). With ``group=None`` the plan gives every
     device a call (see :func:`jaxpt.rendering.core.plan_render`), which on more devices can mean
     smaller calls: the same samples, summed in another order (equal to float rounding).
