@@ -165,8 +165,8 @@ def generate_rays(camera: Camera, pixel: Int[Array, " R"], xi: Float[Array, "R 5
     w, h = film.width, film.height
     row = (pixel // w).astype(jnp.float32)
     col = (pixel % w).astype(jnp.float32)
-    u = film_position(camera.pixel_filter, xi[:, 0], col, w) / w
-    v = film_position(camera.pixel_filter, xi[:, 1], row, h) / h
+    u = film_position(camera.pixel_filter, xi[:, 0], col, w) / jnp.float32(w)
+    v = film_position(camera.pixel_filter, xi[:, 1], row, h) / jnp.float32(h)
     sx = (2.0 * u - 1.0) * film.tan_x
     sy = (1.0 - 2.0 * v) * film.tan_y
     d = camera.forward[None, :] + sx[:, None] * camera.right[None, :] + sy[:, None] * camera.up[None, :]

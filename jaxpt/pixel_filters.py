@@ -184,7 +184,7 @@ def film_position(filt: PixelFilter, xi: Float[Array, " R"], index: Float[Array,
     t, cdf = (jnp.asarray(a) for a in _cdf_table(filt))
     centre = index + 0.5
     lo = jnp.maximum(-filt.radius, -centre)
-    hi = jnp.minimum(filt.radius, size - centre)
+    hi = jnp.minimum(filt.radius, jnp.float32(size) - centre)
     f_lo, f_hi = jnp.interp(lo, t, cdf), jnp.interp(hi, t, cdf)
     offset = jnp.interp(f_lo + xi * (f_hi - f_lo), cdf, t)
     return centre + jnp.clip(offset, lo, hi)

@@ -136,8 +136,8 @@ def stratified_2d(stratum: jax.Array, strata: Strata, u: jax.Array) -> jax.Array
     nx, ny = strata.nx, strata.n >> strata.shift
     sx = (stratum & (nx - 1)).astype(jnp.float32)
     sy = (stratum >> strata.shift).astype(jnp.float32)
-    x = (sx + u[:, 0]) / nx
-    y = (sy + u[:, 1]) / ny
+    x = (sx + u[:, 0]) / jnp.float32(nx)
+    y = (sy + u[:, 1]) / jnp.float32(ny)
     # keep strictly below 1 after rounding
     one = jnp.float32(1.0 - 2.0**-24)
     return jnp.stack([jnp.minimum(x, one), jnp.minimum(y, one)], axis=-1)

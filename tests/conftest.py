@@ -13,6 +13,14 @@ import pytest
 # ~/.cache (and one full run aborted inside jax's cache write). Tests stay hermetic without it.
 os.environ.setdefault("JAXPT_CACHE_DIR", "off")
 
+# Strict promotion, as equinox's tests run: an int32 array meeting a float32 one, or arrays of
+# different ranks broadcast against each other, raise instead of promoting silently (Python
+# scalars still mix freely). The library casts where it means to; tests that mix on purpose cast too.
+import jax
+
+jax.config.update("jax_numpy_dtype_promotion", "strict")
+jax.config.update("jax_numpy_rank_promotion", "raise")
+
 ROOT = Path(__file__).resolve().parents[1]
 CORNELL = ROOT / "data" / "cornell"
 

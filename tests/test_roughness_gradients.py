@@ -93,7 +93,7 @@ def test_roughness_gradient_against_central_differences():
     def batch_losses(alpha):
         imgs = jaxpt.render_batches(scene.with_params({"floor.alpha": alpha}), spp, 1, batches=batches,
                                     progress=False)
-        return np.asarray(jnp.sum(imgs * v, axis=(1, 2, 3)), np.float64)
+        return np.asarray(jnp.sum(imgs * v[None], axis=(1, 2, 3)), np.float64)
 
     fd = (batch_losses(0.2 + h) - batch_losses(0.2 - h)) / (2 * h)
     adj = np.asarray(jaxpt.param_gradient_batches(scene, v, spp, 2, batches=batches, names=["floor.alpha"],

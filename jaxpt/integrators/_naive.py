@@ -37,4 +37,4 @@ def naive_images(scene, root: jax.Array, first_batch: jax.Array, work: Work, ste
     slots, radiance = jax.lax.map(one_chunk, jnp.arange(n_chunks))
     acc = jnp.zeros((kernel.slots, 3), jnp.float32)
     acc = acc.at[slots.reshape(-1)].add(radiance.reshape(-1, 3))
-    return acc.reshape(work.num_batches, scene.camera.num_pixels, 3) / job.spp
+    return acc.reshape(work.num_batches, scene.camera.num_pixels, 3) / jnp.float32(job.spp)

@@ -262,7 +262,7 @@ def primal_advance(scene, root: jax.Array, kernel: Kernel, job: Job, carry: Prim
 def primal_slots(job: Job, carry: PrimalCarry) -> jax.Array:
     """The mean radiance ``(slots, 3)`` of each slot of a finished call (rows past ``job.count``
     are 0)."""
-    return carry.acc / job.spp
+    return carry.acc / jnp.float32(job.spp)
 
 
 def primal_samples_done(carry: PrimalCarry) -> jax.Array:
@@ -400,7 +400,7 @@ def adjoint_call(scene, root: jax.Array, kernel: Kernel, job: Job, cotangent: ja
     num_media = len(scene.media)
     k = 4 if scene.textured else 1
     scene = jax.tree_util.tree_map(jax.lax.stop_gradient, scene)
-    ct = cotangent / job.spp
+    ct = cotangent / jnp.float32(job.spp)
     z3 = jnp.zeros((lanes, 3), jnp.float32)
     init = _Adjoint(
         _empty_refill(lanes), jnp.zeros((lanes,), bool), z3, z3, jnp.full((lanes, 3, k), -1, jnp.int32),
