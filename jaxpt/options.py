@@ -118,8 +118,11 @@ class ExecutionOptions:
     memory stays independent of spp. ``advance_seconds``: the target wall time of one driver
     advance (the progress bar updates this often). ``adjoint_gradient_bytes``,
     ``max_adjoint_batches``: a driver gradient call holds the gradients of at most this many bytes
-    (``G x K x 3`` float32) and batches. The programs of the host driver depend on these numbers,
-    not on the image size or spp.
+    (``G x K x 3`` float32) and batches. Photon mapping: ``photon_lanes`` photon paths in flight
+    per iteration (when ``lanes`` is not given), ``photon_buffer_per_lane`` deposit slots per lane
+    gathered at a time, and ``min_pixel_pool``, the fewest rows of the pixel pool a host-driven
+    render runs in (:func:`jaxpt.rendering.sppm.pixel_pool`). The programs of the host driver
+    depend on these numbers, not on the image size or spp.
     """
 
     lanes_cpu: int = 8192
@@ -131,6 +134,9 @@ class ExecutionOptions:
     advance_seconds: float = 0.5
     adjoint_gradient_bytes: int = 1 << 26
     max_adjoint_batches: int = 64
+    photon_lanes: int = 8192
+    photon_buffer_per_lane: int = 4
+    min_pixel_pool: int = 1024
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

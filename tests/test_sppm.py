@@ -23,9 +23,11 @@ from jaxpt.cli import main
 from jaxpt.errors import RenderSettingsError, SceneError
 from jaxpt.integrators._photon_map import build_photon_grid, candidate_pairs, gather
 from jaxpt.integrators._sppm import emit_photons
+from jaxpt.options import ExecutionOptions
 from jaxpt.rendering.sppm import render_sppm, sppm_image
 from jaxpt.sampling import sample_key
 from jaxpt.scene import CameraSpec, MeshSpec, build_scene
+from jaxpt.testing.compiles import compiles
 from jaxpt.testing.scenes import furnace_sphere
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -235,7 +237,7 @@ def test_runs_snapshots_reproducibility_and_render_dispatch():
         jax.jit(lambda a: jaxpt.render(scene.with_albedo(a), 2, 1))(scene.albedo)
 
 
-def test_one_compile_serves_every_image_in_a_pixel_pool(monkeypatch):
+def test_one_compile_serves_every_image_in_a_pixel_pool():
     """The host driver renders in a pixel pool (a power of two of pixels; the film is traced):
     after one render, a render at another size in the same pool compiles nothing, and the pool's
     spare rows change no pixel's bits (a larger pool gives the same image)."""
@@ -245,21 +247,16 @@ def test_one_compile_serves_every_image_in_a_pixel_pool(monkeypatch):
     base = jaxpt.load_scene(SCENE).with_settings(integrator="sppm")
     small, other = base.with_settings(width=8, height=8), base.with_settings(width=30, height=25)
     assert rs.pixel_pool(64) == rs.pixel_pool(750) == 1024 and rs.pixel_pool(1025) == 2048
+    assert rs.pixel_pool(750, 2048) == 2048
     render_sppm(small, 2, 1, photons=512, progress=False)
-    slow = []
-
-    def listener(name, secs, **_):
-        if name == "/jax/core/compile/backend_compile_duration" and secs > 1.0:
-            slow.append(secs)
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
+    with compiles() as seen:
         a = render_sppm(other, 2, 1, photons=512, progress=False)
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
-    assert not slow, slow  # the iteration program compiles in seconds; eager ops in milliseconds
-    monkeypatch.setattr(rs, "MIN_PIXEL_POOL", 2048)
-    b = render_sppm(other, 2, 1, photons=512, progress=False)
+    assert not [n for n in seen if n.startswith("_iteration")], seen
+    larger = ExecutionOptions(min_pixel_pool=2048)
+    with compiles() as grown:  # a larger pool is another program: the counter is seen to see it
+        b = render_sppm(other.with_options(other.options.replace(execution=larger)), 2, 1, photons=512,
+                        progress=False)
+    assert [n for n in grown if n.startswith("_iteration")], grown
     assert a.image.shape == (25, 30, 3) and np.all(np.isfinite(a.image)) and a.image.max() > 0
     np.testing.assert_array_equal(a.image, b.image)
     np.testing.assert_array_equal(a.radius, b.radius)

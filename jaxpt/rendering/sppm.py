@@ -14,7 +14,7 @@ Defaults (per scene, :class:`jaxpt.SPPMOptions`): photons per iteration = the pi
 direct light at the visible points by next-event estimation.
 
 Compilation: :func:`render_sppm` renders in a pixel pool (:func:`pixel_pool`: the next power of
-two of pixels, at least :data:`MIN_PIXEL_POOL`) with the film traced, so one compiled iteration
+two of pixels, at least ``ExecutionOptions.min_pixel_pool``) with the film traced, so one compiled iteration
 serves every image size in a pool; :func:`sppm_image` (traceable) is exact-size.
 
 Memory per iteration: visible points ``Q x ~90`` bytes (Q pool rows), photon lanes ``lanes x ~80``
@@ -37,25 +37,20 @@ from jaxpt.camera import Film
 from jaxpt.compile_options import scene_jit
 from jaxpt.errors import RenderSettingsError, TraversalBoundError
 from jaxpt.integrators._sppm import SPPMWork, estimate, initial_state, sppm_iteration
-from jaxpt.options import check_integer
+from jaxpt.options import ExecutionOptions, check_integer
 from jaxpt.sampling import seed_key
 from jaxpt.scene import Scene
 
-#: Photon lanes in flight per iteration, and deposit slots per lane gathered at a time.
-DEFAULT_PHOTON_LANES = 8192
-BUFFER_PER_LANE = 4
+#: The fewest photons per iteration by default (else one per pixel).
 MIN_DEFAULT_PHOTONS = 1 << 14
 #: Initial radius as a fraction of the scene's bounding-box diagonal.
 DEFAULT_RADIUS_FRACTION = 0.01
-#: The smallest pixel pool of a host-driven render (:func:`pixel_pool`).
-MIN_PIXEL_POOL = 1024
-
-
-def pixel_pool(num_pixels: int) -> int:
+def pixel_pool(num_pixels: int, minimum: int = ExecutionOptions.min_pixel_pool) -> int:
     """Rows of the pixel pool :func:`render_sppm` renders an image of ``num_pixels`` pixels in: the
-    power of two >= it, at least :data:`MIN_PIXEL_POOL`. The image size is a traced value, so one
-    compiled program serves every image whose pixels fit the same pool (e.g. 64x64 to 90x90)."""
-    return max(MIN_PIXEL_POOL, 1 << (int(num_pixels) - 1).bit_length())
+    power of two >= it, at least ``minimum`` (the scene's ``ExecutionOptions.min_pixel_pool``). The
+    image size is a traced value, so one compiled program serves every image whose pixels fit the
+    same pool (e.g. 64x64 to 90x90)."""
+    return max(minimum, 1 << (int(num_pixels) - 1).bit_length())
 
 NO_STDERR = ("SPPM is consistent but not unbiased: its image is biased at any finite number of "
              "iterations, so no unbiased standard error exists. Use runs > 1 for the spread of "
@@ -143,17 +138,19 @@ def sppm_settings(scene: Scene, *, photons: int | None = None, radius: float | N
                   alpha: float | None = None, direct: str | None = None, max_depth: int | None = None,
                   rr_depth: int | None = None, lanes: int | None = None) -> SPPMSettings:
     """The iteration settings: arguments over the scene's :class:`jaxpt.RenderOptions` (validated
-    there: raises :class:`RenderSettingsError`); ``lanes`` are photon paths in flight (default
-    :data:`DEFAULT_PHOTON_LANES`)."""
+    there: raises :class:`RenderSettingsError`); ``lanes`` are photon paths in flight (default: the
+    scene's ``ExecutionOptions.photon_lanes``)."""
     options = scene.options.replace(max_depth=max_depth, rr_depth=rr_depth, sppm=scene.sppm.replace(
         photons=photons, radius=radius, alpha=alpha, direct=direct))
     opt = options.sppm
     p = max(scene.camera.num_pixels, MIN_DEFAULT_PHOTONS) if opt.photons is None else opt.photons
     r = DEFAULT_RADIUS_FRACTION * scene.extent if opt.radius is None else opt.radius
     a, d, depth, rr = opt.alpha, opt.direct, options.max_depth, options.rr_depth
-    n_lanes = DEFAULT_PHOTON_LANES if lanes is None else check_integer(lanes, "lanes")
+    ex = options.execution
+    n_lanes = ex.photon_lanes if lanes is None else check_integer(lanes, "lanes")
     n_lanes = min(n_lanes, p)
-    work = SPPMWork(lanes=n_lanes, buffer=BUFFER_PER_LANE * n_lanes, direct=str(d), max_depth=depth, rr_depth=rr)
+    work = SPPMWork(lanes=n_lanes, buffer=ex.photon_buffer_per_lane * n_lanes, direct=str(d), max_depth=depth,
+                    rr_depth=rr)
     return SPPMSettings(work, p, float(a), float(r))
 
 
@@ -187,7 +184,8 @@ def render_sppm(scene: Scene, iterations: int | None = None, seed: int = 0, *, p
     work, r0, traced = st.work, st.radius, st.traced()
     t0 = time.perf_counter()
     h, w, num_pixels = scene.camera.height, scene.camera.width, scene.camera.num_pixels
-    pool, kscene, film = pixel_pool(num_pixels), driver_scene(scene), scene.camera.film.traced()
+    pool = pixel_pool(num_pixels, scene.options.execution.min_pixel_pool)
+    kscene, film = driver_scene(scene), scene.camera.film.traced()
     pixels = lambda x: np.asarray(x)[:num_pixels]  # the image's rows of the pool
     images, radii = [], []
     compile_seconds = 0.0
