@@ -177,10 +177,10 @@ def generate_rays(camera: Camera, pixel: Int[Array, " R"], xi: Float[Array, "R 5
         focus_point = origin + camera.focus_distance * d
         r = camera.aperture_radius * jnp.sqrt(xi[:, 2])
         phi = 2.0 * jnp.pi * xi[:, 3]
-        lens = (r * jnp.cos(phi))[:, None] * camera.right + (r * jnp.sin(phi))[:, None] * camera.up
+        lens = (r * jnp.cos(phi))[:, None] * camera.right[None, :] + (r * jnp.sin(phi))[:, None] * camera.up[None, :]
         origin = origin + lens
         d = focus_point - origin
     if any(m != 0.0 for m in camera.shutter_motion):
-        origin = origin + xi[:, 4:5] * jnp.asarray(camera.shutter_motion, jnp.float32)
+        origin = origin + xi[:, 4:5] * jnp.asarray(camera.shutter_motion, jnp.float32)[None, :]
     d = d / jnp.sqrt(dot3(d, d))[:, None]
     return origin, d

@@ -219,7 +219,7 @@ def radiance_at(env: Environment, d: jax.Array) -> jax.Array:
     x, y, _ = _map_coords(env, d)
     i0 = jnp.minimum(jnp.floor(x).astype(jnp.int32), w - 1)
     j0 = jnp.minimum(jnp.floor(y).astype(jnp.int32), h - 2)
-    fx, fy = (x - i0)[:, None], (y - j0)[:, None]
+    fx, fy = (x - i0.astype(jnp.float32))[:, None], (y - j0.astype(jnp.float32))[:, None]
     i1 = (i0 + 1) % w
     t = env.texels
     top = (1.0 - fx) * t[j0, i0] + fx * t[j0, i1]
@@ -260,8 +260,8 @@ def sample_direction(env: Environment, u: jax.Array) -> tuple[jax.Array, jax.Arr
     cells = env.cell_cdf.shape[0]
     k = jnp.minimum(jnp.searchsorted(env.cell_cdf, u[:, 0], side="right"), cells - 1)
     j, i = k // w, k % w
-    x = jnp.mod(i + u[:, 1] + 0.5, w)  # the texel-centre column i + u1 as a map coordinate u W
-    v = (j + u[:, 2]) / (h - 1)
+    x = jnp.mod(i.astype(jnp.float32) + u[:, 1] + 0.5, w)  # the texel-centre column i + u1 as a map coordinate u W
+    v = (j.astype(jnp.float32) + u[:, 2]) / (h - 1)
     theta, phi = jnp.pi * v, 2.0 * jnp.pi * x / w
     sin_t = jnp.sin(theta)
     local = jnp.stack([sin_t * jnp.sin(phi), jnp.cos(theta), -sin_t * jnp.cos(phi)], axis=1)

@@ -445,7 +445,8 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
                 p_val, p_grad = jax.value_and_grad(prior)(y)
                 loss = loss + p_val
                 g = jax.tree_util.tree_map(jnp.add, g, p_grad)
-            updates, state = adam.update(g, state, y)
+            with jax.numpy_dtype_promotion("standard"):  # optax's Adam mixes its int32 step count with floats
+                updates, state = adam.update(g, state, y)
             return optax.apply_updates(y, updates), state, loss
 
         y, state = y0, adam.init(y0)
@@ -469,8 +470,9 @@ def fit(scene: Scene, targets: Sequence, materials: Sequence[str] | None = None,
                 sol = optx.minimise(objective, optx.BFGS(rtol=rtol, atol=atol), y0, seed_arg, max_steps=steps,
                                     throw=False)
             else:
-                sol = optx.minimise(objective, optx.OptaxMinimiser(adam, rtol=rtol, atol=atol), y0, seed_arg,
-                                    max_steps=steps, throw=False)
+                with jax.numpy_dtype_promotion("standard"):  # optax's Adam mixes its int32 step count with floats
+                    sol = optx.minimise(objective, optx.OptaxMinimiser(adam, rtol=rtol, atol=atol), y0, seed_arg,
+                                        max_steps=steps, throw=False)
         finally:
             _RECORDERS.pop()
         y = sol.value

@@ -354,7 +354,7 @@ def test_autodiff_transforms_pass_through(kind):
     h = closest_hit(acc, Rays.make(o0 * theta, d))
     vis = any_hit(acc, Rays.make(o0 * theta, d, h.t * 1.5))
     assert bool(vis.all())
-    expect = float(jnp.sum(2 * theta * h.t + h.u) + jnp.sum(vis))
+    expect = float(jnp.sum(2 * theta * h.t + h.u) + jnp.sum(vis.astype(jnp.float32)))
     g = jax.grad(f)(theta)
     _, tangent = jax.jvp(f, (theta,), (jnp.float32(1.0),))
     assert np.isfinite(float(g))
