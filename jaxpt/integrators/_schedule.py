@@ -37,6 +37,7 @@ traced job); inside ``jit``/``grad``/``jvp`` a call holds whole batches, with st
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -52,31 +53,62 @@ from jaxpt.vector import safe_div
 
 
 @dataclass(frozen=True)
-class Work:
-    """Static description of one scheduler call over whole batches (hashable: a jit static
-    argument), as :func:`jaxpt.rendering.core.plan_render` makes it. The programs run by the host driver
-    do not depend on it: they take a :class:`Kernel` and a traced :class:`Job`."""
+class PathSettings:
+    """What every path program is compiled for, whatever its size: ``lanes`` L paths in flight,
+    the depths (:mod:`jaxpt.integrators._path`) and whether film positions and first bounces are
+    ``stratified`` (else independent). Shared by :class:`Work` and :class:`Kernel`."""
 
-    num_batches: int  # G batches in this call
-    spp: int          # samples per pixel in each batch
-    lanes: int        # L lanes
+    lanes: int
     max_depth: int
     rr_depth: int
-    stratified: bool = True  # stratified film positions and first bounces (else independent)
+    stratified: bool = True
+
+
+class _WithPathSettings:
+    """The fields of :class:`PathSettings`, read through a record's ``paths``."""
+
+    paths: PathSettings
+
+    @property
+    def lanes(self) -> int:
+        return self.paths.lanes
+
+    @property
+    def max_depth(self) -> int:
+        return self.paths.max_depth
+
+    @property
+    def rr_depth(self) -> int:
+        return self.paths.rr_depth
+
+    @property
+    def stratified(self) -> bool:
+        return self.paths.stratified
 
 
 @dataclass(frozen=True)
-class Kernel:
+class Work(_WithPathSettings):
+    """Static description of one scheduler call over whole batches (hashable: a jit static
+    argument), as :func:`jaxpt.rendering.core.plan_render` makes it: ``num_batches`` G batches of
+    ``spp`` samples per pixel each, run with ``paths``. The programs run by the host driver do not
+    depend on it: they take a :class:`Kernel` and a traced :class:`Job`."""
+
+    num_batches: int
+    spp: int
+    paths: PathSettings
+
+
+@dataclass(frozen=True)
+class Kernel(_WithPathSettings):
     """The static shape of a scheduler program: everything a compiled call depends on. Image
     size, spp and batches are not in it (they are in the traced :class:`Job`), so one program
-    per scene and setting serves every render."""
+    per scene and setting serves every render: ``slots`` rows of the accumulator (the (batch,
+    pixel) pairs one call can hold), ``batches`` rows of the call's table of batch keys (the
+    batches one call can span), and ``paths``."""
 
-    slots: int        # rows of the accumulator: (batch, pixel) pairs one call can hold
-    batches: int      # rows of the call's table of batch keys: the batches one call can span
-    lanes: int        # L lanes
-    max_depth: int
-    rr_depth: int
-    stratified: bool  # stratified film positions and first bounces (else independent)
+    slots: int
+    batches: int
+    paths: PathSettings
 
 
 class Job(NamedTuple):
@@ -104,8 +136,7 @@ def exact_call(work: Work, film: Film, first_batch: jax.Array) -> tuple[Kernel, 
     total = slots * work.spp
     if total >= 2**31:
         raise ValueError("too many samples in one scheduler call (>= 2^31); use more, smaller groups")
-    kernel = Kernel(slots, work.num_batches, min(work.lanes, total), work.max_depth, work.rr_depth,
-                    work.stratified)
+    kernel = Kernel(slots, work.num_batches, dataclasses.replace(work.paths, lanes=min(work.lanes, total)))
     # the sizes enter as run-time values, as in the host driver's programs: with them as
     # constants XLA folds them into the arithmetic, and the two programs differed in the last
     # bits (measured at 16x12, 6 spp: a film divisor that is not a power of two)

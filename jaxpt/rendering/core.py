@@ -30,6 +30,7 @@ from jaxpt.compile_options import scene_jit
 from jaxpt.errors import RenderSettingsError
 from jaxpt.integrators._naive import naive_images
 from jaxpt.integrators._schedule import (
+    PathSettings,
     Work,
     adjoint_gradients,
     alpha_rows,
@@ -230,8 +231,9 @@ def plan_render(scene: Scene, spp: int, *, batches: int | None = None, max_depth
         group = max(fits) if fits else 1
     if b % group:
         raise RenderSettingsError(f"group must divide batches={b}, got {group}")
-    work = Work(num_batches=group, spp=spp // b, lanes=n_lanes, max_depth=options.max_depth,
-                rr_depth=options.rr_depth, stratified=options.sampler == "stratified")
+    paths = PathSettings(lanes=n_lanes, max_depth=options.max_depth, rr_depth=options.rr_depth,
+                         stratified=options.sampler == "stratified")
+    work = Work(num_batches=group, spp=spp // b, paths=paths)
     return Plan(work, b, b // group, options.execution)
 
 

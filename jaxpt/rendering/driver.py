@@ -197,8 +197,7 @@ def _call_slots(job: Job, carry):
 def driver_kernel(plan: core.Plan) -> Kernel:
     """The static shape of the host driver's programs for ``plan``: the lane count, depths and
     sampler, never the image size, spp or batches (those go in traced :class:`Job` values)."""
-    w, ex = plan.work, plan.execution
-    return Kernel(ex.driver_slots, ex.driver_batches, w.lanes, w.max_depth, w.rr_depth, w.stratified)
+    return Kernel(plan.execution.driver_slots, plan.execution.driver_batches, plan.work.paths)
 
 
 def driver_scene(scene: Scene) -> Scene:
