@@ -69,6 +69,8 @@ DELTA_LIGHT_TYPES = ("point", "spot", "directional")
 #: The spot light profiles (see the module docs).
 SPOT_FALLOFFS = ("linear", "smooth")
 SPOT_CUTOFF_DEFAULT = 20.0  # degrees, Mitsuba's default
+#: The field of a delta light that is its differentiable parameter, by type.
+VALUE_PARAMS = {"point": "intensity", "spot": "intensity", "directional": "irradiance"}
 _KEYS = {"point": {"type", "name", "position", "intensity"},
          "spot": {"type", "name", "position", "target", "direction", "intensity", "cutoff_angle", "beam_width",
                   "falloff"},
@@ -179,7 +181,10 @@ class DeltaLights(eqx.Module):
       smooth     (P,) bool the spot has glTF's smooth profile (else Mitsuba's linear one)
       cdf        (P,) cumulative selection probability among the delta lights, cdf[-1] = 1
       select     () probability that a light sample picks a delta light (0 without any)
-    Static: ``count`` (how many), ``names`` (for messages).
+    Static: ``count`` (how many), ``names`` (unique: a repeated name gets ``_1``, ``_2`` ...) and
+    ``types`` (``"point"``, ``"spot"``, ``"directional"``). Each light's ``value`` is the
+    differentiable parameter ``"<name>.intensity"`` (point, spot) or ``"<name>.irradiance"``
+    (directional) of :meth:`jaxpt.Scene.params` (:meth:`param_names`).
     """
 
     position: Float[Array, "P 3"]
@@ -195,6 +200,12 @@ class DeltaLights(eqx.Module):
     select: Float[Array, ""]
     count: int = eqx.field(static=True, default=0)
     names: tuple[str, ...] = eqx.field(static=True, default=())
+    types: tuple[str, ...] = eqx.field(static=True, default=())
+
+    def param_names(self) -> tuple[str, ...]:
+        """The parameter name of each light's ``value`` row: ``"<name>.intensity"`` or
+        ``"<name>.irradiance"`` (:data:`VALUE_PARAMS`)."""
+        return tuple(f"{n}.{VALUE_PARAMS[t]}" for n, t in zip(self.names, self.types))
 
 
 def light_power(spec: DeltaLightSpec, radius: float) -> float:
@@ -225,7 +236,22 @@ def build_delta_lights(specs: list[DeltaLightSpec], has_other_emitters: bool, ra
         cutoff=f32([s.cutoff for s in rows]), beam=f32([s.beam for s in rows]),
         cos_cutoff=f32([math.cos(s.cutoff) for s in rows]), cos_beam=f32([math.cos(s.beam) for s in rows]),
         smooth=jnp.asarray([s.falloff == "smooth" for s in rows]), cdf=f32(cdf), select=jnp.float32(select),
-        count=len(specs), names=tuple(s.name for s in specs))
+        count=len(specs), names=_unique_names([s.name or s.type for s in specs]), types=tuple(s.type for s in specs))
+
+
+def _unique_names(names: list[str]) -> tuple[str, ...]:
+    """``names`` with each repeat given the first free suffix ``_1``, ``_2`` ... (parameter names
+    must be unique)."""
+    taken, out = set(names), []
+    for i, name in enumerate(names):
+        if name in names[:i]:
+            k = 1
+            while f"{name}_{k}" in taken:
+                k += 1
+            name = f"{name}_{k}"
+            taken.add(name)
+        out.append(name)
+    return tuple(out)
 
 
 def spot_falloff(lights: DeltaLights, i: Int[Array, " L"], cos_theta: Float[Array, " L"]) -> Float[Array, " L"]:

@@ -98,6 +98,51 @@ def test_the_albedo_gradient_under_a_point_light():
     assert np.all(4 * se < 0.005 * truth), (se, truth)  # resolves a 2 % error with room
 
 
+@pytest.mark.parametrize("light", [POINT, SPOT], ids=["point", "spot"])
+def test_a_delta_light_intensity_differentiates_in_forward_and_naive_modes(light):
+    """The plane is linear in its light's intensity: forward mode's tangent along channel 0 is the
+    image's channel 0 over the intensity's (float rounding), the other channels' is 0, and plain
+    autodiff of the unrolled renderer gives the same gradient of a weighted image. The path-replay
+    adjoint has no rows for it and refuses in one line instead of returning a zero."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxpt.errors import RenderSettingsError
+
+    scene, _, _ = delta_light_plane(light, resolution=8)
+    (name,) = scene.delta_lights.param_names()
+    assert name.endswith(".intensity") and name in scene.param_names()
+    value = scene.params()[name]
+    np.testing.assert_array_equal(np.asarray(value), light["intensity"])
+
+    def image(i, mode, **kw):
+        return jaxpt.render(scene.with_params({name: i}), 16, 3, batches=2, grad_mode=mode, progress=False, **kw)
+
+    img, tangent = jax.jvp(lambda i: image(i, "forward"), (value,), (jnp.array([1.0, 0.0, 0.0]),))
+    img, tangent = np.asarray(img), np.asarray(tangent)
+    assert img[..., 0].max() > 0
+    np.testing.assert_allclose(tangent[..., 0], img[..., 0] / light["intensity"][0], rtol=1e-5, atol=1e-7)
+    assert np.all(tangent[..., 1:] == 0)
+    v = jnp.asarray(np.random.default_rng(1).random(img.shape), jnp.float32)
+    g = np.asarray(jax.grad(lambda i: jnp.sum(v * image(i, "naive", naive_steps=4)))(value))
+    np.testing.assert_allclose(g, np.sum(np.asarray(v) * img, axis=(0, 1)) / np.asarray(light["intensity"]),
+                               rtol=1e-5)
+    with pytest.raises(RenderSettingsError, match="grad_mode='adjoint'"):
+        jax.grad(lambda i: jnp.sum(image(i, "adjoint")))(value)
+
+
+def test_delta_light_parameters_are_named_by_the_light_and_unique():
+    from jaxpt.delta_lights import build_delta_lights, parse_lights
+
+    specs = parse_lights([{**POINT, "name": "lamp"}, {**SPOT, "name": "lamp"}, DIRECTIONAL], "t.json")
+    assert build_delta_lights(specs, False, 1.0).param_names() == (
+        "lamp.intensity", "lamp_1.intensity", "directional_2.irradiance")
+    scene, _, _ = delta_light_plane(DIRECTIONAL, resolution=4)
+    brighter = scene.with_params({"directional_0.irradiance": 2.0 * np.asarray(DIRECTIONAL["irradiance"])})
+    np.testing.assert_allclose(np.asarray(jaxpt.render(brighter, 4, 0, progress=False)),
+                               2.0 * np.asarray(jaxpt.render(scene, 4, 0, progress=False)), rtol=1e-5)
+
+
 def _mixed(lights: list[dict], emission, environment) -> dict:
     data = {"camera": {"eye": [0.0, 5.0, 0.0], "target": [0.0, 0.0, 0.0], "up": [0.0, 0.0, -1.0], "fov": 60.0,
                        "width": 16, "height": 16},

@@ -51,7 +51,7 @@ GRAD_MODES = ("adjoint", "forward", "naive")
 ADJOINT_PARAMETERS_ONLY = (
     "reverse-mode gradients with grad_mode='adjoint' (the path-replay adjoint, the default) are "
     "w.r.t. the albedos, albedo texels, emission, GGX roughness and media only; for another scene parameter "
-    "(environment radiance, camera, ...) use grad_mode='naive' (autodiff of the unrolled renderer) "
+    "(environment radiance, delta-light intensities, camera, ...) use grad_mode='naive' (autodiff of the unrolled renderer) "
     "or forward mode (jax.jvp with grad_mode='forward')")
 
 

@@ -212,10 +212,12 @@ class Scene(eqx.Module):
         emission texture; ``"environment.radiance"``
         -> ``(3,)`` for a constant environment, ``(H, W, 3)`` for an envmap (its texels, scale
         applied); ``"<material>.alpha"`` -> ``()`` the roughness of a GGX material; ``"<medium>.albedo"``
-        and ``"<medium>.sigma_t"`` -> ``(3,)`` a medium's single-scattering albedo and extinction.
+        and ``"<medium>.sigma_t"`` -> ``(3,)`` a medium's single-scattering albedo and extinction;
+        ``"<light>.intensity"`` (point, spot) and ``"<light>.irradiance"`` (directional) -> ``(3,)``
+        a delta light's (:mod:`jaxpt.delta_lights`).
         Pass (a subset of) it, changed, to :meth:`with_params`; ``jax.grad``/``jax.jvp`` w.r.t. it
         reach the renderer (the path-replay adjoint differentiates all but the environment's
-        radiance, which differentiates in ``grad_mode="forward"`` and ``"naive"``:
+        radiance and the delta lights', which differentiate in ``grad_mode="forward"`` and ``"naive"``:
         :func:`jaxpt.rendering.adjoint_param_names`)."""
         out = {}
         for m, name in enumerate(self.material_names):
@@ -242,6 +244,8 @@ class Scene(eqx.Module):
         for k, name in enumerate(self.media):
             out[f"{name}.albedo"] = self.med_albedo[k]
             out[f"{name}.sigma_t"] = self.med_sigma_t[k]
+        for j, name in enumerate(self.delta_lights.param_names()):
+            out[name] = self.delta_lights.value[j]
         return out
 
     def _emitter_slots(self) -> tuple[TextureSlot | None, ...]:
@@ -266,7 +270,8 @@ class Scene(eqx.Module):
         names += tuple(f"{name}.emission" for name, _, _ in self.emitters)
         names += tuple(f"{self.material_names[m]}.alpha" for m in self.rough)
         names += (ENVIRONMENT_PARAM,) if self.environment.kind != "none" else ()
-        return names + tuple(f"{n}.{p}" for n in self.media for p in MEDIUM_PARAMS)
+        names += tuple(f"{n}.{p}" for n in self.media for p in MEDIUM_PARAMS)
+        return names + self.delta_lights.param_names()
 
     def check_param_names(self, names) -> None:
         """Raise :class:`SceneError` for a name that is not a parameter, listing the known ones."""
@@ -286,11 +291,16 @@ class Scene(eqx.Module):
         emit_texels, med = self.emit_texels, {"albedo": self.med_albedo, "sigma_t": self.med_sigma_t}
         emitters = {f"{n}.emission": (first, end, slot)
                     for (n, first, end), slot in zip(self.emitters, self._emitter_slots())}
+        delta_rows = {n: j for j, n in enumerate(self.delta_lights.param_names())}
+        delta_values = self.delta_lights.value
         for name, value in params.items():
             value = jnp.asarray(value, jnp.float32)
             if value.shape != current[name].shape:
                 raise SceneError(f"{self.source}: parameter {name!r}: expected shape {tuple(current[name].shape)}, "
                                  f"got {tuple(value.shape)}")
+            if name in delta_rows:
+                delta_values = delta_values.at[delta_rows[name]].set(value)
+                continue
             if name == ENVIRONMENT_PARAM:
                 field = "radiance" if self.environment.kind == "constant" else "texels"
                 scene = eqx.tree_at(lambda s, f=field: getattr(s.environment, f), scene, value)
@@ -318,6 +328,8 @@ class Scene(eqx.Module):
                 texels = jax.lax.dynamic_update_slice(texels, value.reshape(-1, 3), (slot.start, 0))
         if emission is not self.emission:
             scene = eqx.tree_at(lambda s: s.emission, scene, emission)
+        if delta_values is not self.delta_lights.value:
+            scene = eqx.tree_at(lambda s: s.delta_lights.value, scene, delta_values)
         if alpha is not self.mat_alpha:
             scene = eqx.tree_at(lambda s: s.mat_alpha, scene, alpha)
         if emit_texels is not self.emit_texels:
