@@ -42,8 +42,10 @@ The estimator: for a delta light chosen with probability ``p``, the contribution
 sample is ``f * intensity * falloff / (r^2 p)`` (point, spot) or ``f * irradiance / p``
 (directional), ``f`` the BSDF times the cosine at ``x``. :func:`sample` returns that divisor as
 the sample's "pdf" (``p r^2 / falloff``, or ``p``; 0 where the spot is black), so the path
-tracer's ``emission * f / pdf`` is the estimator unchanged. Their intensities are not
-differentiable parameters (yet).
+tracer's ``emission * f / pdf`` is the estimator unchanged. A light's intensity (irradiance) is the
+parameter ``"<name>.intensity"`` (``"<name>.irradiance"``), (3,), of :meth:`jaxpt.Scene.params`
+(:meth:`DeltaLights.param_names`): it differentiates in forward and naive modes; the path-replay
+adjoint refuses it.
 
 Host side: :class:`DeltaLightSpec`, :func:`parse_lights`, :func:`build_delta_lights` (numpy).
 Device side: :func:`sample` (jax, batched over (L, 3)).

@@ -8,7 +8,7 @@ schedulers in :mod:`jaxpt.integrators._schedule` drive it (primal, forward-mode 
 
 Depth convention (Mitsuba's ``max_depth``): the number of path segments, camera ray = 1; 1 = emitters
 seen directly, 2 = direct lighting, -1 = unbounded. Unbounded paths stop at the latest after
-:data:`UNBOUNDED_SEGMENT_CAP` segments (see :mod:`jaxpt.integrators`).
+:data:`jaxpt.integrators._vertex.UNBOUNDED_SEGMENT_CAP` segments (see :mod:`jaxpt.integrators`).
 
 Russian roulette (Mitsuba's ``path`` convention): after the vertex that ends segment ``k >= rr_depth``
 the path continues with probability ``q = min(max-channel(throughput), 0.95)``, computed from a

@@ -33,7 +33,7 @@ from jaxpt.vector import dot3
 
 def light_sample_in_media(scene, position: jax.Array, n: jax.Array, tri: jax.Array, u: jax.Array,
                           gate: jax.Array, free: jax.Array, medium: jax.Array):
-    """:func:`light_sample_unblocked` for a scene with media: ``free`` (L,) marks points inside a
+    """:func:`jaxpt.integrators._light_sampling.light_sample_unblocked` for a scene with media: ``free`` (L,) marks points inside a
     medium, not on a surface (no offset, no side test), ``medium`` (L,) the medium the shadow ray
     starts in. The shadow ray passes ``null`` surfaces, changing medium at each (entering through
     a front face, leaving through a back face), and any other surface blocks it. Returns the same

@@ -11,7 +11,8 @@ The package runs one way, host side (numpy) until the last step:
 * :mod:`~jaxpt.scene.model` is the result, :class:`Scene` (equinox module).
 
 The resulting :class:`Scene` holds device arrays only; its differentiable parameters (albedos
-and their texels, emission, GGX roughness, media, the environment's radiance) are named by
+and their texels, emission, GGX roughness, media, the environment's radiance, the delta lights'
+intensities) are named by
 :meth:`Scene.params`. Geometry and camera are not differentiated.
 
 Scene file (paths relative to the file)::
@@ -30,7 +31,7 @@ Scene file (paths relative to the file)::
 ``"nee"`` (light sampling at every vertex, BSDF-sampled rays count emitters only from the camera),
 ``"path"`` (BSDF sampling only), ``"sppm"`` (stochastic progressive photon mapping, consistent but
 not unbiased; its keys ``iterations``, ``photons``, ``radius``, ``alpha``, ``direct`` are those of
-:class:`SPPMOptions`, see :mod:`jaxpt.rendering.sppm`). ``integrator.sampler``: ``"stratified"`` (default) or
+:class:`jaxpt.options.SPPMOptions`, see :mod:`jaxpt.rendering.sppm`). ``integrator.sampler``: ``"stratified"`` (default) or
 ``"independent"`` (see :mod:`jaxpt.sampling`). ``accel``: the ray-query backend, ``"auto"`` (default),
 ``"bruteforce"``, ``"grid"`` or ``"embree"`` (:mod:`jaxpt.accel`; the loaders' ``accel_kind``
 overrides it).
@@ -39,7 +40,7 @@ A mesh is a ``file`` or a built-in ``shape`` (``rectangle``, ``cube``, ``disk`` 
 ``sphere`` with ``subdivisions``; Mitsuba's canonical extents, see :mod:`jaxpt.shapes`), optionally
 placed by ``to_world`` (a 4x4 matrix or translate/rotate/scale/matrix/lookat steps in Mitsuba's
 order, see :mod:`jaxpt.transforms`); a file may be instanced several times. Meshes are read by :func:`jaxpt.mesh_io.read_mesh` (trimesh, plus PLY triangle strips); a bad mesh
-file raises :class:`SceneError` saying what is wrong with it. Valid but suspicious scenes warn with
+file raises :class:`jaxpt.errors.SceneError` saying what is wrong with it. Valid but suspicious scenes warn with
 :class:`jaxpt.diagnostics.JaxptWarning`: dropped zero-area triangles, and the causes of a black image
 that :func:`black_image_causes` checks (no emitter, ``max_depth`` 0, nothing in view ...).
 

@@ -72,10 +72,10 @@ def build_scene(
     environment: EnvironmentSpec | None = None, media: dict[str, Any] | None = None,
     options: RenderOptions | None = None, lights: list[DeltaLightSpec] | list[dict] | None = None,
 ) -> Scene:
-    """Build a :class:`Scene` from in-memory meshes (host side; validates like :func:`load_scene`).
+    """Build a :class:`Scene` from in-memory meshes (host side; validates like :func:`jaxpt.scene.load.load_scene`).
 
     ``materials`` maps name -> albedo (3 numbers in [0, 1], Lambertian, or an ``(H, W, 3)`` texture
-    array), a :class:`Material` or a material object as in the JSON file (texture files relative to
+    array), a :class:`jaxpt.scene.specs.Material` or a material object as in the JSON file (texture files relative to
     the working directory); a textured material's meshes need ``uv``; ``camera`` a :class:`CameraSpec`; ``environment`` an
     :class:`jaxpt.environment.EnvironmentSpec` (or the JSON file's ``"environment"`` object);
     ``lights`` :class:`jaxpt.delta_lights.DeltaLightSpec` (or the JSON file's ``"lights"`` list);

@@ -49,7 +49,7 @@ def black_image_causes(tris: np.ndarray, normals: np.ndarray, emission: np.ndarr
     The view tests are per triangle against planes, so they are conservative: they can miss a
     scene that renders black (a triangle near a corner of the view pyramid counts as in view;
     occlusion is ignored) but never call black a scene that is not. They use the camera given to
-    :func:`build_scene` (a later ``with_camera`` is not checked).
+    :func:`jaxpt.scene.build.build_scene` (a later ``with_camera`` is not checked).
     ``tris`` (N, 3, 3), ``normals`` (N, 3), ``emission`` (N, 3), ``mesh_of`` (N,) the index into
     ``mesh_names`` of each triangle, ``two_sided`` (N,) bool (dielectric, null or two-sided);
     ``environment``: an environment emits (rays that see no geometry see it); ``delta_lights``:

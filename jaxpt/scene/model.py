@@ -176,7 +176,7 @@ class Scene(eqx.Module):
     rr_depth = property(lambda self: self.options.rr_depth, doc="The segment at which roulette starts.")
     integrator = property(lambda self: self.options.integrator, doc="``mis``, ``nee``, ``path`` or ``sppm``.")
     sampler = property(lambda self: self.options.sampler, doc="``stratified`` or ``independent``.")
-    sppm = property(lambda self: self.options.sppm, doc="The photon-mapping settings (:class:`SPPMOptions`).")
+    sppm = property(lambda self: self.options.sppm, doc="The photon-mapping settings (:class:`jaxpt.options.SPPMOptions`).")
 
     @property
     def has_media(self) -> bool:

@@ -194,7 +194,7 @@ def _mesh_geometry(m: dict, base_dir: Path, src: str, where: str, loaded: dict[P
 def parse_scene_dict(data: Any, base_dir: Path, src: str, loaded: dict[Path, tuple] | None = None
                      ) -> tuple[list[MeshSpec], dict, CameraSpec, ParsedSettings]:
     """Validate a scene dictionary; returns meshes (with loaded triangles), materials, camera, settings.
-    ``loaded``: mesh files already read (resolved path -> :func:`_read_mesh_file`'s result)."""
+    ``loaded``: mesh files already read (resolved path -> :func:`read_mesh_file`'s result)."""
     check_fields(data, _TOP_KEYS, src, "<top level>", required=("camera", "materials", "meshes"))
     cam = data["camera"]
     check_fields(cam, _CAMERA_KEYS, src, "camera", required=("eye", "target", "up", "fov", "width", "height"))

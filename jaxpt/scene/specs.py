@@ -55,7 +55,7 @@ class CameraSpec:
 
 @dataclass(frozen=True)
 class Material:
-    """One material: ``type`` (a name of :data:`MATERIAL_TYPES`), linear-RGB ``albedo`` in [0, 1],
+    """One material: ``type`` (a name of :data:`jaxpt.materials.MATERIAL_TYPES`), linear-RGB ``albedo`` in [0, 1],
     GGX roughness ``alpha`` (Mitsuba's alpha, used as is), ``ior`` (inside over outside) for glass,
     ``two_sided``: an opaque material whose back side shades like its front (Mitsuba's ``twosided``;
     dielectrics are two-sided by nature). ``texture``: a bitmap albedo (:class:`jaxpt.Texture`),
