@@ -98,19 +98,9 @@ if _COMPILE_PROFILE:
 
     @pytest.fixture(autouse=True)
     def _compile_seconds(request):
-        import jax.monitoring
+        from jaxpt.testing.compiles import compiles
 
-        from jaxpt.testing.compiles import BACKEND_COMPILE_EVENT
-
-        spent = [0.0, 0]
-
-        def listen(event: str, duration: float, **kwargs) -> None:
-            if event == BACKEND_COMPILE_EVENT:
-                spent[0] += duration
-                spent[1] += 1
-
-        jax.monitoring.register_event_duration_secs_listener(listen)
-        yield
-        jax.monitoring.unregister_event_duration_listener(listen)
+        with compiles() as seen:
+            yield
         with open(_COMPILE_PROFILE, "a") as f:
-            f.write(f"{spent[0]:.2f} {spent[1]} {request.node.nodeid}\n")
+            f.write(f"{seen.seconds:.2f} {sum(seen.values())} {request.node.nodeid}\n")

@@ -84,6 +84,7 @@ from jaxpt.diagnostics import warn
 from jaxpt.errors import SceneError
 from jaxpt.io import srgb_decode
 from jaxpt.scene import CameraSpec, MeshSpec, Scene, build_scene, register_format
+from jaxpt.scene.load import LoadRequest
 from jaxpt.scene_defaults import (
     DEFAULT_ENVIRONMENT,
     SceneOverrides,
@@ -1118,7 +1119,10 @@ def load_gltf(path: str | Path, *, accel_kind: str | None = None, width: int | N
                        environment=environment, lights=data.get("lights"))
 
 
-register_format((".gltf",), "glTF 2.0", lambda path, r: load_gltf(
-    path, accel_kind=r.accel_kind, summary=r.summary, overrides=r.overrides))
-register_format((".glb",), "glTF 2.0 (binary)", lambda path, r: load_gltf(
-    path, accel_kind=r.accel_kind, summary=r.summary, overrides=r.overrides))
+def _load_requested(path: Path, request: LoadRequest) -> Scene:
+    """:func:`load_gltf` as :func:`jaxpt.load_scene` asks for it (:class:`jaxpt.scene.load.LoadRequest`)."""
+    return load_gltf(path, accel_kind=request.accel_kind, summary=request.summary, overrides=request.overrides)
+
+
+register_format((".gltf",), "glTF 2.0", _load_requested)
+register_format((".glb",), "glTF 2.0 (binary)", _load_requested)

@@ -18,17 +18,26 @@ import jax.monitoring
 BACKEND_COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 
 
+class Compiles(Counter):
+    """Programs compiled, by name (a :class:`collections.Counter`), and ``seconds``, the compile
+    time they took together."""
+
+    seconds: float = 0.0
+
+
 @contextmanager
-def compiles() -> Iterator[Counter[str]]:
-    """A :class:`collections.Counter` of the programs XLA compiled inside the ``with`` block, by
-    name without ``jit(...)`` (``{"_call_advance": 1, ...}``). A program served from JAX's caches
-    does not count. Not thread-safe across concurrent blocks (they would share the counts)."""
-    seen: Counter[str] = Counter()
+def compiles() -> Iterator[Compiles]:
+    """A :class:`Compiles` of the programs XLA compiled inside the ``with`` block, by name without
+    ``jit(...)`` (``{"_call_advance": 1, ...}``), with their total compile seconds. A program
+    served from JAX's caches does not count. Not thread-safe across concurrent blocks (they would
+    share the counts)."""
+    seen = Compiles()
 
     def listen(event: str, duration: float, **kwargs) -> None:
         if event == BACKEND_COMPILE_EVENT:
             name = str(kwargs.get("fun_name", "?"))
             seen[name[4:-1] if name.startswith("jit(") and name.endswith(")") else name] += 1
+            seen.seconds += duration
 
     jax.monitoring.register_event_duration_secs_listener(listen)
     try:
@@ -37,4 +46,4 @@ def compiles() -> Iterator[Counter[str]]:
         jax.monitoring.unregister_event_duration_listener(listen)
 
 
-__all__ = ["BACKEND_COMPILE_EVENT", "compiles"]
+__all__ = ["BACKEND_COMPILE_EVENT", "Compiles", "compiles"]
